@@ -1,0 +1,150 @@
+//! Criterion benchmarks: one DRR of the phantom, one local-NCC evaluation, one MRF iteration.
+#![allow(missing_docs)] // criterion_group! generates an undocumented function.
+//!
+//! Run with `cargo bench -p fluoreg`; results are in `BENCHMARKS.md`.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use fluoreg::metric::{LocalNcc, Metric};
+use fluoreg::optim::mrf::{mrf_step, ExactSolver};
+use fluoreg::optim::Objective;
+use fluoreg::{
+    head_phantom, render, render_batch, CArm, DrrValue, PhantomOptions, Pose, RayMarcher,
+};
+use nalgebra::Isometry3;
+
+fn phantom_drr(c: &mut Criterion) {
+    let volume = head_phantom(&PhantomOptions::default()).expect("phantom");
+    let marcher = RayMarcher::new(&volume, None).expect("renderer");
+    let camera = CArm::new(850.0, 1020.0, 256, 256, 1.0)
+        .camera()
+        .expect("camera");
+    let pose = Pose::new([2.0, -3.0, 1.0, 2.0, 1.0, -3.0], volume.grid.centre_in_ct());
+    let iso = pose.world_from_ct();
+    let mut group = c.benchmark_group("drr");
+    group.sample_size(20);
+    group.bench_function("phantom_128^3_256x256_trilinear", |b| {
+        b.iter(|| render(&marcher, &camera, &iso, DrrValue::LineIntegral))
+    });
+    let small = CArm::new(850.0, 1020.0, 64, 64, 4.0)
+        .camera()
+        .expect("camera");
+    let poses: Vec<Isometry3<f64>> = (0..64)
+        .map(|i| {
+            Pose::new(
+                [i as f64 * 0.1, 0.0, 0.0, 0.0, 0.0, 0.0],
+                volume.grid.centre_in_ct(),
+            )
+            .world_from_ct()
+        })
+        .collect();
+    group.bench_function("phantom_128^3_64x64_batch_of_64", |b| {
+        b.iter(|| render_batch(&marcher, &small, &poses, DrrValue::LineIntegral))
+    });
+    group.finish();
+}
+
+fn local_ncc(c: &mut Criterion) {
+    let volume = head_phantom(&PhantomOptions::default()).expect("phantom");
+    let marcher = RayMarcher::new(&volume, None).expect("renderer");
+    let camera = CArm::new(850.0, 1020.0, 256, 256, 1.0)
+        .camera()
+        .expect("camera");
+    let fixed = render(
+        &marcher,
+        &camera,
+        &Isometry3::identity(),
+        DrrValue::LineIntegral,
+    );
+    let moving = render(
+        &marcher,
+        &camera,
+        &Isometry3::translation(1.0, 0.0, 0.0),
+        DrrValue::LineIntegral,
+    );
+    let prepared = LocalNcc::new(11).prepare(&fixed);
+    c.bench_function("metric/local_ncc_11_256x256", |b| {
+        b.iter(|| prepared.cost(&moving.data))
+    });
+}
+
+/// The cost of two views of the phantom at a pose, as the registration evaluates it.
+struct TwoViews {
+    marcher: RayMarcher,
+    views: Vec<(fluoreg::Camera, Box<dyn fluoreg::metric::PreparedMetric>)>,
+    centre: nalgebra::Point3<f64>,
+}
+
+impl Objective for TwoViews {
+    fn dim(&self) -> usize {
+        6
+    }
+    fn cost_batch(&self, points: &[Vec<f64>]) -> Vec<f64> {
+        let poses: Vec<Isometry3<f64>> = points
+            .iter()
+            .map(|p| {
+                let params: [f64; 6] = p.as_slice().try_into().expect("6 parameters");
+                Pose::new(params, self.centre).world_from_ct()
+            })
+            .collect();
+        let mut total = vec![0.0; poses.len()];
+        for (camera, metric) in &self.views {
+            for (t, img) in total.iter_mut().zip(render_batch(
+                &self.marcher,
+                camera,
+                &poses,
+                DrrValue::LineIntegral,
+            )) {
+                *t += metric.cost(&img.data) / 2.0;
+            }
+        }
+        total
+    }
+}
+
+fn mrf_iteration(c: &mut Criterion) {
+    // The demo's middle pyramid level: a 64^3 volume of 3 mm and 80 x 80 views of 3.2 mm.
+    let volume = head_phantom(&PhantomOptions {
+        seed: 0,
+        dims: [64; 3],
+        voxel_mm: 3.0,
+    })
+    .expect("phantom");
+    let marcher = RayMarcher::new(&volume, None).expect("renderer");
+    let centre = volume.grid.centre_in_ct();
+    let truth = Pose::new([4.0, -3.0, 2.0, 2.0, -1.0, 3.0], centre).world_from_ct();
+    let metric = LocalNcc::new(11);
+    let views = [0.0, 90.0]
+        .iter()
+        .map(|&primary| {
+            let cam = CArm::new(850.0, 1020.0, 80, 80, 3.2)
+                .with_angles(primary, 0.0)
+                .camera()
+                .expect("camera");
+            let target = render(&marcher, &cam, &truth, DrrValue::LineIntegral);
+            let prepared = metric.prepare(&target);
+            (cam, prepared)
+        })
+        .collect();
+    let objective = TwoViews {
+        marcher,
+        views,
+        centre,
+    };
+    let mut group = c.benchmark_group("mrf");
+    group.sample_size(10);
+    group.bench_function("iteration_L7_2views_80x80_64^3", |b| {
+        b.iter(|| {
+            mrf_step(
+                &objective,
+                &[0.0; 6],
+                &[15.0, 15.0, 15.0, 9.0, 9.0, 9.0],
+                7,
+                &ExactSolver,
+            )
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, phantom_drr, local_ncc, mrf_iteration);
+criterion_main!(benches);

@@ -1,0 +1,478 @@
+//! Pinhole X-ray cameras: intrinsics, `camera_from_world`, 3x4 projection matrices, and a
+//! C-arm builder.
+//!
+//! Camera frame: origin at the X-ray source, +z along the principal ray towards the detector,
+//! +x along detector columns (increasing `u`), +y along rows (increasing `v`). A world point
+//! maps to homogeneous pixel coordinates by `P = K [R | t]`; integer `(u, v)` are pixel centres.
+
+use nalgebra::{
+    Isometry3, Matrix3, Matrix3x4, Point2, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,
+};
+
+use crate::error::{Error, Result};
+
+/// A calibrated pinhole X-ray view: intrinsics, pose of the source, detector size.
+///
+/// The detector plane lies at `z = sdd_mm` in the camera frame, where
+/// `sdd_mm = fx * pixel_spacing_mm[0]`; the pixel `(u, v)` is the point `sdd_mm * K^-1 (u, v, 1)`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Camera {
+    intrinsics: Matrix3<f64>,
+    camera_from_world: Isometry3<f64>,
+    width: usize,
+    height: usize,
+    pixel_spacing_mm: [f64; 2],
+}
+
+impl Camera {
+    /// A camera from intrinsics `K` (upper triangular, positive focal lengths in pixels; it is
+    /// scaled so that `K[2][2] = 1`), the rigid `camera_from_world`, the detector size in pixels
+    /// and the pixel spacing in mm (columns, rows). The focal lengths must describe one detector
+    /// distance: `fx * spacing[0] = fy * spacing[1]` to 0.1 %.
+    pub fn new(
+        intrinsics: Matrix3<f64>,
+        camera_from_world: Isometry3<f64>,
+        width: usize,
+        height: usize,
+        pixel_spacing_mm: [f64; 2],
+    ) -> Result<Self> {
+        if width == 0 || height == 0 {
+            return Err(Error::invalid(
+                "detector size",
+                "at least 1 x 1 pixels",
+                (width, height),
+            ));
+        }
+        for (i, s) in pixel_spacing_mm.iter().enumerate() {
+            if !(s.is_finite() && *s > 0.0) {
+                return Err(Error::invalid(
+                    format!("pixel_spacing_mm[{i}]"),
+                    "a finite spacing > 0 mm",
+                    s,
+                ));
+            }
+        }
+        let k22 = intrinsics[(2, 2)];
+        if !intrinsics.iter().all(|v| v.is_finite()) || k22 <= 0.0 {
+            return Err(Error::invalid(
+                "intrinsics",
+                "a finite matrix with K[2][2] > 0",
+                intrinsics,
+            ));
+        }
+        let k = intrinsics / k22;
+        if k[(1, 0)].abs() > 1e-9 || k[(2, 0)].abs() > 1e-9 || k[(2, 1)].abs() > 1e-9 {
+            return Err(Error::invalid(
+                "intrinsics",
+                "an upper triangular matrix",
+                k,
+            ));
+        }
+        if k[(0, 0)] <= 0.0 || k[(1, 1)] <= 0.0 {
+            return Err(Error::invalid(
+                "intrinsics",
+                "positive focal lengths fx, fy (pixels)",
+                (k[(0, 0)], k[(1, 1)]),
+            ));
+        }
+        let (dx, dy) = (
+            k[(0, 0)] * pixel_spacing_mm[0],
+            k[(1, 1)] * pixel_spacing_mm[1],
+        );
+        if (dx - dy).abs() > 1e-3 * dx.max(dy) {
+            return Err(Error::invalid(
+                "intrinsics and pixel spacing",
+                "one source-to-detector distance (fx * spacing_u == fy * spacing_v)",
+                (dx, dy),
+            ));
+        }
+        Ok(Self {
+            intrinsics: k,
+            camera_from_world,
+            width,
+            height,
+            pixel_spacing_mm,
+        })
+    }
+
+    /// A camera from any 3x4 projection matrix (defined up to scale, either sign), decomposed
+    /// by RQ into `K [R | t]` with a positive-diagonal `K`.
+    pub fn from_projection_matrix(
+        p: &Matrix3x4<f64>,
+        width: usize,
+        height: usize,
+        pixel_spacing_mm: [f64; 2],
+    ) -> Result<Self> {
+        if !p.iter().all(|v| v.is_finite()) {
+            return Err(Error::invalid("projection matrix", "finite entries", p));
+        }
+        let mut m: Matrix3<f64> = p.fixed_view::<3, 3>(0, 0).into_owned();
+        let mut p4: Vector3<f64> = p.column(3).into_owned();
+        let det = m.determinant();
+        if det.abs() <= 1e-12 * m.norm().powi(3) {
+            return Err(Error::invalid(
+                "projection matrix",
+                "a non-singular left 3x3 block (a finite pinhole camera)",
+                p,
+            ));
+        }
+        if det < 0.0 {
+            m = -m;
+            p4 = -p4;
+        }
+        let (mut k, mut r) = rq3(&m);
+        // Make K's diagonal positive: K D, D R with D = diag(sign K_ii); det R stays +1 because
+        // det M > 0 and det K > 0 afterwards.
+        for i in 0..3 {
+            if k[(i, i)] < 0.0 {
+                k.column_mut(i).neg_mut();
+                r.row_mut(i).neg_mut();
+            }
+        }
+        let t = k.try_inverse().expect("K is non-singular") * p4;
+        let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
+        let camera_from_world = Isometry3::from_parts(Translation3::from(t), rotation);
+        Self::new(k, camera_from_world, width, height, pixel_spacing_mm)
+    }
+
+    /// Intrinsics `K`, with `K[2][2] = 1`.
+    pub fn intrinsics(&self) -> &Matrix3<f64> {
+        &self.intrinsics
+    }
+
+    /// The rigid map from world to camera coordinates.
+    pub fn camera_from_world(&self) -> &Isometry3<f64> {
+        &self.camera_from_world
+    }
+
+    /// Detector columns.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Detector rows.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Pixel spacing in mm, `[columns, rows]`.
+    pub fn pixel_spacing_mm(&self) -> [f64; 2] {
+        self.pixel_spacing_mm
+    }
+
+    /// Source-to-detector distance (mm), along the principal ray.
+    pub fn sdd_mm(&self) -> f64 {
+        self.intrinsics[(0, 0)] * self.pixel_spacing_mm[0]
+    }
+
+    /// The 3x4 projection matrix `P = K [R | t]` mapping world points to homogeneous pixels.
+    pub fn projection_matrix(&self) -> Matrix3x4<f64> {
+        let rt = self.camera_from_world.to_homogeneous();
+        self.intrinsics * rt.fixed_view::<3, 4>(0, 0)
+    }
+
+    /// The X-ray source (the camera centre) in world coordinates.
+    pub fn source_in_world(&self) -> Point3<f64> {
+        self.camera_from_world.inverse() * Point3::origin()
+    }
+
+    /// The pixel `(u, v)` (column, row; integers are pixel centres) a world point projects to,
+    /// or `None` when the point is not in front of the source.
+    pub fn project(&self, p_in_world: &Point3<f64>) -> Option<Point2<f64>> {
+        let p_in_camera = self.camera_from_world * p_in_world;
+        if p_in_camera.z <= 0.0 {
+            return None;
+        }
+        let h = self.intrinsics * p_in_camera.coords;
+        Some(Point2::new(h.x / h.z, h.y / h.z))
+    }
+
+    /// The point of pixel `(u, v)` on the detector plane, in world coordinates.
+    pub fn pixel_in_world(&self, u: f64, v: f64) -> Point3<f64> {
+        let (d0, du, dv) = self.pixel_direction_basis();
+        self.source_in_world() + d0 + du * u + dv * v
+    }
+
+    /// The ray from the source to pixel `(u, v)`: `(origin, direction)` in world coordinates,
+    /// with `origin + 1.0 * direction` on the detector.
+    pub fn ray_through_pixel(&self, u: f64, v: f64) -> (Point3<f64>, Vector3<f64>) {
+        let (d0, du, dv) = self.pixel_direction_basis();
+        (self.source_in_world(), d0 + du * u + dv * v)
+    }
+
+    /// The source-to-pixel vector is affine in the pixel coordinates:
+    /// `direction(u, v) = d0 + u * du + v * dv` (world frame, mm). Renderers step rays with it.
+    pub fn pixel_direction_basis(&self) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+        let k_inv = self
+            .intrinsics
+            .try_inverse()
+            .expect("validated intrinsics are invertible");
+        let world_from_camera = self.camera_from_world.rotation.inverse();
+        let sdd = self.sdd_mm();
+        let col = |i: usize| world_from_camera * (k_inv.column(i).into_owned() * sdd);
+        (col(2), col(0), col(1))
+    }
+
+    /// The camera of the next coarser pyramid level: half the pixels (rounded down), twice the
+    /// spacing, coarse pixel `u'` centred on fine `2u' + 0.5`, so `u' = (u + 0.5) / 2 - 0.5`.
+    pub fn downsampled(&self) -> Result<Self> {
+        let s = Matrix3::new(0.5, 0.0, -0.25, 0.0, 0.5, -0.25, 0.0, 0.0, 1.0);
+        Self::new(
+            s * self.intrinsics,
+            self.camera_from_world,
+            (self.width / 2).max(1),
+            (self.height / 2).max(1),
+            [
+                self.pixel_spacing_mm[0] * 2.0,
+                self.pixel_spacing_mm[1] * 2.0,
+            ],
+        )
+    }
+}
+
+/// RQ decomposition of a 3x3 matrix, `m = r * q` with `r` upper triangular and `q` orthogonal,
+/// via the QR decomposition of the row-reversed transpose.
+fn rq3(m: &Matrix3<f64>) -> (Matrix3<f64>, Matrix3<f64>) {
+    let flip = Matrix3::new(0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0);
+    let qr = (flip * m).transpose().qr();
+    let (q, r) = (qr.q(), qr.r());
+    (flip * r.transpose() * flip, flip * q.transpose())
+}
+
+/// A C-arm with its isocentre at the world origin, described as a radiographer would.
+///
+/// At `primary_deg = secondary_deg = 0` it is the reference AP geometry of PEERS.md (world =
+/// patient LPS): the source at `(0, -sid, 0)` (anterior), the detector centred at
+/// `(0, sdd - sid, 0)` with normal +y, columns along +x (towards the patient's left) and rows
+/// along -z (row 0 most superior).
+///
+/// The angles then rotate source and detector rigidly about the isocentre: first the secondary
+/// angle about the world x axis, positive moving the source towards the head (+z, cranial);
+/// then the primary angle about the world z axis, positive moving the source towards the
+/// patient's left (+x). At `primary_deg = 90` the source is at `(sid, 0, 0)`: a lateral view
+/// with the detector on the patient's right. (These signs describe the source's motion; the
+/// clinical LAO/RAO and CRA/CAU names describe the detector's, which moves the opposite way.)
+#[derive(Clone, Debug, PartialEq)]
+pub struct CArm {
+    /// Source-to-isocentre distance, mm.
+    pub sid_mm: f64,
+    /// Source-to-detector distance, mm.
+    pub sdd_mm: f64,
+    /// Detector columns.
+    pub width: usize,
+    /// Detector rows.
+    pub height: usize,
+    /// Pixel spacing `[columns, rows]`, mm.
+    pub pixel_spacing_mm: [f64; 2],
+    /// Principal point in pixels `[u, v]`; `None` is the detector centre `((W-1)/2, (H-1)/2)`.
+    pub principal_point_px: Option<[f64; 2]>,
+    /// Rotation about the world z axis, degrees (see the type's documentation for the sign).
+    pub primary_deg: f64,
+    /// Rotation about the world x axis, degrees (see the type's documentation for the sign).
+    pub secondary_deg: f64,
+}
+
+impl CArm {
+    /// A C-arm at the AP position (both angles 0) with a centred principal point.
+    pub fn new(sid_mm: f64, sdd_mm: f64, width: usize, height: usize, pixel_mm: f64) -> Self {
+        Self {
+            sid_mm,
+            sdd_mm,
+            width,
+            height,
+            pixel_spacing_mm: [pixel_mm, pixel_mm],
+            principal_point_px: None,
+            primary_deg: 0.0,
+            secondary_deg: 0.0,
+        }
+    }
+
+    /// The same C-arm at other angles (degrees).
+    pub fn with_angles(mut self, primary_deg: f64, secondary_deg: f64) -> Self {
+        self.primary_deg = primary_deg;
+        self.secondary_deg = secondary_deg;
+        self
+    }
+
+    /// The camera of this C-arm position.
+    pub fn camera(&self) -> Result<Camera> {
+        if !(self.sid_mm.is_finite() && self.sid_mm > 0.0) {
+            return Err(Error::invalid(
+                "sid_mm",
+                "a finite distance > 0 mm",
+                self.sid_mm,
+            ));
+        }
+        if !(self.sdd_mm.is_finite() && self.sdd_mm > self.sid_mm) {
+            return Err(Error::invalid(
+                "sdd_mm",
+                format!("a finite distance > sid_mm ({} mm)", self.sid_mm),
+                self.sdd_mm,
+            ));
+        }
+        if !(self.primary_deg.is_finite() && self.secondary_deg.is_finite()) {
+            return Err(Error::invalid(
+                "primary_deg / secondary_deg",
+                "finite angles in degrees",
+                (self.primary_deg, self.secondary_deg),
+            ));
+        }
+        let [su, sv] = self.pixel_spacing_mm;
+        let [cx, cy] = self.principal_point_px.unwrap_or([
+            (self.width as f64 - 1.0) * 0.5,
+            (self.height as f64 - 1.0) * 0.5,
+        ]);
+        let k = Matrix3::new(
+            self.sdd_mm / su,
+            0.0,
+            cx,
+            0.0,
+            self.sdd_mm / sv,
+            cy,
+            0.0,
+            0.0,
+            1.0,
+        );
+        // Columns: camera x, y, z axes in world coordinates at the AP position.
+        let axes_ap = Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, -1.0, 0.0);
+        let q = Rotation3::from_axis_angle(&Vector3::z_axis(), self.primary_deg.to_radians())
+            * Rotation3::from_axis_angle(&Vector3::x_axis(), -self.secondary_deg.to_radians());
+        let world_from_camera_r = q.into_inner() * axes_ap;
+        let source_in_world = q * Vector3::new(0.0, -self.sid_mm, 0.0);
+        let world_from_camera = Isometry3::from_parts(
+            Translation3::from(source_in_world),
+            UnitQuaternion::from_matrix(&world_from_camera_r),
+        );
+        Camera::new(
+            k,
+            world_from_camera.inverse(),
+            self.width,
+            self.height,
+            self.pixel_spacing_mm,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reference_ap() -> Camera {
+        CArm::new(850.0, 1020.0, 256, 256, 1.5).camera().unwrap()
+    }
+
+    #[test]
+    fn ap_view_matches_the_reference_geometry() {
+        let cam = reference_ap();
+        assert!((cam.source_in_world() - Point3::new(0.0, -850.0, 0.0)).norm() < 1e-9);
+        // Pixel (r, c) centre = D + (c - 127.5) p u + (r - 127.5) p v, D = (0, 170, 0).
+        let p = cam.pixel_in_world(10.0, 200.0);
+        let expected = Point3::new((10.0 - 127.5) * 1.5, 170.0, -(200.0 - 127.5) * 1.5);
+        assert!((p - expected).norm() < 1e-9, "{p} vs {expected}");
+        assert!((cam.sdd_mm() - 1020.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_points_pixel_is_where_the_source_ray_meets_the_detector() {
+        let cam = CArm::new(800.0, 1200.0, 300, 200, 0.9)
+            .with_angles(35.0, -20.0)
+            .camera()
+            .unwrap();
+        let s = cam.source_in_world();
+        let x = Point3::new(30.0, -45.0, 60.0);
+        // Intersect the line s -> x with the detector plane, found from three pixel centres.
+        let (p00, p10, p01) = (
+            cam.pixel_in_world(0.0, 0.0),
+            cam.pixel_in_world(1.0, 0.0),
+            cam.pixel_in_world(0.0, 1.0),
+        );
+        let eu = p10 - p00;
+        let ev = p01 - p00;
+        let n = eu.cross(&ev);
+        let d = x - s;
+        let lambda = n.dot(&(p00 - s)) / n.dot(&d);
+        let hit = s + d * lambda;
+        let u = (hit - p00).dot(&eu) / eu.norm_squared();
+        let v = (hit - p00).dot(&ev) / ev.norm_squared();
+        let projected = cam.project(&x).unwrap();
+        assert!((projected.x - u).abs() < 1e-9 && (projected.y - v).abs() < 1e-9);
+        // Behind the source: no pixel.
+        let behind = s + (s - x);
+        assert!(cam.project(&behind).is_none());
+    }
+
+    #[test]
+    fn ap_and_lateral_views_see_a_marker_where_expected() {
+        let ap = reference_ap();
+        let lat = CArm::new(850.0, 1020.0, 256, 256, 1.5)
+            .with_angles(90.0, 0.0)
+            .camera()
+            .unwrap();
+        // The isocentre is at the detector centre in both views.
+        for cam in [&ap, &lat] {
+            let c = cam.project(&Point3::origin()).unwrap();
+            assert!((c - Point2::new(127.5, 127.5)).norm() < 1e-9);
+        }
+        // A marker 10 mm to the patient's left (+x) and 20 mm superior (+z) at the isocentre
+        // depth: magnified by 1020/850 = 1.2, so 8 px right and 16 px up in AP.
+        let m = Point3::new(10.0, 0.0, 20.0);
+        let p = ap.project(&m).unwrap();
+        assert!(
+            (p - Point2::new(127.5 + 8.0, 127.5 - 16.0)).norm() < 1e-9,
+            "{p}"
+        );
+        // Lateral: source at +x (patient left); u runs along +y (posterior). The marker sits
+        // 10 mm towards the source, so its magnification is 1020 / 840; 20 mm up.
+        assert!((lat.source_in_world() - Point3::new(850.0, 0.0, 0.0)).norm() < 1e-9);
+        let p = lat.project(&m).unwrap();
+        let mag = 1020.0 / 840.0;
+        assert!(
+            (p - Point2::new(127.5, 127.5 - 20.0 * mag / 1.5)).norm() < 1e-9,
+            "{p}"
+        );
+        let posterior = lat.project(&Point3::new(0.0, 15.0, 0.0)).unwrap();
+        assert!((posterior.x - (127.5 + 15.0 * 1.2 / 1.5)).abs() < 1e-9);
+        // Secondary angle: the source moves towards the head.
+        let cra = CArm::new(850.0, 1020.0, 64, 64, 1.0)
+            .with_angles(0.0, 30.0)
+            .camera()
+            .unwrap();
+        assert!(cra.source_in_world().z > 400.0);
+    }
+
+    #[test]
+    fn projection_matrix_round_trips_through_rq() {
+        let cam = CArm::new(700.0, 1100.0, 128, 96, 1.2)
+            .with_angles(-60.0, 15.0)
+            .camera()
+            .unwrap();
+        let p = cam.projection_matrix();
+        for scale in [1.0, -3.5, 1e-3] {
+            let back = Camera::from_projection_matrix(&(p * scale), 128, 96, [1.2, 1.2]).unwrap();
+            assert!((back.intrinsics() - cam.intrinsics()).abs().max() < 1e-6);
+            assert!((back.source_in_world() - cam.source_in_world()).norm() < 1e-6);
+            let x = Point3::new(12.0, -7.0, 30.0);
+            assert!((back.project(&x).unwrap() - cam.project(&x).unwrap()).norm() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn singular_projection_matrices_are_refused() {
+        let p = Matrix3x4::new(1.0, 2.0, 3.0, 4.0, 2.0, 4.0, 6.0, 8.0, 0.0, 0.0, 1.0, 1.0);
+        let e = Camera::from_projection_matrix(&p, 10, 10, [1.0, 1.0]).unwrap_err();
+        assert!(e.to_string().contains("non-singular"), "{e}");
+        let e = CArm::new(900.0, 800.0, 10, 10, 1.0).camera().unwrap_err();
+        assert!(e.to_string().contains("sdd_mm"), "{e}");
+    }
+
+    #[test]
+    fn downsampled_camera_keeps_pixel_centres_consistent() {
+        let cam = reference_ap();
+        let coarse = cam.downsampled().unwrap();
+        let x = Point3::new(23.0, 11.0, -40.0);
+        let (f, c) = (cam.project(&x).unwrap(), coarse.project(&x).unwrap());
+        assert!((c.x - ((f.x + 0.5) / 2.0 - 0.5)).abs() < 1e-9);
+        assert!((c.y - ((f.y + 0.5) / 2.0 - 0.5)).abs() < 1e-9);
+        assert!((coarse.sdd_mm() - 1020.0).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,11 @@
+//! Geometry: rigid poses, pinhole cameras, and rays.
+//!
+//! Every transform is named `a_from_b`: it maps coordinates in frame `b` to frame `a`.
+
+pub mod camera;
+pub mod pose;
+pub mod ray;
+
+pub use camera::{CArm, Camera};
+pub use pose::{angles_deg_from_rotation, rotation_from_angles_deg, Pose, PoseParams};
+pub use ray::clip_to_box;

@@ -1,0 +1,76 @@
+//! Optimisers over a cost function of a few continuous parameters.
+//!
+//! The registration hands each optimiser an [`Objective`]: a cost that can be evaluated for a
+//! batch of parameter vectors at once, which is how the MRF's pairwise tables (hundreds of
+//! poses) and simplex shrink steps keep all cores busy.
+
+pub mod mrf;
+pub mod nelder_mead;
+
+pub use mrf::{MrfOptions, MrfState};
+pub use nelder_mead::{NelderMead, NelderMeadOptions};
+
+/// A cost to minimise over `dim()` parameters.
+pub trait Objective: Sync {
+    /// Number of parameters.
+    fn dim(&self) -> usize;
+
+    /// Costs of many parameter vectors (each of length `dim()`), in order.
+    fn cost_batch(&self, points: &[Vec<f64>]) -> Vec<f64>;
+
+    /// The cost of one parameter vector.
+    fn cost(&self, x: &[f64]) -> f64 {
+        self.cost_batch(&[x.to_vec()])[0]
+    }
+}
+
+/// An [`Objective`] from a plain function, for analytic test problems.
+pub struct FnObjective<F: Fn(&[f64]) -> f64 + Sync> {
+    dim: usize,
+    f: F,
+}
+
+impl<F: Fn(&[f64]) -> f64 + Sync> FnObjective<F> {
+    /// Wrap `f` over `dim` parameters.
+    pub fn new(dim: usize, f: F) -> Self {
+        Self { dim, f }
+    }
+}
+
+impl<F: Fn(&[f64]) -> f64 + Sync> Objective for FnObjective<F> {
+    fn dim(&self) -> usize {
+        self.dim
+    }
+
+    fn cost_batch(&self, points: &[Vec<f64>]) -> Vec<f64> {
+        points.iter().map(|p| (self.f)(p)).collect()
+    }
+}
+
+/// When an optimiser run on one pyramid level stops.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StopRule {
+    /// Per parameter: stop once the search scale (MRF label range, simplex extent) of every
+    /// parameter is at or below this.
+    pub tolerance: Vec<f64>,
+    /// Stop after this many iterations at the latest.
+    pub max_iterations: usize,
+}
+
+/// One optimiser iteration, for traces and progress display.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IterationRecord {
+    /// Pyramid level (0 = finest).
+    pub level: usize,
+    /// Iteration number within the run, from 0.
+    pub iteration: usize,
+    /// The best cost known after this iteration (for the MRF: at the pose before its update,
+    /// which the tables contain; the paper's rule does not re-evaluate the new pose).
+    pub cost: f64,
+    /// The parameters after this iteration.
+    pub params: Vec<f64>,
+    /// The search scale per parameter after this iteration (MRF ranges, simplex extent).
+    pub scale: Vec<f64>,
+    /// Cost evaluations so far in this run.
+    pub evaluations: usize,
+}

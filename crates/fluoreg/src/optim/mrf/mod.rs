@@ -1,0 +1,335 @@
+//! The MRF optimisation of Zikic et al., "Markov Random Field Optimization for
+//! Intensity-based 2D-3D Registration", SPIE Medical Imaging 2010.
+//!
+//! Each iteration samples every parameter's update `dp_i` at `L` (odd) values in
+//! `[-r_i, +r_i]`, builds a fully connected pairwise MRF over the parameters whose edge table
+//! `psi_ij(x_i, x_j)` is the cost of moving parameters `i` and `j` together (all others
+//! unchanged), takes the labelling of minimum energy `E(x) = sum_(i<j) psi_ij(x_i, x_j)`,
+//! updates `p += dp(x*)` and shrinks the ranges, `r *= alpha` (label space refinement).
+//!
+//! Each distinct pose is evaluated once: `1 + n (L-1) + n(n-1)/2 (L-1)^2` of them (577 for six
+//! parameters and seven labels), because every table entry with a zero label repeats a pose
+//! of a lower order.
+
+pub mod model;
+
+pub use model::{ExactSolver, MrfSolver, PairwiseMrf, Solution};
+
+use super::{IterationRecord, Objective, StopRule};
+use crate::error::{Error, Result};
+
+/// MRF settings. Defaults are the paper's: 7 labels, alpha 0.66, ranges 15 mm and 9 degrees.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MrfOptions {
+    /// Labels per parameter (odd, >= 3, so that 0 is a label).
+    pub labels: usize,
+    /// Range shrink factor per iteration, in (0, 1).
+    pub alpha: f64,
+    /// Initial half-ranges `r_i` of the updates (mm, degrees for poses).
+    pub initial_ranges: Vec<f64>,
+}
+
+impl Default for MrfOptions {
+    fn default() -> Self {
+        Self {
+            labels: 7,
+            alpha: 0.66,
+            initial_ranges: vec![15.0, 15.0, 15.0, 9.0, 9.0, 9.0],
+        }
+    }
+}
+
+impl MrfOptions {
+    /// Fails with the field named when a setting is out of range.
+    pub fn validate(&self) -> Result<()> {
+        if self.labels < 3 || self.labels % 2 == 0 {
+            return Err(Error::invalid("labels", "an odd count >= 3", self.labels));
+        }
+        if !(self.alpha > 0.0 && self.alpha < 1.0) {
+            return Err(Error::invalid("alpha", "a factor in (0, 1)", self.alpha));
+        }
+        if let Some(r) = self
+            .initial_ranges
+            .iter()
+            .find(|r| !(r.is_finite() && **r > 0.0))
+        {
+            return Err(Error::invalid("ranges", "finite ranges > 0", r));
+        }
+        Ok(())
+    }
+}
+
+/// The number of distinct parameter vectors of one iteration:
+/// `1 + n (L-1) + n (n-1) / 2 (L-1)^2`.
+pub fn distinct_pose_count(parameters: usize, labels: usize) -> usize {
+    let l = labels - 1;
+    1 + parameters * l + parameters * (parameters - 1) / 2 * l * l
+}
+
+/// The ranges, carried across pyramid levels.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MrfState {
+    /// Current half-ranges per parameter.
+    pub ranges: Vec<f64>,
+    /// Iterations made so far (all levels).
+    pub iterations: usize,
+    /// Cost evaluations made so far (all levels).
+    pub evaluations: usize,
+}
+
+impl MrfState {
+    /// The state before the first iteration.
+    pub fn new(options: &MrfOptions) -> Self {
+        Self {
+            ranges: options.initial_ranges.clone(),
+            iterations: 0,
+            evaluations: 0,
+        }
+    }
+}
+
+/// One MRF iteration's outcome.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MrfStep {
+    /// The chosen update.
+    pub dp: Vec<f64>,
+    /// The minimum pairwise energy.
+    pub energy: f64,
+    /// The cost at the current parameters (the all-zero labelling's pose).
+    pub cost_at_start: f64,
+    /// The 15 (in general n(n-1)/2) tables, for inspection and solver studies.
+    pub mrf: PairwiseMrf,
+}
+
+/// Where a table entry's pose is in the list of distinct poses.
+struct PoseIndex {
+    labels: usize,
+    centre: usize,
+    singles: Vec<usize>,
+    pairs: Vec<Vec<usize>>,
+}
+
+impl PoseIndex {
+    /// The distinct label assignments: the empty one, one per (parameter, non-zero label),
+    /// one per (pair, non-zero label, non-zero label). Returns the index and the list of
+    /// `(parameter, label)` assignments of every pose.
+    fn build(n: usize, labels: usize) -> (Self, Vec<Vec<(usize, usize)>>) {
+        let centre = labels / 2;
+        let mut poses = vec![vec![]];
+        let mut singles = vec![usize::MAX; n * labels];
+        for i in 0..n {
+            for l in (0..labels).filter(|&l| l != centre) {
+                singles[i * labels + l] = poses.len();
+                poses.push(vec![(i, l)]);
+            }
+        }
+        let mut pairs = vec![vec![]; n * n];
+        for i in 0..n {
+            for j in i + 1..n {
+                let mut table = vec![usize::MAX; labels * labels];
+                for li in (0..labels).filter(|&l| l != centre) {
+                    for lj in (0..labels).filter(|&l| l != centre) {
+                        table[li * labels + lj] = poses.len();
+                        poses.push(vec![(i, li), (j, lj)]);
+                    }
+                }
+                pairs[i * n + j] = table;
+            }
+        }
+        let index = Self {
+            labels,
+            centre,
+            singles,
+            pairs,
+        };
+        (index, poses)
+    }
+
+    /// The pose of table entry `(i, li), (j, lj)`, `i < j`.
+    fn pose(&self, n: usize, i: usize, li: usize, j: usize, lj: usize) -> usize {
+        match (li == self.centre, lj == self.centre) {
+            (true, true) => 0,
+            (true, false) => self.singles[j * self.labels + lj],
+            (false, true) => self.singles[i * self.labels + li],
+            (false, false) => self.pairs[i * n + j][li * self.labels + lj],
+        }
+    }
+}
+
+/// The label values of parameter `i`: `-r + 2 r l / (L - 1)`, `l = 0..L`.
+fn label_value(range: f64, labels: usize, l: usize) -> f64 {
+    -range + 2.0 * range * l as f64 / (labels - 1) as f64
+}
+
+/// One MRF iteration around `params` with the given ranges: evaluate the distinct poses in
+/// one batch, fill the pairwise tables, and solve exactly.
+pub fn mrf_step(
+    objective: &dyn Objective,
+    params: &[f64],
+    ranges: &[f64],
+    labels: usize,
+    solver: &dyn MrfSolver,
+) -> MrfStep {
+    let n = params.len();
+    let (index, assignments) = PoseIndex::build(n, labels);
+    let points: Vec<Vec<f64>> = assignments
+        .iter()
+        .map(|a| {
+            let mut p = params.to_vec();
+            for &(i, l) in a {
+                p[i] += label_value(ranges[i], labels, l);
+            }
+            p
+        })
+        .collect();
+    let costs = objective.cost_batch(&points);
+    let mut mrf = PairwiseMrf::new(vec![labels; n]).expect("labels >= 3");
+    for i in 0..n {
+        for j in i + 1..n {
+            let table = (0..labels * labels)
+                .map(|k| costs[index.pose(n, i, k / labels, j, k % labels)])
+                .map(|c| if c.is_finite() { c } else { f64::MAX / 1e3 })
+                .collect();
+            mrf.add_edge(i, j, table).expect("well-formed table");
+        }
+    }
+    let solution = solver.solve(&mrf);
+    let dp = (0..n)
+        .map(|i| label_value(ranges[i], labels, solution.labels[i]))
+        .collect();
+    MrfStep {
+        dp,
+        energy: solution.energy,
+        cost_at_start: costs[0],
+        mrf,
+    }
+}
+
+/// Run MRF iterations on one objective (one pyramid level) until every range is at or below
+/// the stop rule's tolerance or its iteration limit, with the paper's update rule: always
+/// take `p += dp`, then `r *= alpha`. The ranges carry over in `state` to the next level.
+pub fn run_level(
+    objective: &dyn Objective,
+    start: &[f64],
+    options: &MrfOptions,
+    state: &mut MrfState,
+    stop: &StopRule,
+    level: usize,
+    on_iteration: &mut dyn FnMut(&IterationRecord),
+) -> Vec<f64> {
+    let mut params = start.to_vec();
+    let mut iterations_here = 0;
+    let per_iteration = distinct_pose_count(params.len(), options.labels);
+    while iterations_here < stop.max_iterations
+        && !state
+            .ranges
+            .iter()
+            .zip(&stop.tolerance)
+            .all(|(r, t)| r <= t)
+    {
+        let step = mrf_step(
+            objective,
+            &params,
+            &state.ranges,
+            options.labels,
+            &ExactSolver,
+        );
+        for (p, d) in params.iter_mut().zip(&step.dp) {
+            *p += d;
+        }
+        for r in state.ranges.iter_mut() {
+            *r *= options.alpha;
+        }
+        state.evaluations += per_iteration;
+        on_iteration(&IterationRecord {
+            level,
+            iteration: state.iterations,
+            cost: step.cost_at_start,
+            params: params.clone(),
+            scale: state.ranges.clone(),
+            evaluations: state.evaluations,
+        });
+        state.iterations += 1;
+        iterations_here += 1;
+    }
+    params
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::optim::FnObjective;
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    #[test]
+    fn distinct_pose_count_is_577_for_seven_labels() {
+        assert_eq!(distinct_pose_count(6, 7), 577);
+        let (_, poses) = PoseIndex::build(6, 7);
+        assert_eq!(poses.len(), 577);
+        // All distinct.
+        let mut sorted = poses.clone();
+        sorted.sort();
+        sorted.dedup();
+        assert_eq!(sorted.len(), 577);
+        assert_eq!(distinct_pose_count(6, 3), 1 + 12 + 60);
+    }
+
+    #[test]
+    fn one_step_evaluates_each_pose_once_and_fills_tables_consistently() {
+        let calls = AtomicUsize::new(0);
+        let f = FnObjective::new(6, |x: &[f64]| {
+            calls.fetch_add(1, Ordering::Relaxed);
+            x.iter()
+                .enumerate()
+                .map(|(i, v)| (i as f64 + 1.0) * (v - 1.0).powi(2))
+                .sum()
+        });
+        let step = mrf_step(&f, &[0.0; 6], &[3.0; 6], 7, &ExactSolver);
+        assert_eq!(calls.load(Ordering::Relaxed), 577);
+        // Labels are at -3, -2, ..., 3; the minimum of a separable quadratic picks +1 for each.
+        assert_eq!(step.dp, vec![1.0; 6]);
+        assert_eq!(step.cost_at_start, 21.0);
+        // The entry (0 at label 6 = +3, 1 at centre) is the pose with only x0 moved.
+        let e = &step.mrf.edges()[0];
+        assert_eq!((e.a, e.b), (0, 1));
+        assert_eq!(
+            e.costs[6 * 7 + 3],
+            4.0 + (2..=6).map(|i| i as f64).sum::<f64>()
+        );
+    }
+
+    #[test]
+    fn iterations_converge_on_a_coupled_quadratic() {
+        // Coupled (non-separable) quadratic with minimum at (1, -2, 3, 0.5, -1, 2).
+        let target = [1.0, -2.0, 3.0, 0.5, -1.0, 2.0];
+        let f = FnObjective::new(6, move |x: &[f64]| {
+            let d: Vec<f64> = x.iter().zip(&target).map(|(a, b)| a - b).collect();
+            d.iter().map(|v| v * v).sum::<f64>()
+                + 0.5 * (d[0] + d[3]).powi(2)
+                + 0.3 * (d[1] - d[5]).powi(2)
+        });
+        let options = MrfOptions::default();
+        let mut state = MrfState::new(&options);
+        let stop = StopRule {
+            tolerance: vec![1e-3; 6],
+            max_iterations: 100,
+        };
+        let p = run_level(&f, &[0.0; 6], &options, &mut state, &stop, 0, &mut |_| {});
+        for (a, b) in p.iter().zip(&target) {
+            assert!((a - b).abs() < 0.02, "{p:?}");
+        }
+        assert!(state.ranges.iter().all(|&r| r <= 1e-3));
+        assert_eq!(state.evaluations, state.iterations * 577);
+    }
+
+    #[test]
+    fn options_are_validated() {
+        let mut o = MrfOptions::default();
+        assert!(o.validate().is_ok());
+        o.labels = 6;
+        assert!(o.validate().unwrap_err().to_string().contains("labels"));
+        o.labels = 5;
+        o.alpha = 1.0;
+        assert!(o.validate().unwrap_err().to_string().contains("alpha"));
+    }
+}

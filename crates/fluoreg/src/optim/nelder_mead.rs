@@ -1,0 +1,230 @@
+//! The Nelder-Mead downhill simplex.
+
+use super::{IterationRecord, Objective, StopRule};
+
+/// Nelder-Mead settings: the standard coefficients of Nelder and Mead (Computer Journal 7,
+/// 1965) in the form of Lagarias et al. (SIAM J. Optim. 9, 1998).
+#[derive(Clone, Debug, PartialEq)]
+pub struct NelderMeadOptions {
+    /// Initial simplex: vertex `i` is the start plus `initial_steps[i]` along axis `i`. For
+    /// registration these equal the MRF ranges, as in Zikic et al.'s comparison.
+    pub initial_steps: Vec<f64>,
+    /// Reflection coefficient (1).
+    pub reflection: f64,
+    /// Expansion coefficient (2).
+    pub expansion: f64,
+    /// Contraction coefficient (0.5).
+    pub contraction: f64,
+    /// Shrink coefficient (0.5).
+    pub shrink: f64,
+}
+
+impl NelderMeadOptions {
+    /// Standard coefficients with the given initial steps.
+    pub fn new(initial_steps: Vec<f64>) -> Self {
+        Self {
+            initial_steps,
+            reflection: 1.0,
+            expansion: 2.0,
+            contraction: 0.5,
+            shrink: 0.5,
+        }
+    }
+}
+
+/// The result of one Nelder-Mead run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NelderMeadOutcome {
+    /// The best vertex.
+    pub best: Vec<f64>,
+    /// Its cost.
+    pub cost: f64,
+    /// Cost evaluations used.
+    pub evaluations: usize,
+    /// Iterations (reflection steps) made.
+    pub iterations: usize,
+    /// True when the simplex shrank below the tolerance (false: iteration limit).
+    pub converged: bool,
+}
+
+/// The Nelder-Mead simplex method.
+///
+/// Each iteration orders the vertices, reflects the worst through the centroid of the others
+/// and, depending on the reflected cost, expands, contracts outside or inside, or shrinks the
+/// simplex towards the best vertex. It stops when, for every parameter, all vertices lie
+/// within the tolerance of the best one, or after `max_iterations`.
+#[derive(Clone, Debug)]
+pub struct NelderMead {
+    /// Settings.
+    pub options: NelderMeadOptions,
+}
+
+impl NelderMead {
+    /// Minimise `objective` from `start`. `on_iteration` sees every iteration (level field 0;
+    /// the caller sets the level it runs).
+    pub fn minimise(
+        &self,
+        objective: &dyn Objective,
+        start: &[f64],
+        stop: &StopRule,
+        on_iteration: &mut dyn FnMut(&IterationRecord),
+    ) -> NelderMeadOutcome {
+        let n = start.len();
+        let o = &self.options;
+        assert_eq!(o.initial_steps.len(), n, "one initial step per parameter");
+        assert_eq!(stop.tolerance.len(), n, "one tolerance per parameter");
+        let mut simplex: Vec<Vec<f64>> = vec![start.to_vec()];
+        for i in 0..n {
+            let mut v = start.to_vec();
+            v[i] += o.initial_steps[i];
+            simplex.push(v);
+        }
+        let mut costs = objective.cost_batch(&simplex);
+        let mut evaluations = n + 1;
+        let mut iterations = 0;
+        let extent = |s: &[Vec<f64>]| -> Vec<f64> {
+            (0..n)
+                .map(|i| s.iter().map(|v| (v[i] - s[0][i]).abs()).fold(0.0, f64::max))
+                .collect()
+        };
+        let converged = loop {
+            let mut order: Vec<usize> = (0..=n).collect();
+            order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]));
+            simplex = order.iter().map(|&i| simplex[i].clone()).collect();
+            costs = order.iter().map(|&i| costs[i]).collect();
+            let scale = extent(&simplex);
+            if scale.iter().zip(&stop.tolerance).all(|(s, t)| s <= t) {
+                break true;
+            }
+            if iterations >= stop.max_iterations {
+                break false;
+            }
+            let centroid: Vec<f64> = (0..n)
+                .map(|i| simplex[..n].iter().map(|v| v[i]).sum::<f64>() / n as f64)
+                .collect();
+            let along = |t: f64| -> Vec<f64> {
+                (0..n)
+                    .map(|i| centroid[i] + t * (simplex[n][i] - centroid[i]))
+                    .collect()
+            };
+            let reflected = along(-o.reflection);
+            let fr = objective.cost(&reflected);
+            evaluations += 1;
+            let (best, second_worst, worst) = (costs[0], costs[n - 1], costs[n]);
+            let accept = |p: Vec<f64>, f: f64, s: &mut Vec<Vec<f64>>, c: &mut Vec<f64>| {
+                s[n] = p;
+                c[n] = f;
+            };
+            if fr < best {
+                let expanded = along(-o.reflection * o.expansion);
+                let fe = objective.cost(&expanded);
+                evaluations += 1;
+                if fe < fr {
+                    accept(expanded, fe, &mut simplex, &mut costs);
+                } else {
+                    accept(reflected, fr, &mut simplex, &mut costs);
+                }
+            } else if fr < second_worst {
+                accept(reflected, fr, &mut simplex, &mut costs);
+            } else {
+                let (contracted, limit) = if fr < worst {
+                    (along(-o.reflection * o.contraction), fr)
+                } else {
+                    (along(o.contraction), worst)
+                };
+                let fc = objective.cost(&contracted);
+                evaluations += 1;
+                if fc < limit {
+                    accept(contracted, fc, &mut simplex, &mut costs);
+                } else {
+                    let x0 = simplex[0].clone();
+                    for v in simplex.iter_mut().skip(1) {
+                        for i in 0..n {
+                            v[i] = x0[i] + o.shrink * (v[i] - x0[i]);
+                        }
+                    }
+                    let shrunk = objective.cost_batch(&simplex[1..]);
+                    costs[1..].copy_from_slice(&shrunk);
+                    evaluations += n;
+                }
+            }
+            iterations += 1;
+            let best_index = (0..=n)
+                .min_by(|&a, &b| costs[a].total_cmp(&costs[b]))
+                .unwrap_or(0);
+            on_iteration(&IterationRecord {
+                level: 0,
+                iteration: iterations - 1,
+                cost: costs[best_index],
+                params: simplex[best_index].clone(),
+                scale: extent(&simplex),
+                evaluations,
+            });
+        };
+        NelderMeadOutcome {
+            best: simplex[0].clone(),
+            cost: costs[0],
+            evaluations,
+            iterations,
+            converged,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::optim::FnObjective;
+
+    fn run(f: &dyn Objective, start: &[f64], step: f64, tol: f64) -> NelderMeadOutcome {
+        let nm = NelderMead {
+            options: NelderMeadOptions::new(vec![step; start.len()]),
+        };
+        let stop = StopRule {
+            tolerance: vec![tol; start.len()],
+            max_iterations: 20_000,
+        };
+        nm.minimise(f, start, &stop, &mut |_| {})
+    }
+
+    #[test]
+    fn finds_the_minimum_of_a_shifted_sphere() {
+        let f = FnObjective::new(6, |x: &[f64]| {
+            x.iter()
+                .enumerate()
+                .map(|(i, v)| (v - i as f64).powi(2))
+                .sum()
+        });
+        let out = run(&f, &[5.0; 6], 1.0, 1e-7);
+        assert!(out.converged);
+        for (i, v) in out.best.iter().enumerate() {
+            assert!((v - i as f64).abs() < 1e-5, "{:?}", out.best);
+        }
+    }
+
+    #[test]
+    fn finds_the_rosenbrock_valley_minimum() {
+        let f = FnObjective::new(2, |x: &[f64]| {
+            100.0 * (x[1] - x[0] * x[0]).powi(2) + (1.0 - x[0]).powi(2)
+        });
+        let out = run(&f, &[-1.2, 1.0], 0.5, 1e-9);
+        assert!(out.converged);
+        assert!((out.best[0] - 1.0).abs() < 1e-5 && (out.best[1] - 1.0).abs() < 1e-5);
+    }
+
+    #[test]
+    fn stops_at_the_iteration_limit() {
+        let f = FnObjective::new(2, |x: &[f64]| x[0] * x[0] + x[1] * x[1]);
+        let nm = NelderMead {
+            options: NelderMeadOptions::new(vec![1.0, 1.0]),
+        };
+        let stop = StopRule {
+            tolerance: vec![0.0, 0.0],
+            max_iterations: 5,
+        };
+        let mut seen = 0;
+        let out = nm.minimise(&f, &[3.0, 3.0], &stop, &mut |_| seen += 1);
+        assert!(!out.converged);
+        assert_eq!((out.iterations, seen), (5, 5));
+    }
+}

@@ -1,0 +1,192 @@
+//! Gaussian pyramids of images and volumes, coarse levels at half the resolution each.
+//!
+//! One level down: a separable Gaussian blur with sigma = 1 (fine) pixel, then the mean of
+//! each 2 x 2 (x 2) block. Coarse sample `i` is centred on fine position `2i + 0.5`, matching
+//! [`crate::geometry::Camera::downsampled`]; odd trailing samples are dropped.
+
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::grid::Grid3;
+use crate::volume::{Image2, Volume};
+
+/// A normalised Gaussian kernel with radius `ceil(3 sigma)`.
+fn gaussian_kernel(sigma: f64) -> Vec<f32> {
+    let r = (3.0 * sigma).ceil() as isize;
+    let k: Vec<f64> = (-r..=r)
+        .map(|x| (-(x * x) as f64 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let s: f64 = k.iter().sum();
+    k.iter().map(|v| (v / s) as f32).collect()
+}
+
+/// Convolve `n` samples at `data[offset + i * stride]` with `kernel`, clamping at the edges.
+fn convolve_line(data: &[f32], n: usize, get: impl Fn(usize) -> usize, kernel: &[f32]) -> Vec<f32> {
+    let r = kernel.len() as isize / 2;
+    (0..n as isize)
+        .map(|i| {
+            kernel
+                .iter()
+                .enumerate()
+                .map(|(k, w)| {
+                    let j = (i + k as isize - r).clamp(0, n as isize - 1) as usize;
+                    w * data[get(j)]
+                })
+                .sum()
+        })
+        .collect()
+}
+
+/// Gaussian blur of an image (edges clamped), sigma in pixels.
+pub fn blur_image(image: &Image2<f32>, sigma: f64) -> Image2<f32> {
+    let kernel = gaussian_kernel(sigma);
+    let (w, h) = (image.width, image.height);
+    let mut tmp = vec![0.0f32; w * h];
+    tmp.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        row.copy_from_slice(&convolve_line(&image.data, w, |x| y * w + x, &kernel));
+    });
+    let mut cols = vec![0.0f32; w * h];
+    cols.par_chunks_mut(h).enumerate().for_each(|(x, col)| {
+        col.copy_from_slice(&convolve_line(&tmp, h, |y| y * w + x, &kernel));
+    });
+    let mut out = vec![0.0f32; w * h];
+    for x in 0..w {
+        for y in 0..h {
+            out[y * w + x] = cols[x * h + y];
+        }
+    }
+    Image2 {
+        width: w,
+        height: h,
+        data: out,
+    }
+}
+
+/// The next coarser image: blur, then 2 x 2 means.
+pub fn downsample_image(image: &Image2<f32>) -> Image2<f32> {
+    let b = blur_image(image, 1.0);
+    let (w, h) = ((image.width / 2).max(1), (image.height / 2).max(1));
+    let at = |x: usize, y: usize| b.data[y.min(b.height - 1) * b.width + x.min(b.width - 1)];
+    let data = (0..w * h)
+        .map(|n| {
+            let (x, y) = (2 * (n % w), 2 * (n / w));
+            0.25 * (at(x, y) + at(x + 1, y) + at(x, y + 1) + at(x + 1, y + 1))
+        })
+        .collect();
+    Image2 {
+        width: w,
+        height: h,
+        data,
+    }
+}
+
+/// The next coarser volume: separable blur (sigma = 1 voxel per axis), then 2 x 2 x 2 means.
+/// The grid doubles its spacing and keeps its direction; voxel 0's centre moves to the old
+/// index (0.5, 0.5, 0.5). Fails when an axis would fall below 2 voxels.
+pub fn downsample_volume(volume: &Volume<f32>) -> Result<Volume<f32>> {
+    let g = &volume.grid;
+    let [nx, ny, nz] = g.dims;
+    let dims = [nx / 2, ny / 2, nz / 2];
+    if dims.iter().any(|&d| d < 2) {
+        return Err(Error::invalid(
+            "pyramid levels",
+            "few enough levels that every axis keeps at least 2 voxels",
+            g.dims,
+        ));
+    }
+    let kernel = gaussian_kernel(1.0);
+    let mut data = volume.data.clone();
+    // Blur along each axis in turn; each line is independent.
+    for axis in 0..3 {
+        let (n, stride) = match axis {
+            0 => (nx, 1),
+            1 => (ny, nx),
+            _ => (nz, nx * ny),
+        };
+        let src = data.clone();
+        let lines: Vec<usize> = (0..g.len()).filter(|&i| (i / stride) % n == 0).collect();
+        let blurred: Vec<(usize, Vec<f32>)> = lines
+            .par_iter()
+            .map(|&start| {
+                (
+                    start,
+                    convolve_line(&src, n, |j| start + j * stride, &kernel),
+                )
+            })
+            .collect();
+        for (start, line) in blurred {
+            for (j, v) in line.into_iter().enumerate() {
+                data[start + j * stride] = v;
+            }
+        }
+    }
+    let at = |i: usize, j: usize, k: usize| data[i + nx * (j + ny * k)];
+    let mut out = vec![0.0f32; dims.iter().product()];
+    out.par_chunks_mut(dims[0] * dims[1])
+        .enumerate()
+        .for_each(|(k, slice)| {
+            for j in 0..dims[1] {
+                for i in 0..dims[0] {
+                    let (a, b, c) = (2 * i, 2 * j, 2 * k);
+                    let mut s = 0.0;
+                    for (di, dj, dk) in [
+                        (0, 0, 0),
+                        (1, 0, 0),
+                        (0, 1, 0),
+                        (1, 1, 0),
+                        (0, 0, 1),
+                        (1, 0, 1),
+                        (0, 1, 1),
+                        (1, 1, 1),
+                    ] {
+                        s += at(a + di, b + dj, c + dk);
+                    }
+                    slice[j * dims[0] + i] = s * 0.125;
+                }
+            }
+        });
+    let origin = g.origin_mm + g.ct_from_index_linear() * Vector3::repeat(0.5);
+    let grid = Grid3::new(dims, g.spacing_mm * 2.0, origin, g.direction)?;
+    Volume::new(grid, out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn blur_keeps_constants_and_the_mean() {
+        let img = Image2::filled(9, 7, 3.0f32);
+        assert!(blur_image(&img, 1.5)
+            .data
+            .iter()
+            .all(|v| (v - 3.0).abs() < 1e-5));
+        let mut spike = Image2::filled(21, 21, 0.0f32);
+        spike.data[10 * 21 + 10] = 1.0;
+        let b = blur_image(&spike, 1.0);
+        assert!((b.data.iter().sum::<f32>() - 1.0).abs() < 1e-5);
+        assert!((b.get(10, 10) - b.get(10, 9)).abs() > 0.0 && b.get(11, 10) == b.get(9, 10));
+    }
+
+    #[test]
+    fn downsampling_halves_sizes_and_places_the_grid() {
+        let g = Grid3::centred([8, 6, 5], Vector3::new(1.0, 2.0, 3.0)).unwrap();
+        let v = Volume::new(g.clone(), vec![2.0f32; g.len()]).unwrap();
+        let d = downsample_volume(&v).unwrap();
+        assert_eq!(d.grid.dims, [4, 3, 2]);
+        assert_eq!(d.grid.spacing_mm, Vector3::new(2.0, 4.0, 6.0));
+        assert!(d.data.iter().all(|x| (x - 2.0).abs() < 1e-5));
+        // Coarse voxel 0 is centred between fine voxels 0 and 1.
+        let expected = g.point_from_index(&Vector3::repeat(0.5));
+        assert!((d.grid.point_from_index(&Vector3::zeros()) - expected).norm() < 1e-12);
+        let small = Volume::new(
+            Grid3::centred([3, 3, 3], Vector3::repeat(1.0)).unwrap(),
+            vec![0.0; 27],
+        )
+        .unwrap();
+        assert!(downsample_volume(&small).is_err());
+        let img = downsample_image(&Image2::filled(9, 6, 1.0f32));
+        assert_eq!((img.width, img.height), (4, 3));
+    }
+}

@@ -1,0 +1,494 @@
+//! The registration pipeline: pyramid levels x (renderer, metric, optimiser).
+//!
+//! For every level from coarse to fine, the volume, the target images and the cameras are
+//! taken at that level's resolution, the metric is prepared on each target, and the optimiser
+//! minimises `C(p) = (1/n) sum_k cost_k(DRR_k(p), J_k)` over the six pose parameters
+//! (Zikic et al. 2010, eq. 1), starting where the previous level ended.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Point3};
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+use crate::geometry::{Camera, Pose, PoseParams};
+use crate::metric::{LocalNcc, Metric, Ncc, PreparedMetric};
+use crate::optim::mrf::{self, MrfOptions, MrfState};
+use crate::optim::nelder_mead::{NelderMead, NelderMeadOptions};
+use crate::optim::{IterationRecord, Objective, StopRule};
+use crate::pyramid::{downsample_image, downsample_volume};
+use crate::render::{render_batch_into, DrrValue, RayMarcher};
+use crate::volume::{Image2, Volume};
+
+/// One X-ray view: its calibrated camera and the target image (same size as the detector).
+#[derive(Clone, Debug)]
+pub struct View {
+    /// A name for logs and files, e.g. `ap`.
+    pub name: String,
+    /// The view's geometry.
+    pub camera: Camera,
+    /// The X-ray (or target DRR), row-major, `camera.width() x camera.height()`.
+    pub image: Image2<f32>,
+}
+
+/// The similarity measure (a closed choice).
+#[derive(Clone, Debug, PartialEq)]
+pub enum MetricChoice {
+    /// Global normalised cross-correlation ([`Ncc`]).
+    Ncc,
+    /// Local NCC over square windows of `patch` pixels ([`LocalNcc`]).
+    LocalNcc {
+        /// Window side in pixels (odd).
+        patch: usize,
+    },
+}
+
+impl MetricChoice {
+    /// The metric object.
+    pub fn build(&self) -> Box<dyn Metric> {
+        match self {
+            MetricChoice::Ncc => Box::new(Ncc),
+            MetricChoice::LocalNcc { patch } => Box::new(LocalNcc::new(*patch)),
+        }
+    }
+}
+
+/// The optimiser (a closed choice).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum OptimizerChoice {
+    /// The MRF method of Zikic et al. (2010).
+    Mrf {
+        /// Labels per parameter (odd, >= 3).
+        labels: usize,
+        /// Range shrink factor per iteration.
+        alpha: f64,
+    },
+    /// The Nelder-Mead simplex, initial steps equal to the search ranges.
+    NelderMead,
+}
+
+impl OptimizerChoice {
+    /// The MRF with the paper's defaults (7 labels, alpha 0.66).
+    pub fn mrf() -> Self {
+        OptimizerChoice::Mrf {
+            labels: 7,
+            alpha: 0.66,
+        }
+    }
+
+    /// A short name: `mrf` or `simplex`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            OptimizerChoice::Mrf { .. } => "mrf",
+            OptimizerChoice::NelderMead => "simplex",
+        }
+    }
+}
+
+/// Registration settings. Units: mm for translations, degrees for rotations.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RegistrationOptions {
+    /// Pyramid levels (1 = full resolution only). Default 3.
+    pub levels: usize,
+    /// Similarity measure. Default local NCC with 11-pixel windows.
+    pub metric: MetricChoice,
+    /// Optimiser. Default the MRF.
+    pub optimizer: OptimizerChoice,
+    /// Initial search ranges `[tx, ty, tz, rx, ry, rz]`: the MRF's label half-ranges and the
+    /// simplex's initial steps. Default 15 mm and 9 degrees.
+    pub ranges: PoseParams,
+    /// Stop tolerance at the finest level, per parameter. Default 0.1 mm and 0.06 degrees.
+    pub tolerance: PoseParams,
+    /// Level `l` (0 = finest) stops at `tolerance * factor^l`. Default 4.
+    pub coarse_tolerance_factor: f64,
+    /// Iteration limit per level. Default 25.
+    pub max_iterations_per_level: usize,
+    /// Ray-marching step as a fraction of the level's smallest voxel size. Default 0.5.
+    pub step_fraction: f64,
+    /// What the DRRs hold; must match the targets. Default the line integral.
+    pub drr_value: DrrValue,
+}
+
+impl Default for RegistrationOptions {
+    fn default() -> Self {
+        Self {
+            levels: 3,
+            metric: MetricChoice::LocalNcc { patch: 11 },
+            optimizer: OptimizerChoice::mrf(),
+            ranges: [15.0, 15.0, 15.0, 9.0, 9.0, 9.0],
+            tolerance: [0.1, 0.1, 0.1, 0.06, 0.06, 0.06],
+            coarse_tolerance_factor: 4.0,
+            max_iterations_per_level: 25,
+            step_fraction: 0.5,
+            drr_value: DrrValue::LineIntegral,
+        }
+    }
+}
+
+impl RegistrationOptions {
+    /// These options with another optimiser.
+    pub fn with_optimizer(mut self, optimizer: OptimizerChoice) -> Self {
+        self.optimizer = optimizer;
+        self
+    }
+
+    /// These options with another pyramid depth.
+    pub fn with_levels(mut self, levels: usize) -> Self {
+        self.levels = levels;
+        self
+    }
+
+    /// These options with another metric.
+    pub fn with_metric(mut self, metric: MetricChoice) -> Self {
+        self.metric = metric;
+        self
+    }
+
+    /// Fails with the field named when a setting is out of range.
+    pub fn validate(&self) -> Result<()> {
+        if self.levels == 0 {
+            return Err(Error::invalid("levels", "at least 1", self.levels));
+        }
+        for (name, values) in [("ranges", &self.ranges), ("tolerance", &self.tolerance)] {
+            if let Some(i) = values.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(Error::invalid(
+                    format!("{name}[{i}]"),
+                    "a finite value > 0 (mm or degrees)",
+                    values[i],
+                ));
+            }
+        }
+        if !(self.coarse_tolerance_factor.is_finite() && self.coarse_tolerance_factor >= 1.0) {
+            return Err(Error::invalid(
+                "coarse_tolerance_factor",
+                "a finite factor >= 1",
+                self.coarse_tolerance_factor,
+            ));
+        }
+        if !(self.step_fraction.is_finite() && self.step_fraction > 0.0) {
+            return Err(Error::invalid(
+                "step_fraction",
+                "a finite fraction > 0",
+                self.step_fraction,
+            ));
+        }
+        if self.max_iterations_per_level == 0 {
+            return Err(Error::invalid("max_iterations_per_level", "at least 1", 0));
+        }
+        if let OptimizerChoice::Mrf { labels, alpha } = self.optimizer {
+            self.mrf_options(labels, alpha).validate()?;
+        }
+        if let MetricChoice::LocalNcc { patch } = self.metric {
+            if patch < 3 || patch % 2 == 0 {
+                return Err(Error::invalid(
+                    "patch",
+                    "an odd window side >= 3 pixels",
+                    patch,
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn mrf_options(&self, labels: usize, alpha: f64) -> MrfOptions {
+        MrfOptions {
+            labels,
+            alpha,
+            initial_ranges: self.ranges.to_vec(),
+        }
+    }
+
+    /// The stop tolerance of level `l`.
+    fn level_tolerance(&self, level: usize) -> Vec<f64> {
+        let f = self.coarse_tolerance_factor.powi(level as i32);
+        self.tolerance.iter().map(|t| t * f).collect()
+    }
+}
+
+/// What a registration reports while it runs.
+#[derive(Clone, Debug)]
+pub enum Progress<'a> {
+    /// A pyramid level starts.
+    Level {
+        /// The level (0 = finest).
+        level: usize,
+        /// Number of levels.
+        levels: usize,
+        /// Detector size of the first view at this level.
+        detector: (usize, usize),
+        /// Smallest voxel size at this level, mm.
+        voxel_mm: f64,
+    },
+    /// An optimiser iteration ended.
+    Iteration(&'a IterationRecord),
+}
+
+/// Per-level figures.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LevelSummary {
+    /// The level (0 = finest).
+    pub level: usize,
+    /// Detector size of the first view.
+    pub detector: (usize, usize),
+    /// Smallest voxel size, mm.
+    pub voxel_mm: f64,
+    /// Iterations made at this level.
+    pub iterations: usize,
+    /// DRRs rendered at this level (all views).
+    pub drr_count: usize,
+    /// Wall time, seconds.
+    pub wall_s: f64,
+}
+
+/// The outcome of a registration.
+#[derive(Clone, Debug)]
+pub struct RegistrationResult {
+    /// The pose found.
+    pub pose: Pose,
+    /// The mean cost over views at the found pose, finest level.
+    pub final_cost: f64,
+    /// Cost evaluations (one evaluation = one pose, all views).
+    pub cost_evaluations: usize,
+    /// DRRs rendered, all views and levels (the final cost included).
+    pub drr_count: usize,
+    /// Wall time, seconds (pyramid building included).
+    pub wall_s: f64,
+    /// Every iteration, all levels.
+    pub history: Vec<IterationRecord>,
+    /// One entry per level, coarse to fine.
+    pub levels: Vec<LevelSummary>,
+}
+
+/// The cost of poses at one pyramid level: mean over views of the prepared metric on DRRs.
+struct LevelObjective {
+    renderer: RayMarcher,
+    views: Vec<(Camera, Box<dyn PreparedMetric>)>,
+    centre_in_ct: Point3<f64>,
+    value: DrrValue,
+    evaluations: AtomicUsize,
+    drrs: AtomicUsize,
+}
+
+/// Upper bound on the pixels rendered in one batch (all poses of a chunk): 64 MiB of f32.
+const BATCH_PIXELS: usize = 16 << 20;
+
+impl Objective for LevelObjective {
+    fn dim(&self) -> usize {
+        6
+    }
+
+    fn cost_batch(&self, points: &[Vec<f64>]) -> Vec<f64> {
+        let poses: Vec<Isometry3<f64>> = points
+            .iter()
+            .map(|p| {
+                let params: PoseParams = p.as_slice().try_into().expect("six pose parameters");
+                Pose::new(params, self.centre_in_ct).world_from_ct()
+            })
+            .collect();
+        let mut total = vec![0.0f64; poses.len()];
+        let mut buffer = Vec::new();
+        for (camera, metric) in &self.views {
+            let pixels = camera.width() * camera.height();
+            let chunk = (BATCH_PIXELS / pixels).max(1);
+            for (c, poses_chunk) in poses.chunks(chunk).enumerate() {
+                buffer.resize(poses_chunk.len() * pixels, 0.0f32);
+                render_batch_into(&self.renderer, camera, poses_chunk, self.value, &mut buffer);
+                let costs: Vec<f64> = buffer
+                    .par_chunks(pixels)
+                    .map(|img| metric.cost(img))
+                    .collect();
+                for (t, cost) in total[c * chunk..].iter_mut().zip(costs) {
+                    *t += cost;
+                }
+            }
+        }
+        let n = self.views.len() as f64;
+        self.evaluations.fetch_add(poses.len(), Ordering::Relaxed);
+        self.drrs
+            .fetch_add(poses.len() * self.views.len(), Ordering::Relaxed);
+        total.into_iter().map(|t| t / n).collect()
+    }
+}
+
+/// Register `volume` (mu in 1/mm, in its CT frame) to the views, starting from `initial`
+/// (whose rotation centre is kept). `progress` is called on the calling thread.
+pub fn register(
+    volume: &Volume<f32>,
+    views: &[View],
+    initial: &Pose,
+    options: &RegistrationOptions,
+    progress: &mut dyn FnMut(Progress<'_>),
+) -> Result<RegistrationResult> {
+    let started = Instant::now();
+    options.validate()?;
+    check_views(views, options.levels)?;
+    volume.check_finite()?;
+    if let Some(i) = initial.params.iter().position(|v| !v.is_finite()) {
+        return Err(Error::invalid(
+            format!("initial pose parameter {i}"),
+            "a finite value",
+            initial.params[i],
+        ));
+    }
+
+    // Coarse volumes (level 1 and up); level 0 is the input itself.
+    let mut coarse_volumes: Vec<Volume<f32>> = Vec::new();
+    for _ in 1..options.levels {
+        let finer = coarse_volumes.last().unwrap_or(volume);
+        coarse_volumes.push(downsample_volume(finer)?);
+    }
+    // Per view: images and cameras, index = level.
+    let mut view_levels: Vec<Vec<(Camera, Image2<f32>)>> = Vec::new();
+    for view in views {
+        let mut levels = vec![(view.camera.clone(), view.image.clone())];
+        for _ in 1..options.levels {
+            let (cam, img) = levels.last().expect("level 0 present");
+            levels.push((cam.downsampled()?, downsample_image(img)));
+        }
+        view_levels.push(levels);
+    }
+
+    let metric = options.metric.build();
+    let mut params = initial.params.to_vec();
+    let mut history = Vec::new();
+    let mut summaries = Vec::new();
+    let mut total_evaluations = 0;
+    let mut total_drrs = 0;
+    let mut mrf_state = match options.optimizer {
+        OptimizerChoice::Mrf { labels, alpha } => {
+            Some(MrfState::new(&options.mrf_options(labels, alpha)))
+        }
+        OptimizerChoice::NelderMead => None,
+    };
+    let mut final_cost = f64::NAN;
+
+    for level in (0..options.levels).rev() {
+        let level_started = Instant::now();
+        let vol = if level == 0 {
+            volume
+        } else {
+            &coarse_volumes[level - 1]
+        };
+        let voxel_mm = vol.grid.min_spacing_mm();
+        let renderer = RayMarcher::new(vol, Some(options.step_fraction * voxel_mm))?;
+        let objective = LevelObjective {
+            renderer,
+            views: view_levels
+                .iter()
+                .map(|levels| {
+                    let (cam, img) = &levels[level];
+                    (cam.clone(), metric.prepare(img))
+                })
+                .collect(),
+            centre_in_ct: initial.centre_in_ct,
+            value: options.drr_value,
+            evaluations: AtomicUsize::new(0),
+            drrs: AtomicUsize::new(0),
+        };
+        let detector = (
+            view_levels[0][level].0.width(),
+            view_levels[0][level].0.height(),
+        );
+        progress(Progress::Level {
+            level,
+            levels: options.levels,
+            detector,
+            voxel_mm,
+        });
+        let stop = StopRule {
+            tolerance: options.level_tolerance(level),
+            max_iterations: options.max_iterations_per_level,
+        };
+        let before = history.len();
+        let mut on_iteration = |r: &IterationRecord| {
+            let mut r = r.clone();
+            r.level = level;
+            progress(Progress::Iteration(&r));
+            history.push(r);
+        };
+        params = match (&options.optimizer, mrf_state.as_mut()) {
+            (OptimizerChoice::Mrf { labels, alpha }, Some(state)) => mrf::run_level(
+                &objective,
+                &params,
+                &options.mrf_options(*labels, *alpha),
+                state,
+                &stop,
+                level,
+                &mut on_iteration,
+            ),
+            _ => {
+                // The coarsest level starts from the search ranges; each finer level restarts
+                // the simplex at the scale the previous level was resolved to.
+                let steps = if level + 1 == options.levels {
+                    options.ranges.to_vec()
+                } else {
+                    options.level_tolerance(level + 1)
+                };
+                let nm = NelderMead {
+                    options: NelderMeadOptions::new(steps),
+                };
+                nm.minimise(&objective, &params, &stop, &mut on_iteration)
+                    .best
+            }
+        };
+        if level == 0 {
+            final_cost = objective.cost(&params);
+        }
+        let drrs = objective.drrs.load(Ordering::Relaxed);
+        total_drrs += drrs;
+        total_evaluations += objective.evaluations.load(Ordering::Relaxed);
+        summaries.push(LevelSummary {
+            level,
+            detector,
+            voxel_mm,
+            iterations: history.len() - before,
+            drr_count: drrs,
+            wall_s: level_started.elapsed().as_secs_f64(),
+        });
+    }
+
+    let params: PoseParams = params.as_slice().try_into().expect("six pose parameters");
+    Ok(RegistrationResult {
+        pose: Pose::new(params, initial.centre_in_ct),
+        final_cost,
+        cost_evaluations: total_evaluations,
+        drr_count: total_drrs,
+        wall_s: started.elapsed().as_secs_f64(),
+        history,
+        levels: summaries,
+    })
+}
+
+/// Every view's image must match its detector, be finite, and survive the pyramid.
+fn check_views(views: &[View], levels: usize) -> Result<()> {
+    if views.is_empty() {
+        return Err(Error::invalid("views", "at least one view", 0));
+    }
+    let min_side = 8usize << (levels - 1);
+    for v in views {
+        let (w, h) = (v.camera.width(), v.camera.height());
+        if (v.image.width, v.image.height) != (w, h) {
+            return Err(Error::invalid(
+                format!("view '{}' image size", v.name),
+                format!("the detector size {w} x {h}"),
+                (v.image.width, v.image.height),
+            ));
+        }
+        if w.min(h) < min_side {
+            return Err(Error::invalid(
+                format!("view '{}' detector size", v.name),
+                format!("at least {min_side} pixels per side for {levels} pyramid levels"),
+                (w, h),
+            ));
+        }
+        if let Some(i) = v.image.data.iter().position(|x| !x.is_finite()) {
+            return Err(Error::invalid(
+                format!("view '{}' pixel ({}, {})", v.name, i % w, i / w),
+                "a finite value",
+                v.image.data[i],
+            ));
+        }
+    }
+    Ok(())
+}

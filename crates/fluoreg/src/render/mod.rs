@@ -1,0 +1,173 @@
+//! Digitally reconstructed radiographs (DRRs).
+//!
+//! A DRR pixel is the line integral of the attenuation coefficient mu (1/mm) along the ray from
+//! the source to the pixel centre, clipped to the volume box (dimensionless); optionally
+//! converted to intensity `I0 exp(-line integral)` (see [`DrrValue`]).
+//!
+//! Renderers work in the volume's continuous index space: [`ViewRays`] transforms the camera's
+//! rays there once per pose, so the inner loop steps a ray with additions only.
+
+pub mod march;
+
+use nalgebra::{Isometry3, Vector3};
+use rayon::prelude::*;
+
+use crate::geometry::Camera;
+use crate::grid::Grid3;
+use crate::volume::Image2;
+
+pub use march::RayMarcher;
+
+/// What a DRR pixel holds.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub enum DrrValue {
+    /// The line integral of mu along the ray (dimensionless). The default.
+    #[default]
+    LineIntegral,
+    /// The transmitted intensity `i0 * exp(-line integral)` (Beer-Lambert).
+    Intensity {
+        /// Unattenuated intensity.
+        i0: f32,
+    },
+}
+
+impl DrrValue {
+    fn apply(self, line_integral: f32) -> f32 {
+        match self {
+            DrrValue::LineIntegral => line_integral,
+            DrrValue::Intensity { i0 } => i0 * (-line_integral).exp(),
+        }
+    }
+}
+
+/// The rays of one view for one pose, in the volume's continuous index space.
+///
+/// The ray of pixel `(u, v)` is `source + t * (d0 + u du + v dv)` for `t` in `[0, 1]` (t = 1 on
+/// the detector), in index units; `*_mm` are the same direction vectors in mm, for lengths.
+#[derive(Clone, Debug)]
+pub struct ViewRays {
+    /// The source in index coordinates.
+    pub source: Vector3<f64>,
+    /// Direction basis in index units.
+    pub d0: Vector3<f64>,
+    /// Change of the direction per column.
+    pub du: Vector3<f64>,
+    /// Change of the direction per row.
+    pub dv: Vector3<f64>,
+    /// `d0` in mm (any rigid frame: only its length is used).
+    pub d0_mm: Vector3<f64>,
+    /// `du` in mm.
+    pub du_mm: Vector3<f64>,
+    /// `dv` in mm.
+    pub dv_mm: Vector3<f64>,
+    /// Detector columns.
+    pub width: usize,
+    /// Detector rows.
+    pub height: usize,
+}
+
+impl ViewRays {
+    /// The rays of `camera` through a volume on `grid` placed in the world by `world_from_ct`.
+    pub fn new(camera: &Camera, world_from_ct: &Isometry3<f64>, grid: &Grid3) -> Self {
+        let index_from_ct = grid.index_from_ct();
+        let linear = index_from_ct.fixed_view::<3, 3>(0, 0).into_owned();
+        let offset: Vector3<f64> = index_from_ct.fixed_view::<3, 1>(0, 3).into_owned();
+        let ct_from_world = world_from_ct.inverse();
+        let source_ct = ct_from_world * camera.source_in_world();
+        let (d0w, duw, dvw) = camera.pixel_direction_basis();
+        let to_ct = |d: Vector3<f64>| ct_from_world.rotation * d;
+        let (d0c, duc, dvc) = (to_ct(d0w), to_ct(duw), to_ct(dvw));
+        Self {
+            source: linear * source_ct.coords + offset,
+            d0: linear * d0c,
+            du: linear * duc,
+            dv: linear * dvc,
+            d0_mm: d0c,
+            du_mm: duc,
+            dv_mm: dvc,
+            width: camera.width(),
+            height: camera.height(),
+        }
+    }
+
+    /// Direction of pixel `(u, v)` in index units and its length in mm.
+    #[inline]
+    pub fn direction(&self, u: f64, v: f64) -> (Vector3<f64>, f64) {
+        let d = self.d0 + self.du * u + self.dv * v;
+        let len = (self.d0_mm + self.du_mm * u + self.dv_mm * v).norm();
+        (d, len)
+    }
+}
+
+/// A DRR renderer: the line integral of mu along rays through a volume it holds.
+pub trait Renderer: Sync + Send {
+    /// The grid of the volume being rendered.
+    fn grid(&self) -> &Grid3;
+
+    /// Line integrals for row `v` of a view into `out` (`out.len() == rays.width`).
+    fn render_row(&self, rays: &ViewRays, v: usize, out: &mut [f32]);
+}
+
+/// One DRR of the volume held by `renderer`, placed by `world_from_ct`, seen by `camera`.
+/// Rows are rendered in parallel.
+pub fn render(
+    renderer: &dyn Renderer,
+    camera: &Camera,
+    world_from_ct: &Isometry3<f64>,
+    value: DrrValue,
+) -> Image2<f32> {
+    let mut out = Image2::filled(camera.width(), camera.height(), 0.0f32);
+    render_batch_into(
+        renderer,
+        camera,
+        std::slice::from_ref(world_from_ct),
+        value,
+        &mut out.data,
+    );
+    out
+}
+
+/// DRRs for many poses of the volume in one view, written one after another into `out`
+/// (`poses.len() * width * height` values). Work is spread over all rows of all poses, so it
+/// keeps every core busy for small images as well as large ones.
+pub fn render_batch_into(
+    renderer: &dyn Renderer,
+    camera: &Camera,
+    poses: &[Isometry3<f64>],
+    value: DrrValue,
+    out: &mut [f32],
+) {
+    let (w, h) = (camera.width(), camera.height());
+    assert_eq!(out.len(), poses.len() * w * h, "output buffer size");
+    let rays: Vec<ViewRays> = poses
+        .iter()
+        .map(|p| ViewRays::new(camera, p, renderer.grid()))
+        .collect();
+    out.par_chunks_mut(w).enumerate().for_each(|(n, row)| {
+        renderer.render_row(&rays[n / h], n % h, row);
+        if value != DrrValue::LineIntegral {
+            for x in row.iter_mut() {
+                *x = value.apply(*x);
+            }
+        }
+    });
+}
+
+/// DRRs for many poses as separate images (see [`render_batch_into`]).
+pub fn render_batch(
+    renderer: &dyn Renderer,
+    camera: &Camera,
+    poses: &[Isometry3<f64>],
+    value: DrrValue,
+) -> Vec<Image2<f32>> {
+    let (w, h) = (camera.width(), camera.height());
+    let mut buf = vec![0.0f32; poses.len() * w * h];
+    render_batch_into(renderer, camera, poses, value, &mut buf);
+    buf.chunks(w * h)
+        .map(|c| Image2 {
+            width: w,
+            height: h,
+            data: c.to_vec(),
+        })
+        .collect()
+}

@@ -1,0 +1,148 @@
+//! Voxel volumes and 2D images.
+
+use crate::error::{Error, Result};
+use crate::grid::Grid3;
+
+/// A 3D volume: a [`Grid3`] and one value per voxel, `i` fastest.
+///
+/// For rendering, values are linear attenuation coefficients mu in 1/mm (see
+/// [`crate::hu_to_mu`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Volume<T> {
+    /// Where the voxels are.
+    pub grid: Grid3,
+    /// Voxel values, `grid.len()` of them, index `i + nx * (j + ny * k)`.
+    pub data: Vec<T>,
+}
+
+impl<T: Copy> Volume<T> {
+    /// A volume; fails when `data.len()` differs from the grid's voxel count.
+    pub fn new(grid: Grid3, data: Vec<T>) -> Result<Self> {
+        if data.len() != grid.len() {
+            return Err(Error::SizeMismatch {
+                what: "volume data (voxel count)".into(),
+                expected: grid.len(),
+                got: data.len(),
+            });
+        }
+        Ok(Self { grid, data })
+    }
+
+    /// The value of voxel (i, j, k). Panics when out of range (programming error).
+    pub fn get(&self, i: usize, j: usize, k: usize) -> T {
+        self.data[self.grid.linear_index(i, j, k)]
+    }
+}
+
+impl Volume<f32> {
+    /// Fails with the first non-finite voxel's index, so that NaN never reaches a renderer.
+    pub fn check_finite(&self) -> Result<()> {
+        match self.data.iter().position(|v| !v.is_finite()) {
+            None => Ok(()),
+            Some(n) => {
+                let [nx, ny, _] = self.grid.dims;
+                let (i, j, k) = (n % nx, (n / nx) % ny, n / (nx * ny));
+                Err(Error::invalid(
+                    format!("voxel ({i}, {j}, {k})"),
+                    "a finite value",
+                    self.data[n],
+                ))
+            }
+        }
+    }
+}
+
+/// A 2D image, row-major: pixel `(u, v)` = column `u`, row `v` at `data[v * width + u]`.
+///
+/// Integer `(u, v)` are pixel centres, matching the camera convention of
+/// [`crate::geometry::Camera`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image2<T> {
+    /// Number of columns.
+    pub width: usize,
+    /// Number of rows.
+    pub height: usize,
+    /// `width * height` values, row 0 first.
+    pub data: Vec<T>,
+}
+
+impl<T: Copy> Image2<T> {
+    /// An image; fails when `data.len() != width * height` or the image is empty.
+    pub fn new(width: usize, height: usize, data: Vec<T>) -> Result<Self> {
+        if width == 0 || height == 0 {
+            return Err(Error::invalid(
+                "image size",
+                "at least 1 x 1 pixels",
+                (width, height),
+            ));
+        }
+        if data.len() != width * height {
+            return Err(Error::SizeMismatch {
+                what: "image data (pixel count)".into(),
+                expected: width * height,
+                got: data.len(),
+            });
+        }
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
+    }
+
+    /// An image with every pixel set to `value`.
+    pub fn filled(width: usize, height: usize, value: T) -> Self {
+        Self {
+            width,
+            height,
+            data: vec![value; width * height],
+        }
+    }
+
+    /// The pixel at column `u`, row `v`. Panics when out of range (programming error).
+    pub fn get(&self, u: usize, v: usize) -> T {
+        self.data[v * self.width + u]
+    }
+}
+
+/// Convert Hounsfield units to a linear attenuation coefficient in 1/mm:
+/// `mu = mu_water * (1 + HU / 1000)`, clamped at 0.
+///
+/// `mu_water` is water's attenuation (0.02 /mm is a typical diagnostic-energy value).
+pub fn hu_to_mu(hu: f32, mu_water: f32) -> f32 {
+    (mu_water * (1.0 + hu / 1000.0)).max(0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    #[test]
+    fn sizes_are_checked() {
+        let g = Grid3::centred([2, 3, 4], Vector3::new(1.0, 1.0, 1.0)).unwrap();
+        assert!(Volume::new(g.clone(), vec![0.0f32; 24]).is_ok());
+        let e = Volume::new(g, vec![0.0f32; 23]).unwrap_err();
+        assert!(e.to_string().contains("expected 24, got 23"), "{e}");
+        assert!(Image2::new(3, 2, vec![0u8; 6]).is_ok());
+        assert!(Image2::new(3, 2, vec![0u8; 5]).is_err());
+        assert!(Image2::<u8>::new(0, 2, vec![]).is_err());
+    }
+
+    #[test]
+    fn non_finite_voxels_are_found() {
+        let g = Grid3::centred([2, 2, 2], Vector3::new(1.0, 1.0, 1.0)).unwrap();
+        let mut data = vec![0.0f32; 8];
+        data[5] = f32::INFINITY;
+        let e = Volume::new(g, data).unwrap().check_finite().unwrap_err();
+        assert!(e.to_string().contains("voxel (1, 0, 1)"), "{e}");
+    }
+
+    #[test]
+    fn hu_to_mu_matches_water_air_and_bone() {
+        assert_eq!(hu_to_mu(0.0, 0.02), 0.02);
+        assert_eq!(hu_to_mu(-1000.0, 0.02), 0.0);
+        assert_eq!(hu_to_mu(-2048.0, 0.02), 0.0);
+        assert!((hu_to_mu(1000.0, 0.02) - 0.04).abs() < 1e-7);
+    }
+}
