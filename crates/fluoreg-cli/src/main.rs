@@ -1,1 +1,41 @@
-fn main() {}
+//! `fluoreg`: intensity-based 2D/3D registration from the command line.
+//!
+//! A thin layer over the `fluoreg` library: arguments become validated option structs,
+//! errors become messages and exit codes (0 success, 1 failure, 2 bad usage).
+
+mod demo;
+mod progress;
+mod report;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Intensity-based 2D/3D registration of CT volumes to X-ray images.
+#[derive(Parser, Debug)]
+#[command(name = "fluoreg", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Register a built-in phantom to simulated X-rays with the MRF method and the simplex,
+    /// and report how well each did (no input files needed).
+    Demo(demo::DemoArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Demo(args) => demo::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

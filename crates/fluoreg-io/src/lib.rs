@@ -1,1 +1,89 @@
-//! stub
+//! # fluoreg-io: files in and out for fluoreg
+//!
+//! The only crate of the workspace that touches the file system. Every write goes to a
+//! temporary file in the destination's folder, is flushed to disk, and is then renamed into
+//! place, so a crash or a full disk never leaves a half-written output; errors name the file.
+//!
+//! ```
+//! use fluoreg::Image2;
+//! let dir = tempfile::tempdir()?;
+//! let path = dir.path().join("ramp.png");
+//! let image = Image2::new(4, 2, vec![0.0f32, 1.0, 2.0, 3.0, 3.0, 2.0, 1.0, 0.0])?;
+//! fluoreg_io::write_preview_png(&path, &image)?;
+//! assert!(path.exists());
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+mod atomic;
+mod png;
+
+pub use atomic::atomic_write;
+pub use png::{write_png_gray, write_png_rgb, write_preview_png};
+
+use std::path::{Path, PathBuf};
+
+/// A file operation that failed, with the file it concerned.
+#[derive(Debug, thiserror::Error)]
+pub enum IoError {
+    /// The operating system refused or failed.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the OS said.
+        source: std::io::Error,
+    },
+    /// The data could not be encoded in the file's format.
+    #[error("{}: {message}", path.display())]
+    Encode {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+impl IoError {
+    fn io(path: &Path, source: std::io::Error) -> Self {
+        IoError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+}
+
+/// Write a JSON value, pretty-printed, atomically.
+pub fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), IoError> {
+    atomic_write(path, |w| {
+        serde_json::to_writer_pretty(&mut *w, value).map_err(std::io::Error::other)?;
+        w.write_all(b"\n")
+    })
+}
+
+use std::io::Write as _;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn json_is_written_whole_and_read_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.json");
+        let v = serde_json::json!({"a": [1, 2, 3], "b": {"c": 1.5}});
+        write_json(&path, &v).unwrap();
+        let back: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        assert_eq!(back, v);
+        // Nothing but the output is left in the folder.
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn errors_name_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("no-such-folder").join("r.json");
+        let e = write_json(&path, &serde_json::json!(1)).unwrap_err();
+        assert!(e.to_string().contains("no-such-folder"), "{e}");
+    }
+}

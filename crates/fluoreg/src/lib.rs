@@ -7,7 +7,7 @@
 //!
 //! The flow: a [`Volume`] of attenuation coefficients (1/mm) in its CT frame, [`View`]s with a
 //! [`Camera`] and a target image each, an initial [`Pose`] (`world_from_ct` from six
-//! parameters), and [`register`] with [`RegistrationOptions`]. Frames and units are stated
+//! parameters), and [`register()`] with [`RegistrationOptions`]. Frames and units are stated
 //! everywhere: mm and degrees at the boundary, `a_from_b` names for transforms.
 //!
 //! This crate does no file or terminal I/O; `fluoreg-io` reads and writes files and

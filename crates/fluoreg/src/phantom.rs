@@ -44,11 +44,11 @@ mod mu {
     pub const SOFT: f32 = 0.0205; // scalp, nose: ~25 HU
     pub const BRAIN: f32 = 0.0208; // ~40 HU
     pub const CSF: f32 = 0.0200; // ~0 HU
-    pub const BONE: f32 = 0.042; // cortical skull: ~1100 HU
-    pub const DENSE_BONE: f32 = 0.05; // petrous ridges: ~1500 HU
+    pub const BONE: f32 = 0.05; // cortical skull: ~1500 HU
+    pub const DENSE_BONE: f32 = 0.06; // petrous ridges: ~2000 HU
     pub const FACE_BONE: f32 = 0.034; // ~700 HU
-    pub const CONTRAST: f32 = 0.06; // iodinated contrast in vessels: ~2000 HU
-    pub const BEAD: f32 = 0.12; // a metal-like fiducial
+    pub const CONTRAST: f32 = 0.15; // undiluted iodinated contrast in vessels: ~6500 HU
+    pub const BEAD: f32 = 0.2; // a metal-like fiducial
 }
 
 /// A solid ellipsoid painted with a value.

@@ -77,6 +77,15 @@ impl OptimizerChoice {
         }
     }
 
+    /// The default iteration limit per pyramid level: 25 for the MRF (each iteration renders
+    /// hundreds of poses), 1000 for the simplex (each iteration renders one to seven).
+    pub fn default_max_iterations_per_level(&self) -> usize {
+        match self {
+            OptimizerChoice::Mrf { .. } => 25,
+            OptimizerChoice::NelderMead => 1000,
+        }
+    }
+
     /// A short name: `mrf` or `simplex`.
     pub fn name(&self) -> &'static str {
         match self {
@@ -102,8 +111,9 @@ pub struct RegistrationOptions {
     pub tolerance: PoseParams,
     /// Level `l` (0 = finest) stops at `tolerance * factor^l`. Default 4.
     pub coarse_tolerance_factor: f64,
-    /// Iteration limit per level. Default 25.
-    pub max_iterations_per_level: usize,
+    /// Iteration limit per level; `None` takes the optimiser's default
+    /// ([`OptimizerChoice::default_max_iterations_per_level`]).
+    pub max_iterations_per_level: Option<usize>,
     /// Ray-marching step as a fraction of the level's smallest voxel size. Default 0.5.
     pub step_fraction: f64,
     /// What the DRRs hold; must match the targets. Default the line integral.
@@ -119,7 +129,7 @@ impl Default for RegistrationOptions {
             ranges: [15.0, 15.0, 15.0, 9.0, 9.0, 9.0],
             tolerance: [0.1, 0.1, 0.1, 0.06, 0.06, 0.06],
             coarse_tolerance_factor: 4.0,
-            max_iterations_per_level: 25,
+            max_iterations_per_level: None,
             step_fraction: 0.5,
             drr_value: DrrValue::LineIntegral,
         }
@@ -173,7 +183,7 @@ impl RegistrationOptions {
                 self.step_fraction,
             ));
         }
-        if self.max_iterations_per_level == 0 {
+        if self.max_iterations_per_level == Some(0) {
             return Err(Error::invalid("max_iterations_per_level", "at least 1", 0));
         }
         if let OptimizerChoice::Mrf { labels, alpha } = self.optimizer {
@@ -398,7 +408,9 @@ pub fn register(
         });
         let stop = StopRule {
             tolerance: options.level_tolerance(level),
-            max_iterations: options.max_iterations_per_level,
+            max_iterations: options
+                .max_iterations_per_level
+                .unwrap_or_else(|| options.optimizer.default_max_iterations_per_level()),
         };
         let before = history.len();
         let mut on_iteration = |r: &IterationRecord| {

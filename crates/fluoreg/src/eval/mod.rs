@@ -3,7 +3,9 @@
 use nalgebra::{Isometry3, Point3, Rotation3, Unit, Vector3};
 use rand::Rng;
 
-use crate::geometry::{angles_deg_from_rotation, Camera, PoseParams};
+use crate::geometry::{angles_deg_from_rotation, Camera, Pose, PoseParams};
+use crate::register::View;
+use crate::render::{render, DrrValue, Renderer};
 use crate::volume::Image2;
 
 /// Target points: a regular grid with `step_mm` spacing filling a cube of side `side_mm`
@@ -112,6 +114,30 @@ pub fn add_uniform_noise(image: &mut Image2<f32>, fraction: f64, rng: &mut impl 
     for v in image.data.iter_mut() {
         *v += rng.gen_range(-a..=a);
     }
+}
+
+/// Simulated X-ray targets: a DRR of the volume at the true pose in every camera, with
+/// uniform noise of `noise_fraction` of each image's range (see [`add_uniform_noise`]).
+pub fn simulate_views(
+    renderer: &dyn Renderer,
+    cameras: &[(String, Camera)],
+    truth: &Pose,
+    noise_fraction: f64,
+    value: DrrValue,
+    rng: &mut impl Rng,
+) -> Vec<View> {
+    cameras
+        .iter()
+        .map(|(name, camera)| {
+            let mut image = render(renderer, camera, &truth.world_from_ct(), value);
+            add_uniform_noise(&mut image, noise_fraction, rng);
+            View {
+                name: name.clone(),
+                camera: camera.clone(),
+                image,
+            }
+        })
+        .collect()
 }
 
 #[cfg(test)]

@@ -95,8 +95,10 @@ fn mrf_recovers_a_10_mm_5_degree_offset_to_sub_millimetre_tre() {
 }
 
 #[test]
-fn simplex_run_the_same_way_improves_but_is_measured_not_assumed() {
-    let (result, initial_tre, tre, _) = run(OptimizerChoice::NelderMead);
-    check("simplex final TRE vs initial", tre, initial_tre);
-    assert!(result.drr_count > 0 && result.cost_evaluations * 2 == result.drr_count);
+fn simplex_run_the_same_way_reaches_what_it_was_measured_to_reach() {
+    // Measured on this case: 0.078 mm from 12.15 mm (406 DRRs); the bound leaves room for
+    // floating-point differences between machines, not for a different outcome.
+    let (result, _, tre, _) = run(OptimizerChoice::NelderMead);
+    check("simplex final TRE (mm)", tre, 0.25);
+    assert_eq!(result.cost_evaluations * 2, result.drr_count);
 }

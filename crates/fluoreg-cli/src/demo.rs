@@ -1,0 +1,350 @@
+//! `fluoreg demo`: the paper's 2-view experiment in miniature, on the built-in phantom.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use fluoreg::eval::{
+    mean_projection_error, mean_tre, random_offset, simulate_views, target_points,
+};
+use fluoreg::viz::edge_overlay;
+use fluoreg::{
+    head_phantom, register, render, CArm, DrrValue, OptimizerChoice, PhantomOptions, Pose,
+    RayMarcher, RegistrationOptions, RegistrationResult, View,
+};
+use rand::SeedableRng;
+use serde_json::{json, Value};
+
+use crate::progress::Reporter;
+use crate::report::{matrix3x4, matrix4};
+
+/// Which optimisers the demo runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum OptimizerArg {
+    /// The MRF method of Zikic et al. (2010).
+    Mrf,
+    /// The Nelder-Mead simplex.
+    Simplex,
+    /// Both, on the same targets.
+    Both,
+}
+
+/// Arguments of `fluoreg demo`.
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Seed of the unknown pose offset and of the noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output folder, created if missing [default: ./fluoreg-demo].
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// X-ray views: 1 (AP) or 2 (AP and lateral).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(1..=2))]
+    pub views: u8,
+    /// Which optimiser(s) to run.
+    #[arg(long, value_enum, default_value_t = OptimizerArg::Both)]
+    pub optimizer: OptimizerArg,
+    /// Seed of the phantom's vessel trees and shape variations.
+    #[arg(long, default_value_t = 0)]
+    pub phantom_seed: u64,
+    /// Uniform noise added to the targets, as a fraction of each image's range.
+    #[arg(long, default_value_t = 0.2)]
+    pub noise: f64,
+}
+
+/// The demo's C-arm: the reference geometry of PEERS.md (source 850 mm from the isocentre,
+/// detector 1020 mm from the source), 128 x 128 pixels of 2 mm.
+const SID_MM: f64 = 850.0;
+const SDD_MM: f64 = 1020.0;
+const DETECTOR_PX: usize = 128;
+const PIXEL_MM: f64 = 2.0;
+/// The unknown offset: up to 20 mm and 10 degrees.
+const MAX_TRANSLATION_MM: f64 = 20.0;
+const MAX_ROTATION_DEG: f64 = 10.0;
+/// Edge colours of the overlays.
+const INITIAL_COLOUR: [u8; 3] = [255, 70, 70];
+const MRF_COLOUR: [u8; 3] = [60, 230, 60];
+const SIMPLEX_COLOUR: [u8; 3] = [70, 170, 255];
+
+/// One optimiser's run, evaluated.
+struct Run {
+    optimizer: OptimizerChoice,
+    result: RegistrationResult,
+    initial_tre_mm: f64,
+    final_tre_mm: f64,
+    final_pe_px: Vec<f64>,
+}
+
+/// Run the demo.
+pub fn run(args: &DemoArgs) -> Result<()> {
+    if !(args.noise.is_finite() && (0.0..=1.0).contains(&args.noise)) {
+        bail!("--noise: expected a fraction in [0, 1], got {}", args.noise);
+    }
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("fluoreg-demo"));
+    std::fs::create_dir_all(&out)
+        .with_context(|| format!("cannot create the output folder {}", out.display()))?;
+    let optimizers: Vec<OptimizerChoice> = match args.optimizer {
+        OptimizerArg::Mrf => vec![OptimizerChoice::mrf()],
+        OptimizerArg::Simplex => vec![OptimizerChoice::NelderMead],
+        OptimizerArg::Both => vec![OptimizerChoice::mrf(), OptimizerChoice::NelderMead],
+    };
+
+    let started = Instant::now();
+    let phantom = PhantomOptions {
+        seed: args.phantom_seed,
+        ..PhantomOptions::default()
+    };
+    let volume = head_phantom(&phantom)?;
+    let renderer = RayMarcher::new(&volume, None)?;
+    eprintln!(
+        "phantom: {}^3 voxels of {} mm (seed {}), made in {:.1} s",
+        phantom.dims[0],
+        phantom.voxel_mm,
+        phantom.seed,
+        started.elapsed().as_secs_f64()
+    );
+
+    let centre = volume.grid.centre_in_ct();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+    let truth = Pose::new(
+        random_offset(&mut rng, MAX_TRANSLATION_MM, MAX_ROTATION_DEG),
+        centre,
+    );
+    let initial = Pose::new([0.0; 6], centre);
+    let carms: Vec<(String, CArm)> = [("ap", 0.0), ("lateral", 90.0)]
+        .into_iter()
+        .take(args.views as usize)
+        .map(|(name, primary)| {
+            let carm = CArm::new(SID_MM, SDD_MM, DETECTOR_PX, DETECTOR_PX, PIXEL_MM)
+                .with_angles(primary, 0.0);
+            (name.to_string(), carm)
+        })
+        .collect();
+    let cameras = carms
+        .iter()
+        .map(|(name, carm)| Ok((name.clone(), carm.camera()?)))
+        .collect::<Result<Vec<_>, fluoreg::Error>>()?;
+    let views = simulate_views(
+        &renderer,
+        &cameras,
+        &truth,
+        args.noise,
+        DrrValue::LineIntegral,
+        &mut rng,
+    );
+    eprintln!(
+        "unknown pose (seed {}): t = [{:.2}, {:.2}, {:.2}] mm, r = [{:.2}, {:.2}, {:.2}] deg; \
+         {} view(s), {:.0} % noise",
+        args.seed,
+        truth.params[0],
+        truth.params[1],
+        truth.params[2],
+        truth.params[3],
+        truth.params[4],
+        truth.params[5],
+        views.len(),
+        args.noise * 100.0
+    );
+
+    let options = RegistrationOptions::default();
+    let points = target_points(&centre, 200.0, 10.0);
+    let mut runs = Vec::new();
+    for optimizer in optimizers {
+        let reporter = Reporter::new(optimizer.name());
+        let result = register(
+            &volume,
+            &views,
+            &initial,
+            &options.clone().with_optimizer(optimizer),
+            &mut |e| reporter.event(e),
+        );
+        reporter.finish();
+        let result = result?;
+        let found = result.pose.world_from_ct();
+        let final_pe_px = views
+            .iter()
+            .map(|v| mean_projection_error(&v.camera, &truth.world_from_ct(), &found, &points))
+            .collect();
+        runs.push(Run {
+            optimizer,
+            initial_tre_mm: mean_tre(&truth.world_from_ct(), &initial.world_from_ct(), &points),
+            final_tre_mm: mean_tre(&truth.world_from_ct(), &found, &points),
+            final_pe_px,
+            result,
+        });
+    }
+
+    write_pictures(&out, &renderer, &views, &initial, &runs)?;
+    let report = result_json(args, &options, &carms, &views, &truth, &initial, &runs);
+    fluoreg_io::write_json(&out.join("result.json"), &report)?;
+
+    println!(
+        "{:<9} {:>12} {:>10} {:>9} {:>7} {:>8}",
+        "optimizer", "initial TRE", "final TRE", "final PE", "DRRs", "time"
+    );
+    for r in &runs {
+        println!(
+            "{:<9} {:>9.2} mm {:>7.3} mm {:>6.3} px {:>7} {:>6.1} s",
+            r.optimizer.name(),
+            r.initial_tre_mm,
+            r.final_tre_mm,
+            mean(&r.final_pe_px),
+            r.result.drr_count,
+            r.result.wall_s
+        );
+    }
+    println!(
+        "wrote {} (targets, DRRs, overlays, result.json)",
+        out.display()
+    );
+    Ok(())
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+/// Targets, DRRs at the start and at each result, and overlays of their edges on the target.
+fn write_pictures(
+    out: &Path,
+    renderer: &RayMarcher,
+    views: &[View],
+    initial: &Pose,
+    runs: &[Run],
+) -> Result<()> {
+    for view in views {
+        let name = &view.name;
+        fluoreg_io::write_preview_png(&out.join(format!("target_{name}.png")), &view.image)?;
+        let mut poses = vec![("initial", *initial, INITIAL_COLOUR)];
+        for r in runs {
+            let colour = match r.optimizer {
+                OptimizerChoice::Mrf { .. } => MRF_COLOUR,
+                OptimizerChoice::NelderMead => SIMPLEX_COLOUR,
+            };
+            poses.push((r.optimizer.name(), r.result.pose, colour));
+        }
+        for (label, pose, colour) in poses {
+            let drr = render(
+                renderer,
+                &view.camera,
+                &pose.world_from_ct(),
+                DrrValue::LineIntegral,
+            );
+            fluoreg_io::write_preview_png(&out.join(format!("drr_{name}_{label}.png")), &drr)?;
+            fluoreg_io::write_png_rgb(
+                &out.join(format!("overlay_{name}_{label}.png")),
+                &edge_overlay(&view.image, &drr, colour),
+            )?;
+        }
+    }
+    Ok(())
+}
+
+/// The machine-readable record of the demo.
+fn result_json(
+    args: &DemoArgs,
+    options: &RegistrationOptions,
+    carms: &[(String, CArm)],
+    views: &[View],
+    truth: &Pose,
+    initial: &Pose,
+    runs: &[Run],
+) -> Value {
+    let views_json: Vec<Value> = carms
+        .iter()
+        .zip(views)
+        .map(|((name, carm), view)| {
+            json!({
+                "name": name,
+                "width_px": view.camera.width(),
+                "height_px": view.camera.height(),
+                "pixel_spacing_mm": view.camera.pixel_spacing_mm(),
+                "sid_mm": carm.sid_mm,
+                "sdd_mm": carm.sdd_mm,
+                "primary_deg": carm.primary_deg,
+                "secondary_deg": carm.secondary_deg,
+                "projection_matrix": matrix3x4(&view.camera.projection_matrix()),
+            })
+        })
+        .collect();
+    let runs_json: Vec<Value> = runs
+        .iter()
+        .map(|r| {
+            let res = &r.result;
+            json!({
+                "optimizer": r.optimizer.name(),
+                "found_params": res.pose.params,
+                "found_world_from_ct": matrix4(&res.pose.world_from_ct_matrix()),
+                "initial_tre_mm": r.initial_tre_mm,
+                "final_tre_mm": r.final_tre_mm,
+                "final_pe_px": mean(&r.final_pe_px),
+                "final_pe_px_per_view": r.final_pe_px,
+                "final_cost": res.final_cost,
+                "drr_count": res.drr_count,
+                "cost_evaluations": res.cost_evaluations,
+                "wall_s": res.wall_s,
+                "levels": res.levels.iter().map(|l| json!({
+                    "level": l.level,
+                    "detector_px": [l.detector.0, l.detector.1],
+                    "voxel_mm": l.voxel_mm,
+                    "iterations": l.iterations,
+                    "drr_count": l.drr_count,
+                    "wall_s": l.wall_s,
+                })).collect::<Vec<_>>(),
+                "history": res.history.iter().map(|h| json!({
+                    "level": h.level,
+                    "iteration": h.iteration,
+                    "cost": h.cost,
+                    "params": h.params,
+                    "scale": h.scale,
+                    "evaluations": h.evaluations,
+                })).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    let (labels, alpha) = match options.optimizer {
+        OptimizerChoice::Mrf { labels, alpha } => (labels, alpha),
+        OptimizerChoice::NelderMead => (0, 0.0),
+    };
+    json!({
+        "fluoreg_version": env!("CARGO_PKG_VERSION"),
+        "command": "demo",
+        "conventions": {
+            "world": "imaging system frame = patient LPS, mm; C-arm isocentre at the origin",
+            "ct": "the phantom's CT frame (LPS, mm), grid centre at the origin",
+            "params": "[tx, ty, tz] mm, [rx, ry, rz] deg; world_from_ct(x) = R (x - c) + c + t, R = Rx Ry Rz",
+            "matrices": "row-major nested arrays",
+        },
+        "seed": args.seed,
+        "phantom_seed": args.phantom_seed,
+        "noise_fraction": args.noise,
+        "rotation_centre_in_ct_mm": [truth.centre_in_ct.x, truth.centre_in_ct.y, truth.centre_in_ct.z],
+        "true_params": truth.params,
+        "true_world_from_ct": matrix4(&truth.world_from_ct_matrix()),
+        "initial_params": initial.params,
+        "initial_world_from_ct": matrix4(&initial.world_from_ct_matrix()),
+        "views": views_json,
+        "settings": {
+            "levels": options.levels,
+            "metric": options.metric.build().name(),
+            "ranges": options.ranges,
+            "tolerance": options.tolerance,
+            "coarse_tolerance_factor": options.coarse_tolerance_factor,
+            "max_iterations_per_level": options.max_iterations_per_level,
+            "max_iterations_per_level_default": {
+                "mrf": OptimizerChoice::mrf().default_max_iterations_per_level(),
+                "simplex": OptimizerChoice::NelderMead.default_max_iterations_per_level(),
+            },
+            "step_fraction": options.step_fraction,
+            "mrf_labels": labels,
+            "mrf_alpha": alpha,
+            "max_offset_translation_mm": MAX_TRANSLATION_MM,
+            "max_offset_rotation_deg": MAX_ROTATION_DEG,
+        },
+        "runs": runs_json,
+    })
+}
