@@ -22,7 +22,7 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Register a built-in phantom to simulated X-rays with the MRF method and the simplex,
-    /// and report how well each did (no input files needed).
+    /// and report how well each did (no input files needed; about 40 s on 2 cores).
     Demo(demo::DemoArgs),
 }
 

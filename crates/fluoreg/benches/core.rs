@@ -1,7 +1,9 @@
 //! Criterion benchmarks: one DRR of the phantom, one local-NCC evaluation, one MRF iteration.
-#![allow(missing_docs)] // criterion_group! generates an undocumented function.
 //!
 //! Run with `cargo bench -p fluoreg`; results are in `BENCHMARKS.md`.
+
+// criterion_group! generates an undocumented function.
+#![allow(missing_docs)]
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use fluoreg::metric::{LocalNcc, Metric};
@@ -141,6 +143,7 @@ fn mrf_iteration(c: &mut Criterion) {
                 7,
                 &ExactSolver,
             )
+            .expect("valid labels")
         })
     });
     group.finish();

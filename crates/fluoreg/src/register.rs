@@ -428,7 +428,7 @@ pub fn register(
                 &stop,
                 level,
                 &mut on_iteration,
-            ),
+            )?,
             _ => {
                 // The coarsest level starts from the search ranges; each finer level restarts
                 // the simplex at the scale the previous level was resolved to.

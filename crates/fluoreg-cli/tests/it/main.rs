@@ -61,7 +61,7 @@ fn demo_writes_pictures_and_a_result_file_scripts_can_read() {
     assert!(run["drr_count"].as_u64().unwrap() > 0);
     assert_eq!(run["found_world_from_ct"].as_array().unwrap().len(), 4);
     // The registration improved on the start: the demo really registers.
-    assert!(run["final_tre_mm"].as_f64() < run["initial_tre_mm"].as_f64());
+    assert!(run["final_tre_mm"].as_f64().unwrap() < run["initial_tre_mm"].as_f64().unwrap());
     // Only outputs in the folder: no temporary files left behind.
     assert!(std::fs::read_dir(&out).unwrap().all(|e| !e
         .unwrap()

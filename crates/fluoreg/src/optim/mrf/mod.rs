@@ -62,7 +62,7 @@ impl MrfOptions {
 /// The number of distinct parameter vectors of one iteration:
 /// `1 + n (L-1) + n (n-1) / 2 (L-1)^2`.
 pub fn distinct_pose_count(parameters: usize, labels: usize) -> usize {
-    let l = labels - 1;
+    let l = labels.saturating_sub(1);
     1 + parameters * l + parameters * (parameters - 1) / 2 * l * l
 }
 
@@ -162,14 +162,25 @@ fn label_value(range: f64, labels: usize, l: usize) -> f64 {
 }
 
 /// One MRF iteration around `params` with the given ranges: evaluate the distinct poses in
-/// one batch, fill the pairwise tables, and solve exactly.
+/// one batch, fill the pairwise tables, and solve with `solver`. Fails when `labels` is not
+/// odd and >= 3 (label 0 must be the no-move label) or there is not one range per parameter.
 pub fn mrf_step(
     objective: &dyn Objective,
     params: &[f64],
     ranges: &[f64],
     labels: usize,
     solver: &dyn MrfSolver,
-) -> MrfStep {
+) -> Result<MrfStep> {
+    if labels < 3 || labels % 2 == 0 {
+        return Err(Error::invalid("labels", "an odd count >= 3", labels));
+    }
+    if ranges.len() != params.len() {
+        return Err(Error::SizeMismatch {
+            what: "MRF ranges (one per parameter)".into(),
+            expected: params.len(),
+            got: ranges.len(),
+        });
+    }
     let n = params.len();
     let (index, assignments) = PoseIndex::build(n, labels);
     let points: Vec<Vec<f64>> = assignments
@@ -183,31 +194,32 @@ pub fn mrf_step(
         })
         .collect();
     let costs = objective.cost_batch(&points);
-    let mut mrf = PairwiseMrf::new(vec![labels; n]).expect("labels >= 3");
+    let mut mrf = PairwiseMrf::new(vec![labels; n])?;
     for i in 0..n {
         for j in i + 1..n {
             let table = (0..labels * labels)
                 .map(|k| costs[index.pose(n, i, k / labels, j, k % labels)])
                 .map(|c| if c.is_finite() { c } else { f64::MAX / 1e3 })
                 .collect();
-            mrf.add_edge(i, j, table).expect("well-formed table");
+            mrf.add_edge(i, j, table)?;
         }
     }
     let solution = solver.solve(&mrf);
     let dp = (0..n)
         .map(|i| label_value(ranges[i], labels, solution.labels[i]))
         .collect();
-    MrfStep {
+    Ok(MrfStep {
         dp,
         energy: solution.energy,
         cost_at_start: costs[0],
         mrf,
-    }
+    })
 }
 
 /// Run MRF iterations on one objective (one pyramid level) until every range is at or below
 /// the stop rule's tolerance or its iteration limit, with the paper's update rule: always
 /// take `p += dp`, then `r *= alpha`. The ranges carry over in `state` to the next level.
+/// Fails when the options are invalid (see [`MrfOptions::validate`]).
 pub fn run_level(
     objective: &dyn Objective,
     start: &[f64],
@@ -216,7 +228,8 @@ pub fn run_level(
     stop: &StopRule,
     level: usize,
     on_iteration: &mut dyn FnMut(&IterationRecord),
-) -> Vec<f64> {
+) -> Result<Vec<f64>> {
+    options.validate()?;
     let mut params = start.to_vec();
     let mut iterations_here = 0;
     let per_iteration = distinct_pose_count(params.len(), options.labels);
@@ -233,7 +246,7 @@ pub fn run_level(
             &state.ranges,
             options.labels,
             &ExactSolver,
-        );
+        )?;
         for (p, d) in params.iter_mut().zip(&step.dp) {
             *p += d;
         }
@@ -252,7 +265,7 @@ pub fn run_level(
         state.iterations += 1;
         iterations_here += 1;
     }
-    params
+    Ok(params)
 }
 
 #[cfg(test)]
@@ -284,7 +297,7 @@ mod tests {
                 .map(|(i, v)| (i as f64 + 1.0) * (v - 1.0).powi(2))
                 .sum()
         });
-        let step = mrf_step(&f, &[0.0; 6], &[3.0; 6], 7, &ExactSolver);
+        let step = mrf_step(&f, &[0.0; 6], &[3.0; 6], 7, &ExactSolver).unwrap();
         assert_eq!(calls.load(Ordering::Relaxed), 577);
         // Labels are at -3, -2, ..., 3; the minimum of a separable quadratic picks +1 for each.
         assert_eq!(step.dp, vec![1.0; 6]);
@@ -314,7 +327,7 @@ mod tests {
             tolerance: vec![1e-3; 6],
             max_iterations: 100,
         };
-        let p = run_level(&f, &[0.0; 6], &options, &mut state, &stop, 0, &mut |_| {});
+        let p = run_level(&f, &[0.0; 6], &options, &mut state, &stop, 0, &mut |_| {}).unwrap();
         for (a, b) in p.iter().zip(&target) {
             assert!((a - b).abs() < 0.02, "{p:?}");
         }
@@ -328,6 +341,9 @@ mod tests {
         assert!(o.validate().is_ok());
         o.labels = 6;
         assert!(o.validate().unwrap_err().to_string().contains("labels"));
+        let f = FnObjective::new(2, |x: &[f64]| x[0] + x[1]);
+        assert!(mrf_step(&f, &[0.0; 2], &[1.0; 2], 4, &ExactSolver).is_err());
+        assert!(mrf_step(&f, &[0.0; 2], &[1.0; 3], 5, &ExactSolver).is_err());
         o.labels = 5;
         o.alpha = 1.0;
         assert!(o.validate().unwrap_err().to_string().contains("alpha"));
