@@ -8,9 +8,9 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use fluoreg::metric::{LocalNcc, Metric};
 use fluoreg::optim::mrf::{mrf_step, ExactSolver};
-use fluoreg::optim::Objective;
 use fluoreg::{
     head_phantom, render, render_batch, CArm, DrrValue, PhantomOptions, Pose, RayMarcher,
+    RegistrationObjective,
 };
 use nalgebra::Isometry3;
 
@@ -69,40 +69,6 @@ fn local_ncc(c: &mut Criterion) {
     });
 }
 
-/// The cost of two views of the phantom at a pose, as the registration evaluates it.
-struct TwoViews {
-    marcher: RayMarcher,
-    views: Vec<(fluoreg::Camera, Box<dyn fluoreg::metric::PreparedMetric>)>,
-    centre: nalgebra::Point3<f64>,
-}
-
-impl Objective for TwoViews {
-    fn dim(&self) -> usize {
-        6
-    }
-    fn cost_batch(&self, points: &[Vec<f64>]) -> Vec<f64> {
-        let poses: Vec<Isometry3<f64>> = points
-            .iter()
-            .map(|p| {
-                let params: [f64; 6] = p.as_slice().try_into().expect("6 parameters");
-                Pose::new(params, self.centre).world_from_ct()
-            })
-            .collect();
-        let mut total = vec![0.0; poses.len()];
-        for (camera, metric) in &self.views {
-            for (t, img) in total.iter_mut().zip(render_batch(
-                &self.marcher,
-                camera,
-                &poses,
-                DrrValue::LineIntegral,
-            )) {
-                *t += metric.cost(&img.data) / 2.0;
-            }
-        }
-        total
-    }
-}
-
 fn mrf_iteration(c: &mut Criterion) {
     // The demo's middle pyramid level: a 64^3 volume of 3 mm and 80 x 80 views of 3.2 mm.
     let volume = head_phantom(&PhantomOptions {
@@ -114,8 +80,7 @@ fn mrf_iteration(c: &mut Criterion) {
     let marcher = RayMarcher::new(&volume, None).expect("renderer");
     let centre = volume.grid.centre_in_ct();
     let truth = Pose::new([4.0, -3.0, 2.0, 2.0, -1.0, 3.0], centre).world_from_ct();
-    let metric = LocalNcc::new(11);
-    let views = [0.0, 90.0]
+    let targets: Vec<_> = [0.0, 90.0]
         .iter()
         .map(|&primary| {
             let cam = CArm::new(850.0, 1020.0, 80, 80, 3.2)
@@ -123,15 +88,16 @@ fn mrf_iteration(c: &mut Criterion) {
                 .camera()
                 .expect("camera");
             let target = render(&marcher, &cam, &truth, DrrValue::LineIntegral);
-            let prepared = metric.prepare(&target);
-            (cam, prepared)
+            (cam, target)
         })
         .collect();
-    let objective = TwoViews {
+    let objective = RegistrationObjective::new(
         marcher,
-        views,
+        &targets,
+        &LocalNcc::new(11),
         centre,
-    };
+        DrrValue::LineIntegral,
+    );
     let mut group = c.benchmark_group("mrf");
     group.sample_size(10);
     group.bench_function("iteration_L7_2views_80x80_64^3", |b| {

@@ -44,8 +44,8 @@ pub use geometry::{CArm, Camera, Pose, PoseParams};
 pub use grid::Grid3;
 pub use phantom::{head_phantom, PhantomOptions};
 pub use register::{
-    register, MetricChoice, OptimizerChoice, Progress, RegistrationOptions, RegistrationResult,
-    View,
+    register, MetricChoice, OptimizerChoice, Progress, RegistrationObjective, RegistrationOptions,
+    RegistrationResult, View,
 };
 pub use render::{render, render_batch, DrrValue, RayMarcher, Renderer};
 pub use volume::{hu_to_mu, Image2, Volume};

@@ -270,8 +270,11 @@ pub struct RegistrationResult {
     pub levels: Vec<LevelSummary>,
 }
 
-/// The cost of poses at one pyramid level: mean over views of the prepared metric on DRRs.
-struct LevelObjective {
+/// The registration cost at one resolution: `C(p) = (1/n) sum_k cost_k(DRR_k(p), J_k)`, the
+/// mean over views of the prepared metric between each target and the DRR of the volume at
+/// the pose with parameters `p` (about a fixed rotation centre). It counts its evaluations and
+/// DRRs; batches are rendered in chunks of at most 64 MiB of pixels per view.
+pub struct RegistrationObjective {
     renderer: RayMarcher,
     views: Vec<(Camera, Box<dyn PreparedMetric>)>,
     centre_in_ct: Point3<f64>,
@@ -283,7 +286,41 @@ struct LevelObjective {
 /// Upper bound on the pixels rendered in one batch (all poses of a chunk): 64 MiB of f32.
 const BATCH_PIXELS: usize = 16 << 20;
 
-impl Objective for LevelObjective {
+impl RegistrationObjective {
+    /// An objective over `renderer`'s volume for targets `(camera, image)`, each prepared once
+    /// with `metric`, with poses about `centre_in_ct`.
+    pub fn new(
+        renderer: RayMarcher,
+        targets: &[(Camera, Image2<f32>)],
+        metric: &dyn Metric,
+        centre_in_ct: Point3<f64>,
+        value: DrrValue,
+    ) -> Self {
+        Self {
+            renderer,
+            views: targets
+                .iter()
+                .map(|(camera, image)| (camera.clone(), metric.prepare(image)))
+                .collect(),
+            centre_in_ct,
+            value,
+            evaluations: AtomicUsize::new(0),
+            drrs: AtomicUsize::new(0),
+        }
+    }
+
+    /// Poses evaluated so far (one evaluation = one pose, all views).
+    pub fn evaluations(&self) -> usize {
+        self.evaluations.load(Ordering::Relaxed)
+    }
+
+    /// DRRs rendered so far.
+    pub fn drr_count(&self) -> usize {
+        self.drrs.load(Ordering::Relaxed)
+    }
+}
+
+impl Objective for RegistrationObjective {
     fn dim(&self) -> usize {
         6
     }
@@ -382,20 +419,17 @@ pub fn register(
         };
         let voxel_mm = vol.grid.min_spacing_mm();
         let renderer = RayMarcher::new(vol, Some(options.step_fraction * voxel_mm))?;
-        let objective = LevelObjective {
+        let targets: Vec<(Camera, Image2<f32>)> = view_levels
+            .iter()
+            .map(|levels| levels[level].clone())
+            .collect();
+        let objective = RegistrationObjective::new(
             renderer,
-            views: view_levels
-                .iter()
-                .map(|levels| {
-                    let (cam, img) = &levels[level];
-                    (cam.clone(), metric.prepare(img))
-                })
-                .collect(),
-            centre_in_ct: initial.centre_in_ct,
-            value: options.drr_value,
-            evaluations: AtomicUsize::new(0),
-            drrs: AtomicUsize::new(0),
-        };
+            &targets,
+            metric.as_ref(),
+            initial.centre_in_ct,
+            options.drr_value,
+        );
         let detector = (
             view_levels[0][level].0.width(),
             view_levels[0][level].0.height(),
@@ -447,9 +481,9 @@ pub fn register(
         if level == 0 {
             final_cost = objective.cost(&params);
         }
-        let drrs = objective.drrs.load(Ordering::Relaxed);
+        let drrs = objective.drr_count();
         total_drrs += drrs;
-        total_evaluations += objective.evaluations.load(Ordering::Relaxed);
+        total_evaluations += objective.evaluations();
         summaries.push(LevelSummary {
             level,
             detector,
