@@ -10,8 +10,8 @@ use fluoreg::eval::{
 };
 use fluoreg::viz::edge_overlay;
 use fluoreg::{
-    head_phantom, register, render, CArm, DrrValue, OptimizerChoice, PhantomOptions, Pose,
-    RayMarcher, RegistrationOptions, RegistrationResult, View,
+    head_phantom, register, render, CArm, DrrValue, MetricChoice, OptimizerChoice, PhantomOptions,
+    Pose, RayMarcher, RegistrationOptions, RegistrationResult, View,
 };
 use rand::SeedableRng;
 use serde_json::{json, Value};
@@ -51,6 +51,15 @@ pub struct DemoArgs {
     /// Uniform noise added to the targets, as a fraction of each image's range.
     #[arg(long, default_value_t = 0.2)]
     pub noise: f64,
+    /// Similarity measure: ncc, local-ncc[:PATCH], multiscale-ncc, grad-ncc[:SIGMA],
+    /// grad-diff, mi[:BINS[:linear|parzen]], nmi[:BINS], ssd, pattern-intensity[:R[:SIGMA]].
+    #[arg(long, default_value = "local-ncc:11", value_parser = parse_metric)]
+    pub metric: MetricChoice,
+}
+
+/// clap's parser for `--metric`: the library's text form, with its error message.
+pub fn parse_metric(text: &str) -> Result<MetricChoice, String> {
+    text.parse::<MetricChoice>().map_err(|e| e.to_string())
 }
 
 /// The demo's C-arm: the reference geometry of PEERS.md (source 850 mm from the isocentre,
@@ -150,7 +159,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         args.noise * 100.0
     );
 
-    let options = RegistrationOptions::default();
+    let options = RegistrationOptions::default().with_metric(args.metric.clone());
     let points = target_points(&centre, 200.0, 10.0);
     let mut runs = Vec::new();
     for optimizer in optimizers {
@@ -330,7 +339,7 @@ fn result_json(
         "views": views_json,
         "settings": {
             "levels": options.levels,
-            "metric": options.metric.build().name(),
+            "metric": options.metric.to_string(),
             "ranges": options.ranges,
             "tolerance": options.tolerance,
             "coarse_tolerance_factor": options.coarse_tolerance_factor,

@@ -1,16 +1,16 @@
-//! Criterion benchmarks: one DRR of the phantom, one local-NCC evaluation, one MRF iteration.
+//! Criterion benchmarks: one DRR of the phantom, every similarity measure, one MRF iteration.
 //!
 //! Run with `cargo bench -p fluoreg`; results are in `BENCHMARKS.md`.
 
 // criterion_group! generates an undocumented function.
 #![allow(missing_docs)]
 
-use criterion::{criterion_group, criterion_main, Criterion};
-use fluoreg::metric::{LocalNcc, Metric};
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use fluoreg::metric::{LocalNcc, MetricChoice};
 use fluoreg::optim::mrf::{mrf_step, ExactSolver};
 use fluoreg::{
     head_phantom, render, render_batch, CArm, DrrValue, PhantomOptions, Pose, RayMarcher,
-    RegistrationObjective,
+    RegistrationObjective, View,
 };
 use nalgebra::Isometry3;
 
@@ -45,7 +45,8 @@ fn phantom_drr(c: &mut Criterion) {
     group.finish();
 }
 
-fn local_ncc(c: &mut Criterion) {
+/// Every similarity measure, one cost evaluation on a 256 x 256 DRR pair of the phantom.
+fn metrics(c: &mut Criterion) {
     let volume = head_phantom(&PhantomOptions::default()).expect("phantom");
     let marcher = RayMarcher::new(&volume, None).expect("renderer");
     let camera = CArm::new(850.0, 1020.0, 256, 256, 1.0)
@@ -63,10 +64,16 @@ fn local_ncc(c: &mut Criterion) {
         &Isometry3::translation(1.0, 0.0, 0.0),
         DrrValue::LineIntegral,
     );
-    let prepared = LocalNcc::new(11).prepare(&fixed);
-    c.bench_function("metric/local_ncc_11_256x256", |b| {
-        b.iter(|| prepared.cost(&moving.data))
-    });
+    let mut group = c.benchmark_group("metric_256x256");
+    group.throughput(Throughput::Elements(256 * 256));
+    group.sample_size(20);
+    for choice in MetricChoice::all_defaults() {
+        let prepared = choice.build().prepare(&fixed, None).expect("prepared");
+        group.bench_function(choice.to_string(), |b| {
+            b.iter(|| prepared.cost(&moving.data))
+        });
+    }
+    group.finish();
 }
 
 fn mrf_iteration(c: &mut Criterion) {
@@ -88,7 +95,7 @@ fn mrf_iteration(c: &mut Criterion) {
                 .camera()
                 .expect("camera");
             let target = render(&marcher, &cam, &truth, DrrValue::LineIntegral);
-            (cam, target)
+            View::new("view", cam, target)
         })
         .collect();
     let objective = RegistrationObjective::new(
@@ -97,7 +104,8 @@ fn mrf_iteration(c: &mut Criterion) {
         &LocalNcc::new(11),
         centre,
         DrrValue::LineIntegral,
-    );
+    )
+    .expect("objective");
     let mut group = c.benchmark_group("mrf");
     group.sample_size(10);
     group.bench_function("iteration_L7_2views_80x80_64^3", |b| {
@@ -115,5 +123,5 @@ fn mrf_iteration(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, phantom_drr, local_ncc, mrf_iteration);
+criterion_group!(benches, phantom_drr, metrics, mrf_iteration);
 criterion_main!(benches);

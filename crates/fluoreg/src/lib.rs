@@ -42,9 +42,10 @@ pub mod volume;
 pub use error::{Error, Result};
 pub use geometry::{CArm, Camera, Pose, PoseParams};
 pub use grid::Grid3;
+pub use metric::MetricChoice;
 pub use phantom::{head_phantom, PhantomOptions};
 pub use register::{
-    register, MetricChoice, OptimizerChoice, Progress, RegistrationObjective, RegistrationOptions,
+    register, OptimizerChoice, Progress, RegistrationObjective, RegistrationOptions,
     RegistrationResult, View,
 };
 pub use render::{render, render_batch, DrrValue, RayMarcher, Renderer};

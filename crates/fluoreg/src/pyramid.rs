@@ -81,6 +81,24 @@ pub fn downsample_image(image: &Image2<f32>) -> Image2<f32> {
     }
 }
 
+/// The next coarser mask: a coarse pixel is valid only if all four fine pixels it covers are.
+pub fn downsample_mask(mask: &Image2<bool>) -> Image2<bool> {
+    let (w, h) = ((mask.width / 2).max(1), (mask.height / 2).max(1));
+    let at =
+        |x: usize, y: usize| mask.data[y.min(mask.height - 1) * mask.width + x.min(mask.width - 1)];
+    let data = (0..w * h)
+        .map(|n| {
+            let (x, y) = (2 * (n % w), 2 * (n / w));
+            at(x, y) && at(x + 1, y) && at(x, y + 1) && at(x + 1, y + 1)
+        })
+        .collect();
+    Image2 {
+        width: w,
+        height: h,
+        data,
+    }
+}
+
 /// The next coarser volume: separable blur (sigma = 1 voxel per axis), then 2 x 2 x 2 means.
 /// The grid doubles its spacing and keeps its direction; voxel 0's centre moves to the old
 /// index (0.5, 0.5, 0.5). Fails when an axis would fall below 2 voxels.
@@ -188,5 +206,9 @@ mod tests {
         assert!(downsample_volume(&small).is_err());
         let img = downsample_image(&Image2::filled(9, 6, 1.0f32));
         assert_eq!((img.width, img.height), (4, 3));
+        let mut mask = Image2::filled(4, 4, true);
+        mask.data[5] = false; // (1, 1)
+        let m = downsample_mask(&mask);
+        assert_eq!(m.data, vec![false, true, true, true]);
     }
 }

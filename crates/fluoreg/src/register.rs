@@ -13,15 +13,16 @@ use rayon::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::geometry::{Camera, Pose, PoseParams};
-use crate::metric::{LocalNcc, Metric, Ncc, PreparedMetric};
+use crate::metric::{Mask, Metric, MetricChoice, PreparedMetric};
 use crate::optim::mrf::{self, MrfOptions, MrfState};
 use crate::optim::nelder_mead::{NelderMead, NelderMeadOptions};
 use crate::optim::{IterationRecord, Objective, StopRule};
-use crate::pyramid::{downsample_image, downsample_volume};
+use crate::pyramid::{downsample_image, downsample_mask, downsample_volume};
 use crate::render::{render_batch_into, DrrValue, RayMarcher};
 use crate::volume::{Image2, Volume};
 
-/// One X-ray view: its calibrated camera and the target image (same size as the detector).
+/// One X-ray view: its calibrated camera, the target image (same size as the detector), an
+/// optional mask of the pixels to use, and its weight in the multi-view cost.
 #[derive(Clone, Debug)]
 pub struct View {
     /// A name for logs and files, e.g. `ap`.
@@ -30,27 +31,34 @@ pub struct View {
     pub camera: Camera,
     /// The X-ray (or target DRR), row-major, `camera.width() x camera.height()`.
     pub image: Image2<f32>,
+    /// Pixels to use (`true`); `None` uses all.
+    pub mask: Option<Mask>,
+    /// Weight `w_k > 0` in `C = sum_k w_k cost_k / sum_k w_k`. Default 1.
+    pub weight: f64,
 }
 
-/// The similarity measure (a closed choice).
-#[derive(Clone, Debug, PartialEq)]
-pub enum MetricChoice {
-    /// Global normalised cross-correlation ([`Ncc`]).
-    Ncc,
-    /// Local NCC over square windows of `patch` pixels ([`LocalNcc`]).
-    LocalNcc {
-        /// Window side in pixels (odd).
-        patch: usize,
-    },
-}
-
-impl MetricChoice {
-    /// The metric object.
-    pub fn build(&self) -> Box<dyn Metric> {
-        match self {
-            MetricChoice::Ncc => Box::new(Ncc),
-            MetricChoice::LocalNcc { patch } => Box::new(LocalNcc::new(*patch)),
+impl View {
+    /// A view with no mask and weight 1.
+    pub fn new(name: impl Into<String>, camera: Camera, image: Image2<f32>) -> Self {
+        Self {
+            name: name.into(),
+            camera,
+            image,
+            mask: None,
+            weight: 1.0,
         }
+    }
+
+    /// The same view with a mask.
+    pub fn with_mask(mut self, mask: Mask) -> Self {
+        self.mask = Some(mask);
+        self
+    }
+
+    /// The same view with another weight.
+    pub fn with_weight(mut self, weight: f64) -> Self {
+        self.weight = weight;
+        self
     }
 }
 
@@ -270,13 +278,15 @@ pub struct RegistrationResult {
     pub levels: Vec<LevelSummary>,
 }
 
-/// The registration cost at one resolution: `C(p) = (1/n) sum_k cost_k(DRR_k(p), J_k)`, the
-/// mean over views of the prepared metric between each target and the DRR of the volume at
-/// the pose with parameters `p` (about a fixed rotation centre). It counts its evaluations and
-/// DRRs; batches are rendered in chunks of at most 64 MiB of pixels per view.
+/// The registration cost at one resolution:
+/// `C(p) = sum_k w_k cost_k(DRR_k(p), J_k) / sum_k w_k`, the weighted mean over views of the
+/// prepared metric between each target (within its mask) and the DRR of the volume at the pose
+/// with parameters `p` (about a fixed rotation centre). With equal weights it is the paper's
+/// `(1/n) sum_k`. It counts its evaluations and DRRs; batches are rendered in chunks of at most
+/// 64 MiB of pixels per view.
 pub struct RegistrationObjective {
     renderer: RayMarcher,
-    views: Vec<(Camera, Box<dyn PreparedMetric>)>,
+    views: Vec<(Camera, Box<dyn PreparedMetric>, f64)>,
     centre_in_ct: Point3<f64>,
     value: DrrValue,
     evaluations: AtomicUsize,
@@ -287,26 +297,31 @@ pub struct RegistrationObjective {
 const BATCH_PIXELS: usize = 16 << 20;
 
 impl RegistrationObjective {
-    /// An objective over `renderer`'s volume for targets `(camera, image)`, each prepared once
-    /// with `metric`, with poses about `centre_in_ct`.
+    /// An objective over `renderer`'s volume for the views, each target prepared once with
+    /// `metric` (within its mask), with poses about `centre_in_ct`. Fails when a mask does not
+    /// fit its image or the metric's settings are invalid.
     pub fn new(
         renderer: RayMarcher,
-        targets: &[(Camera, Image2<f32>)],
+        views: &[View],
         metric: &dyn Metric,
         centre_in_ct: Point3<f64>,
         value: DrrValue,
-    ) -> Self {
-        Self {
+    ) -> Result<Self> {
+        let views = views
+            .iter()
+            .map(|v| {
+                let prepared = metric.prepare(&v.image, v.mask.as_ref())?;
+                Ok((v.camera.clone(), prepared, v.weight))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self {
             renderer,
-            views: targets
-                .iter()
-                .map(|(camera, image)| (camera.clone(), metric.prepare(image)))
-                .collect(),
+            views,
             centre_in_ct,
             value,
             evaluations: AtomicUsize::new(0),
             drrs: AtomicUsize::new(0),
-        }
+        })
     }
 
     /// Poses evaluated so far (one evaluation = one pose, all views).
@@ -335,7 +350,7 @@ impl Objective for RegistrationObjective {
             .collect();
         let mut total = vec![0.0f64; poses.len()];
         let mut buffer = Vec::new();
-        for (camera, metric) in &self.views {
+        for (camera, metric, weight) in &self.views {
             let pixels = camera.width() * camera.height();
             let chunk = (BATCH_PIXELS / pixels).max(1);
             for (c, poses_chunk) in poses.chunks(chunk).enumerate() {
@@ -346,15 +361,15 @@ impl Objective for RegistrationObjective {
                     .map(|img| metric.cost(img))
                     .collect();
                 for (t, cost) in total[c * chunk..].iter_mut().zip(costs) {
-                    *t += cost;
+                    *t += weight * cost;
                 }
             }
         }
-        let n = self.views.len() as f64;
+        let total_weight: f64 = self.views.iter().map(|(_, _, w)| w).sum();
         self.evaluations.fetch_add(poses.len(), Ordering::Relaxed);
         self.drrs
             .fetch_add(poses.len() * self.views.len(), Ordering::Relaxed);
-        total.into_iter().map(|t| t / n).collect()
+        total.into_iter().map(|t| t / total_weight).collect()
     }
 }
 
@@ -385,13 +400,19 @@ pub fn register(
         let finer = coarse_volumes.last().unwrap_or(volume);
         coarse_volumes.push(downsample_volume(finer)?);
     }
-    // Per view: images and cameras, index = level.
-    let mut view_levels: Vec<Vec<(Camera, Image2<f32>)>> = Vec::new();
+    // Per view: the view at each level (index = level).
+    let mut view_levels: Vec<Vec<View>> = Vec::new();
     for view in views {
-        let mut levels = vec![(view.camera.clone(), view.image.clone())];
+        let mut levels = vec![view.clone()];
         for _ in 1..options.levels {
-            let (cam, img) = levels.last().expect("level 0 present");
-            levels.push((cam.downsampled()?, downsample_image(img)));
+            let finer = levels.last().expect("level 0 present");
+            levels.push(View {
+                name: finer.name.clone(),
+                camera: finer.camera.downsampled()?,
+                image: downsample_image(&finer.image),
+                mask: finer.mask.as_ref().map(downsample_mask),
+                weight: finer.weight,
+            });
         }
         view_levels.push(levels);
     }
@@ -419,20 +440,17 @@ pub fn register(
         };
         let voxel_mm = vol.grid.min_spacing_mm();
         let renderer = RayMarcher::new(vol, Some(options.step_fraction * voxel_mm))?;
-        let targets: Vec<(Camera, Image2<f32>)> = view_levels
-            .iter()
-            .map(|levels| levels[level].clone())
-            .collect();
+        let level_views: Vec<View> = view_levels.iter().map(|l| l[level].clone()).collect();
         let objective = RegistrationObjective::new(
             renderer,
-            &targets,
+            &level_views,
             metric.as_ref(),
             initial.centre_in_ct,
             options.drr_value,
-        );
+        )?;
         let detector = (
-            view_levels[0][level].0.width(),
-            view_levels[0][level].0.height(),
+            view_levels[0][level].camera.width(),
+            view_levels[0][level].camera.height(),
         );
         progress(Progress::Level {
             level,
@@ -526,6 +544,22 @@ fn check_views(views: &[View], levels: usize) -> Result<()> {
                 format!("view '{}' detector size", v.name),
                 format!("at least {min_side} pixels per side for {levels} pyramid levels"),
                 (w, h),
+            ));
+        }
+        if let Some(m) = &v.mask {
+            if (m.width, m.height) != (w, h) {
+                return Err(Error::invalid(
+                    format!("view '{}' mask size", v.name),
+                    format!("the detector size {w} x {h}"),
+                    (m.width, m.height),
+                ));
+            }
+        }
+        if !(v.weight.is_finite() && v.weight > 0.0) {
+            return Err(Error::invalid(
+                format!("view '{}' weight", v.name),
+                "a finite weight > 0",
+                v.weight,
             ));
         }
         if let Some(i) = v.image.data.iter().position(|x| !x.is_finite()) {

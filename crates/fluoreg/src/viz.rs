@@ -34,26 +34,15 @@ pub fn window_to_u8(image: &Image2<f32>, lo: f32, hi: f32) -> Image2<u8> {
 
 /// Sobel gradient magnitude (edges clamped).
 pub fn gradient_magnitude(image: &Image2<f32>) -> Image2<f32> {
-    let (w, h) = (image.width as isize, image.height as isize);
-    let at = |x: isize, y: isize| image.data[(y.clamp(0, h - 1) * w + x.clamp(0, w - 1)) as usize];
-    let data = (0..w * h)
-        .map(|n| {
-            let (x, y) = (n % w, n / w);
-            let gx = at(x + 1, y - 1) + 2.0 * at(x + 1, y) + at(x + 1, y + 1)
-                - at(x - 1, y - 1)
-                - 2.0 * at(x - 1, y)
-                - at(x - 1, y + 1);
-            let gy = at(x - 1, y + 1) + 2.0 * at(x, y + 1) + at(x + 1, y + 1)
-                - at(x - 1, y - 1)
-                - 2.0 * at(x, y - 1)
-                - at(x + 1, y - 1);
-            (gx * gx + gy * gy).sqrt()
-        })
-        .collect();
+    let (gx, gy) = crate::metric::sobel(&image.data, image.width, image.height);
     Image2 {
         width: image.width,
         height: image.height,
-        data,
+        data: gx
+            .iter()
+            .zip(&gy)
+            .map(|(a, b)| (a * a + b * b).sqrt())
+            .collect(),
     }
 }
 

@@ -24,6 +24,8 @@ fn demo_writes_pictures_and_a_result_file_scripts_can_read() {
         "simplex",
         "--seed",
         "4",
+        "--metric",
+        "grad-diff",
         "--out",
         out.to_str().unwrap(),
     ]);
@@ -53,6 +55,7 @@ fn demo_writes_pictures_and_a_result_file_scripts_can_read() {
     let t = &r["true_world_from_ct"];
     assert_eq!(t.as_array().unwrap().len(), 4);
     assert_eq!(t[3], serde_json::json!([0.0, 0.0, 0.0, 1.0]));
+    assert_eq!(r["settings"]["metric"], "grad-diff");
     let run = &r["runs"][0];
     assert_eq!(run["optimizer"], "simplex");
     for key in ["initial_tre_mm", "final_tre_mm", "final_pe_px", "wall_s"] {
@@ -75,6 +78,10 @@ fn bad_arguments_give_clear_errors_and_non_zero_exits() {
     let o = fluoreg(&["demo", "--views", "3"]);
     assert_eq!(o.status.code(), Some(2), "usage error");
     assert!(stderr(&o).contains("--views"), "{}", stderr(&o));
+
+    let o = fluoreg(&["demo", "--metric", "local-ncc:4"]);
+    assert_eq!(o.status.code(), Some(2), "usage error");
+    assert!(stderr(&o).contains("odd PATCH"), "{}", stderr(&o));
 
     let o = fluoreg(&["demo", "--noise", "2"]);
     assert_eq!(o.status.code(), Some(1));

@@ -116,6 +116,55 @@ pub fn add_uniform_noise(image: &mut Image2<f32>, fraction: f64, rng: &mut impl 
     }
 }
 
+/// A detector's view of a line-integral image: photon counts `N ~ Poisson(i0 exp(-L))` per
+/// pixel (Beer-Lambert with quantum noise), then a Gaussian blur of `blur_sigma_px` pixels (the
+/// detector's point spread; 0: none). The result relates to the DRR's line integral through a
+/// decreasing, non-linear map, as a real radiograph does.
+pub fn detected_intensity(
+    line_integral: &Image2<f32>,
+    i0: f64,
+    blur_sigma_px: f64,
+    rng: &mut impl Rng,
+) -> Image2<f32> {
+    let counts = line_integral
+        .data
+        .iter()
+        .map(|&l| {
+            let mean = i0 * (-(l as f64)).exp();
+            match rand_distr::Poisson::new(mean) {
+                Ok(p) => rng.sample(p) as f32,
+                Err(_) => 0.0,
+            }
+        })
+        .collect();
+    let image = Image2 {
+        width: line_integral.width,
+        height: line_integral.height,
+        data: counts,
+    };
+    if blur_sigma_px > 0.0 {
+        crate::pyramid::blur_image(&image, blur_sigma_px)
+    } else {
+        image
+    }
+}
+
+/// The flat-field log transform of a radiograph: `L = ln(i0 / max(I, 0.5))`, the line integral
+/// a detector reading `I` of unattenuated intensity `i0` implies (a count below half a photon
+/// is taken as half, so zero counts stay finite). It turns an intensity image back into the
+/// DRR's units, where the NCC family applies.
+pub fn line_integral_from_intensity(intensity: &Image2<f32>, i0: f64) -> Image2<f32> {
+    Image2 {
+        width: intensity.width,
+        height: intensity.height,
+        data: intensity
+            .data
+            .iter()
+            .map(|&i| (i0 / (i as f64).max(0.5)).ln() as f32)
+            .collect(),
+    }
+}
+
 /// Simulated X-ray targets: a DRR of the volume at the true pose in every camera, with
 /// uniform noise of `noise_fraction` of each image's range (see [`add_uniform_noise`]).
 pub fn simulate_views(
@@ -131,11 +180,7 @@ pub fn simulate_views(
         .map(|(name, camera)| {
             let mut image = render(renderer, camera, &truth.world_from_ct(), value);
             add_uniform_noise(&mut image, noise_fraction, rng);
-            View {
-                name: name.clone(),
-                camera: camera.clone(),
-                image,
-            }
+            View::new(name.clone(), camera.clone(), image)
         })
         .collect()
 }
@@ -186,6 +231,23 @@ mod tests {
             random_offset(&mut a, 5.0, 5.0),
             random_offset(&mut b, 5.0, 5.0)
         );
+    }
+
+    #[test]
+    fn detected_intensity_follows_beer_lambert_on_average() {
+        let li = Image2::new(2, 1, vec![0.0f32, 2.0]).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let (mut a, mut b) = (0.0, 0.0);
+        for _ in 0..2000 {
+            let d = detected_intensity(&li, 1000.0, 0.0, &mut rng);
+            a += d.data[0] as f64 / 2000.0;
+            b += d.data[1] as f64 / 2000.0;
+        }
+        assert!((a - 1000.0).abs() < 3.0, "{a}");
+        assert!((b - 1000.0 * (-2.0f64).exp()).abs() < 1.5, "{b}");
+        let back =
+            line_integral_from_intensity(&Image2::new(2, 1, vec![1000.0, 0.0]).unwrap(), 1000.0);
+        assert!(back.data[0].abs() < 1e-6 && (back.data[1] - 2000f32.ln()).abs() < 1e-4);
     }
 
     #[test]

@@ -1,20 +1,22 @@
 //! Local (patch-wise) normalised cross-correlation with integral images.
 
-use super::{mean_variance, Metric, PreparedMetric, RELATIVE_VARIANCE_FLOOR};
+use super::{validity, Mask, Metric, PreparedMetric, RELATIVE_VARIANCE_FLOOR};
+use crate::error::Result;
 use crate::volume::Image2;
 
 /// Local NCC as a cost: `1 - mean_p NCC(f|W(p), m|W(p))`.
 ///
 /// `W(p)` is the square window of `patch x patch` pixels centred on pixel `p`, clipped to the
-/// image; the mean runs over the pixels whose fixed window has structure (variance above a
-/// tiny fraction of the image's). This is the measure Zikic et al. (SPIE 2010) used for the
-/// MRF registration; the sliding-window form is that of Avants et al.'s ANTs "CC" and of
-/// DiffDRR's local NCC. Window sums come from summed-area tables, so the cost per pixel does
-/// not grow with the patch size.
+/// image, restricted to valid pixels; the mean runs over the valid pixels whose fixed window
+/// has structure (variance above a tiny fraction of the image's). This is the measure Zikic et
+/// al. (SPIE 2010) used for the MRF registration; the sliding-window form is that of ANTs' "CC"
+/// (Avants et al., Med. Image Anal. 12(1), 2008) and of DiffDRR's patch NCC. Window sums come
+/// from summed-area tables, so the cost per pixel does not grow with the patch size.
 ///
 /// Degenerate cases, all finite: a window where the moving image is constant contributes 0
-/// (no correlation); if no fixed window has structure the cost is 1.
-#[derive(Clone, Copy, Debug)]
+/// (no correlation); if no fixed window has structure (constant image, empty mask) the cost
+/// is 1. Invariant under `m -> a m + b`, `a > 0`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct LocalNcc {
     /// Window side in pixels (odd, >= 3).
     pub patch: usize,
@@ -35,7 +37,7 @@ impl Default for LocalNcc {
     }
 }
 
-/// Summed-area table with one row and column of zeros in front: `s[(y)(w+1) + x]` is the sum
+/// Summed-area table with one row and column of zeros in front: `s[y (w+1) + x]` is the sum
 /// over pixels `[0, x) x [0, y)`.
 fn summed_area(width: usize, height: usize, value: impl Fn(usize) -> f64) -> Vec<f64> {
     let w1 = width + 1;
@@ -50,7 +52,7 @@ fn summed_area(width: usize, height: usize, value: impl Fn(usize) -> f64) -> Vec
     s
 }
 
-/// One clipped window: its corners in the summed-area table and its pixel count.
+/// One clipped window: its corners in the summed-area table and its valid-pixel count.
 #[derive(Clone, Copy)]
 struct Window {
     a: usize,
@@ -70,22 +72,31 @@ impl Window {
 struct PreparedLocalNcc {
     width: usize,
     height: usize,
+    /// Fixed values, 0 at invalid pixels.
     fixed: Vec<f32>,
+    valid: Vec<bool>,
     /// Windows with structure in the fixed image, with their fixed mean and variance * n.
     windows: Vec<(Window, f64, f64)>,
 }
 
 impl Metric for LocalNcc {
     fn name(&self) -> String {
-        format!("local-ncc({})", self.patch)
+        format!("local-ncc:{}", self.patch)
     }
 
-    fn prepare(&self, fixed: &Image2<f32>) -> Box<dyn PreparedMetric> {
+    fn prepare(&self, fixed: &Image2<f32>, mask: Option<&Mask>) -> Result<Box<dyn PreparedMetric>> {
+        let valid = validity(fixed, mask)?;
         let (w, h) = (fixed.width, fixed.height);
-        let f = &fixed.data;
+        let f: Vec<f32> = fixed
+            .data
+            .iter()
+            .zip(&valid)
+            .map(|(&v, &ok)| if ok { v } else { 0.0 })
+            .collect();
+        let count = summed_area(w, h, |i| valid[i] as u8 as f64);
         let sf = summed_area(w, h, |i| f[i] as f64);
         let sff = summed_area(w, h, |i| (f[i] as f64).powi(2));
-        let (_, global_var) = mean_variance(f);
+        let (_, global_var) = super::mean_variance_masked(&fixed.data, &valid);
         let floor = RELATIVE_VARIANCE_FLOOR * global_var;
         let r = self.patch / 2;
         let w1 = w + 1;
@@ -93,14 +104,18 @@ impl Metric for LocalNcc {
         for y in 0..h {
             let (y0, y1) = (y.saturating_sub(r), (y + r + 1).min(h));
             for x in 0..w {
+                if !valid[y * w + x] {
+                    continue;
+                }
                 let (x0, x1) = (x.saturating_sub(r), (x + r + 1).min(w));
-                let win = Window {
+                let mut win = Window {
                     a: y0 * w1 + x0,
                     b: y0 * w1 + x1,
                     c: y1 * w1 + x0,
                     d: y1 * w1 + x1,
-                    n: ((x1 - x0) * (y1 - y0)) as f64,
+                    n: 0.0,
                 };
+                win.n = win.sum(&count);
                 let mean = win.sum(&sf) / win.n;
                 let var_n = win.sum(&sff) - win.n * mean * mean;
                 if global_var > 0.0 && var_n > floor * win.n {
@@ -108,12 +123,13 @@ impl Metric for LocalNcc {
                 }
             }
         }
-        Box::new(PreparedLocalNcc {
+        Ok(Box::new(PreparedLocalNcc {
             width: w,
             height: h,
-            fixed: fixed.data.clone(),
+            fixed: f,
+            valid,
             windows,
-        })
+        }))
     }
 }
 
@@ -124,10 +140,11 @@ impl PreparedMetric for PreparedLocalNcc {
             return 1.0;
         }
         let (w, h) = (self.width, self.height);
-        let sm = summed_area(w, h, |i| moving[i] as f64);
-        let smm = summed_area(w, h, |i| (moving[i] as f64).powi(2));
-        let sfm = summed_area(w, h, |i| self.fixed[i] as f64 * moving[i] as f64);
-        let (_, global_var) = mean_variance(moving);
+        let m = |i: usize| if self.valid[i] { moving[i] as f64 } else { 0.0 };
+        let sm = summed_area(w, h, m);
+        let smm = summed_area(w, h, |i| m(i).powi(2));
+        let sfm = summed_area(w, h, |i| self.fixed[i] as f64 * m(i));
+        let (_, global_var) = super::mean_variance_masked(moving, &self.valid);
         let floor = RELATIVE_VARIANCE_FLOOR * global_var;
         let mut total = 0.0;
         for (win, f_mean, f_var_n) in &self.windows {
@@ -150,25 +167,25 @@ impl PreparedMetric for PreparedLocalNcc {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::{Rng, SeedableRng};
+    use crate::metric::testing::{check_common_properties, random_image, random_mask};
 
-    fn random_image(seed: u64, w: usize, h: usize) -> Image2<f32> {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        Image2::new(w, h, (0..w * h).map(|_| rng.gen_range(0.0..10.0)).collect()).unwrap()
-    }
-
-    /// The definition, computed window by window.
-    fn naive(f: &Image2<f32>, m: &Image2<f32>, patch: usize) -> f64 {
+    /// The definition, computed window by window over valid pixels.
+    fn naive(f: &Image2<f32>, m: &Image2<f32>, valid: &[bool], patch: usize) -> f64 {
         let r = patch as isize / 2;
         let (w, h) = (f.width as isize, f.height as isize);
         let (mut total, mut count) = (0.0, 0usize);
         for y in 0..h {
             for x in 0..w {
+                if !valid[(y * w + x) as usize] {
+                    continue;
+                }
                 let (mut fv, mut mv) = (vec![], vec![]);
                 for yy in (y - r).max(0)..(y + r + 1).min(h) {
                     for xx in (x - r).max(0)..(x + r + 1).min(w) {
-                        fv.push(f.get(xx as usize, yy as usize) as f64);
-                        mv.push(m.get(xx as usize, yy as usize) as f64);
+                        if valid[(yy * w + xx) as usize] {
+                            fv.push(f.get(xx as usize, yy as usize) as f64);
+                            mv.push(m.get(xx as usize, yy as usize) as f64);
+                        }
                     }
                 }
                 let n = fv.len() as f64;
@@ -188,28 +205,46 @@ mod tests {
     }
 
     #[test]
-    fn matches_the_naive_definition_on_random_images() {
+    fn matches_the_naive_definition_on_random_images_with_and_without_masks() {
         for (seed, patch) in [(1, 3), (2, 5), (3, 11)] {
             let f = random_image(seed, 23, 17);
             let m = random_image(seed + 100, 23, 17);
-            let fast = LocalNcc::new(patch).prepare(&f).cost(&m.data);
-            let slow = naive(&f, &m, patch);
-            assert!(
-                (fast - slow).abs() < 1e-9,
-                "patch {patch}: {fast} vs {slow}"
-            );
+            let mask = random_mask(seed + 7, 23, 17);
+            for mask in [None, Some(&mask)] {
+                let valid = super::super::validity(&f, mask).unwrap();
+                let fast = LocalNcc::new(patch)
+                    .prepare(&f, mask)
+                    .unwrap()
+                    .cost(&m.data);
+                let slow = naive(&f, &m, &valid, patch);
+                assert!(
+                    (fast - slow).abs() < 1e-9,
+                    "patch {patch}: {fast} vs {slow}"
+                );
+            }
         }
     }
 
     #[test]
     fn identical_is_zero_affine_invariant_and_constant_is_finite() {
         let f = random_image(7, 20, 20);
-        let p = LocalNcc::new(7).prepare(&f);
+        let p = LocalNcc::new(7).prepare(&f, None).unwrap();
         assert!(p.cost(&f.data).abs() < 1e-9);
         let mapped: Vec<f32> = f.data.iter().map(|v| 3.0 * v + 50.0).collect();
         assert!(p.cost(&mapped).abs() < 1e-6);
-        assert_eq!(p.cost(&vec![2.0; 400]), 1.0);
+        assert_eq!(p.cost(&[2.0; 400]), 1.0);
         let constant = Image2::filled(20, 20, 1.0f32);
-        assert_eq!(LocalNcc::new(7).prepare(&constant).cost(&f.data), 1.0);
+        assert_eq!(
+            LocalNcc::new(7)
+                .prepare(&constant, None)
+                .unwrap()
+                .cost(&f.data),
+            1.0
+        );
+    }
+
+    #[test]
+    fn common_properties() {
+        check_common_properties(&LocalNcc::new(5));
     }
 }

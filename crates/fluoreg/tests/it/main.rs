@@ -1,5 +1,7 @@
 //! Integration tests of the whole pipeline on the built-in phantom.
 
+mod metrics;
+
 use fluoreg::eval::{mean_projection_error, mean_tre, target_points};
 use fluoreg::{
     head_phantom, register, render, CArm, DrrValue, OptimizerChoice, PhantomOptions, Pose,
@@ -12,9 +14,20 @@ fn check(what: &str, value: f64, bound: f64) {
     assert!(value < bound, "{what}: {value:.4} is not below {bound}");
 }
 
+/// A registration problem with a known answer.
+struct Case {
+    volume: Volume<f32>,
+    views: Vec<View>,
+    truth: Pose,
+    start: Pose,
+}
+
+/// The offset of the end-to-end tests: about 10 mm and 5 degrees.
+const OFFSET: [f64; 6] = [6.0, -5.0, 6.0, 3.0, -2.5, 3.0];
+
 /// A 64^3 phantom of 3 mm voxels and two noiseless views (AP and lateral, 80 x 80 px of
-/// 3.2 mm) rendered at the true pose.
-fn setup(true_params: [f64; 6]) -> (Volume<f32>, Vec<View>, Pose, Pose) {
+/// 3.2 mm) rendered at the true pose; the start is the identity.
+fn case(true_params: [f64; 6]) -> Case {
     let volume = head_phantom(&PhantomOptions {
         seed: 3,
         dims: [64; 3],
@@ -37,68 +50,82 @@ fn setup(true_params: [f64; 6]) -> (Volume<f32>, Vec<View>, Pose, Pose) {
                 &truth.world_from_ct(),
                 DrrValue::LineIntegral,
             );
-            View {
-                name: name.into(),
-                camera,
-                image,
-            }
+            View::new(name, camera, image)
         })
         .collect();
-    (volume, views, truth, Pose::new([0.0; 6], centre))
+    Case {
+        volume,
+        views,
+        truth,
+        start: Pose::new([0.0; 6], centre),
+    }
 }
 
-fn run(optimizer: OptimizerChoice) -> (RegistrationResult, f64, f64, f64) {
-    // About 10 mm and 5 degrees from the start.
-    let (volume, views, truth, start) = setup([6.0, -5.0, 6.0, 3.0, -2.5, 3.0]);
+/// A registration's result and its errors against the truth.
+struct Outcome {
+    result: RegistrationResult,
+    initial_tre: f64,
+    tre: f64,
+    pe: f64,
+}
+
+/// Register the case with two pyramid levels and evaluate it.
+fn evaluate(case: &Case, options: &RegistrationOptions) -> Outcome {
+    let result = register(&case.volume, &case.views, &case.start, options, &mut |_| {}).unwrap();
+    let points = target_points(&case.volume.grid.centre_in_ct(), 200.0, 10.0);
+    let truth = case.truth.world_from_ct();
+    let found = result.pose.world_from_ct();
+    let pe = case
+        .views
+        .iter()
+        .map(|v| mean_projection_error(&v.camera, &truth, &found, &points))
+        .sum::<f64>()
+        / case.views.len() as f64;
+    Outcome {
+        initial_tre: mean_tre(&truth, &case.start.world_from_ct(), &points),
+        tre: mean_tre(&truth, &found, &points),
+        pe,
+        result,
+    }
+}
+
+fn run(optimizer: OptimizerChoice) -> Outcome {
     let options = RegistrationOptions::default()
         .with_levels(2)
         .with_optimizer(optimizer);
-    let result = register(&volume, &views, &start, &options, &mut |_| {}).unwrap();
-    let points = target_points(&volume.grid.centre_in_ct(), 200.0, 10.0);
-    let initial_tre = mean_tre(&truth.world_from_ct(), &start.world_from_ct(), &points);
-    let tre = mean_tre(
-        &truth.world_from_ct(),
-        &result.pose.world_from_ct(),
-        &points,
-    );
-    let pe = views
-        .iter()
-        .map(|v| {
-            mean_projection_error(
-                &v.camera,
-                &truth.world_from_ct(),
-                &result.pose.world_from_ct(),
-                &points,
-            )
-        })
-        .sum::<f64>()
-        / views.len() as f64;
+    let o = evaluate(&case(OFFSET), &options);
     eprintln!(
-        "{}: TRE {initial_tre:.2} -> {tre:.3} mm, PE {pe:.3} px, {} DRRs, {:.1} s, {:?}",
+        "{}: TRE {:.2} -> {:.3} mm, PE {:.3} px, {} DRRs, {:.1} s",
         optimizer.name(),
-        result.drr_count,
-        result.wall_s,
-        result.pose.params
+        o.initial_tre,
+        o.tre,
+        o.pe,
+        o.result.drr_count,
+        o.result.wall_s
     );
-    (result, initial_tre, tre, pe)
+    o
 }
 
 #[test]
 fn mrf_recovers_a_10_mm_5_degree_offset_to_sub_millimetre_tre() {
-    let (result, initial_tre, tre, pe) = run(OptimizerChoice::mrf());
-    check("initial TRE is about 10 mm or more", 8.0 - initial_tre, 0.0);
-    check("MRF final TRE (mm)", tre, 1.0);
-    check("MRF final projection error (px)", pe, 0.3);
+    let o = run(OptimizerChoice::mrf());
+    check(
+        "initial TRE is about 10 mm or more",
+        8.0 - o.initial_tre,
+        0.0,
+    );
+    check("MRF final TRE (mm)", o.tre, 1.0);
+    check("MRF final projection error (px)", o.pe, 0.3);
     // Every iteration renders 577 poses in each of the two views.
-    let iterations = result.history.len();
-    assert_eq!(result.drr_count, (iterations * 577 + 1) * 2);
+    let iterations = o.result.history.len();
+    assert_eq!(o.result.drr_count, (iterations * 577 + 1) * 2);
 }
 
 #[test]
 fn simplex_run_the_same_way_reaches_what_it_was_measured_to_reach() {
     // Measured on this case: 0.078 mm from 12.15 mm (406 DRRs); the bound leaves room for
     // floating-point differences between machines, not for a different outcome.
-    let (result, _, tre, _) = run(OptimizerChoice::NelderMead);
-    check("simplex final TRE (mm)", tre, 0.25);
-    assert_eq!(result.cost_evaluations * 2, result.drr_count);
+    let o = run(OptimizerChoice::NelderMead);
+    check("simplex final TRE (mm)", o.tre, 0.25);
+    assert_eq!(o.result.cost_evaluations * 2, o.result.drr_count);
 }
