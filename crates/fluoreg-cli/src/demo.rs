@@ -315,9 +315,9 @@ fn result_json(
             })
         })
         .collect();
-    let (labels, alpha) = match options.optimizer {
-        OptimizerChoice::Mrf { labels, alpha } => (labels, alpha),
-        OptimizerChoice::NelderMead => (0, 0.0),
+    let (labels, alpha) = match OptimizerChoice::mrf() {
+        OptimizerChoice::Mrf { labels, alpha, .. } => (labels, alpha),
+        _ => (0, 0.0),
     };
     json!({
         "fluoreg_version": env!("CARGO_PKG_VERSION"),

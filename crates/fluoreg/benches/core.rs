@@ -123,5 +123,25 @@ fn mrf_iteration(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, phantom_drr, metrics, mrf_iteration);
+/// Every MRF solver on one 6-node, 7-label, fully connected model with random tables.
+fn mrf_solvers(c: &mut Criterion) {
+    use fluoreg::optim::mrf::{PairwiseMrf, SolverChoice};
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let mut mrf = PairwiseMrf::new(vec![7; 6]).expect("model");
+    for a in 0..6 {
+        for b in a + 1..6 {
+            let table = (0..49).map(|_| rng.gen_range(0.0..1.0)).collect();
+            mrf.add_edge(a, b, table).expect("edge");
+        }
+    }
+    let mut group = c.benchmark_group("mrf_solver_6x7");
+    for choice in SolverChoice::ALL {
+        let solver = choice.build();
+        group.bench_function(solver.name(), |b| b.iter(|| solver.solve(&mrf)));
+    }
+    group.finish();
+}
+
+criterion_group!(benches, phantom_drr, metrics, mrf_iteration, mrf_solvers);
 criterion_main!(benches);

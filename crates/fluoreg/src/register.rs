@@ -14,7 +14,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::geometry::{Camera, Pose, PoseParams};
 use crate::metric::{Mask, Metric, MetricChoice, PreparedMetric};
-use crate::optim::mrf::{self, MrfOptions, MrfState};
+use crate::optim::mrf::{self, MrfOptions, MrfState, SolverChoice, UpdateRule};
 use crate::optim::nelder_mead::{NelderMead, NelderMeadOptions};
 use crate::optim::{IterationRecord, Objective, StopRule};
 use crate::pyramid::{downsample_image, downsample_mask, downsample_volume};
@@ -71,17 +71,24 @@ pub enum OptimizerChoice {
         labels: usize,
         /// Range shrink factor per iteration.
         alpha: f64,
+        /// Inference method of each iteration.
+        solver: SolverChoice,
+        /// How each update is applied.
+        rule: UpdateRule,
     },
     /// The Nelder-Mead simplex, initial steps equal to the search ranges.
     NelderMead,
 }
 
 impl OptimizerChoice {
-    /// The MRF with the paper's defaults (7 labels, alpha 0.66).
+    /// The MRF with the paper's defaults (7 labels, alpha 0.66, exact inference, the paper's
+    /// update rule).
     pub fn mrf() -> Self {
         OptimizerChoice::Mrf {
             labels: 7,
             alpha: 0.66,
+            solver: SolverChoice::Exact,
+            rule: UpdateRule::Paper,
         }
     }
 
@@ -194,8 +201,8 @@ impl RegistrationOptions {
         if self.max_iterations_per_level == Some(0) {
             return Err(Error::invalid("max_iterations_per_level", "at least 1", 0));
         }
-        if let OptimizerChoice::Mrf { labels, alpha } = self.optimizer {
-            self.mrf_options(labels, alpha).validate()?;
+        if let Some(mrf) = self.mrf_options() {
+            mrf.validate()?;
         }
         if let MetricChoice::LocalNcc { patch } = self.metric {
             if patch < 3 || patch % 2 == 0 {
@@ -209,11 +216,22 @@ impl RegistrationOptions {
         Ok(())
     }
 
-    fn mrf_options(&self, labels: usize, alpha: f64) -> MrfOptions {
-        MrfOptions {
-            labels,
-            alpha,
-            initial_ranges: self.ranges.to_vec(),
+    /// The MRF settings, when the optimiser is the MRF.
+    fn mrf_options(&self) -> Option<MrfOptions> {
+        match self.optimizer {
+            OptimizerChoice::Mrf {
+                labels,
+                alpha,
+                solver,
+                rule,
+            } => Some(MrfOptions {
+                labels,
+                alpha,
+                initial_ranges: self.ranges.to_vec(),
+                solver,
+                rule,
+            }),
+            _ => None,
         }
     }
 
@@ -423,12 +441,8 @@ pub fn register(
     let mut summaries = Vec::new();
     let mut total_evaluations = 0;
     let mut total_drrs = 0;
-    let mut mrf_state = match options.optimizer {
-        OptimizerChoice::Mrf { labels, alpha } => {
-            Some(MrfState::new(&options.mrf_options(labels, alpha)))
-        }
-        OptimizerChoice::NelderMead => None,
-    };
+    let mrf_options = options.mrf_options();
+    let mut mrf_state = mrf_options.as_ref().map(MrfState::new);
     let mut final_cost = f64::NAN;
 
     for level in (0..options.levels).rev() {
@@ -471,11 +485,11 @@ pub fn register(
             progress(Progress::Iteration(&r));
             history.push(r);
         };
-        params = match (&options.optimizer, mrf_state.as_mut()) {
-            (OptimizerChoice::Mrf { labels, alpha }, Some(state)) => mrf::run_level(
+        params = match (&mrf_options, mrf_state.as_mut()) {
+            (Some(mrf_options), Some(state)) => mrf::run_level(
                 &objective,
                 &params,
-                &options.mrf_options(*labels, *alpha),
+                mrf_options,
                 state,
                 &stop,
                 level,
@@ -571,4 +585,85 @@ fn check_views(views: &[View], levels: usize) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::CArm;
+    use crate::phantom::{head_phantom, PhantomOptions};
+    use crate::render::render;
+
+    fn small_case() -> (Volume<f32>, Vec<View>) {
+        let volume = head_phantom(&PhantomOptions {
+            seed: 1,
+            dims: [32; 3],
+            voxel_mm: 6.0,
+        })
+        .unwrap();
+        let renderer = RayMarcher::new(&volume, None).unwrap();
+        let views = [0.0, 90.0]
+            .iter()
+            .map(|&a| {
+                let cam = CArm::new(850.0, 1020.0, 32, 32, 7.0)
+                    .with_angles(a, 0.0)
+                    .camera()
+                    .unwrap();
+                let shifted = Isometry3::translation(3.0, -2.0, 1.0);
+                let img = render(&renderer, &cam, &shifted, DrrValue::LineIntegral);
+                View::new(format!("v{a}"), cam, img)
+            })
+            .collect();
+        (volume, views)
+    }
+
+    #[test]
+    fn the_multi_view_cost_is_the_weighted_mean_of_the_view_costs() {
+        let (volume, views) = small_case();
+        let centre = volume.grid.centre_in_ct();
+        let metric = MetricChoice::Ncc.build();
+        let objective_of = |views: &[View]| {
+            let renderer = RayMarcher::new(&volume, None).unwrap();
+            RegistrationObjective::new(
+                renderer,
+                views,
+                metric.as_ref(),
+                centre,
+                DrrValue::LineIntegral,
+            )
+            .unwrap()
+        };
+        let p = vec![1.0, 0.5, -1.0, 2.0, 0.0, 1.0];
+        let single: Vec<f64> = views
+            .iter()
+            .map(|v| objective_of(std::slice::from_ref(v)).cost(&p))
+            .collect();
+        let weighted = vec![views[0].clone().with_weight(3.0), views[1].clone()];
+        let combined = objective_of(&weighted);
+        let expected = (3.0 * single[0] + single[1]) / 4.0;
+        assert!((combined.cost(&p) - expected).abs() < 1e-12);
+        assert_eq!((combined.evaluations(), combined.drr_count()), (1, 2));
+    }
+
+    #[test]
+    fn bad_views_are_refused_with_the_view_named() {
+        let (volume, views) = small_case();
+        let start = Pose::new([0.0; 6], volume.grid.centre_in_ct());
+        let options = RegistrationOptions::default().with_levels(2);
+        let run = |views: &[View]| register(&volume, views, &start, &options, &mut |_| {});
+        let bad_mask = vec![views[0].clone().with_mask(Image2::filled(5, 5, true))];
+        let e = run(&bad_mask).unwrap_err().to_string();
+        assert!(e.contains("'v0' mask size"), "{e}");
+        let bad_weight = vec![views[0].clone().with_weight(0.0)];
+        assert!(run(&bad_weight).unwrap_err().to_string().contains("weight"));
+        let mut nan = views[1].clone();
+        nan.image.data[7] = f32::NAN;
+        assert!(run(&[nan])
+            .unwrap_err()
+            .to_string()
+            .contains("pixel (7, 0)"));
+        let tiny = RegistrationOptions::default().with_levels(4);
+        let e = register(&volume, &views, &start, &tiny, &mut |_| {}).unwrap_err();
+        assert!(e.to_string().contains("at least 64 pixels"), "{e}");
+    }
 }

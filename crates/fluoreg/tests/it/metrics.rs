@@ -46,7 +46,13 @@ fn metric_study_on_the_phantom() {
     println!("| --- | --- | --- | --- |");
     let mut failures = Vec::new();
     let mut initial_tre = 0.0;
-    for choice in MetricChoice::all_defaults() {
+    // Every measure at its defaults, plus two variants that answer questions the defaults
+    // raise: gradient NCC with smoothing against the blurred targets, MI with finer bins for
+    // the exponential targets' compressed range.
+    let mut choices = MetricChoice::all_defaults();
+    choices.push("grad-ncc:1".parse().expect("valid"));
+    choices.push("mi:256:parzen".parse().expect("valid"));
+    for choice in choices {
         let options = RegistrationOptions::default()
             .with_levels(2)
             .with_metric(choice.clone());

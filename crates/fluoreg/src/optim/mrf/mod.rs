@@ -11,14 +11,78 @@
 //! parameters and seven labels), because every table entry with a zero label repeats a pose
 //! of a lower order.
 
+pub mod bp;
+pub mod exact;
+pub mod expansion;
+pub mod icm;
 pub mod model;
+#[cfg(test)]
+mod solver_tests;
+#[cfg(test)]
+pub(crate) mod testing;
+pub mod trws;
 
-pub use model::{ExactSolver, MrfSolver, PairwiseMrf, Solution};
+pub use bp::BeliefPropagation;
+pub use exact::ExactSolver;
+pub use expansion::Expansion;
+pub use icm::Icm;
+pub use model::{MrfSolver, PairwiseMrf, Solution};
+pub use trws::TrwS;
 
 use super::{IterationRecord, Objective, StopRule};
 use crate::error::{Error, Result};
 
-/// MRF settings. Defaults are the paper's: 7 labels, alpha 0.66, ranges 15 mm and 9 degrees.
+/// The MRF inference method of each iteration (a closed choice).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SolverChoice {
+    /// [`ExactSolver`]: branch and bound, the global minimum. The default.
+    #[default]
+    Exact,
+    /// [`Expansion`]: expansion moves solved exactly (the paper's FastPD role).
+    Expansion,
+    /// [`TrwS`]: tree-reweighted message passing, with a lower bound.
+    TrwS,
+    /// [`BeliefPropagation`]: loopy min-sum BP.
+    Bp,
+    /// [`Icm`]: iterated conditional modes.
+    Icm,
+}
+
+impl SolverChoice {
+    /// Every solver, exact first.
+    pub const ALL: [SolverChoice; 5] = [
+        SolverChoice::Exact,
+        SolverChoice::Expansion,
+        SolverChoice::TrwS,
+        SolverChoice::Bp,
+        SolverChoice::Icm,
+    ];
+
+    /// The solver with its default settings.
+    pub fn build(&self) -> Box<dyn MrfSolver> {
+        match self {
+            SolverChoice::Exact => Box::new(ExactSolver),
+            SolverChoice::Expansion => Box::new(Expansion::default()),
+            SolverChoice::TrwS => Box::new(TrwS::default()),
+            SolverChoice::Bp => Box::new(BeliefPropagation::default()),
+            SolverChoice::Icm => Box::new(Icm::default()),
+        }
+    }
+}
+
+/// How an iteration's update is applied.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum UpdateRule {
+    /// The paper's: always `p += dp`, then shrink the ranges. The default.
+    #[default]
+    Paper,
+    /// Evaluate the true multi-view cost at `p + dp` (one more cost evaluation) and move only
+    /// if it is lower than at `p`; shrink the ranges either way.
+    Verified,
+}
+
+/// MRF settings. Defaults are the paper's: 7 labels, alpha 0.66, ranges 15 mm and 9 degrees,
+/// exact inference, the paper's update rule.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MrfOptions {
     /// Labels per parameter (odd, >= 3, so that 0 is a label).
@@ -27,6 +91,10 @@ pub struct MrfOptions {
     pub alpha: f64,
     /// Initial half-ranges `r_i` of the updates (mm, degrees for poses).
     pub initial_ranges: Vec<f64>,
+    /// Inference method.
+    pub solver: SolverChoice,
+    /// Update rule.
+    pub rule: UpdateRule,
 }
 
 impl Default for MrfOptions {
@@ -35,6 +103,8 @@ impl Default for MrfOptions {
             labels: 7,
             alpha: 0.66,
             initial_ranges: vec![15.0, 15.0, 15.0, 9.0, 9.0, 9.0],
+            solver: SolverChoice::Exact,
+            rule: UpdateRule::Paper,
         }
     }
 }
@@ -217,8 +287,9 @@ pub fn mrf_step(
 }
 
 /// Run MRF iterations on one objective (one pyramid level) until every range is at or below
-/// the stop rule's tolerance or its iteration limit, with the paper's update rule: always
-/// take `p += dp`, then `r *= alpha`. The ranges carry over in `state` to the next level.
+/// the stop rule's tolerance or its iteration limit. The update follows `options.rule` (the
+/// paper's: always `p += dp`), then `r *= alpha`. The ranges carry over in `state` to the
+/// next level.
 /// Fails when the options are invalid (see [`MrfOptions::validate`]).
 pub fn run_level(
     objective: &dyn Objective,
@@ -233,6 +304,7 @@ pub fn run_level(
     let mut params = start.to_vec();
     let mut iterations_here = 0;
     let per_iteration = distinct_pose_count(params.len(), options.labels);
+    let solver = options.solver.build();
     while iterations_here < stop.max_iterations
         && !state
             .ranges
@@ -245,19 +317,29 @@ pub fn run_level(
             &params,
             &state.ranges,
             options.labels,
-            &ExactSolver,
+            solver.as_ref(),
         )?;
-        for (p, d) in params.iter_mut().zip(&step.dp) {
-            *p += d;
+        let candidate: Vec<f64> = params.iter().zip(&step.dp).map(|(p, d)| p + d).collect();
+        state.evaluations += per_iteration;
+        let mut cost = step.cost_at_start;
+        match options.rule {
+            UpdateRule::Paper => params = candidate,
+            UpdateRule::Verified => {
+                let c = objective.cost(&candidate);
+                state.evaluations += 1;
+                if c < step.cost_at_start {
+                    params = candidate;
+                    cost = c;
+                }
+            }
         }
         for r in state.ranges.iter_mut() {
             *r *= options.alpha;
         }
-        state.evaluations += per_iteration;
         on_iteration(&IterationRecord {
             level,
             iteration: state.iterations,
-            cost: step.cost_at_start,
+            cost,
             params: params.clone(),
             scale: state.ranges.clone(),
             evaluations: state.evaluations,

@@ -102,6 +102,22 @@ impl PairwiseMrf {
         &self.edges
     }
 
+    /// Node `i`'s unary costs.
+    pub fn unary(&self, i: usize) -> &[f64] {
+        &self.unary[i]
+    }
+
+    /// Number of nodes.
+    pub fn node_count(&self) -> usize {
+        self.label_counts.len()
+    }
+
+    /// The cost of edge `e` at labels `(la, lb)` of its nodes `(a, b)`.
+    #[inline]
+    pub fn edge_cost(&self, e: &Edge, la: usize, lb: usize) -> f64 {
+        e.costs[la * self.label_counts[e.b] + lb]
+    }
+
     /// The energy of a labelling (one label per node).
     pub fn energy(&self, labels: &[usize]) -> f64 {
         let unary: f64 = labels.iter().zip(&self.unary).map(|(&l, u)| u[l]).sum();
@@ -126,169 +142,96 @@ pub struct Solution {
 }
 
 /// An MRF inference method.
-pub trait MrfSolver {
+pub trait MrfSolver: Send + Sync {
+    /// A short name for tables and logs.
+    fn name(&self) -> &'static str;
+
     /// A low-energy labelling of `mrf`.
     fn solve(&self, mrf: &PairwiseMrf) -> Solution;
 }
 
-/// The exact minimum by depth-first enumeration with branch and bound.
-///
-/// Nodes are labelled in index order; at depth `d` the partial energy counts the unary terms
-/// and edges among nodes `< d`, and a branch is cut when the partial energy plus the sum of
-/// the minima of all terms not yet counted cannot beat the best labelling found. The bound is
-/// admissible for arbitrary tables, so the result is the global minimum (ties: the first in
-/// lexicographic order). Worst case `prod(labels)` leaves: 117,649 for 6 nodes and 7 labels.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct ExactSolver;
+/// A node's view of one of its edges: the edge index, the other node, and whether this node
+/// is the edge's first node `a`.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Incidence {
+    pub edge: usize,
+    pub other: usize,
+    pub is_a: bool,
+}
 
-impl MrfSolver for ExactSolver {
-    fn solve(&self, mrf: &PairwiseMrf) -> Solution {
-        let n = mrf.label_counts.len();
-        if n == 0 {
-            return Solution {
-                labels: vec![],
-                energy: 0.0,
-                lower_bound: Some(0.0),
-            };
+impl PairwiseMrf {
+    /// For every node, its incident edges.
+    pub(crate) fn incidences(&self) -> Vec<Vec<Incidence>> {
+        let mut inc = vec![Vec::new(); self.node_count()];
+        for (k, e) in self.edges.iter().enumerate() {
+            inc[e.a].push(Incidence {
+                edge: k,
+                other: e.b,
+                is_a: true,
+            });
+            inc[e.b].push(Incidence {
+                edge: k,
+                other: e.a,
+                is_a: false,
+            });
         }
-        // Edges grouped by their later node, oriented (earlier node, table, stride flag).
-        let mut by_later: Vec<Vec<(usize, &Edge)>> = vec![Vec::new(); n];
-        for e in &mrf.edges {
-            let (early, late) = if e.a < e.b { (e.a, e.b) } else { (e.b, e.a) };
-            by_later[late].push((early, e));
-        }
-        // rest[d]: the sum of minima of the terms counted at depths >= d.
-        let mut rest = vec![0.0; n + 1];
-        for d in (0..n).rev() {
-            let unary_min = mrf.unary[d].iter().cloned().fold(f64::INFINITY, f64::min);
-            let edge_min: f64 = by_later[d]
-                .iter()
-                .map(|(_, e)| e.costs.iter().cloned().fold(f64::INFINITY, f64::min))
-                .sum();
-            rest[d] = rest[d + 1] + unary_min + edge_min;
-        }
-        let mut search = Search {
-            mrf,
-            by_later: &by_later,
-            rest: &rest,
-            labels: vec![0; n],
-            best_labels: vec![0; n],
-            best: f64::INFINITY,
-        };
-        search.descend(0, 0.0);
-        Solution {
-            labels: search.best_labels,
-            energy: search.best,
-            lower_bound: Some(search.best),
+        inc
+    }
+
+    /// Edge cost seen from one node: `own` is that node's label, `other` the neighbour's.
+    #[inline]
+    pub(crate) fn oriented_cost(&self, i: &Incidence, own: usize, other: usize) -> f64 {
+        let e = &self.edges[i.edge];
+        if i.is_a {
+            self.edge_cost(e, own, other)
+        } else {
+            self.edge_cost(e, other, own)
         }
     }
-}
 
-struct Search<'a> {
-    mrf: &'a PairwiseMrf,
-    by_later: &'a [Vec<(usize, &'a Edge)>],
-    rest: &'a [f64],
-    labels: Vec<usize>,
-    best_labels: Vec<usize>,
-    best: f64,
-}
+    /// The energy of node `n` taking label `l` with its neighbours at `labels`: its unary
+    /// plus its edges.
+    pub(crate) fn local_energy(
+        &self,
+        inc: &[Vec<Incidence>],
+        labels: &[usize],
+        n: usize,
+        l: usize,
+    ) -> f64 {
+        self.unary[n][l]
+            + inc[n]
+                .iter()
+                .map(|i| self.oriented_cost(i, l, labels[i.other]))
+                .sum::<f64>()
+    }
 
-impl Search<'_> {
-    fn descend(&mut self, d: usize, partial: f64) {
-        if d == self.labels.len() {
-            if partial < self.best {
-                self.best = partial;
-                self.best_labels.clone_from(&self.labels);
-            }
-            return;
-        }
-        if partial + self.rest[d] >= self.best {
-            return;
-        }
-        for l in 0..self.mrf.label_counts[d] {
-            let mut e = partial + self.mrf.unary[d][l];
-            for &(early, edge) in &self.by_later[d] {
-                let le = self.labels[early];
-                e += if edge.a == early {
-                    edge.costs[le * self.mrf.label_counts[d] + l]
-                } else {
-                    edge.costs[l * self.mrf.label_counts[early] + le]
+    /// A start for local methods: each node's label minimising its unary plus, per edge, the
+    /// best the neighbour could do with it.
+    pub(crate) fn optimistic_start(&self, inc: &[Vec<Incidence>]) -> Vec<usize> {
+        (0..self.node_count())
+            .map(|n| {
+                let score = |l: usize| {
+                    self.unary[n][l]
+                        + inc[n]
+                            .iter()
+                            .map(|i| {
+                                (0..self.label_counts[i.other])
+                                    .map(|o| self.oriented_cost(i, l, o))
+                                    .fold(f64::INFINITY, f64::min)
+                            })
+                            .sum::<f64>()
                 };
-            }
-            self.labels[d] = l;
-            self.descend(d + 1, e);
-        }
+                (0..self.label_counts[n])
+                    .min_by(|&a, &b| score(a).total_cmp(&score(b)))
+                    .unwrap_or(0)
+            })
+            .collect()
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::{Rng, SeedableRng};
-
-    /// Every labelling, the plain way.
-    fn brute_force(mrf: &PairwiseMrf) -> (Vec<usize>, f64) {
-        let counts = mrf.label_counts();
-        let total: usize = counts.iter().product();
-        let mut best = (vec![], f64::INFINITY);
-        for mut code in 0..total {
-            let labels: Vec<usize> = counts
-                .iter()
-                .map(|&c| {
-                    let l = code % c;
-                    code /= c;
-                    l
-                })
-                .collect();
-            let e = mrf.energy(&labels);
-            if e < best.1 {
-                best = (labels, e);
-            }
-        }
-        best
-    }
-
-    fn random_mrf(seed: u64, counts: Vec<usize>, full: bool) -> PairwiseMrf {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let n = counts.len();
-        let mut mrf = PairwiseMrf::new(counts.clone()).unwrap();
-        for a in 0..n {
-            for b in a + 1..n {
-                if full || rng.gen_bool(0.5) {
-                    // Either orientation, to exercise both table layouts.
-                    let (x, y) = if rng.gen_bool(0.5) { (a, b) } else { (b, a) };
-                    let t = (0..counts[x] * counts[y])
-                        .map(|_| rng.gen_range(-1.0..1.0))
-                        .collect();
-                    mrf.add_edge(x, y, t).unwrap();
-                }
-            }
-        }
-        for (i, &c) in counts.iter().enumerate() {
-            if rng.gen_bool(0.3) {
-                mrf.set_unary(i, (0..c).map(|_| rng.gen_range(0.0..0.5)).collect())
-                    .unwrap();
-            }
-        }
-        mrf
-    }
-
-    #[test]
-    fn exact_equals_brute_force_on_random_tables() {
-        for seed in 0..40 {
-            let counts = match seed % 3 {
-                0 => vec![7; 6],
-                1 => vec![3, 5, 2, 4, 3],
-                _ => vec![5; 4],
-            };
-            let mrf = random_mrf(seed, counts, seed % 2 == 0);
-            let (labels, energy) = brute_force(&mrf);
-            let s = ExactSolver.solve(&mrf);
-            assert!((s.energy - energy).abs() < 1e-12, "seed {seed}");
-            assert!((mrf.energy(&s.labels) - s.energy).abs() < 1e-12);
-            assert_eq!(s.labels, labels, "seed {seed}");
-        }
-    }
 
     #[test]
     fn bad_tables_are_refused() {

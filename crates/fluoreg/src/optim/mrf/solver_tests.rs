@@ -1,0 +1,152 @@
+//! Every solver against the exact minimum: random tables, a tree, and tables recorded from a
+//! registration of the phantom.
+
+use super::testing::{brute_force, random_mrf};
+use super::{mrf_step, ExactSolver, MrfSolver, PairwiseMrf, SolverChoice};
+use crate::geometry::{CArm, Pose};
+use crate::metric::MetricChoice;
+use crate::phantom::{head_phantom, PhantomOptions};
+use crate::register::{RegistrationObjective, View};
+use crate::render::{render, DrrValue, RayMarcher};
+
+/// Checks one solution against the exact minimum and returns its energy gap.
+fn gap(solver: &dyn MrfSolver, mrf: &PairwiseMrf, exact: f64) -> f64 {
+    let s = solver.solve(mrf);
+    assert_eq!(s.labels.len(), mrf.node_count());
+    assert!(
+        (mrf.energy(&s.labels) - s.energy).abs() < 1e-9,
+        "{}",
+        solver.name()
+    );
+    assert!(
+        s.energy >= exact - 1e-9,
+        "{} below the minimum",
+        solver.name()
+    );
+    if let Some(lb) = s.lower_bound {
+        assert!(
+            lb <= exact + 1e-9,
+            "{}: bound {lb} above the minimum {exact}",
+            solver.name()
+        );
+    }
+    s.energy - exact
+}
+
+#[test]
+fn every_solver_is_at_or_above_the_minimum_and_bounds_are_below_it() {
+    let mut gaps = vec![0.0; SolverChoice::ALL.len()];
+    let (mut exact_hits, runs) = (vec![0usize; SolverChoice::ALL.len()], 30);
+    for seed in 0..runs as u64 {
+        let counts = if seed % 2 == 0 {
+            vec![7; 6]
+        } else {
+            vec![3, 5, 4, 2, 5]
+        };
+        let mrf = random_mrf(seed, counts, seed % 3 != 0);
+        let (_, exact) = brute_force(&mrf);
+        for (k, choice) in SolverChoice::ALL.iter().enumerate() {
+            let g = gap(choice.build().as_ref(), &mrf, exact);
+            gaps[k] += g / runs as f64;
+            exact_hits[k] += (g < 1e-9) as usize;
+        }
+    }
+    println!("random tables (uniform in [-1, 1]), {runs} models:");
+    for (k, choice) in SolverChoice::ALL.iter().enumerate() {
+        println!(
+            "  {:?}: mean gap {:.4}, exact in {}/{runs}",
+            choice, gaps[k], exact_hits[k]
+        );
+    }
+}
+
+#[test]
+fn message_passing_is_exact_on_a_chain() {
+    // A chain is a tree: min-sum BP and TRW-S are exact there, and TRW-S's bound is tight.
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    for _ in 0..10 {
+        let n = 6;
+        let mut mrf = PairwiseMrf::new(vec![5; n]).unwrap();
+        for i in 0..n - 1 {
+            let t = (0..25).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            mrf.add_edge(i, i + 1, t).unwrap();
+        }
+        mrf.set_unary(2, (0..5).map(|_| rng.gen_range(0.0..1.0)).collect())
+            .unwrap();
+        let exact = ExactSolver.solve(&mrf).energy;
+        for choice in [SolverChoice::Bp, SolverChoice::TrwS] {
+            let s = choice.build().solve(&mrf);
+            assert!(
+                (s.energy - exact).abs() < 1e-9,
+                "{:?}: {} vs {exact}",
+                choice,
+                s.energy
+            );
+        }
+        let lb = SolverChoice::TrwS.build().solve(&mrf).lower_bound.unwrap();
+        assert!((lb - exact).abs() < 1e-6, "bound {lb} vs {exact}");
+    }
+}
+
+/// The 15-edge tables of a few MRF iterations of a small phantom registration.
+fn recorded_tables() -> Vec<PairwiseMrf> {
+    let volume = head_phantom(&PhantomOptions {
+        seed: 2,
+        dims: [32; 3],
+        voxel_mm: 6.0,
+    })
+    .unwrap();
+    let centre = volume.grid.centre_in_ct();
+    let truth = Pose::new([8.0, -6.0, 5.0, 4.0, -3.0, 5.0], centre).world_from_ct();
+    let marcher = RayMarcher::new(&volume, None).unwrap();
+    let views: Vec<View> = [0.0, 90.0]
+        .iter()
+        .map(|&a| {
+            let cam = CArm::new(850.0, 1020.0, 32, 32, 7.0)
+                .with_angles(a, 0.0)
+                .camera()
+                .unwrap();
+            let img = render(&marcher, &cam, &truth, DrrValue::LineIntegral);
+            View::new("v", cam, img)
+        })
+        .collect();
+    let metric = MetricChoice::LocalNcc { patch: 7 }.build();
+    let objective = RegistrationObjective::new(
+        marcher,
+        &views,
+        metric.as_ref(),
+        centre,
+        DrrValue::LineIntegral,
+    )
+    .unwrap();
+    let mut p = vec![0.0; 6];
+    let mut ranges = vec![15.0, 15.0, 15.0, 9.0, 9.0, 9.0];
+    let mut tables = Vec::new();
+    for _ in 0..4 {
+        let step = mrf_step(&objective, &p, &ranges, 7, &ExactSolver).unwrap();
+        for (x, d) in p.iter_mut().zip(&step.dp) {
+            *x += d;
+        }
+        ranges.iter_mut().for_each(|r| *r *= 0.66);
+        tables.push(step.mrf);
+    }
+    tables
+}
+
+#[test]
+fn solvers_on_tables_recorded_from_a_registration() {
+    let tables = recorded_tables();
+    println!("| solver | mean energy gap to the exact minimum | worst gap |");
+    println!("| --- | --- | --- |");
+    for choice in SolverChoice::ALL {
+        let solver = choice.build();
+        let gaps: Vec<f64> = tables
+            .iter()
+            .map(|mrf| gap(solver.as_ref(), mrf, ExactSolver.solve(mrf).energy))
+            .collect();
+        let mean = gaps.iter().sum::<f64>() / gaps.len() as f64;
+        let worst = gaps.iter().cloned().fold(0.0, f64::max);
+        println!("| {} | {mean:.2e} | {worst:.2e} |", solver.name());
+    }
+}
