@@ -26,8 +26,14 @@ pub enum OptimizerArg {
     Mrf,
     /// The Nelder-Mead simplex.
     Simplex,
-    /// Both, on the same targets.
+    /// Powell's direction set with Brent line searches.
+    Powell,
+    /// CMA-ES.
+    Cmaes,
+    /// The MRF and the simplex, on the same targets (the paper's comparison).
     Both,
+    /// Every optimiser, on the same targets.
+    All,
 }
 
 /// Arguments of `fluoreg demo`.
@@ -75,6 +81,8 @@ const MAX_ROTATION_DEG: f64 = 10.0;
 const INITIAL_COLOUR: [u8; 3] = [255, 70, 70];
 const MRF_COLOUR: [u8; 3] = [60, 230, 60];
 const SIMPLEX_COLOUR: [u8; 3] = [70, 170, 255];
+const POWELL_COLOUR: [u8; 3] = [255, 200, 40];
+const CMAES_COLOUR: [u8; 3] = [230, 90, 230];
 
 /// One optimiser's run, evaluated.
 struct Run {
@@ -99,7 +107,15 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let optimizers: Vec<OptimizerChoice> = match args.optimizer {
         OptimizerArg::Mrf => vec![OptimizerChoice::mrf()],
         OptimizerArg::Simplex => vec![OptimizerChoice::NelderMead],
+        OptimizerArg::Powell => vec![OptimizerChoice::Powell],
+        OptimizerArg::Cmaes => vec![OptimizerChoice::cmaes()],
         OptimizerArg::Both => vec![OptimizerChoice::mrf(), OptimizerChoice::NelderMead],
+        OptimizerArg::All => vec![
+            OptimizerChoice::mrf(),
+            OptimizerChoice::NelderMead,
+            OptimizerChoice::Powell,
+            OptimizerChoice::cmaes(),
+        ],
     };
 
     let started = Instant::now();
@@ -233,6 +249,8 @@ fn write_pictures(
             let colour = match r.optimizer {
                 OptimizerChoice::Mrf { .. } => MRF_COLOUR,
                 OptimizerChoice::NelderMead => SIMPLEX_COLOUR,
+                OptimizerChoice::Powell => POWELL_COLOUR,
+                OptimizerChoice::CmaEs { .. } => CMAES_COLOUR,
             };
             poses.push((r.optimizer.name(), r.result.pose, colour));
         }
@@ -347,6 +365,8 @@ fn result_json(
             "max_iterations_per_level_default": {
                 "mrf": OptimizerChoice::mrf().default_max_iterations_per_level(),
                 "simplex": OptimizerChoice::NelderMead.default_max_iterations_per_level(),
+                "powell": OptimizerChoice::Powell.default_max_iterations_per_level(),
+                "cmaes": OptimizerChoice::cmaes().default_max_iterations_per_level(),
             },
             "step_fraction": options.step_fraction,
             "mrf_labels": labels,

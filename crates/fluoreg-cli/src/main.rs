@@ -6,6 +6,7 @@
 mod demo;
 mod progress;
 mod report;
+mod study;
 
 use std::process::ExitCode;
 
@@ -24,12 +25,16 @@ enum Command {
     /// Register a built-in phantom to simulated X-rays with the MRF method and the simplex,
     /// and report how well each did (no input files needed; about 40 s on 2 cores).
     Demo(demo::DemoArgs),
+    /// Studies of the method on the built-in phantom (long: minutes to hours).
+    #[command(subcommand)]
+    Study(study::StudyCommand),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(args) => demo::run(&args),
+        Command::Study(command) => study::run(&command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -16,6 +16,7 @@ use crate::geometry::{Camera, Pose, PoseParams};
 use crate::metric::{Mask, Metric, MetricChoice, PreparedMetric};
 use crate::optim::mrf::{self, MrfOptions, MrfState, SolverChoice, UpdateRule};
 use crate::optim::nelder_mead::{NelderMead, NelderMeadOptions};
+use crate::optim::{CmaEs, CmaEsOptions, Powell};
 use crate::optim::{IterationRecord, Objective, StopRule};
 use crate::pyramid::{downsample_image, downsample_mask, downsample_volume};
 use crate::render::{render_batch_into, DrrValue, RayMarcher};
@@ -78,6 +79,15 @@ pub enum OptimizerChoice {
     },
     /// The Nelder-Mead simplex, initial steps equal to the search ranges.
     NelderMead,
+    /// Powell's direction set with Brent line searches, initial directions the search ranges.
+    Powell,
+    /// CMA-ES, initial standard deviations the search ranges.
+    CmaEs {
+        /// Offspring per generation; `None`: `4 + floor(3 ln 6)` = 9.
+        population: Option<usize>,
+        /// Sampling seed (level `l` uses `seed + l`).
+        seed: u64,
+    },
 }
 
 impl OptimizerChoice {
@@ -92,20 +102,33 @@ impl OptimizerChoice {
         }
     }
 
-    /// The default iteration limit per pyramid level: 25 for the MRF (each iteration renders
-    /// hundreds of poses), 1000 for the simplex (each iteration renders one to seven).
+    /// CMA-ES with its default population and seed 0.
+    pub fn cmaes() -> Self {
+        OptimizerChoice::CmaEs {
+            population: None,
+            seed: 0,
+        }
+    }
+
+    /// The default iteration limit per pyramid level, sized by the work of one iteration:
+    /// 25 for the MRF (hundreds of poses each), 1000 for the simplex (one to seven), 60 for
+    /// Powell (six line searches), 300 for CMA-ES (one generation of about nine).
     pub fn default_max_iterations_per_level(&self) -> usize {
         match self {
             OptimizerChoice::Mrf { .. } => 25,
             OptimizerChoice::NelderMead => 1000,
+            OptimizerChoice::Powell => 60,
+            OptimizerChoice::CmaEs { .. } => 300,
         }
     }
 
-    /// A short name: `mrf` or `simplex`.
+    /// A short name: `mrf`, `simplex`, `powell` or `cmaes`.
     pub fn name(&self) -> &'static str {
         match self {
             OptimizerChoice::Mrf { .. } => "mrf",
             OptimizerChoice::NelderMead => "simplex",
+            OptimizerChoice::Powell => "powell",
+            OptimizerChoice::CmaEs { .. } => "cmaes",
         }
     }
 }
@@ -497,17 +520,31 @@ pub fn register(
             )?,
             _ => {
                 // The coarsest level starts from the search ranges; each finer level restarts
-                // the simplex at the scale the previous level was resolved to.
+                // the continuous optimiser at the scale the previous level was resolved to.
                 let steps = if level + 1 == options.levels {
                     options.ranges.to_vec()
                 } else {
                     options.level_tolerance(level + 1)
                 };
-                let nm = NelderMead {
-                    options: NelderMeadOptions::new(steps),
+                let outcome = match options.optimizer {
+                    OptimizerChoice::Powell => Powell {
+                        initial_steps: steps,
+                    }
+                    .minimise(&objective, &params, &stop, &mut on_iteration),
+                    OptimizerChoice::CmaEs { population, seed } => CmaEs {
+                        options: CmaEsOptions {
+                            sigma: steps,
+                            population,
+                            seed: seed.wrapping_add(level as u64),
+                        },
+                    }
+                    .minimise(&objective, &params, &stop, &mut on_iteration),
+                    _ => NelderMead {
+                        options: NelderMeadOptions::new(steps),
+                    }
+                    .minimise(&objective, &params, &stop, &mut on_iteration),
                 };
-                nm.minimise(&objective, &params, &stop, &mut on_iteration)
-                    .best
+                outcome.best
             }
         };
         if level == 0 {

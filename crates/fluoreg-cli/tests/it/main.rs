@@ -95,3 +95,33 @@ fn bad_arguments_give_clear_errors_and_non_zero_exits() {
     assert!(stderr(&o).contains("a-file"), "{}", stderr(&o));
     assert!(Path::new(&file).is_file(), "the file is untouched");
 }
+
+#[test]
+fn the_robustness_study_prints_a_table_and_writes_every_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("study.json");
+    let o = fluoreg(&[
+        "study",
+        "robustness",
+        "--labels",
+        "3",
+        "--alphas",
+        "0.5",
+        "--runs",
+        "1",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("| 3 | 0.5 | "), "{stdout}");
+    let r: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let run = &r["settings"][0]["runs"][0];
+    assert!(run["final_tre_mm"].as_f64().unwrap().is_finite());
+    assert!(run["drr_count"].as_u64().unwrap() > 0);
+
+    let o = fluoreg(&["study", "robustness", "--labels", "4"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("--labels"), "{}", stderr(&o));
+}

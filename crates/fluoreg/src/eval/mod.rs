@@ -1,5 +1,7 @@
 //! Evaluation: target registration error, projection error, seeded random poses and noise.
 
+pub mod protocol;
+
 use nalgebra::{Isometry3, Point3, Rotation3, Unit, Vector3};
 use rand::Rng;
 

@@ -4,11 +4,17 @@
 //! batch of parameter vectors at once, which is how the MRF's pairwise tables (hundreds of
 //! poses) and simplex shrink steps keep all cores busy.
 
+pub mod cmaes;
 pub mod mrf;
 pub mod nelder_mead;
+pub mod powell;
+#[cfg(test)]
+mod test_functions;
 
+pub use cmaes::{CmaEs, CmaEsOptions};
 pub use mrf::{MrfOptions, MrfState};
-pub use nelder_mead::{NelderMead, NelderMeadOptions};
+pub use nelder_mead::{NelderMead, NelderMeadOptions, NelderMeadOutcome as ContinuousOutcome};
+pub use powell::Powell;
 
 /// A cost to minimise over `dim()` parameters.
 pub trait Objective: Sync {

@@ -32,7 +32,7 @@ impl NelderMeadOptions {
     }
 }
 
-/// The result of one Nelder-Mead run.
+/// The result of one run of a continuous optimiser (Nelder-Mead, Powell, CMA-ES).
 #[derive(Clone, Debug, PartialEq)]
 pub struct NelderMeadOutcome {
     /// The best vertex.

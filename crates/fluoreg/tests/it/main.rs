@@ -122,6 +122,24 @@ fn mrf_recovers_a_10_mm_5_degree_offset_to_sub_millimetre_tre() {
 }
 
 #[test]
+fn powell_and_cmaes_run_the_same_way_reach_what_they_were_measured_to_reach() {
+    // Measured on this case: Powell 0.016 mm (416 DRRs), CMA-ES 0.451 mm (1266 DRRs, seed 0).
+    for (optimizer, bound) in [
+        (OptimizerChoice::Powell, 0.1),
+        (OptimizerChoice::cmaes(), 1.0),
+    ] {
+        let o = run(optimizer);
+        check(
+            &format!("{} final TRE (mm)", optimizer.name()),
+            o.tre,
+            bound,
+        );
+        assert_eq!(o.result.cost_evaluations * 2, o.result.drr_count);
+        assert!(!o.result.history.is_empty(), "a per-iteration trace");
+    }
+}
+
+#[test]
 fn simplex_run_the_same_way_reaches_what_it_was_measured_to_reach() {
     // Measured on this case: 0.078 mm from 12.15 mm (406 DRRs); the bound leaves room for
     // floating-point differences between machines, not for a different outcome.

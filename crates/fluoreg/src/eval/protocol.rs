@@ -1,0 +1,92 @@
+//! Study protocols on the built-in phantom: seeded two-view cases that every optimiser and
+//! setting sees identically.
+
+use rand::Rng;
+
+use crate::error::Result;
+use crate::eval::{random_offset, simulate_views};
+use crate::geometry::{CArm, Camera, Pose};
+use crate::phantom::{head_phantom, PhantomOptions};
+use crate::register::View;
+use crate::render::{DrrValue, RayMarcher};
+use crate::volume::Volume;
+
+/// A phantom and a pair of orthogonal views (AP and lateral, the PEERS reference C-arm).
+pub struct TwoViewSetup {
+    /// The volume (mu, 1/mm), centred on the CT origin.
+    pub volume: Volume<f32>,
+    /// The renderer that makes the targets.
+    pub renderer: RayMarcher,
+    /// `("ap", camera)`, `("lateral", camera)`.
+    pub cameras: Vec<(String, Camera)>,
+}
+
+/// One case: the true pose, the start, and the targets.
+pub struct TwoViewCase {
+    /// The pose the targets were rendered at.
+    pub truth: Pose,
+    /// Where registration starts (the identity).
+    pub start: Pose,
+    /// AP and lateral targets, with noise.
+    pub views: Vec<View>,
+}
+
+impl TwoViewSetup {
+    /// A phantom of `dims^3` voxels of `voxel_mm` and `detector_px^2` views of `pixel_mm`.
+    pub fn new(dims: usize, voxel_mm: f64, detector_px: usize, pixel_mm: f64) -> Result<Self> {
+        let volume = head_phantom(&PhantomOptions {
+            seed: 0,
+            dims: [dims; 3],
+            voxel_mm,
+        })?;
+        let renderer = RayMarcher::new(&volume, None)?;
+        let cameras = [("ap", 0.0), ("lateral", 90.0)]
+            .into_iter()
+            .map(|(name, primary)| {
+                let carm = CArm::new(850.0, 1020.0, detector_px, detector_px, pixel_mm)
+                    .with_angles(primary, 0.0);
+                Ok((name.to_string(), carm.camera()?))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Self {
+            volume,
+            renderer,
+            cameras,
+        })
+    }
+
+    /// The small setup of the studies: 64^3 voxels of 3 mm, 80 x 80 px of 3.2 mm (two pyramid
+    /// levels are right for it).
+    pub fn small() -> Result<Self> {
+        Self::new(64, 3.0, 80, 3.2)
+    }
+
+    /// A seeded case: a random offset (up to `max_translation_mm`, `max_rotation_deg`) from
+    /// the identity, targets with uniform noise of `noise_fraction` of their range.
+    pub fn case(
+        &self,
+        rng: &mut impl Rng,
+        max_translation_mm: f64,
+        max_rotation_deg: f64,
+        noise_fraction: f64,
+    ) -> TwoViewCase {
+        let centre = self.volume.grid.centre_in_ct();
+        let truth = Pose::new(
+            random_offset(rng, max_translation_mm, max_rotation_deg),
+            centre,
+        );
+        let views = simulate_views(
+            &self.renderer,
+            &self.cameras,
+            &truth,
+            noise_fraction,
+            DrrValue::LineIntegral,
+            rng,
+        );
+        TwoViewCase {
+            truth,
+            start: Pose::new([0.0; 6], centre),
+            views,
+        }
+    }
+}
