@@ -18,6 +18,8 @@ use serde_json::{json, Value};
 
 use crate::progress::Reporter;
 use crate::report::{matrix3x4, matrix4};
+use crate::study::RuleArg;
+use fluoreg::optim::mrf::SolverChoice;
 
 /// Which optimisers the demo runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -61,6 +63,45 @@ pub struct DemoArgs {
     /// grad-diff, mi[:BINS[:linear|parzen]], nmi[:BINS], ssd, pattern-intensity[:R[:SIGMA]].
     #[arg(long, default_value = "local-ncc:11", value_parser = parse_metric)]
     pub metric: MetricChoice,
+    /// MRF labels per parameter (odd, >= 3).
+    #[arg(long, default_value_t = 7)]
+    pub labels: usize,
+    /// MRF range shrink factor per iteration, in (0, 1).
+    #[arg(long, default_value_t = 0.66)]
+    pub alpha: f64,
+    /// MRF inference method.
+    #[arg(long, value_enum, default_value_t = SolverArg::Exact)]
+    pub mrf_solver: SolverArg,
+    /// MRF update rule.
+    #[arg(long, value_enum, default_value_t = RuleArg::Paper)]
+    pub mrf_rule: RuleArg,
+}
+
+/// The MRF solver, as an argument.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum SolverArg {
+    /// Branch and bound: the global minimum.
+    Exact,
+    /// Expansion moves, each solved exactly.
+    Expansion,
+    /// Tree-reweighted message passing.
+    TrwS,
+    /// Loopy min-sum belief propagation.
+    Bp,
+    /// Iterated conditional modes.
+    Icm,
+}
+
+impl SolverArg {
+    fn choice(self) -> SolverChoice {
+        match self {
+            SolverArg::Exact => SolverChoice::Exact,
+            SolverArg::Expansion => SolverChoice::Expansion,
+            SolverArg::TrwS => SolverChoice::TrwS,
+            SolverArg::Bp => SolverChoice::Bp,
+            SolverArg::Icm => SolverChoice::Icm,
+        }
+    }
 }
 
 /// clap's parser for `--metric`: the library's text form, with its error message.
@@ -104,19 +145,30 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         .unwrap_or_else(|| PathBuf::from("fluoreg-demo"));
     std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create the output folder {}", out.display()))?;
+    let mrf = OptimizerChoice::Mrf {
+        labels: args.labels,
+        alpha: args.alpha,
+        solver: args.mrf_solver.choice(),
+        rule: args.mrf_rule.rule(),
+    };
     let optimizers: Vec<OptimizerChoice> = match args.optimizer {
-        OptimizerArg::Mrf => vec![OptimizerChoice::mrf()],
+        OptimizerArg::Mrf => vec![mrf],
         OptimizerArg::Simplex => vec![OptimizerChoice::NelderMead],
         OptimizerArg::Powell => vec![OptimizerChoice::Powell],
         OptimizerArg::Cmaes => vec![OptimizerChoice::cmaes()],
-        OptimizerArg::Both => vec![OptimizerChoice::mrf(), OptimizerChoice::NelderMead],
+        OptimizerArg::Both => vec![mrf, OptimizerChoice::NelderMead],
         OptimizerArg::All => vec![
-            OptimizerChoice::mrf(),
+            mrf,
             OptimizerChoice::NelderMead,
             OptimizerChoice::Powell,
             OptimizerChoice::cmaes(),
         ],
     };
+
+    let options = RegistrationOptions::default()
+        .with_metric(args.metric.clone())
+        .with_optimizer(mrf);
+    options.validate()?;
 
     let started = Instant::now();
     let phantom = PhantomOptions {
@@ -175,7 +227,6 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         args.noise * 100.0
     );
 
-    let options = RegistrationOptions::default().with_metric(args.metric.clone());
     let points = target_points(&centre, 200.0, 10.0);
     let mut runs = Vec::new();
     for optimizer in optimizers {
@@ -333,10 +384,7 @@ fn result_json(
             })
         })
         .collect();
-    let (labels, alpha) = match OptimizerChoice::mrf() {
-        OptimizerChoice::Mrf { labels, alpha, .. } => (labels, alpha),
-        _ => (0, 0.0),
-    };
+
     json!({
         "fluoreg_version": env!("CARGO_PKG_VERSION"),
         "command": "demo",
@@ -369,8 +417,10 @@ fn result_json(
                 "cmaes": OptimizerChoice::cmaes().default_max_iterations_per_level(),
             },
             "step_fraction": options.step_fraction,
-            "mrf_labels": labels,
-            "mrf_alpha": alpha,
+            "mrf_labels": args.labels,
+            "mrf_alpha": args.alpha,
+            "mrf_solver": format!("{:?}", args.mrf_solver.choice()),
+            "mrf_rule": format!("{:?}", args.mrf_rule.rule()),
             "max_offset_translation_mm": MAX_TRANSLATION_MM,
             "max_offset_rotation_deg": MAX_ROTATION_DEG,
         },

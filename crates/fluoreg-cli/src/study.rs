@@ -28,6 +28,16 @@ pub enum RuleArg {
     Verified,
 }
 
+impl RuleArg {
+    /// The library's rule.
+    pub fn rule(self) -> UpdateRule {
+        match self {
+            RuleArg::Paper => UpdateRule::Paper,
+            RuleArg::Verified => UpdateRule::Verified,
+        }
+    }
+}
+
 /// Arguments of `fluoreg study robustness`.
 #[derive(Args, Debug)]
 pub struct RobustnessArgs {
@@ -94,10 +104,7 @@ pub fn run(command: &StudyCommand) -> Result<()> {
         })
         .collect();
     let points = target_points(&setup.volume.grid.centre_in_ct(), 200.0, 10.0);
-    let rule = match args.rule {
-        RuleArg::Paper => UpdateRule::Paper,
-        RuleArg::Verified => UpdateRule::Verified,
-    };
+    let rule = args.rule.rule();
     let total = args.labels.len() * args.alphas.len() * args.runs;
     eprintln!(
         "robustness study: {} settings x {} cases on a 64^3 phantom, 2 views of 80 x 80 px, \

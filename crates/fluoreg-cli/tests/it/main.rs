@@ -83,6 +83,14 @@ fn bad_arguments_give_clear_errors_and_non_zero_exits() {
     assert_eq!(o.status.code(), Some(2), "usage error");
     assert!(stderr(&o).contains("odd PATCH"), "{}", stderr(&o));
 
+    let o = fluoreg(&["demo", "--labels", "4"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("labels") && stderr(&o).contains("odd"),
+        "{}",
+        stderr(&o)
+    );
+
     let o = fluoreg(&["demo", "--noise", "2"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("--noise") && stderr(&o).contains("[0, 1]"));
