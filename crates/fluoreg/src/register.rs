@@ -627,31 +627,18 @@ fn check_views(views: &[View], levels: usize) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::CArm;
-    use crate::phantom::{head_phantom, PhantomOptions};
-    use crate::render::render;
+    use crate::eval::protocol::TwoViewSetup;
+    use rand::SeedableRng;
 
+    /// A 32^3 phantom and noiseless AP and lateral targets at a known pose.
     fn small_case() -> (Volume<f32>, Vec<View>) {
-        let volume = head_phantom(&PhantomOptions {
-            seed: 1,
-            dims: [32; 3],
-            voxel_mm: 6.0,
-        })
-        .unwrap();
-        let renderer = RayMarcher::new(&volume, None).unwrap();
-        let views = [0.0, 90.0]
-            .iter()
-            .map(|&a| {
-                let cam = CArm::new(850.0, 1020.0, 32, 32, 7.0)
-                    .with_angles(a, 0.0)
-                    .camera()
-                    .unwrap();
-                let shifted = Isometry3::translation(3.0, -2.0, 1.0);
-                let img = render(&renderer, &cam, &shifted, DrrValue::LineIntegral);
-                View::new(format!("v{a}"), cam, img)
-            })
-            .collect();
-        (volume, views)
+        let setup = TwoViewSetup::new(32, 6.0, 32, 7.0).unwrap();
+        let truth = Pose::new(
+            [3.0, -2.0, 1.0, 0.0, 0.0, 0.0],
+            setup.volume.grid.centre_in_ct(),
+        );
+        let views = setup.views_at(&truth, 0.0, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0));
+        (setup.volume, views)
     }
 
     #[test]
@@ -690,7 +677,7 @@ mod tests {
         let run = |views: &[View]| register(&volume, views, &start, &options, &mut |_| {});
         let bad_mask = vec![views[0].clone().with_mask(Image2::filled(5, 5, true))];
         let e = run(&bad_mask).unwrap_err().to_string();
-        assert!(e.contains("'v0' mask size"), "{e}");
+        assert!(e.contains("'ap' mask size"), "{e}");
         let bad_weight = vec![views[0].clone().with_weight(0.0)];
         assert!(run(&bad_weight).unwrap_err().to_string().contains("weight"));
         let mut nan = views[1].clone();

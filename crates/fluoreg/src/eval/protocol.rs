@@ -61,6 +61,19 @@ impl TwoViewSetup {
         Self::new(64, 3.0, 80, 3.2)
     }
 
+    /// The targets of every camera at the pose `truth`, with uniform noise of
+    /// `noise_fraction` of their range.
+    pub fn views_at(&self, truth: &Pose, noise_fraction: f64, rng: &mut impl Rng) -> Vec<View> {
+        simulate_views(
+            &self.renderer,
+            &self.cameras,
+            truth,
+            noise_fraction,
+            DrrValue::LineIntegral,
+            rng,
+        )
+    }
+
     /// A seeded case: a random offset (up to `max_translation_mm`, `max_rotation_deg`) from
     /// the identity, targets with uniform noise of `noise_fraction` of their range.
     pub fn case(
@@ -75,14 +88,7 @@ impl TwoViewSetup {
             random_offset(rng, max_translation_mm, max_rotation_deg),
             centre,
         );
-        let views = simulate_views(
-            &self.renderer,
-            &self.cameras,
-            &truth,
-            noise_fraction,
-            DrrValue::LineIntegral,
-            rng,
-        );
+        let views = self.views_at(&truth, noise_fraction, rng);
         TwoViewCase {
             truth,
             start: Pose::new([0.0; 6], centre),

@@ -1,5 +1,6 @@
 //! Loopy min-sum belief propagation.
 
+use super::messages::Messages;
 use super::model::{MrfSolver, PairwiseMrf, Solution};
 
 /// Loopy min-sum belief propagation (Pearl 1988; for MRF energies see Szeliski et al., IEEE
@@ -35,23 +36,12 @@ impl MrfSolver for BeliefPropagation {
         let n = mrf.node_count();
         let counts = mrf.label_counts();
         let inc = mrf.incidences();
-        // messages[e][0]: a -> b (over b's labels); messages[e][1]: b -> a.
-        let mut messages: Vec<[Vec<f64>; 2]> = mrf
-            .edges()
-            .iter()
-            .map(|e| [vec![0.0; counts[e.b]], vec![0.0; counts[e.a]]])
-            .collect();
-        let incoming = |msgs: &[[Vec<f64>; 2]], node: usize, l: usize, except: Option<usize>| {
-            inc[node]
-                .iter()
-                .filter(|i| Some(i.edge) != except)
-                .map(|i| msgs[i.edge][if i.is_a { 1 } else { 0 }][l])
-                .sum::<f64>()
-        };
-        let decode = |msgs: &[[Vec<f64>; 2]]| -> Vec<usize> {
+        let mut messages = Messages::zeros(mrf);
+        let decode = |msgs: &Messages| -> Vec<usize> {
             (0..n)
                 .map(|node| {
-                    let belief = |l: usize| mrf.unary(node)[l] + incoming(msgs, node, l, None);
+                    let belief =
+                        |l: usize| mrf.unary(node)[l] + msgs.sum_incoming(&inc[node], l, None);
                     (0..counts[node])
                         .min_by(|&a, &b| belief(a).total_cmp(&belief(b)))
                         .unwrap_or(0)
@@ -63,31 +53,22 @@ impl MrfSolver for BeliefPropagation {
         for _ in 0..self.iterations {
             let mut next = messages.clone();
             let mut change = 0.0f64;
-            for (k, e) in mrf.edges().iter().enumerate() {
-                for (dir, (from, to)) in [(0, (e.a, e.b)), (1, (e.b, e.a))] {
-                    let from_is_a = dir == 0;
-                    let mut m: Vec<f64> = (0..counts[to])
-                        .map(|lt| {
-                            (0..counts[from])
-                                .map(|lf| {
-                                    let pair = if from_is_a {
-                                        mrf.edge_cost(e, lf, lt)
-                                    } else {
-                                        mrf.edge_cost(e, lt, lf)
-                                    };
-                                    mrf.unary(from)[lf]
-                                        + incoming(&messages, from, lf, Some(k))
-                                        + pair
-                                })
-                                .fold(f64::INFINITY, f64::min)
-                        })
+            for (from, edges) in inc.iter().enumerate() {
+                for x in edges {
+                    let source = |l: usize| {
+                        mrf.unary(from)[l] + messages.sum_incoming(edges, l, Some(x.edge))
+                    };
+                    let fresh = Messages::min_convolve(mrf, x, from, source);
+                    let old = messages.outgoing(x);
+                    let damped: Vec<f64> = fresh
+                        .iter()
+                        .zip(old)
+                        .map(|(f, o)| (1.0 - self.damping) * f + self.damping * o)
                         .collect();
-                    let floor = m.iter().cloned().fold(f64::INFINITY, f64::min);
-                    for (v, old) in m.iter_mut().zip(&messages[k][dir]) {
-                        *v = (1.0 - self.damping) * (*v - floor) + self.damping * old;
-                        change = change.max((*v - old).abs());
+                    for (d, o) in damped.iter().zip(old) {
+                        change = change.max((d - o).abs());
                     }
-                    next[k][dir] = m;
+                    *next.outgoing_mut(x) = damped;
                 }
             }
             messages = next;

@@ -15,6 +15,7 @@ pub mod bp;
 pub mod exact;
 pub mod expansion;
 pub mod icm;
+mod messages;
 pub mod model;
 #[cfg(test)]
 mod solver_tests;

@@ -3,11 +3,11 @@
 
 use super::testing::{brute_force, random_mrf};
 use super::{mrf_step, ExactSolver, MrfSolver, PairwiseMrf, SolverChoice};
-use crate::geometry::{CArm, Pose};
+use crate::eval::protocol::TwoViewSetup;
+use crate::geometry::Pose;
 use crate::metric::MetricChoice;
-use crate::phantom::{head_phantom, PhantomOptions};
-use crate::register::{RegistrationObjective, View};
-use crate::render::{render, DrrValue, RayMarcher};
+use crate::register::RegistrationObjective;
+use crate::render::DrrValue;
 
 /// Checks one solution against the exact minimum and returns its energy gap.
 fn gap(solver: &dyn MrfSolver, mrf: &PairwiseMrf, exact: f64) -> f64 {
@@ -91,29 +91,14 @@ fn message_passing_is_exact_on_a_chain() {
 
 /// The 15-edge tables of a few MRF iterations of a small phantom registration.
 fn recorded_tables() -> Vec<PairwiseMrf> {
-    let volume = head_phantom(&PhantomOptions {
-        seed: 2,
-        dims: [32; 3],
-        voxel_mm: 6.0,
-    })
-    .unwrap();
-    let centre = volume.grid.centre_in_ct();
-    let truth = Pose::new([8.0, -6.0, 5.0, 4.0, -3.0, 5.0], centre).world_from_ct();
-    let marcher = RayMarcher::new(&volume, None).unwrap();
-    let views: Vec<View> = [0.0, 90.0]
-        .iter()
-        .map(|&a| {
-            let cam = CArm::new(850.0, 1020.0, 32, 32, 7.0)
-                .with_angles(a, 0.0)
-                .camera()
-                .unwrap();
-            let img = render(&marcher, &cam, &truth, DrrValue::LineIntegral);
-            View::new("v", cam, img)
-        })
-        .collect();
+    use rand::SeedableRng;
+    let setup = TwoViewSetup::new(32, 6.0, 32, 7.0).unwrap();
+    let centre = setup.volume.grid.centre_in_ct();
+    let truth = Pose::new([8.0, -6.0, 5.0, 4.0, -3.0, 5.0], centre);
+    let views = setup.views_at(&truth, 0.0, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0));
     let metric = MetricChoice::LocalNcc { patch: 7 }.build();
     let objective = RegistrationObjective::new(
-        marcher,
+        setup.renderer,
         &views,
         metric.as_ref(),
         centre,

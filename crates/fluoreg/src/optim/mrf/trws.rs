@@ -1,6 +1,7 @@
 //! Sequential tree-reweighted message passing (TRW-S).
 
-use super::model::{MrfSolver, PairwiseMrf, Solution};
+use super::messages::Messages;
+use super::model::{Incidence, MrfSolver, PairwiseMrf, Solution};
 
 /// TRW-S (Kolmogorov, "Convergent tree-reweighted message passing for energy minimization",
 /// IEEE TPAMI 28(10), 2006). Nodes are visited in index order and then back; at node `i` with
@@ -38,12 +39,7 @@ impl MrfSolver for TrwS {
         let n = mrf.node_count();
         let counts = mrf.label_counts();
         let inc = mrf.incidences();
-        // messages[e][0]: a -> b; messages[e][1]: b -> a.
-        let mut messages: Vec<[Vec<f64>; 2]> = mrf
-            .edges()
-            .iter()
-            .map(|e| [vec![0.0; counts[e.b]], vec![0.0; counts[e.a]]])
-            .collect();
+        let mut messages = Messages::zeros(mrf);
         let gamma: Vec<f64> = (0..n)
             .map(|i| {
                 let earlier = inc[i].iter().filter(|x| x.other < i).count();
@@ -51,17 +47,8 @@ impl MrfSolver for TrwS {
                 1.0 / earlier.max(later).max(1) as f64
             })
             .collect();
-        let to_me = |i: &super::model::Incidence| if i.is_a { 1 } else { 0 };
-        let theta = |msgs: &[[Vec<f64>; 2]], node: usize| -> Vec<f64> {
-            (0..counts[node])
-                .map(|l| {
-                    mrf.unary(node)[l]
-                        + inc[node]
-                            .iter()
-                            .map(|x| msgs[x.edge][to_me(x)][l])
-                            .sum::<f64>()
-                })
-                .collect()
+        let theta = |msgs: &Messages, i: usize, l: usize| {
+            mrf.unary(i)[l] + msgs.sum_incoming(&inc[i], l, None)
         };
         let mut best_labels = vec![0; n];
         let mut best = f64::INFINITY;
@@ -74,30 +61,15 @@ impl MrfSolver for TrwS {
                     (0..n).rev().collect()
                 };
                 for &i in &order {
-                    let th = theta(&messages, i);
-                    for x in &inc[i] {
-                        if (x.other > i) != forward {
-                            continue;
-                        }
-                        let (out, back) = if x.is_a { (0, 1) } else { (1, 0) };
-                        let j = x.other;
-                        let mut m: Vec<f64> = (0..counts[j])
-                            .map(|lj| {
-                                (0..counts[i])
-                                    .map(|li| {
-                                        gamma[i] * th[li] - messages[x.edge][back][li]
-                                            + mrf.oriented_cost(x, li, lj)
-                                    })
-                                    .fold(f64::INFINITY, f64::min)
-                            })
-                            .collect();
-                        let floor = m.iter().cloned().fold(f64::INFINITY, f64::min);
-                        m.iter_mut().for_each(|v| *v -= floor);
-                        messages[x.edge][out] = m;
+                    let th: Vec<f64> = (0..counts[i]).map(|l| theta(&messages, i, l)).collect();
+                    for x in inc[i].iter().filter(|x| (x.other > i) == forward) {
+                        let back = messages.incoming(x).to_vec();
+                        let m = Messages::min_convolve(mrf, x, i, |l| gamma[i] * th[l] - back[l]);
+                        *messages.outgoing_mut(x) = m;
                     }
                 }
             }
-            // Decode in order.
+            // Decode in order: edges to labelled nodes, messages from the others.
             let mut labels = vec![0usize; n];
             for i in 0..n {
                 let score = |l: usize| {
@@ -108,7 +80,7 @@ impl MrfSolver for TrwS {
                                 if x.other < i {
                                     mrf.oriented_cost(x, l, labels[x.other])
                                 } else {
-                                    messages[x.edge][to_me(x)][l]
+                                    messages.incoming(x)[l]
                                 }
                             })
                             .sum::<f64>()
@@ -136,19 +108,13 @@ impl MrfSolver for TrwS {
 }
 
 /// The lower bound of the reparametrisation the messages define (see [`TrwS`]).
-fn reparametrised_bound(mrf: &PairwiseMrf, messages: &[[Vec<f64>; 2]]) -> f64 {
+fn reparametrised_bound(mrf: &PairwiseMrf, messages: &Messages) -> f64 {
     let counts = mrf.label_counts();
     let inc = mrf.incidences();
     let unary: Vec<Vec<f64>> = (0..mrf.node_count())
         .map(|i| {
             (0..counts[i])
-                .map(|l| {
-                    mrf.unary(i)[l]
-                        + inc[i]
-                            .iter()
-                            .map(|x| messages[x.edge][if x.is_a { 1 } else { 0 }][l])
-                            .sum::<f64>()
-                })
+                .map(|l| mrf.unary(i)[l] + messages.sum_incoming(&inc[i], l, None))
                 .collect()
         })
         .collect();
@@ -160,10 +126,17 @@ fn reparametrised_bound(mrf: &PairwiseMrf, messages: &[[Vec<f64>; 2]]) -> f64 {
     }
     for (k, e) in mrf.edges().iter().enumerate() {
         let (da, db) = (inc[e.a].len() as f64, inc[e.b].len() as f64);
+        // Seen from node a: the message into a, and the one out of it (into b).
+        let at_a = Incidence {
+            edge: k,
+            other: e.b,
+            is_a: true,
+        };
+        let (to_a, to_b) = (messages.incoming(&at_a), messages.outgoing(&at_a));
         let mut min = f64::INFINITY;
         for la in 0..counts[e.a] {
             for lb in 0..counts[e.b] {
-                let v = mrf.edge_cost(e, la, lb) - messages[k][1][la] - messages[k][0][lb]
+                let v = mrf.edge_cost(e, la, lb) - to_a[la] - to_b[lb]
                     + unary[e.a][la] / da
                     + unary[e.b][lb] / db;
                 min = min.min(v);
