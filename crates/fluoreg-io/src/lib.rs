@@ -15,9 +15,11 @@
 //! ```
 
 mod atomic;
+mod nifti;
 mod png;
 
 pub use atomic::atomic_write;
+pub use nifti::read_nifti;
 pub use png::{write_png_gray, write_png_rgb, write_preview_png};
 
 use std::path::{Path, PathBuf};
@@ -32,6 +34,14 @@ pub enum IoError {
         path: PathBuf,
         /// What the OS said.
         source: std::io::Error,
+    },
+    /// The file's contents are not what its format requires (the message names the field).
+    #[error("{}: {message}", path.display())]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// The field and what was expected.
+        message: String,
     },
     /// The data could not be encoded in the file's format.
     #[error("{}: {message}", path.display())]

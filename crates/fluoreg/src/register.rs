@@ -2,8 +2,9 @@
 //!
 //! For every level from coarse to fine, the volume, the target images and the cameras are
 //! taken at that level's resolution, the metric is prepared on each target, and the optimiser
-//! minimises `C(p) = (1/n) sum_k cost_k(DRR_k(p), J_k)` over the six pose parameters
-//! (Zikic et al. 2010, eq. 1), starting where the previous level ended.
+//! minimises `C(p) = sum_k w_k cost_k(DRR_k(p), J_k) / sum_k w_k` over the six pose parameters
+//! (Zikic et al. 2010, eq. 1, with optional view weights), starting where the previous level
+//! ended.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Instant;

@@ -70,8 +70,9 @@ pub struct IterationRecord {
     pub level: usize,
     /// Iteration number within the run, from 0.
     pub iteration: usize,
-    /// The best cost known after this iteration (for the MRF: at the pose before its update,
-    /// which the tables contain; the paper's rule does not re-evaluate the new pose).
+    /// The best cost known after this iteration. For the MRF with the paper's rule: the cost
+    /// at the pose before its update, which the tables contain (that rule never evaluates the
+    /// new pose); with the verified rule: the cost at the pose kept.
     pub cost: f64,
     /// The parameters after this iteration.
     pub params: Vec<f64>,
