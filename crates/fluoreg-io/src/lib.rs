@@ -15,10 +15,12 @@
 //! ```
 
 mod atomic;
+mod mha;
 mod nifti;
 mod png;
 
 pub use atomic::atomic_write;
+pub use mha::read_mha_image;
 pub use nifti::read_nifti;
 pub use png::{write_png_gray, write_png_rgb, write_preview_png};
 

@@ -45,15 +45,29 @@ pub fn read_nifti(path: &Path) -> Result<Volume<f32>, IoError> {
         .data_type()
         .map_err(|e| format_error(path, format!("datatype: {e}")))?;
     let volume = object.into_volume();
-    let stored: Vec<f64> = match data_type {
-        NiftiType::Uint8 => cast(volume.into_nifti_typed_data::<u8>(), path)?,
-        NiftiType::Int8 => cast(volume.into_nifti_typed_data::<i8>(), path)?,
-        NiftiType::Uint16 => cast(volume.into_nifti_typed_data::<u16>(), path)?,
-        NiftiType::Int16 => cast(volume.into_nifti_typed_data::<i16>(), path)?,
-        NiftiType::Uint32 => cast(volume.into_nifti_typed_data::<u32>(), path)?,
-        NiftiType::Int32 => cast(volume.into_nifti_typed_data::<i32>(), path)?,
-        NiftiType::Float32 => cast(volume.into_nifti_typed_data::<f32>(), path)?,
-        NiftiType::Float64 => cast(volume.into_nifti_typed_data::<f64>(), path)?,
+    let (slope, inter) = (header.scl_slope as f64, header.scl_inter as f64);
+    if !(slope.is_finite() && inter.is_finite()) {
+        return Err(format_error(
+            path,
+            format!("scl_slope/scl_inter: expected finite values, got {slope} / {inter}"),
+        ));
+    }
+    // value = slope * stored + inter, unless slope is 0 (the standard's "no scaling").
+    let (slope, inter) = if slope != 0.0 {
+        (slope, inter)
+    } else {
+        (1.0, 0.0)
+    };
+    let scaled = |v: f64| (slope * v + inter) as f32;
+    let data: Vec<f32> = match data_type {
+        NiftiType::Uint8 => cast(volume.into_nifti_typed_data::<u8>(), path, &scaled)?,
+        NiftiType::Int8 => cast(volume.into_nifti_typed_data::<i8>(), path, &scaled)?,
+        NiftiType::Uint16 => cast(volume.into_nifti_typed_data::<u16>(), path, &scaled)?,
+        NiftiType::Int16 => cast(volume.into_nifti_typed_data::<i16>(), path, &scaled)?,
+        NiftiType::Uint32 => cast(volume.into_nifti_typed_data::<u32>(), path, &scaled)?,
+        NiftiType::Int32 => cast(volume.into_nifti_typed_data::<i32>(), path, &scaled)?,
+        NiftiType::Float32 => cast(volume.into_nifti_typed_data::<f32>(), path, &scaled)?,
+        NiftiType::Float64 => cast(volume.into_nifti_typed_data::<f64>(), path, &scaled)?,
         other => {
             return Err(format_error(
                 path,
@@ -63,18 +77,6 @@ pub fn read_nifti(path: &Path) -> Result<Volume<f32>, IoError> {
                 ),
             ))
         }
-    };
-    let (slope, inter) = (header.scl_slope as f64, header.scl_inter as f64);
-    if !(slope.is_finite() && inter.is_finite()) {
-        return Err(format_error(
-            path,
-            format!("scl_slope/scl_inter: expected finite values, got {slope} / {inter}"),
-        ));
-    }
-    let data: Vec<f32> = if slope != 0.0 {
-        stored.iter().map(|v| (slope * v + inter) as f32).collect()
-    } else {
-        stored.iter().map(|&v| v as f32).collect()
     };
 
     let ras_from_index = affine(&header).map_err(|m| format_error(path, m))?;
@@ -114,11 +116,13 @@ pub fn read_nifti(path: &Path) -> Result<Volume<f32>, IoError> {
     Ok(volume)
 }
 
+/// Stored values to scaled `f32`, or the reader's error named as a data problem.
 fn cast<T: Into<f64> + Copy>(
     data: nifti::Result<Vec<T>>,
     path: &Path,
-) -> Result<Vec<f64>, IoError> {
-    data.map(|v| v.into_iter().map(Into::into).collect())
+    scaled: &dyn Fn(f64) -> f32,
+) -> Result<Vec<f32>, IoError> {
+    data.map(|v| v.into_iter().map(|x| scaled(x.into())).collect())
         .map_err(|e| format_error(path, format!("voxel data: {e} (truncated or corrupt?)")))
 }
 

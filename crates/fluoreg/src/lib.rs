@@ -49,4 +49,4 @@ pub use register::{
     RegistrationResult, View,
 };
 pub use render::{render, render_batch, DrrValue, RayMarcher, Renderer};
-pub use volume::{hu_to_mu, Image2, Volume};
+pub use volume::{hu_to_mu, HuToMu, Image2, Volume};

@@ -113,6 +113,52 @@ pub fn hu_to_mu(hu: f32, mu_water: f32) -> f32 {
     (mu_water * (1.0 + hu / 1000.0)).max(0.0)
 }
 
+/// A HU-to-attenuation mapping: `mu = mu_water (1 + HU / 1000)` for `HU > min_hu`, else 0,
+/// clamped at 0 (mu in 1/mm).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HuToMu {
+    /// Water's attenuation, 1/mm.
+    pub mu_water: f32,
+    /// Values at or below this HU count as air (0); `None`: no threshold.
+    pub min_hu: Option<f32>,
+}
+
+impl Default for HuToMu {
+    /// fluoreg's default: `mu_water` 0.02 /mm, no threshold.
+    fn default() -> Self {
+        Self {
+            mu_water: 0.02,
+            min_hu: None,
+        }
+    }
+}
+
+impl HuToMu {
+    /// plastimatch's rule (`plastimatch drr`): `mu_water` 0.022 /mm, air at or below -800 HU.
+    pub fn plastimatch() -> Self {
+        Self {
+            mu_water: 0.022,
+            min_hu: Some(-800.0),
+        }
+    }
+
+    /// The attenuation of one value.
+    pub fn mu(&self, hu: f32) -> f32 {
+        match self.min_hu {
+            Some(t) if hu <= t => 0.0,
+            _ => hu_to_mu(hu, self.mu_water),
+        }
+    }
+
+    /// A volume of HU mapped to mu, on the same grid.
+    pub fn apply(&self, hu: &Volume<f32>) -> Volume<f32> {
+        Volume {
+            grid: hu.grid.clone(),
+            data: hu.data.iter().map(|&v| self.mu(v)).collect(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -144,5 +190,9 @@ mod tests {
         assert_eq!(hu_to_mu(-1000.0, 0.02), 0.0);
         assert_eq!(hu_to_mu(-2048.0, 0.02), 0.0);
         assert!((hu_to_mu(1000.0, 0.02) - 0.04).abs() < 1e-7);
+        let p = HuToMu::plastimatch();
+        assert_eq!(p.mu(-800.0), 0.0);
+        assert!((p.mu(-799.0) - 0.022 * 0.201).abs() < 1e-7);
+        assert_eq!(HuToMu::default().mu(-900.0), hu_to_mu(-900.0, 0.02));
     }
 }

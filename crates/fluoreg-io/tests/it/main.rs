@@ -39,3 +39,56 @@ fn chest_ct_loads_in_lps_with_its_hu_range_and_corner_position() {
         "{corner}"
     );
 }
+
+/// Relative RMS difference `sqrt(sum (a - b)^2 / sum b^2)` over the pixels where the reference
+/// is above `floor` (the pixels the volume covers).
+fn relative_rms(a: &[f32], reference: &[f32], floor: f32) -> (f64, usize) {
+    let (mut num, mut den, mut n) = (0.0f64, 0.0f64, 0usize);
+    for (&x, &r) in a.iter().zip(reference) {
+        if r > floor {
+            num += ((x - r) as f64).powi(2);
+            den += (r as f64).powi(2);
+            n += 1;
+        }
+    }
+    ((num / den).sqrt(), n)
+}
+
+#[test]
+fn trilinear_drr_of_the_chest_ct_matches_plastimatchs_exact_reference() {
+    let Some(dir) = data("trilinear_drr_of_the_chest_ct_matches_plastimatchs_exact_reference")
+    else {
+        return;
+    };
+    use fluoreg::{render, CArm, DrrValue, HuToMu, Pose, RayMarcher};
+    let hu = fluoreg_io::read_nifti(&dir.join("chest_ct.nii.gz")).unwrap();
+    let mu = HuToMu::plastimatch().apply(&hu);
+    drop(hu);
+    // PEERS.md's reference geometry: the grid centre on the isocentre, source 850 mm anterior,
+    // detector 1020 mm from it, 256 x 256 pixels of 1.5 mm, row 0 superior, column 0 right.
+    let centre = mu.grid.centre_in_ct();
+    let placement = Pose::new([-centre.x, -centre.y, -centre.z, 0.0, 0.0, 0.0], centre);
+    let camera = CArm::new(850.0, 1020.0, 256, 256, 1.5).camera().unwrap();
+    let marcher = RayMarcher::new(&mu, None).unwrap();
+    let drr = render(
+        &marcher,
+        &camera,
+        &placement.world_from_ct(),
+        DrrValue::LineIntegral,
+    );
+    let reference =
+        fluoreg_io::read_mha_image(&dir.join("reference/chest_ap_256_plastimatch_exact.mha"))
+            .unwrap();
+    assert_eq!((reference.width, reference.height), (256, 256));
+    let (rel, covered) = relative_rms(&drr.data, &reference.data, 1e-3);
+    eprintln!(
+        "trilinear vs plastimatch exact, 256 x 256: relative RMS {rel:.5} over {covered} pixels"
+    );
+    // Measured 2026-12-12: see BENCHMARKS.md. Trilinear interpolation is not Siddon's exact
+    // path: PEERS.md expects about 0.5 % mean absolute difference.
+    assert!(rel < 0.01, "relative RMS {rel}");
+    assert!(
+        covered > 256 * 200,
+        "the volume covers most of the detector: {covered}"
+    );
+}
