@@ -15,6 +15,9 @@ fn format_error(path: &Path, message: impl Into<String>) -> IoError {
     }
 }
 
+/// Decodes one element from its bytes, given the byte order (`true`: most significant first).
+type Decoder = fn(&[u8], bool) -> f32;
+
 /// The `Key = Value` header of a MetaImage file and the byte offset where its data starts
 /// (right after the `ElementDataFile = LOCAL` line, which ends the header).
 fn parse_header(path: &Path, bytes: &[u8]) -> Result<(HashMap<String, String>, usize), IoError> {
@@ -90,8 +93,7 @@ pub fn read_mha_image(path: &Path) -> Result<Image2<f32>, IoError> {
             "DimSize: expected two positive integers",
         ));
     };
-    let (element_size, decode): (usize, fn(&[u8], bool) -> f32) = match get("ElementType")?.as_str()
-    {
+    let (element_size, decode): (usize, Decoder) = match get("ElementType")?.as_str() {
         "MET_UCHAR" => (1, |b, _| b[0] as f32),
         "MET_CHAR" => (1, |b, _| b[0] as i8 as f32),
         "MET_USHORT" => (2, |b, msb| u16_of(b, msb) as f32),
