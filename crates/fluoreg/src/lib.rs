@@ -48,5 +48,5 @@ pub use register::{
     register, OptimizerChoice, Progress, RegistrationObjective, RegistrationOptions,
     RegistrationResult, View,
 };
-pub use render::{render, render_batch, DrrValue, RayMarcher, Renderer};
+pub use render::{render, render_batch, DrrValue, RayMarcher, Renderer, Siddon};
 pub use volume::{hu_to_mu, HuToMu, Image2, Volume};

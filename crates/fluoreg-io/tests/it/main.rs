@@ -55,40 +55,54 @@ fn relative_rms(a: &[f32], reference: &[f32], floor: f32) -> (f64, usize) {
 }
 
 #[test]
-fn trilinear_drr_of_the_chest_ct_matches_plastimatchs_exact_reference() {
-    let Some(dir) = data("trilinear_drr_of_the_chest_ct_matches_plastimatchs_exact_reference")
-    else {
+fn drrs_of_the_chest_ct_match_plastimatchs_exact_reference() {
+    let Some(dir) = data("drrs_of_the_chest_ct_match_plastimatchs_exact_reference") else {
         return;
     };
-    use fluoreg::{render, CArm, DrrValue, HuToMu, Pose, RayMarcher};
+    use fluoreg::{render, CArm, DrrValue, HuToMu, Pose, RayMarcher, Renderer, Siddon};
     let hu = fluoreg_io::read_nifti(&dir.join("chest_ct.nii.gz")).unwrap();
     let mu = HuToMu::plastimatch().apply(&hu);
     drop(hu);
     // PEERS.md's reference geometry: the grid centre on the isocentre, source 850 mm anterior,
-    // detector 1020 mm from it, 256 x 256 pixels of 1.5 mm, row 0 superior, column 0 right.
+    // detector 1020 mm from it, row 0 superior, column 0 patient right.
     let centre = mu.grid.centre_in_ct();
     let placement = Pose::new([-centre.x, -centre.y, -centre.z, 0.0, 0.0, 0.0], centre);
-    let camera = CArm::new(850.0, 1020.0, 256, 256, 1.5).camera().unwrap();
-    let marcher = RayMarcher::new(&mu, None).unwrap();
-    let drr = render(
-        &marcher,
-        &camera,
-        &placement.world_from_ct(),
-        DrrValue::LineIntegral,
-    );
-    let reference =
-        fluoreg_io::read_mha_image(&dir.join("reference/chest_ap_256_plastimatch_exact.mha"))
+    let renderers: [(&str, Box<dyn Renderer>); 2] = [
+        ("trilinear", Box::new(RayMarcher::new(&mu, None).unwrap())),
+        ("siddon", Box::new(Siddon::new(&mu).unwrap())),
+    ];
+    let mut drrs = Vec::new();
+    for (size, pixel_mm) in [(256usize, 1.5), (512, 0.75)] {
+        let camera = CArm::new(850.0, 1020.0, size, size, pixel_mm)
+            .camera()
             .unwrap();
-    assert_eq!((reference.width, reference.height), (256, 256));
-    let (rel, covered) = relative_rms(&drr.data, &reference.data, 1e-3);
-    eprintln!(
-        "trilinear vs plastimatch exact, 256 x 256: relative RMS {rel:.5} over {covered} pixels"
-    );
-    // Measured 2026-12-12: see BENCHMARKS.md. Trilinear interpolation is not Siddon's exact
-    // path: PEERS.md expects about 0.5 % mean absolute difference.
-    assert!(rel < 0.01, "relative RMS {rel}");
-    assert!(
-        covered > 256 * 200,
-        "the volume covers most of the detector: {covered}"
-    );
+        let name = format!("reference/chest_ap_{size}_plastimatch_exact.mha");
+        let reference = fluoreg_io::read_mha_image(&dir.join(name)).unwrap();
+        assert_eq!((reference.width, reference.height), (size, size));
+        for (label, renderer) in &renderers {
+            let drr = render(
+                renderer.as_ref(),
+                &camera,
+                &placement.world_from_ct(),
+                DrrValue::LineIntegral,
+            );
+            let (rel, covered) = relative_rms(&drr.data, &reference.data, 1e-3);
+            eprintln!("{label} vs plastimatch exact, {size} x {size}: relative RMS {rel:.2e} over {covered} pixels");
+            assert!(
+                covered > size * size * 3 / 4,
+                "the volume covers most of the detector"
+            );
+            // Measured 2026-12-12 (BENCHMARKS.md): trilinear 0.635 % at 256 (interpolation is
+            // not the exact path; PEERS.md expects about 0.5 %); Siddon is the reference's own
+            // algorithm. Issue 4 asks for 1 %.
+            assert!(rel < 0.01, "{label} {size}: relative RMS {rel}");
+            if size == 256 {
+                drrs.push(drr);
+            }
+        }
+    }
+    // The two renderers agree with each other on real data too.
+    let (rel, _) = relative_rms(&drrs[0].data, &drrs[1].data, 1e-3);
+    eprintln!("trilinear vs siddon, 256 x 256: relative RMS {rel:.2e}");
+    assert!(rel < 0.01);
 }

@@ -8,6 +8,7 @@
 //! rays there once per pose, so the inner loop steps a ray with additions only.
 
 pub mod march;
+pub mod siddon;
 
 use nalgebra::{Isometry3, Vector3};
 use rayon::prelude::*;
@@ -17,6 +18,7 @@ use crate::grid::Grid3;
 use crate::volume::Image2;
 
 pub use march::RayMarcher;
+pub use siddon::Siddon;
 
 /// What a DRR pixel holds.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
