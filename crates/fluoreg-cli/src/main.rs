@@ -3,6 +3,7 @@
 //! A thin layer over the `fluoreg` library: arguments become validated option structs,
 //! errors become messages and exit codes (0 success, 1 failure, 2 bad usage).
 
+mod bench;
 mod demo;
 mod progress;
 mod report;
@@ -25,6 +26,9 @@ enum Command {
     /// Register a built-in phantom to simulated X-rays with the MRF method and the simplex,
     /// and report how well each did (no input files needed; about 40 s on 2 cores).
     Demo(demo::DemoArgs),
+    /// Benchmarks on real data (FLUOREG_DATA or a given file).
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
     /// Studies of the method on the built-in phantom (long: minutes to hours).
     #[command(subcommand)]
     Study(study::StudyCommand),
@@ -35,6 +39,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Demo(args) => demo::run(&args),
         Command::Study(command) => study::run(&command),
+        Command::Bench(command) => bench::run(&command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

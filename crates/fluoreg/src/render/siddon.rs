@@ -96,7 +96,18 @@ impl Siddon {
         for a in 0..3 {
             index[a] = ((s[a] + d[a] * mid).floor() as isize).clamp(0, dims[a] as isize - 1);
         }
-        let (sy, sz) = (dims[0] as isize, (dims[0] * dims[1]) as isize);
+        // Walk the voxels: the linear index and the voxels left along each axis step
+        // incrementally, so a visit is a comparison, an addition and a load.
+        let stride = [1isize, dims[0] as isize, (dims[0] * dims[1]) as isize];
+        let mut n = index[0] * stride[0] + index[1] * stride[1] + index[2] * stride[2];
+        let mut left = [0isize; 3];
+        for a in 0..3 {
+            left[a] = if step[a] > 0 {
+                dims[a] as isize - 1 - index[a]
+            } else {
+                index[a]
+            };
+        }
         let mut t = t0;
         let mut sum = 0.0f64;
         loop {
@@ -108,16 +119,13 @@ impl Siddon {
                     axis = a;
                 }
             }
-            let n = index[0] + index[1] * sy + index[2] * sz;
             sum += self.data[n as usize] as f64 * (t_hit - t);
-            if axis == 3 {
+            if axis == 3 || left[axis] == 0 {
                 break;
             }
             t = t_hit;
-            index[axis] += step[axis];
-            if index[axis] < 0 || index[axis] >= dims[axis] as isize {
-                break;
-            }
+            left[axis] -= 1;
+            n += step[axis] * stride[axis];
             t_next[axis] += t_delta[axis];
         }
         (sum * d_len_mm) as f32

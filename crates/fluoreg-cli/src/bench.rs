@@ -1,0 +1,105 @@
+//! `fluoreg bench drr`: DRR rendering speed on a real CT at the reference geometry of PEERS.md.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand};
+use fluoreg::{render, CArm, DrrValue, HuToMu, Pose, RayMarcher, Renderer, Siddon};
+
+/// Benchmarks.
+#[derive(Subcommand, Debug)]
+pub enum BenchCommand {
+    /// Time DRRs of a CT: AP view, source 850 mm from the isocentre, detector at 1020 mm,
+    /// 256 x 256 px of 1.5 mm and 512 x 512 of 0.75 mm, each renderer, 1 and 2 threads.
+    Drr(DrrBenchArgs),
+}
+
+/// Arguments of `fluoreg bench drr`.
+#[derive(Args, Debug)]
+pub struct DrrBenchArgs {
+    /// The CT (NIfTI-1); default `$FLUOREG_DATA/chest_ct.nii.gz`.
+    #[arg(long)]
+    pub volume: Option<PathBuf>,
+    /// Timed DRRs per setting (after one untimed warm-up); the median is reported.
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    /// Thread counts to time.
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub threads: Vec<usize>,
+}
+
+/// Run a benchmark.
+pub fn run(command: &BenchCommand) -> Result<()> {
+    let BenchCommand::Drr(args) = command;
+    if args.repeats == 0 || args.threads.contains(&0) {
+        bail!("--repeats and --threads: expected counts >= 1");
+    }
+    let path = match &args.volume {
+        Some(p) => p.clone(),
+        None => PathBuf::from(
+            std::env::var_os("FLUOREG_DATA")
+                .context("no --volume given and FLUOREG_DATA is not set")?,
+        )
+        .join("chest_ct.nii.gz"),
+    };
+    let hu = fluoreg_io::read_nifti(&path)?;
+    // plastimatch's HU rule, so that the numbers compare with `bench/peers/plastimatch.sh`.
+    let mu = HuToMu::plastimatch().apply(&hu);
+    drop(hu);
+    let centre = mu.grid.centre_in_ct();
+    let placement =
+        Pose::new([-centre.x, -centre.y, -centre.z, 0.0, 0.0, 0.0], centre).world_from_ct();
+    let renderers: [(&str, Box<dyn Renderer>); 2] = [
+        ("trilinear", Box::new(RayMarcher::new(&mu, None)?)),
+        ("siddon", Box::new(Siddon::new(&mu)?)),
+    ];
+    println!(
+        "volume {} ({} x {} x {}), {} repeats, median ms per DRR (volume loading not timed)",
+        path.display(),
+        mu.grid.dims[0],
+        mu.grid.dims[1],
+        mu.grid.dims[2],
+        args.repeats
+    );
+    println!("| detector | renderer | threads | ms per DRR | Mrays/s |");
+    println!("| --- | --- | --- | --- | --- |");
+    for (size, pixel_mm) in [(256usize, 1.5), (512, 0.75)] {
+        let camera = CArm::new(850.0, 1020.0, size, size, pixel_mm).camera()?;
+        for (name, renderer) in &renderers {
+            for &threads in &args.threads {
+                let pool = rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()?;
+                let mut times: Vec<f64> = pool.install(|| {
+                    render(
+                        renderer.as_ref(),
+                        &camera,
+                        &placement,
+                        DrrValue::LineIntegral,
+                    );
+                    (0..args.repeats)
+                        .map(|_| {
+                            let t = Instant::now();
+                            let drr = render(
+                                renderer.as_ref(),
+                                &camera,
+                                &placement,
+                                DrrValue::LineIntegral,
+                            );
+                            std::hint::black_box(drr);
+                            t.elapsed().as_secs_f64() * 1e3
+                        })
+                        .collect()
+                });
+                times.sort_by(f64::total_cmp);
+                let ms = times[times.len() / 2];
+                println!(
+                    "| {size}^2 @ {pixel_mm} mm | {name} | {threads} | {ms:.1} | {:.1} |",
+                    (size * size) as f64 / (ms * 1e3)
+                );
+            }
+        }
+    }
+    Ok(())
+}
