@@ -2,7 +2,7 @@
 
 use nalgebra::Vector3;
 
-use super::{Renderer, ViewRays};
+use super::Renderer;
 use crate::error::{Error, Result};
 use crate::geometry::clip_to_box;
 use crate::grid::Grid3;
@@ -80,7 +80,7 @@ impl RayMarcher {
 
     /// The line integral along one ray `source + t d`, `t` in `[0, 1]`, `d_len_mm = |d|` in mm.
     #[inline]
-    fn trace(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32 {
+    fn march(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32 {
         let [nx, ny, nz] = self.grid.dims;
         let box_lo = Vector3::repeat(-0.5);
         let box_hi = Vector3::new(nx as f64 - 0.5, ny as f64 - 0.5, nz as f64 - 0.5);
@@ -137,21 +137,9 @@ impl RayMarcher {
 /// The index-space box outside which trilinear samples of `volume` are 0 (see
 /// [`RayMarcher`]); an empty volume gets an empty box.
 fn content_box(volume: &Volume<f32>) -> (Vector3<f64>, Vector3<f64>) {
-    let [nx, ny, _] = volume.grid.dims;
-    let mut lo = [usize::MAX; 3];
-    let mut hi = [0usize; 3];
-    for (n, &v) in volume.data.iter().enumerate() {
-        if v != 0.0 {
-            let idx = [n % nx, (n / nx) % ny, n / (nx * ny)];
-            for a in 0..3 {
-                lo[a] = lo[a].min(idx[a]);
-                hi[a] = hi[a].max(idx[a]);
-            }
-        }
-    }
-    if lo[0] == usize::MAX {
+    let Some((lo, hi)) = super::nonzero_bounds(volume) else {
         return (Vector3::zeros(), Vector3::zeros());
-    }
+    };
     let dims = volume.grid.dims;
     let grow = |a: usize| {
         (
@@ -168,11 +156,8 @@ impl Renderer for RayMarcher {
         &self.grid
     }
 
-    fn render_row(&self, rays: &ViewRays, v: usize, out: &mut [f32]) {
-        for (u, px) in out.iter_mut().enumerate() {
-            let (d, len) = rays.direction(u as f64, v as f64);
-            *px = self.trace(&rays.source, &d, len);
-        }
+    fn trace(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32 {
+        self.march(source, d, d_len_mm)
     }
 }
 

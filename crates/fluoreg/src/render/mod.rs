@@ -106,8 +106,37 @@ pub trait Renderer: Sync + Send {
     /// The grid of the volume being rendered.
     fn grid(&self) -> &Grid3;
 
+    /// The line integral along one ray `source + t d`, `t` in `[0, 1]`, in index space, where
+    /// `d_len_mm` is the length of `d` in mm.
+    fn trace(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32;
+
     /// Line integrals for row `v` of a view into `out` (`out.len() == rays.width`).
-    fn render_row(&self, rays: &ViewRays, v: usize, out: &mut [f32]);
+    fn render_row(&self, rays: &ViewRays, v: usize, out: &mut [f32]) {
+        for (u, px) in out.iter_mut().enumerate() {
+            let (d, len) = rays.direction(u as f64, v as f64);
+            *px = self.trace(&rays.source, &d, len);
+        }
+    }
+}
+
+/// The smallest and largest voxel index, per axis, of the non-zero voxels; `None` when every
+/// voxel is 0. Renderers clip rays to this box: outside it they would add 0.
+pub(crate) fn nonzero_bounds(
+    volume: &crate::volume::Volume<f32>,
+) -> Option<([usize; 3], [usize; 3])> {
+    let [nx, ny, _] = volume.grid.dims;
+    let mut lo = [usize::MAX; 3];
+    let mut hi = [0usize; 3];
+    for (n, &v) in volume.data.iter().enumerate() {
+        if v != 0.0 {
+            let idx = [n % nx, (n / nx) % ny, n / (nx * ny)];
+            for a in 0..3 {
+                lo[a] = lo[a].min(idx[a]);
+                hi[a] = hi[a].max(idx[a]);
+            }
+        }
+    }
+    (lo[0] != usize::MAX).then_some((lo, hi))
 }
 
 /// One DRR of the volume held by `renderer`, placed by `world_from_ct`, seen by `camera`.

@@ -2,7 +2,7 @@
 
 use nalgebra::Vector3;
 
-use super::{Renderer, ViewRays};
+use super::Renderer;
 use crate::error::Result;
 use crate::geometry::clip_to_box;
 use crate::grid::Grid3;
@@ -32,25 +32,12 @@ impl Siddon {
     /// A Siddon renderer over `volume` (mu in 1/mm). Fails on non-finite voxels.
     pub fn new(volume: &Volume<f32>) -> Result<Self> {
         volume.check_finite()?;
-        let [nx, ny, _] = volume.grid.dims;
-        let mut lo = [usize::MAX; 3];
-        let mut hi = [0usize; 3];
-        for (n, &v) in volume.data.iter().enumerate() {
-            if v != 0.0 {
-                let idx = [n % nx, (n / nx) % ny, n / (nx * ny)];
-                for a in 0..3 {
-                    lo[a] = lo[a].min(idx[a]);
-                    hi[a] = hi[a].max(idx[a]);
-                }
-            }
-        }
-        let (content_lo, content_hi) = if lo[0] == usize::MAX {
-            (Vector3::zeros(), Vector3::zeros())
-        } else {
-            (
+        let (content_lo, content_hi) = match super::nonzero_bounds(volume) {
+            None => (Vector3::zeros(), Vector3::zeros()),
+            Some((lo, hi)) => (
                 Vector3::new(lo[0] as f64, lo[1] as f64, lo[2] as f64),
                 Vector3::new(hi[0] as f64 + 1.0, hi[1] as f64 + 1.0, hi[2] as f64 + 1.0),
-            )
+            ),
         };
         Ok(Self {
             grid: volume.grid.clone(),
@@ -66,7 +53,7 @@ impl Siddon {
     }
 
     /// The exact line integral along `source + t d`, `t` in `[0, 1]`; `d_len_mm = |d|` in mm.
-    fn trace(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32 {
+    fn walk(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32 {
         // Face coordinates: voxel i spans [i, i + 1].
         let s = source + Vector3::repeat(0.5);
         let Some((t0, t1)) = clip_to_box(&s, d, &self.content_lo, &self.content_hi, 0.0, 1.0)
@@ -137,11 +124,8 @@ impl Renderer for Siddon {
         &self.grid
     }
 
-    fn render_row(&self, rays: &ViewRays, v: usize, out: &mut [f32]) {
-        for (u, px) in out.iter_mut().enumerate() {
-            let (d, len) = rays.direction(u as f64, v as f64);
-            *px = self.trace(&rays.source, &d, len);
-        }
+    fn trace(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32 {
+        self.walk(source, d, d_len_mm)
     }
 }
 
@@ -201,14 +185,14 @@ mod tests {
         data[g.linear_index(1, 1, 1)] = 0.5;
         let s = Siddon::new(&Volume::new(g, data).unwrap()).unwrap();
         // Index space: source at (-10, 1, 1), direction (20, 0, 0) = 40 mm per unit t.
-        let v = s.trace(
+        let v = s.walk(
             &Vector3::new(-10.0, 1.0, 1.0),
             &Vector3::new(20.0, 0.0, 0.0),
             40.0,
         );
         assert!((v - 1.0).abs() < 1e-6, "{v}");
         // Diagonal in the xy plane through the centre: sqrt(2) voxel widths = 2 sqrt(2) mm.
-        let v = s.trace(
+        let v = s.walk(
             &Vector3::new(-1.5, -1.5, 1.0),
             &Vector3::new(5.0, 5.0, 0.0),
             5.0 * 2f64.sqrt() * 2.0,
