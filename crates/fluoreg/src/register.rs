@@ -17,7 +17,7 @@ use crate::geometry::{Camera, Pose, PoseParams};
 use crate::metric::{Mask, Metric, MetricChoice, PreparedMetric};
 use crate::optim::mrf::{self, MrfOptions, MrfState, SolverChoice, UpdateRule};
 use crate::optim::nelder_mead::{NelderMead, NelderMeadOptions};
-use crate::optim::{CmaEs, CmaEsOptions, Powell};
+use crate::optim::{CmaEs, CmaEsOptions, ContinuousOptimizer, Powell};
 use crate::optim::{IterationRecord, Objective, StopRule};
 use crate::pyramid::{downsample_image, downsample_mask, downsample_volume};
 use crate::render::{render_batch_into, DrrValue, RayMarcher};
@@ -527,24 +527,22 @@ pub fn register(
                 } else {
                     options.level_tolerance(level + 1)
                 };
-                let outcome = match options.optimizer {
-                    OptimizerChoice::Powell => Powell {
+                let optimizer: Box<dyn ContinuousOptimizer> = match options.optimizer {
+                    OptimizerChoice::Powell => Box::new(Powell {
                         initial_steps: steps,
-                    }
-                    .minimise(&objective, &params, &stop, &mut on_iteration),
-                    OptimizerChoice::CmaEs { population, seed } => CmaEs {
+                    }),
+                    OptimizerChoice::CmaEs { population, seed } => Box::new(CmaEs {
                         options: CmaEsOptions {
                             sigma: steps,
                             population,
                             seed: seed.wrapping_add(level as u64),
                         },
-                    }
-                    .minimise(&objective, &params, &stop, &mut on_iteration),
-                    _ => NelderMead {
+                    }),
+                    _ => Box::new(NelderMead {
                         options: NelderMeadOptions::new(steps),
-                    }
-                    .minimise(&objective, &params, &stop, &mut on_iteration),
+                    }),
                 };
+                let outcome = optimizer.minimise(&objective, &params, &stop, &mut on_iteration);
                 outcome.best
             }
         };

@@ -4,8 +4,9 @@ use nalgebra::{DMatrix, DVector, SymmetricEigen};
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 
-use super::nelder_mead::NelderMeadOutcome as Outcome;
-use super::{IterationRecord, Objective, StopRule};
+use super::{
+    ContinuousOptimizer, ContinuousOutcome as Outcome, IterationRecord, Objective, StopRule,
+};
 
 /// CMA-ES settings.
 #[derive(Clone, Debug, PartialEq)]
@@ -32,9 +33,8 @@ pub struct CmaEs {
     pub options: CmaEsOptions,
 }
 
-impl CmaEs {
-    /// Minimise `objective` from the mean `start`.
-    pub fn minimise(
+impl ContinuousOptimizer for CmaEs {
+    fn minimise(
         &self,
         objective: &dyn Objective,
         start: &[f64],

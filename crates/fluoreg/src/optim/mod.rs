@@ -13,7 +13,7 @@ mod test_functions;
 
 pub use cmaes::{CmaEs, CmaEsOptions};
 pub use mrf::{MrfOptions, MrfState};
-pub use nelder_mead::{NelderMead, NelderMeadOptions, NelderMeadOutcome as ContinuousOutcome};
+pub use nelder_mead::{NelderMead, NelderMeadOptions};
 pub use powell::Powell;
 
 /// A cost to minimise over `dim()` parameters.
@@ -51,6 +51,35 @@ impl<F: Fn(&[f64]) -> f64 + Sync> Objective for FnObjective<F> {
     fn cost_batch(&self, points: &[Vec<f64>]) -> Vec<f64> {
         points.iter().map(|p| (self.f)(p)).collect()
     }
+}
+
+/// The result of one run of a continuous optimiser (Nelder-Mead, Powell, CMA-ES).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ContinuousOutcome {
+    /// The best vertex.
+    pub best: Vec<f64>,
+    /// Its cost.
+    pub cost: f64,
+    /// Cost evaluations used.
+    pub evaluations: usize,
+    /// Iterations (reflection steps) made.
+    pub iterations: usize,
+    /// True when the simplex shrank below the tolerance (false: iteration limit).
+    pub converged: bool,
+}
+
+/// A derivative-free optimiser of a continuous cost: Nelder-Mead, Powell, CMA-ES. They share
+/// the stop rule and the iteration records, so the registration treats them alike.
+pub trait ContinuousOptimizer {
+    /// Minimise `objective` from `start`. `on_iteration` sees every iteration (with level 0;
+    /// the caller sets the level it runs).
+    fn minimise(
+        &self,
+        objective: &dyn Objective,
+        start: &[f64],
+        stop: &StopRule,
+        on_iteration: &mut dyn FnMut(&IterationRecord),
+    ) -> ContinuousOutcome;
 }
 
 /// When an optimiser run on one pyramid level stops.

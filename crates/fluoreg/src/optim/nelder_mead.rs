@@ -1,6 +1,6 @@
 //! The Nelder-Mead downhill simplex.
 
-use super::{IterationRecord, Objective, StopRule};
+use super::{ContinuousOptimizer, ContinuousOutcome, IterationRecord, Objective, StopRule};
 
 /// Nelder-Mead settings: the standard coefficients of Nelder and Mead (Computer Journal 7,
 /// 1965) in the form of Lagarias et al. (SIAM J. Optim. 9, 1998).
@@ -32,21 +32,6 @@ impl NelderMeadOptions {
     }
 }
 
-/// The result of one run of a continuous optimiser (Nelder-Mead, Powell, CMA-ES).
-#[derive(Clone, Debug, PartialEq)]
-pub struct NelderMeadOutcome {
-    /// The best vertex.
-    pub best: Vec<f64>,
-    /// Its cost.
-    pub cost: f64,
-    /// Cost evaluations used.
-    pub evaluations: usize,
-    /// Iterations (reflection steps) made.
-    pub iterations: usize,
-    /// True when the simplex shrank below the tolerance (false: iteration limit).
-    pub converged: bool,
-}
-
 /// The Nelder-Mead simplex method.
 ///
 /// Each iteration orders the vertices, reflects the worst through the centroid of the others
@@ -59,16 +44,14 @@ pub struct NelderMead {
     pub options: NelderMeadOptions,
 }
 
-impl NelderMead {
-    /// Minimise `objective` from `start`. `on_iteration` sees every iteration (level field 0;
-    /// the caller sets the level it runs).
-    pub fn minimise(
+impl ContinuousOptimizer for NelderMead {
+    fn minimise(
         &self,
         objective: &dyn Objective,
         start: &[f64],
         stop: &StopRule,
         on_iteration: &mut dyn FnMut(&IterationRecord),
-    ) -> NelderMeadOutcome {
+    ) -> ContinuousOutcome {
         let n = start.len();
         let o = &self.options;
         assert_eq!(o.initial_steps.len(), n, "one initial step per parameter");
@@ -161,7 +144,7 @@ impl NelderMead {
                 evaluations,
             });
         };
-        NelderMeadOutcome {
+        ContinuousOutcome {
             best: simplex[0].clone(),
             cost: costs[0],
             evaluations,
@@ -174,9 +157,9 @@ impl NelderMead {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::optim::FnObjective;
+    use crate::optim::{ContinuousOptimizer, FnObjective};
 
-    fn run(f: &dyn Objective, start: &[f64], step: f64, tol: f64) -> NelderMeadOutcome {
+    fn run(f: &dyn Objective, start: &[f64], step: f64, tol: f64) -> ContinuousOutcome {
         let nm = NelderMead {
             options: NelderMeadOptions::new(vec![step; start.len()]),
         };

@@ -1,7 +1,8 @@
 //! Powell's direction-set method with Brent line searches.
 
-use super::nelder_mead::NelderMeadOutcome as Outcome;
-use super::{IterationRecord, Objective, StopRule};
+use super::{
+    ContinuousOptimizer, ContinuousOutcome as Outcome, IterationRecord, Objective, StopRule,
+};
 
 /// Powell's conjugate direction method (Powell, Computer Journal 7(2), 1964), in the form of
 /// Press et al., Numerical Recipes, 3rd ed., section 10.7: each iteration minimises along
@@ -127,9 +128,8 @@ impl Line<'_> {
     }
 }
 
-impl Powell {
-    /// Minimise `objective` from `start`.
-    pub fn minimise(
+impl ContinuousOptimizer for Powell {
+    fn minimise(
         &self,
         objective: &dyn Objective,
         start: &[f64],

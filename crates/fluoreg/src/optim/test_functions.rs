@@ -1,6 +1,9 @@
 //! The continuous optimisers on analytic functions with known minima.
 
-use super::{CmaEs, CmaEsOptions, FnObjective, NelderMead, NelderMeadOptions, Objective, Powell};
+use super::{
+    CmaEs, CmaEsOptions, ContinuousOptimizer, FnObjective, NelderMead, NelderMeadOptions,
+    Objective, Powell,
+};
 use super::{ContinuousOutcome, StopRule};
 
 /// Sphere shifted to `(1, 2, ..., n)`.
