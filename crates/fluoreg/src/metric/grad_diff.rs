@@ -123,11 +123,7 @@ impl PreparedMetric for PreparedGd {
             best = best.max(g1).max(g2);
         }
         let cost = 1.0 - best / terms as f64;
-        if cost.is_finite() {
-            cost
-        } else {
-            1.0
-        }
+        super::finite_or(cost, 1.0)
     }
 }
 

@@ -187,11 +187,7 @@ impl PreparedMetric for PreparedMi {
         } else {
             -(hf + hm - hfm)
         };
-        if cost.is_finite() {
-            cost
-        } else {
-            no_information
-        }
+        super::finite_or(cost, no_information)
     }
 }
 

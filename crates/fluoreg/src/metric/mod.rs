@@ -69,6 +69,16 @@ pub trait PreparedMetric: Send + Sync {
 /// or image without structure carries no information, and dividing by it would give NaN.
 pub(crate) const RELATIVE_VARIANCE_FLOOR: f64 = 1e-10;
 
+/// `value` when it is finite, else the measure's "no information" value: the one guard that
+/// keeps every cost finite whatever the input.
+pub(crate) fn finite_or(value: f64, no_information: f64) -> f64 {
+    if value.is_finite() {
+        value
+    } else {
+        no_information
+    }
+}
+
 /// The per-pixel validity of a mask for an image, checked for size; all `true` without one.
 pub(crate) fn validity(image: &Image2<f32>, mask: Option<&Mask>) -> Result<Vec<bool>> {
     match mask {
@@ -157,14 +167,16 @@ pub(crate) struct MaskedNcc {
     /// `(f - mean f) / ||f - mean f||` at valid pixels, 0 elsewhere; all 0 if `f` is constant.
     fixed_unit: Vec<f64>,
     valid: Vec<bool>,
+    /// Number of valid pixels.
+    count: usize,
     informative: bool,
 }
 
 impl MaskedNcc {
     pub(crate) fn new(fixed: &[f32], valid: Vec<bool>) -> Self {
         let (mean, var) = mean_variance_masked(fixed, &valid);
-        let n = valid.iter().filter(|&&v| v).count() as f64;
-        let norm = (var * n).sqrt();
+        let count = valid.iter().filter(|&&v| v).count();
+        let norm = (var * count as f64).sqrt();
         let informative = var > 0.0 && norm.is_finite() && norm > 0.0;
         let fixed_unit = fixed
             .iter()
@@ -180,6 +192,7 @@ impl MaskedNcc {
         Self {
             fixed_unit,
             valid,
+            count,
             informative,
         }
     }
@@ -191,8 +204,7 @@ impl MaskedNcc {
             return 0.0;
         }
         let (mean, var) = mean_variance_masked(moving, &self.valid);
-        let n = self.valid.iter().filter(|&&v| v).count() as f64;
-        let norm = (var * n).sqrt();
+        let norm = (var * self.count as f64).sqrt();
         if !(var > 0.0 && norm.is_finite() && norm > 0.0) {
             return 0.0;
         }
@@ -204,12 +216,7 @@ impl MaskedNcc {
             .filter(|(_, &ok)| ok)
             .map(|((f, &m), _)| f * (m as f64 - mean))
             .sum();
-        let ncc = dot / norm;
-        if ncc.is_finite() {
-            ncc.clamp(-1.0, 1.0)
-        } else {
-            0.0
-        }
+        finite_or(dot / norm, 0.0).clamp(-1.0, 1.0)
     }
 }
 

@@ -133,11 +133,7 @@ impl PreparedMetric for PreparedPi {
             return 1.0;
         }
         let cost = 1.0 - total / pairs as f64;
-        if cost.is_finite() {
-            cost
-        } else {
-            1.0
-        }
+        super::finite_or(cost, 1.0)
     }
 }
 

@@ -94,7 +94,7 @@ impl MrfSolver for TrwS {
                 best = e;
                 best_labels = labels;
             }
-            bound = bound.max(reparametrised_bound(mrf, &messages));
+            bound = bound.max(reparametrised_bound(mrf, &inc, &messages));
             if best - bound <= 1e-9 * best.abs().max(1.0) {
                 break;
             }
@@ -108,9 +108,8 @@ impl MrfSolver for TrwS {
 }
 
 /// The lower bound of the reparametrisation the messages define (see [`TrwS`]).
-fn reparametrised_bound(mrf: &PairwiseMrf, messages: &Messages) -> f64 {
+fn reparametrised_bound(mrf: &PairwiseMrf, inc: &[Vec<Incidence>], messages: &Messages) -> f64 {
     let counts = mrf.label_counts();
-    let inc = mrf.incidences();
     let unary: Vec<Vec<f64>> = (0..mrf.node_count())
         .map(|i| {
             (0..counts[i])
