@@ -93,7 +93,7 @@ pub enum SolverArg {
 }
 
 impl SolverArg {
-    fn choice(self) -> SolverChoice {
+    pub fn choice(self) -> SolverChoice {
         match self {
             SolverArg::Exact => SolverChoice::Exact,
             SolverArg::Expansion => SolverChoice::Expansion,

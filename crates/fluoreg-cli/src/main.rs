@@ -5,6 +5,8 @@
 
 mod bench;
 mod demo;
+mod experiment;
+mod plot;
 mod progress;
 mod report;
 mod study;
@@ -26,6 +28,10 @@ enum Command {
     /// Register a built-in phantom to simulated X-rays with the MRF method and the simplex,
     /// and report how well each did (no input files needed; about 40 s on 2 cores).
     Demo(demo::DemoArgs),
+    /// The paper's evaluation: many seeded random starts, every chosen optimiser on the same
+    /// cases, one JSON line per run (resumable, shardable), a summary table and plots.
+    #[command(subcommand)]
+    Experiment(experiment::ExperimentCommand),
     /// Benchmarks on real data (FLUOREG_DATA or a given file).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
@@ -39,6 +45,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Demo(args) => demo::run(&args),
         Command::Study(command) => study::run(&command),
+        Command::Experiment(command) => experiment::run(&command),
         Command::Bench(command) => bench::run(&command),
     };
     match result {

@@ -1,5 +1,6 @@
 //! Evaluation: target registration error, projection error, seeded random poses and noise.
 
+pub mod experiment;
 pub mod protocol;
 
 use nalgebra::{Isometry3, Point3, Rotation3, Unit, Vector3};
@@ -85,7 +86,7 @@ pub fn random_offset(
 
 /// A direction drawn uniformly on the unit sphere (normalised Gaussian triple, by rejection of
 /// the cube's corners).
-fn random_unit(rng: &mut impl Rng) -> Unit<Vector3<f64>> {
+pub(crate) fn random_unit(rng: &mut impl Rng) -> Unit<Vector3<f64>> {
     loop {
         let v = Vector3::new(
             rng.gen_range(-1.0..1.0),

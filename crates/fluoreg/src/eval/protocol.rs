@@ -31,6 +31,14 @@ pub struct TwoViewCase {
     pub views: Vec<View>,
 }
 
+/// The volume moved (its grid origin shifted) so that its grid centre is the CT origin, which
+/// the identity pose puts on the isocentre.
+pub fn centred_on_origin(mut volume: Volume<f32>) -> Volume<f32> {
+    let centre = volume.grid.centre_in_ct();
+    volume.grid.origin_mm -= centre.coords;
+    volume
+}
+
 impl TwoViewSetup {
     /// A phantom of `dims^3` voxels of `voxel_mm` and `detector_px^2` views of `pixel_mm`.
     pub fn new(dims: usize, voxel_mm: f64, detector_px: usize, pixel_mm: f64) -> Result<Self> {
@@ -39,11 +47,25 @@ impl TwoViewSetup {
             dims: [dims; 3],
             voxel_mm,
         })?;
+        Self::from_volume(volume, 850.0, 1020.0, detector_px, pixel_mm)
+    }
+
+    /// Any volume (mu, 1/mm) and an AP + lateral pair of C-arm views with the source
+    /// `sid_mm` from the isocentre and the detector `sdd_mm` from the source. The identity
+    /// pose puts the CT origin on the isocentre, so a volume should be centred on its CT
+    /// origin first (see [`centred_on_origin`]).
+    pub fn from_volume(
+        volume: Volume<f32>,
+        sid_mm: f64,
+        sdd_mm: f64,
+        detector_px: usize,
+        pixel_mm: f64,
+    ) -> Result<Self> {
         let renderer = RayMarcher::new(&volume, None)?;
         let cameras = [("ap", 0.0), ("lateral", 90.0)]
             .into_iter()
             .map(|(name, primary)| {
-                let carm = CArm::new(850.0, 1020.0, detector_px, detector_px, pixel_mm)
+                let carm = CArm::new(sid_mm, sdd_mm, detector_px, detector_px, pixel_mm)
                     .with_angles(primary, 0.0);
                 Ok((name.to_string(), carm.camera()?))
             })
