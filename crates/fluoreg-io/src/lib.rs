@@ -15,13 +15,21 @@
 //! ```
 
 mod atomic;
+mod dicom;
+mod formats;
 mod mha;
 mod nifti;
+mod nrrd;
 mod png;
 
 pub use atomic::atomic_write;
-pub use mha::read_mha_image;
-pub use nifti::read_nifti;
+pub use dicom::{read_dicom_image, read_dicom_series, DicomImage, DicomSeriesInfo};
+pub use formats::{
+    read_image, read_volume, volume_format, write_png16, write_tiff_f32, VolumeFormat, XrayImage,
+};
+pub use mha::{read_mha_image, read_mha_volume, write_mha_image, write_mha_volume};
+pub use nifti::{read_nifti, write_nifti};
+pub use nrrd::read_nrrd;
 pub use png::{write_png_gray, write_png_rgb, write_preview_png};
 
 use std::path::{Path, PathBuf};

@@ -1,12 +1,19 @@
-//! MetaImage (`.mha`, header and data in one file) 2D images.
+//! MetaImage: `.mha` (header and data in one file) and `.mhd` (header, with the data in the
+//! file `ElementDataFile` names), 2D images and 3D volumes, read and written.
+//!
+//! Written by hand: the format is a dozen `Key = Value` lines before raw or zlib data, and no
+//! maintained crate reads it. Its world frame is ITK's, LPS; `TransformMatrix` lists the
+//! direction of axis 0, then of axis 1, then of axis 2 (ITK's order), so they are the columns
+//! of the grid's direction matrix.
 
 use std::collections::HashMap;
-use std::io::Read;
-use std::path::Path;
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
 
-use fluoreg::Image2;
+use fluoreg::{Grid3, Image2, Volume};
+use nalgebra::{Matrix3, Vector3};
 
-use crate::IoError;
+use crate::{atomic_write, IoError};
 
 fn format_error(path: &Path, message: impl Into<String>) -> IoError {
     IoError::Format {
@@ -18,9 +25,12 @@ fn format_error(path: &Path, message: impl Into<String>) -> IoError {
 /// Decodes one element from its bytes, given the byte order (`true`: most significant first).
 type Decoder = fn(&[u8], bool) -> f32;
 
-/// The `Key = Value` header of a MetaImage file and the byte offset where its data starts
-/// (right after the `ElementDataFile = LOCAL` line, which ends the header).
-fn parse_header(path: &Path, bytes: &[u8]) -> Result<(HashMap<String, String>, usize), IoError> {
+/// Header fields, the detached data file (if any) and the offset of attached data.
+type ParsedHeader = (HashMap<String, String>, Option<PathBuf>, usize);
+
+/// The `Key = Value` header, where the data is (`None`: in this file, from the offset), and
+/// the byte offset after the header (the `ElementDataFile` line ends it).
+fn parse_header(path: &Path, bytes: &[u8]) -> Result<ParsedHeader, IoError> {
     let mut fields = HashMap::new();
     let mut at = 0;
     while at < bytes.len() {
@@ -28,26 +38,33 @@ fn parse_header(path: &Path, bytes: &[u8]) -> Result<(HashMap<String, String>, u
             .iter()
             .position(|&b| b == b'\n')
             .map(|p| at + p)
-            .ok_or_else(|| format_error(path, "header: expected an ElementDataFile line"))?;
+            .unwrap_or(bytes.len());
         let line = std::str::from_utf8(&bytes[at..end])
             .map_err(|_| format_error(path, "header: expected text lines `Key = Value`"))?
             .trim();
-        at = end + 1;
+        at = (end + 1).min(bytes.len());
+        if line.is_empty() {
+            continue;
+        }
         let Some((key, value)) = line.split_once('=') else {
             return Err(format_error(
                 path,
-                format!("header line `{line}`: expected `Key = Value`"),
+                format!("header line `{}`: expected `Key = Value`", truncate(line)),
             ));
         };
         let (key, value) = (key.trim().to_string(), value.trim().to_string());
         if key == "ElementDataFile" {
-            if value != "LOCAL" {
+            let data_file = if value == "LOCAL" {
+                None
+            } else if value.contains(' ') || value.starts_with("LIST") {
                 return Err(format_error(
                     path,
-                    format!("ElementDataFile: expected LOCAL (data in the same file), got {value}"),
+                    format!("ElementDataFile: expected LOCAL or one file name, got {value}"),
                 ));
-            }
-            return Ok((fields, at));
+            } else {
+                Some(path.parent().unwrap_or(Path::new(".")).join(value))
+            };
+            return Ok((fields, data_file, at));
         }
         fields.insert(key, value);
     }
@@ -57,17 +74,51 @@ fn parse_header(path: &Path, bytes: &[u8]) -> Result<(HashMap<String, String>, u
     ))
 }
 
-/// Read a 2D MetaImage (`.mha`) as `f32`: element types MET_UCHAR, MET_CHAR, MET_USHORT,
-/// MET_SHORT, MET_UINT, MET_INT, MET_FLOAT, MET_DOUBLE, either byte order, raw or zlib
-/// (`CompressedData = True`). Row 0 of the file is row 0 of the image. Errors name the file and
-/// the key: a missing or malformed field, a size that disagrees with the data, non-finite
-/// pixels.
-pub fn read_mha_image(path: &Path) -> Result<Image2<f32>, IoError> {
-    let bytes = std::fs::read(path).map_err(|e| IoError::Io {
-        path: path.to_path_buf(),
-        source: e,
-    })?;
-    let (fields, offset) = parse_header(path, &bytes)?;
+fn truncate(s: &str) -> String {
+    s.chars().take(60).collect()
+}
+
+/// A MetaImage's contents before they become an image or a volume.
+struct MetaImage {
+    dims: Vec<usize>,
+    spacing: Vec<f64>,
+    offset: Vec<f64>,
+    /// Row-major `n x n`, axis directions consecutive (ITK's order).
+    transform: Vec<f64>,
+    data: Vec<f32>,
+}
+
+fn numbers<T: std::str::FromStr>(
+    path: &Path,
+    fields: &HashMap<String, String>,
+    key: &str,
+    n: usize,
+) -> Result<Option<Vec<T>>, IoError> {
+    let Some(text) = fields.get(key) else {
+        return Ok(None);
+    };
+    let v: Vec<T> = text
+        .split_whitespace()
+        .map(|v| v.parse::<T>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| {
+            format_error(
+                path,
+                format!("{key}: expected {n} numbers, got `{}`", truncate(text)),
+            )
+        })?;
+    if v.len() != n {
+        return Err(format_error(
+            path,
+            format!("{key}: expected {n} numbers, got {}", v.len()),
+        ));
+    }
+    Ok(Some(v))
+}
+
+fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
+    let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
+    let (fields, data_file, offset) = parse_header(path, &bytes)?;
     let get = |key: &str| {
         fields
             .get(key)
@@ -76,23 +127,57 @@ pub fn read_mha_image(path: &Path) -> Result<Image2<f32>, IoError> {
     let ndims: usize = get("NDims")?
         .parse()
         .map_err(|_| format_error(path, "NDims: expected an integer"))?;
-    if ndims != 2 {
+    if !(2..=3).contains(&ndims) {
         return Err(format_error(
             path,
-            format!("NDims: expected 2 for an image, got {ndims}"),
+            format!("NDims: expected 2 (an image) or 3 (a volume), got {ndims}"),
         ));
     }
-    let size: Vec<usize> = get("DimSize")?
-        .split_whitespace()
-        .map(|v| v.parse::<usize>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| format_error(path, "DimSize: expected two positive integers"))?;
-    let [width, height] = size[..] else {
+    let dims: Vec<usize> = numbers(path, &fields, "DimSize", ndims)?
+        .ok_or_else(|| format_error(path, "DimSize: missing from the header"))?;
+    if dims.contains(&0) {
         return Err(format_error(
             path,
-            "DimSize: expected two positive integers",
+            format!("DimSize: expected sizes >= 1, got {dims:?}"),
         ));
-    };
+    }
+    let spacing: Vec<f64> = numbers(path, &fields, "ElementSpacing", ndims)?
+        .or(numbers(path, &fields, "ElementSize", ndims)?)
+        .unwrap_or(vec![1.0; ndims]);
+    if let Some(s) = spacing.iter().find(|s| !(s.is_finite() && **s > 0.0)) {
+        return Err(format_error(
+            path,
+            format!("ElementSpacing: expected finite spacings > 0 mm, got {s}"),
+        ));
+    }
+    let offset_mm: Vec<f64> = numbers(path, &fields, "Offset", ndims)?
+        .or(numbers(path, &fields, "Origin", ndims)?)
+        .or(numbers(path, &fields, "Position", ndims)?)
+        .unwrap_or(vec![0.0; ndims]);
+    let transform: Vec<f64> = numbers(path, &fields, "TransformMatrix", ndims * ndims)?
+        .or(numbers(path, &fields, "Rotation", ndims * ndims)?)
+        .or(numbers(path, &fields, "Orientation", ndims * ndims)?)
+        .unwrap_or_else(|| {
+            (0..ndims * ndims)
+                .map(|i| if i % (ndims + 1) == 0 { 1.0 } else { 0.0 })
+                .collect()
+        });
+    if offset_mm.iter().chain(&transform).any(|v| !v.is_finite()) {
+        return Err(format_error(
+            path,
+            "Offset/TransformMatrix: expected finite numbers",
+        ));
+    }
+    let channels = fields.get("ElementNumberOfChannels").map(String::as_str);
+    if channels.is_some_and(|c| c != "1") {
+        return Err(format_error(
+            path,
+            format!(
+                "ElementNumberOfChannels: expected 1 (scalar), got {}",
+                channels.unwrap_or("")
+            ),
+        ));
+    }
     let (element_size, decode): (usize, Decoder) = match get("ElementType")?.as_str() {
         "MET_UCHAR" => (1, |b, _| b[0] as f32),
         "MET_CHAR" => (1, |b, _| b[0] as i8 as f32),
@@ -123,23 +208,36 @@ pub fn read_mha_image(path: &Path) -> Result<Image2<f32>, IoError> {
     let compressed = fields
         .get("CompressedData")
         .is_some_and(|v| v.eq_ignore_ascii_case("true"));
+    let (stored, data_path): (std::borrow::Cow<[u8]>, &Path) = match &data_file {
+        None => (std::borrow::Cow::Borrowed(&bytes[offset..]), path),
+        Some(file) => (
+            std::borrow::Cow::Owned(std::fs::read(file).map_err(|e| IoError::io(file, e))?),
+            file.as_path(),
+        ),
+    };
     let raw: Vec<u8> = if compressed {
         let mut out = Vec::new();
-        flate2::read::ZlibDecoder::new(&bytes[offset..])
+        flate2::read::ZlibDecoder::new(&stored[..])
             .read_to_end(&mut out)
             .map_err(|e| {
-                format_error(path, format!("CompressedData: zlib stream unreadable: {e}"))
+                format_error(
+                    data_path,
+                    format!("CompressedData: zlib stream unreadable: {e}"),
+                )
             })?;
         out
     } else {
-        bytes[offset..].to_vec()
+        stored.into_owned()
     };
-    let expected = width * height * element_size;
+    let count: usize = dims.iter().product();
+    let expected = count
+        .checked_mul(element_size)
+        .ok_or_else(|| format_error(path, format!("DimSize: {dims:?} is too large")))?;
     if raw.len() != expected {
         return Err(format_error(
-            path,
+            data_path,
             format!(
-                "DimSize {width} x {height} of {element_size}-byte elements: expected {expected} \
+                "DimSize {dims:?} of {element_size}-byte elements: expected {expected} \
                  data bytes, found {}",
                 raw.len()
             ),
@@ -150,17 +248,144 @@ pub fn read_mha_image(path: &Path) -> Result<Image2<f32>, IoError> {
         .map(|b| decode(b, msb))
         .collect();
     if let Some(n) = data.iter().position(|v| !v.is_finite()) {
-        return Err(format_error(
-            path,
+        let index = if ndims == 2 {
+            format!("pixel ({}, {})", n % dims[0], n / dims[0])
+        } else {
             format!(
-                "pixel ({}, {}): expected a finite value, got {}",
-                n % width,
-                n / width,
-                data[n]
-            ),
+                "voxel ({}, {}, {})",
+                n % dims[0],
+                n / dims[0] % dims[1],
+                n / (dims[0] * dims[1])
+            )
+        };
+        return Err(format_error(
+            data_path,
+            format!("{index}: expected a finite value, got {}", data[n]),
         ));
     }
-    Image2::new(width, height, data).map_err(|e| format_error(path, e.to_string()))
+    Ok(MetaImage {
+        dims,
+        spacing,
+        offset: offset_mm,
+        transform,
+        data,
+    })
+}
+
+/// Read a 2D MetaImage (`.mha` or `.mhd`) as `f32`: element types MET_UCHAR, MET_CHAR,
+/// MET_USHORT, MET_SHORT, MET_UINT, MET_INT, MET_FLOAT, MET_DOUBLE, either byte order, raw or
+/// zlib (`CompressedData = True`). Row 0 of the file is row 0 of the image. Errors name the
+/// file and the key: a missing or malformed field, a size that disagrees with the data,
+/// non-finite pixels.
+pub fn read_mha_image(path: &Path) -> Result<Image2<f32>, IoError> {
+    let m = read_meta(path)?;
+    if m.dims.len() != 2 {
+        return Err(format_error(
+            path,
+            format!("NDims: expected 2 for an image, got {}", m.dims.len()),
+        ));
+    }
+    Image2::new(m.dims[0], m.dims[1], m.data).map_err(|e| format_error(path, e.to_string()))
+}
+
+/// Read a 3D MetaImage (`.mha` or `.mhd`) as a volume in the LPS frame: `Offset` is voxel
+/// 0's centre, `ElementSpacing` the spacing, `TransformMatrix` the axis directions. The element
+/// types, byte orders and compression of [`read_mha_image`]; the values are as stored.
+pub fn read_mha_volume(path: &Path) -> Result<Volume<f32>, IoError> {
+    let m = read_meta(path)?;
+    if m.dims.len() != 3 {
+        return Err(format_error(
+            path,
+            format!("NDims: expected 3 for a volume, got {}", m.dims.len()),
+        ));
+    }
+    let t = &m.transform;
+    let direction = Matrix3::from_columns(&[
+        Vector3::new(t[0], t[1], t[2]),
+        Vector3::new(t[3], t[4], t[5]),
+        Vector3::new(t[6], t[7], t[8]),
+    ]);
+    let grid = Grid3::new(
+        [m.dims[0], m.dims[1], m.dims[2]],
+        Vector3::new(m.spacing[0], m.spacing[1], m.spacing[2]),
+        Vector3::new(m.offset[0], m.offset[1], m.offset[2]),
+        direction,
+    )
+    .map_err(|e| {
+        format_error(
+            path,
+            format!("geometry (DimSize, ElementSpacing, TransformMatrix): {e}"),
+        )
+    })?;
+    Volume::new(grid, m.data).map_err(|e| format_error(path, e.to_string()))
+}
+
+/// The `ElementSpacing` of a 2D MetaImage (`[between columns, between rows]`, mm), if given.
+pub(crate) fn image_spacing(path: &Path) -> Result<Option<[f64; 2]>, IoError> {
+    let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
+    let (fields, _, _) = parse_header(path, &bytes)?;
+    let spacing: Option<Vec<f64>> = numbers(path, &fields, "ElementSpacing", 2)?;
+    Ok(spacing
+        .filter(|s| s.iter().all(|v| v.is_finite() && *v > 0.0))
+        .map(|s| [s[0], s[1]]))
+}
+
+fn write_meta(path: &Path, header: &str, data: &[f32]) -> Result<(), IoError> {
+    atomic_write(path, |w| {
+        w.write_all(header.as_bytes())?;
+        for v in data {
+            w.write_all(&v.to_le_bytes())?;
+        }
+        Ok(())
+    })
+}
+
+/// Write a 2D image as a `.mha` of MET_FLOAT (little endian, uncompressed), pixel spacing
+/// `spacing_mm` (`[between columns, between rows]`), atomically.
+pub fn write_mha_image(
+    path: &Path,
+    image: &Image2<f32>,
+    spacing_mm: [f64; 2],
+) -> Result<(), IoError> {
+    let header = format!(
+        "ObjectType = Image\nNDims = 2\nBinaryData = True\nBinaryDataByteOrderMSB = False\n\
+         CompressedData = False\nDimSize = {} {}\nElementSpacing = {} {}\n\
+         ElementType = MET_FLOAT\nElementDataFile = LOCAL\n",
+        image.width, image.height, spacing_mm[0], spacing_mm[1]
+    );
+    write_meta(path, &header, &image.data)
+}
+
+/// Write a volume as a `.mha` of MET_FLOAT (little endian, uncompressed) with its grid
+/// (`Offset`, `ElementSpacing`, `TransformMatrix`; LPS), atomically.
+pub fn write_mha_volume(path: &Path, volume: &Volume<f32>) -> Result<(), IoError> {
+    let g = &volume.grid;
+    let d = &g.direction;
+    let header = format!(
+        "ObjectType = Image\nNDims = 3\nBinaryData = True\nBinaryDataByteOrderMSB = False\n\
+         CompressedData = False\nTransformMatrix = {} {} {} {} {} {} {} {} {}\n\
+         Offset = {} {} {}\nAnatomicalOrientation = RAI\nElementSpacing = {} {} {}\n\
+         DimSize = {} {} {}\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n",
+        d[(0, 0)],
+        d[(1, 0)],
+        d[(2, 0)],
+        d[(0, 1)],
+        d[(1, 1)],
+        d[(2, 1)],
+        d[(0, 2)],
+        d[(1, 2)],
+        d[(2, 2)],
+        g.origin_mm.x,
+        g.origin_mm.y,
+        g.origin_mm.z,
+        g.spacing_mm.x,
+        g.spacing_mm.y,
+        g.spacing_mm.z,
+        g.dims[0],
+        g.dims[1],
+        g.dims[2]
+    );
+    write_meta(path, &header, &volume.data)
 }
 
 fn u16_of(b: &[u8], msb: bool) -> u16 {
@@ -222,9 +447,14 @@ mod tests {
     fn bad_files_name_the_file_and_the_key() {
         for (header, data, expected) in [
             (
-                "NDims = 3\nDimSize = 1 1 1\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n",
+                "NDims = 4\nDimSize = 1 1 1 1\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n",
                 vec![0u8; 4],
                 "NDims",
+            ),
+            (
+                "NDims = 3\nDimSize = 1 1 1\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n",
+                vec![0u8; 4],
+                "expected 2 for an image",
             ),
             (
                 "NDims = 2\nDimSize = 2 2\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n",
@@ -237,9 +467,9 @@ mod tests {
                 "ElementType",
             ),
             (
-                "NDims = 2\nDimSize = 1 1\nElementType = MET_FLOAT\nElementDataFile = img.raw\n",
+                "NDims = 2\nDimSize = 1 1\nElementType = MET_FLOAT\nElementDataFile = missing.raw\n",
                 vec![],
-                "LOCAL",
+                "missing.raw",
             ),
             (
                 "NDims = 2\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n",
@@ -251,14 +481,60 @@ mod tests {
                 f32::NAN.to_le_bytes().to_vec(),
                 "pixel (0, 0)",
             ),
-            ("just some text", vec![], "ElementDataFile"),
+            ("just some text", vec![], "Key = Value"),
+            ("NDims = 2\n", vec![], "ElementDataFile"),
         ] {
             let (_d, p) = file(header, &data);
             let e = read_mha_image(&p).unwrap_err().to_string();
             assert!(
-                e.contains("img.mha") && e.contains(expected),
+                (e.contains("img.mha") || e.contains("missing.raw")) && e.contains(expected),
                 "{expected}: {e}"
             );
         }
+    }
+
+    #[test]
+    fn volumes_round_trip_with_their_geometry_and_detached_data_reads() {
+        let dir = tempfile::tempdir().unwrap();
+        let r = nalgebra::Rotation3::from_euler_angles(0.3, -0.2, 0.5).into_inner();
+        let grid = Grid3::new(
+            [3, 4, 2],
+            Vector3::new(0.5, 0.75, 2.0),
+            Vector3::new(-10.0, 20.0, 5.5),
+            r,
+        )
+        .unwrap();
+        let volume = Volume::new(grid, (0..24).map(|v| v as f32 * 0.5 - 3.0).collect()).unwrap();
+        let path = dir.path().join("v.mha");
+        write_mha_volume(&path, &volume).unwrap();
+        let back = read_mha_volume(&path).unwrap();
+        assert_eq!(back.data, volume.data);
+        assert_eq!(back.grid.dims, volume.grid.dims);
+        assert!((back.grid.direction - r).abs().max() < 1e-12);
+        assert!((back.grid.origin_mm - volume.grid.origin_mm).norm() < 1e-12);
+        assert!((back.grid.spacing_mm - volume.grid.spacing_mm).norm() < 1e-12);
+        // A voxel's world position agrees, so the axis order of TransformMatrix is right.
+        let p = Vector3::new(2.0, 3.0, 1.0);
+        assert!((back.grid.point_from_index(&p) - volume.grid.point_from_index(&p)).norm() < 1e-9);
+        // The same data detached in a .mhd + .raw pair.
+        let bytes = std::fs::read(&path).unwrap();
+        let text = String::from_utf8_lossy(&bytes);
+        let at = text.find("ElementDataFile = LOCAL\n").unwrap();
+        let header = text[..at].to_string() + "ElementDataFile = v.raw\n";
+        std::fs::write(dir.path().join("v.mhd"), header).unwrap();
+        std::fs::write(dir.path().join("v.raw"), &bytes[at + 24..]).unwrap();
+        assert_eq!(
+            read_mha_volume(&dir.path().join("v.mhd")).unwrap().data,
+            volume.data
+        );
+        // An image is not a volume.
+        let img = Image2::new(2, 2, vec![1.0f32, 2.0, 3.0, 4.0]).unwrap();
+        let ip = dir.path().join("i.mha");
+        write_mha_image(&ip, &img, [0.5, 0.5]).unwrap();
+        assert_eq!(read_mha_image(&ip).unwrap(), img);
+        assert!(read_mha_volume(&ip)
+            .unwrap_err()
+            .to_string()
+            .contains("NDims"));
     }
 }

@@ -1,5 +1,11 @@
-//! NIfTI-1 volumes (`.nii`, `.nii.gz`) into the library's types, in the LPS patient frame.
+//! NIfTI-1 and NIfTI-2 volumes (`.nii`, `.nii.gz`) into the library's types, in the LPS
+//! patient frame, and NIfTI-1 volumes out.
+//!
+//! NIfTI-1 is read by the `nifti` crate; it has no NIfTI-2 (540-byte header, 64-bit sizes
+//! and double-precision geometry), whose header is parsed here. The writer is ours too (the
+//! crate's needs ndarray): a 348-byte header and float32 data.
 
+use std::io::Read;
 use std::path::Path;
 
 use fluoreg::{Grid3, Volume};
@@ -15,7 +21,7 @@ fn format_error(path: &Path, message: impl Into<String>) -> IoError {
     }
 }
 
-/// Read a NIfTI-1 volume, `.nii` or `.nii.gz`, as `f32` values after the file's scaling
+/// Read a NIfTI-1 or NIfTI-2 volume, `.nii` or `.nii.gz`, as `f32` values after the file's scaling
 /// (`value = scl_slope * stored + scl_inter` when `scl_slope != 0`; Hounsfield units for CT).
 ///
 /// The voxel-to-world affine is the sform when `sform_code > 0`, else the qform when
@@ -25,6 +31,9 @@ fn format_error(path: &Path, message: impl Into<String>) -> IoError {
 /// [`fluoreg::Grid3`]. Errors name the file and the field: a 4D volume, an unsupported data
 /// type, a non-positive spacing, a sheared affine, non-finite voxels, a truncated file.
 pub fn read_nifti(path: &Path) -> Result<Volume<f32>, IoError> {
+    if let Some(bytes) = nifti2_bytes(path)? {
+        return read_nifti2(path, &bytes);
+    }
     let object = ReaderOptions::new()
         .read_file(path)
         .map_err(|e| format_error(path, format!("not a readable NIfTI-1 file: {e}")))?;
@@ -79,7 +88,17 @@ pub fn read_nifti(path: &Path) -> Result<Volume<f32>, IoError> {
         }
     };
 
-    let ras_from_index = affine(&header).map_err(|m| format_error(path, m))?;
+    volume_from(path, dims, &Geometry::of_nifti1(&header), data)
+}
+
+/// The volume of `data` on the grid the header's affine gives, in LPS, checked finite.
+fn volume_from(
+    path: &Path,
+    dims: [usize; 3],
+    geometry: &Geometry,
+    data: Vec<f32>,
+) -> Result<Volume<f32>, IoError> {
+    let ras_from_index = affine(geometry).map_err(|m| format_error(path, m))?;
     let lps_from_ras = Matrix4::from_diagonal(&nalgebra::Vector4::new(-1.0, -1.0, 1.0, 1.0));
     let lps_from_index = lps_from_ras * ras_from_index;
     let linear: Matrix3<f64> = lps_from_index.fixed_view::<3, 3>(0, 0).into_owned();
@@ -126,9 +145,45 @@ fn cast<T: Into<f64> + Copy>(
         .map_err(|e| format_error(path, format!("voxel data: {e} (truncated or corrupt?)")))
 }
 
+/// The geometry fields of a NIfTI-1 or NIfTI-2 header, in double precision.
+struct Geometry {
+    sform_code: i32,
+    srow_x: [f64; 4],
+    srow_y: [f64; 4],
+    srow_z: [f64; 4],
+    qform_code: i32,
+    quatern_b: f64,
+    quatern_c: f64,
+    quatern_d: f64,
+    quatern_x: f64,
+    quatern_y: f64,
+    quatern_z: f64,
+    pixdim: [f64; 8],
+}
+
+impl Geometry {
+    fn of_nifti1(h: &nifti::NiftiHeader) -> Self {
+        let f = |v: f32| v as f64;
+        Self {
+            sform_code: h.sform_code as i32,
+            srow_x: h.srow_x.map(f),
+            srow_y: h.srow_y.map(f),
+            srow_z: h.srow_z.map(f),
+            qform_code: h.qform_code as i32,
+            quatern_b: f(h.quatern_b),
+            quatern_c: f(h.quatern_c),
+            quatern_d: f(h.quatern_d),
+            quatern_x: f(h.quatern_x),
+            quatern_y: f(h.quatern_y),
+            quatern_z: f(h.quatern_z),
+            pixdim: h.pixdim.map(f),
+        }
+    }
+}
+
 /// The RAS voxel-to-world affine of the header (sform, else qform, else pixdim).
-fn affine(h: &nifti::NiftiHeader) -> Result<Matrix4<f64>, String> {
-    let f = |v: f32| v as f64;
+fn affine(h: &Geometry) -> Result<Matrix4<f64>, String> {
+    let f = |v: f64| v;
     if h.sform_code > 0 {
         let rows = [h.srow_x, h.srow_y, h.srow_z];
         let mut m = Matrix4::identity();
@@ -165,6 +220,241 @@ fn affine(h: &nifti::NiftiHeader) -> Result<Matrix4<f64>, String> {
         m[(a, a)] = pixdim[a];
     }
     Ok(m)
+}
+
+/// The whole (decompressed) file when it is NIfTI-2, `None` for anything else (NIfTI-1 or not
+/// NIfTI, left to the crate's reader and its errors).
+fn nifti2_bytes(path: &Path) -> Result<Option<Vec<u8>>, IoError> {
+    let mut file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    let mut start = [0u8; 4];
+    let n = file.read(&mut start).map_err(|e| IoError::io(path, e))?;
+    let gz = n >= 2 && start[..2] == [0x1f, 0x8b];
+    let mut bytes = Vec::new();
+    let mut reader: Box<dyn Read> = if gz {
+        Box::new(flate2::read::MultiGzDecoder::new(
+            std::fs::File::open(path).map_err(|e| IoError::io(path, e))?,
+        ))
+    } else {
+        Box::new(std::fs::File::open(path).map_err(|e| IoError::io(path, e))?)
+    };
+    let mut head = [0u8; 4];
+    if reader.read_exact(&mut head).is_err() {
+        return Ok(None);
+    }
+    if i32::from_le_bytes(head) != 540 && i32::from_be_bytes(head) != 540 {
+        return Ok(None);
+    }
+    bytes.extend_from_slice(&head);
+    reader.read_to_end(&mut bytes).map_err(|e| {
+        format_error(
+            path,
+            format!("NIfTI-2 data: unreadable ({e}; truncated or corrupt?)"),
+        )
+    })?;
+    Ok(Some(bytes))
+}
+
+/// A NIfTI-2 file (header at byte 0, data at `vox_offset`).
+fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
+    if b.len() < 540 {
+        return Err(format_error(
+            path,
+            format!(
+                "header: expected 540 bytes for NIfTI-2, the file has {}",
+                b.len()
+            ),
+        ));
+    }
+    let big = i32::from_le_bytes(b[0..4].try_into().expect("4")) != 540;
+    let i16_at = |at: usize| {
+        let a: [u8; 2] = b[at..at + 2].try_into().expect("2");
+        if big {
+            i16::from_be_bytes(a)
+        } else {
+            i16::from_le_bytes(a)
+        }
+    };
+    let i32_at = |at: usize| {
+        let a: [u8; 4] = b[at..at + 4].try_into().expect("4");
+        if big {
+            i32::from_be_bytes(a)
+        } else {
+            i32::from_le_bytes(a)
+        }
+    };
+    let i64_at = |at: usize| {
+        let a: [u8; 8] = b[at..at + 8].try_into().expect("8");
+        if big {
+            i64::from_be_bytes(a)
+        } else {
+            i64::from_le_bytes(a)
+        }
+    };
+    let f64_at = |at: usize| {
+        let a: [u8; 8] = b[at..at + 8].try_into().expect("8");
+        if big {
+            f64::from_be_bytes(a)
+        } else {
+            f64::from_le_bytes(a)
+        }
+    };
+    if &b[4..8] != b"n+2\0" {
+        return Err(format_error(
+            path,
+            "magic: expected n+2 (single-file NIfTI-2); a detached .hdr/.img pair is not read",
+        ));
+    }
+    let dim: Vec<i64> = (0..8).map(|k| i64_at(16 + 8 * k)).collect();
+    let rank = dim[0];
+    if !(3..=7).contains(&rank) || dim[4..=(rank as usize)].iter().any(|&d| d > 1) {
+        return Err(format_error(
+            path,
+            format!(
+                "dim: expected a 3D volume, got rank {rank} with sizes {:?}",
+                &dim[1..]
+            ),
+        ));
+    }
+    if dim[1..4].iter().any(|&d| d < 1) {
+        return Err(format_error(
+            path,
+            format!("dim: expected sizes >= 1, got {:?}", &dim[1..4]),
+        ));
+    }
+    let dims = [dim[1] as usize, dim[2] as usize, dim[3] as usize];
+    let datatype = i16_at(12);
+    type Decoder = fn(&[u8], bool) -> f64;
+    let (size, decode): (usize, Decoder) = match datatype {
+        2 => (1, |x, _| x[0] as f64),
+        256 => (1, |x, _| x[0] as i8 as f64),
+        4 => (2, |x, e| { let a = [x[0], x[1]]; (if e { i16::from_be_bytes(a) } else { i16::from_le_bytes(a) }) as f64 }),
+        512 => (2, |x, e| { let a = [x[0], x[1]]; (if e { u16::from_be_bytes(a) } else { u16::from_le_bytes(a) }) as f64 }),
+        8 => (4, |x, e| { let a = [x[0], x[1], x[2], x[3]]; (if e { i32::from_be_bytes(a) } else { i32::from_le_bytes(a) }) as f64 }),
+        768 => (4, |x, e| { let a = [x[0], x[1], x[2], x[3]]; (if e { u32::from_be_bytes(a) } else { u32::from_le_bytes(a) }) as f64 }),
+        16 => (4, |x, e| { let a = [x[0], x[1], x[2], x[3]]; (if e { f32::from_be_bytes(a) } else { f32::from_le_bytes(a) }) as f64 }),
+        64 => (8, |x, e| { let a: [u8; 8] = x[..8].try_into().expect("8"); if e { f64::from_be_bytes(a) } else { f64::from_le_bytes(a) } }),
+        other => {
+            return Err(format_error(
+                path,
+                format!("datatype: expected an integer or float scalar type (codes 2, 4, 8, 16, 64, 256, 512, 768), got {other}"),
+            ))
+        }
+    };
+    let offset = i64_at(168);
+    let count = dims[0] * dims[1] * dims[2];
+    let end = (offset.max(0) as usize).checked_add(count * size);
+    let Some(end) = end.filter(|&e| offset >= 540 && e <= b.len()) else {
+        return Err(format_error(
+            path,
+            format!(
+                "vox_offset {offset}: expected {} data bytes from there, the file has {} in all (truncated?)",
+                count * size,
+                b.len()
+            ),
+        ));
+    };
+    let (slope, inter) = (f64_at(176), f64_at(184));
+    if !(slope.is_finite() && inter.is_finite()) {
+        return Err(format_error(
+            path,
+            format!("scl_slope/scl_inter: expected finite values, got {slope} / {inter}"),
+        ));
+    }
+    let (slope, inter) = if slope != 0.0 {
+        (slope, inter)
+    } else {
+        (1.0, 0.0)
+    };
+    let data: Vec<f32> = b[offset as usize..end]
+        .chunks_exact(size)
+        .map(|x| (slope * decode(x, big) + inter) as f32)
+        .collect();
+    let row = |at: usize| [f64_at(at), f64_at(at + 8), f64_at(at + 16), f64_at(at + 24)];
+    let mut pixdim = [0.0; 8];
+    for (k, p) in pixdim.iter_mut().enumerate() {
+        *p = f64_at(104 + 8 * k);
+    }
+    let geometry = Geometry {
+        sform_code: i32_at(348),
+        srow_x: row(400),
+        srow_y: row(432),
+        srow_z: row(464),
+        qform_code: i32_at(344),
+        quatern_b: f64_at(352),
+        quatern_c: f64_at(360),
+        quatern_d: f64_at(368),
+        quatern_x: f64_at(376),
+        quatern_y: f64_at(384),
+        quatern_z: f64_at(392),
+        pixdim,
+    };
+    volume_from(path, dims, &geometry, data)
+}
+
+/// Write a volume as single-file NIfTI-1 float32 (`.nii`, or gzip-compressed when the name
+/// ends in `.gz`), atomically. The grid goes into the sform (code 1, scanner) as a RAS affine
+/// (LPS x and y negated) and into pixdim; the values are written as they are (no scaling).
+pub fn write_nifti(path: &Path, volume: &Volume<f32>) -> Result<(), IoError> {
+    let g = &volume.grid;
+    let mut h = vec![0u8; 352];
+    let put_i16 =
+        |h: &mut Vec<u8>, at: usize, v: i16| h[at..at + 2].copy_from_slice(&v.to_le_bytes());
+    let put_f32 =
+        |h: &mut Vec<u8>, at: usize, v: f32| h[at..at + 4].copy_from_slice(&v.to_le_bytes());
+    if g.dims.iter().any(|&d| d > i16::MAX as usize) {
+        return Err(IoError::Encode {
+            path: path.to_path_buf(),
+            message: format!("dim: NIfTI-1 sizes stop at {}, got {:?}", i16::MAX, g.dims),
+        });
+    }
+    h[0..4].copy_from_slice(&348i32.to_le_bytes());
+    put_i16(&mut h, 40, 3);
+    for k in 0..7 {
+        put_i16(&mut h, 42 + 2 * k, if k < 3 { g.dims[k] as i16 } else { 1 });
+    }
+    put_i16(&mut h, 70, 16); // float32
+    put_i16(&mut h, 72, 32);
+    put_f32(&mut h, 76, 1.0);
+    for k in 0..3 {
+        put_f32(&mut h, 80 + 4 * k, g.spacing_mm[k] as f32);
+    }
+    put_f32(&mut h, 108, 352.0);
+    put_f32(&mut h, 112, 1.0);
+    h[123] = 2; // xyzt_units: mm
+    put_i16(&mut h, 254, 1);
+    let lps_from_index = g.direction * Matrix3::from_diagonal(&g.spacing_mm);
+    for r in 0..3 {
+        let sign = if r < 2 { -1.0 } else { 1.0 };
+        for c in 0..3 {
+            put_f32(
+                &mut h,
+                280 + 16 * r + 4 * c,
+                (sign * lps_from_index[(r, c)]) as f32,
+            );
+        }
+        put_f32(&mut h, 280 + 16 * r + 12, (sign * g.origin_mm[r]) as f32);
+    }
+    h[344..348].copy_from_slice(b"n+1\0");
+    let gz = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("gz"));
+    crate::atomic_write(path, |w| {
+        let body = |w: &mut dyn std::io::Write| -> std::io::Result<()> {
+            w.write_all(&h)?;
+            for v in &volume.data {
+                w.write_all(&v.to_le_bytes())?;
+            }
+            Ok(())
+        };
+        if gz {
+            let mut z = flate2::write::GzEncoder::new(w, flate2::Compression::fast());
+            body(&mut z)?;
+            z.finish()?;
+            Ok(())
+        } else {
+            body(w)
+        }
+    })
 }
 
 #[cfg(test)]
@@ -358,5 +648,146 @@ pub(crate) mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("text.nii"), "{e}");
+    }
+
+    /// A grid with a rotation, anisotropic spacing and an offset origin.
+    fn rotated_volume() -> Volume<f32> {
+        let r = nalgebra::Rotation3::from_euler_angles(0.2, -0.4, 0.7).into_inner();
+        let grid = Grid3::new(
+            [4, 3, 2],
+            Vector3::new(0.7, 0.9, 2.5),
+            Vector3::new(12.0, -30.0, 4.0),
+            r,
+        )
+        .unwrap();
+        Volume::new(grid, (0..24).map(|v| v as f32 * 1.5 - 7.0).collect()).unwrap()
+    }
+
+    fn assert_same_grid(a: &Volume<f32>, b: &Volume<f32>) {
+        assert_eq!(a.data, b.data);
+        assert_eq!(a.grid.dims, b.grid.dims);
+        for index in [
+            Vector3::zeros(),
+            Vector3::new(3.0, 2.0, 1.0),
+            Vector3::new(1.0, 0.0, 1.0),
+        ] {
+            let (p, q) = (
+                a.grid.point_from_index(&index),
+                b.grid.point_from_index(&index),
+            );
+            assert!((p - q).norm() < 1e-4, "{p} {q}");
+        }
+    }
+
+    #[test]
+    fn written_volumes_read_back_with_their_grid_plain_and_gzip() {
+        let dir = tempfile::tempdir().unwrap();
+        let v = rotated_volume();
+        for name in ["v.nii", "v.nii.gz"] {
+            let path = dir.path().join(name);
+            write_nifti(&path, &v).unwrap();
+            assert_same_grid(&read_nifti(&path).unwrap(), &v);
+        }
+        let gz = std::fs::read(dir.path().join("v.nii.gz")).unwrap();
+        assert_eq!(gz[..2], [0x1f, 0x8b]);
+    }
+
+    /// A NIfTI-2 file of `v`'s grid (sform) and values as float64, little or big endian.
+    fn nifti2_file(v: &Volume<f32>, big: bool) -> Vec<u8> {
+        let mut b = vec![0u8; 544];
+        let put_i16 = |b: &mut Vec<u8>, at: usize, x: i16| {
+            b[at..at + 2].copy_from_slice(&if big {
+                x.to_be_bytes()
+            } else {
+                x.to_le_bytes()
+            })
+        };
+        let put_i32 = |b: &mut Vec<u8>, at: usize, x: i32| {
+            b[at..at + 4].copy_from_slice(&if big {
+                x.to_be_bytes()
+            } else {
+                x.to_le_bytes()
+            })
+        };
+        let put_i64 = |b: &mut Vec<u8>, at: usize, x: i64| {
+            b[at..at + 8].copy_from_slice(&if big {
+                x.to_be_bytes()
+            } else {
+                x.to_le_bytes()
+            })
+        };
+        let put_f64 = |b: &mut Vec<u8>, at: usize, x: f64| {
+            b[at..at + 8].copy_from_slice(&if big {
+                x.to_be_bytes()
+            } else {
+                x.to_le_bytes()
+            })
+        };
+        put_i32(&mut b, 0, 540);
+        b[4..12].copy_from_slice(b"n+2\0\r\n\x1a\n");
+        put_i16(&mut b, 12, 64);
+        put_i16(&mut b, 14, 64);
+        put_i64(&mut b, 16, 3);
+        for k in 0..7 {
+            put_i64(
+                &mut b,
+                24 + 8 * k,
+                if k < 3 { v.grid.dims[k] as i64 } else { 1 },
+            );
+        }
+        put_i64(&mut b, 168, 544);
+        put_f64(&mut b, 176, 2.0);
+        put_f64(&mut b, 184, 1.0);
+        put_i32(&mut b, 348, 1);
+        let m = v.grid.direction * Matrix3::from_diagonal(&v.grid.spacing_mm);
+        for r in 0..3 {
+            let sign = if r < 2 { -1.0 } else { 1.0 };
+            for c in 0..3 {
+                put_f64(&mut b, 400 + 32 * r + 8 * c, sign * m[(r, c)]);
+            }
+            put_f64(&mut b, 400 + 32 * r + 24, sign * v.grid.origin_mm[r]);
+        }
+        for x in &v.data {
+            // Stored so that 2 * stored + 1 is the value.
+            let stored = (*x as f64 - 1.0) / 2.0;
+            b.extend_from_slice(&if big {
+                stored.to_be_bytes()
+            } else {
+                stored.to_le_bytes()
+            });
+        }
+        b
+    }
+
+    #[test]
+    fn nifti2_files_read_like_nifti1_in_either_byte_order_and_gzip() {
+        let v = rotated_volume();
+        for big in [false, true] {
+            let bytes = nifti2_file(&v, big);
+            assert_same_grid(&read(&bytes, "v2.nii").unwrap(), &v);
+            let mut z = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+            std::io::Write::write_all(&mut z, &bytes).unwrap();
+            assert_same_grid(&read(&z.finish().unwrap(), "v2.nii.gz").unwrap(), &v);
+        }
+        let bytes = nifti2_file(&v, false);
+        let e = read(&bytes[..bytes.len() - 8], "short2.nii")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("short2.nii") && e.contains("truncated"), "{e}");
+        let mut odd = bytes.clone();
+        odd[12..14].copy_from_slice(&1792i16.to_le_bytes());
+        let e = read(&odd, "complex2.nii").unwrap_err().to_string();
+        assert!(e.contains("datatype"), "{e}");
+    }
+
+    #[test]
+    fn a_truncated_gzip_file_is_an_error_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.nii.gz");
+        write_nifti(&path, &rotated_volume()).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
+        let e = read_nifti(&path).unwrap_err().to_string();
+        assert!(e.contains("t.nii.gz"), "{e}");
     }
 }

@@ -106,3 +106,85 @@ fn drrs_of_the_chest_ct_match_plastimatchs_exact_reference() {
     eprintln!("trilinear vs siddon, 256 x 256: relative RMS {rel:.2e}");
     assert!(rel < 0.01);
 }
+
+#[test]
+fn the_dicom_ct_series_is_spaced_by_its_positions_not_its_slice_thickness() {
+    let Some(dir) = data("the_dicom_ct_series_is_spaced_by_its_positions_not_its_slice_thickness")
+    else {
+        return;
+    };
+    let (v, info) = fluoreg_io::read_dicom_series(&dir.join("abdomen_ct_dicom"), None).unwrap();
+    assert_eq!(v.grid.dims, [512, 512, 20]);
+    assert_eq!(
+        info.transfer_syntax, "1.2.840.10008.1.2.4.90",
+        "JPEG 2000 lossless"
+    );
+    assert_eq!(info.slice_thickness_mm, Some(3.0));
+    assert!(
+        (v.grid.spacing_mm[2] - 2.0).abs() < 1e-6,
+        "{}",
+        v.grid.spacing_mm
+    );
+    assert!(
+        (v.grid.spacing_mm[0] - 0.9765625).abs() < 1e-4,
+        "{}",
+        v.grid.spacing_mm
+    );
+    // Slices run from z = -804.5 to -766.5 mm (sorted along the normal, +z for axial LPS).
+    let first = v.grid.point_from_index(&Vector3::new(0.0, 0.0, 0.0));
+    let last = v.grid.point_from_index(&Vector3::new(0.0, 0.0, 19.0));
+    assert!(
+        (first.z + 804.5).abs() < 1e-6 && (last.z + 766.5).abs() < 1e-6,
+        "{first} {last}"
+    );
+    // Air in a corner, soft tissue at the centre of the middle slice.
+    let corner = v.data[v.grid.linear_index(5, 5, 10)];
+    assert!((-1100.0..-900.0).contains(&corner), "{corner}");
+    let mut centre: Vec<f32> = (0..21)
+        .flat_map(|dj| (0..21).map(move |di| (246 + di, 246 + dj)))
+        .map(|(i, j)| v.data[v.grid.linear_index(i, j, 10)])
+        .collect();
+    centre.sort_by(f32::total_cmp);
+    let median = centre[centre.len() / 2];
+    assert!(
+        (-100.0..150.0).contains(&median),
+        "soft tissue near 40 HU, got {median}"
+    );
+}
+
+#[test]
+fn the_chest_radiograph_reads_the_same_from_both_transfer_syntaxes() {
+    let Some(dir) = data("the_chest_radiograph_reads_the_same_from_both_transfer_syntaxes") else {
+        return;
+    };
+    let plain = fluoreg_io::read_dicom_image(&dir.join("chest_xray_cr.dcm"), 0).unwrap();
+    let j2k = fluoreg_io::read_dicom_image(&dir.join("chest_xray_cr_j2k.dcm"), 0).unwrap();
+    assert_eq!((plain.image.width, plain.image.height), (1841, 1955));
+    assert_eq!(plain.photometric, "MONOCHROME1");
+    assert_eq!(
+        plain.image.data, j2k.image.data,
+        "lossless: identical pixels"
+    );
+    // MONOCHROME1 inverted: larger = more attenuation, so the lungs (centre left and right of
+    // the spine) are darker than the spine between them.
+    let mean = |x0: usize, y0: usize| -> f32 {
+        let mut s = 0.0;
+        for y in y0..y0 + 100 {
+            for x in x0..x0 + 100 {
+                s += plain.image.data[y * 1841 + x];
+            }
+        }
+        s / 10_000.0
+    };
+    let (lung_right, spine, lung_left) = (mean(450, 800), mean(870, 800), mean(1300, 800));
+    assert!(
+        spine > lung_right && spine > lung_left,
+        "spine {spine}, lungs {lung_right} {lung_left}"
+    );
+    assert!(
+        fluoreg_io::read_dicom_image(&dir.join("chest_xray_cr.dcm"), 1)
+            .unwrap_err()
+            .to_string()
+            .contains("NumberOfFrames")
+    );
+}

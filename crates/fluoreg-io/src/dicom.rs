@@ -1,0 +1,510 @@
+//! DICOM: CT series from a folder (into a volume in the LPS patient frame) and radiographs
+//! (CR, DX, XA, RF; one frame of a multi-frame file) into images.
+//!
+//! Parsing and pixel decoding are dicom-rs's (`dicom-object`, `dicom-pixeldata` with the
+//! pure-Rust OpenJPEG port for JPEG 2000, plus JPEG, RLE and deflate); the series assembly
+//! (selection, ordering along the slice normal, spacing from the positions, the checks) is
+//! ours.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use dicom_dictionary_std::tags;
+use dicom_object::{open_file, DefaultDicomObject};
+use dicom_pixeldata::{ConvertOptions, ModalityLutOption, PixelDecoder, VoiLutOption};
+use fluoreg::{Grid3, Image2, Volume};
+use nalgebra::{Matrix3, Vector3};
+
+use crate::IoError;
+
+fn format_error(path: &Path, message: impl Into<String>) -> IoError {
+    IoError::Format {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+/// What was found in a series folder.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DicomSeriesInfo {
+    /// The SeriesInstanceUID read.
+    pub series_uid: String,
+    /// Every series in the folder: UID and slice count.
+    pub series_found: Vec<(String, usize)>,
+    /// Files that are not DICOM, or DICOM without pixel data (skipped).
+    pub skipped: Vec<PathBuf>,
+    /// SliceThickness as written (often differs from the spacing of the positions).
+    pub slice_thickness_mm: Option<f64>,
+    /// The transfer syntax UID of the first slice.
+    pub transfer_syntax: String,
+}
+
+/// The raw attributes of one slice.
+struct Slice {
+    path: PathBuf,
+    object: DefaultDicomObject,
+    position: Vector3<f64>,
+    row_dir: Vector3<f64>,
+    col_dir: Vector3<f64>,
+    pixel_spacing: [f64; 2],
+    rows: usize,
+    columns: usize,
+}
+
+fn floats(
+    obj: &DefaultDicomObject,
+    tag: dicom_core::Tag,
+    name: &str,
+    n: usize,
+    path: &Path,
+) -> Result<Vec<f64>, IoError> {
+    let element = obj
+        .element_opt(tag)
+        .ok()
+        .flatten()
+        .ok_or_else(|| format_error(path, format!("{name}: missing")))?;
+    let v = element
+        .to_multi_float64()
+        .map_err(|e| format_error(path, format!("{name}: expected {n} numbers: {e}")))?;
+    if v.len() != n || !v.iter().all(|x| x.is_finite()) {
+        return Err(format_error(
+            path,
+            format!("{name}: expected {n} finite numbers, got {v:?}"),
+        ));
+    }
+    Ok(v)
+}
+
+fn text(obj: &DefaultDicomObject, tag: dicom_core::Tag) -> Option<String> {
+    obj.element_opt(tag)
+        .ok()
+        .flatten()
+        .and_then(|e| e.to_str().ok())
+        .map(|s| s.trim().trim_end_matches('\0').to_string())
+}
+
+fn float_opt(obj: &DefaultDicomObject, tag: dicom_core::Tag) -> Option<f64> {
+    obj.element_opt(tag)
+        .ok()
+        .flatten()
+        .and_then(|e| e.to_float64().ok())
+}
+
+fn int(
+    obj: &DefaultDicomObject,
+    tag: dicom_core::Tag,
+    name: &str,
+    path: &Path,
+) -> Result<usize, IoError> {
+    obj.element_opt(tag)
+        .ok()
+        .flatten()
+        .ok_or_else(|| format_error(path, format!("{name}: missing")))?
+        .to_int::<u32>()
+        .map(|v| v as usize)
+        .map_err(|e| format_error(path, format!("{name}: expected an integer: {e}")))
+}
+
+/// Stored pixel values of one frame, as `f32`, with no rescale and no window applied.
+fn raw_frame(obj: &DefaultDicomObject, frame: u32, path: &Path) -> Result<Vec<f32>, IoError> {
+    let decoded = obj
+        .decode_pixel_data()
+        .map_err(|e| format_error(path, format!("PixelData: cannot decode: {e}")))?;
+    if decoded.samples_per_pixel() != 1 {
+        return Err(format_error(
+            path,
+            format!(
+                "SamplesPerPixel: expected 1 (greyscale), got {}",
+                decoded.samples_per_pixel()
+            ),
+        ));
+    }
+    let options = ConvertOptions::new()
+        .with_modality_lut(ModalityLutOption::None)
+        .with_voi_lut(VoiLutOption::Identity);
+    decoded
+        .to_vec_frame_with_options::<f32>(frame, &options)
+        .map_err(|e| {
+            format_error(
+                path,
+                format!("PixelData frame {frame}: cannot convert: {e}"),
+            )
+        })
+}
+
+fn rescale(obj: &DefaultDicomObject, path: &Path) -> Result<(f64, f64), IoError> {
+    let slope = float_opt(obj, tags::RESCALE_SLOPE).unwrap_or(1.0);
+    let intercept = float_opt(obj, tags::RESCALE_INTERCEPT).unwrap_or(0.0);
+    if !(slope.is_finite() && intercept.is_finite() && slope != 0.0) {
+        return Err(format_error(
+            path,
+            format!("RescaleSlope/RescaleIntercept: expected finite values, slope != 0, got {slope} / {intercept}"),
+        ));
+    }
+    Ok((slope, intercept))
+}
+
+fn read_slice(path: &Path) -> Result<Option<(String, Slice)>, IoError> {
+    let Ok(object) = open_file(path) else {
+        return Ok(None);
+    };
+    if object
+        .element_opt(tags::PIXEL_DATA)
+        .ok()
+        .flatten()
+        .is_none()
+    {
+        return Ok(None);
+    }
+    let uid = text(&object, tags::SERIES_INSTANCE_UID)
+        .ok_or_else(|| format_error(path, "SeriesInstanceUID: missing"))?;
+    let position = floats(
+        &object,
+        tags::IMAGE_POSITION_PATIENT,
+        "ImagePositionPatient",
+        3,
+        path,
+    )?;
+    let orientation = floats(
+        &object,
+        tags::IMAGE_ORIENTATION_PATIENT,
+        "ImageOrientationPatient",
+        6,
+        path,
+    )?;
+    let spacing = floats(&object, tags::PIXEL_SPACING, "PixelSpacing", 2, path)?;
+    if spacing.iter().any(|&s| s <= 0.0) {
+        return Err(format_error(
+            path,
+            format!("PixelSpacing: expected two spacings > 0 mm, got {spacing:?}"),
+        ));
+    }
+    let row_dir = Vector3::new(orientation[0], orientation[1], orientation[2]);
+    let col_dir = Vector3::new(orientation[3], orientation[4], orientation[5]);
+    if (row_dir.norm() - 1.0).abs() > 1e-3
+        || (col_dir.norm() - 1.0).abs() > 1e-3
+        || row_dir.dot(&col_dir).abs() > 1e-3
+    {
+        return Err(format_error(
+            path,
+            format!(
+                "ImageOrientationPatient: expected two orthonormal directions, got {orientation:?}"
+            ),
+        ));
+    }
+    let rows = int(&object, tags::ROWS, "Rows", path)?;
+    let columns = int(&object, tags::COLUMNS, "Columns", path)?;
+    Ok(Some((
+        uid,
+        Slice {
+            path: path.to_path_buf(),
+            object,
+            position: Vector3::new(position[0], position[1], position[2]),
+            row_dir: row_dir.normalize(),
+            col_dir: col_dir.normalize(),
+            pixel_spacing: [spacing[0], spacing[1]],
+            rows,
+            columns,
+        },
+    )))
+}
+
+/// Read a CT series from the DICOM files of `folder` (not its subfolders) as a volume of
+/// Hounsfield units (`RescaleSlope * stored + RescaleIntercept`), in the LPS patient frame.
+///
+/// - The series is `series_uid`, or the only one in the folder; with several and none chosen,
+///   the error lists them. Files that are not DICOM images are skipped (and listed).
+/// - Slices are sorted along the normal `n = row direction x column direction` by
+///   `ImagePositionPatient . n`; the slice spacing comes from those positions, never from
+///   SliceThickness. Voxel (i, j, k) is column i, row j of slice k; the grid's direction
+///   columns are the row direction, the column direction and `n`.
+/// - Refused with a clear error: slices that differ in size, spacing or orientation, two
+///   slices at one position, uneven spacing (a missing slice), and a tilted series (positions
+///   not along the normal: gantry tilt), since a volume here is a rectangular grid.
+pub fn read_dicom_series(
+    folder: &Path,
+    series_uid: Option<&str>,
+) -> Result<(Volume<f32>, DicomSeriesInfo), IoError> {
+    let entries = std::fs::read_dir(folder).map_err(|e| IoError::io(folder, e))?;
+    let mut paths: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_file())
+        .collect();
+    paths.sort();
+    let mut series: BTreeMap<String, Vec<Slice>> = BTreeMap::new();
+    let mut skipped = Vec::new();
+    for path in &paths {
+        match read_slice(path)? {
+            Some((uid, slice)) => series.entry(uid).or_default().push(slice),
+            None => skipped.push(path.clone()),
+        }
+    }
+    let series_found: Vec<(String, usize)> = series
+        .iter()
+        .map(|(uid, s)| (uid.clone(), s.len()))
+        .collect();
+    let listing = || {
+        series_found
+            .iter()
+            .map(|(uid, n)| format!("{uid} ({n} slices)"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let uid = match series_uid {
+        Some(uid) => uid.to_string(),
+        None if series.len() == 1 => series.keys().next().cloned().unwrap_or_default(),
+        None if series.is_empty() => {
+            return Err(format_error(
+                folder,
+                "expected DICOM image files in the folder, found none",
+            ))
+        }
+        None => {
+            return Err(format_error(
+                folder,
+                format!(
+                    "SeriesInstanceUID: the folder holds {} series; choose one: {}",
+                    series.len(),
+                    listing()
+                ),
+            ))
+        }
+    };
+    let mut slices = series.remove(&uid).ok_or_else(|| {
+        format_error(
+            folder,
+            format!(
+                "SeriesInstanceUID: no series {uid} here; found {}",
+                listing()
+            ),
+        )
+    })?;
+    if slices.len() < 2 {
+        return Err(format_error(
+            folder,
+            format!(
+                "series {uid}: expected at least 2 slices for a volume, got {}",
+                slices.len()
+            ),
+        ));
+    }
+    let first = &slices[0];
+    let (row_dir, col_dir, spacing2, rows, columns) = (
+        first.row_dir,
+        first.col_dir,
+        first.pixel_spacing,
+        first.rows,
+        first.columns,
+    );
+    for s in &slices {
+        if s.rows != rows || s.columns != columns {
+            return Err(format_error(
+                &s.path,
+                format!("Rows/Columns: expected {rows} x {columns} like the series' other slices, got {} x {}", s.rows, s.columns),
+            ));
+        }
+        if (s.row_dir - row_dir).norm() > 1e-4 || (s.col_dir - col_dir).norm() > 1e-4 {
+            return Err(format_error(
+                &s.path,
+                "ImageOrientationPatient: differs from the series' other slices",
+            ));
+        }
+        if (s.pixel_spacing[0] - spacing2[0]).abs() > 1e-4
+            || (s.pixel_spacing[1] - spacing2[1]).abs() > 1e-4
+        {
+            return Err(format_error(
+                &s.path,
+                format!(
+                    "PixelSpacing: expected {spacing2:?} like the other slices, got {:?}",
+                    s.pixel_spacing
+                ),
+            ));
+        }
+    }
+    let normal = row_dir.cross(&col_dir).normalize();
+    slices.sort_by(|a, b| a.position.dot(&normal).total_cmp(&b.position.dot(&normal)));
+    let gaps: Vec<f64> = slices
+        .windows(2)
+        .map(|w| (w[1].position - w[0].position).dot(&normal))
+        .collect();
+    let spacing_z = gaps.iter().sum::<f64>() / gaps.len() as f64;
+    for (k, w) in slices.windows(2).enumerate() {
+        let step = w[1].position - w[0].position;
+        let along = step.dot(&normal);
+        if along < 1e-3 {
+            return Err(format_error(
+                &w[1].path,
+                format!(
+                    "ImagePositionPatient: at the same position as {} (a duplicate slice?)",
+                    w[0].path.display()
+                ),
+            ));
+        }
+        if (along - spacing_z).abs() > 0.01 * spacing_z.max(0.1) {
+            return Err(format_error(
+                &w[1].path,
+                format!(
+                    "ImagePositionPatient: slices {k} and {} are {along:.3} mm apart, the series' mean \
+                     spacing is {spacing_z:.3} mm: a missing slice or uneven spacing (not resampled)",
+                    k + 1
+                ),
+            ));
+        }
+        let sideways = (step - normal * along).norm();
+        if sideways > 0.01 * spacing_z.max(0.1) {
+            return Err(format_error(
+                &w[1].path,
+                format!(
+                    "ImagePositionPatient: moves {sideways:.3} mm across the slice plane from the \
+                     previous slice: a tilted series (gantry tilt), not resampled"
+                ),
+            ));
+        }
+    }
+    let plane = rows * columns;
+    let mut data = Vec::with_capacity(plane * slices.len());
+    for s in &slices {
+        let (slope, intercept) = rescale(&s.object, &s.path)?;
+        let raw = raw_frame(&s.object, 0, &s.path)?;
+        if raw.len() != plane {
+            return Err(format_error(
+                &s.path,
+                format!(
+                    "PixelData: expected {plane} pixels (Rows x Columns), got {}",
+                    raw.len()
+                ),
+            ));
+        }
+        data.extend(raw.iter().map(|&v| (slope * v as f64 + intercept) as f32));
+    }
+    // PixelSpacing is (between rows, between columns): i runs along a row (column spacing).
+    let grid = Grid3::new(
+        [columns, rows, slices.len()],
+        Vector3::new(spacing2[1], spacing2[0], spacing_z),
+        slices[0].position,
+        Matrix3::from_columns(&[row_dir, col_dir, normal]),
+    )
+    .map_err(|e| format_error(folder, format!("series geometry: {e}")))?;
+    let volume = Volume::new(grid, data).map_err(|e| format_error(folder, e.to_string()))?;
+    volume
+        .check_finite()
+        .map_err(|e| format_error(folder, e.to_string()))?;
+    let info = DicomSeriesInfo {
+        series_uid: uid,
+        series_found,
+        skipped,
+        slice_thickness_mm: float_opt(&slices[0].object, tags::SLICE_THICKNESS),
+        transfer_syntax: slices[0]
+            .object
+            .meta()
+            .transfer_syntax()
+            .trim_end_matches('\0')
+            .to_string(),
+    };
+    Ok((volume, info))
+}
+
+/// A radiograph read from DICOM, with what the file says about it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DicomImage {
+    /// Pixel values: stored values with the modality rescale applied, MONOCHROME1 inverted so
+    /// that **larger always means more attenuation** (brighter on a conventional display, like
+    /// a DRR's line integral).
+    pub image: Image2<f32>,
+    /// Detector pixel spacing `[between columns, between rows]`, mm: ImagerPixelSpacing
+    /// (at the detector), else PixelSpacing; `None` when the file has neither.
+    pub pixel_spacing_mm: Option<[f64; 2]>,
+    /// Modality (CR, DX, XA, RF, ...).
+    pub modality: String,
+    /// MONOCHROME1 or MONOCHROME2.
+    pub photometric: String,
+    /// Frames in the file.
+    pub frames: u32,
+}
+
+/// Read frame `frame` (0-based) of a greyscale DICOM image. MONOCHROME1 (low values shown
+/// bright) is inverted about the stored range `2^BitsStored - 1` (rescale applied after), so
+/// that for every file larger values mean more attenuation. Errors name the file and the
+/// attribute: no pixel data, colour images, a frame past the last, non-finite values.
+pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> {
+    let object = open_file(path)
+        .map_err(|e| format_error(path, format!("not a readable DICOM file: {e}")))?;
+    if object
+        .element_opt(tags::PIXEL_DATA)
+        .ok()
+        .flatten()
+        .is_none()
+    {
+        return Err(format_error(path, "PixelData: missing (not an image)"));
+    }
+    let rows = int(&object, tags::ROWS, "Rows", path)?;
+    let columns = int(&object, tags::COLUMNS, "Columns", path)?;
+    let frames = object
+        .element_opt(tags::NUMBER_OF_FRAMES)
+        .ok()
+        .flatten()
+        .and_then(|e| e.to_int::<u32>().ok())
+        .unwrap_or(1);
+    if frame >= frames {
+        return Err(format_error(
+            path,
+            format!("NumberOfFrames: frame {frame} asked, the file has {frames} (0-based)"),
+        ));
+    }
+    let photometric = text(&object, tags::PHOTOMETRIC_INTERPRETATION).unwrap_or_default();
+    if photometric != "MONOCHROME1" && photometric != "MONOCHROME2" {
+        return Err(format_error(
+            path,
+            format!("PhotometricInterpretation: expected MONOCHROME1 or MONOCHROME2, got {photometric:?}"),
+        ));
+    }
+    let bits_stored = int(&object, tags::BITS_STORED, "BitsStored", path)?;
+    let (slope, intercept) = rescale(&object, path)?;
+    let raw = raw_frame(&object, frame, path)?;
+    if raw.len() != rows * columns {
+        return Err(format_error(
+            path,
+            format!(
+                "PixelData: expected {} pixels (Rows x Columns), got {}",
+                rows * columns,
+                raw.len()
+            ),
+        ));
+    }
+    let top = ((1u64 << bits_stored.min(32)) - 1) as f64;
+    let data: Vec<f32> = raw
+        .iter()
+        .map(|&v| {
+            let v = if photometric == "MONOCHROME1" {
+                top - v as f64
+            } else {
+                v as f64
+            };
+            (slope * v + intercept) as f32
+        })
+        .collect();
+    if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+        return Err(format_error(
+            path,
+            format!("PixelData: non-finite value at pixel {i}"),
+        ));
+    }
+    let spacing = floats(
+        &object,
+        tags::IMAGER_PIXEL_SPACING,
+        "ImagerPixelSpacing",
+        2,
+        path,
+    )
+    .or_else(|_| floats(&object, tags::PIXEL_SPACING, "PixelSpacing", 2, path))
+    .ok()
+    .filter(|s| s.iter().all(|&v| v > 0.0))
+    .map(|s| [s[1], s[0]]);
+    Ok(DicomImage {
+        image: Image2::new(columns, rows, data).map_err(|e| format_error(path, e.to_string()))?,
+        pixel_spacing_mm: spacing,
+        modality: text(&object, tags::MODALITY).unwrap_or_default(),
+        photometric,
+        frames,
+    })
+}

@@ -1,0 +1,309 @@
+//! One entry point per kind of file: [`read_volume`] and [`read_image`] pick the format from
+//! the path (a folder is a DICOM series; otherwise the extension, and the DICOM preamble for
+//! files without one), TIFF and PNG images are read and written here.
+
+use std::path::Path;
+
+use fluoreg::{Image2, Volume};
+
+use crate::{atomic_write, IoError};
+
+fn format_error(path: &Path, message: impl Into<String>) -> IoError {
+    IoError::Format {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
+}
+
+/// The volume formats fluoreg reads.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VolumeFormat {
+    /// NIfTI-1 or NIfTI-2, `.nii` / `.nii.gz`.
+    Nifti,
+    /// MetaImage, `.mha` / `.mhd`.
+    MetaImage,
+    /// NRRD, `.nrrd` / `.nhdr`.
+    Nrrd,
+    /// A folder of DICOM files.
+    DicomSeries,
+}
+
+/// The format of a volume path, or an error saying which names are known.
+pub fn volume_format(path: &Path) -> Result<VolumeFormat, IoError> {
+    if path.is_dir() {
+        return Ok(VolumeFormat::DicomSeries);
+    }
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    if name.ends_with(".nii") || name.ends_with(".nii.gz") {
+        Ok(VolumeFormat::Nifti)
+    } else if name.ends_with(".mha") || name.ends_with(".mhd") {
+        Ok(VolumeFormat::MetaImage)
+    } else if name.ends_with(".nrrd") || name.ends_with(".nhdr") {
+        Ok(VolumeFormat::Nrrd)
+    } else if !path.exists() {
+        Err(IoError::io(
+            path,
+            std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or folder"),
+        ))
+    } else {
+        Err(format_error(
+            path,
+            "volume format: expected a .nii, .nii.gz, .mha, .mhd, .nrrd or .nhdr file, or a \
+             folder of DICOM files",
+        ))
+    }
+}
+
+/// Read a volume of any supported format, in the LPS frame, with the values as the file
+/// defines them (Hounsfield units for a CT: NIfTI scl_slope/scl_inter, DICOM
+/// RescaleSlope/Intercept applied). `series_uid` picks one series of a DICOM folder.
+pub fn read_volume(path: &Path, series_uid: Option<&str>) -> Result<Volume<f32>, IoError> {
+    let volume = match volume_format(path)? {
+        VolumeFormat::Nifti => crate::read_nifti(path)?,
+        VolumeFormat::MetaImage => crate::read_mha_volume(path)?,
+        VolumeFormat::Nrrd => crate::read_nrrd(path)?,
+        VolumeFormat::DicomSeries => crate::read_dicom_series(path, series_uid)?.0,
+    };
+    volume
+        .check_finite()
+        .map_err(|e| format_error(path, e.to_string()))?;
+    Ok(volume)
+}
+
+/// An X-ray image and what its file says about the detector.
+#[derive(Clone, Debug, PartialEq)]
+pub struct XrayImage {
+    /// The pixels; row 0 is the file's first row.
+    pub image: Image2<f32>,
+    /// `[between columns, between rows]`, mm, when the file records it (DICOM, MetaImage).
+    pub pixel_spacing_mm: Option<[f64; 2]>,
+}
+
+fn is_dicom(path: &Path) -> bool {
+    let mut head = [0u8; 132];
+    std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+        .is_ok()
+        && &head[128..132] == b"DICM"
+}
+
+/// Read an X-ray image: PNG (8 or 16-bit grey), TIFF (8, 16 or 32-bit grey, float included),
+/// DICOM (frame `frame` of CR, DX, XA, RF; MONOCHROME1 inverted, see
+/// [`crate::read_dicom_image`]) or 2D MetaImage. Values are as stored otherwise. Colour images
+/// and non-finite pixels are refused.
+pub fn read_image(path: &Path, frame: u32) -> Result<XrayImage, IoError> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    let ext = |e: &str| name.ends_with(e);
+    if !path.is_file() {
+        return Err(IoError::io(
+            path,
+            std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+        ));
+    }
+    let image = if ext(".dcm") || ext(".dicom") || is_dicom(path) {
+        let d = crate::read_dicom_image(path, frame)?;
+        return Ok(XrayImage {
+            image: d.image,
+            pixel_spacing_mm: d.pixel_spacing_mm,
+        });
+    } else if ext(".mha") || ext(".mhd") {
+        let image = crate::read_mha_image(path)?;
+        return Ok(XrayImage {
+            image,
+            pixel_spacing_mm: crate::mha::image_spacing(path)?,
+        });
+    } else if ext(".tif") || ext(".tiff") {
+        read_tiff(path)?
+    } else if ext(".png") {
+        read_png(path)?
+    } else {
+        return Err(format_error(
+            path,
+            "image format: expected .png, .tif/.tiff, .dcm (or a DICOM file) or .mha/.mhd",
+        ));
+    };
+    if frame != 0 {
+        return Err(format_error(
+            path,
+            format!("frame {frame}: this format holds one frame"),
+        ));
+    }
+    if let Some(i) = image.data.iter().position(|v| !v.is_finite()) {
+        return Err(format_error(
+            path,
+            format!(
+                "pixel ({}, {}): expected a finite value, got {}",
+                i % image.width,
+                i / image.width,
+                image.data[i]
+            ),
+        ));
+    }
+    Ok(XrayImage {
+        image,
+        pixel_spacing_mm: None,
+    })
+}
+
+fn read_png(path: &Path) -> Result<Image2<f32>, IoError> {
+    let decoded = image::ImageReader::open(path)
+        .map_err(|e| IoError::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| IoError::io(path, e))?
+        .decode()
+        .map_err(|e| format_error(path, format!("PNG: cannot decode: {e}")))?;
+    let (w, h) = (decoded.width() as usize, decoded.height() as usize);
+    let data: Vec<f32> = match decoded {
+        image::DynamicImage::ImageLuma8(b) => b.into_raw().into_iter().map(f32::from).collect(),
+        image::DynamicImage::ImageLuma16(b) => b.into_raw().into_iter().map(f32::from).collect(),
+        other => {
+            return Err(format_error(
+                path,
+                format!(
+                    "colour type: expected 8 or 16-bit greyscale, got {:?}",
+                    other.color()
+                ),
+            ))
+        }
+    };
+    Image2::new(w, h, data).map_err(|e| format_error(path, e.to_string()))
+}
+
+fn read_tiff(path: &Path) -> Result<Image2<f32>, IoError> {
+    use tiff::decoder::{Decoder, DecodingResult};
+    let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    let mut decoder = Decoder::new(std::io::BufReader::new(file))
+        .map_err(|e| format_error(path, format!("TIFF: cannot read: {e}")))?;
+    let colour = decoder
+        .colortype()
+        .map_err(|e| format_error(path, format!("TIFF: {e}")))?;
+    if !matches!(colour, tiff::ColorType::Gray(_)) {
+        return Err(format_error(
+            path,
+            format!(
+                "PhotometricInterpretation/SamplesPerPixel: expected greyscale, got {colour:?}"
+            ),
+        ));
+    }
+    let (w, h) = decoder
+        .dimensions()
+        .map_err(|e| format_error(path, format!("TIFF: {e}")))?;
+    let data: Vec<f32> = match decoder
+        .read_image()
+        .map_err(|e| format_error(path, format!("TIFF image data: {e}")))?
+    {
+        DecodingResult::U8(v) => v.into_iter().map(f32::from).collect(),
+        DecodingResult::U16(v) => v.into_iter().map(f32::from).collect(),
+        DecodingResult::U32(v) => v.into_iter().map(|x| x as f32).collect(),
+        DecodingResult::I8(v) => v.into_iter().map(f32::from).collect(),
+        DecodingResult::I16(v) => v.into_iter().map(f32::from).collect(),
+        DecodingResult::I32(v) => v.into_iter().map(|x| x as f32).collect(),
+        DecodingResult::F32(v) => v,
+        DecodingResult::F64(v) => v.into_iter().map(|x| x as f32).collect(),
+        other => {
+            return Err(format_error(
+                path,
+                format!(
+                    "BitsPerSample/SampleFormat: expected 8, 16 or 32-bit integers or 32/64-bit \
+                     floats, got {}",
+                    match other {
+                        DecodingResult::U64(_) | DecodingResult::I64(_) => "64-bit integers",
+                        _ => "16-bit floats",
+                    }
+                ),
+            ))
+        }
+    };
+    Image2::new(w as usize, h as usize, data).map_err(|e| format_error(path, e.to_string()))
+}
+
+/// Write a 32-bit float greyscale TIFF (the DRR's values unchanged), atomically.
+pub fn write_tiff_f32(path: &Path, image: &Image2<f32>) -> Result<(), IoError> {
+    let (w, h) = (image.width as u32, image.height as u32);
+    atomic_write(path, |out| {
+        let mut encoder = tiff::encoder::TiffEncoder::new(out).map_err(std::io::Error::other)?;
+        encoder
+            .write_image::<tiff::encoder::colortype::Gray32Float>(w, h, &image.data)
+            .map_err(std::io::Error::other)
+    })
+}
+
+/// Write a 16-bit greyscale PNG of `image` windowed linearly from `lo` (0) to `hi` (65535),
+/// atomically.
+pub fn write_png16(path: &Path, image: &Image2<f32>, lo: f32, hi: f32) -> Result<(), IoError> {
+    let scale = if hi > lo { 65535.0 / (hi - lo) } else { 0.0 };
+    let pixels: Vec<u16> = image
+        .data
+        .iter()
+        .map(|&v| ((v - lo) * scale).round().clamp(0.0, 65535.0) as u16)
+        .collect();
+    let buffer = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
+        image.width as u32,
+        image.height as u32,
+        pixels,
+    )
+    .ok_or_else(|| IoError::Encode {
+        path: path.to_path_buf(),
+        message: "image size and pixel count disagree".into(),
+    })?;
+    atomic_write(path, |w| {
+        buffer
+            .write_to(w, image::ImageFormat::Png)
+            .map_err(std::io::Error::other)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tiff_float_and_png16_round_trip_and_colour_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let img = Image2::new(3, 2, vec![0.5f32, -1.25, 3.0, 7.75, 0.0, 1e-3]).unwrap();
+        let tif = dir.path().join("drr.tif");
+        write_tiff_f32(&tif, &img).unwrap();
+        assert_eq!(read_image(&tif, 0).unwrap().image, img);
+        let png = dir.path().join("drr.png");
+        write_png16(&png, &img, -1.25, 7.75).unwrap();
+        let back = read_image(&png, 0).unwrap().image;
+        assert_eq!(back.data[1], 0.0);
+        assert_eq!(back.data[3], 65535.0);
+        assert!((back.data[0] - (1.75 / 9.0 * 65535.0)).abs() <= 0.5);
+        let rgb = dir.path().join("rgb.png");
+        crate::write_png_rgb(&rgb, &Image2::new(1, 1, vec![[1u8, 2, 3]]).unwrap()).unwrap();
+        let e = read_image(&rgb, 0).unwrap_err().to_string();
+        assert!(e.contains("rgb.png") && e.contains("greyscale"), "{e}");
+        let e = read_image(&png, 2).unwrap_err().to_string();
+        assert!(e.contains("frame 2"), "{e}");
+    }
+
+    #[test]
+    fn unknown_or_missing_files_say_what_was_expected() {
+        let dir = tempfile::tempdir().unwrap();
+        let txt = dir.path().join("notes.txt");
+        std::fs::write(&txt, "hello").unwrap();
+        let e = read_image(&txt, 0).unwrap_err().to_string();
+        assert!(e.contains("notes.txt") && e.contains(".png"), "{e}");
+        let e = read_volume(&txt, None).unwrap_err().to_string();
+        assert!(e.contains("notes.txt") && e.contains(".nii"), "{e}");
+        let e = read_volume(&dir.path().join("gone.nii"), None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("gone.nii"), "{e}");
+        // A PNG that is not one.
+        let fake = dir.path().join("fake.png");
+        std::fs::write(&fake, b"\x89PNG\r\n\x1a\n garbage").unwrap();
+        let e = read_image(&fake, 0).unwrap_err().to_string();
+        assert!(e.contains("fake.png"), "{e}");
+        // A DICOM folder without DICOM files.
+        let e = read_volume(dir.path(), None).unwrap_err().to_string();
+        assert!(e.contains("DICOM"), "{e}");
+    }
+}
