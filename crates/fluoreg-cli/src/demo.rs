@@ -17,7 +17,7 @@ use rand::SeedableRng;
 use serde_json::{json, Value};
 
 use crate::progress::Reporter;
-use crate::report::{matrix3x4, matrix4};
+use crate::report::{matrix3x4, matrix4, registration_json};
 use crate::study::RuleArg;
 use fluoreg::optim::mrf::SolverChoice;
 
@@ -352,36 +352,14 @@ fn result_json(
     let runs_json: Vec<Value> = runs
         .iter()
         .map(|r| {
-            let res = &r.result;
-            json!({
-                "optimizer": r.optimizer.name(),
-                "found_params": res.pose.params,
-                "found_world_from_ct": matrix4(&res.pose.world_from_ct_matrix()),
-                "initial_tre_mm": r.initial_tre_mm,
-                "final_tre_mm": r.final_tre_mm,
-                "final_pe_px": mean(&r.final_pe_px),
-                "final_pe_px_per_view": r.final_pe_px,
-                "final_cost": res.final_cost,
-                "drr_count": res.drr_count,
-                "cost_evaluations": res.cost_evaluations,
-                "wall_s": res.wall_s,
-                "levels": res.levels.iter().map(|l| json!({
-                    "level": l.level,
-                    "detector_px": [l.detector.0, l.detector.1],
-                    "voxel_mm": l.voxel_mm,
-                    "iterations": l.iterations,
-                    "drr_count": l.drr_count,
-                    "wall_s": l.wall_s,
-                })).collect::<Vec<_>>(),
-                "history": res.history.iter().map(|h| json!({
-                    "level": h.level,
-                    "iteration": h.iteration,
-                    "cost": h.cost,
-                    "params": h.params,
-                    "scale": h.scale,
-                    "evaluations": h.evaluations,
-                })).collect::<Vec<_>>(),
-            })
+            let mut v = registration_json(&r.result);
+            let o = v.as_object_mut().expect("an object");
+            o.insert("optimizer".into(), json!(r.optimizer.name()));
+            o.insert("initial_tre_mm".into(), json!(r.initial_tre_mm));
+            o.insert("final_tre_mm".into(), json!(r.final_tre_mm));
+            o.insert("final_pe_px".into(), json!(mean(&r.final_pe_px)));
+            o.insert("final_pe_px_per_view".into(), json!(r.final_pe_px));
+            v
         })
         .collect();
 

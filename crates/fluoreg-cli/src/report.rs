@@ -1,7 +1,37 @@
 //! Turning library values into JSON for result files.
 
+use fluoreg::RegistrationResult;
 use nalgebra::{Matrix3x4, Matrix4};
 use serde_json::{json, Value};
+
+/// A registration's result: found pose (library parameters and `world_from_ct`), final cost,
+/// counts, timings, one entry per level and the per-iteration history.
+pub fn registration_json(res: &RegistrationResult) -> Value {
+    json!({
+        "found_params": res.pose.params,
+        "found_world_from_ct": matrix4(&res.pose.world_from_ct_matrix()),
+        "final_cost": res.final_cost,
+        "drr_count": res.drr_count,
+        "cost_evaluations": res.cost_evaluations,
+        "wall_s": res.wall_s,
+        "levels": res.levels.iter().map(|l| json!({
+            "level": l.level,
+            "detector_px": [l.detector.0, l.detector.1],
+            "voxel_mm": l.voxel_mm,
+            "iterations": l.iterations,
+            "drr_count": l.drr_count,
+            "wall_s": l.wall_s,
+        })).collect::<Vec<_>>(),
+        "history": res.history.iter().map(|h| json!({
+            "level": h.level,
+            "iteration": h.iteration,
+            "cost": h.cost,
+            "params": h.params,
+            "scale": h.scale,
+            "evaluations": h.evaluations,
+        })).collect::<Vec<_>>(),
+    })
+}
 
 /// A 4x4 matrix as row-major nested arrays.
 pub fn matrix4(m: &Matrix4<f64>) -> Value {

@@ -1,0 +1,209 @@
+//! `fluoreg drr`: one DRR of a volume at a pose, written as float TIFF, MHA or a 16-bit PNG.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, bail, Context, Result};
+use clap::{Args, ValueEnum};
+use fluoreg::{render, CArm, Camera, DrrValue, RayMarcher, Renderer, Siddon};
+use nalgebra::Matrix3x4;
+
+use crate::case::{isocentre_placement, placed_pose, to_mu};
+
+/// The renderer, as an argument.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum RendererArg {
+    /// Trilinear ray marching, step half the smallest voxel.
+    Trilinear,
+    /// Siddon's exact radiological path.
+    Siddon,
+}
+
+/// Arguments of `fluoreg drr`.
+#[derive(Args, Debug)]
+pub struct DrrArgs {
+    /// The volume: NIfTI, MetaImage, NRRD or a DICOM folder.
+    #[arg(long)]
+    pub volume: PathBuf,
+    /// DICOM: which series of the folder.
+    #[arg(long)]
+    pub series_uid: Option<String>,
+    /// The volume's values: hu (converted with --mu-water, --min-hu) or mu (1/mm).
+    #[arg(long, default_value = "hu")]
+    pub values: String,
+    /// Attenuation of water, 1/mm.
+    #[arg(long, default_value_t = 0.02)]
+    pub mu_water: f64,
+    /// HU at or below this are air.
+    #[arg(long)]
+    pub min_hu: Option<f64>,
+    /// C-arm: source to isocentre, mm (ignored with --projection).
+    #[arg(long, default_value_t = 850.0)]
+    pub sid_mm: f64,
+    /// C-arm: source to detector, mm.
+    #[arg(long, default_value_t = 1020.0)]
+    pub sdd_mm: f64,
+    /// C-arm: primary angle, degrees (0 = AP, 90 = source at the patient's left).
+    #[arg(long, default_value_t = 0.0)]
+    pub primary_deg: f64,
+    /// C-arm: secondary angle, degrees (toward the head).
+    #[arg(long, default_value_t = 0.0)]
+    pub secondary_deg: f64,
+    /// A 3x4 projection matrix (world mm to homogeneous pixels), 12 numbers row by row in a
+    /// text file, instead of the C-arm.
+    #[arg(long)]
+    pub projection: Option<PathBuf>,
+    /// Detector size: W or W,H pixels.
+    #[arg(long, value_delimiter = ',', default_value = "256")]
+    pub detector_px: Vec<usize>,
+    /// Pixel spacing, mm.
+    #[arg(long, default_value_t = 1.5)]
+    pub pixel_mm: f64,
+    /// Pose tx,ty,tz (mm),rx,ry,rz (degrees), R = Rx Ry Rz about the grid centre; the
+    /// translation is where the grid centre goes relative to the isocentre (see --ct-frame).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        default_value = "0,0,0,0,0,0"
+    )]
+    pub pose: Vec<f64>,
+    /// The pose's translation is added to the CT file's own coordinates instead of placing the
+    /// grid centre on the isocentre.
+    #[arg(long)]
+    pub ct_frame: bool,
+    /// Renderer.
+    #[arg(long, value_enum, default_value_t = RendererArg::Siddon)]
+    pub renderer: RendererArg,
+    /// Write detected intensity I0 exp(-L) instead of the line integral L.
+    #[arg(long)]
+    pub intensity_i0: Option<f32>,
+    /// Output: .tif/.tiff (32-bit float), .mha (float, with spacing) or .png (16-bit, windowed
+    /// to the DRR's range).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write an 8-bit windowed preview PNG here.
+    #[arg(long)]
+    pub preview: Option<PathBuf>,
+}
+
+/// Twelve numbers of a text file as a 3x4 matrix.
+pub fn read_projection(path: &Path) -> Result<Matrix3x4<f64>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let numbers: Vec<f64> = text
+        .split(|c: char| c.is_whitespace() || c == ',' || c == '[' || c == ']' || c == ';')
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|e| {
+            anyhow!(
+                "{}: expected 12 numbers (a 3x4 matrix): {e}",
+                path.display()
+            )
+        })?;
+    if numbers.len() != 12 {
+        bail!(
+            "{}: expected 12 numbers (a 3x4 matrix, row by row), got {}",
+            path.display(),
+            numbers.len()
+        );
+    }
+    Ok(Matrix3x4::from_fn(|r, c| numbers[4 * r + c]))
+}
+
+fn camera(args: &DrrArgs) -> Result<Camera> {
+    let (w, h) = match args.detector_px[..] {
+        [w] => (w, w),
+        [w, h] => (w, h),
+        _ => bail!("--detector-px: expected W or W,H"),
+    };
+    Ok(match &args.projection {
+        Some(path) => Camera::from_projection_matrix(
+            &read_projection(path)?,
+            w,
+            h,
+            [args.pixel_mm, args.pixel_mm],
+        )
+        .with_context(|| format!("{}: projection matrix", path.display()))?,
+        None => CArm::new(args.sid_mm, args.sdd_mm, w, h, args.pixel_mm)
+            .with_angles(args.primary_deg, args.secondary_deg)
+            .camera()?,
+    })
+}
+
+/// Run `fluoreg drr`.
+pub fn run(args: &DrrArgs) -> Result<()> {
+    let [tx, ty, tz, rx, ry, rz] = args.pose[..] else {
+        bail!(
+            "--pose: expected 6 numbers tx,ty,tz,rx,ry,rz, got {}",
+            args.pose.len()
+        );
+    };
+    if args.pose.iter().any(|v| !v.is_finite()) {
+        bail!("--pose: expected finite numbers");
+    }
+    let ext = args
+        .out
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
+    if !matches!(ext.as_str(), "tif" | "tiff" | "mha" | "png") {
+        bail!(
+            "--out {}: expected a .tif, .tiff, .mha or .png file name",
+            args.out.display()
+        );
+    }
+    let camera = camera(args)?;
+    let hu = fluoreg_io::read_volume(&args.volume, args.series_uid.as_deref())?;
+    let mu = to_mu(hu, &args.values, args.mu_water, args.min_hu)?;
+    let placement = isocentre_placement(&mu, !args.ct_frame);
+    let pose = placed_pose(
+        [tx, ty, tz],
+        [rx, ry, rz],
+        placement,
+        mu.grid.centre_in_ct(),
+    );
+    let renderer: Box<dyn Renderer> = match args.renderer {
+        RendererArg::Trilinear => Box::new(RayMarcher::new(&mu, None)?),
+        RendererArg::Siddon => Box::new(Siddon::new(&mu)?),
+    };
+    drop(mu);
+    let value = match args.intensity_i0 {
+        Some(i0) if i0.is_finite() && i0 > 0.0 => DrrValue::Intensity { i0 },
+        Some(i0) => bail!("--intensity-i0: expected a finite intensity > 0, got {i0}"),
+        None => DrrValue::LineIntegral,
+    };
+    let started = std::time::Instant::now();
+    let drr = render(renderer.as_ref(), &camera, &pose.world_from_ct(), value);
+    let ms = started.elapsed().as_secs_f64() * 1e3;
+    match ext.as_str() {
+        "mha" => fluoreg_io::write_mha_image(&args.out, &drr, camera.pixel_spacing_mm())?,
+        "png" => {
+            let (lo, hi) = drr
+                .data
+                .iter()
+                .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+                    (a.min(v), b.max(v))
+                });
+            fluoreg_io::write_png16(&args.out, &drr, lo, hi)?
+        }
+        _ => fluoreg_io::write_tiff_f32(&args.out, &drr)?,
+    }
+    if let Some(p) = &args.preview {
+        fluoreg_io::write_preview_png(p, &drr)?;
+    }
+    let (lo, hi) = drr
+        .data
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        });
+    println!(
+        "wrote {} ({} x {} px of {} mm, values {lo:.4} .. {hi:.4}, rendered in {ms:.1} ms)",
+        args.out.display(),
+        drr.width,
+        drr.height,
+        args.pixel_mm
+    );
+    Ok(())
+}
