@@ -327,7 +327,10 @@ pub fn read_dicom_series(
         .windows(2)
         .map(|w| (w[1].position - w[0].position).dot(&normal))
         .collect();
-    let spacing_z = gaps.iter().sum::<f64>() / gaps.len() as f64;
+    // The median gap is the series' spacing: one missing slice then shows as the odd gap.
+    let mut sorted = gaps.clone();
+    sorted.sort_by(f64::total_cmp);
+    let spacing_z = sorted[sorted.len() / 2];
     for (k, w) in slices.windows(2).enumerate() {
         let step = w[1].position - w[0].position;
         let along = step.dot(&normal);
@@ -344,7 +347,7 @@ pub fn read_dicom_series(
             return Err(format_error(
                 &w[1].path,
                 format!(
-                    "ImagePositionPatient: slices {k} and {} are {along:.3} mm apart, the series' mean \
+                    "ImagePositionPatient: slices {k} and {} are {along:.3} mm apart, the series' \
                      spacing is {spacing_z:.3} mm: a missing slice or uneven spacing (not resampled)",
                     k + 1
                 ),

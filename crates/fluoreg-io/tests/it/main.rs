@@ -188,3 +188,72 @@ fn the_chest_radiograph_reads_the_same_from_both_transfer_syntaxes() {
             .contains("NumberOfFrames")
     );
 }
+
+/// The abdomen series copied into a fresh folder, minus the files `skip` names by index.
+fn copy_series(from: &std::path::Path, skip: &[usize]) -> (tempfile::TempDir, Vec<PathBuf>) {
+    let dir = tempfile::tempdir().unwrap();
+    let mut files: Vec<PathBuf> = std::fs::read_dir(from)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    let mut copied = Vec::new();
+    for (k, f) in files.iter().enumerate() {
+        if !skip.contains(&k) {
+            let to = dir.path().join(f.file_name().unwrap());
+            std::fs::copy(f, &to).unwrap();
+            copied.push(to);
+        }
+    }
+    (dir, copied)
+}
+
+#[test]
+fn dicom_folders_with_two_series_or_a_missing_slice_are_refused_clearly() {
+    use dicom_core::{DataElement, PrimitiveValue, VR};
+    let Some(data) = data("dicom_folders_with_two_series_or_a_missing_slice_are_refused_clearly")
+    else {
+        return;
+    };
+    let series = data.join("abdomen_ct_dicom");
+    // A stray non-DICOM file is skipped and listed.
+    let (dir, _) = copy_series(&series, &[]);
+    std::fs::write(dir.path().join("README.txt"), "notes").unwrap();
+    let (v, info) = fluoreg_io::read_dicom_series(dir.path(), None).unwrap();
+    assert_eq!(v.grid.dims[2], 20);
+    assert_eq!(info.skipped.len(), 1);
+    // A missing slice in the middle: uneven spacing.
+    let (dir, _) = copy_series(&series, &[9]);
+    let e = fluoreg_io::read_dicom_series(dir.path(), None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("missing slice") && e.contains("4.000 mm apart"),
+        "{e}"
+    );
+    // Two series: refused without a choice, each readable with one.
+    let (dir, files) = copy_series(&series, &[]);
+    for f in &files[..5] {
+        let mut obj = dicom_object::open_file(f).unwrap();
+        obj.put(DataElement::new(
+            dicom_dictionary_std::tags::SERIES_INSTANCE_UID,
+            VR::UI,
+            PrimitiveValue::from("1.2.826.0.1.3680043.2.1125.99"),
+        ));
+        obj.write_to_file(f).unwrap();
+    }
+    let e = fluoreg_io::read_dicom_series(dir.path(), None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("2 series") && e.contains("(5 slices)") && e.contains("(15 slices)"),
+        "{e}"
+    );
+    let (v, _) =
+        fluoreg_io::read_dicom_series(dir.path(), Some("1.2.826.0.1.3680043.2.1125.99")).unwrap();
+    assert_eq!(v.grid.dims[2], 5);
+    let e = fluoreg_io::read_dicom_series(dir.path(), Some("9.9"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("no series 9.9"), "{e}");
+}
