@@ -43,29 +43,47 @@ pub fn run(command: &BenchCommand) -> Result<()> {
         )
         .join("chest_ct.nii.gz"),
     };
-    let hu = fluoreg_io::read_nifti(&path)?;
+    let hu = fluoreg_io::read_volume(&path, None)?;
     // plastimatch's HU rule, so that the numbers compare with `bench/peers/plastimatch.sh`.
     let mu = HuToMu::plastimatch().apply(&hu);
     drop(hu);
     let centre = mu.grid.centre_in_ct();
     let placement =
         Pose::new([-centre.x, -centre.y, -centre.z, 0.0, 0.0, 0.0], centre).world_from_ct();
-    let renderers: [(&str, Box<dyn Renderer>); 2] = [
-        ("trilinear", Box::new(RayMarcher::new(&mu, None)?)),
-        ("siddon", Box::new(Siddon::new(&mu)?)),
-    ];
+    let marcher = RayMarcher::new(&mu, None)?;
+    let siddon = Siddon::new(&mu)?;
     println!(
-        "volume {} ({} x {} x {}), {} repeats, median ms per DRR (volume loading not timed)",
+        "volume {} ({} x {} x {}, {:.1} MB as f32), {} repeats, median ms per DRR (volume \
+         loading not timed)",
         path.display(),
         mu.grid.dims[0],
         mu.grid.dims[1],
         mu.grid.dims[2],
+        mu.data.len() as f64 * 4.0 / 1e6,
         args.repeats
     );
-    println!("| detector | renderer | threads | ms per DRR | Mrays/s |");
-    println!("| --- | --- | --- | --- | --- |");
+    println!(
+        "held: trilinear {:.1} MB (padded volume + empty-space map, {:.0} % of 8^3 blocks \
+         empty), siddon {:.1} MB",
+        marcher.bytes_held() as f64 / 1e6,
+        100.0 * marcher.empty_fraction(),
+        siddon.bytes_held() as f64 / 1e6
+    );
+    drop(mu);
+    let renderers: [(&str, Box<dyn Renderer>); 3] = [
+        ("trilinear", Box::new(marcher.clone())),
+        (
+            "trilinear, no skipping",
+            Box::new(marcher.clone().without_empty_space_skipping()),
+        ),
+        ("siddon", Box::new(siddon)),
+    ];
+    println!("| detector | renderer | threads | ms per DRR | Mrays/s | Msamples/s |");
+    println!("| --- | --- | --- | --- | --- | --- |");
     for (size, pixel_mm) in [(256usize, 1.5), (512, 0.75)] {
         let camera = CArm::new(850.0, 1020.0, size, size, pixel_mm).camera()?;
+        // The marcher's samples along the clipped rays: the nominal work of one DRR.
+        let (samples, _) = marcher.sample_counts(&camera, &placement);
         for (name, renderer) in &renderers {
             for &threads in &args.threads {
                 let pool = rayon::ThreadPoolBuilder::new()
@@ -94,8 +112,13 @@ pub fn run(command: &BenchCommand) -> Result<()> {
                 });
                 times.sort_by(f64::total_cmp);
                 let ms = times[times.len() / 2];
+                let msamples = if name.starts_with("trilinear") {
+                    format!("{:.0}", samples as f64 / (ms * 1e3))
+                } else {
+                    "-".into()
+                };
                 println!(
-                    "| {size}^2 @ {pixel_mm} mm | {name} | {threads} | {ms:.1} | {:.1} |",
+                    "| {size}^2 @ {pixel_mm} mm | {name} | {threads} | {ms:.1} | {:.1} | {msamples} |",
                     (size * size) as f64 / (ms * 1e3)
                 );
             }

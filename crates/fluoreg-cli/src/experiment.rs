@@ -106,8 +106,8 @@ pub struct ExperimentArgs {
     /// grow when jobs share cores.
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
-    /// A CT volume (NIfTI-1, .nii or .nii.gz) instead of the built-in phantom; its grid
-    /// centre is put on the isocentre and HU become mu as in GUIDE.md.
+    /// A CT volume (NIfTI, MetaImage, NRRD or a DICOM folder) instead of the built-in
+    /// phantom; its grid centre is put on the isocentre and HU become mu as in GUIDE.md.
     #[arg(long)]
     pub volume: Option<PathBuf>,
     /// Halve the volume's resolution this many times (Gaussian blur + 2x decimation) first.
@@ -404,7 +404,7 @@ fn build_setup(args: &ExperimentArgs) -> Result<TwoViewSetup> {
             voxel_mm: args.phantom_voxel_mm,
         })?,
         Some(path) => {
-            let hu = fluoreg_io::read_nifti(path)?;
+            let hu = fluoreg_io::read_volume(path, None)?;
             let conversion = HuToMu {
                 mu_water: args.mu_water as f32,
                 ..HuToMu::default()

@@ -34,6 +34,7 @@ pub fn read_nifti(path: &Path) -> Result<Volume<f32>, IoError> {
     if let Some(bytes) = nifti2_bytes(path)? {
         return read_nifti2(path, &bytes);
     }
+    check_nifti1_size(path)?;
     let object = ReaderOptions::new()
         .read_file(path)
         .map_err(|e| format_error(path, format!("not a readable NIfTI-1 file: {e}")))?;
@@ -220,6 +221,49 @@ fn affine(h: &Geometry) -> Result<Matrix4<f64>, String> {
         m[(a, a)] = pixdim[a];
     }
     Ok(m)
+}
+
+/// For an uncompressed NIfTI-1 file, refuse a header whose sizes need more voxel bytes than
+/// the file holds before the reader reserves memory for them (a corrupt header could ask for
+/// terabytes). Compressed files are checked as they are read.
+fn check_nifti1_size(path: &Path) -> Result<(), IoError> {
+    let mut file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    let mut h = [0u8; 348];
+    if file.read_exact(&mut h).is_err() || h[..2] == [0x1f, 0x8b] {
+        return Ok(()); // too short (the reader says so) or gzip
+    }
+    let big = i32::from_le_bytes(h[0..4].try_into().expect("4")) != 348;
+    let i16_at = |at: usize| {
+        let a = [h[at], h[at + 1]];
+        if big {
+            i16::from_be_bytes(a)
+        } else {
+            i16::from_le_bytes(a)
+        }
+    };
+    let f32_at = |at: usize| {
+        let a = [h[at], h[at + 1], h[at + 2], h[at + 3]];
+        if big {
+            f32::from_be_bytes(a)
+        } else {
+            f32::from_le_bytes(a)
+        }
+    };
+    let rank = i16_at(40).clamp(0, 7) as usize;
+    let voxels: u128 = (1..=rank)
+        .map(|k| i16_at(40 + 2 * k).max(0) as u128)
+        .product();
+    let bytes = voxels * (i16_at(72).max(0) as u128 / 8) + f32_at(108).max(0.0) as u128;
+    let size = file.metadata().map_err(|e| IoError::io(path, e))?.len() as u128;
+    if bytes > size {
+        return Err(format_error(
+            path,
+            format!(
+                "dim/bitpix/vox_offset: the header needs {bytes} bytes, the file has {size} (truncated or corrupt)"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// The whole (decompressed) file when it is NIfTI-2, `None` for anything else (NIfTI-1 or not
@@ -644,6 +688,12 @@ pub(crate) mod tests {
             e.contains("nan.nii") && e.contains("voxel (2, 1, 0)"),
             "{e}"
         );
+        let mut huge = int16_header();
+        huge.dims = [30_000, 30_000, 30_000];
+        let e = read(&nifti_bytes(&huge, &ramp_i16(12)), "huge.nii")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("huge.nii") && e.contains("truncated"), "{e}");
         let e = read(b"not a nifti file at all", "text.nii")
             .unwrap_err()
             .to_string();

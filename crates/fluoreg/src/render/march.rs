@@ -30,7 +30,15 @@ pub struct RayMarcher {
     content_lo: Vector3<f64>,
     content_hi: Vector3<f64>,
     step_mm: f64,
+    /// Per block of `BLOCK^3` padded voxels: every sample whose base voxel lies in the block
+    /// reads only zeros (the block and its one-voxel reach are all 0), so it can be skipped.
+    empty_blocks: Vec<bool>,
+    block_dims: [usize; 3],
 }
+
+/// log2 of the block side of the empty-space map (8 voxels).
+const BLOCK_SHIFT: u32 = 3;
+const BLOCK: usize = 1 << BLOCK_SHIFT;
 
 /// One in 32.32 fixed point.
 const FIXED_ONE: f64 = 4_294_967_296.0;
@@ -58,6 +66,7 @@ impl RayMarcher {
             }
         }
         let (content_lo, content_hi) = content_box(volume);
+        let (empty_blocks, block_dims) = empty_blocks(&padded, padded_dims);
         Ok(Self {
             grid: volume.grid.clone(),
             padded,
@@ -65,6 +74,8 @@ impl RayMarcher {
             content_lo,
             content_hi,
             step_mm,
+            empty_blocks,
+            block_dims,
         })
     }
 
@@ -73,34 +84,82 @@ impl RayMarcher {
         self.step_mm
     }
 
-    /// Bytes held for the volume.
+    /// Bytes held: the padded volume and the empty-space map.
     pub fn bytes_held(&self) -> usize {
-        self.padded.len() * std::mem::size_of::<f32>()
+        self.padded.len() * std::mem::size_of::<f32>() + self.empty_blocks.len()
     }
 
-    /// The line integral along one ray `source + t d`, `t` in `[0, 1]`, `d_len_mm = |d|` in mm.
+    /// The same marcher without empty-space skipping (every sample visited), to measure what
+    /// the skipping gains; the results are identical.
+    pub fn without_empty_space_skipping(mut self) -> Self {
+        self.empty_blocks.iter_mut().for_each(|e| *e = false);
+        self
+    }
+
+    /// The fraction of blocks of the empty-space map that are skipped (all zero).
+    pub fn empty_fraction(&self) -> f64 {
+        self.empty_blocks.iter().filter(|&&e| e).count() as f64
+            / self.empty_blocks.len().max(1) as f64
+    }
+
+    /// The samples of one ray `source + t d` (`t` in `[0, 1]`, `|d| = d_len_mm` mm) that
+    /// fall in the content box: `(first, last, t0, dt, weight)` where the samples are
+    /// `t0 + (s + 0.5) dt` for `s` in `first..=last` and each adds `mu * weight`.
     #[inline]
-    fn march(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32 {
+    fn samples(
+        &self,
+        source: &Vector3<f64>,
+        d: &Vector3<f64>,
+        d_len_mm: f64,
+    ) -> Option<(f64, f64, f64, f64, f64)> {
         let [nx, ny, nz] = self.grid.dims;
         let box_lo = Vector3::repeat(-0.5);
         let box_hi = Vector3::new(nx as f64 - 0.5, ny as f64 - 0.5, nz as f64 - 0.5);
-        let Some((t0, t1)) = clip_to_box(source, d, &box_lo, &box_hi, 0.0, 1.0) else {
-            return 0.0;
-        };
+        let (t0, t1) = clip_to_box(source, d, &box_lo, &box_hi, 0.0, 1.0)?;
         let length_mm = (t1 - t0) * d_len_mm;
         let n = (length_mm / self.step_mm).ceil().max(1.0);
         let dt = (t1 - t0) / n;
         // The samples are fixed by the whole clipped ray (so results do not depend on the
         // content box); only those inside the content box are visited.
-        let Some((c0, c1)) = clip_to_box(source, d, &self.content_lo, &self.content_hi, t0, t1)
-        else {
-            return 0.0;
-        };
+        let (c0, c1) = clip_to_box(source, d, &self.content_lo, &self.content_hi, t0, t1)?;
         let first = ((c0 - t0) / dt - 0.5).ceil().max(0.0);
         let last = ((c1 - t0) / dt - 0.5).floor().min(n - 1.0);
-        if last < first {
-            return 0.0;
+        (last >= first).then_some((first, last, t0, dt, length_mm / n))
+    }
+
+    /// Samples per DRR: `(along the clipped rays, inside the content box)`, for benchmarks'
+    /// samples-per-second figures.
+    pub fn sample_counts(
+        &self,
+        camera: &crate::geometry::Camera,
+        world_from_ct: &nalgebra::Isometry3<f64>,
+    ) -> (u64, u64) {
+        let rays = super::ViewRays::new(camera, world_from_ct, &self.grid);
+        let [nx, ny, nz] = self.grid.dims;
+        let box_hi = Vector3::new(nx as f64 - 0.5, ny as f64 - 0.5, nz as f64 - 0.5);
+        let (mut all, mut visited) = (0u64, 0u64);
+        for v in 0..camera.height() {
+            for u in 0..camera.width() {
+                let (d, len) = rays.direction(u as f64, v as f64);
+                if let Some((t0, t1)) =
+                    clip_to_box(&rays.source, &d, &Vector3::repeat(-0.5), &box_hi, 0.0, 1.0)
+                {
+                    all += ((t1 - t0) * len / self.step_mm).ceil().max(1.0) as u64;
+                }
+                if let Some((first, last, ..)) = self.samples(&rays.source, &d, len) {
+                    visited += (last - first) as u64 + 1;
+                }
+            }
         }
+        (all, visited)
+    }
+
+    /// The line integral along one ray `source + t d`, `t` in `[0, 1]`, `d_len_mm = |d|` in mm.
+    #[inline]
+    fn march(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32 {
+        let Some((first, last, t0, dt, weight)) = self.samples(source, d, d_len_mm) else {
+            return 0.0;
+        };
         // +1: index space of the padded volume, where every sample lies in [0.5, n + 0.5].
         let start = source + d * (t0 + (first + 0.5) * dt) + Vector3::repeat(1.0);
         let inc = d * dt;
@@ -111,10 +170,26 @@ impl RayMarcher {
         let (sy, sz) = (px, px * py);
         let data = &self.padded[..];
         const FRAC: f32 = 1.0 / 4_294_967_296.0;
+        let [bx, by, _] = self.block_dims;
+        let empty = &self.empty_blocks[..];
         let mut sum = 0.0f32;
-        for _ in first as usize..=last as usize {
+        let mut left = (last - first) as u64 + 1;
+        while left > 0 {
             let (i, j, k) = ((x >> 32) as usize, (y >> 32) as usize, (z >> 32) as usize);
             debug_assert!(x >= 0 && y >= 0 && z >= 0 && i + 1 < px && j + 1 < py && k + 1 < pz);
+            let block = (i >> BLOCK_SHIFT) + bx * ((j >> BLOCK_SHIFT) + by * (k >> BLOCK_SHIFT));
+            if empty[block] {
+                // Every sample until the ray leaves this block adds exactly 0: jump past them.
+                let skip = samples_in_block(x, ix)
+                    .min(samples_in_block(y, iy))
+                    .min(samples_in_block(z, iz))
+                    .min(left);
+                x += ix * skip as i64;
+                y += iy * skip as i64;
+                z += iz * skip as i64;
+                left -= skip;
+                continue;
+            }
             let fx = (x & 0xFFFF_FFFF) as f32 * FRAC;
             let fy = (y & 0xFFFF_FFFF) as f32 * FRAC;
             let fz = (z & 0xFFFF_FFFF) as f32 * FRAC;
@@ -129,9 +204,59 @@ impl RayMarcher {
             x += ix;
             y += iy;
             z += iz;
+            left -= 1;
         }
-        sum * (length_mm / n) as f32
+        sum * weight as f32
     }
+}
+
+/// How many samples, starting at fixed-point coordinate `x` and stepping by `inc`, stay in
+/// the current block along this axis (at least 1; unbounded when the axis does not move).
+#[inline]
+fn samples_in_block(x: i64, inc: i64) -> u64 {
+    let shift = 32 + BLOCK_SHIFT;
+    if inc > 0 {
+        let end = ((x >> shift) + 1) << shift;
+        ((end - x + inc - 1) / inc) as u64
+    } else if inc < 0 {
+        let start = (x >> shift) << shift;
+        ((x - start) / -inc) as u64 + 1
+    } else {
+        u64::MAX
+    }
+}
+
+/// The empty-space map of a padded volume: block `b` is empty when every voxel a sample based
+/// in it can read (the block grown by one voxel on its high sides) is 0.
+fn empty_blocks(padded: &[f32], dims: [usize; 3]) -> (Vec<bool>, [usize; 3]) {
+    let block_dims = dims.map(|d| d.div_ceil(BLOCK));
+    let [bx, by, bz] = block_dims;
+    let mut nonzero = vec![false; bx * by * bz];
+    let [px, py, pz] = dims;
+    for k in 0..pz {
+        for j in 0..py {
+            let row = &padded[(k * py + j) * px..][..px];
+            for (i, &v) in row.iter().enumerate() {
+                if v != 0.0 {
+                    // A non-zero voxel is read by samples based in its own block and, as the
+                    // "+1" corner, by those based in the blocks just below it on each axis.
+                    // Only a voxel on a block's low face is read from the block below too.
+                    let low = |c: usize| if c & (BLOCK - 1) == 0 && c > 0 { 2 } else { 1 };
+                    for dk in 0..low(k) {
+                        for dj in 0..low(j) {
+                            for di in 0..low(i) {
+                                let b = ((i - di) >> BLOCK_SHIFT)
+                                    + bx * (((j - dj) >> BLOCK_SHIFT)
+                                        + by * ((k - dk) >> BLOCK_SHIFT));
+                                nonzero[b] = true;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+    (nonzero.into_iter().map(|n| !n).collect(), block_dims)
 }
 
 /// The index-space box outside which trilinear samples of `volume` are 0 (see
@@ -335,6 +460,55 @@ mod tests {
         for (i, l) in intensity.data.iter().zip(&batch[0].data) {
             assert!((i - 1000.0 * (-l).exp()).abs() < 1e-3);
         }
+    }
+
+    #[test]
+    fn empty_space_skipping_changes_no_pixel() {
+        // The phantom thresholded so that much of it is exactly 0 (air, brain gaps), seen at
+        // oblique poses: with and without skipping every pixel is the same to rounding.
+        let mut v = crate::phantom::head_phantom(&crate::phantom::PhantomOptions {
+            seed: 1,
+            dims: [48; 3],
+            voxel_mm: 4.0,
+        })
+        .unwrap();
+        for x in v.data.iter_mut() {
+            if *x < 0.025 {
+                *x = 0.0;
+            }
+        }
+        let fast = RayMarcher::new(&v, None).unwrap();
+        assert!(fast.empty_fraction() > 0.2, "{}", fast.empty_fraction());
+        let slow = fast.clone().without_empty_space_skipping();
+        let camera = CArm::new(850.0, 1020.0, 64, 48, 4.0).camera().unwrap();
+        for params in [
+            [0.0; 6],
+            [7.0, -3.0, 11.0, 21.0, -33.0, 48.0],
+            [-20.0, 5.0, 0.0, 90.0, 0.0, 13.0],
+        ] {
+            let pose = Pose::new(params, v.grid.centre_in_ct()).world_from_ct();
+            let a = render(&fast, &camera, &pose, DrrValue::LineIntegral);
+            let b = render(&slow, &camera, &pose, DrrValue::LineIntegral);
+            let worst = a
+                .data
+                .iter()
+                .zip(&b.data)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f32::max);
+            let peak = b.data.iter().cloned().fold(0.0, f32::max);
+            assert!(peak > 1.0 && worst <= 1e-6 * peak, "{worst} of {peak}");
+        }
+    }
+
+    #[test]
+    fn samples_in_block_counts_to_the_block_face() {
+        let one = 1i64 << 32;
+        // From 2.5 voxels, samples up to 7.5 are in block 0: 11 at +0.5 per step, 6 at +1.
+        assert_eq!(samples_in_block(5 * one / 2, one / 2), 11);
+        assert_eq!(samples_in_block(5 * one / 2, one), 6);
+        // Downwards from 9.0 by 1: 9.0 and 8.0 are in block 1.
+        assert_eq!(samples_in_block(9 * one, -one), 2);
+        assert_eq!(samples_in_block(9 * one, 0), u64::MAX);
     }
 
     #[test]

@@ -110,10 +110,10 @@ pub trait Renderer: Sync + Send {
     /// `d_len_mm` is the length of `d` in mm.
     fn trace(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32;
 
-    /// Line integrals for row `v` of a view into `out` (`out.len() == rays.width`).
-    fn render_row(&self, rays: &ViewRays, v: usize, out: &mut [f32]) {
-        for (u, px) in out.iter_mut().enumerate() {
-            let (d, len) = rays.direction(u as f64, v as f64);
+    /// Line integrals for the pixels `u0 .. u0 + out.len()` of row `v` of a view into `out`.
+    fn render_span(&self, rays: &ViewRays, v: usize, u0: usize, out: &mut [f32]) {
+        for (k, px) in out.iter_mut().enumerate() {
+            let (d, len) = rays.direction((u0 + k) as f64, v as f64);
             *px = self.trace(&rays.source, &d, len);
         }
     }
@@ -138,6 +138,11 @@ pub(crate) fn nonzero_bounds(
     }
     (lo[0] != usize::MAX).then_some((lo, hi))
 }
+
+/// Rows per work item (a band) of the batch renderer.
+const TILE_ROWS: usize = 8;
+/// Columns per tile within a band.
+const TILE_COLUMNS: usize = 16;
 
 /// One DRR of the volume held by `renderer`, placed by `world_from_ct`, seen by `camera`.
 /// Rows are rendered in parallel.
@@ -174,14 +179,32 @@ pub fn render_batch_into(
         .iter()
         .map(|p| ViewRays::new(camera, p, renderer.grid()))
         .collect();
-    out.par_chunks_mut(w).enumerate().for_each(|(n, row)| {
-        renderer.render_row(&rays[n / h], n % h, row);
-        if value != DrrValue::LineIntegral {
-            for x in row.iter_mut() {
-                *x = value.apply(*x);
+    // Work items are bands of TILE_ROWS rows of one view, walked in tiles of TILE_COLUMNS
+    // columns: neighbouring rays cross neighbouring voxels, so a tile's rays share the cache
+    // lines a row of the whole detector would have evicted.
+    out.par_chunks_mut(w * h)
+        .enumerate()
+        .flat_map(|(p, image)| {
+            image
+                .par_chunks_mut(w * TILE_ROWS)
+                .enumerate()
+                .map(move |(b, band)| (p, b, band))
+        })
+        .for_each(|(p, b, band)| {
+            let rows = band.len() / w;
+            let v0 = b * TILE_ROWS;
+            for u0 in (0..w).step_by(TILE_COLUMNS) {
+                let span = TILE_COLUMNS.min(w - u0);
+                for r in 0..rows {
+                    renderer.render_span(&rays[p], v0 + r, u0, &mut band[r * w + u0..][..span]);
+                }
             }
-        }
-    });
+            if value != DrrValue::LineIntegral {
+                for x in band.iter_mut() {
+                    *x = value.apply(*x);
+                }
+            }
+        });
 }
 
 /// DRRs for many poses as separate images (see [`render_batch_into`]).

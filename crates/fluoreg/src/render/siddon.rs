@@ -26,7 +26,14 @@ pub struct Siddon {
     /// Face-coordinate box (index + 0.5) of the non-zero voxels: `[lo, hi + 1]`.
     content_lo: Vector3<f64>,
     content_hi: Vector3<f64>,
+    /// Per block of `BLOCK^3` voxels: all zero, so the walk jumps over it.
+    empty_blocks: Vec<bool>,
+    block_dims: [usize; 3],
 }
+
+/// log2 of the block side of the empty-space map (8 voxels).
+const BLOCK_SHIFT: u32 = 3;
+const BLOCK: usize = 1 << BLOCK_SHIFT;
 
 impl Siddon {
     /// A Siddon renderer over `volume` (mu in 1/mm). Fails on non-finite voxels.
@@ -39,12 +46,38 @@ impl Siddon {
                 Vector3::new(hi[0] as f64 + 1.0, hi[1] as f64 + 1.0, hi[2] as f64 + 1.0),
             ),
         };
+        let [nx, ny, nz] = volume.grid.dims;
+        let block_dims = [nx, ny, nz].map(|d| d.div_ceil(BLOCK));
+        let mut nonzero = vec![false; block_dims.iter().product()];
+        for (n, &v) in volume.data.iter().enumerate() {
+            if v != 0.0 {
+                let (i, j, k) = (n % nx, (n / nx) % ny, n / (nx * ny));
+                nonzero[(i >> BLOCK_SHIFT)
+                    + block_dims[0] * ((j >> BLOCK_SHIFT) + block_dims[1] * (k >> BLOCK_SHIFT))] =
+                    true;
+            }
+        }
         Ok(Self {
             grid: volume.grid.clone(),
             data: volume.data.clone(),
             content_lo,
             content_hi,
+            empty_blocks: nonzero.into_iter().map(|n| !n).collect(),
+            block_dims,
         })
+    }
+
+    /// The same renderer without empty-space skipping (every voxel on a ray visited), to
+    /// measure what the skipping gains; the results agree to rounding.
+    pub fn without_empty_space_skipping(mut self) -> Self {
+        self.empty_blocks.iter_mut().for_each(|e| *e = false);
+        self
+    }
+
+    fn block_of(&self, index: &[isize; 3]) -> usize {
+        let [bx, by, _] = self.block_dims;
+        (index[0] as usize >> BLOCK_SHIFT)
+            + bx * ((index[1] as usize >> BLOCK_SHIFT) + by * (index[2] as usize >> BLOCK_SHIFT))
     }
 
     /// Bytes held for the volume.
@@ -61,59 +94,103 @@ impl Siddon {
             return 0.0;
         };
         let dims = self.grid.dims;
-        let mut index = [0isize; 3];
-        let mut step = [0isize; 3];
-        let mut t_next = [f64::INFINITY; 3];
-        let mut t_delta = [f64::INFINITY; 3];
-        // The voxel the ray is in just after entering: evaluated between the entry and the
-        // first face crossing, so that a ray entering on a face starts in the right voxel.
-        for a in 0..3 {
-            if d[a] > 0.0 {
-                step[a] = 1;
-                t_delta[a] = 1.0 / d[a];
-                t_next[a] = ((s[a] + d[a] * t0).floor() + 1.0 - s[a]) / d[a];
-            } else if d[a] < 0.0 {
-                step[a] = -1;
-                t_delta[a] = -1.0 / d[a];
-                t_next[a] = ((s[a] + d[a] * t0).ceil() - 1.0 - s[a]) / d[a];
-            }
-        }
-        let first = t_next.iter().cloned().fold(t1, f64::min);
-        let mid = 0.5 * (t0 + first);
-        for a in 0..3 {
-            index[a] = ((s[a] + d[a] * mid).floor() as isize).clamp(0, dims[a] as isize - 1);
-        }
-        // Walk the voxels: the linear index and the voxels left along each axis step
-        // incrementally, so a visit is a comparison, an addition and a load.
         let stride = [1isize, dims[0] as isize, (dims[0] * dims[1]) as isize];
-        let mut n = index[0] * stride[0] + index[1] * stride[1] + index[2] * stride[2];
-        let mut left = [0isize; 3];
-        for a in 0..3 {
-            left[a] = if step[a] > 0 {
-                dims[a] as isize - 1 - index[a]
-            } else {
-                index[a]
-            };
-        }
-        let mut t = t0;
         let mut sum = 0.0f64;
-        loop {
-            // The nearest face crossing (or the exit).
-            let (mut axis, mut t_hit) = (3, t1);
-            for (a, &ta) in t_next.iter().enumerate() {
-                if ta < t_hit {
-                    t_hit = ta;
-                    axis = a;
+        let mut t = t0;
+        // The empty block the last jump left, if any: rounding can put the restart back in
+        // it, and it must then be walked (its zeros add nothing) rather than jumped again.
+        let mut left_block = usize::MAX;
+        // Each pass starts the walk at `t` (the entry, or where the ray leaves an empty
+        // block) and walks voxel by voxel until the exit or the next empty block.
+        'walk: while t < t1 {
+            let mut index = [0isize; 3];
+            let mut step = [0isize; 3];
+            let mut t_next = [f64::INFINITY; 3];
+            let mut t_delta = [f64::INFINITY; 3];
+            // The voxel the ray is in just after `t`: evaluated between `t` and the first
+            // face crossing, so that a ray starting on a face starts in the right voxel; the
+            // next crossings are then derived from that voxel, so that rounding at a face can
+            // only cost a zero-length visit, never put the walk a voxel off.
+            let mut first = t1;
+            for a in 0..3 {
+                let p = s[a] + d[a] * t;
+                if d[a] > 0.0 {
+                    first = first.min((p.floor() + 1.0 - s[a]) / d[a]);
+                } else if d[a] < 0.0 {
+                    first = first.min((p.ceil() - 1.0 - s[a]) / d[a]);
                 }
             }
-            sum += self.data[n as usize] as f64 * (t_hit - t);
-            if axis == 3 || left[axis] == 0 {
-                break;
+            let mid = 0.5 * (t + first);
+            for a in 0..3 {
+                index[a] = ((s[a] + d[a] * mid).floor() as isize).clamp(0, dims[a] as isize - 1);
+                if d[a] > 0.0 {
+                    step[a] = 1;
+                    t_delta[a] = 1.0 / d[a];
+                    t_next[a] = ((index[a] + 1) as f64 - s[a]) / d[a];
+                } else if d[a] < 0.0 {
+                    step[a] = -1;
+                    t_delta[a] = -1.0 / d[a];
+                    t_next[a] = (index[a] as f64 - s[a]) / d[a];
+                }
             }
-            t = t_hit;
-            left[axis] -= 1;
-            n += step[axis] * stride[axis];
-            t_next[axis] += t_delta[axis];
+            // The linear index and the voxels left along each axis step incrementally, so a
+            // visit is a comparison, an addition and a load.
+            let mut n = index[0] * stride[0] + index[1] * stride[1] + index[2] * stride[2];
+            let mut left = [0isize; 3];
+            // The index, modulo the block side, at which a step enters a new block.
+            let mut entry = [0isize; 3];
+            for a in 0..3 {
+                left[a] = if step[a] > 0 {
+                    dims[a] as isize - 1 - index[a]
+                } else {
+                    index[a]
+                };
+                entry[a] = if step[a] > 0 { 0 } else { BLOCK as isize - 1 };
+            }
+            let mut check_block = true;
+            loop {
+                let block = if check_block {
+                    self.block_of(&index)
+                } else {
+                    usize::MAX
+                };
+                if check_block && block != left_block && self.empty_blocks[block] {
+                    // Jump to where the ray leaves this block of zeros.
+                    let mut exit = t1;
+                    for a in 0..3 {
+                        if step[a] != 0 {
+                            let in_block = index[a] & (BLOCK as isize - 1);
+                            let faces = if step[a] > 0 {
+                                BLOCK as isize - 1 - in_block
+                            } else {
+                                in_block
+                            };
+                            exit = exit.min(t_next[a] + t_delta[a] * faces as f64);
+                        }
+                    }
+                    t = exit;
+                    left_block = block;
+                    continue 'walk;
+                }
+                // The nearest face crossing (or the exit).
+                let (mut axis, mut t_hit) = (3, t1);
+                for (a, &ta) in t_next.iter().enumerate() {
+                    if ta < t_hit {
+                        t_hit = ta;
+                        axis = a;
+                    }
+                }
+                sum += self.data[n as usize] as f64 * (t_hit - t);
+                if axis == 3 || left[axis] == 0 {
+                    break 'walk;
+                }
+                t = t_hit;
+                left[axis] -= 1;
+                index[axis] += step[axis];
+                n += step[axis] * stride[axis];
+                t_next[axis] += t_delta[axis];
+                check_block = index[axis] & (BLOCK as isize - 1) == entry[axis];
+            }
         }
         (sum * d_len_mm) as f32
     }
@@ -206,6 +283,48 @@ mod tests {
     /// difference (first-order convergence); at the phantom's default 1.5 mm they agree to
     /// 1 %. (On the real chest CT: `fluoreg-io`'s real-data test.)
     #[test]
+    fn empty_space_skipping_changes_no_pixel_even_on_axis_aligned_rays() {
+        // A thresholded phantom (much of it exactly 0) at an axis-aligned pose, where rays
+        // run along voxel faces and restarts land on faces, and at oblique ones.
+        let mut v = head_phantom(&PhantomOptions {
+            seed: 2,
+            dims: [48; 3],
+            voxel_mm: 4.0,
+        })
+        .unwrap();
+        for x in v.data.iter_mut() {
+            if *x < 0.025 {
+                *x = 0.0;
+            }
+        }
+        let fast = Siddon::new(&v).unwrap();
+        assert!(fast.empty_blocks.iter().filter(|&&e| e).count() * 5 > fast.empty_blocks.len());
+        let slow = fast.clone().without_empty_space_skipping();
+        for (primary, params) in [
+            (0.0, [0.0; 6]),
+            (90.0, [0.0; 6]),
+            (30.0, [7.0, -3.0, 11.0, 21.0, -33.0, 48.0]),
+            (0.0, [-20.0, 5.0, 0.0, 90.0, 0.0, 13.0]),
+        ] {
+            let camera = CArm::new(850.0, 1020.0, 64, 48, 4.0)
+                .with_angles(primary, 0.0)
+                .camera()
+                .unwrap();
+            let pose = Pose::new(params, v.grid.centre_in_ct()).world_from_ct();
+            let a = render(&fast, &camera, &pose, DrrValue::LineIntegral);
+            let b = render(&slow, &camera, &pose, DrrValue::LineIntegral);
+            let worst = a
+                .data
+                .iter()
+                .zip(&b.data)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0, f32::max);
+            let peak = b.data.iter().cloned().fold(0.0, f32::max);
+            assert!(peak > 1.0 && worst <= 1e-5 * peak, "{worst} of {peak}");
+        }
+    }
+
+    #[test]
     fn agrees_with_trilinear_marching_and_converges_with_resolution() {
         let difference = |dims: usize, voxel_mm: f64| {
             let vol = head_phantom(&PhantomOptions {
@@ -248,5 +367,69 @@ mod tests {
             (1.5..3.0).contains(&ratio),
             "{coarse} / {fine} = {ratio}: not first order"
         );
+    }
+}
+#[cfg(test)]
+mod random_ray_tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// The line integral by brute force: the nearest voxel's value at 20,000 midpoints.
+    fn brute_force(v: &Volume<f32>, s: &Vector3<f64>, d: &Vector3<f64>) -> f64 {
+        let n = 20_000;
+        let dims = v.grid.dims;
+        let mut sum = 0.0;
+        for k in 0..n {
+            let p = s + d * ((k as f64 + 0.5) / n as f64);
+            let idx: Vec<f64> = (0..3).map(|a| (p[a] + 0.5).floor()).collect();
+            if (0..3).all(|a| idx[a] >= 0.0 && idx[a] < dims[a] as f64) {
+                sum +=
+                    v.data[v
+                        .grid
+                        .linear_index(idx[0] as usize, idx[1] as usize, idx[2] as usize)]
+                        as f64;
+            }
+        }
+        sum / n as f64
+    }
+
+    #[test]
+    fn random_rays_match_brute_force_with_and_without_skipping() {
+        // Sparse random voxels (most 8^3 blocks empty) and rays from anywhere to anywhere,
+        // many starting on faces of the volume box: the walk must match a brute-force
+        // integral, and skipping must change nothing.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        let g = Grid3::centred([20, 19, 18], Vector3::repeat(1.0)).unwrap();
+        let data: Vec<f32> = (0..g.len())
+            .map(|_| if rng.gen_bool(0.003) { 1.0 } else { 0.0 })
+            .collect();
+        let v = Volume::new(g, data).unwrap();
+        let fast = Siddon::new(&v).unwrap();
+        let slow = fast.clone().without_empty_space_skipping();
+        for k in 0..3000 {
+            let mut s = Vector3::new(
+                rng.gen_range(-30.0..50.0),
+                rng.gen_range(-30.0..50.0),
+                rng.gen_range(-30.0..50.0),
+            );
+            if k % 3 == 0 {
+                s.x = -0.5; // on the box face
+            }
+            let d = Vector3::new(
+                rng.gen_range(-80.0..80.0),
+                rng.gen_range(-80.0..80.0),
+                rng.gen_range(-80.0..80.0),
+            );
+            let (a, b) = (fast.walk(&s, &d, 1.0), slow.walk(&s, &d, 1.0));
+            assert!((a - b).abs() <= 1e-6, "ray {k}: skipping {a}, without {b}");
+            if k < 300 {
+                let reference = brute_force(&v, &s, &d);
+                // 20,000 samples resolve a voxel chord to about 1 / 20,000 of the ray.
+                assert!(
+                    (a as f64 - reference).abs() < 3e-4,
+                    "ray {k}: {a} vs {reference}"
+                );
+            }
+        }
     }
 }
