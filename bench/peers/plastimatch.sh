@@ -36,8 +36,8 @@ for threads in 1 2; do
       awk '/I\/O time/ {io = $3} /Total time/ {printf "%.1f\n", ($3 - io) * 1000}'
   done | median)
   table=$(./target/release/fluoreg bench drr --volume "$CT" --repeats "$REPEATS" --threads "$threads")
-  siddon=$(echo "$table" | awk -F'|' '/256\^2/ && /siddon/ {gsub(/ /, "", $5); print $5}')
-  trilinear=$(echo "$table" | awk -F'|' '/256\^2/ && /trilinear/ {gsub(/ /, "", $5); print $5}')
+  siddon=$(echo "$table" | awk -F'|' '/256\^2/ && $3 == " siddon " {gsub(/ /, "", $5); print $5}')
+  trilinear=$(echo "$table" | awk -F'|' '/256\^2/ && $3 == " trilinear " {gsub(/ /, "", $5); print $5}')
   awk -v t="$threads" -v p="$pm" -v s="$siddon" -v l="$trilinear" \
     'BEGIN {printf "| %d | %.1f | %.1f | %.2f | %.1f | %.2f |\n", t, p, s, s / p, l, l / p}'
 done

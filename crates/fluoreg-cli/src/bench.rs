@@ -24,6 +24,9 @@ pub struct DrrBenchArgs {
     /// Timed DRRs per setting (after one untimed warm-up); the median is reported.
     #[arg(long, default_value_t = 5)]
     pub repeats: usize,
+    /// Detector sizes to time: 256 (1.5 mm pixels) and/or 512 (0.75 mm).
+    #[arg(long, value_delimiter = ',', default_value = "256,512")]
+    pub detector: Vec<usize>,
     /// Thread counts to time.
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     pub threads: Vec<usize>,
@@ -80,7 +83,11 @@ pub fn run(command: &BenchCommand) -> Result<()> {
     ];
     println!("| detector | renderer | threads | ms per DRR | Mrays/s | Msamples/s |");
     println!("| --- | --- | --- | --- | --- | --- |");
-    for (size, pixel_mm) in [(256usize, 1.5), (512, 0.75)] {
+    if let Some(d) = args.detector.iter().find(|d| **d != 256 && **d != 512) {
+        bail!("--detector: expected 256 or 512 (the reference geometries), got {d}");
+    }
+    let sizes = [(256usize, 1.5), (512, 0.75)];
+    for (size, pixel_mm) in sizes.into_iter().filter(|(s, _)| args.detector.contains(s)) {
         let camera = CArm::new(850.0, 1020.0, size, size, pixel_mm).camera()?;
         // The marcher's samples along the clipped rays: the nominal work of one DRR.
         let (samples, _) = marcher.sample_counts(&camera, &placement);

@@ -174,56 +174,64 @@ impl RayMarcher {
         let empty = &self.empty_blocks[..];
         let mut sum = 0.0f32;
         let mut left = (last - first) as u64 + 1;
+        // Per axis, 1 / increment, for the samples left in a block (0 when not moving).
+        let inv = |inc: i64| if inc != 0 { 1.0 / inc as f64 } else { 0.0 };
+        let (vx, vy, vz) = (inv(ix), inv(iy), inv(iz));
         while left > 0 {
             let (i, j, k) = ((x >> 32) as usize, (y >> 32) as usize, (z >> 32) as usize);
-            debug_assert!(x >= 0 && y >= 0 && z >= 0 && i + 1 < px && j + 1 < py && k + 1 < pz);
             let block = (i >> BLOCK_SHIFT) + bx * ((j >> BLOCK_SHIFT) + by * (k >> BLOCK_SHIFT));
+            // The samples from here that stay in this block: a tight loop without checks.
+            let run = samples_in_block(x, ix, vx)
+                .min(samples_in_block(y, iy, vy))
+                .min(samples_in_block(z, iz, vz))
+                .min(left);
+            left -= run;
             if empty[block] {
-                // Every sample until the ray leaves this block adds exactly 0: jump past them.
-                let skip = samples_in_block(x, ix)
-                    .min(samples_in_block(y, iy))
-                    .min(samples_in_block(z, iz))
-                    .min(left);
-                x += ix * skip as i64;
-                y += iy * skip as i64;
-                z += iz * skip as i64;
-                left -= skip;
+                // They all add exactly 0: jump past them.
+                x += ix * run as i64;
+                y += iy * run as i64;
+                z += iz * run as i64;
                 continue;
             }
-            let fx = (x & 0xFFFF_FFFF) as f32 * FRAC;
-            let fy = (y & 0xFFFF_FFFF) as f32 * FRAC;
-            let fz = (z & 0xFFFF_FFFF) as f32 * FRAC;
-            let b = i + j * sy + k * sz;
-            let c00 = data[b] + fx * (data[b + 1] - data[b]);
-            let c10 = data[b + sy] + fx * (data[b + sy + 1] - data[b + sy]);
-            let c01 = data[b + sz] + fx * (data[b + sz + 1] - data[b + sz]);
-            let c11 = data[b + sy + sz] + fx * (data[b + sy + sz + 1] - data[b + sy + sz]);
-            let c0 = c00 + fy * (c10 - c00);
-            let c1 = c01 + fy * (c11 - c01);
-            sum += c0 + fz * (c1 - c0);
-            x += ix;
-            y += iy;
-            z += iz;
-            left -= 1;
+            for _ in 0..run {
+                let (i, j, k) = ((x >> 32) as usize, (y >> 32) as usize, (z >> 32) as usize);
+                debug_assert!(x >= 0 && y >= 0 && z >= 0 && i + 1 < px && j + 1 < py && k + 1 < pz);
+                let fx = (x & 0xFFFF_FFFF) as f32 * FRAC;
+                let fy = (y & 0xFFFF_FFFF) as f32 * FRAC;
+                let fz = (z & 0xFFFF_FFFF) as f32 * FRAC;
+                let b = i + j * sy + k * sz;
+                let c00 = data[b] + fx * (data[b + 1] - data[b]);
+                let c10 = data[b + sy] + fx * (data[b + sy + 1] - data[b + sy]);
+                let c01 = data[b + sz] + fx * (data[b + sz + 1] - data[b + sz]);
+                let c11 = data[b + sy + sz] + fx * (data[b + sy + sz + 1] - data[b + sy + sz]);
+                let c0 = c00 + fy * (c10 - c00);
+                let c1 = c01 + fy * (c11 - c01);
+                sum += c0 + fz * (c1 - c0);
+                x += ix;
+                y += iy;
+                z += iz;
+            }
         }
         sum * weight as f32
     }
 }
 
-/// How many samples, starting at fixed-point coordinate `x` and stepping by `inc`, stay in
-/// the current block along this axis (at least 1; unbounded when the axis does not move).
+/// How many samples, starting at fixed-point coordinate `x` and stepping by `inc` (`inv` =
+/// `1 / inc`), stay in the current block along this axis: at least 1, never more than the
+/// exact count (so a run never leaves its block), unbounded when the axis does not move.
 #[inline]
-fn samples_in_block(x: i64, inc: i64) -> u64 {
+fn samples_in_block(x: i64, inc: i64, inv: f64) -> u64 {
     let shift = 32 + BLOCK_SHIFT;
-    if inc > 0 {
-        let end = ((x >> shift) + 1) << shift;
-        ((end - x + inc - 1) / inc) as u64
+    // The exact count is ceil(distance / |inc|) to the face ahead; computed in f64 with a
+    // margin of 1e-6 below, it can only come out one short, which is safe.
+    let distance = if inc > 0 {
+        (((x >> shift) + 1) << shift) - x
     } else if inc < 0 {
-        let start = (x >> shift) << shift;
-        ((x - start) / -inc) as u64 + 1
+        x - ((x >> shift) << shift) + 1
     } else {
-        u64::MAX
-    }
+        return u64::MAX;
+    };
+    ((distance as f64 * inv.abs() - 1e-6).ceil() as u64).max(1)
 }
 
 /// The empty-space map of a padded volume: block `b` is empty when every voxel a sample based
@@ -503,12 +511,29 @@ mod tests {
     #[test]
     fn samples_in_block_counts_to_the_block_face() {
         let one = 1i64 << 32;
-        // From 2.5 voxels, samples up to 7.5 are in block 0: 11 at +0.5 per step, 6 at +1.
-        assert_eq!(samples_in_block(5 * one / 2, one / 2), 11);
-        assert_eq!(samples_in_block(5 * one / 2, one), 6);
+        let count = |x: i64, inc: i64| samples_in_block(x, inc, 1.0 / inc as f64);
+        // From 2.5 voxels by +0.5: 11 samples up to 7.5 (the margin may count one fewer).
+        assert!((10..=11).contains(&count(5 * one / 2, one / 2)));
+        assert!((5..=6).contains(&count(5 * one / 2, one)));
         // Downwards from 9.0 by 1: 9.0 and 8.0 are in block 1.
-        assert_eq!(samples_in_block(9 * one, -one), 2);
-        assert_eq!(samples_in_block(9 * one, 0), u64::MAX);
+        assert!((1..=2).contains(&count(9 * one, -one)));
+        assert_eq!(samples_in_block(9 * one, 0, 0.0), u64::MAX);
+        // Against the definition, for awkward increments: the count never exceeds the samples
+        // really in the block, and misses at most one.
+        for (x, inc) in [
+            (3 * one + 12345, 987_654_321),
+            (one * 15 - 1, -(one / 3)),
+            (7, one),
+        ] {
+            let mut exact = 0;
+            let mut p = x;
+            while (p >> 35) == (x >> 35) {
+                exact += 1;
+                p += inc;
+            }
+            let c = count(x, inc);
+            assert!(c <= exact && c + 1 >= exact, "{x} {inc}: {c} vs {exact}");
+        }
     }
 
     #[test]
