@@ -231,7 +231,10 @@ fn samples_in_block(x: i64, inc: i64, inv: f64) -> u64 {
     } else {
         return u64::MAX;
     };
-    ((distance as f64 * inv.abs() - 1e-6).ceil() as u64).max(1)
+    // ceil by hand: baseline x86-64 has no rounding instruction, and libm's ceil is a call.
+    let c = distance as f64 * inv.abs() - 1e-6;
+    let whole = c as u64;
+    (whole + u64::from((whole as f64) < c)).max(1)
 }
 
 /// The empty-space map of a padded volume: block `b` is empty when every voxel a sample based

@@ -137,59 +137,86 @@ impl Siddon {
             // visit is a comparison, an addition and a load.
             let mut n = index[0] * stride[0] + index[1] * stride[1] + index[2] * stride[2];
             let mut left = [0isize; 3];
-            // The index, modulo the block side, at which a step enters a new block.
-            let mut entry = [0isize; 3];
             for a in 0..3 {
                 left[a] = if step[a] > 0 {
                     dims[a] as isize - 1 - index[a]
                 } else {
                     index[a]
                 };
-                entry[a] = if step[a] > 0 { 0 } else { BLOCK as isize - 1 };
             }
+            // The hot loop keeps every per-axis quantity in its own variable (registers, not
+            // an indexed array on the stack).
+            let [mut tx, mut ty, mut tz] = t_next;
+            let [dtx, dty, dtz] = t_delta;
+            let [mut lx, mut ly, mut lz] = left;
+            let [mut ix, mut iy, mut iz] = index;
+            let (sx, sy, sz) = (step[0], step[1], step[2]);
+            let (nsx, nsy, nsz) = (sx * stride[0], sy * stride[1], sz * stride[2]);
+            let mask = BLOCK as isize - 1;
             let mut check_block = true;
             loop {
-                let block = if check_block {
-                    self.block_of(&index)
-                } else {
-                    usize::MAX
-                };
-                if check_block && block != left_block && self.empty_blocks[block] {
-                    // Jump to where the ray leaves this block of zeros.
-                    let mut exit = t1;
-                    for a in 0..3 {
-                        if step[a] != 0 {
-                            let in_block = index[a] & (BLOCK as isize - 1);
-                            let faces = if step[a] > 0 {
-                                BLOCK as isize - 1 - in_block
-                            } else {
-                                in_block
-                            };
-                            exit = exit.min(t_next[a] + t_delta[a] * faces as f64);
+                if check_block {
+                    let block = self.block_of(&[ix, iy, iz]);
+                    if block != left_block && self.empty_blocks[block] {
+                        // Jump to where the ray leaves this block of zeros: per axis, the
+                        // next crossing plus the faces left to the block's far face.
+                        let faces = |i: isize, s: isize| {
+                            (if s > 0 { mask - (i & mask) } else { i & mask }) as f64
+                        };
+                        let mut exit = t1;
+                        if sx != 0 {
+                            exit = exit.min(tx + dtx * faces(ix, sx));
                         }
-                    }
-                    t = exit;
-                    left_block = block;
-                    continue 'walk;
-                }
-                // The nearest face crossing (or the exit).
-                let (mut axis, mut t_hit) = (3, t1);
-                for (a, &ta) in t_next.iter().enumerate() {
-                    if ta < t_hit {
-                        t_hit = ta;
-                        axis = a;
+                        if sy != 0 {
+                            exit = exit.min(ty + dty * faces(iy, sy));
+                        }
+                        if sz != 0 {
+                            exit = exit.min(tz + dtz * faces(iz, sz));
+                        }
+                        t = exit;
+                        left_block = block;
+                        continue 'walk;
                     }
                 }
-                sum += self.data[n as usize] as f64 * (t_hit - t);
-                if axis == 3 || left[axis] == 0 {
-                    break 'walk;
+                // The nearest face crossing (ties: x, then y, then z), or the exit.
+                let value = self.data[n as usize] as f64;
+                if tx <= ty && tx <= tz {
+                    if tx >= t1 || lx == 0 {
+                        sum += value * (t1.min(tx) - t);
+                        break 'walk;
+                    }
+                    sum += value * (tx - t);
+                    t = tx;
+                    lx -= 1;
+                    ix += sx;
+                    n += nsx;
+                    tx += dtx;
+                    check_block = ix & mask == if sx > 0 { 0 } else { mask };
+                } else if ty <= tz {
+                    if ty >= t1 || ly == 0 {
+                        sum += value * (t1.min(ty) - t);
+                        break 'walk;
+                    }
+                    sum += value * (ty - t);
+                    t = ty;
+                    ly -= 1;
+                    iy += sy;
+                    n += nsy;
+                    ty += dty;
+                    check_block = iy & mask == if sy > 0 { 0 } else { mask };
+                } else {
+                    if tz >= t1 || lz == 0 {
+                        sum += value * (t1.min(tz) - t);
+                        break 'walk;
+                    }
+                    sum += value * (tz - t);
+                    t = tz;
+                    lz -= 1;
+                    iz += sz;
+                    n += nsz;
+                    tz += dtz;
+                    check_block = iz & mask == if sz > 0 { 0 } else { mask };
                 }
-                t = t_hit;
-                left[axis] -= 1;
-                index[axis] += step[axis];
-                n += step[axis] * stride[axis];
-                t_next[axis] += t_delta[axis];
-                check_block = index[axis] & (BLOCK as isize - 1) == entry[axis];
             }
         }
         (sum * d_len_mm) as f32
