@@ -3,7 +3,8 @@
 # AP geometry of shared/PEERS.md: the chest CT centred on the isocentre, source 850 mm,
 # detector 1020 mm, 256 x 256 px of 1.5 mm. Prints each tool's median time per DRR over
 # REPEATS runs (volume loading excluded: plastimatch's own "Total time" minus its "I/O time")
-# and fluoreg's / plastimatch's ratio.
+# and fluoreg's / plastimatch's ratio; then the relative RMS difference of fluoreg's DRRs from
+# plastimatch's, pixel by pixel (compare_drr.py).
 #
 # Usage: bench/peers/plastimatch.sh   (FLUOREG_DATA defaults to ../shared/data; REPEATS=5)
 #
@@ -41,3 +42,16 @@ for threads in 1 2; do
   awk -v t="$threads" -v p="$pm" -v s="$siddon" -v l="$trilinear" \
     'BEGIN {printf "| %d | %.1f | %.1f | %.2f | %.1f | %.2f |\n", t, p, s, s / p, l, l / p}'
 done
+
+# Accuracy, pixel by pixel: plastimatch's exact DRR against fluoreg's two renderers, same
+# geometry, same HU rule (mu_water 0.022 /mm, air at or below -800 HU: plastimatch's).
+echo
+echo "pixel-wise, 256 x 256, against plastimatch exact:"
+plastimatch drr --sad 850 --sid 1020 -r "256 256" -z "384 384" --nrm "0 -1 0" -i exact -t pfm \
+  -O "$WORK/drr" -a 1 "$WORK/ct.mha" >/dev/null 2>&1
+for renderer in siddon trilinear; do
+  ./target/release/fluoreg drr --volume "$CT" --mu-water 0.022 --min-hu -800 --renderer "$renderer" \
+    --detector-px 256 --pixel-mm 1.5 --out "$WORK/fluoreg_$renderer.mha" >/dev/null
+done
+python3 bench/peers/compare_drr.py "$WORK/drr0000.pfm" "$WORK/fluoreg_siddon.mha" "$WORK/fluoreg_trilinear.mha" |
+  sed "s|$WORK/||"

@@ -33,8 +33,8 @@ pub struct DrrArgs {
     /// Attenuation of water, 1/mm.
     #[arg(long, default_value_t = 0.02)]
     pub mu_water: f64,
-    /// HU at or below this are air.
-    #[arg(long)]
+    /// HU at or below this are air (plastimatch: -800).
+    #[arg(long, allow_hyphen_values = true)]
     pub min_hu: Option<f64>,
     /// C-arm: source to isocentre, mm (ignored with --projection).
     #[arg(long, default_value_t = 850.0)]
@@ -43,10 +43,10 @@ pub struct DrrArgs {
     #[arg(long, default_value_t = 1020.0)]
     pub sdd_mm: f64,
     /// C-arm: primary angle, degrees (0 = AP, 90 = source at the patient's left).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub primary_deg: f64,
     /// C-arm: secondary angle, degrees (toward the head).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub secondary_deg: f64,
     /// A 3x4 projection matrix (world mm to homogeneous pixels), 12 numbers row by row in a
     /// text file, instead of the C-arm.
