@@ -80,9 +80,9 @@ impl Siddon {
             + bx * ((index[1] as usize >> BLOCK_SHIFT) + by * (index[2] as usize >> BLOCK_SHIFT))
     }
 
-    /// Bytes held for the volume.
+    /// Bytes held: the volume and the empty-space map.
     pub fn bytes_held(&self) -> usize {
-        self.data.len() * std::mem::size_of::<f32>()
+        self.data.len() * std::mem::size_of::<f32>() + self.empty_blocks.len()
     }
 
     /// The exact line integral along `source + t d`, `t` in `[0, 1]`; `d_len_mm = |d|` in mm.
