@@ -59,6 +59,14 @@ pub struct DemoArgs {
     /// Uniform noise added to the targets, as a fraction of each image's range.
     #[arg(long, default_value_t = 0.2)]
     pub noise: f64,
+    /// The similarity measure and the MRF's settings.
+    #[command(flatten)]
+    pub method: MethodArgs,
+}
+
+/// The similarity measure and the MRF's settings, shared by the commands that register.
+#[derive(Args, Debug, Clone)]
+pub struct MethodArgs {
     /// Similarity measure: ncc, local-ncc[:PATCH], multiscale-ncc, grad-ncc[:SIGMA],
     /// grad-diff, mi[:BINS[:linear|parzen]], nmi[:BINS], ssd, pattern-intensity[:R[:SIGMA]].
     #[arg(long, default_value = "local-ncc:11", value_parser = parse_metric)]
@@ -75,6 +83,18 @@ pub struct DemoArgs {
     /// MRF update rule.
     #[arg(long, value_enum, default_value_t = RuleArg::Paper)]
     pub mrf_rule: RuleArg,
+}
+
+impl MethodArgs {
+    /// The MRF optimiser these settings describe.
+    pub fn mrf(&self) -> OptimizerChoice {
+        OptimizerChoice::Mrf {
+            labels: self.labels,
+            alpha: self.alpha,
+            solver: self.mrf_solver.choice(),
+            rule: self.mrf_rule.rule(),
+        }
+    }
 }
 
 /// The MRF solver, as an argument.
@@ -145,12 +165,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         .unwrap_or_else(|| PathBuf::from("fluoreg-demo"));
     std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create the output folder {}", out.display()))?;
-    let mrf = OptimizerChoice::Mrf {
-        labels: args.labels,
-        alpha: args.alpha,
-        solver: args.mrf_solver.choice(),
-        rule: args.mrf_rule.rule(),
-    };
+    let mrf = args.method.mrf();
     let optimizers: Vec<OptimizerChoice> = match args.optimizer {
         OptimizerArg::Mrf => vec![mrf],
         OptimizerArg::Simplex => vec![OptimizerChoice::NelderMead],
@@ -166,7 +181,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     };
 
     let options = RegistrationOptions::default()
-        .with_metric(args.metric.clone())
+        .with_metric(args.method.metric.clone())
         .with_optimizer(mrf);
     options.validate()?;
 
@@ -395,10 +410,10 @@ fn result_json(
                 "cmaes": OptimizerChoice::cmaes().default_max_iterations_per_level(),
             },
             "step_fraction": options.step_fraction,
-            "mrf_labels": args.labels,
-            "mrf_alpha": args.alpha,
-            "mrf_solver": format!("{:?}", args.mrf_solver.choice()),
-            "mrf_rule": format!("{:?}", args.mrf_rule.rule()),
+            "mrf_labels": args.method.labels,
+            "mrf_alpha": args.method.alpha,
+            "mrf_solver": format!("{:?}", args.method.mrf_solver.choice()),
+            "mrf_rule": format!("{:?}", args.method.mrf_rule.rule()),
             "max_offset_translation_mm": MAX_TRANSLATION_MM,
             "max_offset_rotation_deg": MAX_ROTATION_DEG,
         },

@@ -26,16 +26,14 @@ use fluoreg::eval::protocol::{centred_on_origin, TwoViewSetup};
 use fluoreg::eval::{mean_projection_error, mean_tre};
 use fluoreg::pyramid::downsample_volume;
 use fluoreg::{
-    head_phantom, register, HuToMu, MetricChoice, OptimizerChoice, PhantomOptions,
-    RegistrationOptions,
+    head_phantom, register, HuToMu, OptimizerChoice, PhantomOptions, RegistrationOptions,
 };
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::demo::{parse_metric, SolverArg};
+use crate::demo::MethodArgs;
 use crate::plot::{save_plot, Plot, Series};
-use crate::study::RuleArg;
 
 /// Experiments.
 #[derive(Subcommand, Debug)]
@@ -157,21 +155,9 @@ pub struct ExperimentArgs {
     /// Pyramid levels.
     #[arg(long, default_value_t = 3)]
     pub levels: usize,
-    /// Similarity measure (see `fluoreg demo --help`).
-    #[arg(long, default_value = "local-ncc:11", value_parser = parse_metric)]
-    pub metric: MetricChoice,
-    /// MRF labels per parameter (odd, >= 3).
-    #[arg(long, default_value_t = 7)]
-    pub labels: usize,
-    /// MRF range shrink factor per iteration, in (0, 1).
-    #[arg(long, default_value_t = 0.66)]
-    pub alpha: f64,
-    /// MRF inference method.
-    #[arg(long, value_enum, default_value_t = SolverArg::Exact)]
-    pub mrf_solver: SolverArg,
-    /// MRF update rule.
-    #[arg(long, value_enum, default_value_t = RuleArg::Paper)]
-    pub mrf_rule: RuleArg,
+    /// The similarity measure and the MRF's settings.
+    #[command(flatten)]
+    pub method: MethodArgs,
 }
 
 /// Arguments of `fluoreg experiment merge`.
@@ -304,11 +290,11 @@ fn config_from(protocol: Protocol, args: &ExperimentArgs) -> Config {
         bin_mm: args.bin_mm,
         success_mm: args.success_mm,
         levels: args.levels,
-        metric: args.metric.to_string(),
-        labels: args.labels,
-        alpha: args.alpha,
-        mrf_solver: format!("{:?}", args.mrf_solver).to_lowercase(),
-        mrf_rule: format!("{:?}", args.mrf_rule).to_lowercase(),
+        metric: args.method.metric.to_string(),
+        labels: args.method.labels,
+        alpha: args.method.alpha,
+        mrf_solver: format!("{:?}", args.method.mrf_solver).to_lowercase(),
+        mrf_rule: format!("{:?}", args.method.mrf_rule).to_lowercase(),
     }
 }
 
@@ -330,12 +316,7 @@ fn plan_from(config: &Config) -> Result<CasePlan> {
 
 fn optimizer_choice(method: MethodArg, args: &ExperimentArgs) -> OptimizerChoice {
     match method {
-        MethodArg::Mrf => OptimizerChoice::Mrf {
-            labels: args.labels,
-            alpha: args.alpha,
-            solver: args.mrf_solver.choice(),
-            rule: args.mrf_rule.rule(),
-        },
+        MethodArg::Mrf => args.method.mrf(),
         MethodArg::Simplex => OptimizerChoice::NelderMead,
         MethodArg::Powell => OptimizerChoice::Powell,
         MethodArg::Cmaes => OptimizerChoice::cmaes(),
@@ -518,7 +499,7 @@ fn run_protocol(protocol: Protocol, args: &ExperimentArgs) -> Result<()> {
         .map(|&m| {
             let options = RegistrationOptions::default()
                 .with_levels(args.levels)
-                .with_metric(args.metric.clone())
+                .with_metric(args.method.metric.clone())
                 .with_optimizer(optimizer_choice(m, args));
             options.validate()?;
             Ok((m, options))

@@ -475,40 +475,11 @@ mod tests {
 
     #[test]
     fn empty_space_skipping_changes_no_pixel() {
-        // The phantom thresholded so that much of it is exactly 0 (air, brain gaps), seen at
-        // oblique poses: with and without skipping every pixel is the same to rounding.
-        let mut v = crate::phantom::head_phantom(&crate::phantom::PhantomOptions {
-            seed: 1,
-            dims: [48; 3],
-            voxel_mm: 4.0,
-        })
-        .unwrap();
-        for x in v.data.iter_mut() {
-            if *x < 0.025 {
-                *x = 0.0;
-            }
-        }
+        let v = crate::render::testing::thresholded_phantom(1);
         let fast = RayMarcher::new(&v, None).unwrap();
         assert!(fast.empty_fraction() > 0.2, "{}", fast.empty_fraction());
         let slow = fast.clone().without_empty_space_skipping();
-        let camera = CArm::new(850.0, 1020.0, 64, 48, 4.0).camera().unwrap();
-        for params in [
-            [0.0; 6],
-            [7.0, -3.0, 11.0, 21.0, -33.0, 48.0],
-            [-20.0, 5.0, 0.0, 90.0, 0.0, 13.0],
-        ] {
-            let pose = Pose::new(params, v.grid.centre_in_ct()).world_from_ct();
-            let a = render(&fast, &camera, &pose, DrrValue::LineIntegral);
-            let b = render(&slow, &camera, &pose, DrrValue::LineIntegral);
-            let worst = a
-                .data
-                .iter()
-                .zip(&b.data)
-                .map(|(x, y)| (x - y).abs())
-                .fold(0.0, f32::max);
-            let peak = b.data.iter().cloned().fold(0.0, f32::max);
-            assert!(peak > 1.0 && worst <= 1e-6 * peak, "{worst} of {peak}");
-        }
+        crate::render::testing::assert_same_drrs(&fast, &slow, &v, 1e-6);
     }
 
     #[test]

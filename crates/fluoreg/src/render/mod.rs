@@ -225,3 +225,56 @@ pub fn render_batch(
         })
         .collect()
 }
+
+/// Shared checks of the renderers' tests.
+#[cfg(test)]
+pub(crate) mod testing {
+    use super::{render, DrrValue, Renderer};
+    use crate::geometry::{CArm, Pose};
+    use crate::phantom::{head_phantom, PhantomOptions};
+    use crate::volume::Volume;
+
+    /// The 48^3 phantom (4 mm voxels) with mu below 0.025 /mm set to 0, so that many 8^3
+    /// blocks are exactly empty.
+    pub fn thresholded_phantom(seed: u64) -> Volume<f32> {
+        let mut v = head_phantom(&PhantomOptions {
+            seed,
+            dims: [48; 3],
+            voxel_mm: 4.0,
+        })
+        .expect("a valid phantom");
+        for x in v.data.iter_mut() {
+            if *x < 0.025 {
+                *x = 0.0;
+            }
+        }
+        v
+    }
+
+    /// `a` and `b` render the same DRRs of `v` to `tolerance` of the peak, at axis-aligned
+    /// views (rays along voxel faces, restarts on faces) and at oblique poses.
+    pub fn assert_same_drrs(a: &dyn Renderer, b: &dyn Renderer, v: &Volume<f32>, tolerance: f32) {
+        for (primary, params) in [
+            (0.0, [0.0; 6]),
+            (90.0, [0.0; 6]),
+            (30.0, [7.0, -3.0, 11.0, 21.0, -33.0, 48.0]),
+            (0.0, [-20.0, 5.0, 0.0, 90.0, 0.0, 13.0]),
+        ] {
+            let camera = CArm::new(850.0, 1020.0, 64, 48, 4.0)
+                .with_angles(primary, 0.0)
+                .camera()
+                .expect("a valid C-arm");
+            let pose = Pose::new(params, v.grid.centre_in_ct()).world_from_ct();
+            let x = render(a, &camera, &pose, DrrValue::LineIntegral);
+            let y = render(b, &camera, &pose, DrrValue::LineIntegral);
+            let worst = x
+                .data
+                .iter()
+                .zip(&y.data)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0.0, f32::max);
+            let peak = y.data.iter().cloned().fold(0.0, f32::max);
+            assert!(peak > 1.0 && worst <= tolerance * peak, "{worst} of {peak}");
+        }
+    }
+}

@@ -311,44 +311,11 @@ mod tests {
     /// 1 %. (On the real chest CT: `fluoreg-io`'s real-data test.)
     #[test]
     fn empty_space_skipping_changes_no_pixel_even_on_axis_aligned_rays() {
-        // A thresholded phantom (much of it exactly 0) at an axis-aligned pose, where rays
-        // run along voxel faces and restarts land on faces, and at oblique ones.
-        let mut v = head_phantom(&PhantomOptions {
-            seed: 2,
-            dims: [48; 3],
-            voxel_mm: 4.0,
-        })
-        .unwrap();
-        for x in v.data.iter_mut() {
-            if *x < 0.025 {
-                *x = 0.0;
-            }
-        }
+        let v = crate::render::testing::thresholded_phantom(2);
         let fast = Siddon::new(&v).unwrap();
         assert!(fast.empty_blocks.iter().filter(|&&e| e).count() * 5 > fast.empty_blocks.len());
         let slow = fast.clone().without_empty_space_skipping();
-        for (primary, params) in [
-            (0.0, [0.0; 6]),
-            (90.0, [0.0; 6]),
-            (30.0, [7.0, -3.0, 11.0, 21.0, -33.0, 48.0]),
-            (0.0, [-20.0, 5.0, 0.0, 90.0, 0.0, 13.0]),
-        ] {
-            let camera = CArm::new(850.0, 1020.0, 64, 48, 4.0)
-                .with_angles(primary, 0.0)
-                .camera()
-                .unwrap();
-            let pose = Pose::new(params, v.grid.centre_in_ct()).world_from_ct();
-            let a = render(&fast, &camera, &pose, DrrValue::LineIntegral);
-            let b = render(&slow, &camera, &pose, DrrValue::LineIntegral);
-            let worst = a
-                .data
-                .iter()
-                .zip(&b.data)
-                .map(|(x, y)| (x - y).abs())
-                .fold(0.0, f32::max);
-            let peak = b.data.iter().cloned().fold(0.0, f32::max);
-            assert!(peak > 1.0 && worst <= 1e-5 * peak, "{worst} of {peak}");
-        }
+        crate::render::testing::assert_same_drrs(&fast, &slow, &v, 1e-5);
     }
 
     #[test]
