@@ -554,3 +554,35 @@ fn bad_inputs_give_errors_naming_the_file_and_field_and_leave_no_output() {
     let c = case("");
     assert!(run(&["info", c.to_str().unwrap()]).contains("view"));
 }
+
+#[test]
+fn one_view_and_capture_range_protocols_write_their_plots() {
+    let dir = tempfile::tempdir().unwrap();
+    for (protocol, plot) in [
+        ("one-view", "pe_scatter.svg"),
+        ("capture-range", "success_by_bin.svg"),
+    ] {
+        let out = dir.path().join(protocol);
+        let mut args = tiny_experiment(&out, &["--optimizers", "simplex"]);
+        args[1] = protocol.to_string();
+        args[3] = "4".into(); // --runs
+        let o = fluoreg(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(o.status.success(), "{protocol}: {}", stderr(&o));
+        assert!(out.join(plot).is_file(), "{protocol}: {plot}");
+        let runs = runs_without_times(&out);
+        assert_eq!(runs.len(), 4);
+        // One-view records one PE per view; capture-range starts in bins 0-2, 2-4, 4-6, 6-8 mm.
+        let views = if protocol == "one-view" { 1 } else { 2 };
+        assert_eq!(runs[0]["final_pe_px"].as_array().unwrap().len(), views);
+        if protocol == "capture-range" {
+            for r in &runs {
+                let k = r["run"].as_u64().unwrap() as f64;
+                let tre = r["initial_tre_mm"].as_f64().unwrap();
+                assert!(
+                    tre >= 2.0 * k - 1e-6 && tre <= 2.0 * k + 2.0 + 1e-6,
+                    "{k}: {tre}"
+                );
+            }
+        }
+    }
+}
