@@ -15,6 +15,7 @@
 //! ```
 
 mod atomic;
+mod bytes;
 mod dicom;
 mod formats;
 mod mha;

@@ -13,6 +13,7 @@ use std::path::{Path, PathBuf};
 use fluoreg::{Grid3, Image2, Volume};
 use nalgebra::{Matrix3, Vector3};
 
+use crate::bytes::Fields;
 use crate::{atomic_write, IoError};
 
 fn format_error(path: &Path, message: impl Into<String>) -> IoError {
@@ -181,19 +182,12 @@ fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
     let (element_size, decode): (usize, Decoder) = match get("ElementType")?.as_str() {
         "MET_UCHAR" => (1, |b, _| b[0] as f32),
         "MET_CHAR" => (1, |b, _| b[0] as i8 as f32),
-        "MET_USHORT" => (2, |b, msb| u16_of(b, msb) as f32),
-        "MET_SHORT" => (2, |b, msb| u16_of(b, msb) as i16 as f32),
-        "MET_UINT" => (4, |b, msb| u32_of(b, msb) as f32),
-        "MET_INT" => (4, |b, msb| u32_of(b, msb) as i32 as f32),
-        "MET_FLOAT" => (4, |b, msb| f32::from_bits(u32_of(b, msb))),
-        "MET_DOUBLE" => (8, |b, msb| {
-            let a: [u8; 8] = b[..8].try_into().expect("8 bytes");
-            (if msb {
-                f64::from_be_bytes(a)
-            } else {
-                f64::from_le_bytes(a)
-            }) as f32
-        }),
+        "MET_USHORT" => (2, |b, big| Fields { bytes: b, big }.u16(0) as f32),
+        "MET_SHORT" => (2, |b, big| Fields { bytes: b, big }.i16(0) as f32),
+        "MET_UINT" => (4, |b, big| Fields { bytes: b, big }.u32(0) as f32),
+        "MET_INT" => (4, |b, big| Fields { bytes: b, big }.i32(0) as f32),
+        "MET_FLOAT" => (4, |b, big| Fields { bytes: b, big }.f32(0)),
+        "MET_DOUBLE" => (8, |b, big| Fields { bytes: b, big }.f64(0) as f32),
         other => {
             return Err(format_error(
                 path,
@@ -386,24 +380,6 @@ pub fn write_mha_volume(path: &Path, volume: &Volume<f32>) -> Result<(), IoError
         g.dims[2]
     );
     write_meta(path, &header, &volume.data)
-}
-
-fn u16_of(b: &[u8], msb: bool) -> u16 {
-    let a = [b[0], b[1]];
-    if msb {
-        u16::from_be_bytes(a)
-    } else {
-        u16::from_le_bytes(a)
-    }
-}
-
-fn u32_of(b: &[u8], msb: bool) -> u32 {
-    let a = [b[0], b[1], b[2], b[3]];
-    if msb {
-        u32::from_be_bytes(a)
-    } else {
-        u32::from_le_bytes(a)
-    }
 }
 
 #[cfg(test)]

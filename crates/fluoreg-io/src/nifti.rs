@@ -12,6 +12,7 @@ use fluoreg::{Grid3, Volume};
 use nalgebra::{Matrix3, Matrix4, Quaternion, UnitQuaternion, Vector3};
 use nifti::{NiftiObject, NiftiType, ReaderOptions};
 
+use crate::bytes::Fields;
 use crate::IoError;
 
 fn format_error(path: &Path, message: impl Into<String>) -> IoError {
@@ -232,23 +233,11 @@ fn check_nifti1_size(path: &Path) -> Result<(), IoError> {
     if file.read_exact(&mut h).is_err() || h[..2] == [0x1f, 0x8b] {
         return Ok(()); // too short (the reader says so) or gzip
     }
-    let big = i32::from_le_bytes(h[0..4].try_into().expect("4")) != 348;
-    let i16_at = |at: usize| {
-        let a = [h[at], h[at + 1]];
-        if big {
-            i16::from_be_bytes(a)
-        } else {
-            i16::from_le_bytes(a)
-        }
+    let f = Fields {
+        bytes: &h,
+        big: i32::from_le_bytes(h[0..4].try_into().expect("4")) != 348,
     };
-    let f32_at = |at: usize| {
-        let a = [h[at], h[at + 1], h[at + 2], h[at + 3]];
-        if big {
-            f32::from_be_bytes(a)
-        } else {
-            f32::from_le_bytes(a)
-        }
-    };
+    let (i16_at, f32_at) = (|at| f.i16(at), |at| f.f32(at));
     let rank = i16_at(40).clamp(0, 7) as usize;
     let voxels: u128 = (1..=rank)
         .map(|k| i16_at(40 + 2 * k).max(0) as u128)
@@ -310,38 +299,13 @@ fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
         ));
     }
     let big = i32::from_le_bytes(b[0..4].try_into().expect("4")) != 540;
-    let i16_at = |at: usize| {
-        let a: [u8; 2] = b[at..at + 2].try_into().expect("2");
-        if big {
-            i16::from_be_bytes(a)
-        } else {
-            i16::from_le_bytes(a)
-        }
-    };
-    let i32_at = |at: usize| {
-        let a: [u8; 4] = b[at..at + 4].try_into().expect("4");
-        if big {
-            i32::from_be_bytes(a)
-        } else {
-            i32::from_le_bytes(a)
-        }
-    };
-    let i64_at = |at: usize| {
-        let a: [u8; 8] = b[at..at + 8].try_into().expect("8");
-        if big {
-            i64::from_be_bytes(a)
-        } else {
-            i64::from_le_bytes(a)
-        }
-    };
-    let f64_at = |at: usize| {
-        let a: [u8; 8] = b[at..at + 8].try_into().expect("8");
-        if big {
-            f64::from_be_bytes(a)
-        } else {
-            f64::from_le_bytes(a)
-        }
-    };
+    let f = Fields { bytes: b, big };
+    let (i16_at, i32_at, i64_at, f64_at) = (
+        |at| f.i16(at),
+        |at| f.i32(at),
+        |at| f.i64(at),
+        |at| f.f64(at),
+    );
     if &b[4..8] != b"n+2\0" {
         return Err(format_error(
             path,
@@ -367,16 +331,16 @@ fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
     }
     let dims = [dim[1] as usize, dim[2] as usize, dim[3] as usize];
     let datatype = i16_at(12);
-    type Decoder = fn(&[u8], bool) -> f64;
+    type Decoder = fn(&Fields, usize) -> f64;
     let (size, decode): (usize, Decoder) = match datatype {
-        2 => (1, |x, _| x[0] as f64),
-        256 => (1, |x, _| x[0] as i8 as f64),
-        4 => (2, |x, e| { let a = [x[0], x[1]]; (if e { i16::from_be_bytes(a) } else { i16::from_le_bytes(a) }) as f64 }),
-        512 => (2, |x, e| { let a = [x[0], x[1]]; (if e { u16::from_be_bytes(a) } else { u16::from_le_bytes(a) }) as f64 }),
-        8 => (4, |x, e| { let a = [x[0], x[1], x[2], x[3]]; (if e { i32::from_be_bytes(a) } else { i32::from_le_bytes(a) }) as f64 }),
-        768 => (4, |x, e| { let a = [x[0], x[1], x[2], x[3]]; (if e { u32::from_be_bytes(a) } else { u32::from_le_bytes(a) }) as f64 }),
-        16 => (4, |x, e| { let a = [x[0], x[1], x[2], x[3]]; (if e { f32::from_be_bytes(a) } else { f32::from_le_bytes(a) }) as f64 }),
-        64 => (8, |x, e| { let a: [u8; 8] = x[..8].try_into().expect("8"); if e { f64::from_be_bytes(a) } else { f64::from_le_bytes(a) } }),
+        2 => (1, |f, at| f.bytes[at] as f64),
+        256 => (1, |f, at| f.bytes[at] as i8 as f64),
+        4 => (2, |f, at| f.i16(at) as f64),
+        512 => (2, |f, at| f.u16(at) as f64),
+        8 => (4, |f, at| f.i32(at) as f64),
+        768 => (4, |f, at| f.u32(at) as f64),
+        16 => (4, |f, at| f.f32(at) as f64),
+        64 => (8, |f, at| f.f64(at)),
         other => {
             return Err(format_error(
                 path,
@@ -409,9 +373,9 @@ fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
     } else {
         (1.0, 0.0)
     };
-    let data: Vec<f32> = b[offset as usize..end]
-        .chunks_exact(size)
-        .map(|x| (slope * decode(x, big) + inter) as f32)
+    let data: Vec<f32> = (offset as usize..end)
+        .step_by(size)
+        .map(|at| (slope * decode(&f, at) + inter) as f32)
         .collect();
     let row = |at: usize| [f64_at(at), f64_at(at + 8), f64_at(at + 16), f64_at(at + 24)];
     let mut pixdim = [0.0; 8];

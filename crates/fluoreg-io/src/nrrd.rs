@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use fluoreg::{Grid3, Volume};
 use nalgebra::{Matrix3, Vector3};
 
+use crate::bytes::Fields;
 use crate::IoError;
 
 fn format_error(path: &Path, message: impl Into<String>) -> IoError {
@@ -37,49 +38,29 @@ type Decoder = fn(&[u8], bool) -> f32;
 
 /// `(bytes per element, decoder)` of an NRRD `type`.
 fn element_type(name: &str) -> Option<(usize, Decoder)> {
-    fn u16_of(b: &[u8], big: bool) -> u16 {
-        let a = [b[0], b[1]];
-        if big {
-            u16::from_be_bytes(a)
-        } else {
-            u16::from_le_bytes(a)
-        }
-    }
-    fn u32_of(b: &[u8], big: bool) -> u32 {
-        let a = [b[0], b[1], b[2], b[3]];
-        if big {
-            u32::from_be_bytes(a)
-        } else {
-            u32::from_le_bytes(a)
-        }
-    }
-    fn u64_of(b: &[u8], big: bool) -> u64 {
-        let a: [u8; 8] = b[..8].try_into().expect("8 bytes");
-        if big {
-            u64::from_be_bytes(a)
-        } else {
-            u64::from_le_bytes(a)
-        }
-    }
     Some(match name {
         "signed char" | "int8" | "int8_t" => (1, |b, _| b[0] as i8 as f32),
         "uchar" | "unsigned char" | "uint8" | "uint8_t" => (1, |b, _| b[0] as f32),
         "short" | "short int" | "signed short" | "signed short int" | "int16" | "int16_t" => {
-            (2, |b, e| u16_of(b, e) as i16 as f32)
+            (2, |b, e| Fields { bytes: b, big: e }.i16(0) as f32)
         }
         "ushort" | "unsigned short" | "unsigned short int" | "uint16" | "uint16_t" => {
-            (2, |b, e| u16_of(b, e) as f32)
+            (2, |b, e| Fields { bytes: b, big: e }.u16(0) as f32)
         }
-        "int" | "signed int" | "int32" | "int32_t" => (4, |b, e| u32_of(b, e) as i32 as f32),
-        "uint" | "unsigned int" | "uint32" | "uint32_t" => (4, |b, e| u32_of(b, e) as f32),
+        "int" | "signed int" | "int32" | "int32_t" => {
+            (4, |b, e| Fields { bytes: b, big: e }.i32(0) as f32)
+        }
+        "uint" | "unsigned int" | "uint32" | "uint32_t" => {
+            (4, |b, e| Fields { bytes: b, big: e }.u32(0) as f32)
+        }
         "longlong" | "long long" | "long long int" | "signed long long" | "int64" | "int64_t" => {
-            (8, |b, e| u64_of(b, e) as i64 as f32)
+            (8, |b, e| Fields { bytes: b, big: e }.i64(0) as f32)
         }
         "ulonglong" | "unsigned long long" | "unsigned long long int" | "uint64" | "uint64_t" => {
-            (8, |b, e| u64_of(b, e) as f32)
+            (8, |b, e| Fields { bytes: b, big: e }.u64(0) as f32)
         }
-        "float" => (4, |b, e| f32::from_bits(u32_of(b, e))),
-        "double" => (8, |b, e| f64::from_bits(u64_of(b, e)) as f32),
+        "float" => (4, |b, e| Fields { bytes: b, big: e }.f32(0)),
+        "double" => (8, |b, e| Fields { bytes: b, big: e }.f64(0) as f32),
         _ => return None,
     })
 }
