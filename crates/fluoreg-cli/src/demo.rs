@@ -8,16 +8,15 @@ use clap::{Args, ValueEnum};
 use fluoreg::eval::{
     mean_projection_error, mean_tre, random_offset, simulate_views, target_points,
 };
-use fluoreg::viz::edge_overlay;
 use fluoreg::{
-    head_phantom, register, render, CArm, DrrValue, MetricChoice, OptimizerChoice, PhantomOptions,
-    Pose, RayMarcher, RegistrationOptions, RegistrationResult, View,
+    head_phantom, register, CArm, DrrValue, MetricChoice, OptimizerChoice, PhantomOptions, Pose,
+    RayMarcher, RegistrationOptions, RegistrationResult, View,
 };
 use rand::SeedableRng;
 use serde_json::{json, Value};
 
 use crate::progress::Reporter;
-use crate::report::{matrix3x4, matrix4, registration_json};
+use crate::report::{matrix3x4, matrix4, registration_json, write_view_pictures};
 use crate::study::RuleArg;
 use fluoreg::optim::mrf::SolverChoice;
 
@@ -308,8 +307,6 @@ fn write_pictures(
     runs: &[Run],
 ) -> Result<()> {
     for view in views {
-        let name = &view.name;
-        fluoreg_io::write_preview_png(&out.join(format!("target_{name}.png")), &view.image)?;
         let mut poses = vec![("initial", *initial, INITIAL_COLOUR)];
         for r in runs {
             let colour = match r.optimizer {
@@ -320,19 +317,7 @@ fn write_pictures(
             };
             poses.push((r.optimizer.name(), r.result.pose, colour));
         }
-        for (label, pose, colour) in poses {
-            let drr = render(
-                renderer,
-                &view.camera,
-                &pose.world_from_ct(),
-                DrrValue::LineIntegral,
-            );
-            fluoreg_io::write_preview_png(&out.join(format!("drr_{name}_{label}.png")), &drr)?;
-            fluoreg_io::write_png_rgb(
-                &out.join(format!("overlay_{name}_{label}.png")),
-                &edge_overlay(&view.image, &drr, colour),
-            )?;
-        }
+        write_view_pictures(out, renderer, view, &poses)?;
     }
     Ok(())
 }

@@ -6,13 +6,12 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use fluoreg::eval::{mean_projection_error, mean_tre, target_points};
-use fluoreg::viz::edge_overlay;
-use fluoreg::{register, render, DrrValue, RayMarcher};
+use fluoreg::{register, RayMarcher};
 use serde_json::json;
 
 use crate::case::load_case;
 use crate::progress::Reporter;
-use crate::report::{matrix3x4, matrix4, registration_json};
+use crate::report::{matrix3x4, matrix4, registration_json, write_view_pictures};
 
 /// Arguments of `fluoreg register`.
 #[derive(Args, Debug)]
@@ -80,26 +79,17 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     let renderer = RayMarcher::new(&case.volume, None)?;
     let mut views_json = Vec::new();
     for view in &case.views {
-        let name = &view.name;
-        fluoreg_io::write_preview_png(&out.join(format!("target_{name}.png")), &view.image)?;
-        for (label, pose, colour) in [
-            ("initial", case.start, [255u8, 70, 70]),
-            ("found", result.pose, [60u8, 230, 60]),
-        ] {
-            let drr = render(
-                &renderer,
-                &view.camera,
-                &pose.world_from_ct(),
-                DrrValue::LineIntegral,
-            );
-            fluoreg_io::write_preview_png(&out.join(format!("drr_{name}_{label}.png")), &drr)?;
-            fluoreg_io::write_png_rgb(
-                &out.join(format!("overlay_{name}_{label}.png")),
-                &edge_overlay(&view.image, &drr, colour),
-            )?;
-        }
+        write_view_pictures(
+            &out,
+            &renderer,
+            view,
+            &[
+                ("initial", case.start, [255, 70, 70]),
+                ("found", result.pose, [60, 230, 60]),
+            ],
+        )?;
         views_json.push(json!({
-            "name": name,
+            "name": view.name,
             "width_px": view.camera.width(),
             "height_px": view.camera.height(),
             "pixel_spacing_mm": view.camera.pixel_spacing_mm(),

@@ -1,8 +1,38 @@
 //! Turning library values into JSON for result files.
 
-use fluoreg::RegistrationResult;
+use std::path::Path;
+
+use fluoreg::viz::edge_overlay;
+use fluoreg::{render, DrrValue, Pose, RegistrationResult, Renderer, View};
 use nalgebra::{Matrix3x4, Matrix4};
 use serde_json::{json, Value};
+
+/// A view's pictures in `out`: `target_NAME.png`, and for each labelled pose its DRR
+/// (`drr_NAME_LABEL.png`) and an overlay of the DRR's edges in its colour on the target
+/// (`overlay_NAME_LABEL.png`).
+pub fn write_view_pictures(
+    out: &Path,
+    renderer: &dyn Renderer,
+    view: &View,
+    poses: &[(&str, Pose, [u8; 3])],
+) -> Result<(), fluoreg_io::IoError> {
+    let name = &view.name;
+    fluoreg_io::write_preview_png(&out.join(format!("target_{name}.png")), &view.image)?;
+    for (label, pose, colour) in poses {
+        let drr = render(
+            renderer,
+            &view.camera,
+            &pose.world_from_ct(),
+            DrrValue::LineIntegral,
+        );
+        fluoreg_io::write_preview_png(&out.join(format!("drr_{name}_{label}.png")), &drr)?;
+        fluoreg_io::write_png_rgb(
+            &out.join(format!("overlay_{name}_{label}.png")),
+            &edge_overlay(&view.image, &drr, *colour),
+        )?;
+    }
+    Ok(())
+}
 
 /// A registration's result: found pose (library parameters and `world_from_ct`), final cost,
 /// counts, timings, one entry per level and the per-iteration history.
