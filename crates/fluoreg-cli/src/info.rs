@@ -151,17 +151,28 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         print_volume(&volume);
         return Ok(());
     }
-    let x = fluoreg_io::read_image(path, 0)?;
-    let (lo, hi) = range(&x.image.data);
+    // A DICOM file is decoded once, keeping what the file says about it.
+    let dicom = if name.ends_with(".dcm") || name.ends_with(".dicom") {
+        Some(fluoreg_io::read_dicom_image(path, 0)?)
+    } else {
+        None
+    };
+    let (image, spacing) = match &dicom {
+        Some(d) => (d.image.clone(), d.pixel_spacing_mm),
+        None => {
+            let x = fluoreg_io::read_image(path, 0)?;
+            (x.image, x.pixel_spacing_mm)
+        }
+    };
+    let (lo, hi) = range(&image.data);
     println!("image: {}", path.display());
-    println!("size:    {} x {} px", x.image.width, x.image.height);
-    match x.pixel_spacing_mm {
+    println!("size:    {} x {} px", image.width, image.height);
+    match spacing {
         Some(s) => println!("spacing: {} x {} mm (columns, rows)", s[0], s[1]),
         None => println!("spacing: not recorded in the file"),
     }
     println!("values:  {lo} .. {hi}");
-    if name.ends_with(".dcm") || name.ends_with(".dicom") {
-        let d = fluoreg_io::read_dicom_image(path, 0)?;
+    if let Some(d) = &dicom {
         println!(
             "DICOM:   modality {}, {}{}, {} frame(s)",
             d.modality,
