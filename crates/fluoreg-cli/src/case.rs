@@ -5,12 +5,11 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
-use fluoreg::optim::mrf::{SolverChoice, UpdateRule};
 use fluoreg::{
-    CArm, Camera, HuToMu, Image2, MetricChoice, OptimizerChoice, Pose, PoseParams,
-    RegistrationOptions, View, Volume,
+    CArm, Camera, HuToMu, Image2, Placement, Pose, PoseParams, RegistrationOptions, View, Volume,
+    VolumeValues,
 };
-use nalgebra::{Matrix3x4, Point3};
+use nalgebra::Matrix3x4;
 use serde::Deserialize;
 
 /// The file as written.
@@ -27,9 +26,9 @@ pub struct CaseFile {
     pub start: PoseSpec,
     /// The true pose, when known (a phantom, a round trip): TRE and PE are then reported.
     pub truth: Option<PoseSpec>,
-    /// The method and its settings.
+    /// The method and its settings: the library's settings, every field optional.
     #[serde(default)]
-    pub method: MethodSpec,
+    pub method: RegistrationOptions,
 }
 
 /// `[volume]`.
@@ -41,8 +40,8 @@ pub struct VolumeSpec {
     /// DICOM: which series of the folder.
     pub series_uid: Option<String>,
     /// `"hu"` (default): convert with `mu_water` and `min_hu`; `"mu"`: already 1/mm.
-    #[serde(default = "default_values")]
-    pub values: String,
+    #[serde(default)]
+    pub values: VolumeValues,
     /// Attenuation of water, 1/mm (default 0.02).
     #[serde(default = "default_mu_water")]
     pub mu_water: f64,
@@ -111,48 +110,6 @@ pub struct PoseSpec {
     pub rotation_deg: [f64; 3],
 }
 
-/// `[method]`.
-#[derive(Debug, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct MethodSpec {
-    /// `mrf`, `simplex`, `powell` or `cmaes`.
-    #[serde(default = "default_optimizer")]
-    pub optimizer: String,
-    /// Pyramid levels.
-    #[serde(default = "default_levels")]
-    pub levels: usize,
-    /// Similarity measure, in its text form.
-    #[serde(default = "default_metric")]
-    pub metric: String,
-    /// MRF labels per parameter.
-    #[serde(default = "default_labels")]
-    pub labels: usize,
-    /// MRF shrink factor.
-    #[serde(default = "default_alpha")]
-    pub alpha: f64,
-    /// MRF inference: exact, expansion, trw-s, bp, icm.
-    #[serde(default = "default_solver")]
-    pub mrf_solver: String,
-    /// MRF update rule: paper or verified.
-    #[serde(default = "default_rule")]
-    pub mrf_rule: String,
-    /// Initial search ranges `[tx, ty, tz, rx, ry, rz]`, mm and degrees.
-    pub ranges: Option<[f64; 6]>,
-    /// Finest-level stop tolerance per parameter, mm and degrees.
-    pub tolerance: Option<[f64; 6]>,
-    /// Iteration limit per level.
-    pub max_iterations_per_level: Option<usize>,
-}
-
-impl Default for MethodSpec {
-    fn default() -> Self {
-        toml::from_str("").expect("every method field has a default")
-    }
-}
-
-fn default_values() -> String {
-    "hu".into()
-}
 fn default_mu_water() -> f64 {
     0.02
 }
@@ -162,28 +119,6 @@ fn default_true() -> bool {
 fn default_one() -> f64 {
     1.0
 }
-fn default_optimizer() -> String {
-    "mrf".into()
-}
-fn default_levels() -> usize {
-    3
-}
-fn default_metric() -> String {
-    "local-ncc:11".into()
-}
-fn default_labels() -> usize {
-    7
-}
-fn default_alpha() -> f64 {
-    0.66
-}
-fn default_solver() -> String {
-    "exact".into()
-}
-fn default_rule() -> String {
-    "paper".into()
-}
-
 /// A case, loaded and checked: everything `register` needs.
 pub struct Case {
     /// Where the case file is.
@@ -198,73 +133,26 @@ pub struct Case {
     pub truth: Option<Pose>,
     /// The registration settings.
     pub options: RegistrationOptions,
-    /// The translation added to every pose to put the grid centre on the isocentre (zero
-    /// without `centre_at_isocentre`).
-    pub placement_mm: [f64; 3],
+    /// Where the volume is at the user's zero translation (the isocentre placement unless
+    /// `centre_at_isocentre = false`).
+    pub placement: Placement,
 }
 
 impl Case {
     /// User-frame parameters (placement removed) of a library pose.
     pub fn user_params(&self, pose: &Pose) -> PoseParams {
-        let mut p = pose.params;
-        for (v, placed) in p.iter_mut().zip(self.placement_mm) {
-            *v -= placed;
-        }
-        p
+        self.placement.user_params(pose)
     }
 }
 
-/// The placement translation: `-c` so that the grid centre `c` lands on the world origin.
-pub fn isocentre_placement(volume: &Volume<f32>, centre_at_isocentre: bool) -> [f64; 3] {
-    if centre_at_isocentre {
-        let c = volume.grid.centre_in_ct();
-        [-c.x, -c.y, -c.z]
-    } else {
-        [0.0; 3]
-    }
-}
-
-/// The library pose of user parameters (translation relative to the placement).
-pub fn placed_pose(
-    translation_mm: [f64; 3],
-    rotation_deg: [f64; 3],
-    placement_mm: [f64; 3],
-    centre: Point3<f64>,
-) -> Pose {
-    let t = translation_mm;
-    let r = rotation_deg;
-    Pose::new(
-        [
-            t[0] + placement_mm[0],
-            t[1] + placement_mm[1],
-            t[2] + placement_mm[2],
-            r[0],
-            r[1],
-            r[2],
-        ],
-        centre,
-    )
-}
-
-/// HU (or mu) volume to mu, as the case says.
-pub fn to_mu(
-    hu: Volume<f32>,
-    values: &str,
-    mu_water: f64,
-    min_hu: Option<f64>,
-) -> Result<Volume<f32>> {
-    if !(mu_water.is_finite() && mu_water > 0.0) {
-        bail!("mu_water: expected a finite attenuation > 0 (1/mm), got {mu_water}");
-    }
-    match values {
-        "hu" => Ok(HuToMu {
-            mu_water: mu_water as f32,
-            min_hu: min_hu.map(|v| v as f32),
-        }
-        .apply(&hu)),
-        "mu" => Ok(hu),
-        other => bail!("values: expected \"hu\" or \"mu\", got {other:?}"),
-    }
+/// The HU conversion of a case or a command line, checked before any file is read.
+pub fn conversion(mu_water: f64, min_hu: Option<f64>) -> Result<HuToMu, fluoreg::Error> {
+    let conversion = HuToMu {
+        mu_water: mu_water as f32,
+        min_hu: min_hu.map(|v| v as f32),
+    };
+    conversion.validate()?;
+    Ok(conversion)
 }
 
 fn finite(name: &str, values: &[f64]) -> Result<()> {
@@ -272,37 +160,6 @@ fn finite(name: &str, values: &[f64]) -> Result<()> {
         bail!("{name}: expected finite numbers, got {v}");
     }
     Ok(())
-}
-
-/// The optimiser from its name and the MRF settings.
-pub fn optimizer_from(method: &MethodSpec) -> Result<OptimizerChoice> {
-    let solver = match method.mrf_solver.as_str() {
-        "exact" => SolverChoice::Exact,
-        "expansion" => SolverChoice::Expansion,
-        "trw-s" => SolverChoice::TrwS,
-        "bp" => SolverChoice::Bp,
-        "icm" => SolverChoice::Icm,
-        other => {
-            bail!("method.mrf_solver: expected exact, expansion, trw-s, bp or icm, got {other:?}")
-        }
-    };
-    let rule = match method.mrf_rule.as_str() {
-        "paper" => UpdateRule::Paper,
-        "verified" => UpdateRule::Verified,
-        other => bail!("method.mrf_rule: expected paper or verified, got {other:?}"),
-    };
-    Ok(match method.optimizer.as_str() {
-        "mrf" => OptimizerChoice::Mrf {
-            labels: method.labels,
-            alpha: method.alpha,
-            solver,
-            rule,
-        },
-        "simplex" => OptimizerChoice::NelderMead,
-        "powell" => OptimizerChoice::Powell,
-        "cmaes" => OptimizerChoice::cmaes(),
-        other => bail!("method.optimizer: expected mrf, simplex, powell or cmaes, got {other:?}"),
-    })
 }
 
 fn load_mask(path: &Path, width: usize, height: usize) -> Result<Image2<bool>> {
@@ -361,19 +218,24 @@ pub fn load_case(path: &Path) -> Result<Case> {
         bail!("{}: [[view]]: expected at least one view", path.display());
     }
     let in_case = |what: String| format!("{} {what}", path.display());
+    // Everything that needs no file is checked before any file is read.
+    let options = file.method;
+    options
+        .validate()
+        .with_context(|| in_case("[method]".into()))?;
+    let hu_to_mu = conversion(file.volume.mu_water, file.volume.min_hu)
+        .with_context(|| in_case("[volume]".into()))?;
+    let start_user = user_pose(&file.start).with_context(|| in_case("[start]".into()))?;
+    let truth_user = match &file.truth {
+        Some(t) => Some(user_pose(t).with_context(|| in_case("[truth]".into()))?),
+        None => None,
+    };
 
     let volume_path = resolve(&file.volume.path);
     let raw = fluoreg_io::read_volume(&volume_path, file.volume.series_uid.as_deref())
         .with_context(|| in_case("[volume] path".into()))?;
-    let volume = to_mu(
-        raw,
-        &file.volume.values,
-        file.volume.mu_water,
-        file.volume.min_hu,
-    )
-    .with_context(|| in_case("[volume]".into()))?;
-    let placement_mm = isocentre_placement(&volume, file.volume.centre_at_isocentre);
-    let centre = volume.grid.centre_in_ct();
+    let volume = file.volume.values.to_mu(raw, &hu_to_mu);
+    let placement = Placement::new(&volume.grid, file.volume.centre_at_isocentre);
 
     let mut views = Vec::new();
     for (k, spec) in file.views.iter().enumerate() {
@@ -423,50 +285,23 @@ pub fn load_case(path: &Path) -> Result<Case> {
         views.push(view);
     }
 
-    let pose = |spec: &PoseSpec, name: &str| -> Result<Pose> {
-        finite(name, &spec.translation_mm)?;
-        finite(name, &spec.rotation_deg)?;
-        Ok(placed_pose(
-            spec.translation_mm,
-            spec.rotation_deg,
-            placement_mm,
-            centre,
-        ))
-    };
-    let start = pose(&file.start, "[start]").with_context(|| in_case(String::new()))?;
-    let truth = match &file.truth {
-        Some(t) => Some(pose(t, "[truth]").with_context(|| in_case(String::new()))?),
-        None => None,
-    };
-
-    let m = &file.method;
-    let metric: MetricChoice = m
-        .metric
-        .parse()
-        .map_err(|e| anyhow!("{}: method.metric: {e}", path.display()))?;
-    let mut options = RegistrationOptions::default()
-        .with_levels(m.levels)
-        .with_metric(metric)
-        .with_optimizer(optimizer_from(m).with_context(|| in_case(String::new()))?);
-    if let Some(r) = m.ranges {
-        options.ranges = r;
-    }
-    if let Some(t) = m.tolerance {
-        options.tolerance = t;
-    }
-    options.max_iterations_per_level = m.max_iterations_per_level;
-    options
-        .validate()
-        .with_context(|| in_case("[method]".into()))?;
     Ok(Case {
         path: path.to_path_buf(),
         volume,
         views,
-        start,
-        truth,
+        start: placement.pose(start_user),
+        truth: truth_user.map(|t| placement.pose(t)),
         options,
-        placement_mm,
+        placement,
     })
+}
+
+/// The user parameters of a `[start]` or `[truth]` table, checked finite.
+fn user_pose(spec: &PoseSpec) -> Result<PoseParams> {
+    finite("translation_mm", &spec.translation_mm)?;
+    finite("rotation_deg", &spec.rotation_deg)?;
+    let (t, r) = (spec.translation_mm, spec.rotation_deg);
+    Ok([t[0], t[1], t[2], r[0], r[1], r[2]])
 }
 
 #[cfg(test)]
@@ -478,17 +313,17 @@ mod tests {
         let text = include_str!("../../../examples/case.toml");
         let file: CaseFile = toml::from_str(text).unwrap();
         assert_eq!(file.views.len(), 2);
-        assert_eq!(file.method.optimizer, "mrf");
+        // The example shows every method default.
+        assert_eq!(file.method, RegistrationOptions::default());
         let typo = text.replace("sid_mm", "sid_nm");
         let e = toml::from_str::<CaseFile>(&typo).unwrap_err().to_string();
         assert!(e.contains("sid_nm"), "{e}");
-        assert_eq!(MethodSpec::default().levels, 3);
-        assert!(optimizer_from(&MethodSpec {
-            optimizer: "lbfgs".into(),
-            ..MethodSpec::default()
-        })
-        .unwrap_err()
-        .to_string()
-        .contains("method.optimizer"));
+        let bad = text.replace("optimizer = \"mrf\"", "optimizer = \"lbfgs\"");
+        assert_ne!(bad, text, "the example names its optimiser");
+        let e = toml::from_str::<CaseFile>(&bad).unwrap_err().to_string();
+        assert!(
+            e.contains("invalid optimizer") && e.contains("simplex"),
+            "{e}"
+        );
     }
 }

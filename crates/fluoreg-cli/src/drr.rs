@@ -3,20 +3,15 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, bail, Context, Result};
-use clap::{Args, ValueEnum};
-use fluoreg::{render, CArm, Camera, DrrValue, RayMarcher, Renderer, Siddon};
+use clap::Args;
+use fluoreg::{
+    render, CArm, Camera, DrrValue, Placement, RayMarcher, Renderer, RendererChoice, Siddon,
+    VolumeValues,
+};
 use nalgebra::Matrix3x4;
 
-use crate::case::{isocentre_placement, placed_pose, to_mu};
-
-/// The renderer, as an argument.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum RendererArg {
-    /// Trilinear ray marching, step half the smallest voxel.
-    Trilinear,
-    /// Siddon's exact radiological path.
-    Siddon,
-}
+use crate::case::conversion;
+use crate::method::{parse_text, usage};
 
 /// Arguments of `fluoreg drr`.
 #[derive(Args, Debug)]
@@ -28,8 +23,8 @@ pub struct DrrArgs {
     #[arg(long)]
     pub series_uid: Option<String>,
     /// The volume's values: hu (converted with --mu-water, --min-hu) or mu (1/mm).
-    #[arg(long, default_value = "hu")]
-    pub values: String,
+    #[arg(long, default_value_t = VolumeValues::Hu, value_parser = parse_text::<VolumeValues>)]
+    pub values: VolumeValues,
     /// Attenuation of water, 1/mm.
     #[arg(long, default_value_t = 0.02)]
     pub mu_water: f64,
@@ -71,9 +66,9 @@ pub struct DrrArgs {
     /// grid centre on the isocentre.
     #[arg(long)]
     pub ct_frame: bool,
-    /// Renderer.
-    #[arg(long, value_enum, default_value_t = RendererArg::Siddon)]
-    pub renderer: RendererArg,
+    /// Renderer: siddon (exact) or trilinear (step half the smallest voxel).
+    #[arg(long, default_value_t = RendererChoice::Siddon, value_parser = parse_text::<RendererChoice>)]
+    pub renderer: RendererChoice,
     /// Write detected intensity I0 exp(-L) instead of the line integral L.
     #[arg(long)]
     pub intensity_i0: Option<f32>,
@@ -133,46 +128,46 @@ fn camera(args: &DrrArgs) -> Result<Camera> {
 
 /// Run `fluoreg drr`.
 pub fn run(args: &DrrArgs) -> Result<()> {
-    let [tx, ty, tz, rx, ry, rz] = args.pose[..] else {
-        bail!(
+    let Ok(user_pose) = <[f64; 6]>::try_from(&args.pose[..]) else {
+        return Err(usage(format!(
             "--pose: expected 6 numbers tx,ty,tz,rx,ry,rz, got {}",
             args.pose.len()
-        );
+        )));
     };
-    if args.pose.iter().any(|v| !v.is_finite()) {
-        bail!("--pose: expected finite numbers");
+    if user_pose.iter().any(|v| !v.is_finite()) {
+        return Err(usage("--pose: expected finite numbers"));
     }
+    // Every value is checked before the volume is read.
+    let hu_to_mu = conversion(args.mu_water, args.min_hu).map_err(|e| usage(e.to_string()))?;
+    let value = match args.intensity_i0 {
+        Some(i0) if i0.is_finite() && i0 > 0.0 => DrrValue::Intensity { i0 },
+        Some(i0) => {
+            return Err(usage(format!(
+                "--intensity-i0: expected a finite intensity > 0, got {i0}"
+            )))
+        }
+        None => DrrValue::LineIntegral,
+    };
     let ext = args
         .out
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
     if !matches!(ext.as_str(), "tif" | "tiff" | "mha" | "png") {
-        bail!(
+        return Err(usage(format!(
             "--out {}: expected a .tif, .tiff, .mha or .png file name",
             args.out.display()
-        );
+        )));
     }
     let camera = camera(args)?;
     let hu = fluoreg_io::read_volume(&args.volume, args.series_uid.as_deref())?;
-    let mu = to_mu(hu, &args.values, args.mu_water, args.min_hu)?;
-    let placement = isocentre_placement(&mu, !args.ct_frame);
-    let pose = placed_pose(
-        [tx, ty, tz],
-        [rx, ry, rz],
-        placement,
-        mu.grid.centre_in_ct(),
-    );
+    let mu = args.values.to_mu(hu, &hu_to_mu);
+    let pose = Placement::new(&mu.grid, !args.ct_frame).pose(user_pose);
     let renderer: Box<dyn Renderer> = match args.renderer {
-        RendererArg::Trilinear => Box::new(RayMarcher::new(&mu, None)?),
-        RendererArg::Siddon => Box::new(Siddon::new(&mu)?),
+        RendererChoice::Trilinear => Box::new(RayMarcher::new(&mu, None)?),
+        RendererChoice::Siddon => Box::new(Siddon::new(&mu)?),
     };
     drop(mu);
-    let value = match args.intensity_i0 {
-        Some(i0) if i0.is_finite() && i0 > 0.0 => DrrValue::Intensity { i0 },
-        Some(i0) => bail!("--intensity-i0: expected a finite intensity > 0, got {i0}"),
-        None => DrrValue::LineIntegral,
-    };
     let started = std::time::Instant::now();
     let drr = render(renderer.as_ref(), &camera, &pose.world_from_ct(), value);
     let ms = started.elapsed().as_secs_f64() * 1e3;

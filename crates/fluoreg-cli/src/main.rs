@@ -9,6 +9,7 @@ mod demo;
 mod drr;
 mod experiment;
 mod info;
+mod method;
 mod plot;
 mod progress;
 mod register_cmd;
@@ -65,7 +66,11 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            if e.downcast_ref::<method::UsageError>().is_some() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
         }
     }
 }

@@ -5,13 +5,15 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use fluoreg::eval::{mean_projection_error, mean_tre, target_points};
-use fluoreg::{register, RayMarcher};
-use serde_json::json;
+use fluoreg::eval::{default_target_points, score};
+use fluoreg::{register, PoseParams, RayMarcher, RegistrationOptions};
+use serde::Serialize;
 
 use crate::case::load_case;
 use crate::progress::Reporter;
-use crate::report::{matrix3x4, matrix4, registration_json, write_view_pictures};
+use crate::report::{
+    matrix4, Conventions, Matrix4Rows, PoseRecord, RunRecord, TruthScore, ViewRecord, CONVENTIONS,
+};
 
 /// Arguments of `fluoreg register`.
 #[derive(Args, Debug)]
@@ -21,6 +23,23 @@ pub struct RegisterArgs {
     /// Output folder, created if missing [default: ./fluoreg-register].
     #[arg(long)]
     pub out: Option<PathBuf>,
+}
+
+/// `register`'s `result.json`.
+#[derive(Serialize)]
+struct RegisterReport<'a> {
+    fluoreg_version: &'static str,
+    command: &'static str,
+    case: String,
+    conventions: Conventions,
+    rotation_centre_in_ct_mm: [f64; 3],
+    isocentre_placement_mm: [f64; 3],
+    method: &'a RegistrationOptions,
+    initial_params_user: PoseParams,
+    initial_world_from_ct: Matrix4Rows,
+    result: RunRecord<'a>,
+    truth: Option<PoseRecord>,
+    views: Vec<ViewRecord>,
 }
 
 /// Run `fluoreg register`.
@@ -34,7 +53,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         .with_context(|| format!("cannot create the output folder {}", out.display()))?;
     let g = &case.volume.grid;
     eprintln!(
-        "case {}: volume {} x {} x {} voxels of {:.3} x {:.3} x {:.3} mm, {} view(s), {} with {} levels, {}",
+        "case {}: volume {} x {} x {} voxels of {:.3} x {:.3} x {:.3} mm, {} view(s), {} with {} levels, {}, {}",
         case.path.display(),
         g.dims[0],
         g.dims[1],
@@ -43,9 +62,10 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         g.spacing_mm[1],
         g.spacing_mm[2],
         case.views.len(),
-        case.options.optimizer.name(),
+        case.options.optimizer,
         case.options.levels,
-        case.options.metric
+        case.options.metric,
+        case.options.renderer,
     );
     let reporter = Reporter::new(case.options.optimizer.name());
     let result = register(
@@ -58,28 +78,17 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     reporter.finish();
     let result = result?;
 
-    let points = target_points(&case.volume.grid.centre_in_ct(), 200.0, 10.0);
-    let found = result.pose.world_from_ct();
-    let truth_json = case.truth.map(|truth| {
-        let t = truth.world_from_ct();
-        let pe: Vec<f64> = case
-            .views
-            .iter()
-            .map(|v| mean_projection_error(&v.camera, &t, &found, &points))
-            .collect();
-        json!({
-            "params": case.user_params(&truth),
-            "world_from_ct": matrix4(&truth.world_from_ct_matrix()),
-            "initial_tre_mm": mean_tre(&t, &case.start.world_from_ct(), &points),
-            "final_tre_mm": mean_tre(&t, &found, &points),
-            "final_pe_px_per_view": pe,
-        })
+    let points = default_target_points(&case.volume.grid);
+    let cameras = || case.views.iter().map(|v| &v.camera);
+    let truth_score = case.truth.map(|truth| {
+        TruthScore::new(
+            &score(&truth, &case.start, cameras(), &points),
+            &score(&truth, &result.pose, cameras(), &points),
+        )
     });
-
     let renderer = RayMarcher::new(&case.volume, None)?;
-    let mut views_json = Vec::new();
     for view in &case.views {
-        write_view_pictures(
+        crate::report::write_view_pictures(
             &out,
             &renderer,
             view,
@@ -88,54 +97,42 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
                 ("found", result.pose, [60, 230, 60]),
             ],
         )?;
-        views_json.push(json!({
-            "name": view.name,
-            "width_px": view.camera.width(),
-            "height_px": view.camera.height(),
-            "pixel_spacing_mm": view.camera.pixel_spacing_mm(),
-            "projection_matrix": matrix3x4(&view.camera.projection_matrix()),
-            "weight": view.weight,
-        }));
     }
-    let mut run = registration_json(&result);
-    let o = run.as_object_mut().expect("an object");
-    o.insert(
-        "found_params_user".into(),
-        json!(case.user_params(&result.pose)),
-    );
-    let report = json!({
-        "fluoreg_version": env!("CARGO_PKG_VERSION"),
-        "command": "register",
-        "case": case.path.display().to_string(),
-        "conventions": {
-            "world": "imaging system frame, mm; C-arm isocentre at the origin",
-            "ct": "the volume file's frame, LPS, mm",
-            "params": "[tx, ty, tz] mm, [rx, ry, rz] deg; world_from_ct(x) = R (x - c) + c + t, R = Rx Ry Rz, c = rotation_centre_in_ct_mm",
-            "params_user": "the case file's convention: params minus the isocentre placement",
-            "matrices": "row-major nested arrays",
-        },
-        "rotation_centre_in_ct_mm": [case.start.centre_in_ct.x, case.start.centre_in_ct.y, case.start.centre_in_ct.z],
-        "isocentre_placement_mm": case.placement_mm,
-        "optimizer": case.options.optimizer.name(),
-        "metric": case.options.metric.to_string(),
-        "levels": case.options.levels,
-        "initial_params_user": case.user_params(&case.start),
-        "initial_world_from_ct": matrix4(&case.start.world_from_ct_matrix()),
-        "result": run,
-        "truth": truth_json,
-        "views": views_json,
-    });
+    let report = RegisterReport {
+        fluoreg_version: env!("CARGO_PKG_VERSION"),
+        command: "register",
+        case: case.path.display().to_string(),
+        conventions: CONVENTIONS,
+        rotation_centre_in_ct_mm: case.start.centre_in_ct.coords.into(),
+        isocentre_placement_mm: case.placement.translation_mm,
+        method: &case.options,
+        initial_params_user: case.user_params(&case.start),
+        initial_world_from_ct: matrix4(&case.start.world_from_ct_matrix()),
+        result: RunRecord::new(
+            case.options.optimizer,
+            &result,
+            Some(case.user_params(&result.pose)),
+            truth_score.clone(),
+        ),
+        truth: case
+            .truth
+            .map(|t| PoseRecord::new(case.user_params(&t), &t)),
+        views: case
+            .views
+            .iter()
+            .map(|v| ViewRecord::new(v, None))
+            .collect(),
+    };
     fluoreg_io::write_json(&out.join("result.json"), &report)?;
     let p = case.user_params(&result.pose);
     println!(
         "found: t = [{:.3}, {:.3}, {:.3}] mm, r = [{:.3}, {:.3}, {:.3}] deg; cost {:.5}; {} DRRs in {:.1} s",
         p[0], p[1], p[2], p[3], p[4], p[5], result.final_cost, result.drr_count, result.wall_s
     );
-    if let Some(t) = &truth_json {
+    if let Some(t) = &truth_score {
         println!(
             "TRE {:.3} mm -> {:.3} mm (truth given in the case)",
-            t["initial_tre_mm"].as_f64().unwrap_or(f64::NAN),
-            t["final_tre_mm"].as_f64().unwrap_or(f64::NAN)
+            t.initial_tre_mm, t.final_tre_mm
         );
     }
     println!(

@@ -1,11 +1,171 @@
-//! Turning library values into JSON for result files.
+//! The result files: typed records of `result.json` (demo and register share the conventions
+//! block and the run record; docs/result-json.md documents every field), and the pictures.
 
 use std::path::Path;
 
+use fluoreg::eval::Score;
+use fluoreg::optim::IterationRecord;
+use fluoreg::register::LevelSummary;
 use fluoreg::viz::edge_overlay;
-use fluoreg::{render, DrrValue, Pose, RegistrationResult, Renderer, View};
+use fluoreg::{
+    render, CArm, DrrValue, OptimizerChoice, Pose, PoseParams, RegistrationResult, Renderer, View,
+};
 use nalgebra::{Matrix3x4, Matrix4};
-use serde_json::{json, Value};
+use serde::Serialize;
+
+/// A 4x4 matrix, row-major.
+pub type Matrix4Rows = [[f64; 4]; 4];
+/// A 3x4 matrix, row-major.
+pub type Matrix3x4Rows = [[f64; 4]; 3];
+
+/// The frames and units of every result file.
+#[derive(Serialize)]
+pub struct Conventions {
+    world: &'static str,
+    ct: &'static str,
+    params: &'static str,
+    params_user: &'static str,
+    matrices: &'static str,
+}
+
+/// The one conventions block of demo and register.
+pub const CONVENTIONS: Conventions = Conventions {
+    world: "imaging system frame = patient LPS at the identity pose, mm; C-arm isocentre at the origin",
+    ct: "the volume's own frame, LPS, mm (the CT file's; the phantom's has its grid centre at the origin)",
+    params: "[tx, ty, tz] mm, [rx, ry, rz] deg; world_from_ct(x) = R (x - c) + c + t, R = Rx Ry Rz, c = rotation_centre_in_ct_mm",
+    params_user: "the case file's convention: params minus isocentre_placement_mm (where the grid centre goes, relative to the isocentre)",
+    matrices: "row-major nested arrays",
+};
+
+/// One view's geometry.
+#[derive(Serialize)]
+pub struct ViewRecord {
+    name: String,
+    width_px: usize,
+    height_px: usize,
+    pixel_spacing_mm: [f64; 2],
+    projection_matrix: Matrix3x4Rows,
+    weight: f64,
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    carm: Option<CArmRecord>,
+}
+
+/// A C-arm's settings, when the view was made from one.
+#[derive(Serialize)]
+struct CArmRecord {
+    sid_mm: f64,
+    sdd_mm: f64,
+    primary_deg: f64,
+    secondary_deg: f64,
+}
+
+impl ViewRecord {
+    /// The record of a view, with its C-arm when known.
+    pub fn new(view: &View, carm: Option<&CArm>) -> Self {
+        Self {
+            name: view.name.clone(),
+            width_px: view.camera.width(),
+            height_px: view.camera.height(),
+            pixel_spacing_mm: view.camera.pixel_spacing_mm(),
+            projection_matrix: matrix3x4(&view.camera.projection_matrix()),
+            weight: view.weight,
+            carm: carm.map(|c| CArmRecord {
+                sid_mm: c.sid_mm,
+                sdd_mm: c.sdd_mm,
+                primary_deg: c.primary_deg,
+                secondary_deg: c.secondary_deg,
+            }),
+        }
+    }
+}
+
+/// The scores of a run against a known truth.
+#[derive(Clone, Serialize)]
+pub struct TruthScore {
+    /// Mean TRE at the start, mm.
+    pub initial_tre_mm: f64,
+    /// Mean over views, pixels.
+    pub final_pe_px: f64,
+    /// Mean TRE at the found pose, mm.
+    pub final_tre_mm: f64,
+    final_pe_px_per_view: Vec<f64>,
+    final_rotation_error_deg: f64,
+    final_translation_error_mm: f64,
+}
+
+impl TruthScore {
+    /// From the scores of the start and of the found pose.
+    pub fn new(initial: &Score, found: &Score) -> Self {
+        Self {
+            initial_tre_mm: initial.tre_mm,
+            final_pe_px: found.mean_pe_px(),
+            final_tre_mm: found.tre_mm,
+            final_pe_px_per_view: found.pe_px.clone(),
+            final_rotation_error_deg: found.rotation_error_deg,
+            final_translation_error_mm: found.translation_error_mm,
+        }
+    }
+}
+
+/// One registration: the found pose, counts, timings, per-level figures and the history.
+#[derive(Serialize)]
+pub struct RunRecord<'a> {
+    optimizer: OptimizerChoice,
+    found_params: PoseParams,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    found_params_user: Option<PoseParams>,
+    found_world_from_ct: Matrix4Rows,
+    final_cost: f64,
+    drr_count: usize,
+    cost_evaluations: usize,
+    wall_s: f64,
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    score: Option<TruthScore>,
+    levels: &'a [LevelSummary],
+    history: &'a [IterationRecord],
+}
+
+impl<'a> RunRecord<'a> {
+    /// The record of `result`; `user` are the found parameters in the case convention,
+    /// `score` the comparison with the truth when one is known.
+    pub fn new(
+        optimizer: OptimizerChoice,
+        result: &'a RegistrationResult,
+        user: Option<PoseParams>,
+        score: Option<TruthScore>,
+    ) -> Self {
+        Self {
+            optimizer,
+            found_params: result.pose.params,
+            found_params_user: user,
+            found_world_from_ct: matrix4(&result.pose.world_from_ct_matrix()),
+            final_cost: result.final_cost,
+            drr_count: result.drr_count,
+            cost_evaluations: result.cost_evaluations,
+            wall_s: result.wall_s,
+            score,
+            levels: &result.levels,
+            history: &result.history,
+        }
+    }
+}
+
+/// A pose as parameters and matrix.
+#[derive(Serialize)]
+pub struct PoseRecord {
+    params: PoseParams,
+    world_from_ct: Matrix4Rows,
+}
+
+impl PoseRecord {
+    /// `params` (in the convention the file states) with the pose's matrix.
+    pub fn new(params: PoseParams, pose: &Pose) -> Self {
+        Self {
+            params,
+            world_from_ct: matrix4(&pose.world_from_ct_matrix()),
+        }
+    }
+}
 
 /// A view's pictures in `out`: `target_NAME.png`, and for each labelled pose its DRR
 /// (`drr_NAME_LABEL.png`) and an overlay of the DRR's edges in its colour on the target
@@ -34,47 +194,14 @@ pub fn write_view_pictures(
     Ok(())
 }
 
-/// A registration's result: found pose (library parameters and `world_from_ct`), final cost,
-/// counts, timings, one entry per level and the per-iteration history.
-pub fn registration_json(res: &RegistrationResult) -> Value {
-    json!({
-        "found_params": res.pose.params,
-        "found_world_from_ct": matrix4(&res.pose.world_from_ct_matrix()),
-        "final_cost": res.final_cost,
-        "drr_count": res.drr_count,
-        "cost_evaluations": res.cost_evaluations,
-        "wall_s": res.wall_s,
-        "levels": res.levels.iter().map(|l| json!({
-            "level": l.level,
-            "detector_px": [l.detector.0, l.detector.1],
-            "voxel_mm": l.voxel_mm,
-            "iterations": l.iterations,
-            "drr_count": l.drr_count,
-            "wall_s": l.wall_s,
-        })).collect::<Vec<_>>(),
-        "history": res.history.iter().map(|h| json!({
-            "level": h.level,
-            "iteration": h.iteration,
-            "cost": h.cost,
-            "params": h.params,
-            "scale": h.scale,
-            "evaluations": h.evaluations,
-        })).collect::<Vec<_>>(),
-    })
+/// A 4x4 matrix as rows.
+pub fn matrix4(m: &Matrix4<f64>) -> Matrix4Rows {
+    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
 }
 
-/// A 4x4 matrix as row-major nested arrays.
-pub fn matrix4(m: &Matrix4<f64>) -> Value {
-    json!((0..4)
-        .map(|r| (0..4).map(|c| m[(r, c)]).collect::<Vec<_>>())
-        .collect::<Vec<_>>())
-}
-
-/// A 3x4 matrix as row-major nested arrays.
-pub fn matrix3x4(m: &Matrix3x4<f64>) -> Value {
-    json!((0..3)
-        .map(|r| (0..4).map(|c| m[(r, c)]).collect::<Vec<_>>())
-        .collect::<Vec<_>>())
+/// A 3x4 matrix as rows.
+pub fn matrix3x4(m: &Matrix3x4<f64>) -> Matrix3x4Rows {
+    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
 }
 
 #[cfg(test)]
@@ -84,8 +211,8 @@ mod tests {
     #[test]
     fn matrices_are_row_major() {
         let m = Matrix4::from_fn(|r, c| (r * 10 + c) as f64);
-        assert_eq!(matrix4(&m)[1][3], json!(13.0));
+        assert_eq!(matrix4(&m)[1][3], 13.0);
         let p = Matrix3x4::from_fn(|r, c| (r * 10 + c) as f64);
-        assert_eq!(matrix3x4(&p)[2][0], json!(20.0));
+        assert_eq!(matrix3x4(&p)[2][0], 20.0);
     }
 }

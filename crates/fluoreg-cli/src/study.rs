@@ -4,11 +4,13 @@
 use std::time::Instant;
 
 use anyhow::{bail, Result};
-use clap::{Args, Subcommand, ValueEnum};
+use clap::{Args, Subcommand};
 use fluoreg::eval::protocol::TwoViewSetup;
-use fluoreg::eval::{mean_tre, target_points};
-use fluoreg::optim::mrf::{SolverChoice, UpdateRule};
-use fluoreg::{register, OptimizerChoice, RegistrationOptions};
+use fluoreg::eval::{default_target_points, mean_tre};
+use fluoreg::optim::mrf::UpdateRule;
+use fluoreg::{register, RegistrationOptions};
+
+use crate::method::parse_text;
 use rand::SeedableRng;
 use serde_json::json;
 
@@ -17,25 +19,6 @@ use serde_json::json;
 pub enum StudyCommand {
     /// MRF success rate and time for every (labels, alpha) pair on the same seeded cases.
     Robustness(RobustnessArgs),
-}
-
-/// The update rule, as an argument.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
-pub enum RuleArg {
-    /// Always take p += dp (the paper's).
-    Paper,
-    /// Move only if the true cost drops.
-    Verified,
-}
-
-impl RuleArg {
-    /// The library's rule.
-    pub fn rule(self) -> UpdateRule {
-        match self {
-            RuleArg::Paper => UpdateRule::Paper,
-            RuleArg::Verified => UpdateRule::Verified,
-        }
-    }
 }
 
 /// Arguments of `fluoreg study robustness`.
@@ -54,8 +37,8 @@ pub struct RobustnessArgs {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Update rule of every run.
-    #[arg(long, value_enum, default_value_t = RuleArg::Paper)]
-    pub rule: RuleArg,
+    #[arg(long, default_value_t = UpdateRule::Paper, value_parser = parse_text::<UpdateRule>)]
+    pub rule: UpdateRule,
     /// Success threshold on the final TRE, mm (van de Kraats et al.: 2 mm).
     #[arg(long, default_value_t = 2.0)]
     pub success_mm: f64,
@@ -103,12 +86,12 @@ pub fn run(command: &StudyCommand) -> Result<()> {
             )
         })
         .collect();
-    let points = target_points(&setup.volume.grid.centre_in_ct(), 200.0, 10.0);
-    let rule = args.rule.rule();
+    let points = default_target_points(&setup.volume.grid);
+    let rule = args.rule;
     let total = args.labels.len() * args.alphas.len() * args.runs;
     eprintln!(
         "robustness study: {} settings x {} cases on a 64^3 phantom, 2 views of 80 x 80 px, \
-         20 % noise, {:?} rule",
+         20 % noise, {} rule",
         args.labels.len() * args.alphas.len(),
         args.runs,
         rule
@@ -118,14 +101,12 @@ pub fn run(command: &StudyCommand) -> Result<()> {
     let mut done = 0;
     for &labels in &args.labels {
         for &alpha in &args.alphas {
-            let options = RegistrationOptions::default()
-                .with_levels(2)
-                .with_optimizer(OptimizerChoice::Mrf {
-                    labels,
-                    alpha,
-                    solver: SolverChoice::Exact,
-                    rule,
-                });
+            let options = RegistrationOptions {
+                labels,
+                alpha,
+                mrf_rule: rule,
+                ..RegistrationOptions::default().with_levels(2)
+            };
             let (mut times, mut tres, mut successes) = (Vec::new(), Vec::new(), 0);
             let mut runs_json = Vec::new();
             for (k, case) in cases.iter().enumerate() {
@@ -185,7 +166,7 @@ pub fn run(command: &StudyCommand) -> Result<()> {
     if let Some(path) = &args.json {
         let value = json!({
             "study": "robustness",
-            "rule": format!("{rule:?}"),
+            "rule": rule,
             "seed": args.seed,
             "runs": args.runs,
             "success_mm": args.success_mm,

@@ -74,7 +74,7 @@ impl IoError {
 }
 
 /// Write a JSON value, pretty-printed, atomically.
-pub fn write_json(path: &Path, value: &serde_json::Value) -> Result<(), IoError> {
+pub fn write_json<T: serde::Serialize + ?Sized>(path: &Path, value: &T) -> Result<(), IoError> {
     atomic_write(path, |w| {
         serde_json::to_writer_pretty(&mut *w, value).map_err(std::io::Error::other)?;
         w.write_all(b"\n")

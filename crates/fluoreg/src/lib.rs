@@ -26,6 +26,7 @@
 //! # Ok::<(), fluoreg::Error>(())
 //! ```
 
+pub mod choice;
 pub mod error;
 pub mod eval;
 pub mod geometry;
@@ -40,7 +41,7 @@ pub mod viz;
 pub mod volume;
 
 pub use error::{Error, Result};
-pub use geometry::{CArm, Camera, Pose, PoseParams};
+pub use geometry::{CArm, Camera, Placement, Pose, PoseParams};
 pub use grid::Grid3;
 pub use metric::MetricChoice;
 pub use phantom::{head_phantom, PhantomOptions};
@@ -48,5 +49,5 @@ pub use register::{
     register, OptimizerChoice, Progress, RegistrationObjective, RegistrationOptions,
     RegistrationResult, View,
 };
-pub use render::{render, render_batch, DrrValue, RayMarcher, Renderer, Siddon};
-pub use volume::{hu_to_mu, HuToMu, Image2, Volume};
+pub use render::{render, render_batch, DrrValue, RayMarcher, Renderer, RendererChoice, Siddon};
+pub use volume::{hu_to_mu, HuToMu, Image2, Volume, VolumeValues};

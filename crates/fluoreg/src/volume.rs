@@ -133,7 +133,46 @@ impl Default for HuToMu {
     }
 }
 
+crate::closed_choice! {
+    /// What a volume file's values are (a closed choice).
+    #[derive(Default)]
+    pub enum VolumeValues as "values" {
+        /// Hounsfield units, converted to mu with a [`HuToMu`]. The default.
+        #[default]
+        Hu = "hu",
+        /// Attenuation coefficients already, 1/mm.
+        Mu = "mu",
+    }
+}
+
+impl VolumeValues {
+    /// The volume as mu (1/mm): converted by `conversion` when it holds HU, as it is
+    /// otherwise.
+    pub fn to_mu(self, volume: Volume<f32>, conversion: &HuToMu) -> Volume<f32> {
+        match self {
+            VolumeValues::Hu => conversion.apply(&volume),
+            VolumeValues::Mu => volume,
+        }
+    }
+}
+
 impl HuToMu {
+    /// Fails unless `mu_water` is a finite attenuation > 0 and `min_hu` finite: checked
+    /// before any volume is read.
+    pub fn validate(&self) -> Result<()> {
+        if !(self.mu_water.is_finite() && self.mu_water > 0.0) {
+            return Err(Error::invalid(
+                "mu_water",
+                "a finite attenuation > 0 (1/mm)",
+                self.mu_water,
+            ));
+        }
+        if self.min_hu.is_some_and(|v| !v.is_finite()) {
+            return Err(Error::invalid("min_hu", "a finite HU value", self.min_hu));
+        }
+        Ok(())
+    }
+
     /// plastimatch's rule (`plastimatch drr`): `mu_water` 0.022 /mm, air at or below -800 HU.
     pub fn plastimatch() -> Self {
         Self {

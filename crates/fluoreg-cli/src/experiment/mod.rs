@@ -17,12 +17,12 @@ mod store;
 mod summary;
 
 use anyhow::{bail, Result};
-use clap::{Args, Subcommand, ValueEnum};
+use clap::{Args, Subcommand};
 use fluoreg::eval::experiment::Protocol;
-use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
-use crate::demo::MethodArgs;
+use crate::method::{parse_text, usage, MethodArgs};
+use fluoreg::OptimizerChoice;
 
 /// Experiments.
 #[derive(Subcommand, Debug)]
@@ -38,31 +38,6 @@ pub enum ExperimentCommand {
     Merge(MergeArgs),
 }
 
-/// An optimiser, as an argument and in the run records.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, ValueEnum, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum MethodArg {
-    /// The MRF method of Zikic et al. (2010).
-    Mrf,
-    /// The Nelder-Mead simplex.
-    Simplex,
-    /// Powell's direction set.
-    Powell,
-    /// CMA-ES.
-    Cmaes,
-}
-
-impl MethodArg {
-    pub(super) fn name(self) -> &'static str {
-        match self {
-            MethodArg::Mrf => "mrf",
-            MethodArg::Simplex => "simplex",
-            MethodArg::Powell => "powell",
-            MethodArg::Cmaes => "cmaes",
-        }
-    }
-}
-
 /// Arguments of the protocol subcommands.
 #[derive(Args, Debug, Clone)]
 pub struct ExperimentArgs {
@@ -72,9 +47,9 @@ pub struct ExperimentArgs {
     /// Seed of the cases: run k draws its offset and noise from stream k of ChaCha8(seed).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Optimisers to compare.
-    #[arg(long, value_enum, value_delimiter = ',', default_value = "mrf,simplex")]
-    pub optimizers: Vec<MethodArg>,
+    /// Optimisers to compare: mrf, simplex, powell, cmaes (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "mrf,simplex", value_parser = parse_text::<OptimizerChoice>)]
+    pub optimizers: Vec<OptimizerChoice>,
     /// Output folder [default: ./fluoreg-experiment-PROTOCOL].
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -141,10 +116,7 @@ pub struct ExperimentArgs {
     /// reported).
     #[arg(long, default_value_t = 2.0)]
     pub success_mm: f64,
-    /// Pyramid levels.
-    #[arg(long, default_value_t = 3)]
-    pub levels: usize,
-    /// The similarity measure and the MRF's settings.
+    /// The method settings.
     #[command(flatten)]
     pub method: MethodArgs,
 }
@@ -184,6 +156,10 @@ pub fn run(command: &ExperimentCommand) -> Result<()> {
 }
 
 pub(super) fn check_args(args: &ExperimentArgs) -> Result<()> {
+    check_values(args).map_err(|e| usage(e.to_string()))
+}
+
+fn check_values(args: &ExperimentArgs) -> Result<()> {
     if args.runs == 0 {
         bail!("--runs: expected at least 1");
     }

@@ -10,8 +10,9 @@ use std::time::Instant;
 
 use anyhow::{anyhow, bail, Context, Result};
 use fluoreg::eval::experiment::{experiment_case, experiment_points, Protocol};
-use fluoreg::eval::protocol::{centred_on_origin, TwoViewSetup};
-use fluoreg::eval::{mean_projection_error, mean_tre};
+use fluoreg::eval::protocol::TwoViewSetup;
+use fluoreg::eval::score;
+use fluoreg::geometry::centred_on_origin;
 use fluoreg::pyramid::downsample_volume;
 use fluoreg::{
     head_phantom, register, HuToMu, OptimizerChoice, PhantomOptions, RegistrationOptions,
@@ -23,16 +24,7 @@ use super::store::{
     config_from, plan_from, read_manifest, read_runs, write_manifest, Manifest, RunRecord,
     MANIFEST, RUNS,
 };
-use super::{check_args, ExperimentArgs, MethodArg};
-
-fn optimizer_choice(method: MethodArg, args: &ExperimentArgs) -> OptimizerChoice {
-    match method {
-        MethodArg::Mrf => args.method.mrf(),
-        MethodArg::Simplex => OptimizerChoice::NelderMead,
-        MethodArg::Powell => OptimizerChoice::Powell,
-        MethodArg::Cmaes => OptimizerChoice::cmaes(),
-    }
-}
+use super::{check_args, ExperimentArgs};
 
 fn build_setup(args: &ExperimentArgs) -> Result<TwoViewSetup> {
     let volume = match &args.volume {
@@ -85,20 +77,14 @@ pub(super) fn run_protocol(protocol: Protocol, args: &ExperimentArgs) -> Result<
     check_args(args)?;
     let config = config_from(protocol, args);
     let plan = plan_from(&config)?;
-    let options: Vec<(MethodArg, RegistrationOptions)> = args
+    let method = args.method.options()?;
+    let options: Vec<(OptimizerChoice, RegistrationOptions)> = args
         .optimizers
         .iter()
         .collect::<BTreeSet<_>>()
         .into_iter()
-        .map(|&m| {
-            let options = RegistrationOptions::default()
-                .with_levels(args.levels)
-                .with_metric(args.method.metric.clone())
-                .with_optimizer(optimizer_choice(m, args));
-            options.validate()?;
-            Ok((m, options))
-        })
-        .collect::<Result<_>>()?;
+        .map(|&m| (m, method.clone().with_optimizer(m)))
+        .collect();
     let out = args
         .out
         .clone()
@@ -155,9 +141,9 @@ pub(super) fn run_protocol(protocol: Protocol, args: &ExperimentArgs) -> Result<
     }
 
     let (shard_i, shard_n) = args.shard.unwrap_or((1, 1));
-    let finished: BTreeSet<(usize, MethodArg)> =
+    let finished: BTreeSet<(usize, OptimizerChoice)> =
         done.iter().map(|r| (r.run, r.optimizer)).collect();
-    let todo: Vec<(usize, Vec<MethodArg>)> = (0..args.runs)
+    let todo: Vec<(usize, Vec<OptimizerChoice>)> = (0..args.runs)
         .filter(|k| k % shard_n == shard_i - 1)
         .map(|k| {
             let methods = options
@@ -207,34 +193,26 @@ pub(super) fn run_protocol(protocol: Protocol, args: &ExperimentArgs) -> Result<
     );
     let started = Instant::now();
     let finished_count = std::sync::atomic::AtomicUsize::new(0);
-    let work = |(k, methods): &(usize, Vec<MethodArg>)| -> Result<Vec<RunRecord>> {
+    let work = |(k, methods): &(usize, Vec<OptimizerChoice>)| -> Result<Vec<RunRecord>> {
         let case = render_pool.install(|| experiment_case(&setup, &plan, &points, *k));
-        let truth = case.truth.world_from_ct();
-        let start = case.start.world_from_ct();
-        let initial_tre_mm = mean_tre(&truth, &start, &points);
-        let pe = |found: &nalgebra::Isometry3<f64>| -> Vec<f64> {
-            case.views
-                .iter()
-                .map(|v| mean_projection_error(&v.camera, &truth, found, &points))
-                .collect()
-        };
-        let initial_pe_px = pe(&start);
+        let cameras = || case.views.iter().map(|v| &v.camera);
+        let initial = score(&case.truth, &case.start, cameras(), &points);
         let mut records = Vec::new();
         for method in methods {
             let opts = &options.iter().find(|(m, _)| m == method).expect("listed").1;
             let result = render_pool
                 .install(|| register(&setup.volume, &case.views, &case.start, opts, &mut |_| {}))?;
-            let found = result.pose.world_from_ct();
-            let final_tre_mm = mean_tre(&truth, &found, &points);
+            let found = score(&case.truth, &result.pose, cameras(), &points);
+            let (initial_tre_mm, final_tre_mm) = (initial.tre_mm, found.tre_mm);
             let record = RunRecord {
                 run: *k,
                 optimizer: *method,
                 seed: plan.seed,
                 offset: case.truth.params,
                 initial_tre_mm,
-                initial_pe_px: initial_pe_px.clone(),
+                initial_pe_px: initial.pe_px.clone(),
                 final_tre_mm,
-                final_pe_px: pe(&found),
+                final_pe_px: found.pe_px,
                 success: final_tre_mm < args.success_mm,
                 found: result.pose.params,
                 final_cost: result.final_cost,

@@ -10,17 +10,20 @@ use anyhow::{anyhow, bail, Context, Result};
 use fluoreg::eval::experiment::{CasePlan, Protocol, RunOutcome};
 use serde::{Deserialize, Serialize};
 
-use super::{ExperimentArgs, MergeArgs, MethodArg};
+use fluoreg::optim::mrf::{SolverChoice, UpdateRule};
+use fluoreg::{OptimizerChoice, RendererChoice};
+
+use super::{ExperimentArgs, MergeArgs};
 
 /// Everything that decides an experiment's cases and methods: shards of one experiment and a
 /// resumed experiment must agree on all of it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct Config {
-    pub(super) protocol: String,
+    pub(super) protocol: Protocol,
     pub(super) runs: usize,
     pub(super) seed: u64,
-    pub(super) optimizers: Vec<MethodArg>,
+    pub(super) optimizers: Vec<OptimizerChoice>,
     pub(super) volume: String,
     pub(super) volume_downsample: usize,
     pub(super) mu_water: f64,
@@ -40,8 +43,11 @@ pub(super) struct Config {
     pub(super) metric: String,
     pub(super) labels: usize,
     pub(super) alpha: f64,
-    pub(super) mrf_solver: String,
-    pub(super) mrf_rule: String,
+    pub(super) mrf_solver: SolverChoice,
+    pub(super) mrf_rule: UpdateRule,
+    /// Absent in experiments made before the renderer was a choice: trilinear.
+    #[serde(default)]
+    pub(super) renderer: RendererChoice,
 }
 
 /// `experiment.json`.
@@ -59,7 +65,7 @@ pub(super) struct Manifest {
 #[serde(deny_unknown_fields)]
 pub(super) struct RunRecord {
     pub(super) run: usize,
-    pub(super) optimizer: MethodArg,
+    pub(super) optimizer: OptimizerChoice,
     /// The experiment seed; the case is stream `run` of ChaCha8(seed).
     pub(super) seed: u64,
     /// The true pose's parameters (mm, degrees); registration starts at the identity.
@@ -95,7 +101,7 @@ impl RunRecord {
 pub(super) fn config_from(protocol: Protocol, args: &ExperimentArgs) -> Config {
     let (t, r) = protocol.default_offsets();
     Config {
-        protocol: protocol.name().into(),
+        protocol,
         runs: args.runs,
         seed: args.seed,
         optimizers: args.optimizers.clone(),
@@ -117,20 +123,19 @@ pub(super) fn config_from(protocol: Protocol, args: &ExperimentArgs) -> Config {
         capture_max_mm: args.capture_max_mm,
         bin_mm: args.bin_mm,
         success_mm: args.success_mm,
-        levels: args.levels,
+        levels: args.method.levels,
         metric: args.method.metric.to_string(),
         labels: args.method.labels,
         alpha: args.method.alpha,
-        mrf_solver: format!("{:?}", args.method.mrf_solver).to_lowercase(),
-        mrf_rule: format!("{:?}", args.method.mrf_rule).to_lowercase(),
+        mrf_solver: args.method.mrf_solver,
+        mrf_rule: args.method.mrf_rule,
+        renderer: args.method.renderer,
     }
 }
 
 pub(super) fn plan_from(config: &Config) -> Result<CasePlan> {
-    let protocol = Protocol::from_name(&config.protocol)
-        .ok_or_else(|| anyhow!("protocol: unknown name {:?}", config.protocol))?;
     let plan = CasePlan {
-        protocol,
+        protocol: config.protocol,
         seed: config.seed,
         max_translation_mm: config.max_translation_mm,
         max_rotation_deg: config.max_rotation_deg,
@@ -207,7 +212,7 @@ pub(super) fn read_runs(path: &Path) -> Result<(Vec<RunRecord>, u64)> {
 
 pub(super) fn merge(args: &MergeArgs) -> Result<()> {
     let mut config: Option<Config> = None;
-    let mut records: BTreeMap<(usize, MethodArg), RunRecord> = BTreeMap::new();
+    let mut records: BTreeMap<(usize, OptimizerChoice), RunRecord> = BTreeMap::new();
     for dir in &args.shards {
         let manifest = read_manifest(dir)?;
         match &config {
@@ -265,7 +270,7 @@ mod tests {
         let path = dir.path().join("runs.jsonl");
         let record = RunRecord {
             run: 3,
-            optimizer: MethodArg::Mrf,
+            optimizer: OptimizerChoice::Mrf,
             seed: 1,
             offset: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0],
             initial_tre_mm: 10.0,

@@ -8,8 +8,8 @@ use anyhow::Result;
 use fluoreg::eval::experiment::{success_by_bin, summarize, Protocol, RunOutcome, Summary};
 
 use super::store::{mean, Config, RunRecord};
-use super::MethodArg;
 use crate::plot::{save_plot, Plot, Series};
+use fluoreg::OptimizerChoice;
 
 /// Summary statistics, table and plots of a set of runs, written into `out`.
 pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Result<()> {
@@ -25,11 +25,11 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
             records.len()
         );
     }
-    let mut by_method: BTreeMap<MethodArg, Vec<&RunRecord>> = BTreeMap::new();
+    let mut by_method: BTreeMap<OptimizerChoice, Vec<&RunRecord>> = BTreeMap::new();
     for r in records {
         by_method.entry(r.optimizer).or_default().push(r);
     }
-    let summaries: Vec<(MethodArg, Summary, f64)> = by_method
+    let summaries: Vec<(OptimizerChoice, Summary, f64)> = by_method
         .iter()
         .map(|(m, rs)| {
             let outcomes: Vec<RunOutcome> = rs.iter().map(|r| r.outcome()).collect();
@@ -41,7 +41,7 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
             )
         })
         .collect();
-    let one_view = config.protocol == Protocol::OneView.name();
+    let one_view = config.protocol == Protocol::OneView;
     let mut table = format!(
         "| optimiser | runs | success (< {s} mm) | < 1 mm | mean final TRE (successes) | \
          median final TRE (successes) |{pe} capture range | median time | median DRRs |\n\
@@ -133,7 +133,7 @@ fn finite_or_null(v: f64) -> serde_json::Value {
 fn write_plots(
     out: &Path,
     config: &Config,
-    by_method: &BTreeMap<MethodArg, Vec<&RunRecord>>,
+    by_method: &BTreeMap<OptimizerChoice, Vec<&RunRecord>>,
 ) -> Result<()> {
     let series = |f: &dyn Fn(&RunRecord) -> Option<(f64, f64)>| -> Vec<Series> {
         by_method
@@ -169,7 +169,7 @@ fn write_plots(
             y_max: Some(config.success_mm),
         },
     )?;
-    if config.protocol == Protocol::OneView.name() {
+    if config.protocol == Protocol::OneView {
         save_plot(
             &out.join("pe_scatter"),
             &Plot::Scatter {

@@ -12,41 +12,26 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::error::{Error, Result};
 use crate::eval::protocol::{TwoViewCase, TwoViewSetup};
-use crate::eval::{mean_tre, random_offset, random_unit, target_points};
+use crate::eval::{mean_tre, random_offset, random_unit};
 use crate::geometry::{angles_deg_from_rotation, Pose, PoseParams};
 
-/// An evaluation protocol.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Protocol {
-    /// Orthogonal AP and lateral targets; offsets up to 30 mm and 18 degrees (the paper's
-    /// two-view experiment, Figure 4).
-    TwoView,
-    /// One AP target; offsets up to 15 mm and 14 degrees (the paper's one-view experiment,
-    /// Figure 5), where the projection error matters beside the TRE.
-    OneView,
-    /// AP and lateral targets, starts spread evenly over bins of initial mTRE from 0 to a
-    /// maximum (van de Kraats et al., IEEE TMI 24(9), 2005): the capture range is read from
-    /// the success rate per bin.
-    CaptureRange,
+crate::closed_choice! {
+    /// An evaluation protocol (a closed choice).
+    pub enum Protocol as "protocol" {
+        /// Orthogonal AP and lateral targets; offsets up to 30 mm and 18 degrees (the paper's
+        /// two-view experiment, Figure 4).
+        TwoView = "two-view",
+        /// One AP target; offsets up to 15 mm and 14 degrees (the paper's one-view
+        /// experiment, Figure 5), where the projection error matters beside the TRE.
+        OneView = "one-view",
+        /// AP and lateral targets, starts spread evenly over bins of initial mTRE from 0 to a
+        /// maximum (van de Kraats et al., IEEE TMI 24(9), 2005): the capture range is read
+        /// from the success rate per bin.
+        CaptureRange = "capture-range",
+    }
 }
 
 impl Protocol {
-    /// The protocol's name in file names and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Protocol::TwoView => "two-view",
-            Protocol::OneView => "one-view",
-            Protocol::CaptureRange => "capture-range",
-        }
-    }
-
-    /// The protocol from its name.
-    pub fn from_name(name: &str) -> Option<Self> {
-        [Protocol::TwoView, Protocol::OneView, Protocol::CaptureRange]
-            .into_iter()
-            .find(|p| p.name() == name)
-    }
-
     /// The largest offset `(translation mm, rotation degrees)` of the paper's protocol. For the
     /// capture range this is the direction mix: rotation degrees per translation mm is their
     /// ratio, and the size comes from the target initial mTRE.
@@ -141,7 +126,7 @@ impl CasePlan {
 /// The target points of every experiment: the paper's 200 mm cube with a 10 mm step about the
 /// volume's centre.
 pub fn experiment_points(setup: &TwoViewSetup) -> Vec<Point3<f64>> {
-    target_points(&setup.volume.grid.centre_in_ct(), 200.0, 10.0)
+    super::default_target_points(&setup.volume.grid)
 }
 
 /// Case `run` of an experiment: the true pose (a random offset from the identity), the start
@@ -445,7 +430,7 @@ mod tests {
             .to_string()
             .contains("noise_fraction"));
         assert!(CasePlan::new(Protocol::CaptureRange, 1).validate().is_ok());
-        assert_eq!(Protocol::from_name("one-view"), Some(Protocol::OneView));
-        assert_eq!(Protocol::from_name("x"), None);
+        assert_eq!("one-view".parse::<Protocol>(), Ok(Protocol::OneView));
+        assert!("x".parse::<Protocol>().is_err());
     }
 }

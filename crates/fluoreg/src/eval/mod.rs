@@ -2,6 +2,9 @@
 
 pub mod experiment;
 pub mod protocol;
+pub mod score;
+
+pub use score::{default_target_points, score, Score};
 
 use nalgebra::{Isometry3, Point3, Rotation3, Unit, Vector3};
 use rand::Rng;

@@ -31,13 +31,7 @@ pub struct TwoViewCase {
     pub views: Vec<View>,
 }
 
-/// The volume moved (its grid origin shifted) so that its grid centre is the CT origin, which
-/// the identity pose puts on the isocentre.
-pub fn centred_on_origin(mut volume: Volume<f32>) -> Volume<f32> {
-    let centre = volume.grid.centre_in_ct();
-    volume.grid.origin_mm -= centre.coords;
-    volume
-}
+pub use crate::geometry::placement::centred_on_origin;
 
 impl TwoViewSetup {
     /// A phantom of `dims^3` voxels of `voxel_mm` and `detector_px^2` views of `pixel_mm`.

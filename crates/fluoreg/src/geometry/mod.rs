@@ -3,9 +3,11 @@
 //! Every transform is named `a_from_b`: it maps coordinates in frame `b` to frame `a`.
 
 pub mod camera;
+pub mod placement;
 pub mod pose;
 pub mod ray;
 
 pub use camera::{CArm, Camera};
+pub use placement::{centred_on_origin, Placement};
 pub use pose::{angles_deg_from_rotation, rotation_from_angles_deg, Pose, PoseParams};
 pub use ray::clip_to_box;

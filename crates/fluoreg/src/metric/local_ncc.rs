@@ -23,11 +23,11 @@ pub struct LocalNcc {
 }
 
 impl LocalNcc {
-    /// A local NCC with the given window side, rounded up to the next odd number >= 3.
+    /// A local NCC with windows of `patch` pixels. The side must be odd and at least 3;
+    /// [`Metric::prepare`] refuses any other (one policy with [`super::MetricChoice`]'s
+    /// parser, no silent rounding).
     pub fn new(patch: usize) -> Self {
-        Self {
-            patch: (patch.max(3)) | 1,
-        }
+        Self { patch }
     }
 }
 
@@ -85,6 +85,13 @@ impl Metric for LocalNcc {
     }
 
     fn prepare(&self, fixed: &Image2<f32>, mask: Option<&Mask>) -> Result<Box<dyn PreparedMetric>> {
+        if self.patch < 3 || self.patch % 2 == 0 {
+            return Err(crate::Error::invalid(
+                "local-ncc patch",
+                "an odd window side >= 3 pixels",
+                self.patch,
+            ));
+        }
         let valid = validity(fixed, mask)?;
         let (w, h) = (fixed.width, fixed.height);
         let f: Vec<f32> = fixed
@@ -246,5 +253,16 @@ mod tests {
     #[test]
     fn common_properties() {
         check_common_properties(&LocalNcc::new(5));
+    }
+
+    #[test]
+    fn an_even_or_tiny_patch_is_refused_not_rounded() {
+        let f = random_image(4, 9, 9);
+        for patch in [0, 1, 4] {
+            let Err(e) = LocalNcc::new(patch).prepare(&f, None) else {
+                panic!("patch {patch} was accepted");
+            };
+            assert!(e.to_string().contains("odd window side"), "{e}");
+        }
     }
 }

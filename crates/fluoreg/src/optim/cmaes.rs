@@ -144,7 +144,7 @@ impl ContinuousOptimizer for CmaEs {
             cost: best.1,
             evaluations,
             iterations: generation,
-            converged,
+            termination: super::Termination::from_converged(converged),
         }
     }
 }

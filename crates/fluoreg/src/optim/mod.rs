@@ -12,7 +12,7 @@ pub mod powell;
 mod test_functions;
 
 pub use cmaes::{CmaEs, CmaEsOptions};
-pub use mrf::{MrfOptions, MrfState};
+pub use mrf::{MrfLevels, MrfOptions, MrfState};
 pub use nelder_mead::{NelderMead, NelderMeadOptions};
 pub use powell::Powell;
 
@@ -64,8 +64,91 @@ pub struct ContinuousOutcome {
     pub evaluations: usize,
     /// Iterations (reflection steps) made.
     pub iterations: usize,
-    /// True when the simplex shrank below the tolerance (false: iteration limit).
-    pub converged: bool,
+    /// Why it stopped.
+    pub termination: Termination,
+}
+
+crate::closed_choice! {
+    /// Why an optimiser stopped on one pyramid level (recorded per level in the result).
+    pub enum Termination as "termination" {
+        /// Every parameter's search scale (MRF range, simplex extent, ...) reached the stop
+        /// rule's tolerance.
+        Converged = "converged",
+        /// The iteration limit came first.
+        IterationLimit = "iteration-limit",
+    }
+}
+
+impl Termination {
+    /// `Converged` when `converged`, else `IterationLimit`.
+    pub fn from_converged(converged: bool) -> Self {
+        if converged {
+            Termination::Converged
+        } else {
+            Termination::IterationLimit
+        }
+    }
+}
+
+/// What an optimiser is told about the pyramid level it runs on.
+#[derive(Clone, Copy, Debug)]
+pub struct LevelPlan<'a> {
+    /// The level's index: 0 is the finest (full resolution), level `l` is `2^l` times
+    /// coarser. Levels run from the highest index down to 0.
+    pub index: usize,
+    /// When to stop on this level.
+    pub stop: &'a StopRule,
+    /// The initial search scale per parameter for an optimiser that restarts on every level:
+    /// the search ranges on the coarsest level, the previous level's tolerance after it (the
+    /// scale that level was resolved to).
+    pub restart_scale: &'a [f64],
+}
+
+/// A level's outcome.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LevelOutcome {
+    /// The parameters found.
+    pub params: Vec<f64>,
+    /// Why the optimiser stopped.
+    pub termination: Termination,
+}
+
+/// The optimiser of a registration, run once per pyramid level from coarse to fine. The MRF
+/// keeps its label ranges across levels as its own state ([`MrfLevels`]); a continuous
+/// optimiser restarts on each level at the plan's restart scale ([`EachLevel`]).
+pub trait LevelOptimizer {
+    /// Minimise `objective` (the level's cost) from `start`. `on_iteration` sees every
+    /// iteration.
+    fn optimise_level(
+        &mut self,
+        objective: &dyn Objective,
+        start: &[f64],
+        plan: &LevelPlan<'_>,
+        on_iteration: &mut dyn FnMut(&IterationRecord),
+    ) -> crate::Result<LevelOutcome>;
+}
+
+/// A continuous optimiser built afresh on every level by `build(initial_steps, level_index)`.
+pub struct EachLevel<F>(pub F);
+
+impl<F> LevelOptimizer for EachLevel<F>
+where
+    F: Fn(Vec<f64>, usize) -> Box<dyn ContinuousOptimizer>,
+{
+    fn optimise_level(
+        &mut self,
+        objective: &dyn Objective,
+        start: &[f64],
+        plan: &LevelPlan<'_>,
+        on_iteration: &mut dyn FnMut(&IterationRecord),
+    ) -> crate::Result<LevelOutcome> {
+        let optimizer = (self.0)(plan.restart_scale.to_vec(), plan.index);
+        let outcome = optimizer.minimise(objective, start, plan.stop, on_iteration);
+        Ok(LevelOutcome {
+            params: outcome.best,
+            termination: outcome.termination,
+        })
+    }
 }
 
 /// A derivative-free optimiser of a continuous cost: Nelder-Mead, Powell, CMA-ES. They share
@@ -93,7 +176,7 @@ pub struct StopRule {
 }
 
 /// One optimiser iteration, for traces and progress display.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct IterationRecord {
     /// Pyramid level (0 = finest).
     pub level: usize,
@@ -107,6 +190,7 @@ pub struct IterationRecord {
     pub params: Vec<f64>,
     /// The search scale per parameter after this iteration (MRF ranges, simplex extent).
     pub scale: Vec<f64>,
-    /// Cost evaluations so far in this run.
+    /// Cost evaluations so far. An optimiser run alone counts its own run; the registration
+    /// replaces it with its one count (the objectives' counters, all levels so far).
     pub evaluations: usize,
 }

@@ -149,7 +149,7 @@ impl ContinuousOptimizer for NelderMead {
             cost: costs[0],
             evaluations,
             iterations,
-            converged,
+            termination: super::Termination::from_converged(converged),
         }
     }
 }
@@ -179,7 +179,7 @@ mod tests {
                 .sum()
         });
         let out = run(&f, &[5.0; 6], 1.0, 1e-7);
-        assert!(out.converged);
+        assert_eq!(out.termination, crate::optim::Termination::Converged);
         for (i, v) in out.best.iter().enumerate() {
             assert!((v - i as f64).abs() < 1e-5, "{:?}", out.best);
         }
@@ -191,7 +191,7 @@ mod tests {
             100.0 * (x[1] - x[0] * x[0]).powi(2) + (1.0 - x[0]).powi(2)
         });
         let out = run(&f, &[-1.2, 1.0], 0.5, 1e-9);
-        assert!(out.converged);
+        assert_eq!(out.termination, crate::optim::Termination::Converged);
         assert!((out.best[0] - 1.0).abs() < 1e-5 && (out.best[1] - 1.0).abs() < 1e-5);
     }
 
@@ -207,7 +207,7 @@ mod tests {
         };
         let mut seen = 0;
         let out = nm.minimise(&f, &[3.0, 3.0], &stop, &mut |_| seen += 1);
-        assert!(!out.converged);
+        assert_eq!(out.termination, crate::optim::Termination::IterationLimit);
         assert_eq!((out.iterations, seen), (5, 5));
     }
 }

@@ -229,7 +229,7 @@ impl ContinuousOptimizer for Powell {
             cost: fx,
             evaluations,
             iterations,
-            converged,
+            termination: super::Termination::from_converged(converged),
         }
     }
 }

@@ -76,7 +76,11 @@ fn every_continuous_optimiser_finds_the_known_minima() {
     ];
     for (name, run) in runs {
         let s = run(&FnObjective::new(6, sphere), &[5.0; 6], 1e-7);
-        assert!(s.converged, "{name} sphere");
+        assert_eq!(
+            s.termination,
+            super::Termination::Converged,
+            "{name} sphere"
+        );
         for (i, v) in s.best.iter().enumerate() {
             assert!(
                 (v - (i + 1) as f64).abs() < 1e-4,
@@ -85,7 +89,11 @@ fn every_continuous_optimiser_finds_the_known_minima() {
             );
         }
         let r = run(&FnObjective::new(2, rosenbrock), &[-1.2, 1.0], 1e-9);
-        assert!(r.converged, "{name} rosenbrock");
+        assert_eq!(
+            r.termination,
+            super::Termination::Converged,
+            "{name} rosenbrock"
+        );
         assert!(
             (r.best[0] - 1.0).abs() < 1e-4 && (r.best[1] - 1.0).abs() < 1e-4,
             "{name} rosenbrock {:?}",

@@ -20,6 +20,18 @@ use crate::volume::Image2;
 pub use march::RayMarcher;
 pub use siddon::Siddon;
 
+crate::closed_choice! {
+    /// Which renderer makes the DRRs (a closed choice).
+    #[derive(Default)]
+    pub enum RendererChoice as "renderer" {
+        /// [`RayMarcher`]: trilinear samples at a fixed step (midpoint rule). The default.
+        #[default]
+        Trilinear = "trilinear",
+        /// [`Siddon`]: the exact radiological path through the voxels.
+        Siddon = "siddon",
+    }
+}
+
 /// What a DRR pixel holds.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub enum DrrValue {

@@ -108,7 +108,7 @@ fn run(optimizer: OptimizerChoice) -> Outcome {
 
 #[test]
 fn mrf_recovers_a_10_mm_5_degree_offset_to_sub_millimetre_tre() {
-    let o = run(OptimizerChoice::mrf());
+    let o = run(OptimizerChoice::Mrf);
     check(
         "initial TRE is about 10 mm or more",
         8.0 - o.initial_tre,
@@ -126,7 +126,7 @@ fn powell_and_cmaes_run_the_same_way_reach_what_they_were_measured_to_reach() {
     // Measured on this case: Powell 0.016 mm (416 DRRs), CMA-ES 0.451 mm (1266 DRRs, seed 0).
     for (optimizer, bound) in [
         (OptimizerChoice::Powell, 0.1),
-        (OptimizerChoice::cmaes(), 1.0),
+        (OptimizerChoice::Cmaes, 1.0),
     ] {
         let o = run(optimizer);
         check(
@@ -143,7 +143,7 @@ fn powell_and_cmaes_run_the_same_way_reach_what_they_were_measured_to_reach() {
 fn simplex_run_the_same_way_reaches_what_it_was_measured_to_reach() {
     // Measured on this case: 0.078 mm from 12.15 mm (406 DRRs); the bound leaves room for
     // floating-point differences between machines, not for a different outcome.
-    let o = run(OptimizerChoice::NelderMead);
+    let o = run(OptimizerChoice::Simplex);
     check("simplex final TRE (mm)", o.tre, 0.25);
     assert_eq!(o.result.cost_evaluations * 2, o.result.drr_count);
 }

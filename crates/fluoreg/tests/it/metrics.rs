@@ -1,6 +1,6 @@
-//! The similarity-measure study on the phantom (slow: set FLUOREG_SLOW_TESTS=1).
+//! The similarity-measure study on the phantom (slow: ignored by default).
 //!
-//! `FLUOREG_SLOW_TESTS=1 cargo test --release -p fluoreg --test it metric_study -- --nocapture`
+//! `cargo test --release -p fluoreg --test it metric_study -- --ignored --nocapture`
 //! prints the table of the closing note of issue 5.
 
 use fluoreg::eval::{add_uniform_noise, detected_intensity, line_integral_from_intensity};
@@ -9,19 +9,9 @@ use rand::SeedableRng;
 
 use crate::{case, check, evaluate, OFFSET};
 
-fn slow_tests_enabled(name: &str) -> bool {
-    let on = std::env::var_os("FLUOREG_SLOW_TESTS").is_some();
-    if !on {
-        eprintln!("{name}: skipped (set FLUOREG_SLOW_TESTS=1 to run it; a few minutes)");
-    }
-    on
-}
-
 #[test]
+#[ignore = "slow (minutes): run with --ignored metric_study"]
 fn metric_study_on_the_phantom() {
-    if !slow_tests_enabled("metric_study_on_the_phantom") {
-        return;
-    }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     // (a) Targets as the DRR sees them (line integral), with 20 % uniform noise.
     let mut matched = case(OFFSET);

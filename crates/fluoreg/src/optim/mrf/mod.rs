@@ -30,35 +30,30 @@ pub use icm::Icm;
 pub use model::{MrfSolver, PairwiseMrf, Solution};
 pub use trws::TrwS;
 
-use super::{IterationRecord, Objective, StopRule};
+use super::{
+    IterationRecord, LevelOptimizer, LevelOutcome, LevelPlan, Objective, StopRule, Termination,
+};
 use crate::error::{Error, Result};
 
-/// The MRF inference method of each iteration (a closed choice).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum SolverChoice {
-    /// [`ExactSolver`]: branch and bound, the global minimum. The default.
-    #[default]
-    Exact,
-    /// [`Expansion`]: expansion moves solved exactly (the paper's FastPD role).
-    Expansion,
-    /// [`TrwS`]: tree-reweighted message passing, with a lower bound.
-    TrwS,
-    /// [`BeliefPropagation`]: loopy min-sum BP.
-    Bp,
-    /// [`Icm`]: iterated conditional modes.
-    Icm,
+crate::closed_choice! {
+    /// The MRF inference method of each iteration (a closed choice).
+    #[derive(Default)]
+    pub enum SolverChoice as "mrf_solver" {
+        /// [`ExactSolver`]: branch and bound, the global minimum. The default.
+        #[default]
+        Exact = "exact",
+        /// [`Expansion`]: expansion moves solved exactly (the paper's FastPD role).
+        Expansion = "expansion",
+        /// [`TrwS`]: tree-reweighted message passing, with a lower bound.
+        TrwS = "trw-s",
+        /// [`BeliefPropagation`]: loopy min-sum BP.
+        Bp = "bp",
+        /// [`Icm`]: iterated conditional modes.
+        Icm = "icm",
+    }
 }
 
 impl SolverChoice {
-    /// Every solver, exact first.
-    pub const ALL: [SolverChoice; 5] = [
-        SolverChoice::Exact,
-        SolverChoice::Expansion,
-        SolverChoice::TrwS,
-        SolverChoice::Bp,
-        SolverChoice::Icm,
-    ];
-
     /// The solver with its default settings.
     pub fn build(&self) -> Box<dyn MrfSolver> {
         match self {
@@ -71,15 +66,17 @@ impl SolverChoice {
     }
 }
 
-/// How an iteration's update is applied.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub enum UpdateRule {
-    /// The paper's: always `p += dp`, then shrink the ranges. The default.
-    #[default]
-    Paper,
-    /// Evaluate the true multi-view cost at `p + dp` (one more cost evaluation) and move only
-    /// if it is lower than at `p`; shrink the ranges either way.
-    Verified,
+crate::closed_choice! {
+    /// How an iteration's update is applied (a closed choice).
+    #[derive(Default)]
+    pub enum UpdateRule as "mrf_rule" {
+        /// The paper's: always `p += dp`, then shrink the ranges. The default.
+        #[default]
+        Paper = "paper",
+        /// Evaluate the true multi-view cost at `p + dp` (one more cost evaluation) and move
+        /// only if it is lower than at `p`; shrink the ranges either way.
+        Verified = "verified",
+    }
 }
 
 /// MRF settings. Defaults are the paper's: 7 labels, alpha 0.66, ranges 15 mm and 9 degrees,
@@ -144,8 +141,6 @@ pub struct MrfState {
     pub ranges: Vec<f64>,
     /// Iterations made so far (all levels).
     pub iterations: usize,
-    /// Cost evaluations made so far (all levels).
-    pub evaluations: usize,
 }
 
 impl MrfState {
@@ -154,7 +149,6 @@ impl MrfState {
         Self {
             ranges: options.initial_ranges.clone(),
             iterations: 0,
-            evaluations: 0,
         }
     }
 }
@@ -290,7 +284,7 @@ pub fn mrf_step(
 /// Run MRF iterations on one objective (one pyramid level) until every range is at or below
 /// the stop rule's tolerance or its iteration limit. The update follows `options.rule` (the
 /// paper's: always `p += dp`), then `r *= alpha`. The ranges carry over in `state` to the
-/// next level.
+/// next level. Each record's `evaluations` counts this run's cost evaluations.
 /// Fails when the options are invalid (see [`MrfOptions::validate`]).
 pub fn run_level(
     objective: &dyn Objective,
@@ -300,19 +294,15 @@ pub fn run_level(
     stop: &StopRule,
     level: usize,
     on_iteration: &mut dyn FnMut(&IterationRecord),
-) -> Result<Vec<f64>> {
+) -> Result<LevelOutcome> {
     options.validate()?;
     let mut params = start.to_vec();
     let mut iterations_here = 0;
+    let mut evaluations = 0;
     let per_iteration = distinct_pose_count(params.len(), options.labels);
     let solver = options.solver.build();
-    while iterations_here < stop.max_iterations
-        && !state
-            .ranges
-            .iter()
-            .zip(&stop.tolerance)
-            .all(|(r, t)| r <= t)
-    {
+    let converged = |ranges: &[f64]| ranges.iter().zip(&stop.tolerance).all(|(r, t)| r <= t);
+    while iterations_here < stop.max_iterations && !converged(&state.ranges) {
         let step = mrf_step(
             objective,
             &params,
@@ -321,13 +311,13 @@ pub fn run_level(
             solver.as_ref(),
         )?;
         let candidate: Vec<f64> = params.iter().zip(&step.dp).map(|(p, d)| p + d).collect();
-        state.evaluations += per_iteration;
+        evaluations += per_iteration;
         let mut cost = step.cost_at_start;
         match options.rule {
             UpdateRule::Paper => params = candidate,
             UpdateRule::Verified => {
                 let c = objective.cost(&candidate);
-                state.evaluations += 1;
+                evaluations += 1;
                 if c < step.cost_at_start {
                     params = candidate;
                     cost = c;
@@ -343,12 +333,53 @@ pub fn run_level(
             cost,
             params: params.clone(),
             scale: state.ranges.clone(),
-            evaluations: state.evaluations,
+            evaluations,
         });
         state.iterations += 1;
         iterations_here += 1;
     }
-    Ok(params)
+    Ok(LevelOutcome {
+        params,
+        termination: Termination::from_converged(converged(&state.ranges)),
+    })
+}
+
+/// The MRF as a registration's level optimiser: its ranges ([`MrfState`]) carry from each
+/// level to the next, so the plan's restart scale is not used.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MrfLevels {
+    /// The settings.
+    pub options: MrfOptions,
+    /// The ranges and the iteration count so far.
+    pub state: MrfState,
+}
+
+impl MrfLevels {
+    /// The MRF before its first level.
+    pub fn new(options: MrfOptions) -> Self {
+        let state = MrfState::new(&options);
+        Self { options, state }
+    }
+}
+
+impl LevelOptimizer for MrfLevels {
+    fn optimise_level(
+        &mut self,
+        objective: &dyn Objective,
+        start: &[f64],
+        plan: &LevelPlan<'_>,
+        on_iteration: &mut dyn FnMut(&IterationRecord),
+    ) -> Result<LevelOutcome> {
+        run_level(
+            objective,
+            start,
+            &self.options,
+            &mut self.state,
+            plan.stop,
+            plan.index,
+            on_iteration,
+        )
+    }
 }
 
 #[cfg(test)]
@@ -410,12 +441,32 @@ mod tests {
             tolerance: vec![1e-3; 6],
             max_iterations: 100,
         };
-        let p = run_level(&f, &[0.0; 6], &options, &mut state, &stop, 0, &mut |_| {}).unwrap();
-        for (a, b) in p.iter().zip(&target) {
-            assert!((a - b).abs() < 0.02, "{p:?}");
+        let mut last_evaluations = 0;
+        let out = run_level(&f, &[0.0; 6], &options, &mut state, &stop, 0, &mut |r| {
+            last_evaluations = r.evaluations
+        })
+        .unwrap();
+        for (a, b) in out.params.iter().zip(&target) {
+            assert!((a - b).abs() < 0.02, "{:?}", out.params);
         }
         assert!(state.ranges.iter().all(|&r| r <= 1e-3));
-        assert_eq!(state.evaluations, state.iterations * 577);
+        assert_eq!(out.termination, Termination::Converged);
+        assert_eq!(last_evaluations, state.iterations * 577);
+        let stop_early = StopRule {
+            max_iterations: 2,
+            ..stop
+        };
+        let mut state = MrfState::new(&options);
+        let out = run_level(
+            &f,
+            &[0.0; 6],
+            &options,
+            &mut state,
+            &stop_early,
+            0,
+            &mut |_| {},
+        );
+        assert_eq!(out.unwrap().termination, Termination::IterationLimit);
     }
 
     #[test]

@@ -1,0 +1,85 @@
+//! The method settings on the command line: the library's [`RegistrationOptions`] as flags,
+//! with its defaults and its parsers, and the usage error that exits with 2.
+
+use clap::Args;
+use fluoreg::optim::mrf::{SolverChoice, UpdateRule};
+use fluoreg::{MetricChoice, RegistrationOptions, RendererChoice};
+
+/// A bad command-line value found after clap parsed the line (a range the library checks):
+/// reported like clap's own errors, with exit code 2.
+#[derive(Debug)]
+pub struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}
+
+/// Refuse a bad command-line value with exit code 2.
+pub fn usage(message: impl Into<String>) -> anyhow::Error {
+    UsageError(message.into()).into()
+}
+
+/// clap's parser for any library choice: its `FromStr`, with the library's message (the same
+/// words a case file gets).
+pub fn parse_text<T>(text: &str) -> Result<T, String>
+where
+    T: std::str::FromStr,
+    T::Err: std::fmt::Display,
+{
+    text.parse::<T>().map_err(|e| e.to_string())
+}
+
+fn defaults() -> RegistrationOptions {
+    RegistrationOptions::default()
+}
+
+/// The method settings shared by the commands that register (`demo`, `experiment`); the
+/// defaults are the library's ([`RegistrationOptions::default`]).
+#[derive(Args, Debug, Clone)]
+pub struct MethodArgs {
+    /// Similarity measure: ncc, local-ncc[:PATCH], multiscale-ncc, grad-ncc[:SIGMA],
+    /// grad-diff, mi[:BINS[:linear|parzen]], nmi[:BINS], ssd, pattern-intensity[:R[:SIGMA]].
+    #[arg(long, default_value_t = defaults().metric, value_parser = parse_text::<MetricChoice>)]
+    pub metric: MetricChoice,
+    /// Pyramid levels (1 = full resolution only).
+    #[arg(long, default_value_t = defaults().levels)]
+    pub levels: usize,
+    /// DRR renderer: trilinear or siddon.
+    #[arg(long, default_value_t = defaults().renderer, value_parser = parse_text::<RendererChoice>)]
+    pub renderer: RendererChoice,
+    /// MRF labels per parameter (odd, >= 3).
+    #[arg(long, default_value_t = defaults().labels)]
+    pub labels: usize,
+    /// MRF range shrink factor per iteration, in (0, 1).
+    #[arg(long, default_value_t = defaults().alpha)]
+    pub alpha: f64,
+    /// MRF inference method: exact, expansion, trw-s, bp or icm.
+    #[arg(long, default_value_t = defaults().mrf_solver, value_parser = parse_text::<SolverChoice>)]
+    pub mrf_solver: SolverChoice,
+    /// MRF update rule: paper or verified.
+    #[arg(long, default_value_t = defaults().mrf_rule, value_parser = parse_text::<UpdateRule>)]
+    pub mrf_rule: UpdateRule,
+}
+
+impl MethodArgs {
+    /// The library settings these flags describe (optimiser: the library's default, the
+    /// MRF), checked: a bad value is a usage error naming its flag's field.
+    pub fn options(&self) -> anyhow::Result<RegistrationOptions> {
+        let options = RegistrationOptions {
+            metric: self.metric.clone(),
+            levels: self.levels,
+            renderer: self.renderer,
+            labels: self.labels,
+            alpha: self.alpha,
+            mrf_solver: self.mrf_solver,
+            mrf_rule: self.mrf_rule,
+            ..RegistrationOptions::default()
+        };
+        options.validate().map_err(|e| usage(e.to_string()))?;
+        Ok(options)
+    }
+}

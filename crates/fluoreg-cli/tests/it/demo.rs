@@ -1,0 +1,127 @@
+//! `fluoreg demo` and the method flags.
+
+use std::path::Path;
+
+use crate::common::{fluoreg, read_json, stderr};
+
+#[test]
+fn demo_writes_pictures_and_a_result_file_scripts_can_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let o = fluoreg(&[
+        "demo",
+        "--optimizer",
+        "simplex",
+        "--seed",
+        "4",
+        "--metric",
+        "grad-diff",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains("simplex") && stdout.contains("mm"),
+        "{stdout}"
+    );
+    assert!(
+        stderr(&o).contains("level 3/3"),
+        "progress is shown: {}",
+        stderr(&o)
+    );
+    for f in [
+        "target_ap.png",
+        "target_lateral.png",
+        "drr_ap_initial.png",
+        "drr_lateral_simplex.png",
+        "overlay_ap_initial.png",
+        "overlay_lateral_simplex.png",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let r: serde_json::Value = read_json(&out.join("result.json"));
+    let t = &r["true_world_from_ct"];
+    assert_eq!(t.as_array().unwrap().len(), 4);
+    assert_eq!(t[3], serde_json::json!([0.0, 0.0, 0.0, 1.0]));
+    assert_eq!(r["settings"]["metric"], "grad-diff");
+    let run = &r["runs"][0];
+    assert_eq!(run["optimizer"], "simplex");
+    for key in ["initial_tre_mm", "final_tre_mm", "final_pe_px", "wall_s"] {
+        assert!(run[key].as_f64().unwrap().is_finite(), "{key}");
+    }
+    assert!(run["drr_count"].as_u64().unwrap() > 0);
+    assert_eq!(run["found_world_from_ct"].as_array().unwrap().len(), 4);
+    // The registration improved on the start: the demo really registers.
+    assert!(run["final_tre_mm"].as_f64().unwrap() < run["initial_tre_mm"].as_f64().unwrap());
+    // Only outputs in the folder: no temporary files left behind.
+    assert!(std::fs::read_dir(&out).unwrap().all(|e| !e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .starts_with('.')));
+}
+
+#[test]
+fn bad_arguments_give_clear_errors_and_non_zero_exits() {
+    let o = fluoreg(&["demo", "--views", "3"]);
+    assert_eq!(o.status.code(), Some(2), "usage error");
+    assert!(stderr(&o).contains("--views"), "{}", stderr(&o));
+
+    let o = fluoreg(&["demo", "--metric", "local-ncc:4"]);
+    assert_eq!(o.status.code(), Some(2), "usage error");
+    assert!(stderr(&o).contains("odd PATCH"), "{}", stderr(&o));
+
+    let o = fluoreg(&["demo", "--labels", "4"]);
+    assert_eq!(o.status.code(), Some(2), "usage error");
+    assert!(
+        stderr(&o).contains("labels") && stderr(&o).contains("odd"),
+        "{}",
+        stderr(&o)
+    );
+
+    let o = fluoreg(&["demo", "--noise", "2"]);
+    assert_eq!(o.status.code(), Some(2), "usage error");
+    assert!(stderr(&o).contains("--noise") && stderr(&o).contains("[0, 1]"));
+
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("a-file");
+    std::fs::write(&file, b"x").unwrap();
+    let o = fluoreg(&["demo", "--out", file.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("a-file"), "{}", stderr(&o));
+    assert!(Path::new(&file).is_file(), "the file is untouched");
+}
+
+#[test]
+fn a_bad_method_value_reads_the_same_from_the_command_line_and_a_case_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let case = dir.path().join("case.toml");
+    // The volume does not exist: the method is refused before any file is read.
+    for (flag, value, toml_line) in [
+        ("--mrf-solver", "trws", "mrf_solver = \"trws\""),
+        ("--labels", "4", "labels = 4"),
+        ("--renderer", "raycast", "renderer = \"raycast\""),
+    ] {
+        let cli = fluoreg(&["demo", flag, value, "--out", dir.path().to_str().unwrap()]);
+        assert_eq!(cli.status.code(), Some(2), "{}", stderr(&cli));
+        std::fs::write(
+            &case,
+            format!(
+                "[volume]\npath = \"missing.nii\"\n[[view]]\nimage = \"a.png\"\n\
+                 carm = {{ sid_mm = 850.0, sdd_mm = 1020.0 }}\n[method]\n{toml_line}\n"
+            ),
+        )
+        .unwrap();
+        let file = fluoreg(&["register", case.to_str().unwrap()]);
+        assert_eq!(file.status.code(), Some(1), "{}", stderr(&file));
+        let (cli, file) = (stderr(&cli), stderr(&file));
+        let message = cli.lines().find(|l| l.contains("expected")).unwrap();
+        let message = &message[message.rfind("invalid ").unwrap()..];
+        assert!(file.contains(message.trim()), "{message:?} not in {file}");
+        assert!(
+            file.contains("case.toml") && !file.contains("missing.nii"),
+            "{file}"
+        );
+    }
+}

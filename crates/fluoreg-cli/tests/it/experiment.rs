@@ -1,0 +1,235 @@
+//! `fluoreg experiment`: protocols, resume, shards and merge.
+
+use std::path::Path;
+use std::process::Command;
+
+use crate::common::{fluoreg, read_json, stderr};
+
+/// A tiny experiment (32^3 phantom of 6 mm, 40 x 40 px, one level): seconds per run.
+fn tiny_experiment(out: &Path, extra: &[&str]) -> Vec<String> {
+    let mut args: Vec<String> = [
+        "experiment",
+        "two-view",
+        "--runs",
+        "6",
+        "--seed",
+        "5",
+        "--phantom-dims",
+        "32",
+        "--phantom-voxel-mm",
+        "6",
+        "--detector-px",
+        "40",
+        "--pixel-mm",
+        "6.4",
+        "--levels",
+        "1",
+        "--labels",
+        "3",
+        "--threads",
+        "1",
+        "--jobs",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    args.extend(extra.iter().map(|s| s.to_string()));
+    args
+}
+
+/// The runs of an experiment folder without their wall times, sorted.
+fn runs_without_times(dir: &Path) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(dir.join("runs.jsonl")).unwrap();
+    let mut runs: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v.as_object_mut().unwrap().remove("wall_s");
+            v
+        })
+        .collect();
+    runs.sort_by_key(|v| (v["run"].as_u64(), v["optimizer"].as_str().map(String::from)));
+    runs
+}
+
+/// summary.json without the time fields.
+fn summary_without_times(dir: &Path) -> serde_json::Value {
+    let mut v: serde_json::Value = read_json(&dir.join("summary.json"));
+    for o in v["optimizers"].as_array_mut().unwrap() {
+        o.as_object_mut().unwrap().remove("median_wall_s");
+    }
+    v
+}
+
+#[test]
+fn a_killed_and_resumed_experiment_gives_the_uninterrupted_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = dir.path().join("whole");
+    let o = fluoreg(
+        &tiny_experiment(&whole, &[])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains("| mrf | 6 |") && stdout.contains("| simplex | 6 |"),
+        "{stdout}"
+    );
+    for f in [
+        "tre_scatter.png",
+        "tre_scatter.svg",
+        "tre_scatter_successes.svg",
+        "success_by_bin.png",
+    ] {
+        assert!(whole.join(f).is_file(), "{f}");
+    }
+    assert_eq!(runs_without_times(&whole).len(), 12);
+
+    // Kill a second run of the same experiment once its first registration is on disk.
+    let killed = dir.path().join("killed");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fluoreg"))
+        .args(tiny_experiment(&killed, &[]))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let runs = killed.join("runs.jsonl");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while std::fs::read_to_string(&runs).map_or(0, |t| t.lines().count()) < 1 {
+        assert!(std::time::Instant::now() < deadline, "no run finished");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let kept = std::fs::read_to_string(&runs).unwrap().lines().count();
+    assert!(
+        !killed.join("summary.json").exists(),
+        "killed before the summary"
+    );
+
+    // Without --resume the folder is refused, untouched.
+    let o = fluoreg(
+        &tiny_experiment(&killed, &[])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("--resume"), "{}", stderr(&o));
+    // With other settings, --resume is refused.
+    let o = fluoreg(
+        &tiny_experiment(&killed, &["--resume", "--noise", "0.1"])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("other settings"), "{}", stderr(&o));
+
+    let o = fluoreg(
+        &tiny_experiment(&killed, &["--resume"])
+            .iter()
+            .map(String::as_str)
+            .collect::<Vec<_>>(),
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains(&format!("{} registrations to do", 12 - kept)),
+        "kept {kept}: {}",
+        stderr(&o)
+    );
+    assert_eq!(runs_without_times(&killed), runs_without_times(&whole));
+    assert_eq!(
+        summary_without_times(&killed),
+        summary_without_times(&whole)
+    );
+
+    // Two shards, merged, are the whole experiment too.
+    let shards: Vec<_> = (1..=2)
+        .map(|i| dir.path().join(format!("shard{i}")))
+        .collect();
+    for (i, shard) in shards.iter().enumerate() {
+        let spec = format!("{}/2", i + 1);
+        let o = fluoreg(
+            &tiny_experiment(shard, &["--shard", &spec])
+                .iter()
+                .map(String::as_str)
+                .collect::<Vec<_>>(),
+        );
+        assert!(o.status.success(), "{}", stderr(&o));
+        assert_eq!(runs_without_times(shard).len(), 6);
+    }
+    let merged = dir.path().join("merged");
+    let o = fluoreg(&[
+        "experiment",
+        "merge",
+        shards[0].to_str().unwrap(),
+        shards[1].to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(runs_without_times(&merged), runs_without_times(&whole));
+    assert_eq!(
+        summary_without_times(&merged),
+        summary_without_times(&whole)
+    );
+    // Shards of different experiments (here: another seed) do not merge.
+    let other = dir.path().join("other");
+    std::fs::create_dir(&other).unwrap();
+    std::fs::copy(shards[1].join("runs.jsonl"), other.join("runs.jsonl")).unwrap();
+    let manifest = std::fs::read_to_string(shards[1].join("experiment.json")).unwrap();
+    assert!(manifest.contains("\"seed\": 5"), "{manifest}");
+    std::fs::write(
+        other.join("experiment.json"),
+        manifest.replace("\"seed\": 5", "\"seed\": 6"),
+    )
+    .unwrap();
+    let o = fluoreg(&[
+        "experiment",
+        "merge",
+        shards[0].to_str().unwrap(),
+        other.to_str().unwrap(),
+        "--out",
+        dir.path().join("bad").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("differ"), "{}", stderr(&o));
+}
+
+#[test]
+fn one_view_and_capture_range_protocols_write_their_plots() {
+    let dir = tempfile::tempdir().unwrap();
+    for (protocol, plot) in [
+        ("one-view", "pe_scatter.svg"),
+        ("capture-range", "success_by_bin.svg"),
+    ] {
+        let out = dir.path().join(protocol);
+        let mut args = tiny_experiment(&out, &["--optimizers", "simplex"]);
+        args[1] = protocol.to_string();
+        args[3] = "4".into(); // --runs
+        let o = fluoreg(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        assert!(o.status.success(), "{protocol}: {}", stderr(&o));
+        assert!(out.join(plot).is_file(), "{protocol}: {plot}");
+        let runs = runs_without_times(&out);
+        assert_eq!(runs.len(), 4);
+        // One-view records one PE per view; capture-range starts in bins 0-2, 2-4, 4-6, 6-8 mm.
+        let views = if protocol == "one-view" { 1 } else { 2 };
+        assert_eq!(runs[0]["final_pe_px"].as_array().unwrap().len(), views);
+        if protocol == "capture-range" {
+            for r in &runs {
+                let k = r["run"].as_u64().unwrap() as f64;
+                let tre = r["initial_tre_mm"].as_f64().unwrap();
+                assert!(
+                    tre >= 2.0 * k - 1e-6 && tre <= 2.0 * k + 2.0 + 1e-6,
+                    "{k}: {tre}"
+                );
+            }
+        }
+    }
+}

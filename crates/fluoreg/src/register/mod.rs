@@ -1,0 +1,383 @@
+//! The registration pipeline: pyramid levels x (renderer, metric, optimiser).
+//!
+//! For every level from coarse to fine, the volume, the target images and the cameras are
+//! taken at that level's resolution, the metric is prepared on each target, and the optimiser
+//! minimises `C(p) = sum_k w_k cost_k(DRR_k(p), J_k) / sum_k w_k` over the six pose parameters
+//! (Zikic et al. 2010, eq. 1, with optional view weights), starting where the previous level
+//! ended.
+
+mod levels;
+mod objective;
+mod options;
+
+pub use levels::{build_levels, Level};
+pub use objective::RegistrationObjective;
+pub use options::{OptimizerChoice, RegistrationOptions};
+
+use std::time::Instant;
+
+use crate::error::{Error, Result};
+use crate::geometry::{Camera, Pose, PoseParams};
+use crate::metric::{Mask, Metric};
+use crate::optim::{IterationRecord, LevelOptimizer, LevelPlan, Objective, Termination};
+use crate::render::{RayMarcher, Renderer, RendererChoice, Siddon};
+use crate::volume::{Image2, Volume};
+
+/// One X-ray view: its calibrated camera, the target image (same size as the detector), an
+/// optional mask of the pixels to use, and its weight in the multi-view cost.
+#[derive(Clone, Debug)]
+pub struct View {
+    /// A name for logs and files, e.g. `ap`.
+    pub name: String,
+    /// The view's geometry.
+    pub camera: Camera,
+    /// The X-ray (or target DRR), row-major, `camera.width() x camera.height()`.
+    pub image: Image2<f32>,
+    /// Pixels to use (`true`); `None` uses all.
+    pub mask: Option<Mask>,
+    /// Weight `w_k > 0` in `C = sum_k w_k cost_k / sum_k w_k`. Default 1.
+    pub weight: f64,
+}
+
+impl View {
+    /// A view with no mask and weight 1.
+    pub fn new(name: impl Into<String>, camera: Camera, image: Image2<f32>) -> Self {
+        Self {
+            name: name.into(),
+            camera,
+            image,
+            mask: None,
+            weight: 1.0,
+        }
+    }
+
+    /// The same view with a mask.
+    pub fn with_mask(mut self, mask: Mask) -> Self {
+        self.mask = Some(mask);
+        self
+    }
+
+    /// The same view with another weight.
+    pub fn with_weight(mut self, weight: f64) -> Self {
+        self.weight = weight;
+        self
+    }
+}
+
+/// What a registration reports while it runs.
+#[derive(Clone, Debug)]
+pub enum Progress<'a> {
+    /// A pyramid level starts.
+    Level {
+        /// The level (0 = finest).
+        level: usize,
+        /// Number of levels.
+        levels: usize,
+        /// Detector size of the first view at this level.
+        detector: (usize, usize),
+        /// Smallest voxel size at this level, mm.
+        voxel_mm: f64,
+    },
+    /// An optimiser iteration ended.
+    Iteration(&'a IterationRecord),
+}
+
+/// Per-level figures.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct LevelSummary {
+    /// The level (0 = finest).
+    pub level: usize,
+    /// Detector size of the first view (columns, rows).
+    #[serde(rename = "detector_px")]
+    pub detector: (usize, usize),
+    /// Smallest voxel size, mm.
+    pub voxel_mm: f64,
+    /// Iterations made at this level.
+    pub iterations: usize,
+    /// Why the optimiser stopped on this level.
+    pub termination: Termination,
+    /// DRRs rendered at this level (all views).
+    pub drr_count: usize,
+    /// Wall time, seconds.
+    pub wall_s: f64,
+}
+
+/// The outcome of a registration.
+#[derive(Clone, Debug)]
+pub struct RegistrationResult {
+    /// The pose found.
+    pub pose: Pose,
+    /// The mean cost over views at the found pose, finest level.
+    pub final_cost: f64,
+    /// Cost evaluations (one evaluation = one pose, all views), all levels: the objectives'
+    /// count, the same one the history's records carry.
+    pub cost_evaluations: usize,
+    /// DRRs rendered, all views and levels (the final cost included).
+    pub drr_count: usize,
+    /// Wall time, seconds (pyramid building included).
+    pub wall_s: f64,
+    /// Every iteration, all levels.
+    pub history: Vec<IterationRecord>,
+    /// One entry per level, in run order (coarse to fine).
+    pub levels: Vec<LevelSummary>,
+}
+
+/// Register `volume` (mu in 1/mm, in its CT frame) to the views, starting from `initial`
+/// (whose rotation centre is kept). `progress` is called on the calling thread.
+pub fn register(
+    volume: &Volume<f32>,
+    views: &[View],
+    initial: &Pose,
+    options: &RegistrationOptions,
+    progress: &mut dyn FnMut(Progress<'_>),
+) -> Result<RegistrationResult> {
+    let started = Instant::now();
+    options.validate()?;
+    check_views(views, options.levels)?;
+    volume.check_finite()?;
+    if let Some(i) = initial.params.iter().position(|v| !v.is_finite()) {
+        return Err(Error::invalid(
+            format!("initial pose parameter {i}"),
+            "a finite value",
+            initial.params[i],
+        ));
+    }
+    let levels = build_levels(volume, views, options)?;
+    let metric = options.metric.build();
+    let mut optimizer = options.level_optimizer();
+    let mut run = Run {
+        params: initial.params.to_vec(),
+        history: Vec::new(),
+        levels: Vec::new(),
+        evaluations: 0,
+        drrs: 0,
+        final_cost: f64::NAN,
+    };
+    for level in &levels {
+        progress(Progress::Level {
+            level: level.index,
+            levels: options.levels,
+            detector: level.detector(),
+            voxel_mm: level.voxel_mm,
+        });
+        let context = LevelContext {
+            level,
+            metric: metric.as_ref(),
+            centre_in_ct: initial.centre_in_ct,
+            options,
+        };
+        match options.renderer {
+            RendererChoice::Trilinear => {
+                let renderer = RayMarcher::new(&level.volume, Some(level.step_mm))?;
+                run.level(&context, renderer, optimizer.as_mut(), progress)?;
+            }
+            RendererChoice::Siddon => {
+                let renderer = Siddon::new(&level.volume)?;
+                run.level(&context, renderer, optimizer.as_mut(), progress)?;
+            }
+        }
+    }
+    let params: PoseParams = run
+        .params
+        .as_slice()
+        .try_into()
+        .expect("six pose parameters");
+    Ok(RegistrationResult {
+        pose: Pose::new(params, initial.centre_in_ct),
+        final_cost: run.final_cost,
+        cost_evaluations: run.evaluations,
+        drr_count: run.drrs,
+        wall_s: started.elapsed().as_secs_f64(),
+        history: run.history,
+        levels: run.levels,
+    })
+}
+
+/// What one level's run needs besides the renderer and the optimiser.
+struct LevelContext<'a> {
+    level: &'a Level<'a>,
+    metric: &'a dyn Metric,
+    centre_in_ct: nalgebra::Point3<f64>,
+    options: &'a RegistrationOptions,
+}
+
+/// A registration in progress: where it is, and what it has counted and recorded.
+struct Run {
+    params: Vec<f64>,
+    history: Vec<IterationRecord>,
+    levels: Vec<LevelSummary>,
+    evaluations: usize,
+    drrs: usize,
+    final_cost: f64,
+}
+
+impl Run {
+    /// Optimise on one level, from where the previous level ended.
+    fn level<R: Renderer>(
+        &mut self,
+        context: &LevelContext<'_>,
+        renderer: R,
+        optimizer: &mut dyn LevelOptimizer,
+        progress: &mut dyn FnMut(Progress<'_>),
+    ) -> Result<()> {
+        let level = context.level;
+        let started = Instant::now();
+        let objective = RegistrationObjective::new(
+            renderer,
+            &level.views,
+            context.metric,
+            context.centre_in_ct,
+            context.options.drr_value,
+        )?;
+        let plan = LevelPlan {
+            index: level.index,
+            stop: &level.stop,
+            restart_scale: &level.restart_scale,
+        };
+        let before = self.history.len();
+        let earlier_evaluations = self.evaluations;
+        let history = &mut self.history;
+        let mut on_iteration = |r: &IterationRecord| {
+            let mut r = r.clone();
+            r.level = level.index;
+            r.evaluations = earlier_evaluations + objective.evaluations();
+            progress(Progress::Iteration(&r));
+            history.push(r);
+        };
+        let outcome =
+            optimizer.optimise_level(&objective, &self.params, &plan, &mut on_iteration)?;
+        self.params = outcome.params;
+        if level.index == 0 {
+            self.final_cost = objective.cost(&self.params);
+        }
+        self.evaluations += objective.evaluations();
+        self.drrs += objective.drr_count();
+        self.levels.push(LevelSummary {
+            level: level.index,
+            detector: level.detector(),
+            voxel_mm: level.voxel_mm,
+            iterations: self.history.len() - before,
+            termination: outcome.termination,
+            drr_count: objective.drr_count(),
+            wall_s: started.elapsed().as_secs_f64(),
+        });
+        Ok(())
+    }
+}
+
+/// Every view's image must match its detector, be finite, and survive the pyramid.
+fn check_views(views: &[View], levels: usize) -> Result<()> {
+    if views.is_empty() {
+        return Err(Error::invalid("views", "at least one view", 0));
+    }
+    let min_side = 8usize << (levels - 1);
+    for v in views {
+        let (w, h) = (v.camera.width(), v.camera.height());
+        if (v.image.width, v.image.height) != (w, h) {
+            return Err(Error::invalid(
+                format!("view '{}' image size", v.name),
+                format!("the detector size {w} x {h}"),
+                (v.image.width, v.image.height),
+            ));
+        }
+        if w.min(h) < min_side {
+            return Err(Error::invalid(
+                format!("view '{}' detector size", v.name),
+                format!("at least {min_side} pixels per side for {levels} pyramid levels"),
+                (w, h),
+            ));
+        }
+        if let Some(m) = &v.mask {
+            if (m.width, m.height) != (w, h) {
+                return Err(Error::invalid(
+                    format!("view '{}' mask size", v.name),
+                    format!("the detector size {w} x {h}"),
+                    (m.width, m.height),
+                ));
+            }
+        }
+        if !(v.weight.is_finite() && v.weight > 0.0) {
+            return Err(Error::invalid(
+                format!("view '{}' weight", v.name),
+                "a finite weight > 0",
+                v.weight,
+            ));
+        }
+        if let Some(i) = v.image.data.iter().position(|x| !x.is_finite()) {
+            return Err(Error::invalid(
+                format!("view '{}' pixel ({}, {})", v.name, i % w, i / w),
+                "a finite value",
+                v.image.data[i],
+            ));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::protocol::TwoViewSetup;
+    use rand::SeedableRng;
+
+    /// A 32^3 phantom and noiseless AP and lateral targets at a known pose.
+    fn small_case() -> (Volume<f32>, Vec<View>) {
+        let setup = TwoViewSetup::new(32, 6.0, 32, 7.0).unwrap();
+        let truth = Pose::new(
+            [3.0, -2.0, 1.0, 0.0, 0.0, 0.0],
+            setup.volume.grid.centre_in_ct(),
+        );
+        let views = setup.views_at(&truth, 0.0, &mut rand_chacha::ChaCha8Rng::seed_from_u64(0));
+        (setup.volume, views)
+    }
+
+    #[test]
+    fn the_multi_view_cost_is_the_weighted_mean_of_the_view_costs() {
+        let (volume, views) = small_case();
+        let centre = volume.grid.centre_in_ct();
+        let metric = crate::metric::MetricChoice::Ncc.build();
+        let objective_of = |views: &[View]| {
+            let renderer = RayMarcher::new(&volume, None).unwrap();
+            RegistrationObjective::new(
+                renderer,
+                views,
+                metric.as_ref(),
+                centre,
+                crate::render::DrrValue::LineIntegral,
+            )
+            .unwrap()
+        };
+        let p = vec![1.0, 0.5, -1.0, 2.0, 0.0, 1.0];
+        let single: Vec<f64> = views
+            .iter()
+            .map(|v| objective_of(std::slice::from_ref(v)).cost(&p))
+            .collect();
+        let weighted = vec![views[0].clone().with_weight(3.0), views[1].clone()];
+        let combined = objective_of(&weighted);
+        let expected = (3.0 * single[0] + single[1]) / 4.0;
+        assert!((combined.cost(&p) - expected).abs() < 1e-12);
+        assert_eq!((combined.evaluations(), combined.drr_count()), (1, 2));
+    }
+
+    #[test]
+    fn bad_views_are_refused_with_the_view_named() {
+        let (volume, views) = small_case();
+        let start = Pose::new([0.0; 6], volume.grid.centre_in_ct());
+        let options = RegistrationOptions::default().with_levels(2);
+        let run = |views: &[View]| register(&volume, views, &start, &options, &mut |_| {});
+        let bad_mask = vec![views[0].clone().with_mask(Image2::filled(5, 5, true))];
+        let e = run(&bad_mask).unwrap_err().to_string();
+        assert!(e.contains("'ap' mask size"), "{e}");
+        let bad_weight = vec![views[0].clone().with_weight(0.0)];
+        assert!(run(&bad_weight).unwrap_err().to_string().contains("weight"));
+        let mut nan = views[1].clone();
+        nan.image.data[7] = f32::NAN;
+        assert!(run(&[nan])
+            .unwrap_err()
+            .to_string()
+            .contains("pixel (7, 0)"));
+        let tiny = RegistrationOptions::default().with_levels(4);
+        let e = register(&volume, &views, &start, &tiny, &mut |_| {}).unwrap_err();
+        assert!(e.to_string().contains("at least 64 pixels"), "{e}");
+    }
+}

@@ -1,0 +1,291 @@
+//! The method settings of a registration: one type for the library, the command line and the
+//! case file's `[method]` (serde, every field optional with the defaults below).
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+use crate::geometry::PoseParams;
+use crate::metric::MetricChoice;
+use crate::optim::mrf::{MrfLevels, MrfOptions, SolverChoice, UpdateRule};
+use crate::optim::{
+    CmaEs, CmaEsOptions, ContinuousOptimizer, EachLevel, LevelOptimizer, NelderMead,
+    NelderMeadOptions, Powell,
+};
+use crate::render::{DrrValue, RendererChoice};
+
+crate::closed_choice! {
+    /// The optimiser of a registration (a closed choice).
+    #[derive(Default)]
+    pub enum OptimizerChoice as "optimizer" {
+        /// The MRF method of Zikic et al. (2010). The default.
+        #[default]
+        Mrf = "mrf",
+        /// The Nelder-Mead simplex, initial steps the search ranges.
+        Simplex = "simplex",
+        /// Powell's direction set with Brent line searches, initial directions the ranges.
+        Powell = "powell",
+        /// CMA-ES, initial standard deviations the search ranges.
+        Cmaes = "cmaes",
+    }
+}
+
+impl OptimizerChoice {
+    /// The default iteration limit per pyramid level, sized by the work of one iteration:
+    /// 25 for the MRF (hundreds of poses each), 1000 for the simplex (one to seven), 60 for
+    /// Powell (six line searches), 300 for CMA-ES (one generation of about nine).
+    pub fn default_max_iterations_per_level(self) -> usize {
+        match self {
+            OptimizerChoice::Mrf => 25,
+            OptimizerChoice::Simplex => 1000,
+            OptimizerChoice::Powell => 60,
+            OptimizerChoice::Cmaes => 300,
+        }
+    }
+}
+
+/// Registration settings (the "method"). Units: mm for translations, degrees for rotations.
+///
+/// The defaults are the paper's MRF (7 labels, alpha 0.66, exact inference, the paper's
+/// update rule) with local NCC over 11-pixel windows on 3 pyramid levels. In a case file this
+/// is the `[method]` table with the same field names; names of closed choices are the
+/// kebab-case text forms (`optimizer = "simplex"`, `mrf_solver = "trw-s"`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RegistrationOptions {
+    /// Optimiser. Default the MRF.
+    pub optimizer: OptimizerChoice,
+    /// Pyramid levels (1 = full resolution only). Default 3.
+    pub levels: usize,
+    /// Similarity measure, in its text form. Default `local-ncc:11`.
+    #[serde(with = "crate::choice::as_text")]
+    pub metric: MetricChoice,
+    /// The DRR renderer. Default trilinear ray marching.
+    pub renderer: RendererChoice,
+    /// MRF labels per parameter (odd, >= 3). Default 7.
+    pub labels: usize,
+    /// MRF range shrink factor per iteration, in (0, 1). Default 0.66.
+    pub alpha: f64,
+    /// MRF inference method. Default exact.
+    pub mrf_solver: SolverChoice,
+    /// MRF update rule. Default the paper's.
+    pub mrf_rule: UpdateRule,
+    /// CMA-ES offspring per generation; `None`: `4 + floor(3 ln 6)` = 9.
+    pub cmaes_population: Option<usize>,
+    /// CMA-ES sampling seed (level `l` uses `seed + l`). Default 0.
+    pub cmaes_seed: u64,
+    /// Initial search ranges `[tx, ty, tz, rx, ry, rz]`: the MRF's label half-ranges and the
+    /// continuous optimisers' initial steps. Default 15 mm and 9 degrees.
+    pub ranges: PoseParams,
+    /// Stop tolerance at the finest level, per parameter. Default 0.1 mm and 0.06 degrees.
+    pub tolerance: PoseParams,
+    /// Level `l` (0 = finest) stops at `tolerance * factor^l`. Default 4.
+    pub coarse_tolerance_factor: f64,
+    /// Iteration limit per level; `None` takes the optimiser's default
+    /// ([`OptimizerChoice::default_max_iterations_per_level`]).
+    pub max_iterations_per_level: Option<usize>,
+    /// Ray-marching step as a fraction of the level's smallest voxel size (trilinear only).
+    /// Default 0.5.
+    pub step_fraction: f64,
+    /// What the DRRs hold; must match the targets. Default the line integral. Not part of a
+    /// case file (its targets are X-ray images of line integrals).
+    #[serde(skip)]
+    pub drr_value: DrrValue,
+}
+
+impl Default for RegistrationOptions {
+    fn default() -> Self {
+        Self {
+            optimizer: OptimizerChoice::Mrf,
+            levels: 3,
+            metric: MetricChoice::LocalNcc { patch: 11 },
+            renderer: RendererChoice::Trilinear,
+            labels: 7,
+            alpha: 0.66,
+            mrf_solver: SolverChoice::Exact,
+            mrf_rule: UpdateRule::Paper,
+            cmaes_population: None,
+            cmaes_seed: 0,
+            ranges: [15.0, 15.0, 15.0, 9.0, 9.0, 9.0],
+            tolerance: [0.1, 0.1, 0.1, 0.06, 0.06, 0.06],
+            coarse_tolerance_factor: 4.0,
+            max_iterations_per_level: None,
+            step_fraction: 0.5,
+            drr_value: DrrValue::LineIntegral,
+        }
+    }
+}
+
+impl RegistrationOptions {
+    /// These options with another optimiser.
+    pub fn with_optimizer(mut self, optimizer: OptimizerChoice) -> Self {
+        self.optimizer = optimizer;
+        self
+    }
+
+    /// These options with another pyramid depth.
+    pub fn with_levels(mut self, levels: usize) -> Self {
+        self.levels = levels;
+        self
+    }
+
+    /// These options with another metric.
+    pub fn with_metric(mut self, metric: MetricChoice) -> Self {
+        self.metric = metric;
+        self
+    }
+
+    /// These options with another renderer.
+    pub fn with_renderer(mut self, renderer: RendererChoice) -> Self {
+        self.renderer = renderer;
+        self
+    }
+
+    /// Fails with the field named when a setting is out of range. Every check that needs no
+    /// input file is here, so a caller can refuse bad settings before reading anything.
+    pub fn validate(&self) -> Result<()> {
+        if self.levels == 0 || self.levels > 12 {
+            return Err(Error::invalid(
+                "levels",
+                "1 to 12 pyramid levels",
+                self.levels,
+            ));
+        }
+        for (name, values) in [("ranges", &self.ranges), ("tolerance", &self.tolerance)] {
+            if let Some(i) = values.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
+                return Err(Error::invalid(
+                    format!("{name}[{i}]"),
+                    "a finite value > 0 (mm or degrees)",
+                    values[i],
+                ));
+            }
+        }
+        if !(self.coarse_tolerance_factor.is_finite() && self.coarse_tolerance_factor >= 1.0) {
+            return Err(Error::invalid(
+                "coarse_tolerance_factor",
+                "a finite factor >= 1",
+                self.coarse_tolerance_factor,
+            ));
+        }
+        if !(self.step_fraction.is_finite() && self.step_fraction > 0.0) {
+            return Err(Error::invalid(
+                "step_fraction",
+                "a finite fraction > 0",
+                self.step_fraction,
+            ));
+        }
+        if self.max_iterations_per_level == Some(0) {
+            return Err(Error::invalid("max_iterations_per_level", "at least 1", 0));
+        }
+        if self.cmaes_population.is_some_and(|p| p < 2) {
+            return Err(Error::invalid(
+                "cmaes_population",
+                "at least 2 offspring",
+                self.cmaes_population,
+            ));
+        }
+        // The MRF's settings are checked whatever the optimiser, so that a bad value is
+        // refused the same way on every command.
+        self.mrf_options().validate()?;
+        // One policy for every measure: the parser's, applied to the value itself.
+        self.metric.to_string().parse::<MetricChoice>()?;
+        Ok(())
+    }
+
+    /// The MRF's settings (labels, alpha, ranges, solver, rule).
+    pub fn mrf_options(&self) -> MrfOptions {
+        MrfOptions {
+            labels: self.labels,
+            alpha: self.alpha,
+            initial_ranges: self.ranges.to_vec(),
+            solver: self.mrf_solver,
+            rule: self.mrf_rule,
+        }
+    }
+
+    /// The iteration limit of every level.
+    pub fn max_iterations(&self) -> usize {
+        self.max_iterations_per_level
+            .unwrap_or_else(|| self.optimizer.default_max_iterations_per_level())
+    }
+
+    /// The stop tolerance of level `l` (0 = finest): `tolerance * coarse_tolerance_factor^l`.
+    pub fn level_tolerance(&self, level: usize) -> Vec<f64> {
+        let f = self.coarse_tolerance_factor.powi(level as i32);
+        self.tolerance.iter().map(|t| t * f).collect()
+    }
+
+    /// The optimiser, ready for its first (coarsest) level. Every choice is matched here, so
+    /// a new optimiser cannot silently run as another.
+    pub fn level_optimizer(&self) -> Box<dyn LevelOptimizer> {
+        match self.optimizer {
+            OptimizerChoice::Mrf => Box::new(MrfLevels::new(self.mrf_options())),
+            OptimizerChoice::Simplex => Box::new(EachLevel(|steps, _| {
+                Box::new(NelderMead {
+                    options: NelderMeadOptions::new(steps),
+                }) as Box<dyn ContinuousOptimizer>
+            })),
+            OptimizerChoice::Powell => Box::new(EachLevel(|steps, _| {
+                Box::new(Powell {
+                    initial_steps: steps,
+                }) as Box<dyn ContinuousOptimizer>
+            })),
+            OptimizerChoice::Cmaes => {
+                let (population, seed) = (self.cmaes_population, self.cmaes_seed);
+                Box::new(EachLevel(move |steps, level: usize| {
+                    Box::new(CmaEs {
+                        options: CmaEsOptions {
+                            sigma: steps,
+                            population,
+                            seed: seed.wrapping_add(level as u64),
+                        },
+                    }) as Box<dyn ContinuousOptimizer>
+                }))
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_empty_method_table_is_the_default_and_names_are_the_text_forms() {
+        let empty: RegistrationOptions = toml::from_str("").unwrap();
+        assert_eq!(empty, RegistrationOptions::default());
+        let text = r#"
+            optimizer = "cmaes"
+            metric = "mi:32:linear"
+            mrf_solver = "trw-s"
+            renderer = "siddon"
+        "#;
+        let o: RegistrationOptions = toml::from_str(text).unwrap();
+        assert_eq!(o.optimizer, OptimizerChoice::Cmaes);
+        assert_eq!(o.mrf_solver, SolverChoice::TrwS);
+        assert_eq!(o.renderer, RendererChoice::Siddon);
+        assert_eq!(o.metric.to_string(), "mi:32:linear");
+        let json = serde_json::to_value(&o).unwrap();
+        assert_eq!(json["mrf_solver"], "trw-s");
+        assert_eq!(json["metric"], "mi:32:linear");
+    }
+
+    #[test]
+    fn bad_values_name_their_field_in_the_same_words_as_the_parser() {
+        let e = toml::from_str::<RegistrationOptions>("mrf_solver = \"trws\"")
+            .unwrap_err()
+            .to_string();
+        let parsed = "trws".parse::<SolverChoice>().unwrap_err().to_string();
+        assert!(e.contains(&parsed), "{e}");
+        let e = toml::from_str::<RegistrationOptions>("labelz = 3").unwrap_err();
+        assert!(e.to_string().contains("labelz"), "{e}");
+        let mut o = RegistrationOptions {
+            labels: 4,
+            ..RegistrationOptions::default()
+        };
+        assert!(o.validate().unwrap_err().to_string().contains("labels"));
+        o.labels = 7;
+        o.metric = MetricChoice::LocalNcc { patch: 4 };
+        let e = o.validate().unwrap_err().to_string();
+        assert!(e.contains("odd PATCH"), "{e}");
+    }
+}
