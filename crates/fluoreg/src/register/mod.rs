@@ -380,4 +380,58 @@ mod tests {
         let e = register(&volume, &views, &start, &tiny, &mut |_| {}).unwrap_err();
         assert!(e.to_string().contains("at least 64 pixels"), "{e}");
     }
+
+    #[test]
+    fn siddon_registers_and_each_level_records_why_it_stopped() {
+        // Targets rendered by Siddon too: on 6 mm voxels the two renderers' DRRs differ by
+        // more than the registration's resolution, so each must be matched with its own.
+        let (volume, trilinear_views) = small_case();
+        let centre = volume.grid.centre_in_ct();
+        let truth_pose = Pose::new([3.0, -2.0, 1.0, 0.0, 0.0, 0.0], centre);
+        let cameras: Vec<(String, Camera)> = trilinear_views
+            .iter()
+            .map(|v| (v.name.clone(), v.camera.clone()))
+            .collect();
+        let views = crate::eval::simulate_views(
+            &Siddon::new(&volume).unwrap(),
+            &cameras,
+            &truth_pose,
+            0.0,
+            crate::render::DrrValue::LineIntegral,
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(0),
+        );
+        let start = Pose::new([0.0; 6], centre);
+        let options = RegistrationOptions::default()
+            .with_levels(2)
+            .with_optimizer(OptimizerChoice::Simplex)
+            .with_renderer(RendererChoice::Siddon);
+        let result = register(&volume, &views, &start, &options, &mut |_| {}).unwrap();
+        let truth = [3.0, -2.0, 1.0, 0.0, 0.0, 0.0];
+        for (found, t) in result.pose.params.iter().zip(truth) {
+            assert!((found - t).abs() < 0.5, "{:?}", result.pose.params);
+        }
+        assert_eq!(
+            result.levels.iter().map(|l| l.level).collect::<Vec<_>>(),
+            vec![1, 0],
+            "coarse to fine"
+        );
+        assert!(result
+            .levels
+            .iter()
+            .all(|l| l.termination == Termination::Converged));
+        // One count: the history's last record and the result agree (the final cost is one
+        // more evaluation).
+        let last = result.history.last().unwrap();
+        assert_eq!(last.evaluations + 1, result.cost_evaluations);
+        assert_eq!(result.drr_count, 2 * result.cost_evaluations);
+        let capped = RegistrationOptions {
+            max_iterations_per_level: Some(2),
+            ..options
+        };
+        let result = register(&volume, &views, &start, &capped, &mut |_| {}).unwrap();
+        assert!(result
+            .levels
+            .iter()
+            .all(|l| l.termination == Termination::IterationLimit));
+    }
 }
