@@ -10,8 +10,8 @@ use fluoreg::{
 };
 use nalgebra::Matrix3x4;
 
-use crate::case::conversion;
 use crate::method::{parse_text, usage};
+use fluoreg_io::case::hu_conversion;
 
 /// Arguments of `fluoreg drr`.
 #[derive(Args, Debug)]
@@ -138,7 +138,7 @@ pub fn run(args: &DrrArgs) -> Result<()> {
         return Err(usage("--pose: expected finite numbers"));
     }
     // Every value is checked before the volume is read.
-    let hu_to_mu = conversion(args.mu_water, args.min_hu).map_err(|e| usage(e.to_string()))?;
+    let hu_to_mu = hu_conversion(args.mu_water, args.min_hu).map_err(|e| usage(e.to_string()))?;
     let value = match args.intensity_i0 {
         Some(i0) if i0.is_finite() && i0 > 0.0 => DrrValue::Intensity { i0 },
         Some(i0) => {

@@ -6,7 +6,7 @@ use anyhow::Result;
 use clap::Args;
 use fluoreg::Volume;
 
-use crate::case::load_case;
+use fluoreg_io::case::load_case;
 
 /// Arguments of `fluoreg info`.
 #[derive(Args, Debug)]

@@ -4,7 +4,6 @@
 //! errors become messages and exit codes (0 success, 1 failure, 2 bad usage).
 
 mod bench;
-mod case;
 mod demo;
 mod drr;
 mod experiment;

@@ -9,11 +9,11 @@ use fluoreg::eval::{default_target_points, score};
 use fluoreg::{register, PoseParams, RayMarcher, RegistrationOptions};
 use serde::Serialize;
 
-use crate::case::load_case;
 use crate::progress::Reporter;
 use crate::report::{
     matrix4, Conventions, Matrix4Rows, PoseRecord, RunRecord, TruthScore, ViewRecord, CONVENTIONS,
 };
+use fluoreg_io::case::load_case;
 
 /// Arguments of `fluoreg register`.
 #[derive(Args, Debug)]

@@ -17,13 +17,6 @@ use nalgebra::{Matrix3, Vector3};
 
 use crate::IoError;
 
-fn format_error(path: &Path, message: impl Into<String>) -> IoError {
-    IoError::Format {
-        path: path.to_path_buf(),
-        message: message.into(),
-    }
-}
-
 /// What was found in a series folder.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DicomSeriesInfo {
@@ -62,12 +55,12 @@ fn floats(
         .element_opt(tag)
         .ok()
         .flatten()
-        .ok_or_else(|| format_error(path, format!("{name}: missing")))?;
+        .ok_or_else(|| IoError::format(path, format!("{name}: missing")))?;
     let v = element
         .to_multi_float64()
-        .map_err(|e| format_error(path, format!("{name}: expected {n} numbers: {e}")))?;
+        .map_err(|e| IoError::format(path, format!("{name}: expected {n} numbers: {e}")))?;
     if v.len() != n || !v.iter().all(|x| x.is_finite()) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("{name}: expected {n} finite numbers, got {v:?}"),
         ));
@@ -99,19 +92,19 @@ fn int(
     obj.element_opt(tag)
         .ok()
         .flatten()
-        .ok_or_else(|| format_error(path, format!("{name}: missing")))?
+        .ok_or_else(|| IoError::format(path, format!("{name}: missing")))?
         .to_int::<u32>()
         .map(|v| v as usize)
-        .map_err(|e| format_error(path, format!("{name}: expected an integer: {e}")))
+        .map_err(|e| IoError::format(path, format!("{name}: expected an integer: {e}")))
 }
 
 /// Stored pixel values of one frame, as `f32`, with no rescale and no window applied.
 fn raw_frame(obj: &DefaultDicomObject, frame: u32, path: &Path) -> Result<Vec<f32>, IoError> {
     let decoded = obj
         .decode_pixel_data()
-        .map_err(|e| format_error(path, format!("PixelData: cannot decode: {e}")))?;
+        .map_err(|e| IoError::format(path, format!("PixelData: cannot decode: {e}")))?;
     if decoded.samples_per_pixel() != 1 {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!(
                 "SamplesPerPixel: expected 1 (greyscale), got {}",
@@ -125,7 +118,7 @@ fn raw_frame(obj: &DefaultDicomObject, frame: u32, path: &Path) -> Result<Vec<f3
     decoded
         .to_vec_frame_with_options::<f32>(frame, &options)
         .map_err(|e| {
-            format_error(
+            IoError::format(
                 path,
                 format!("PixelData frame {frame}: cannot convert: {e}"),
             )
@@ -136,7 +129,7 @@ fn rescale(obj: &DefaultDicomObject, path: &Path) -> Result<(f64, f64), IoError>
     let slope = float_opt(obj, tags::RESCALE_SLOPE).unwrap_or(1.0);
     let intercept = float_opt(obj, tags::RESCALE_INTERCEPT).unwrap_or(0.0);
     if !(slope.is_finite() && intercept.is_finite() && slope != 0.0) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("RescaleSlope/RescaleIntercept: expected finite values, slope != 0, got {slope} / {intercept}"),
         ));
@@ -157,7 +150,7 @@ fn read_slice(path: &Path) -> Result<Option<(String, Slice)>, IoError> {
         return Ok(None);
     }
     let uid = text(&object, tags::SERIES_INSTANCE_UID)
-        .ok_or_else(|| format_error(path, "SeriesInstanceUID: missing"))?;
+        .ok_or_else(|| IoError::format(path, "SeriesInstanceUID: missing"))?;
     let position = floats(
         &object,
         tags::IMAGE_POSITION_PATIENT,
@@ -174,7 +167,7 @@ fn read_slice(path: &Path) -> Result<Option<(String, Slice)>, IoError> {
     )?;
     let spacing = floats(&object, tags::PIXEL_SPACING, "PixelSpacing", 2, path)?;
     if spacing.iter().any(|&s| s <= 0.0) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("PixelSpacing: expected two spacings > 0 mm, got {spacing:?}"),
         ));
@@ -185,7 +178,7 @@ fn read_slice(path: &Path) -> Result<Option<(String, Slice)>, IoError> {
         || (col_dir.norm() - 1.0).abs() > 1e-3
         || row_dir.dot(&col_dir).abs() > 1e-3
     {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!(
                 "ImageOrientationPatient: expected two orthonormal directions, got {orientation:?}"
@@ -254,13 +247,13 @@ pub fn read_dicom_series(
         Some(uid) => uid.to_string(),
         None if series.len() == 1 => series.keys().next().cloned().unwrap_or_default(),
         None if series.is_empty() => {
-            return Err(format_error(
+            return Err(IoError::format(
                 folder,
                 "expected DICOM image files in the folder, found none",
             ))
         }
         None => {
-            return Err(format_error(
+            return Err(IoError::format(
                 folder,
                 format!(
                     "SeriesInstanceUID: the folder holds {} series; choose one: {}",
@@ -271,7 +264,7 @@ pub fn read_dicom_series(
         }
     };
     let mut slices = series.remove(&uid).ok_or_else(|| {
-        format_error(
+        IoError::format(
             folder,
             format!(
                 "SeriesInstanceUID: no series {uid} here; found {}",
@@ -280,7 +273,7 @@ pub fn read_dicom_series(
         )
     })?;
     if slices.len() < 2 {
-        return Err(format_error(
+        return Err(IoError::format(
             folder,
             format!(
                 "series {uid}: expected at least 2 slices for a volume, got {}",
@@ -298,13 +291,13 @@ pub fn read_dicom_series(
     );
     for s in &slices {
         if s.rows != rows || s.columns != columns {
-            return Err(format_error(
+            return Err(IoError::format(
                 &s.path,
                 format!("Rows/Columns: expected {rows} x {columns} like the series' other slices, got {} x {}", s.rows, s.columns),
             ));
         }
         if (s.row_dir - row_dir).norm() > 1e-4 || (s.col_dir - col_dir).norm() > 1e-4 {
-            return Err(format_error(
+            return Err(IoError::format(
                 &s.path,
                 "ImageOrientationPatient: differs from the series' other slices",
             ));
@@ -312,7 +305,7 @@ pub fn read_dicom_series(
         if (s.pixel_spacing[0] - spacing2[0]).abs() > 1e-4
             || (s.pixel_spacing[1] - spacing2[1]).abs() > 1e-4
         {
-            return Err(format_error(
+            return Err(IoError::format(
                 &s.path,
                 format!(
                     "PixelSpacing: expected {spacing2:?} like the other slices, got {:?}",
@@ -335,7 +328,7 @@ pub fn read_dicom_series(
         let step = w[1].position - w[0].position;
         let along = step.dot(&normal);
         if along < 1e-3 {
-            return Err(format_error(
+            return Err(IoError::format(
                 &w[1].path,
                 format!(
                     "ImagePositionPatient: at the same position as {} (a duplicate slice?)",
@@ -344,7 +337,7 @@ pub fn read_dicom_series(
             ));
         }
         if (along - spacing_z).abs() > 0.01 * spacing_z.max(0.1) {
-            return Err(format_error(
+            return Err(IoError::format(
                 &w[1].path,
                 format!(
                     "ImagePositionPatient: slices {k} and {} are {along:.3} mm apart, the series' \
@@ -355,7 +348,7 @@ pub fn read_dicom_series(
         }
         let sideways = (step - normal * along).norm();
         if sideways > 0.01 * spacing_z.max(0.1) {
-            return Err(format_error(
+            return Err(IoError::format(
                 &w[1].path,
                 format!(
                     "ImagePositionPatient: moves {sideways:.3} mm across the slice plane from the \
@@ -370,7 +363,7 @@ pub fn read_dicom_series(
         let (slope, intercept) = rescale(&s.object, &s.path)?;
         let raw = raw_frame(&s.object, 0, &s.path)?;
         if raw.len() != plane {
-            return Err(format_error(
+            return Err(IoError::format(
                 &s.path,
                 format!(
                     "PixelData: expected {plane} pixels (Rows x Columns), got {}",
@@ -387,11 +380,11 @@ pub fn read_dicom_series(
         slices[0].position,
         Matrix3::from_columns(&[row_dir, col_dir, normal]),
     )
-    .map_err(|e| format_error(folder, format!("series geometry: {e}")))?;
-    let volume = Volume::new(grid, data).map_err(|e| format_error(folder, e.to_string()))?;
+    .map_err(|e| IoError::format(folder, format!("series geometry: {e}")))?;
+    let volume = Volume::new(grid, data).map_err(|e| IoError::format(folder, e.to_string()))?;
     volume
         .check_finite()
-        .map_err(|e| format_error(folder, e.to_string()))?;
+        .map_err(|e| IoError::format(folder, e.to_string()))?;
     let info = DicomSeriesInfo {
         series_uid: uid,
         series_found,
@@ -431,14 +424,14 @@ pub struct DicomImage {
 /// attribute: no pixel data, colour images, a frame past the last, non-finite values.
 pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> {
     let object = open_file(path)
-        .map_err(|e| format_error(path, format!("not a readable DICOM file: {e}")))?;
+        .map_err(|e| IoError::format(path, format!("not a readable DICOM file: {e}")))?;
     if object
         .element_opt(tags::PIXEL_DATA)
         .ok()
         .flatten()
         .is_none()
     {
-        return Err(format_error(path, "PixelData: missing (not an image)"));
+        return Err(IoError::format(path, "PixelData: missing (not an image)"));
     }
     let rows = int(&object, tags::ROWS, "Rows", path)?;
     let columns = int(&object, tags::COLUMNS, "Columns", path)?;
@@ -449,14 +442,14 @@ pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> 
         .and_then(|e| e.to_int::<u32>().ok())
         .unwrap_or(1);
     if frame >= frames {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("NumberOfFrames: frame {frame} asked, the file has {frames} (0-based)"),
         ));
     }
     let photometric = text(&object, tags::PHOTOMETRIC_INTERPRETATION).unwrap_or_default();
     if photometric != "MONOCHROME1" && photometric != "MONOCHROME2" {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("PhotometricInterpretation: expected MONOCHROME1 or MONOCHROME2, got {photometric:?}"),
         ));
@@ -465,7 +458,7 @@ pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> 
     let (slope, intercept) = rescale(&object, path)?;
     let raw = raw_frame(&object, frame, path)?;
     if raw.len() != rows * columns {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!(
                 "PixelData: expected {} pixels (Rows x Columns), got {}",
@@ -487,7 +480,7 @@ pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> 
         })
         .collect();
     if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("PixelData: non-finite value at pixel {i}"),
         ));
@@ -504,7 +497,8 @@ pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> 
     .filter(|s| s.iter().all(|&v| v > 0.0))
     .map(|s| [s[1], s[0]]);
     Ok(DicomImage {
-        image: Image2::new(columns, rows, data).map_err(|e| format_error(path, e.to_string()))?,
+        image: Image2::new(columns, rows, data)
+            .map_err(|e| IoError::format(path, e.to_string()))?,
         pixel_spacing_mm: spacing,
         modality: text(&object, tags::MODALITY).unwrap_or_default(),
         photometric,

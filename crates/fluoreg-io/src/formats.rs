@@ -8,13 +8,6 @@ use fluoreg::{Image2, Volume};
 
 use crate::{atomic_write, IoError};
 
-fn format_error(path: &Path, message: impl Into<String>) -> IoError {
-    IoError::Format {
-        path: path.to_path_buf(),
-        message: message.into(),
-    }
-}
-
 /// The volume formats fluoreg reads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum VolumeFormat {
@@ -49,7 +42,7 @@ pub fn volume_format(path: &Path) -> Result<VolumeFormat, IoError> {
             std::io::Error::new(std::io::ErrorKind::NotFound, "no such file or folder"),
         ))
     } else {
-        Err(format_error(
+        Err(IoError::format(
             path,
             "volume format: expected a .nii, .nii.gz, .mha, .mhd, .nrrd or .nhdr file, or a \
              folder of DICOM files",
@@ -69,7 +62,7 @@ pub fn read_volume(path: &Path, series_uid: Option<&str>) -> Result<Volume<f32>,
     };
     volume
         .check_finite()
-        .map_err(|e| format_error(path, e.to_string()))?;
+        .map_err(|e| IoError::format(path, e.to_string()))?;
     Ok(volume)
 }
 
@@ -123,19 +116,19 @@ pub fn read_image(path: &Path, frame: u32) -> Result<XrayImage, IoError> {
     } else if ext(".png") {
         read_png(path)?
     } else {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             "image format: expected .png, .tif/.tiff, .dcm (or a DICOM file) or .mha/.mhd",
         ));
     };
     if frame != 0 {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("frame {frame}: this format holds one frame"),
         ));
     }
     if let Some(i) = image.data.iter().position(|v| !v.is_finite()) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!(
                 "pixel ({}, {}): expected a finite value, got {}",
@@ -157,13 +150,13 @@ fn read_png(path: &Path) -> Result<Image2<f32>, IoError> {
         .with_guessed_format()
         .map_err(|e| IoError::io(path, e))?
         .decode()
-        .map_err(|e| format_error(path, format!("PNG: cannot decode: {e}")))?;
+        .map_err(|e| IoError::format(path, format!("PNG: cannot decode: {e}")))?;
     let (w, h) = (decoded.width() as usize, decoded.height() as usize);
     let data: Vec<f32> = match decoded {
         image::DynamicImage::ImageLuma8(b) => b.into_raw().into_iter().map(f32::from).collect(),
         image::DynamicImage::ImageLuma16(b) => b.into_raw().into_iter().map(f32::from).collect(),
         other => {
-            return Err(format_error(
+            return Err(IoError::format(
                 path,
                 format!(
                     "colour type: expected 8 or 16-bit greyscale, got {:?}",
@@ -172,19 +165,19 @@ fn read_png(path: &Path) -> Result<Image2<f32>, IoError> {
             ))
         }
     };
-    Image2::new(w, h, data).map_err(|e| format_error(path, e.to_string()))
+    Image2::new(w, h, data).map_err(|e| IoError::format(path, e.to_string()))
 }
 
 fn read_tiff(path: &Path) -> Result<Image2<f32>, IoError> {
     use tiff::decoder::{Decoder, DecodingResult};
     let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
     let mut decoder = Decoder::new(std::io::BufReader::new(file))
-        .map_err(|e| format_error(path, format!("TIFF: cannot read: {e}")))?;
+        .map_err(|e| IoError::format(path, format!("TIFF: cannot read: {e}")))?;
     let colour = decoder
         .colortype()
-        .map_err(|e| format_error(path, format!("TIFF: {e}")))?;
+        .map_err(|e| IoError::format(path, format!("TIFF: {e}")))?;
     if !matches!(colour, tiff::ColorType::Gray(_)) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!(
                 "PhotometricInterpretation/SamplesPerPixel: expected greyscale, got {colour:?}"
@@ -193,10 +186,10 @@ fn read_tiff(path: &Path) -> Result<Image2<f32>, IoError> {
     }
     let (w, h) = decoder
         .dimensions()
-        .map_err(|e| format_error(path, format!("TIFF: {e}")))?;
+        .map_err(|e| IoError::format(path, format!("TIFF: {e}")))?;
     let data: Vec<f32> = match decoder
         .read_image()
-        .map_err(|e| format_error(path, format!("TIFF image data: {e}")))?
+        .map_err(|e| IoError::format(path, format!("TIFF image data: {e}")))?
     {
         DecodingResult::U8(v) => v.into_iter().map(f32::from).collect(),
         DecodingResult::U16(v) => v.into_iter().map(f32::from).collect(),
@@ -207,7 +200,7 @@ fn read_tiff(path: &Path) -> Result<Image2<f32>, IoError> {
         DecodingResult::F32(v) => v,
         DecodingResult::F64(v) => v.into_iter().map(|x| x as f32).collect(),
         other => {
-            return Err(format_error(
+            return Err(IoError::format(
                 path,
                 format!(
                     "BitsPerSample/SampleFormat: expected 8, 16 or 32-bit integers or 32/64-bit \
@@ -220,7 +213,7 @@ fn read_tiff(path: &Path) -> Result<Image2<f32>, IoError> {
             ))
         }
     };
-    Image2::new(w as usize, h as usize, data).map_err(|e| format_error(path, e.to_string()))
+    Image2::new(w as usize, h as usize, data).map_err(|e| IoError::format(path, e.to_string()))
 }
 
 /// Write a 32-bit float greyscale TIFF (the DRR's values unchanged), atomically.

@@ -16,6 +16,7 @@
 
 mod atomic;
 mod bytes;
+pub mod case;
 mod dicom;
 mod formats;
 mod mha;
@@ -54,6 +55,25 @@ pub enum IoError {
         /// The field and what was expected.
         message: String,
     },
+    /// The file is valid but uses a feature fluoreg does not read (a data type, an encoding,
+    /// a dimension count), named in the message.
+    #[error("{}: {message}", path.display())]
+    Unsupported {
+        /// The file.
+        path: PathBuf,
+        /// The feature and what fluoreg reads instead.
+        message: String,
+    },
+    /// A file named by another one (a case file's volume, image or mask) could not be used.
+    #[error("{}: {context}: {source}", path.display())]
+    Named {
+        /// The naming file (the case file).
+        path: PathBuf,
+        /// Where in it the name is, e.g. `[[view]] 2 image`.
+        context: String,
+        /// What went wrong with the named file.
+        source: Box<IoError>,
+    },
     /// The data could not be encoded in the file's format.
     #[error("{}: {message}", path.display())]
     Encode {
@@ -65,6 +85,22 @@ pub enum IoError {
 }
 
 impl IoError {
+    /// The one constructor of a format error: the file, then the field and what was expected.
+    pub fn format(path: &Path, message: impl Into<String>) -> Self {
+        IoError::Format {
+            path: path.to_path_buf(),
+            message: message.into(),
+        }
+    }
+
+    /// A feature of a valid file that fluoreg does not read.
+    pub fn unsupported(path: &Path, message: impl Into<String>) -> Self {
+        IoError::Unsupported {
+            path: path.to_path_buf(),
+            message: message.into(),
+        }
+    }
+
     fn io(path: &Path, source: std::io::Error) -> Self {
         IoError::Io {
             path: path.to_path_buf(),

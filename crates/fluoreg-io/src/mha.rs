@@ -16,13 +16,6 @@ use nalgebra::{Matrix3, Vector3};
 use crate::bytes::Fields;
 use crate::{atomic_write, IoError};
 
-fn format_error(path: &Path, message: impl Into<String>) -> IoError {
-    IoError::Format {
-        path: path.to_path_buf(),
-        message: message.into(),
-    }
-}
-
 /// Decodes one element from its bytes, given the byte order (`true`: most significant first).
 type Decoder = fn(&[u8], bool) -> f32;
 
@@ -41,14 +34,14 @@ fn parse_header(path: &Path, bytes: &[u8]) -> Result<ParsedHeader, IoError> {
             .map(|p| at + p)
             .unwrap_or(bytes.len());
         let line = std::str::from_utf8(&bytes[at..end])
-            .map_err(|_| format_error(path, "header: expected text lines `Key = Value`"))?
+            .map_err(|_| IoError::format(path, "header: expected text lines `Key = Value`"))?
             .trim();
         at = (end + 1).min(bytes.len());
         if line.is_empty() {
             continue;
         }
         let Some((key, value)) = line.split_once('=') else {
-            return Err(format_error(
+            return Err(IoError::format(
                 path,
                 format!("header line `{}`: expected `Key = Value`", truncate(line)),
             ));
@@ -58,7 +51,7 @@ fn parse_header(path: &Path, bytes: &[u8]) -> Result<ParsedHeader, IoError> {
             let data_file = if value == "LOCAL" {
                 None
             } else if value.contains(' ') || value.starts_with("LIST") {
-                return Err(format_error(
+                return Err(IoError::format(
                     path,
                     format!("ElementDataFile: expected LOCAL or one file name, got {value}"),
                 ));
@@ -69,7 +62,7 @@ fn parse_header(path: &Path, bytes: &[u8]) -> Result<ParsedHeader, IoError> {
         }
         fields.insert(key, value);
     }
-    Err(format_error(
+    Err(IoError::format(
         path,
         "header: expected an ElementDataFile line",
     ))
@@ -103,13 +96,13 @@ fn numbers<T: std::str::FromStr>(
         .map(|v| v.parse::<T>())
         .collect::<Result<_, _>>()
         .map_err(|_| {
-            format_error(
+            IoError::format(
                 path,
                 format!("{key}: expected {n} numbers, got `{}`", truncate(text)),
             )
         })?;
     if v.len() != n {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("{key}: expected {n} numbers, got {}", v.len()),
         ));
@@ -123,21 +116,21 @@ fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
     let get = |key: &str| {
         fields
             .get(key)
-            .ok_or_else(|| format_error(path, format!("{key}: missing from the header")))
+            .ok_or_else(|| IoError::format(path, format!("{key}: missing from the header")))
     };
     let ndims: usize = get("NDims")?
         .parse()
-        .map_err(|_| format_error(path, "NDims: expected an integer"))?;
+        .map_err(|_| IoError::format(path, "NDims: expected an integer"))?;
     if !(2..=3).contains(&ndims) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("NDims: expected 2 (an image) or 3 (a volume), got {ndims}"),
         ));
     }
     let dims: Vec<usize> = numbers(path, &fields, "DimSize", ndims)?
-        .ok_or_else(|| format_error(path, "DimSize: missing from the header"))?;
+        .ok_or_else(|| IoError::format(path, "DimSize: missing from the header"))?;
     if dims.contains(&0) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("DimSize: expected sizes >= 1, got {dims:?}"),
         ));
@@ -146,7 +139,7 @@ fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
         .or(numbers(path, &fields, "ElementSize", ndims)?)
         .unwrap_or(vec![1.0; ndims]);
     if let Some(s) = spacing.iter().find(|s| !(s.is_finite() && **s > 0.0)) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("ElementSpacing: expected finite spacings > 0 mm, got {s}"),
         ));
@@ -164,14 +157,14 @@ fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
                 .collect()
         });
     if offset_mm.iter().chain(&transform).any(|v| !v.is_finite()) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             "Offset/TransformMatrix: expected finite numbers",
         ));
     }
     let channels = fields.get("ElementNumberOfChannels").map(String::as_str);
     if channels.is_some_and(|c| c != "1") {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!(
                 "ElementNumberOfChannels: expected 1 (scalar), got {}",
@@ -189,7 +182,7 @@ fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
         "MET_FLOAT" => (4, |b, big| Fields { bytes: b, big }.f32(0)),
         "MET_DOUBLE" => (8, |b, big| Fields { bytes: b, big }.f64(0) as f32),
         other => {
-            return Err(format_error(
+            return Err(IoError::format(
                 path,
                 format!("ElementType: expected a scalar MET_ type (UCHAR..DOUBLE), got {other}"),
             ))
@@ -214,7 +207,7 @@ fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
         flate2::read::ZlibDecoder::new(&stored[..])
             .read_to_end(&mut out)
             .map_err(|e| {
-                format_error(
+                IoError::format(
                     data_path,
                     format!("CompressedData: zlib stream unreadable: {e}"),
                 )
@@ -226,9 +219,9 @@ fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
     let count: usize = dims.iter().product();
     let expected = count
         .checked_mul(element_size)
-        .ok_or_else(|| format_error(path, format!("DimSize: {dims:?} is too large")))?;
+        .ok_or_else(|| IoError::format(path, format!("DimSize: {dims:?} is too large")))?;
     if raw.len() != expected {
-        return Err(format_error(
+        return Err(IoError::format(
             data_path,
             format!(
                 "DimSize {dims:?} of {element_size}-byte elements: expected {expected} \
@@ -252,7 +245,7 @@ fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
                 n / (dims[0] * dims[1])
             )
         };
-        return Err(format_error(
+        return Err(IoError::format(
             data_path,
             format!("{index}: expected a finite value, got {}", data[n]),
         ));
@@ -274,12 +267,12 @@ fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
 pub fn read_mha_image(path: &Path) -> Result<Image2<f32>, IoError> {
     let m = read_meta(path)?;
     if m.dims.len() != 2 {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("NDims: expected 2 for an image, got {}", m.dims.len()),
         ));
     }
-    Image2::new(m.dims[0], m.dims[1], m.data).map_err(|e| format_error(path, e.to_string()))
+    Image2::new(m.dims[0], m.dims[1], m.data).map_err(|e| IoError::format(path, e.to_string()))
 }
 
 /// Read a 3D MetaImage (`.mha` or `.mhd`) as a volume in the LPS frame: `Offset` is voxel
@@ -288,7 +281,7 @@ pub fn read_mha_image(path: &Path) -> Result<Image2<f32>, IoError> {
 pub fn read_mha_volume(path: &Path) -> Result<Volume<f32>, IoError> {
     let m = read_meta(path)?;
     if m.dims.len() != 3 {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("NDims: expected 3 for a volume, got {}", m.dims.len()),
         ));
@@ -306,12 +299,12 @@ pub fn read_mha_volume(path: &Path) -> Result<Volume<f32>, IoError> {
         direction,
     )
     .map_err(|e| {
-        format_error(
+        IoError::format(
             path,
             format!("geometry (DimSize, ElementSpacing, TransformMatrix): {e}"),
         )
     })?;
-    Volume::new(grid, m.data).map_err(|e| format_error(path, e.to_string()))
+    Volume::new(grid, m.data).map_err(|e| IoError::format(path, e.to_string()))
 }
 
 /// The `ElementSpacing` of a 2D MetaImage (`[between columns, between rows]`, mm), if given.

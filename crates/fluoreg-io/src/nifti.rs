@@ -15,13 +15,6 @@ use nifti::{NiftiObject, NiftiType, ReaderOptions};
 use crate::bytes::Fields;
 use crate::IoError;
 
-fn format_error(path: &Path, message: impl Into<String>) -> IoError {
-    IoError::Format {
-        path: path.to_path_buf(),
-        message: message.into(),
-    }
-}
-
 /// Read a NIfTI-1 or NIfTI-2 volume, `.nii` or `.nii.gz`, as `f32` values after the file's scaling
 /// (`value = scl_slope * stored + scl_inter` when `scl_slope != 0`; Hounsfield units for CT).
 ///
@@ -38,12 +31,12 @@ pub fn read_nifti(path: &Path) -> Result<Volume<f32>, IoError> {
     check_nifti1_size(path)?;
     let object = ReaderOptions::new()
         .read_file(path)
-        .map_err(|e| format_error(path, format!("not a readable NIfTI-1 file: {e}")))?;
+        .map_err(|e| IoError::format(path, format!("not a readable NIfTI-1 file: {e}")))?;
     let header = object.header().clone();
     let dim = header.dim;
     let rank = dim[0] as usize;
     if !(3..=7).contains(&rank) || dim[4..=rank.min(7)].iter().any(|&d| d > 1) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!(
                 "dim: expected a 3D volume, got rank {rank} with sizes {:?}",
@@ -54,11 +47,11 @@ pub fn read_nifti(path: &Path) -> Result<Volume<f32>, IoError> {
     let dims = [dim[1] as usize, dim[2] as usize, dim[3] as usize];
     let data_type = header
         .data_type()
-        .map_err(|e| format_error(path, format!("datatype: {e}")))?;
+        .map_err(|e| IoError::format(path, format!("datatype: {e}")))?;
     let volume = object.into_volume();
     let (slope, inter) = (header.scl_slope as f64, header.scl_inter as f64);
     if !(slope.is_finite() && inter.is_finite()) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("scl_slope/scl_inter: expected finite values, got {slope} / {inter}"),
         ));
@@ -80,7 +73,7 @@ pub fn read_nifti(path: &Path) -> Result<Volume<f32>, IoError> {
         NiftiType::Float32 => cast(volume.into_nifti_typed_data::<f32>(), path, &scaled)?,
         NiftiType::Float64 => cast(volume.into_nifti_typed_data::<f64>(), path, &scaled)?,
         other => {
-            return Err(format_error(
+            return Err(IoError::format(
                 path,
                 format!(
                     "datatype: expected an integer or float scalar type \
@@ -100,7 +93,7 @@ fn volume_from(
     geometry: &Geometry,
     data: Vec<f32>,
 ) -> Result<Volume<f32>, IoError> {
-    let ras_from_index = affine(geometry).map_err(|m| format_error(path, m))?;
+    let ras_from_index = affine(geometry).map_err(|m| IoError::format(path, m))?;
     let lps_from_ras = Matrix4::from_diagonal(&nalgebra::Vector4::new(-1.0, -1.0, 1.0, 1.0));
     let lps_from_index = lps_from_ras * ras_from_index;
     let linear: Matrix3<f64> = lps_from_index.fixed_view::<3, 3>(0, 0).into_owned();
@@ -110,7 +103,7 @@ fn volume_from(
         linear.column(2).norm(),
     );
     if let Some(axis) = (0..3).find(|&a| !(spacing[a].is_finite() && spacing[a] > 0.0)) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!(
                 "voxel spacing (affine column {axis}): expected a finite length > 0 mm, got {}",
@@ -125,15 +118,15 @@ fn volume_from(
     ]);
     let origin: Vector3<f64> = lps_from_index.fixed_view::<3, 1>(0, 3).into_owned();
     let grid = Grid3::new(dims, spacing, origin, direction).map_err(|e| {
-        format_error(
+        IoError::format(
             path,
             format!("voxel-to-world affine: {e} (sheared or degenerate)"),
         )
     })?;
-    let volume = Volume::new(grid, data).map_err(|e| format_error(path, e.to_string()))?;
+    let volume = Volume::new(grid, data).map_err(|e| IoError::format(path, e.to_string()))?;
     volume
         .check_finite()
-        .map_err(|e| format_error(path, e.to_string()))?;
+        .map_err(|e| IoError::format(path, e.to_string()))?;
     Ok(volume)
 }
 
@@ -144,7 +137,7 @@ fn cast<T: Into<f64> + Copy>(
     scaled: &dyn Fn(f64) -> f32,
 ) -> Result<Vec<f32>, IoError> {
     data.map(|v| v.into_iter().map(|x| scaled(x.into())).collect())
-        .map_err(|e| format_error(path, format!("voxel data: {e} (truncated or corrupt?)")))
+        .map_err(|e| IoError::format(path, format!("voxel data: {e} (truncated or corrupt?)")))
 }
 
 /// The geometry fields of a NIfTI-1 or NIfTI-2 header, in double precision.
@@ -245,7 +238,7 @@ fn check_nifti1_size(path: &Path) -> Result<(), IoError> {
     let bytes = voxels * (i16_at(72).max(0) as u128 / 8) + f32_at(108).max(0.0) as u128;
     let size = file.metadata().map_err(|e| IoError::io(path, e))?.len() as u128;
     if bytes > size {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!(
                 "dim/bitpix/vox_offset: the header needs {bytes} bytes, the file has {size} (truncated or corrupt)"
@@ -279,7 +272,7 @@ fn nifti2_bytes(path: &Path) -> Result<Option<Vec<u8>>, IoError> {
     }
     bytes.extend_from_slice(&head);
     reader.read_to_end(&mut bytes).map_err(|e| {
-        format_error(
+        IoError::format(
             path,
             format!("NIfTI-2 data: unreadable ({e}; truncated or corrupt?)"),
         )
@@ -290,7 +283,7 @@ fn nifti2_bytes(path: &Path) -> Result<Option<Vec<u8>>, IoError> {
 /// A NIfTI-2 file (header at byte 0, data at `vox_offset`).
 fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
     if b.len() < 540 {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!(
                 "header: expected 540 bytes for NIfTI-2, the file has {}",
@@ -307,7 +300,7 @@ fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
         |at| f.f64(at),
     );
     if &b[4..8] != b"n+2\0" {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             "magic: expected n+2 (single-file NIfTI-2); a detached .hdr/.img pair is not read",
         ));
@@ -315,7 +308,7 @@ fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
     let dim: Vec<i64> = (0..8).map(|k| i64_at(16 + 8 * k)).collect();
     let rank = dim[0];
     if !(3..=7).contains(&rank) || dim[4..=(rank as usize)].iter().any(|&d| d > 1) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!(
                 "dim: expected a 3D volume, got rank {rank} with sizes {:?}",
@@ -324,7 +317,7 @@ fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
         ));
     }
     if dim[1..4].iter().any(|&d| d < 1) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("dim: expected sizes >= 1, got {:?}", &dim[1..4]),
         ));
@@ -342,7 +335,7 @@ fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
         16 => (4, |f, at| f.f32(at) as f64),
         64 => (8, |f, at| f.f64(at)),
         other => {
-            return Err(format_error(
+            return Err(IoError::format(
                 path,
                 format!("datatype: expected an integer or float scalar type (codes 2, 4, 8, 16, 64, 256, 512, 768), got {other}"),
             ))
@@ -352,7 +345,7 @@ fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
     let count = dims[0] * dims[1] * dims[2];
     let end = (offset.max(0) as usize).checked_add(count * size);
     let Some(end) = end.filter(|&e| offset >= 540 && e <= b.len()) else {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!(
                 "vox_offset {offset}: expected {} data bytes from there, the file has {} in all (truncated?)",
@@ -363,7 +356,7 @@ fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
     };
     let (slope, inter) = (f64_at(176), f64_at(184));
     if !(slope.is_finite() && inter.is_finite()) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("scl_slope/scl_inter: expected finite values, got {slope} / {inter}"),
         ));

@@ -15,13 +15,6 @@ use nalgebra::{Matrix3, Vector3};
 use crate::bytes::Fields;
 use crate::IoError;
 
-fn format_error(path: &Path, message: impl Into<String>) -> IoError {
-    IoError::Format {
-        path: path.to_path_buf(),
-        message: message.into(),
-    }
-}
-
 /// A parsed `(x,y,z)` vector.
 fn vector(text: &str) -> Option<Vector3<f64>> {
     let inner = text.trim().strip_prefix('(')?.strip_suffix(')')?;
@@ -69,7 +62,7 @@ fn element_type(name: &str) -> Option<(usize, Decoder)> {
 pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
     let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
     if !bytes.starts_with(b"NRRD000") {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             "magic: expected an NRRD file (first line NRRD0001..NRRD0005)",
         ));
@@ -79,13 +72,13 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
     let mut first = true;
     loop {
         let Some(end) = bytes[at..].iter().position(|&b| b == b'\n').map(|p| at + p) else {
-            return Err(format_error(
+            return Err(IoError::format(
                 path,
                 "header: expected a blank line after the fields (truncated header?)",
             ));
         };
         let line = std::str::from_utf8(&bytes[at..end])
-            .map_err(|_| format_error(path, "header: expected text lines"))?
+            .map_err(|_| IoError::format(path, "header: expected text lines"))?
             .trim_end_matches('\r');
         at = end + 1;
         if first {
@@ -99,7 +92,7 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
             continue;
         }
         let Some((key, value)) = line.split_once(':') else {
-            return Err(format_error(
+            return Err(IoError::format(
                 path,
                 format!("header line `{line}`: expected `field: value`"),
             ));
@@ -109,13 +102,13 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
     let get = |key: &str| {
         fields
             .get(key)
-            .ok_or_else(|| format_error(path, format!("{key}: missing from the header")))
+            .ok_or_else(|| IoError::format(path, format!("{key}: missing from the header")))
     };
     let dimension: usize = get("dimension")?
         .parse()
-        .map_err(|_| format_error(path, "dimension: expected an integer"))?;
+        .map_err(|_| IoError::format(path, "dimension: expected an integer"))?;
     if dimension != 3 {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("dimension: expected 3 for a volume, got {dimension}"),
         ));
@@ -124,16 +117,16 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
         .split_whitespace()
         .map(|s| s.parse::<usize>())
         .collect::<Result<_, _>>()
-        .map_err(|_| format_error(path, "sizes: expected 3 positive integers"))?;
+        .map_err(|_| IoError::format(path, "sizes: expected 3 positive integers"))?;
     if sizes.len() != 3 || sizes.contains(&0) {
-        return Err(format_error(
+        return Err(IoError::format(
             path,
             format!("sizes: expected 3 positive integers, got {sizes:?}"),
         ));
     }
     let type_name = get("type")?;
     let (element_size, decode) = element_type(type_name).ok_or_else(|| {
-        format_error(
+        IoError::format(
             path,
             format!(
                 "type: expected a scalar type (int8 .. uint64, float, double), got {type_name}"
@@ -144,7 +137,7 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
         None | Some("little") => false,
         Some("big") => true,
         Some(other) => {
-            return Err(format_error(
+            return Err(IoError::format(
                 path,
                 format!("endian: expected little or big, got {other}"),
             ))
@@ -154,7 +147,7 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
         "raw" => false,
         "gzip" | "gz" => true,
         other => {
-            return Err(format_error(
+            return Err(IoError::format(
                 path,
                 format!("encoding: expected raw or gzip, got {other}"),
             ))
@@ -171,7 +164,7 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
         Some("right-anterior-superior" | "ras") => Vector3::new(-1.0, -1.0, 1.0),
         Some("left-anterior-superior" | "las") => Vector3::new(1.0, -1.0, 1.0),
         Some(other) => {
-            return Err(format_error(
+            return Err(IoError::format(
                 path,
                 format!("space: expected LPS, RAS or LAS (patient frames), got {other}"),
             ))
@@ -186,13 +179,13 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
                 .map(|s| vector(&format!("{s})")))
                 .collect::<Option<_>>()
                 .ok_or_else(|| {
-                    format_error(
+                    IoError::format(
                         path,
                         format!("space directions: expected three (x,y,z) vectors, got `{text}`"),
                     )
                 })?;
             if axes.len() != 3 {
-                return Err(format_error(
+                return Err(IoError::format(
                     path,
                     format!(
                         "space directions: expected three vectors, got {}",
@@ -206,7 +199,7 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
                 .collect();
             let spacing = Vector3::new(axes[0].norm(), axes[1].norm(), axes[2].norm());
             if let Some(a) = (0..3).find(|&a| spacing[a] <= 0.0) {
-                return Err(format_error(
+                return Err(IoError::format(
                     path,
                     format!("space directions: axis {a} has zero length"),
                 ));
@@ -224,11 +217,11 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
                     .split_whitespace()
                     .map(|s| s.parse::<f64>())
                     .collect::<Result<_, _>>()
-                    .map_err(|_| format_error(path, "spacings: expected 3 numbers"))?,
+                    .map_err(|_| IoError::format(path, "spacings: expected 3 numbers"))?,
                 None => vec![1.0; 3],
             };
             if spacing.len() != 3 || spacing.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-                return Err(format_error(
+                return Err(IoError::format(
                     path,
                     format!("spacings: expected 3 finite spacings > 0 mm, got {spacing:?}"),
                 ));
@@ -242,7 +235,7 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
     let origin = match fields.get("space origin") {
         Some(text) => vector(text)
             .ok_or_else(|| {
-                format_error(
+                IoError::format(
                     path,
                     format!("space origin: expected (x,y,z), got `{text}`"),
                 )
@@ -255,7 +248,7 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
         None => (bytes[at..].to_vec(), path.to_path_buf()),
         Some(name) => {
             if name.starts_with("LIST") || name.contains('%') {
-                return Err(format_error(
+                return Err(IoError::format(
                     path,
                     format!("data file: expected one file name, got {name}"),
                 ));
@@ -272,7 +265,7 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
         flate2::read::MultiGzDecoder::new(&stored[..])
             .read_to_end(&mut out)
             .map_err(|e| {
-                format_error(&data_path, format!("encoding gzip: unreadable stream: {e}"))
+                IoError::format(&data_path, format!("encoding gzip: unreadable stream: {e}"))
             })?;
         out
     } else {
@@ -282,7 +275,7 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
     let expected = count * element_size;
     // A detached raw file may hold more (byte skip); an attached one must be exact.
     if raw.len() != expected {
-        return Err(format_error(
+        return Err(IoError::format(
             &data_path,
             format!(
                 "sizes {sizes:?} of {element_size}-byte {type_name}: expected {expected} data bytes, found {}",
@@ -295,14 +288,14 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
         .map(|b| decode(b, big))
         .collect();
     if let Some(n) = data.iter().position(|v| !v.is_finite()) {
-        return Err(format_error(
+        return Err(IoError::format(
             &data_path,
             format!("voxel {n}: expected a finite value, got {}", data[n]),
         ));
     }
     let grid = Grid3::new([sizes[0], sizes[1], sizes[2]], spacing, origin, direction)
-        .map_err(|e| format_error(path, format!("geometry (sizes, space directions): {e}")))?;
-    Volume::new(grid, data).map_err(|e| format_error(path, e.to_string()))
+        .map_err(|e| IoError::format(path, format!("geometry (sizes, space directions): {e}")))?;
+    Volume::new(grid, data).map_err(|e| IoError::format(path, e.to_string()))
 }
 
 #[cfg(test)]

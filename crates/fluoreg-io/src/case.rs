@@ -1,0 +1,425 @@
+//! Case files: a TOML description of one registration problem (volume, views, start pose,
+//! method). `examples/case.toml` is the commented reference; unknown keys are errors, paths
+//! are relative to the case file's folder.
+//!
+//! Loading goes in three steps: parse the TOML, check every value that needs no other file
+//! (method, HU conversion, poses, view geometry and weights), then read the volume and the
+//! images and check what depends on them (sizes, pixel spacing). A bad value names the case
+//! file, the table and the field, in the same words as the library's own checks.
+
+use std::path::{Path, PathBuf};
+
+use fluoreg::{
+    CArm, Camera, HuToMu, Image2, Placement, Pose, PoseParams, RegistrationOptions, View, Volume,
+    VolumeValues,
+};
+use nalgebra::Matrix3x4;
+use serde::Deserialize;
+
+use crate::IoError;
+
+/// The file as written.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CaseFile {
+    /// The CT.
+    pub volume: VolumeSpec,
+    /// One or more X-ray views.
+    #[serde(rename = "view")]
+    pub views: Vec<ViewSpec>,
+    /// Where registration starts.
+    #[serde(default)]
+    pub start: PoseSpec,
+    /// The true pose, when known (a phantom, a round trip): TRE and PE are then reported.
+    pub truth: Option<PoseSpec>,
+    /// The method and its settings: the library's settings, every field optional.
+    #[serde(default)]
+    pub method: RegistrationOptions,
+}
+
+/// `[volume]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VolumeSpec {
+    /// NIfTI, MetaImage, NRRD or a DICOM folder.
+    pub path: PathBuf,
+    /// DICOM: which series of the folder.
+    pub series_uid: Option<String>,
+    /// `"hu"` (default): convert with `mu_water` and `min_hu`; `"mu"`: already 1/mm.
+    #[serde(default)]
+    pub values: VolumeValues,
+    /// Attenuation of water, 1/mm (default 0.02).
+    #[serde(default = "default_mu_water")]
+    pub mu_water: f64,
+    /// HU at or below this are air (default: none).
+    pub min_hu: Option<f64>,
+    /// Put the grid centre on the isocentre at zero translation (default true).
+    #[serde(default = "default_true")]
+    pub centre_at_isocentre: bool,
+}
+
+/// One `[[view]]`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ViewSpec {
+    /// A name for outputs (default `view1`, `view2`, ...).
+    pub name: Option<String>,
+    /// The X-ray: PNG, TIFF, DICOM or MetaImage.
+    pub image: PathBuf,
+    /// Frame of a multi-frame DICOM (0-based).
+    #[serde(default)]
+    pub frame: u32,
+    /// Pixels to use: non-zero in this image (same size as `image`).
+    pub mask: Option<PathBuf>,
+    /// Weight in the multi-view mean (default 1).
+    #[serde(default = "default_one")]
+    pub weight: f64,
+    /// `[between columns, between rows]`, mm; default the image file's, required otherwise.
+    pub pixel_spacing_mm: Option<[f64; 2]>,
+    /// The detector size the geometry was calibrated for; must equal the image's.
+    pub detector_px: Option<[usize; 2]>,
+    /// C-arm geometry (or give `projection_matrix`).
+    pub carm: Option<CArmSpec>,
+    /// 3x4 matrix from world mm to homogeneous pixels `(column, row, 1)`, rows as arrays.
+    pub projection_matrix: Option<[[f64; 4]; 3]>,
+}
+
+/// `carm = { ... }`.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CArmSpec {
+    /// Source to isocentre, mm.
+    pub sid_mm: f64,
+    /// Source to detector, mm.
+    pub sdd_mm: f64,
+    /// Rotation about the patient's superior axis, degrees (0 = AP, 90 = source at patient left).
+    #[serde(default)]
+    pub primary_deg: f64,
+    /// Rotation toward the head, degrees.
+    #[serde(default)]
+    pub secondary_deg: f64,
+    /// Principal point `[column, row]`, px; default the detector centre.
+    pub principal_point_px: Option<[f64; 2]>,
+}
+
+/// `[start]` or `[truth]`: `[tx, ty, tz]` mm and `[rx, ry, rz]` degrees (`R = Rx Ry Rz` about
+/// the grid centre). With `centre_at_isocentre` the translation is where the grid centre goes,
+/// relative to the isocentre; otherwise it is added to the CT file's own coordinates.
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct PoseSpec {
+    /// Translation, mm.
+    #[serde(default)]
+    pub translation_mm: [f64; 3],
+    /// Rotation, degrees.
+    #[serde(default)]
+    pub rotation_deg: [f64; 3],
+}
+
+fn default_mu_water() -> f64 {
+    0.02
+}
+fn default_true() -> bool {
+    true
+}
+fn default_one() -> f64 {
+    1.0
+}
+/// A case, loaded and checked: everything `register` needs.
+pub struct Case {
+    /// Where the case file is.
+    pub path: PathBuf,
+    /// The attenuation volume (1/mm), in the CT file's frame.
+    pub volume: Volume<f32>,
+    /// The views, images loaded.
+    pub views: Vec<View>,
+    /// The start pose (library parameters, placement included).
+    pub start: Pose,
+    /// The true pose, if given.
+    pub truth: Option<Pose>,
+    /// The registration settings.
+    pub options: RegistrationOptions,
+    /// Where the volume is at the user's zero translation (the isocentre placement unless
+    /// `centre_at_isocentre = false`).
+    pub placement: Placement,
+}
+
+impl Case {
+    /// User-frame parameters (placement removed) of a library pose.
+    pub fn user_params(&self, pose: &Pose) -> PoseParams {
+        self.placement.user_params(pose)
+    }
+}
+
+/// The HU conversion of a case or a command line, checked before any file is read.
+pub fn hu_conversion(mu_water: f64, min_hu: Option<f64>) -> Result<HuToMu, fluoreg::Error> {
+    let conversion = HuToMu {
+        mu_water: mu_water as f32,
+        min_hu: min_hu.map(|v| v as f32),
+    };
+    conversion.validate()?;
+    Ok(conversion)
+}
+
+/// What the case file's values give before any other file is read.
+struct Checked {
+    options: RegistrationOptions,
+    conversion: HuToMu,
+    start: PoseParams,
+    truth: Option<PoseParams>,
+}
+
+/// An error in the case file itself, at `section`.
+fn bad(path: &Path, section: &str, message: impl std::fmt::Display) -> IoError {
+    IoError::format(path, format!("{section}: {message}"))
+}
+
+/// An error in a file the case names, at `section`.
+fn named(path: &Path, section: &str, source: IoError) -> IoError {
+    IoError::Named {
+        path: path.to_path_buf(),
+        context: section.to_string(),
+        source: Box::new(source),
+    }
+}
+
+fn finite(name: &str, values: &[f64]) -> Result<(), String> {
+    match values.iter().find(|v| !v.is_finite()) {
+        Some(v) => Err(format!("{name}: expected finite numbers, got {v}")),
+        None => Ok(()),
+    }
+}
+
+/// The user parameters of a `[start]` or `[truth]` table, checked finite.
+fn user_pose(spec: &PoseSpec) -> Result<PoseParams, String> {
+    finite("translation_mm", &spec.translation_mm)?;
+    finite("rotation_deg", &spec.rotation_deg)?;
+    let (t, r) = (spec.translation_mm, spec.rotation_deg);
+    Ok([t[0], t[1], t[2], r[0], r[1], r[2]])
+}
+
+/// The checks of one view that need no file: one geometry, finite numbers, a weight > 0.
+fn check_view_spec(spec: &ViewSpec) -> Result<(), String> {
+    match (&spec.carm, &spec.projection_matrix) {
+        (Some(c), None) => finite(
+            "carm",
+            &[c.sid_mm, c.sdd_mm, c.primary_deg, c.secondary_deg],
+        )?,
+        (None, Some(rows)) => finite("projection_matrix", &rows.concat())?,
+        _ => return Err("expected exactly one of `carm` and `projection_matrix`".into()),
+    }
+    if !(spec.weight.is_finite() && spec.weight > 0.0) {
+        return Err(format!(
+            "weight: expected a finite weight > 0, got {}",
+            spec.weight
+        ));
+    }
+    Ok(())
+}
+
+/// Every check of the case file that needs no other file.
+fn check_values(path: &Path, file: &CaseFile) -> Result<Checked, IoError> {
+    file.method
+        .validate()
+        .map_err(|e| bad(path, "[method]", e))?;
+    let conversion = hu_conversion(file.volume.mu_water, file.volume.min_hu)
+        .map_err(|e| bad(path, "[volume]", e))?;
+    if file.views.is_empty() {
+        return Err(bad(path, "[[view]]", "expected at least one view"));
+    }
+    for (k, spec) in file.views.iter().enumerate() {
+        check_view_spec(spec).map_err(|e| bad(path, &format!("[[view]] {}", k + 1), e))?;
+    }
+    let start = user_pose(&file.start).map_err(|e| bad(path, "[start]", e))?;
+    let truth = match &file.truth {
+        Some(t) => Some(user_pose(t).map_err(|e| bad(path, "[truth]", e))?),
+        None => None,
+    };
+    Ok(Checked {
+        options: file.method.clone(),
+        conversion,
+        start,
+        truth,
+    })
+}
+
+fn camera_of(
+    spec: &ViewSpec,
+    width: usize,
+    height: usize,
+    spacing: [f64; 2],
+) -> Result<Camera, fluoreg::Error> {
+    match (&spec.carm, &spec.projection_matrix) {
+        (Some(c), _) => {
+            let mut carm = CArm::new(c.sid_mm, c.sdd_mm, width, height, spacing[0])
+                .with_angles(c.primary_deg, c.secondary_deg);
+            carm.pixel_spacing_mm = spacing;
+            carm.principal_point_px = c.principal_point_px;
+            carm.camera()
+        }
+        (None, Some(rows)) => {
+            let p = Matrix3x4::from_fn(|r, c| rows[r][c]);
+            Camera::from_projection_matrix(&p, width, height, spacing)
+        }
+        (None, None) => unreachable!("checked by check_view_spec"),
+    }
+}
+
+fn load_mask(path: &Path, width: usize, height: usize) -> Result<Image2<bool>, IoError> {
+    let m = crate::read_image(path, 0)?.image;
+    if (m.width, m.height) != (width, height) {
+        return Err(IoError::format(
+            path,
+            format!(
+                "mask size: expected its image's {width} x {height} px, got {} x {}",
+                m.width, m.height
+            ),
+        ));
+    }
+    let mask = m.data.iter().map(|&v| v != 0.0).collect();
+    Image2::new(width, height, mask).map_err(|e| IoError::format(path, e.to_string()))
+}
+
+/// Read view `k` (0-based) and check what depends on its image.
+fn load_view(case: &Path, k: usize, spec: &ViewSpec) -> Result<View, IoError> {
+    let section = format!("[[view]] {}", k + 1);
+    let resolve = |p: &Path| resolve(case, p);
+    let image_path = resolve(&spec.image);
+    let xray = crate::read_image(&image_path, spec.frame)
+        .map_err(|e| named(case, &format!("{section} image"), e))?;
+    let (w, h) = (xray.image.width, xray.image.height);
+    if let Some([dw, dh]) = spec.detector_px {
+        if (dw, dh) != (w, h) {
+            let message = format!(
+                "detector_px: the geometry is for {dw} x {dh} px, the image {} is {w} x {h}",
+                image_path.display()
+            );
+            return Err(bad(case, &section, message));
+        }
+    }
+    let spacing = spec
+        .pixel_spacing_mm
+        .or(xray.pixel_spacing_mm)
+        .ok_or_else(|| {
+            let message = format!(
+                "pixel_spacing_mm: missing, and {} does not record it",
+                image_path.display()
+            );
+            bad(case, &section, message)
+        })?;
+    let camera =
+        camera_of(spec, w, h, spacing).map_err(|e| bad(case, &format!("{section} geometry"), e))?;
+    let name = spec
+        .name
+        .clone()
+        .unwrap_or_else(|| format!("view{}", k + 1));
+    let mut view = View::new(name, camera, xray.image).with_weight(spec.weight);
+    if let Some(mask) = &spec.mask {
+        let mask = load_mask(&resolve(mask), w, h)
+            .map_err(|e| named(case, &format!("{section} mask"), e))?;
+        view = view.with_mask(mask);
+    }
+    Ok(view)
+}
+
+/// A path of the case file, relative to its folder unless absolute.
+fn resolve(case: &Path, p: &Path) -> PathBuf {
+    if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        case.parent().unwrap_or(Path::new(".")).join(p)
+    }
+}
+
+/// Parse a case file's text (no other file is read).
+pub fn parse_case(path: &Path, text: &str) -> Result<CaseFile, IoError> {
+    toml::from_str(text).map_err(|e| IoError::format(path, e.to_string().trim_end()))
+}
+
+/// Read and check a case file and everything it names.
+pub fn load_case(path: &Path) -> Result<Case, IoError> {
+    let text = std::fs::read_to_string(path).map_err(|e| IoError::io(path, e))?;
+    let file = parse_case(path, &text)?;
+    let checked = check_values(path, &file)?;
+    let volume_path = resolve(path, &file.volume.path);
+    let raw = crate::read_volume(&volume_path, file.volume.series_uid.as_deref())
+        .map_err(|e| named(path, "[volume] path", e))?;
+    let volume = file.volume.values.to_mu(raw, &checked.conversion);
+    let placement = Placement::new(&volume.grid, file.volume.centre_at_isocentre);
+    let views = file
+        .views
+        .iter()
+        .enumerate()
+        .map(|(k, spec)| load_view(path, k, spec))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(Case {
+        path: path.to_path_buf(),
+        volume,
+        views,
+        start: placement.pose(checked.start),
+        truth: checked.truth.map(|t| placement.pose(t)),
+        options: checked.options,
+        placement,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EXAMPLE: &str = include_str!("../../../examples/case.toml");
+
+    #[test]
+    fn the_example_case_parses_and_a_typo_is_named() {
+        let file = parse_case(Path::new("case.toml"), EXAMPLE).unwrap();
+        assert_eq!(file.views.len(), 2);
+        // The example shows every method default.
+        assert_eq!(file.method, RegistrationOptions::default());
+        let typo = EXAMPLE.replace("sid_mm", "sid_nm");
+        let e = parse_case(Path::new("case.toml"), &typo)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sid_nm") && e.starts_with("case.toml"), "{e}");
+        let bad = EXAMPLE.replace("optimizer = \"mrf\"", "optimizer = \"lbfgs\"");
+        assert_ne!(bad, EXAMPLE, "the example names its optimiser");
+        let e = parse_case(Path::new("case.toml"), &bad)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("invalid optimizer") && e.contains("simplex"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn values_are_checked_before_any_file_is_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("case.toml");
+        // The volume and images do not exist; each bad value is named first.
+        for (from, to, expected) in [
+            ("labels = 7", "labels = 4", "[method]: invalid labels"),
+            (
+                "sdd_mm = 1020.0, primary_deg = 0.0",
+                "sdd_mm = nan, primary_deg = 0.0",
+                "[[view]] 1: carm",
+            ),
+            (
+                "rotation_deg = [0.0, 0.0, 0.0]",
+                "rotation_deg = [0.0, inf, 0.0]",
+                "[start]",
+            ),
+        ] {
+            let text = EXAMPLE.replacen(from, to, 1);
+            assert_ne!(text, EXAMPLE, "{from}");
+            std::fs::write(&path, text).unwrap();
+            let e = load_case(&path).err().expect("refused").to_string();
+            assert!(e.contains(expected), "{expected}: {e}");
+        }
+        std::fs::write(&path, EXAMPLE).unwrap();
+        let e = load_case(&path).err().expect("no volume").to_string();
+        assert!(
+            e.contains("[volume] path") && e.contains("ct.nii.gz"),
+            "{e}"
+        );
+    }
+}
