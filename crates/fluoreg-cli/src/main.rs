@@ -13,7 +13,6 @@ mod plot;
 mod progress;
 mod register_cmd;
 mod report;
-mod study;
 
 use std::process::ExitCode;
 
@@ -45,9 +44,6 @@ enum Command {
     /// Benchmarks on real data (FLUOREG_DATA or a given file).
     #[command(subcommand)]
     Bench(bench::BenchCommand),
-    /// Studies of the method on the built-in phantom (long: minutes to hours).
-    #[command(subcommand)]
-    Study(study::StudyCommand),
 }
 
 fn main() -> ExitCode {
@@ -57,7 +53,6 @@ fn main() -> ExitCode {
         Command::Register(args) => register_cmd::run(&args),
         Command::Drr(args) => drr::run(&args),
         Command::Info(args) => info::run(&args),
-        Command::Study(command) => study::run(&command),
         Command::Experiment(command) => experiment::run(&command),
         Command::Bench(command) => bench::run(&command),
     };

@@ -18,6 +18,7 @@ mod atomic;
 mod bytes;
 pub mod case;
 mod dicom;
+pub mod experiment;
 mod formats;
 mod mha;
 mod nifti;
@@ -101,7 +102,7 @@ impl IoError {
         }
     }
 
-    fn io(path: &Path, source: std::io::Error) -> Self {
+    pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
         IoError::Io {
             path: path.to_path_buf(),
             source,

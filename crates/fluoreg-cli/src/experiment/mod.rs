@@ -116,6 +116,14 @@ pub struct ExperimentArgs {
     /// reported).
     #[arg(long, default_value_t = 2.0)]
     pub success_mm: f64,
+    /// The MRF's label counts of a (labels, alpha) grid, the paper's robustness study: with
+    /// --grid-alphas, the MRF runs once per pair (e.g. `--grid-labels 3,5,7,9,11
+    /// --grid-alphas 0.5,0.6,0.7,0.8,0.9`).
+    #[arg(long, value_delimiter = ',')]
+    pub grid_labels: Vec<usize>,
+    /// The grid's range shrink factors.
+    #[arg(long, value_delimiter = ',')]
+    pub grid_alphas: Vec<f64>,
     /// The method settings.
     #[command(flatten)]
     pub method: MethodArgs,
@@ -162,6 +170,12 @@ pub(super) fn check_args(args: &ExperimentArgs) -> Result<()> {
 fn check_values(args: &ExperimentArgs) -> Result<()> {
     if args.runs == 0 {
         bail!("--runs: expected at least 1");
+    }
+    if args.grid_labels.is_empty() != args.grid_alphas.is_empty() {
+        bail!("--grid-labels and --grid-alphas: expected both or neither");
+    }
+    if !args.grid_labels.is_empty() && !args.optimizers.contains(&OptimizerChoice::Mrf) {
+        bail!("--grid-labels: the grid is the MRF's; expected mrf among --optimizers");
     }
     if args.optimizers.is_empty() {
         bail!("--optimizers: expected at least one of mrf, simplex, powell, cmaes");

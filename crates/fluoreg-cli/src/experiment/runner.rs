@@ -4,12 +4,13 @@
 use std::collections::BTreeSet;
 use std::fs::{File, OpenOptions};
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::{anyhow, bail, Context, Result};
-use fluoreg::eval::experiment::{experiment_case, experiment_points, Protocol};
+use fluoreg::eval::experiment::{experiment_case, experiment_points, CasePlan, Protocol};
 use fluoreg::eval::protocol::TwoViewSetup;
 use fluoreg::eval::score;
 use fluoreg::geometry::centred_on_origin;
@@ -20,11 +21,14 @@ use fluoreg::{
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
-use super::store::{
-    config_from, plan_from, read_manifest, read_runs, write_manifest, Manifest, RunRecord,
+use fluoreg_io::experiment::{
+    plan_from, read_manifest, read_runs, write_manifest, GridPoint, Manifest, Method, RunRecord,
     MANIFEST, RUNS,
 };
+
+use super::store::config_from;
 use super::{check_args, ExperimentArgs};
+use crate::method::usage;
 
 fn build_setup(args: &ExperimentArgs) -> Result<TwoViewSetup> {
     let volume = match &args.volume {
@@ -73,63 +77,48 @@ fn build_setup(args: &ExperimentArgs) -> Result<TwoViewSetup> {
     Ok(setup)
 }
 
-pub(super) fn run_protocol(protocol: Protocol, args: &ExperimentArgs) -> Result<()> {
-    check_args(args)?;
-    let config = config_from(protocol, args);
-    let plan = plan_from(&config)?;
-    let method = args.method.options()?;
-    let options: Vec<(OptimizerChoice, RegistrationOptions)> = args
-        .optimizers
-        .iter()
-        .collect::<BTreeSet<_>>()
-        .into_iter()
-        .map(|&m| (m, method.clone().with_optimizer(m)))
-        .collect();
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from(format!("fluoreg-experiment-{}", protocol.name())));
-    let manifest = Manifest {
-        fluoreg_version: env!("CARGO_PKG_VERSION").into(),
-        config,
-        shard: args.shard,
-    };
+/// The methods of an experiment, each with its settings: every optimiser once, the MRF once
+/// per grid point when a grid is given.
+fn methods_of(args: &ExperimentArgs) -> Result<Vec<(Method, RegistrationOptions)>> {
+    let base = args.method.options()?;
+    let mut methods = Vec::new();
+    for &optimizer in args.optimizers.iter().collect::<BTreeSet<_>>() {
+        let options = base.clone().with_optimizer(optimizer);
+        if optimizer != OptimizerChoice::Mrf || args.grid_labels.is_empty() {
+            methods.push((
+                Method {
+                    optimizer,
+                    grid: None,
+                },
+                options,
+            ));
+            continue;
+        }
+        for &labels in &args.grid_labels {
+            for &alpha in &args.grid_alphas {
+                let point = RegistrationOptions {
+                    labels,
+                    alpha,
+                    ..options.clone()
+                };
+                point
+                    .validate()
+                    .map_err(|e| usage(format!("--grid-*: {e}")))?;
+                let grid = Some(GridPoint { labels, alpha });
+                methods.push((Method { optimizer, grid }, point));
+            }
+        }
+    }
+    Ok(methods)
+}
+
+/// Open the experiment folder: a new one gets its manifest; `--resume` checks the stored
+/// settings, cuts a partial last line and returns the runs already done.
+fn open_folder(out: &Path, manifest: &Manifest, resume: bool) -> Result<Vec<RunRecord>> {
     let runs_path = out.join(RUNS);
     let manifest_path = out.join(MANIFEST);
-    let mut done = Vec::new();
-    if manifest_path.exists() {
-        if !args.resume {
-            bail!(
-                "{} already holds an experiment: pass --resume to continue it, or choose another --out",
-                out.display()
-            );
-        }
-        let old = read_manifest(&out)?;
-        if old.config != manifest.config || old.shard != manifest.shard {
-            bail!(
-                "{}: the experiment there was made with other settings; --resume needs the same \
-                 ones (stored: {}; given: {})",
-                manifest_path.display(),
-                serde_json::to_string(&(old.config, old.shard))?,
-                serde_json::to_string(&(&manifest.config, manifest.shard))?
-            );
-        }
-        let (records, good_len) = read_runs(&runs_path)?;
-        let file = OpenOptions::new()
-            .write(true)
-            .open(&runs_path)
-            .or_else(|_| File::create(&runs_path))
-            .with_context(|| format!("cannot open {}", runs_path.display()))?;
-        file.set_len(good_len)
-            .with_context(|| format!("cannot cut the partial line of {}", runs_path.display()))?;
-        done = records;
-        eprintln!(
-            "resuming {}: {} runs already done",
-            out.display(),
-            done.len()
-        );
-    } else {
-        std::fs::create_dir_all(&out)
+    if !manifest_path.exists() {
+        std::fs::create_dir_all(out)
             .with_context(|| format!("cannot create the output folder {}", out.display()))?;
         if runs_path.exists() {
             bail!(
@@ -137,129 +126,245 @@ pub(super) fn run_protocol(protocol: Protocol, args: &ExperimentArgs) -> Result<
                 out.display()
             );
         }
-        write_manifest(&out, &manifest)?;
+        write_manifest(out, manifest)?;
+        return Ok(Vec::new());
     }
+    if !resume {
+        bail!(
+            "{} already holds an experiment: pass --resume to continue it, or choose another --out",
+            out.display()
+        );
+    }
+    let old = read_manifest(out)?;
+    if old.config != manifest.config || old.shard != manifest.shard {
+        bail!(
+            "{}: the experiment there was made with other settings; --resume needs the same \
+             ones (stored: {}; given: {})",
+            manifest_path.display(),
+            serde_json::to_string(&(old.config, old.shard))?,
+            serde_json::to_string(&(&manifest.config, manifest.shard))?
+        );
+    }
+    let (records, good_len) = read_runs(&runs_path)?;
+    let file = OpenOptions::new()
+        .write(true)
+        .open(&runs_path)
+        .or_else(|_| File::create(&runs_path))
+        .with_context(|| format!("cannot open {}", runs_path.display()))?;
+    file.set_len(good_len)
+        .with_context(|| format!("cannot cut the partial line of {}", runs_path.display()))?;
+    eprintln!(
+        "resuming {}: {} runs already done",
+        out.display(),
+        records.len()
+    );
+    Ok(records)
+}
 
+/// The cases of this shard with the methods each still needs.
+fn work_to_do(
+    args: &ExperimentArgs,
+    methods: &[(Method, RegistrationOptions)],
+    done: &[RunRecord],
+) -> Vec<(usize, Vec<Method>)> {
     let (shard_i, shard_n) = args.shard.unwrap_or((1, 1));
-    let finished: BTreeSet<(usize, OptimizerChoice)> =
-        done.iter().map(|r| (r.run, r.optimizer)).collect();
-    let todo: Vec<(usize, Vec<OptimizerChoice>)> = (0..args.runs)
+    let finished: BTreeSet<(usize, Method)> = done.iter().map(|r| (r.run, r.method())).collect();
+    (0..args.runs)
         .filter(|k| k % shard_n == shard_i - 1)
         .map(|k| {
-            let methods = options
+            let todo = methods
                 .iter()
                 .map(|(m, _)| *m)
                 .filter(|m| !finished.contains(&(k, *m)))
                 .collect::<Vec<_>>();
-            (k, methods)
+            (k, todo)
         })
         .filter(|(_, m)| !m.is_empty())
-        .collect();
-    let total: usize = todo.iter().map(|(_, m)| m.len()).sum();
+        .collect()
+}
 
-    let setup = build_setup(args)?;
-    let points = experiment_points(&setup);
-    let threads = args
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let render_pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()?;
-    let case_pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(args.jobs)
-        .build()?;
-    eprintln!(
-        "{} experiment: runs {} of shard {shard_i}/{shard_n}, {} registrations to do, {} at \
-         once on {threads} threads",
-        protocol.name(),
-        args.runs,
-        total,
-        args.jobs
-    );
+/// What every registration of an experiment shares.
+struct Study<'a> {
+    args: &'a ExperimentArgs,
+    setup: TwoViewSetup,
+    plan: CasePlan,
+    points: Vec<nalgebra::Point3<f64>>,
+    methods: Vec<(Method, RegistrationOptions)>,
+    render_pool: rayon::ThreadPool,
+    writer: Mutex<File>,
+    runs_path: PathBuf,
+    progress: Progress,
+}
 
-    let writer = Mutex::new(
-        OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&runs_path)
-            .with_context(|| format!("cannot open {}", runs_path.display()))?,
-    );
-    let bar = ProgressBar::new(total as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{bar:30} {pos}/{len} registrations [{elapsed} < {eta}] {msg}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let started = Instant::now();
-    let finished_count = std::sync::atomic::AtomicUsize::new(0);
-    let work = |(k, methods): &(usize, Vec<OptimizerChoice>)| -> Result<Vec<RunRecord>> {
-        let case = render_pool.install(|| experiment_case(&setup, &plan, &points, *k));
+/// The progress bar (or, without a terminal, one line per registration) and its counts.
+struct Progress {
+    bar: ProgressBar,
+    total: usize,
+    finished: AtomicUsize,
+    started: Instant,
+}
+
+impl Progress {
+    fn new(total: usize) -> Self {
+        let bar = ProgressBar::new(total as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} registrations [{elapsed} < {eta}] {msg}",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        Self {
+            bar,
+            total,
+            finished: AtomicUsize::new(0),
+            started: Instant::now(),
+        }
+    }
+
+    fn one_done(&self, message: String) {
+        let n = self.finished.fetch_add(1, Ordering::SeqCst) + 1;
+        self.bar.inc(1);
+        if self.bar.is_hidden() {
+            let elapsed = self.started.elapsed().as_secs_f64();
+            let eta = elapsed / n as f64 * (self.total - n) as f64;
+            eprintln!("[{n}/{}] {message} (ETA {eta:.0} s)", self.total);
+        } else {
+            self.bar.set_message(message);
+        }
+    }
+}
+
+impl Study<'_> {
+    /// Register case `k` with each of `methods`, appending each record as it ends.
+    fn case(&self, k: usize, methods: &[Method]) -> Result<Vec<RunRecord>> {
+        let case = self
+            .render_pool
+            .install(|| experiment_case(&self.setup, &self.plan, &self.points, k));
         let cameras = || case.views.iter().map(|v| &v.camera);
-        let initial = score(&case.truth, &case.start, cameras(), &points);
+        let initial = score(&case.truth, &case.start, cameras(), &self.points);
         let mut records = Vec::new();
         for method in methods {
-            let opts = &options.iter().find(|(m, _)| m == method).expect("listed").1;
-            let result = render_pool
-                .install(|| register(&setup.volume, &case.views, &case.start, opts, &mut |_| {}))?;
-            let found = score(&case.truth, &result.pose, cameras(), &points);
-            let (initial_tre_mm, final_tre_mm) = (initial.tre_mm, found.tre_mm);
+            let options = &self
+                .methods
+                .iter()
+                .find(|(m, _)| m == method)
+                .expect("listed")
+                .1;
+            let result = self.render_pool.install(|| {
+                register(
+                    &self.setup.volume,
+                    &case.views,
+                    &case.start,
+                    options,
+                    &mut |_| {},
+                )
+            })?;
+            let found = score(&case.truth, &result.pose, cameras(), &self.points);
             let record = RunRecord {
-                run: *k,
-                optimizer: *method,
-                seed: plan.seed,
+                run: k,
+                optimizer: method.optimizer,
+                grid: method.grid,
+                seed: self.plan.seed,
                 offset: case.truth.params,
-                initial_tre_mm,
+                initial_tre_mm: initial.tre_mm,
                 initial_pe_px: initial.pe_px.clone(),
-                final_tre_mm,
+                final_tre_mm: found.tre_mm,
                 final_pe_px: found.pe_px,
-                success: final_tre_mm < args.success_mm,
+                success: found.tre_mm < self.args.success_mm,
                 found: result.pose.params,
                 final_cost: result.final_cost,
                 cost_evaluations: result.cost_evaluations,
                 drr_count: result.drr_count,
                 wall_s: result.wall_s,
             };
-            {
-                let mut file = writer.lock().map_err(|_| anyhow!("writer poisoned"))?;
-                let mut line = serde_json::to_string(&record)?;
-                line.push('\n');
-                file.write_all(line.as_bytes())
-                    .and_then(|_| file.sync_data())
-                    .with_context(|| format!("cannot append to {}", runs_path.display()))?;
-            }
-            let n = finished_count.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-            let message = format!(
-                "run {k} {}: {initial_tre_mm:.2} -> {final_tre_mm:.3} mm in {:.1} s",
+            self.append(&record)?;
+            self.progress.one_done(format!(
+                "run {k} {}: {:.2} -> {:.3} mm in {:.1} s",
                 method.name(),
+                initial.tre_mm,
+                found.tre_mm,
                 result.wall_s
-            );
-            bar.inc(1);
-            if bar.is_hidden() {
-                let elapsed = started.elapsed().as_secs_f64();
-                eprintln!(
-                    "[{n}/{total}] {message} (ETA {:.0} s)",
-                    elapsed / n as f64 * (total - n) as f64
-                );
-            } else {
-                bar.set_message(message);
-            }
+            ));
             records.push(record);
         }
         Ok(records)
+    }
+
+    /// One line appended to runs.jsonl and flushed to disk.
+    fn append(&self, record: &RunRecord) -> Result<()> {
+        let mut file = self.writer.lock().map_err(|_| anyhow!("writer poisoned"))?;
+        let mut line = serde_json::to_string(record)?;
+        line.push('\n');
+        file.write_all(line.as_bytes())
+            .and_then(|_| file.sync_data())
+            .with_context(|| format!("cannot append to {}", self.runs_path.display()))
+    }
+}
+
+/// Run a protocol subcommand.
+pub(super) fn run_protocol(protocol: Protocol, args: &ExperimentArgs) -> Result<()> {
+    check_args(args)?;
+    let config = config_from(protocol, args);
+    let plan = plan_from(&config).map_err(|e| usage(e.to_string()))?;
+    let methods = methods_of(args)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(format!("fluoreg-experiment-{protocol}")));
+    let manifest = Manifest {
+        fluoreg_version: env!("CARGO_PKG_VERSION").into(),
+        config,
+        shard: args.shard,
     };
+    let done = open_folder(&out, &manifest, args.resume)?;
+    let todo = work_to_do(args, &methods, &done);
+    let total: usize = todo.iter().map(|(_, m)| m.len()).sum();
+    let setup = build_setup(args)?;
+    let points = experiment_points(&setup);
+    let threads = args
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let (shard_i, shard_n) = args.shard.unwrap_or((1, 1));
+    eprintln!(
+        "{protocol} experiment: runs {} of shard {shard_i}/{shard_n}, {total} registrations to \
+         do, {} at once on {threads} threads",
+        args.runs, args.jobs
+    );
+    let runs_path = out.join(RUNS);
+    let writer = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&runs_path)
+        .with_context(|| format!("cannot open {}", runs_path.display()))?;
+    let study = Study {
+        args,
+        setup,
+        plan,
+        points,
+        methods,
+        render_pool: rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()?,
+        writer: Mutex::new(writer),
+        runs_path,
+        progress: Progress::new(total),
+    };
+    let work = |(k, methods): &(usize, Vec<Method>)| study.case(*k, methods);
     // One job at a time goes in run order; more go through their own pool.
     let per_case: Vec<Vec<RunRecord>> = if args.jobs == 1 {
         todo.iter().map(work).collect::<Result<_>>()?
     } else {
+        let case_pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(args.jobs)
+            .build()?;
         case_pool.install(|| todo.par_iter().map(work).collect::<Result<_>>())?
     };
+    study.progress.bar.finish_and_clear();
     let new_records: Vec<RunRecord> = per_case.into_iter().flatten().collect();
-    bar.finish_and_clear();
     eprintln!(
         "{} registrations in {:.1} s",
         new_records.len(),
-        started.elapsed().as_secs_f64()
+        study.progress.started.elapsed().as_secs_f64()
     );
     let mut all = done;
     all.extend(new_records);

@@ -7,17 +7,22 @@ use std::path::Path;
 use anyhow::Result;
 use fluoreg::eval::experiment::{success_by_bin, summarize, Protocol, RunOutcome, Summary};
 
-use super::store::{mean, Config, RunRecord};
 use crate::plot::{save_plot, Plot, Series};
-use fluoreg::OptimizerChoice;
+use fluoreg_io::experiment::{Config, Method, RunRecord};
 
 /// Summary statistics, table and plots of a set of runs, written into `out`.
 pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Result<()> {
     // One order, whatever order the runs finished in, so that sums round the same way.
     let mut records = records.to_vec();
-    records.sort_by_key(|r| (r.run, r.optimizer));
+    records.sort_by_key(|r| (r.run, r.method()));
     let records = &records[..];
-    let expected = config.runs * config.optimizers.iter().collect::<BTreeSet<_>>().len();
+    let expected = records
+        .iter()
+        .map(|r| r.method())
+        .collect::<BTreeSet<_>>()
+        .len()
+        .max(config.optimizers.iter().collect::<BTreeSet<_>>().len())
+        * config.runs;
     if records.len() < expected {
         eprintln!(
             "note: {} of the experiment's {expected} registrations are here (a shard, or \
@@ -25,11 +30,11 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
             records.len()
         );
     }
-    let mut by_method: BTreeMap<OptimizerChoice, Vec<&RunRecord>> = BTreeMap::new();
+    let mut by_method: BTreeMap<Method, Vec<&RunRecord>> = BTreeMap::new();
     for r in records {
-        by_method.entry(r.optimizer).or_default().push(r);
+        by_method.entry(r.method()).or_default().push(r);
     }
-    let summaries: Vec<(OptimizerChoice, Summary, f64)> = by_method
+    let summaries: Vec<(Method, Summary, f64)> = by_method
         .iter()
         .map(|(m, rs)| {
             let outcomes: Vec<RunOutcome> = rs.iter().map(|r| r.outcome()).collect();
@@ -97,7 +102,9 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
         "bin_mm": config.bin_mm,
         "registrations": records.len(),
         "optimizers": summaries.iter().map(|(m, s, drrs)| serde_json::json!({
-            "optimizer": m.name(),
+            "optimizer": m.optimizer,
+            "method": m.name(),
+            "grid": m.grid,
             "runs": s.runs,
             "successes": s.successes,
             "successes_below_1mm": s.successes_below_1mm,
@@ -133,18 +140,18 @@ fn finite_or_null(v: f64) -> serde_json::Value {
 fn write_plots(
     out: &Path,
     config: &Config,
-    by_method: &BTreeMap<OptimizerChoice, Vec<&RunRecord>>,
+    by_method: &BTreeMap<Method, Vec<&RunRecord>>,
 ) -> Result<()> {
     let series = |f: &dyn Fn(&RunRecord) -> Option<(f64, f64)>| -> Vec<Series> {
         by_method
             .iter()
             .map(|(m, rs)| Series {
-                name: m.name().into(),
+                name: m.name(),
                 points: rs.iter().filter_map(|r| f(r)).collect(),
             })
             .collect()
     };
-    let title = format!("{} ({})", config.protocol, config.volume_name());
+    let title = format!("{} ({})", config.protocol, volume_name(config));
     save_plot(
         &out.join("tre_scatter"),
         &Plot::Scatter {
@@ -187,7 +194,7 @@ fn write_plots(
         .map(|(m, rs)| {
             let outcomes: Vec<RunOutcome> = rs.iter().map(|r| r.outcome()).collect();
             Series {
-                name: m.name().into(),
+                name: m.name(),
                 points: success_by_bin(&outcomes, config.success_mm, config.bin_mm)
                     .iter()
                     .filter(|b| b.runs > 0)
@@ -216,10 +223,14 @@ fn write_plots(
     Ok(())
 }
 
-impl Config {
-    fn volume_name(&self) -> String {
-        Path::new(&self.volume)
-            .file_name()
-            .map_or_else(|| self.volume.clone(), |n| n.to_string_lossy().into_owned())
-    }
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+/// The volume's file name, for plot titles.
+fn volume_name(config: &Config) -> String {
+    Path::new(&config.volume).file_name().map_or_else(
+        || config.volume.clone(),
+        |n| n.to_string_lossy().into_owned(),
+    )
 }

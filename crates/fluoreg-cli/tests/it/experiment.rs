@@ -233,3 +233,59 @@ fn one_view_and_capture_range_protocols_write_their_plots() {
         }
     }
 }
+
+#[test]
+fn a_label_and_alpha_grid_runs_the_mrf_once_per_pair_and_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("grid");
+    let grid = ["--grid-labels", "3,5", "--grid-alphas", "0.5"];
+    let mut args = tiny_experiment(&out, &["--optimizers", "mrf,simplex"]);
+    args.extend(grid.iter().map(|s| s.to_string()));
+    let runs = args.iter().position(|a| a == "--runs").unwrap() + 1;
+    args[runs] = "2".into();
+    let args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
+    let o = fluoreg(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let runs = runs_without_times(&out);
+    // 2 runs x (2 grid points + the simplex).
+    assert_eq!(runs.len(), 6);
+    let labels: Vec<_> = runs.iter().map(|r| r["grid"]["labels"].clone()).collect();
+    assert_eq!(
+        labels
+            .iter()
+            .filter(|l| **l == serde_json::json!(3))
+            .count(),
+        2
+    );
+    assert_eq!(
+        labels
+            .iter()
+            .filter(|l| **l == serde_json::json!(5))
+            .count(),
+        2
+    );
+    let summary = read_json(&out.join("summary.json"));
+    let names: Vec<&str> = summary["optimizers"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|o| o["method"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["mrf L=3 alpha=0.5", "mrf L=5 alpha=0.5", "simplex"]);
+    // Nothing left to do on resume: the same summary.
+    let mut again = args.clone();
+    again.push("--resume");
+    let o = fluoreg(&again);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(runs_without_times(&out), runs);
+    let o = fluoreg(&[
+        "experiment",
+        "two-view",
+        "--grid-labels",
+        "4",
+        "--grid-alphas",
+        "0.5",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("labels"), "{}", stderr(&o));
+}

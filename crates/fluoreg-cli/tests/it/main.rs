@@ -1,8 +1,8 @@
 //! Integration tests of the `fluoreg` binary: real runs, checked through their outputs, one
 //! module per topic.
 
+mod bench;
 mod common;
 mod demo;
 mod experiment;
 mod register;
-mod study;
