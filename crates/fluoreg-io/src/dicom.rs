@@ -15,7 +15,7 @@ use dicom_pixeldata::{ConvertOptions, ModalityLutOption, PixelDecoder, VoiLutOpt
 use fluoreg::{Grid3, Image2, Volume};
 use nalgebra::{Matrix3, Vector3};
 
-use crate::IoError;
+use crate::{IoError, DEFAULT_LIMITS};
 
 /// What was found in a series folder.
 #[derive(Clone, Debug, PartialEq)]
@@ -357,8 +357,16 @@ pub fn read_dicom_series(
             ));
         }
     }
-    let plane = rows * columns;
-    let mut data = Vec::with_capacity(plane * slices.len());
+    let plane = DEFAULT_LIMITS
+        .image(folder, "Rows x Columns", &[columns, rows], 4)?
+        .count;
+    let volume_size = DEFAULT_LIMITS.volume(
+        folder,
+        "Rows x Columns x slices",
+        &[columns, rows, slices.len()],
+        4,
+    )?;
+    let mut data = Vec::with_capacity(volume_size.count);
     for s in &slices {
         let (slope, intercept) = rescale(&s.object, &s.path)?;
         let raw = raw_frame(&s.object, 0, &s.path)?;
@@ -447,6 +455,13 @@ pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> 
             format!("NumberOfFrames: frame {frame} asked, the file has {frames} (0-based)"),
         ));
     }
+    // Before the decoder allocates every frame: Rows = 0 or Columns = 0 is refused too.
+    DEFAULT_LIMITS.image(
+        path,
+        "Rows x Columns x NumberOfFrames",
+        &[columns, rows, frames as usize],
+        2,
+    )?;
     let photometric = text(&object, tags::PHOTOMETRIC_INTERPRETATION).unwrap_or_default();
     if photometric != "MONOCHROME1" && photometric != "MONOCHROME2" {
         return Err(IoError::format(

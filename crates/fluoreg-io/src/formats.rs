@@ -6,7 +6,7 @@ use std::path::Path;
 
 use fluoreg::{Image2, Volume};
 
-use crate::{atomic_write, IoError};
+use crate::{atomic_write, IoError, DEFAULT_LIMITS};
 
 /// The volume formats fluoreg reads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -145,6 +145,14 @@ pub fn read_image(path: &Path, frame: u32) -> Result<XrayImage, IoError> {
 }
 
 fn read_png(path: &Path) -> Result<Image2<f32>, IoError> {
+    // The header's size is checked against the limits before anything is decoded.
+    let (w, h) = image::ImageReader::open(path)
+        .map_err(|e| IoError::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| IoError::io(path, e))?
+        .into_dimensions()
+        .map_err(|e| IoError::format(path, format!("PNG: cannot read the header: {e}")))?;
+    DEFAULT_LIMITS.image(path, "IHDR width x height", &[w as usize, h as usize], 4)?;
     let decoded = image::ImageReader::open(path)
         .map_err(|e| IoError::io(path, e))?
         .with_guessed_format()
@@ -187,6 +195,12 @@ fn read_tiff(path: &Path) -> Result<Image2<f32>, IoError> {
     let (w, h) = decoder
         .dimensions()
         .map_err(|e| IoError::format(path, format!("TIFF: {e}")))?;
+    DEFAULT_LIMITS.image(
+        path,
+        "ImageWidth x ImageLength",
+        &[w as usize, h as usize],
+        8,
+    )?;
     let data: Vec<f32> = match decoder
         .read_image()
         .map_err(|e| IoError::format(path, format!("TIFF image data: {e}")))?

@@ -20,6 +20,8 @@ pub mod case;
 mod dicom;
 pub mod experiment;
 mod formats;
+mod header;
+mod limits;
 mod mha;
 mod nifti;
 mod nrrd;
@@ -30,6 +32,7 @@ pub use dicom::{read_dicom_image, read_dicom_series, DicomImage, DicomSeriesInfo
 pub use formats::{
     read_image, read_volume, volume_format, write_png16, write_tiff_f32, VolumeFormat, XrayImage,
 };
+pub use limits::{Checked, Limits, DEFAULT_LIMITS};
 pub use mha::{read_mha_image, read_mha_volume, write_mha_image, write_mha_volume};
 pub use nifti::{read_nifti, write_nifti};
 pub use nrrd::read_nrrd;

@@ -7,36 +7,28 @@
 //! of the grid's direction matrix.
 
 use std::collections::HashMap;
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use fluoreg::{Grid3, Image2, Volume};
 use nalgebra::{Matrix3, Vector3};
 
-use crate::bytes::Fields;
-use crate::{atomic_write, IoError};
-
-/// Decodes one element from its bytes, given the byte order (`true`: most significant first).
-type Decoder = fn(&[u8], bool) -> f32;
+use crate::header::{
+    decode_data, metaimage_scalar, next_line, read_file, truncate, Encoding, Header, Scalar,
+};
+use crate::{atomic_write, IoError, DEFAULT_LIMITS};
 
 /// Header fields, the detached data file (if any) and the offset of attached data.
-type ParsedHeader = (HashMap<String, String>, Option<PathBuf>, usize);
+type ParsedHeader<'a> = (Header<'a>, Option<PathBuf>, usize);
 
 /// The `Key = Value` header, where the data is (`None`: in this file, from the offset), and
 /// the byte offset after the header (the `ElementDataFile` line ends it).
-fn parse_header(path: &Path, bytes: &[u8]) -> Result<ParsedHeader, IoError> {
+fn parse_header<'a>(path: &'a Path, bytes: &[u8]) -> Result<ParsedHeader<'a>, IoError> {
     let mut fields = HashMap::new();
     let mut at = 0;
-    while at < bytes.len() {
-        let end = bytes[at..]
-            .iter()
-            .position(|&b| b == b'\n')
-            .map(|p| at + p)
-            .unwrap_or(bytes.len());
-        let line = std::str::from_utf8(&bytes[at..end])
-            .map_err(|_| IoError::format(path, "header: expected text lines `Key = Value`"))?
-            .trim();
-        at = (end + 1).min(bytes.len());
+    while let Some((line, next)) = next_line(path, bytes, at)? {
+        at = next.min(bytes.len());
+        let line = line.trim();
         if line.is_empty() {
             continue;
         }
@@ -58,7 +50,7 @@ fn parse_header(path: &Path, bytes: &[u8]) -> Result<ParsedHeader, IoError> {
             } else {
                 Some(path.parent().unwrap_or(Path::new(".")).join(value))
             };
-            return Ok((fields, data_file, at));
+            return Ok((Header { path, fields }, data_file, at));
         }
         fields.insert(key, value);
     }
@@ -66,10 +58,6 @@ fn parse_header(path: &Path, bytes: &[u8]) -> Result<ParsedHeader, IoError> {
         path,
         "header: expected an ElementDataFile line",
     ))
-}
-
-fn truncate(s: &str) -> String {
-    s.chars().take(60).collect()
 }
 
 /// A MetaImage's contents before they become an image or a volume.
@@ -82,61 +70,32 @@ struct MetaImage {
     data: Vec<f32>,
 }
 
-fn numbers<T: std::str::FromStr>(
-    path: &Path,
-    fields: &HashMap<String, String>,
-    key: &str,
-    n: usize,
-) -> Result<Option<Vec<T>>, IoError> {
-    let Some(text) = fields.get(key) else {
-        return Ok(None);
-    };
-    let v: Vec<T> = text
-        .split_whitespace()
-        .map(|v| v.parse::<T>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| {
-            IoError::format(
-                path,
-                format!("{key}: expected {n} numbers, got `{}`", truncate(text)),
-            )
-        })?;
-    if v.len() != n {
-        return Err(IoError::format(
-            path,
-            format!("{key}: expected {n} numbers, got {}", v.len()),
-        ));
-    }
-    Ok(Some(v))
+/// The grid of a header: sizes, spacing, offset and axis directions, checked.
+struct MetaGrid {
+    dims: Vec<usize>,
+    spacing: Vec<f64>,
+    offset: Vec<f64>,
+    transform: Vec<f64>,
 }
 
-fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
-    let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
-    let (fields, data_file, offset) = parse_header(path, &bytes)?;
-    let get = |key: &str| {
-        fields
-            .get(key)
-            .ok_or_else(|| IoError::format(path, format!("{key}: missing from the header")))
-    };
-    let ndims: usize = get("NDims")?
+fn meta_grid(h: &Header<'_>) -> Result<MetaGrid, IoError> {
+    let path = h.path;
+    let ndims: usize = h
+        .get("NDims")?
         .parse()
         .map_err(|_| IoError::format(path, "NDims: expected an integer"))?;
     if !(2..=3).contains(&ndims) {
-        return Err(IoError::format(
+        return Err(IoError::unsupported(
             path,
             format!("NDims: expected 2 (an image) or 3 (a volume), got {ndims}"),
         ));
     }
-    let dims: Vec<usize> = numbers(path, &fields, "DimSize", ndims)?
+    let dims: Vec<usize> = h
+        .numbers("DimSize", ndims)?
         .ok_or_else(|| IoError::format(path, "DimSize: missing from the header"))?;
-    if dims.contains(&0) {
-        return Err(IoError::format(
-            path,
-            format!("DimSize: expected sizes >= 1, got {dims:?}"),
-        ));
-    }
-    let spacing: Vec<f64> = numbers(path, &fields, "ElementSpacing", ndims)?
-        .or(numbers(path, &fields, "ElementSize", ndims)?)
+    let spacing: Vec<f64> = h
+        .numbers("ElementSpacing", ndims)?
+        .or(h.numbers("ElementSize", ndims)?)
         .unwrap_or(vec![1.0; ndims]);
     if let Some(s) = spacing.iter().find(|s| !(s.is_finite() && **s > 0.0)) {
         return Err(IoError::format(
@@ -144,123 +103,110 @@ fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
             format!("ElementSpacing: expected finite spacings > 0 mm, got {s}"),
         ));
     }
-    let offset_mm: Vec<f64> = numbers(path, &fields, "Offset", ndims)?
-        .or(numbers(path, &fields, "Origin", ndims)?)
-        .or(numbers(path, &fields, "Position", ndims)?)
+    let offset: Vec<f64> = h
+        .numbers("Offset", ndims)?
+        .or(h.numbers("Origin", ndims)?)
+        .or(h.numbers("Position", ndims)?)
         .unwrap_or(vec![0.0; ndims]);
-    let transform: Vec<f64> = numbers(path, &fields, "TransformMatrix", ndims * ndims)?
-        .or(numbers(path, &fields, "Rotation", ndims * ndims)?)
-        .or(numbers(path, &fields, "Orientation", ndims * ndims)?)
-        .unwrap_or_else(|| {
-            (0..ndims * ndims)
-                .map(|i| if i % (ndims + 1) == 0 { 1.0 } else { 0.0 })
-                .collect()
-        });
-    if offset_mm.iter().chain(&transform).any(|v| !v.is_finite()) {
+    let identity = || {
+        (0..ndims * ndims)
+            .map(|i| if i % (ndims + 1) == 0 { 1.0 } else { 0.0 })
+            .collect()
+    };
+    let transform: Vec<f64> = h
+        .numbers("TransformMatrix", ndims * ndims)?
+        .or(h.numbers("Rotation", ndims * ndims)?)
+        .or(h.numbers("Orientation", ndims * ndims)?)
+        .unwrap_or_else(identity);
+    if offset.iter().chain(&transform).any(|v| !v.is_finite()) {
         return Err(IoError::format(
             path,
             "Offset/TransformMatrix: expected finite numbers",
         ));
     }
-    let channels = fields.get("ElementNumberOfChannels").map(String::as_str);
+    Ok(MetaGrid {
+        dims,
+        spacing,
+        offset,
+        transform,
+    })
+}
+
+/// The element type and byte order of a header.
+fn meta_scalar(h: &Header<'_>) -> Result<(Scalar, bool), IoError> {
+    let channels = h.opt("ElementNumberOfChannels");
     if channels.is_some_and(|c| c != "1") {
-        return Err(IoError::format(
-            path,
+        return Err(IoError::unsupported(
+            h.path,
             format!(
                 "ElementNumberOfChannels: expected 1 (scalar), got {}",
                 channels.unwrap_or("")
             ),
         ));
     }
-    let (element_size, decode): (usize, Decoder) = match get("ElementType")?.as_str() {
-        "MET_UCHAR" => (1, |b, _| b[0] as f32),
-        "MET_CHAR" => (1, |b, _| b[0] as i8 as f32),
-        "MET_USHORT" => (2, |b, big| Fields { bytes: b, big }.u16(0) as f32),
-        "MET_SHORT" => (2, |b, big| Fields { bytes: b, big }.i16(0) as f32),
-        "MET_UINT" => (4, |b, big| Fields { bytes: b, big }.u32(0) as f32),
-        "MET_INT" => (4, |b, big| Fields { bytes: b, big }.i32(0) as f32),
-        "MET_FLOAT" => (4, |b, big| Fields { bytes: b, big }.f32(0)),
-        "MET_DOUBLE" => (8, |b, big| Fields { bytes: b, big }.f64(0) as f32),
-        other => {
-            return Err(IoError::format(
-                path,
-                format!("ElementType: expected a scalar MET_ type (UCHAR..DOUBLE), got {other}"),
-            ))
+    let name = h.get("ElementType")?;
+    let scalar = metaimage_scalar(name).ok_or_else(|| {
+        IoError::unsupported(
+            h.path,
+            format!("ElementType: expected a scalar MET_ type (MET_CHAR..MET_DOUBLE), got {name}"),
+        )
+    })?;
+    let msb = h
+        .opt("BinaryDataByteOrderMSB")
+        .or_else(|| h.opt("ElementByteOrderMSB"))
+        .is_some_and(|v| v.eq_ignore_ascii_case("true"));
+    Ok((scalar, msb))
+}
+
+/// The name of element `n` of a grid, for messages.
+fn element_name(dims: &[usize], n: usize) -> String {
+    if dims.len() == 2 {
+        format!("pixel ({}, {})", n % dims[0], n / dims[0])
+    } else {
+        let (i, j, k) = (n % dims[0], n / dims[0] % dims[1], n / (dims[0] * dims[1]));
+        format!("voxel ({i}, {j}, {k})")
+    }
+}
+
+/// Header, then grid and sizes (checked against the limits before any data is read), then
+/// the data.
+fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
+    let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
+    let (header, data_file, offset) = parse_header(path, &bytes)?;
+    let grid = meta_grid(&header)?;
+    let (scalar, msb) = meta_scalar(&header)?;
+    let size = if grid.dims.len() == 2 {
+        DEFAULT_LIMITS.image(path, "DimSize", &grid.dims, scalar.size)?
+    } else {
+        DEFAULT_LIMITS.volume(path, "DimSize", &grid.dims, scalar.size)?
+    };
+    let encoding = match header.opt("CompressedData") {
+        Some(v) if v.eq_ignore_ascii_case("true") => Encoding::Zlib,
+        _ => Encoding::Raw,
+    };
+    let detached;
+    let (stored, data_path): (&[u8], &Path) = match &data_file {
+        None => (&bytes[offset..], path),
+        Some(file) => {
+            detached = read_file(file)?;
+            (&detached, file.as_path())
         }
     };
-    let msb = fields
-        .get("BinaryDataByteOrderMSB")
-        .or_else(|| fields.get("ElementByteOrderMSB"))
-        .is_some_and(|v| v.eq_ignore_ascii_case("true"));
-    let compressed = fields
-        .get("CompressedData")
-        .is_some_and(|v| v.eq_ignore_ascii_case("true"));
-    let (stored, data_path): (std::borrow::Cow<[u8]>, &Path) = match &data_file {
-        None => (std::borrow::Cow::Borrowed(&bytes[offset..]), path),
-        Some(file) => (
-            std::borrow::Cow::Owned(std::fs::read(file).map_err(|e| IoError::io(file, e))?),
-            file.as_path(),
-        ),
-    };
-    let raw: Vec<u8> = if compressed {
-        let mut out = Vec::new();
-        flate2::read::ZlibDecoder::new(&stored[..])
-            .read_to_end(&mut out)
-            .map_err(|e| {
-                IoError::format(
-                    data_path,
-                    format!("CompressedData: zlib stream unreadable: {e}"),
-                )
-            })?;
-        out
-    } else {
-        stored.into_owned()
-    };
-    let count: usize = dims.iter().product();
-    let expected = count
-        .checked_mul(element_size)
-        .ok_or_else(|| IoError::format(path, format!("DimSize: {dims:?} is too large")))?;
-    if raw.len() != expected {
-        return Err(IoError::format(
-            data_path,
-            format!(
-                "DimSize {dims:?} of {element_size}-byte elements: expected {expected} \
-                 data bytes, found {}",
-                raw.len()
-            ),
-        ));
-    }
-    let data: Vec<f32> = raw
-        .chunks_exact(element_size)
-        .map(|b| decode(b, msb))
-        .collect();
-    if let Some(n) = data.iter().position(|v| !v.is_finite()) {
-        let index = if ndims == 2 {
-            format!("pixel ({}, {})", n % dims[0], n / dims[0])
-        } else {
-            format!(
-                "voxel ({}, {}, {})",
-                n % dims[0],
-                n / dims[0] % dims[1],
-                n / (dims[0] * dims[1])
-            )
-        };
-        return Err(IoError::format(
-            data_path,
-            format!("{index}: expected a finite value, got {}", data[n]),
-        ));
-    }
+    let data = decode_data(data_path, stored, encoding, size, scalar, msb, |n| {
+        element_name(&grid.dims, n)
+    })?;
     Ok(MetaImage {
-        dims,
-        spacing,
-        offset: offset_mm,
-        transform,
+        dims: grid.dims,
+        spacing: grid.spacing,
+        offset: grid.offset,
+        transform: grid.transform,
         data,
     })
 }
 
 /// Read a 2D MetaImage (`.mha` or `.mhd`) as `f32`: element types MET_UCHAR, MET_CHAR,
-/// MET_USHORT, MET_SHORT, MET_UINT, MET_INT, MET_FLOAT, MET_DOUBLE, either byte order, raw or
+/// MET_USHORT, MET_SHORT, MET_UINT, MET_INT, MET_(U)LONG_LONG, MET_FLOAT, MET_DOUBLE, either
+/// byte order, raw or
 /// zlib (`CompressedData = True`). Row 0 of the file is row 0 of the image. Errors name the
 /// file and the key: a missing or malformed field, a size that disagrees with the data,
 /// non-finite pixels.
@@ -310,8 +256,8 @@ pub fn read_mha_volume(path: &Path) -> Result<Volume<f32>, IoError> {
 /// The `ElementSpacing` of a 2D MetaImage (`[between columns, between rows]`, mm), if given.
 pub(crate) fn image_spacing(path: &Path) -> Result<Option<[f64; 2]>, IoError> {
     let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
-    let (fields, _, _) = parse_header(path, &bytes)?;
-    let spacing: Option<Vec<f64>> = numbers(path, &fields, "ElementSpacing", 2)?;
+    let (header, _, _) = parse_header(path, &bytes)?;
+    let spacing: Option<Vec<f64>> = header.numbers("ElementSpacing", 2)?;
     Ok(spacing
         .filter(|s| s.iter().all(|v| v.is_finite() && *v > 0.0))
         .map(|s| [s[0], s[1]]))

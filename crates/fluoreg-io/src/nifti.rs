@@ -13,7 +13,7 @@ use nalgebra::{Matrix3, Matrix4, Quaternion, UnitQuaternion, Vector3};
 use nifti::{NiftiObject, NiftiType, ReaderOptions};
 
 use crate::bytes::Fields;
-use crate::IoError;
+use crate::{IoError, DEFAULT_LIMITS};
 
 /// Read a NIfTI-1 or NIfTI-2 volume, `.nii` or `.nii.gz`, as `f32` values after the file's scaling
 /// (`value = scl_slope * stored + scl_inter` when `scl_slope != 0`; Hounsfield units for CT).
@@ -217,14 +217,22 @@ fn affine(h: &Geometry) -> Result<Matrix4<f64>, String> {
     Ok(m)
 }
 
-/// For an uncompressed NIfTI-1 file, refuse a header whose sizes need more voxel bytes than
-/// the file holds before the reader reserves memory for them (a corrupt header could ask for
-/// terabytes). Compressed files are checked as they are read.
+/// Refuse a NIfTI-1 header whose sizes pass the reader limits, or (uncompressed) need more
+/// voxel bytes than the file holds, before the `nifti` crate reserves memory for them (a
+/// corrupt header could ask for terabytes). A gzip file's header is inflated alone for this.
 fn check_nifti1_size(path: &Path) -> Result<(), IoError> {
     let mut file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    let mut start = [0u8; 2];
+    let gz = file.read_exact(&mut start).is_ok() && start == [0x1f, 0x8b];
+    let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    let mut reader: Box<dyn Read> = if gz {
+        Box::new(flate2::read::MultiGzDecoder::new(file))
+    } else {
+        Box::new(file)
+    };
     let mut h = [0u8; 348];
-    if file.read_exact(&mut h).is_err() || h[..2] == [0x1f, 0x8b] {
-        return Ok(()); // too short (the reader says so) or gzip
+    if reader.read_exact(&mut h).is_err() {
+        return Ok(()); // too short, or not NIfTI: the reader says so
     }
     let f = Fields {
         bytes: &h,
@@ -232,11 +240,21 @@ fn check_nifti1_size(path: &Path) -> Result<(), IoError> {
     };
     let (i16_at, f32_at) = (|at| f.i16(at), |at| f.f32(at));
     let rank = i16_at(40).clamp(0, 7) as usize;
-    let voxels: u128 = (1..=rank)
-        .map(|k| i16_at(40 + 2 * k).max(0) as u128)
-        .product();
+    let dims: Vec<usize> = (1..=rank)
+        .map(|k| i16_at(40 + 2 * k).max(0) as usize)
+        .collect();
+    let element = (i16_at(72).max(0) as usize / 8).max(1);
+    if rank >= 1 {
+        DEFAULT_LIMITS.volume(path, "dim", &dims, element)?;
+    }
+    if gz {
+        return Ok(());
+    }
+    let voxels: u128 = dims.iter().map(|&d| d as u128).product();
     let bytes = voxels * (i16_at(72).max(0) as u128 / 8) + f32_at(108).max(0.0) as u128;
-    let size = file.metadata().map_err(|e| IoError::io(path, e))?.len() as u128;
+    let size = std::fs::metadata(path)
+        .map_err(|e| IoError::io(path, e))?
+        .len() as u128;
     if bytes > size {
         return Err(IoError::format(
             path,
@@ -271,12 +289,29 @@ fn nifti2_bytes(path: &Path) -> Result<Option<Vec<u8>>, IoError> {
         return Ok(None);
     }
     bytes.extend_from_slice(&head);
-    reader.read_to_end(&mut bytes).map_err(|e| {
+    bytes.resize(540, 0);
+    reader.read_exact(&mut bytes[4..]).map_err(|e| {
         IoError::format(
             path,
-            format!("NIfTI-2 data: unreadable ({e}; truncated or corrupt?)"),
+            format!("NIfTI-2 header: unreadable ({e}; truncated?)"),
         )
     })?;
+    // The sizes are checked against the limits before the data is read, and no more than
+    // the header's data is inflated.
+    let f = Fields {
+        bytes: &bytes,
+        big: i32::from_le_bytes(head) != 540,
+    };
+    let rank = f.i64(16).clamp(0, 7) as usize;
+    let dims: Vec<usize> = (1..=rank)
+        .map(|k| f.i64(16 + 8 * k).max(0) as usize)
+        .collect();
+    let element = (f.i16(14).max(0) as usize / 8).max(1);
+    let data = DEFAULT_LIMITS.volume(path, "dim", &dims, element)?;
+    let offset = usize::try_from(f.i64(168).max(540)).unwrap_or(usize::MAX);
+    let to_read = offset.saturating_add(data.bytes) - 540;
+    let rest = crate::limits::read_at_most(reader, to_read, path, "NIfTI-2 data")?;
+    bytes.extend_from_slice(&rest);
     Ok(Some(bytes))
 }
 
@@ -342,7 +377,7 @@ fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
         }
     };
     let offset = i64_at(168);
-    let count = dims[0] * dims[1] * dims[2];
+    let count = DEFAULT_LIMITS.volume(path, "dim", &dims, size)?.count;
     let end = (offset.max(0) as usize).checked_add(count * size);
     let Some(end) = end.filter(|&e| offset >= 540 && e <= b.len()) else {
         return Err(IoError::format(
@@ -650,7 +685,16 @@ pub(crate) mod tests {
         let e = read(&nifti_bytes(&huge, &ramp_i16(12)), "huge.nii")
             .unwrap_err()
             .to_string();
-        assert!(e.contains("huge.nii") && e.contains("truncated"), "{e}");
+        assert!(
+            e.contains("huge.nii") && e.contains("voxels fluoreg reads"),
+            "{e}"
+        );
+        // Within the limits but more than the file holds: refused before any allocation.
+        huge.dims = [500, 500, 500];
+        let e = read(&nifti_bytes(&huge, &ramp_i16(12)), "big.nii")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("big.nii") && e.contains("truncated"), "{e}");
         let e = read(b"not a nifti file at all", "text.nii")
             .unwrap_err()
             .to_string();

@@ -6,14 +6,13 @@
 //! origin` is voxel 0's centre; without them `spacings` (and an identity direction) are used.
 
 use std::collections::HashMap;
-use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use fluoreg::{Grid3, Volume};
 use nalgebra::{Matrix3, Vector3};
 
-use crate::bytes::Fields;
-use crate::IoError;
+use crate::header::{decode_data, next_line, nrrd_scalar, read_file, Encoding, Header, Scalar};
+use crate::{IoError, DEFAULT_LIMITS};
 
 /// A parsed `(x,y,z)` vector.
 fn vector(text: &str) -> Option<Vector3<f64>> {
@@ -26,67 +25,31 @@ fn vector(text: &str) -> Option<Vector3<f64>> {
     (v.len() == 3 && v.iter().all(|x| x.is_finite())).then(|| Vector3::new(v[0], v[1], v[2]))
 }
 
-/// Decodes one element from its bytes, given the byte order (`true`: big endian).
-type Decoder = fn(&[u8], bool) -> f32;
-
-/// `(bytes per element, decoder)` of an NRRD `type`.
-fn element_type(name: &str) -> Option<(usize, Decoder)> {
-    Some(match name {
-        "signed char" | "int8" | "int8_t" => (1, |b, _| b[0] as i8 as f32),
-        "uchar" | "unsigned char" | "uint8" | "uint8_t" => (1, |b, _| b[0] as f32),
-        "short" | "short int" | "signed short" | "signed short int" | "int16" | "int16_t" => {
-            (2, |b, e| Fields { bytes: b, big: e }.i16(0) as f32)
-        }
-        "ushort" | "unsigned short" | "unsigned short int" | "uint16" | "uint16_t" => {
-            (2, |b, e| Fields { bytes: b, big: e }.u16(0) as f32)
-        }
-        "int" | "signed int" | "int32" | "int32_t" => {
-            (4, |b, e| Fields { bytes: b, big: e }.i32(0) as f32)
-        }
-        "uint" | "unsigned int" | "uint32" | "uint32_t" => {
-            (4, |b, e| Fields { bytes: b, big: e }.u32(0) as f32)
-        }
-        "longlong" | "long long" | "long long int" | "signed long long" | "int64" | "int64_t" => {
-            (8, |b, e| Fields { bytes: b, big: e }.i64(0) as f32)
-        }
-        "ulonglong" | "unsigned long long" | "unsigned long long int" | "uint64" | "uint64_t" => {
-            (8, |b, e| Fields { bytes: b, big: e }.u64(0) as f32)
-        }
-        "float" => (4, |b, e| Fields { bytes: b, big: e }.f32(0)),
-        "double" => (8, |b, e| Fields { bytes: b, big: e }.f64(0) as f32),
-        _ => return None,
-    })
-}
-
-/// Read a 3D NRRD volume as `f32` in the LPS frame. Errors name the file and the field.
-pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
-    let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
+/// The `field: value` header after the magic line, up to the blank line, and the offset
+/// after it. Keys are lowercased; comments and `key:=value` pairs are skipped.
+fn parse_header<'a>(path: &'a Path, bytes: &[u8]) -> Result<(Header<'a>, usize), IoError> {
     if !bytes.starts_with(b"NRRD000") {
         return Err(IoError::format(
             path,
             "magic: expected an NRRD file (first line NRRD0001..NRRD0005)",
         ));
     }
-    let mut fields: HashMap<String, String> = HashMap::new();
-    let mut at = 0;
-    let mut first = true;
+    let mut fields = HashMap::new();
+    let truncated = || {
+        IoError::format(
+            path,
+            "header: expected a blank line after the fields (truncated header?)",
+        )
+    };
+    let (_, mut at) = next_line(path, bytes, 0)?.ok_or_else(truncated)?;
     loop {
-        let Some(end) = bytes[at..].iter().position(|&b| b == b'\n').map(|p| at + p) else {
-            return Err(IoError::format(
-                path,
-                "header: expected a blank line after the fields (truncated header?)",
-            ));
-        };
-        let line = std::str::from_utf8(&bytes[at..end])
-            .map_err(|_| IoError::format(path, "header: expected text lines"))?
-            .trim_end_matches('\r');
-        at = end + 1;
-        if first {
-            first = false;
-            continue;
+        let (line, next) = next_line(path, bytes, at)?.ok_or_else(truncated)?;
+        if next > bytes.len() && !line.is_empty() {
+            return Err(truncated());
         }
+        at = next.min(bytes.len());
         if line.is_empty() {
-            break;
+            return Ok((Header { path, fields }, at));
         }
         if line.starts_with('#') || line.contains(":=") {
             continue;
@@ -99,41 +62,133 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
         };
         fields.insert(key.trim().to_ascii_lowercase(), value.trim().to_string());
     }
-    let get = |key: &str| {
-        fields
-            .get(key)
-            .ok_or_else(|| IoError::format(path, format!("{key}: missing from the header")))
-    };
-    let dimension: usize = get("dimension")?
+}
+
+/// The factor per axis from the header's `space` to LPS.
+fn lps_from_space(h: &Header<'_>) -> Result<Vector3<f64>, IoError> {
+    Ok(
+        match h.opt("space").map(|s| s.to_ascii_lowercase()).as_deref() {
+            None | Some("left-posterior-superior" | "lps") => Vector3::new(1.0, 1.0, 1.0),
+            Some("right-anterior-superior" | "ras") => Vector3::new(-1.0, -1.0, 1.0),
+            Some("left-anterior-superior" | "las") => Vector3::new(1.0, -1.0, 1.0),
+            Some(other) => {
+                return Err(IoError::unsupported(
+                    h.path,
+                    format!("space: expected LPS, RAS or LAS (patient frames), got {other}"),
+                ))
+            }
+        },
+    )
+}
+
+/// Spacing and direction from `space directions` (the axis vectors, spacing included).
+fn from_space_directions(
+    path: &Path,
+    text: &str,
+    lps: &Vector3<f64>,
+) -> Result<(Vector3<f64>, Matrix3<f64>), IoError> {
+    let axes: Vec<Vector3<f64>> = text
+        .split(')')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| vector(&format!("{s})")))
+        .collect::<Option<_>>()
+        .ok_or_else(|| {
+            IoError::format(
+                path,
+                format!("space directions: expected three (x,y,z) vectors, got `{text}`"),
+            )
+        })?;
+    if axes.len() != 3 {
+        return Err(IoError::format(
+            path,
+            format!(
+                "space directions: expected three vectors, got {}",
+                axes.len()
+            ),
+        ));
+    }
+    let axes: Vec<Vector3<f64>> = axes.iter().map(|a| a.component_mul(lps)).collect();
+    let spacing = Vector3::new(axes[0].norm(), axes[1].norm(), axes[2].norm());
+    if let Some(a) = (0..3).find(|&a| spacing[a] <= 0.0) {
+        return Err(IoError::format(
+            path,
+            format!("space directions: axis {a} has zero length"),
+        ));
+    }
+    let columns = [
+        axes[0] / spacing[0],
+        axes[1] / spacing[1],
+        axes[2] / spacing[2],
+    ];
+    Ok((spacing, Matrix3::from_columns(&columns)))
+}
+
+/// The grid: sizes, then spacing and direction (`space directions`, else `spacings` and the
+/// identity), then `space origin` (voxel 0's centre), all in LPS.
+fn nrrd_grid(
+    h: &Header<'_>,
+) -> Result<(Vec<usize>, Vector3<f64>, Matrix3<f64>, Vector3<f64>), IoError> {
+    let path = h.path;
+    let dimension: usize = h
+        .get("dimension")?
         .parse()
         .map_err(|_| IoError::format(path, "dimension: expected an integer"))?;
     if dimension != 3 {
-        return Err(IoError::format(
+        return Err(IoError::unsupported(
             path,
             format!("dimension: expected 3 for a volume, got {dimension}"),
         ));
     }
-    let sizes: Vec<usize> = get("sizes")?
-        .split_whitespace()
-        .map(|s| s.parse::<usize>())
-        .collect::<Result<_, _>>()
-        .map_err(|_| IoError::format(path, "sizes: expected 3 positive integers"))?;
-    if sizes.len() != 3 || sizes.contains(&0) {
-        return Err(IoError::format(
-            path,
-            format!("sizes: expected 3 positive integers, got {sizes:?}"),
-        ));
-    }
-    let type_name = get("type")?;
-    let (element_size, decode) = element_type(type_name).ok_or_else(|| {
-        IoError::format(
+    let sizes: Vec<usize> = h
+        .numbers("sizes", 3)
+        .map_err(|_| IoError::format(path, "sizes: expected 3 positive integers"))?
+        .ok_or_else(|| IoError::format(path, "sizes: missing from the header"))?;
+    let lps = lps_from_space(h)?;
+    let (spacing, direction) = match h.opt("space directions") {
+        Some(text) => from_space_directions(path, text, &lps)?,
+        None => {
+            let spacing: Vec<f64> = h
+                .numbers("spacings", 3)
+                .map_err(|_| IoError::format(path, "spacings: expected 3 numbers"))?
+                .unwrap_or(vec![1.0; 3]);
+            if spacing.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+                return Err(IoError::format(
+                    path,
+                    format!("spacings: expected 3 finite spacings > 0 mm, got {spacing:?}"),
+                ));
+            }
+            let spacing = Vector3::new(spacing[0], spacing[1], spacing[2]);
+            (spacing, Matrix3::identity())
+        }
+    };
+    let origin = match h.opt("space origin") {
+        Some(text) => vector(text)
+            .ok_or_else(|| {
+                IoError::format(
+                    path,
+                    format!("space origin: expected (x,y,z), got `{text}`"),
+                )
+            })?
+            .component_mul(&lps),
+        None => Vector3::zeros(),
+    };
+    Ok((sizes, spacing, direction, origin))
+}
+
+/// The element type, byte order and encoding of the data.
+fn nrrd_storage(h: &Header<'_>) -> Result<(Scalar, bool, Encoding), IoError> {
+    let path = h.path;
+    let type_name = h.get("type")?;
+    let scalar = nrrd_scalar(type_name).ok_or_else(|| {
+        IoError::unsupported(
             path,
             format!(
                 "type: expected a scalar type (int8 .. uint64, float, double), got {type_name}"
             ),
         )
     })?;
-    let big = match fields.get("endian").map(String::as_str) {
+    let big = match h.opt("endian") {
         None | Some("little") => false,
         Some("big") => true,
         Some(other) => {
@@ -143,156 +198,53 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
             ))
         }
     };
-    let gzip = match get("encoding")?.as_str() {
-        "raw" => false,
-        "gzip" | "gz" => true,
+    let encoding = match h.get("encoding")? {
+        "raw" => Encoding::Raw,
+        "gzip" | "gz" => Encoding::Gzip,
         other => {
-            return Err(IoError::format(
+            return Err(IoError::unsupported(
                 path,
                 format!("encoding: expected raw or gzip, got {other}"),
             ))
         }
     };
-    // Geometry: space directions (with spacing) and origin, else spacings.
-    let lps_from_space = match fields
-        .get("space")
-        .map(|s| s.to_ascii_lowercase())
-        .as_deref()
-    {
-        None => Vector3::new(1.0, 1.0, 1.0),
-        Some("left-posterior-superior" | "lps") => Vector3::new(1.0, 1.0, 1.0),
-        Some("right-anterior-superior" | "ras") => Vector3::new(-1.0, -1.0, 1.0),
-        Some("left-anterior-superior" | "las") => Vector3::new(1.0, -1.0, 1.0),
-        Some(other) => {
-            return Err(IoError::format(
-                path,
-                format!("space: expected LPS, RAS or LAS (patient frames), got {other}"),
-            ))
-        }
+    Ok((scalar, big, encoding))
+}
+
+/// The detached data file the header names, if any.
+fn data_file(h: &Header<'_>) -> Result<Option<PathBuf>, IoError> {
+    let Some(name) = h.opt("data file").or_else(|| h.opt("datafile")) else {
+        return Ok(None);
     };
-    let (spacing, direction) = match fields.get("space directions") {
-        Some(text) => {
-            let axes: Vec<Vector3<f64>> = text
-                .split(')')
-                .map(str::trim)
-                .filter(|s| !s.is_empty())
-                .map(|s| vector(&format!("{s})")))
-                .collect::<Option<_>>()
-                .ok_or_else(|| {
-                    IoError::format(
-                        path,
-                        format!("space directions: expected three (x,y,z) vectors, got `{text}`"),
-                    )
-                })?;
-            if axes.len() != 3 {
-                return Err(IoError::format(
-                    path,
-                    format!(
-                        "space directions: expected three vectors, got {}",
-                        axes.len()
-                    ),
-                ));
-            }
-            let axes: Vec<Vector3<f64>> = axes
-                .iter()
-                .map(|a| a.component_mul(&lps_from_space))
-                .collect();
-            let spacing = Vector3::new(axes[0].norm(), axes[1].norm(), axes[2].norm());
-            if let Some(a) = (0..3).find(|&a| spacing[a] <= 0.0) {
-                return Err(IoError::format(
-                    path,
-                    format!("space directions: axis {a} has zero length"),
-                ));
-            }
-            let direction = Matrix3::from_columns(&[
-                axes[0] / spacing[0],
-                axes[1] / spacing[1],
-                axes[2] / spacing[2],
-            ]);
-            (spacing, direction)
-        }
-        None => {
-            let spacing: Vec<f64> = match fields.get("spacings") {
-                Some(text) => text
-                    .split_whitespace()
-                    .map(|s| s.parse::<f64>())
-                    .collect::<Result<_, _>>()
-                    .map_err(|_| IoError::format(path, "spacings: expected 3 numbers"))?,
-                None => vec![1.0; 3],
-            };
-            if spacing.len() != 3 || spacing.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-                return Err(IoError::format(
-                    path,
-                    format!("spacings: expected 3 finite spacings > 0 mm, got {spacing:?}"),
-                ));
-            }
-            (
-                Vector3::new(spacing[0], spacing[1], spacing[2]),
-                Matrix3::identity(),
-            )
-        }
-    };
-    let origin = match fields.get("space origin") {
-        Some(text) => vector(text)
-            .ok_or_else(|| {
-                IoError::format(
-                    path,
-                    format!("space origin: expected (x,y,z), got `{text}`"),
-                )
-            })?
-            .component_mul(&lps_from_space),
-        None => Vector3::zeros(),
-    };
-    let detached = fields.get("data file").or_else(|| fields.get("datafile"));
-    let (stored, data_path): (Vec<u8>, PathBuf) = match detached {
-        None => (bytes[at..].to_vec(), path.to_path_buf()),
-        Some(name) => {
-            if name.starts_with("LIST") || name.contains('%') {
-                return Err(IoError::format(
-                    path,
-                    format!("data file: expected one file name, got {name}"),
-                ));
-            }
-            let file = path.parent().unwrap_or(Path::new(".")).join(name);
-            (
-                std::fs::read(&file).map_err(|e| IoError::io(&file, e))?,
-                file,
-            )
-        }
-    };
-    let raw = if gzip {
-        let mut out = Vec::new();
-        flate2::read::MultiGzDecoder::new(&stored[..])
-            .read_to_end(&mut out)
-            .map_err(|e| {
-                IoError::format(&data_path, format!("encoding gzip: unreadable stream: {e}"))
-            })?;
-        out
-    } else {
-        stored
-    };
-    let count = sizes[0] * sizes[1] * sizes[2];
-    let expected = count * element_size;
-    // A detached raw file may hold more (byte skip); an attached one must be exact.
-    if raw.len() != expected {
-        return Err(IoError::format(
-            &data_path,
-            format!(
-                "sizes {sizes:?} of {element_size}-byte {type_name}: expected {expected} data bytes, found {}",
-                raw.len()
-            ),
+    if name.starts_with("LIST") || name.contains('%') {
+        return Err(IoError::unsupported(
+            h.path,
+            format!("data file: expected one file name, got {name}"),
         ));
     }
-    let data: Vec<f32> = raw
-        .chunks_exact(element_size)
-        .map(|b| decode(b, big))
-        .collect();
-    if let Some(n) = data.iter().position(|v| !v.is_finite()) {
-        return Err(IoError::format(
-            &data_path,
-            format!("voxel {n}: expected a finite value, got {}", data[n]),
-        ));
-    }
+    Ok(Some(h.path.parent().unwrap_or(Path::new(".")).join(name)))
+}
+
+/// Read a 3D NRRD volume as `f32` in the LPS frame: header, then grid and sizes (checked
+/// against the limits before any data is read), then the data. Errors name the file and the
+/// field.
+pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
+    let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
+    let (header, at) = parse_header(path, &bytes)?;
+    let (sizes, spacing, direction, origin) = nrrd_grid(&header)?;
+    let (scalar, big, encoding) = nrrd_storage(&header)?;
+    let size = DEFAULT_LIMITS.volume(path, "sizes", &sizes, scalar.size)?;
+    let detached;
+    let (stored, data_path): (&[u8], PathBuf) = match data_file(&header)? {
+        None => (&bytes[at..], path.to_path_buf()),
+        Some(file) => {
+            detached = read_file(&file)?;
+            (&detached, file)
+        }
+    };
+    let data = decode_data(&data_path, stored, encoding, size, scalar, big, |n| {
+        format!("voxel {n}")
+    })?;
     let grid = Grid3::new([sizes[0], sizes[1], sizes[2]], spacing, origin, direction)
         .map_err(|e| IoError::format(path, format!("geometry (sizes, space directions): {e}")))?;
     Volume::new(grid, data).map_err(|e| IoError::format(path, e.to_string()))

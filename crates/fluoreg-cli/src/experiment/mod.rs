@@ -69,7 +69,8 @@ pub struct ExperimentArgs {
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
     /// A CT volume (NIfTI, MetaImage, NRRD or a DICOM folder) instead of the built-in
-    /// phantom; its grid centre is put on the isocentre and HU become mu as in GUIDE.md.
+    /// phantom; its grid centre is put on the isocentre and HU become mu with --mu-water
+    /// (`mu = mu_water (1 + HU / 1000)`, clamped at 0).
     #[arg(long)]
     pub volume: Option<PathBuf>,
     /// Halve the volume's resolution this many times (Gaussian blur + 2x decimation) first.
