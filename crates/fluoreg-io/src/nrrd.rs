@@ -124,11 +124,17 @@ fn from_space_directions(
     Ok((spacing, Matrix3::from_columns(&columns)))
 }
 
+/// A header's grid, in LPS.
+struct NrrdGrid {
+    sizes: Vec<usize>,
+    spacing: Vector3<f64>,
+    direction: Matrix3<f64>,
+    origin: Vector3<f64>,
+}
+
 /// The grid: sizes, then spacing and direction (`space directions`, else `spacings` and the
 /// identity), then `space origin` (voxel 0's centre), all in LPS.
-fn nrrd_grid(
-    h: &Header<'_>,
-) -> Result<(Vec<usize>, Vector3<f64>, Matrix3<f64>, Vector3<f64>), IoError> {
+fn nrrd_grid(h: &Header<'_>) -> Result<NrrdGrid, IoError> {
     let path = h.path;
     let dimension: usize = h
         .get("dimension")?
@@ -173,7 +179,12 @@ fn nrrd_grid(
             .component_mul(&lps),
         None => Vector3::zeros(),
     };
-    Ok((sizes, spacing, direction, origin))
+    Ok(NrrdGrid {
+        sizes,
+        spacing,
+        direction,
+        origin,
+    })
 }
 
 /// The element type, byte order and encoding of the data.
@@ -231,7 +242,12 @@ fn data_file(h: &Header<'_>) -> Result<Option<PathBuf>, IoError> {
 pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
     let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
     let (header, at) = parse_header(path, &bytes)?;
-    let (sizes, spacing, direction, origin) = nrrd_grid(&header)?;
+    let NrrdGrid {
+        sizes,
+        spacing,
+        direction,
+        origin,
+    } = nrrd_grid(&header)?;
     let (scalar, big, encoding) = nrrd_storage(&header)?;
     let size = DEFAULT_LIMITS.volume(path, "sizes", &sizes, scalar.size)?;
     let detached;
