@@ -129,22 +129,18 @@ fn demo_carms(views: usize) -> Vec<(String, CArm)> {
         .collect()
 }
 
-/// Run the demo.
-pub fn run(args: &DemoArgs) -> Result<()> {
-    if !(args.noise.is_finite() && (0.0..=1.0).contains(&args.noise)) {
-        return Err(usage(format!(
-            "--noise: expected a fraction in [0, 1], got {}",
-            args.noise
-        )));
-    }
-    let options = args.method.options()?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("fluoreg-demo"));
-    std::fs::create_dir_all(&out)
-        .with_context(|| format!("cannot create the output folder {}", out.display()))?;
+/// The demo's problem: the phantom, its renderer, the unknown pose and the targets.
+struct Problem {
+    volume: fluoreg::Volume<f32>,
+    renderer: RayMarcher,
+    carms: Vec<(String, CArm)>,
+    views: Vec<View>,
+    truth: Pose,
+    initial: Pose,
+}
 
+/// Make the phantom and its targets at the seed's unknown pose.
+fn make_problem(args: &DemoArgs) -> Result<Problem> {
     let started = Instant::now();
     let phantom = PhantomOptions {
         seed: args.phantom_seed,
@@ -159,14 +155,12 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         phantom.seed,
         started.elapsed().as_secs_f64()
     );
-
     let centre = volume.grid.centre_in_ct();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
     let truth = Pose::new(
         random_offset(&mut rng, MAX_TRANSLATION_MM, MAX_ROTATION_DEG),
         centre,
     );
-    let initial = Pose::new([0.0; 6], centre);
     let carms = demo_carms(args.views as usize);
     let cameras = carms
         .iter()
@@ -194,50 +188,75 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         views.len(),
         args.noise * 100.0
     );
+    Ok(Problem {
+        volume,
+        renderer,
+        carms,
+        views,
+        truth,
+        initial: Pose::new([0.0; 6], centre),
+    })
+}
 
-    let points = default_target_points(&volume.grid);
-    let cameras_of = || views.iter().map(|v| &v.camera);
-    let initial_score = score(&truth, &initial, cameras_of(), &points);
+/// Register with every chosen optimiser and score each against the truth.
+fn register_all(
+    args: &DemoArgs,
+    options: &RegistrationOptions,
+    problem: &Problem,
+) -> Result<Vec<Run>> {
+    let points = default_target_points(&problem.volume.grid);
+    let cameras = || problem.views.iter().map(|v| &v.camera);
+    let initial_score = score(&problem.truth, &problem.initial, cameras(), &points);
     let mut runs = Vec::new();
     for &optimizer in &args.optimizer.0 {
         let reporter = Reporter::new(optimizer.name());
         let result = register(
-            &volume,
-            &views,
-            &initial,
+            &problem.volume,
+            &problem.views,
+            &problem.initial,
             &options.clone().with_optimizer(optimizer),
             &mut |e| reporter.event(e),
         );
         reporter.finish();
         let result = result?;
-        let found = score(&truth, &result.pose, cameras_of(), &points);
+        let found = score(&problem.truth, &result.pose, cameras(), &points);
         runs.push(Run {
             optimizer,
             score: TruthScore::new(&initial_score, &found),
             result,
         });
     }
+    Ok(runs)
+}
 
-    write_pictures(&out, &renderer, &views, &initial, &runs)?;
-    let report = DemoReport {
+/// The demo's result file.
+fn report<'a>(
+    args: &DemoArgs,
+    options: &'a RegistrationOptions,
+    problem: &Problem,
+    runs: &'a [Run],
+) -> DemoReport<'a> {
+    let (truth, initial) = (&problem.truth, &problem.initial);
+    DemoReport {
         fluoreg_version: env!("CARGO_PKG_VERSION"),
         command: "demo",
         conventions: CONVENTIONS,
         seed: args.seed,
         phantom_seed: args.phantom_seed,
         noise_fraction: args.noise,
-        rotation_centre_in_ct_mm: centre.coords.into(),
+        rotation_centre_in_ct_mm: truth.centre_in_ct.coords.into(),
         true_params: truth.params,
         true_world_from_ct: matrix4(&truth.world_from_ct_matrix()),
         initial_params: initial.params,
         initial_world_from_ct: matrix4(&initial.world_from_ct_matrix()),
-        views: carms
+        views: problem
+            .carms
             .iter()
-            .zip(&views)
+            .zip(&problem.views)
             .map(|((_, carm), view)| ViewRecord::new(view, Some(carm)))
             .collect(),
         settings: DemoSettings {
-            method: &options,
+            method: options,
             max_offset_translation_mm: MAX_TRANSLATION_MM,
             max_offset_rotation_deg: MAX_ROTATION_DEG,
         },
@@ -245,7 +264,34 @@ pub fn run(args: &DemoArgs) -> Result<()> {
             .iter()
             .map(|r| RunRecord::new(r.optimizer, &r.result, None, Some(r.score.clone())))
             .collect(),
-    };
+    }
+}
+
+/// Run the demo.
+pub fn run(args: &DemoArgs) -> Result<()> {
+    if !(args.noise.is_finite() && (0.0..=1.0).contains(&args.noise)) {
+        return Err(usage(format!(
+            "--noise: expected a fraction in [0, 1], got {}",
+            args.noise
+        )));
+    }
+    let options = args.method.options()?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("fluoreg-demo"));
+    std::fs::create_dir_all(&out)
+        .with_context(|| format!("cannot create the output folder {}", out.display()))?;
+    let problem = make_problem(args)?;
+    let runs = register_all(args, &options, &problem)?;
+    write_pictures(
+        &out,
+        &problem.renderer,
+        &problem.views,
+        &problem.initial,
+        &runs,
+    )?;
+    let report = report(args, &options, &problem, &runs);
     fluoreg_io::write_json(&out.join("result.json"), &report)?;
     print_table(&runs);
     println!(

@@ -1,19 +1,19 @@
 //! `fluoreg register CASE.toml`: one registration from a case file, with progress, a result
 //! file and overlays.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
 use fluoreg::eval::{default_target_points, score};
-use fluoreg::{register, PoseParams, RayMarcher, RegistrationOptions};
+use fluoreg::{register, PoseParams, RayMarcher, RegistrationOptions, RegistrationResult};
 use serde::Serialize;
 
 use crate::progress::Reporter;
 use crate::report::{
     matrix4, Conventions, Matrix4Rows, PoseRecord, RunRecord, TruthScore, ViewRecord, CONVENTIONS,
 };
-use fluoreg_io::case::load_case;
+use fluoreg_io::case::{load_case, Case};
 
 /// Arguments of `fluoreg register`.
 #[derive(Args, Debug)]
@@ -42,15 +42,8 @@ struct RegisterReport<'a> {
     views: Vec<ViewRecord>,
 }
 
-/// Run `fluoreg register`.
-pub fn run(args: &RegisterArgs) -> Result<()> {
-    let case = load_case(&args.case)?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("fluoreg-register"));
-    std::fs::create_dir_all(&out)
-        .with_context(|| format!("cannot create the output folder {}", out.display()))?;
+/// The case's summary line.
+fn describe(case: &Case) {
     let g = &case.volume.grid;
     eprintln!(
         "case {}: volume {} x {} x {} voxels of {:.3} x {:.3} x {:.3} mm, {} view(s), {} with {} levels, {}, {}",
@@ -67,6 +60,35 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         case.options.metric,
         case.options.renderer,
     );
+}
+
+/// Targets, DRRs and overlays of the start and of the result, per view.
+fn write_pictures(out: &Path, case: &Case, result: &RegistrationResult) -> Result<()> {
+    let renderer = RayMarcher::new(&case.volume, None)?;
+    for view in &case.views {
+        crate::report::write_view_pictures(
+            out,
+            &renderer,
+            view,
+            &[
+                ("initial", case.start, [255, 70, 70]),
+                ("found", result.pose, [60, 230, 60]),
+            ],
+        )?;
+    }
+    Ok(())
+}
+
+/// Run `fluoreg register`.
+pub fn run(args: &RegisterArgs) -> Result<()> {
+    let case = load_case(&args.case)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("fluoreg-register"));
+    std::fs::create_dir_all(&out)
+        .with_context(|| format!("cannot create the output folder {}", out.display()))?;
+    describe(&case);
     let reporter = Reporter::new(case.options.optimizer.name());
     let result = register(
         &case.volume,
@@ -77,7 +99,6 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     );
     reporter.finish();
     let result = result?;
-
     let points = default_target_points(&case.volume.grid);
     let cameras = || case.views.iter().map(|v| &v.camera);
     let truth_score = case.truth.map(|truth| {
@@ -86,18 +107,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             &score(&truth, &result.pose, cameras(), &points),
         )
     });
-    let renderer = RayMarcher::new(&case.volume, None)?;
-    for view in &case.views {
-        crate::report::write_view_pictures(
-            &out,
-            &renderer,
-            view,
-            &[
-                ("initial", case.start, [255, 70, 70]),
-                ("found", result.pose, [60, 230, 60]),
-            ],
-        )?;
-    }
+    write_pictures(&out, &case, &result)?;
     let report = RegisterReport {
         fluoreg_version: env!("CARGO_PKG_VERSION"),
         command: "register",
@@ -124,12 +134,18 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             .collect(),
     };
     fluoreg_io::write_json(&out.join("result.json"), &report)?;
+    print_summary(&case, &result, truth_score.as_ref(), &out);
+    Ok(())
+}
+
+/// The found pose (case convention), cost, counts and, with a truth, the TRE.
+fn print_summary(case: &Case, result: &RegistrationResult, truth: Option<&TruthScore>, out: &Path) {
     let p = case.user_params(&result.pose);
     println!(
         "found: t = [{:.3}, {:.3}, {:.3}] mm, r = [{:.3}, {:.3}, {:.3}] deg; cost {:.5}; {} DRRs in {:.1} s",
         p[0], p[1], p[2], p[3], p[4], p[5], result.final_cost, result.drr_count, result.wall_s
     );
-    if let Some(t) = &truth_score {
+    if let Some(t) = truth {
         println!(
             "TRE {:.3} mm -> {:.3} mm (truth given in the case)",
             t.initial_tre_mm, t.final_tre_mm
@@ -139,5 +155,4 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         "wrote {} (result.json, targets, DRRs, overlays)",
         out.display()
     );
-    Ok(())
 }

@@ -218,6 +218,50 @@ pub fn read_dicom_series(
     folder: &Path,
     series_uid: Option<&str>,
 ) -> Result<(Volume<f32>, DicomSeriesInfo), IoError> {
+    let (mut series, skipped) = scan_folder(folder)?;
+    let series_found: Vec<(String, usize)> = series
+        .iter()
+        .map(|(uid, s)| (uid.clone(), s.len()))
+        .collect();
+    let uid = choose_series(folder, &series, series_uid)?;
+    let mut slices = series.remove(&uid).expect("chosen among the series found");
+    if slices.len() < 2 {
+        return Err(IoError::format(
+            folder,
+            format!(
+                "series {uid}: expected at least 2 slices for a volume, got {}",
+                slices.len()
+            ),
+        ));
+    }
+    check_alike(&slices)?;
+    let (row_dir, col_dir) = (slices[0].row_dir, slices[0].col_dir);
+    let normal = row_dir.cross(&col_dir).normalize();
+    slices.sort_by(|a, b| a.position.dot(&normal).total_cmp(&b.position.dot(&normal)));
+    let spacing_z = slice_spacing(&slices, &normal)?;
+    let direction = Matrix3::from_columns(&[row_dir, col_dir, normal]);
+    let volume = assemble(folder, &slices, direction, spacing_z)?;
+    let info = DicomSeriesInfo {
+        series_uid: uid,
+        series_found,
+        skipped,
+        slice_thickness_mm: float_opt(&slices[0].object, tags::SLICE_THICKNESS),
+        transfer_syntax: slices[0]
+            .object
+            .meta()
+            .transfer_syntax()
+            .trim_end_matches('\0')
+            .to_string(),
+    };
+    Ok((volume, info))
+}
+
+/// The slices of each series of a folder, by SeriesInstanceUID.
+type SeriesSlices = BTreeMap<String, Vec<Slice>>;
+
+/// The slices of every series in `folder` (its files, not its subfolders, in name order) and
+/// the files that are not DICOM images.
+fn scan_folder(folder: &Path) -> Result<(SeriesSlices, Vec<PathBuf>), IoError> {
     let entries = std::fs::read_dir(folder).map_err(|e| IoError::io(folder, e))?;
     let mut paths: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -232,71 +276,59 @@ pub fn read_dicom_series(
             None => skipped.push(path.clone()),
         }
     }
-    let series_found: Vec<(String, usize)> = series
-        .iter()
-        .map(|(uid, s)| (uid.clone(), s.len()))
-        .collect();
+    Ok((series, skipped))
+}
+
+/// The series to read: the one asked for, or the only one; an error lists what was found.
+fn choose_series(
+    folder: &Path,
+    series: &SeriesSlices,
+    asked: Option<&str>,
+) -> Result<String, IoError> {
     let listing = || {
-        series_found
+        series
             .iter()
-            .map(|(uid, n)| format!("{uid} ({n} slices)"))
+            .map(|(uid, s)| format!("{uid} ({} slices)", s.len()))
             .collect::<Vec<_>>()
             .join(", ")
     };
-    let uid = match series_uid {
-        Some(uid) => uid.to_string(),
-        None if series.len() == 1 => series.keys().next().cloned().unwrap_or_default(),
-        None if series.is_empty() => {
-            return Err(IoError::format(
-                folder,
-                "expected DICOM image files in the folder, found none",
-            ))
-        }
-        None => {
-            return Err(IoError::format(
-                folder,
-                format!(
-                    "SeriesInstanceUID: the folder holds {} series; choose one: {}",
-                    series.len(),
-                    listing()
-                ),
-            ))
-        }
-    };
-    let mut slices = series.remove(&uid).ok_or_else(|| {
-        IoError::format(
+    match asked {
+        Some(uid) if series.contains_key(uid) => Ok(uid.to_string()),
+        Some(uid) => Err(IoError::format(
             folder,
             format!(
                 "SeriesInstanceUID: no series {uid} here; found {}",
                 listing()
             ),
-        )
-    })?;
-    if slices.len() < 2 {
-        return Err(IoError::format(
+        )),
+        None if series.len() == 1 => Ok(series.keys().next().cloned().unwrap_or_default()),
+        None if series.is_empty() => Err(IoError::format(
+            folder,
+            "expected DICOM image files in the folder, found none",
+        )),
+        None => Err(IoError::format(
             folder,
             format!(
-                "series {uid}: expected at least 2 slices for a volume, got {}",
-                slices.len()
+                "SeriesInstanceUID: the folder holds {} series; choose one: {}",
+                series.len(),
+                listing()
             ),
-        ));
+        )),
     }
+}
+
+/// Every slice has the first one's size, orientation and pixel spacing.
+fn check_alike(slices: &[Slice]) -> Result<(), IoError> {
     let first = &slices[0];
-    let (row_dir, col_dir, spacing2, rows, columns) = (
-        first.row_dir,
-        first.col_dir,
-        first.pixel_spacing,
-        first.rows,
-        first.columns,
-    );
-    for s in &slices {
+    let (rows, columns, spacing2) = (first.rows, first.columns, first.pixel_spacing);
+    for s in slices {
         if s.rows != rows || s.columns != columns {
             return Err(IoError::format(
                 &s.path,
                 format!("Rows/Columns: expected {rows} x {columns} like the series' other slices, got {} x {}", s.rows, s.columns),
             ));
         }
-        if (s.row_dir - row_dir).norm() > 1e-4 || (s.col_dir - col_dir).norm() > 1e-4 {
+        if (s.row_dir - first.row_dir).norm() > 1e-4 || (s.col_dir - first.col_dir).norm() > 1e-4 {
             return Err(IoError::format(
                 &s.path,
                 "ImageOrientationPatient: differs from the series' other slices",
@@ -314,19 +346,21 @@ pub fn read_dicom_series(
             ));
         }
     }
-    let normal = row_dir.cross(&col_dir).normalize();
-    slices.sort_by(|a, b| a.position.dot(&normal).total_cmp(&b.position.dot(&normal)));
-    let gaps: Vec<f64> = slices
+    Ok(())
+}
+
+/// The spacing of slices sorted along `normal`: the median gap, so that one missing slice
+/// shows as the odd gap; refused for a duplicate position, uneven gaps or a tilted series.
+fn slice_spacing(slices: &[Slice], normal: &Vector3<f64>) -> Result<f64, IoError> {
+    let mut sorted: Vec<f64> = slices
         .windows(2)
-        .map(|w| (w[1].position - w[0].position).dot(&normal))
+        .map(|w| (w[1].position - w[0].position).dot(normal))
         .collect();
-    // The median gap is the series' spacing: one missing slice then shows as the odd gap.
-    let mut sorted = gaps.clone();
     sorted.sort_by(f64::total_cmp);
     let spacing_z = sorted[sorted.len() / 2];
     for (k, w) in slices.windows(2).enumerate() {
         let step = w[1].position - w[0].position;
-        let along = step.dot(&normal);
+        let along = step.dot(normal);
         if along < 1e-3 {
             return Err(IoError::format(
                 &w[1].path,
@@ -357,17 +391,30 @@ pub fn read_dicom_series(
             ));
         }
     }
+    Ok(spacing_z)
+}
+
+/// Decode the sorted slices into one volume of HU (sizes checked against the limits first),
+/// with the series' axis directions as the grid's.
+fn assemble(
+    folder: &Path,
+    slices: &[Slice],
+    direction: Matrix3<f64>,
+    spacing_z: f64,
+) -> Result<Volume<f32>, IoError> {
+    let first = &slices[0];
+    let (rows, columns) = (first.rows, first.columns);
     let plane = DEFAULT_LIMITS
         .image(folder, "Rows x Columns", &[columns, rows], 4)?
         .count;
-    let volume_size = DEFAULT_LIMITS.volume(
+    let size = DEFAULT_LIMITS.volume(
         folder,
         "Rows x Columns x slices",
         &[columns, rows, slices.len()],
         4,
     )?;
-    let mut data = Vec::with_capacity(volume_size.count);
-    for s in &slices {
+    let mut data = Vec::with_capacity(size.count);
+    for s in slices {
         let (slope, intercept) = rescale(&s.object, &s.path)?;
         let raw = raw_frame(&s.object, 0, &s.path)?;
         if raw.len() != plane {
@@ -384,28 +431,16 @@ pub fn read_dicom_series(
     // PixelSpacing is (between rows, between columns): i runs along a row (column spacing).
     let grid = Grid3::new(
         [columns, rows, slices.len()],
-        Vector3::new(spacing2[1], spacing2[0], spacing_z),
-        slices[0].position,
-        Matrix3::from_columns(&[row_dir, col_dir, normal]),
+        Vector3::new(first.pixel_spacing[1], first.pixel_spacing[0], spacing_z),
+        first.position,
+        direction,
     )
     .map_err(|e| IoError::format(folder, format!("series geometry: {e}")))?;
     let volume = Volume::new(grid, data).map_err(|e| IoError::format(folder, e.to_string()))?;
     volume
         .check_finite()
         .map_err(|e| IoError::format(folder, e.to_string()))?;
-    let info = DicomSeriesInfo {
-        series_uid: uid,
-        series_found,
-        skipped,
-        slice_thickness_mm: float_opt(&slices[0].object, tags::SLICE_THICKNESS),
-        transfer_syntax: slices[0]
-            .object
-            .meta()
-            .transfer_syntax()
-            .trim_end_matches('\0')
-            .to_string(),
-    };
-    Ok((volume, info))
+    Ok(volume)
 }
 
 /// A radiograph read from DICOM, with what the file says about it.

@@ -46,6 +46,25 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
             )
         })
         .collect();
+    let table = markdown_table(config, &summaries);
+    let heading = heading(config, records);
+    print!("{heading}{table}");
+    fluoreg_io::atomic_write(&out.join("summary.md"), |w| {
+        w.write_all(heading.as_bytes())?;
+        w.write_all(table.as_bytes())
+    })?;
+    let json = summary_json(config, records.len(), &summaries, &by_method);
+    fluoreg_io::write_json(&out.join("summary.json"), &json)?;
+    write_plots(out, config, &by_method)?;
+    eprintln!("wrote {}", out.display());
+    Ok(())
+}
+
+/// One summary per method: the statistics and the median DRR count.
+type Summaries = [(Method, Summary, f64)];
+
+/// The Markdown table, one row per method.
+fn markdown_table(config: &Config, summaries: &Summaries) -> String {
     let one_view = config.protocol == Protocol::OneView;
     let mut table = format!(
         "| optimiser | runs | success (< {s} mm) | < 1 mm | mean final TRE (successes) | \
@@ -59,7 +78,7 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
         },
         pe_sep = if one_view { " --- |" } else { "" },
     );
-    for (m, s, drrs) in &summaries {
+    for (m, s, drrs) in summaries {
         table.push_str(&format!(
             "| {} | {} | {} ({:.0} %) | {} | {:.3} mm | {:.3} mm |{} {:.0} mm | {:.1} s | {:.0} |\n",
             m.name(),
@@ -79,8 +98,13 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
             drrs
         ));
     }
+    table
+}
+
+/// The line above the table: protocol, volume, seed, the spread of initial mTRE.
+fn heading(config: &Config, records: &[RunRecord]) -> String {
     let initial: Vec<f64> = records.iter().map(|r| r.initial_tre_mm).collect();
-    let heading = format!(
+    format!(
         "{} experiment, volume {}, seed {}: initial mTRE {:.1} .. {:.1} mm (median {:.1} mm); \
          capture range = last {} mm bin of initial mTRE up to which >= 95 % succeed\n\n",
         config.protocol,
@@ -90,17 +114,21 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
         initial.iter().copied().fold(0.0, f64::max),
         fluoreg::eval::experiment::median(&initial),
         config.bin_mm
-    );
-    print!("{heading}{table}");
-    fluoreg_io::atomic_write(&out.join("summary.md"), |w| {
-        w.write_all(heading.as_bytes())?;
-        w.write_all(table.as_bytes())
-    })?;
-    let json = serde_json::json!({
+    )
+}
+
+/// summary.json.
+fn summary_json(
+    config: &Config,
+    registrations: usize,
+    summaries: &Summaries,
+    by_method: &BTreeMap<Method, Vec<&RunRecord>>,
+) -> serde_json::Value {
+    serde_json::json!({
         "protocol": config.protocol,
         "success_mm": config.success_mm,
         "bin_mm": config.bin_mm,
-        "registrations": records.len(),
+        "registrations": registrations,
         "optimizers": summaries.iter().map(|(m, s, drrs)| serde_json::json!({
             "optimizer": m.optimizer,
             "method": m.name(),
@@ -122,10 +150,47 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
                 "lo_mm": b.lo_mm, "hi_mm": b.hi_mm, "runs": b.runs, "successes": b.successes,
             })).collect::<Vec<_>>(),
         })).collect::<Vec<_>>(),
-    });
-    fluoreg_io::write_json(&out.join("summary.json"), &json)?;
-    write_plots(out, config, &by_method)?;
-    eprintln!("wrote {}", out.display());
+    })
+}
+
+/// The success rate per bin of initial mTRE, one line per method.
+fn write_rate_plot(
+    out: &Path,
+    config: &Config,
+    by_method: &BTreeMap<Method, Vec<&RunRecord>>,
+    title: &str,
+) -> Result<()> {
+    let rates: Vec<Series> = by_method
+        .iter()
+        .map(|(m, rs)| {
+            let outcomes: Vec<RunOutcome> = rs.iter().map(|r| r.outcome()).collect();
+            Series {
+                name: m.name(),
+                points: success_by_bin(&outcomes, config.success_mm, config.bin_mm)
+                    .iter()
+                    .filter(|b| b.runs > 0)
+                    .map(|b| {
+                        (
+                            0.5 * (b.lo_mm + b.hi_mm),
+                            100.0 * b.successes as f64 / b.runs as f64,
+                        )
+                    })
+                    .collect(),
+            }
+        })
+        .collect();
+    save_plot(
+        &out.join("success_by_bin"),
+        &Plot::Rate {
+            title: format!(
+                "Success (final mTRE < {} mm) per {} mm bin, {title}",
+                config.success_mm, config.bin_mm
+            ),
+            x_label: "initial mTRE (mm), bin centre".into(),
+            y_label: "success rate (%)".into(),
+            series: rates,
+        },
+    )?;
     Ok(())
 }
 
@@ -189,38 +254,7 @@ fn write_plots(
             },
         )?;
     }
-    let rates: Vec<Series> = by_method
-        .iter()
-        .map(|(m, rs)| {
-            let outcomes: Vec<RunOutcome> = rs.iter().map(|r| r.outcome()).collect();
-            Series {
-                name: m.name(),
-                points: success_by_bin(&outcomes, config.success_mm, config.bin_mm)
-                    .iter()
-                    .filter(|b| b.runs > 0)
-                    .map(|b| {
-                        (
-                            0.5 * (b.lo_mm + b.hi_mm),
-                            100.0 * b.successes as f64 / b.runs as f64,
-                        )
-                    })
-                    .collect(),
-            }
-        })
-        .collect();
-    save_plot(
-        &out.join("success_by_bin"),
-        &Plot::Rate {
-            title: format!(
-                "Success (final mTRE < {} mm) per {} mm bin, {title}",
-                config.success_mm, config.bin_mm
-            ),
-            x_label: "initial mTRE (mm), bin centre".into(),
-            y_label: "success rate (%)".into(),
-            series: rates,
-        },
-    )?;
-    Ok(())
+    write_rate_plot(out, config, by_method, &title)
 }
 
 fn mean(v: &[f64]) -> f64 {
