@@ -3,9 +3,11 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use fluoreg::{render, CArm, DrrValue, HuToMu, Pose, RayMarcher, Renderer, Siddon};
+use fluoreg::{render, CArm, Camera, DrrValue, HuToMu, Placement, RayMarcher, Renderer, Siddon};
+
+use crate::method::usage;
 
 /// Benchmarks.
 #[derive(Subcommand, Debug)]
@@ -32,27 +34,63 @@ pub struct DrrBenchArgs {
     pub threads: Vec<usize>,
 }
 
-/// Run a benchmark.
-pub fn run(command: &BenchCommand) -> Result<()> {
-    let BenchCommand::Drr(args) = command;
-    if args.repeats == 0 || args.threads.contains(&0) {
-        bail!("--repeats and --threads: expected counts >= 1");
-    }
-    let path = match &args.volume {
+/// The median wall time of one DRR, ms, over `repeats` after one warm-up, on `threads`.
+fn median_ms(
+    renderer: &dyn Renderer,
+    camera: &Camera,
+    world_from_ct: &nalgebra::Isometry3<f64>,
+    threads: usize,
+    repeats: usize,
+) -> Result<f64> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
+    let mut times: Vec<f64> = pool.install(|| {
+        render(renderer, camera, world_from_ct, DrrValue::LineIntegral);
+        (0..repeats)
+            .map(|_| {
+                let t = Instant::now();
+                let drr = render(renderer, camera, world_from_ct, DrrValue::LineIntegral);
+                std::hint::black_box(drr);
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect()
+    });
+    times.sort_by(f64::total_cmp);
+    Ok(times[times.len() / 2])
+}
+
+/// The CT to time: `--volume`, else the shared data's chest CT.
+fn volume_path(args: &DrrBenchArgs) -> Result<PathBuf> {
+    Ok(match &args.volume {
         Some(p) => p.clone(),
         None => PathBuf::from(
             std::env::var_os("FLUOREG_DATA")
                 .context("no --volume given and FLUOREG_DATA is not set")?,
         )
         .join("chest_ct.nii.gz"),
-    };
+    })
+}
+
+/// Run a benchmark.
+pub fn run(command: &BenchCommand) -> Result<()> {
+    let BenchCommand::Drr(args) = command;
+    if args.repeats == 0 || args.threads.contains(&0) {
+        return Err(usage("--repeats and --threads: expected counts >= 1"));
+    }
+    if let Some(d) = args.detector.iter().find(|d| **d != 256 && **d != 512) {
+        return Err(usage(format!(
+            "--detector: expected 256 or 512 (the reference geometries), got {d}"
+        )));
+    }
+    let path = volume_path(args)?;
     let hu = fluoreg_io::read_volume(&path, None)?;
     // plastimatch's HU rule, so that the numbers compare with `bench/peers/plastimatch.sh`.
     let mu = HuToMu::plastimatch().apply(&hu);
     drop(hu);
-    let centre = mu.grid.centre_in_ct();
-    let placement =
-        Pose::new([-centre.x, -centre.y, -centre.z, 0.0, 0.0, 0.0], centre).world_from_ct();
+    let placement = Placement::isocentre(&mu.grid)
+        .pose([0.0; 6])
+        .world_from_ct();
     let marcher = RayMarcher::new(&mu, None)?;
     let siddon = Siddon::new(&mu)?;
     println!(
@@ -83,9 +121,6 @@ pub fn run(command: &BenchCommand) -> Result<()> {
     ];
     println!("| detector | renderer | threads | ms per DRR | Mrays/s | Msamples/s |");
     println!("| --- | --- | --- | --- | --- | --- |");
-    if let Some(d) = args.detector.iter().find(|d| **d != 256 && **d != 512) {
-        bail!("--detector: expected 256 or 512 (the reference geometries), got {d}");
-    }
     let sizes = [(256usize, 1.5), (512, 0.75)];
     for (size, pixel_mm) in sizes.into_iter().filter(|(s, _)| args.detector.contains(s)) {
         let camera = CArm::new(850.0, 1020.0, size, size, pixel_mm).camera()?;
@@ -93,32 +128,13 @@ pub fn run(command: &BenchCommand) -> Result<()> {
         let (samples, _) = marcher.sample_counts(&camera, &placement);
         for (name, renderer) in &renderers {
             for &threads in &args.threads {
-                let pool = rayon::ThreadPoolBuilder::new()
-                    .num_threads(threads)
-                    .build()?;
-                let mut times: Vec<f64> = pool.install(|| {
-                    render(
-                        renderer.as_ref(),
-                        &camera,
-                        &placement,
-                        DrrValue::LineIntegral,
-                    );
-                    (0..args.repeats)
-                        .map(|_| {
-                            let t = Instant::now();
-                            let drr = render(
-                                renderer.as_ref(),
-                                &camera,
-                                &placement,
-                                DrrValue::LineIntegral,
-                            );
-                            std::hint::black_box(drr);
-                            t.elapsed().as_secs_f64() * 1e3
-                        })
-                        .collect()
-                });
-                times.sort_by(f64::total_cmp);
-                let ms = times[times.len() / 2];
+                let ms = median_ms(
+                    renderer.as_ref(),
+                    &camera,
+                    &placement,
+                    threads,
+                    args.repeats,
+                )?;
                 let msamples = if name.starts_with("trilinear") {
                     format!("{:.0}", samples as f64 / (ms * 1e3))
                 } else {

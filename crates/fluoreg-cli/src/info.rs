@@ -64,93 +64,73 @@ fn is_volume_name(path: &Path) -> bool {
         .any(|e| n.ends_with(e))
 }
 
-/// Run `fluoreg info`.
-pub fn run(args: &InfoArgs) -> Result<()> {
-    let path = &args.file;
-    let name = path.to_string_lossy().to_ascii_lowercase();
-    if name.ends_with(".toml") {
-        let case = load_case(path)?;
+/// A case file: everything it names read and checked.
+fn case_info(path: &Path) -> Result<()> {
+    let case = load_case(path)?;
+    println!(
+        "case file: {} (every file it names was read)",
+        path.display()
+    );
+    print_volume(&case.volume);
+    println!("  (values above are attenuation, 1/mm, after the case's HU conversion)");
+    for v in &case.views {
+        let (lo, hi) = range(&v.image.data);
+        let s = v.camera.source_in_world();
         println!(
-            "case file: {} (every file it names was read)",
-            path.display()
+            "view {}: {} x {} px of {:?} mm, values {lo} .. {hi}, source at ({:.1}, {:.1}, {:.1}) mm, weight {}{}",
+            v.name,
+            v.image.width,
+            v.image.height,
+            v.camera.pixel_spacing_mm(),
+            s.x,
+            s.y,
+            s.z,
+            v.weight,
+            if v.mask.is_some() { ", masked" } else { "" }
         );
-        print_volume(&case.volume);
-        println!("  (values above are attenuation, 1/mm, after the case's HU conversion)");
-        for v in &case.views {
-            let (lo, hi) = range(&v.image.data);
-            let s = v.camera.source_in_world();
-            println!(
-                "view {}: {} x {} px of {:?} mm, values {lo} .. {hi}, source at ({:.1}, {:.1}, {:.1}) mm, weight {}{}",
-                v.name,
-                v.image.width,
-                v.image.height,
-                v.camera.pixel_spacing_mm(),
-                s.x,
-                s.y,
-                s.z,
-                v.weight,
-                if v.mask.is_some() { ", masked" } else { "" }
-            );
-        }
+    }
+    println!(
+        "start: {:?} (case convention); method: {} with {} levels, metric {}",
+        case.user_params(&case.start),
+        case.options.optimizer.name(),
+        case.options.levels,
+        case.options.metric
+    );
+    if let Some(t) = &case.truth {
+        println!("truth: {:?}", case.user_params(t));
+    }
+    println!("case OK");
+    Ok(())
+}
+
+/// A DICOM series folder.
+fn dicom_folder_info(path: &Path, series_uid: Option<&str>) -> Result<()> {
+    let (volume, info) = fluoreg_io::read_dicom_series(path, series_uid)?;
+    println!("DICOM folder: {}", path.display());
+    for (uid, n) in &info.series_found {
+        let mark = if *uid == info.series_uid {
+            " (read)"
+        } else {
+            ""
+        };
+        println!("series {uid}: {n} slices{mark}");
+    }
+    for s in &info.skipped {
+        println!("skipped (not a DICOM image): {}", s.display());
+    }
+    println!("transfer syntax: {}", info.transfer_syntax);
+    if let Some(t) = info.slice_thickness_mm {
         println!(
-            "start: {:?} (case convention); method: {} with {} levels, metric {}",
-            case.user_params(&case.start),
-            case.options.optimizer.name(),
-            case.options.levels,
-            case.options.metric
+            "SliceThickness {t} mm; spacing from ImagePositionPatient {:.4} mm",
+            volume.grid.spacing_mm[2]
         );
-        if let Some(t) = &case.truth {
-            println!("truth: {:?}", case.user_params(t));
-        }
-        println!("case OK");
-        return Ok(());
     }
-    if path.is_dir() {
-        let (volume, info) = fluoreg_io::read_dicom_series(path, args.series_uid.as_deref())?;
-        println!("DICOM folder: {}", path.display());
-        for (uid, n) in &info.series_found {
-            let mark = if *uid == info.series_uid {
-                " (read)"
-            } else {
-                ""
-            };
-            println!("series {uid}: {n} slices{mark}");
-        }
-        for s in &info.skipped {
-            println!("skipped (not a DICOM image): {}", s.display());
-        }
-        println!("transfer syntax: {}", info.transfer_syntax);
-        if let Some(t) = info.slice_thickness_mm {
-            println!(
-                "SliceThickness {t} mm; spacing from ImagePositionPatient {:.4} mm",
-                volume.grid.spacing_mm[2]
-            );
-        }
-        print_volume(&volume);
-        return Ok(());
-    }
-    let meta = name.ends_with(".mha") || name.ends_with(".mhd");
-    let volume = if is_volume_name(path) {
-        Some(fluoreg_io::read_volume(path, None)?)
-    } else if meta {
-        // A MetaImage may hold an image or a volume: NDims decides.
-        match fluoreg_io::read_mha_volume(path) {
-            Ok(v) => Some(v),
-            Err(e) if e.to_string().contains("expected 3 for a volume") => None,
-            Err(e) => return Err(e.into()),
-        }
-    } else {
-        None
-    };
-    if let Some(volume) = volume {
-        println!(
-            "volume: {} ({:?})",
-            path.display(),
-            fluoreg_io::volume_format(path)?
-        );
-        print_volume(&volume);
-        return Ok(());
-    }
+    print_volume(&volume);
+    Ok(())
+}
+
+/// A 2D image (DICOM, PNG, TIFF, MetaImage).
+fn image_info(path: &Path, name: &str) -> Result<()> {
     // A DICOM file is decoded once, keeping what the file says about it.
     let dicom = if name.ends_with(".dcm") || name.ends_with(".dicom") {
         Some(fluoreg_io::read_dicom_image(path, 0)?)
@@ -186,4 +166,39 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Run `fluoreg info`.
+pub fn run(args: &InfoArgs) -> Result<()> {
+    let path = &args.file;
+    let name = path.to_string_lossy().to_ascii_lowercase();
+    if name.ends_with(".toml") {
+        return case_info(path);
+    }
+    if path.is_dir() {
+        return dicom_folder_info(path, args.series_uid.as_deref());
+    }
+    let meta = name.ends_with(".mha") || name.ends_with(".mhd");
+    let volume = if is_volume_name(path) {
+        Some(fluoreg_io::read_volume(path, None)?)
+    } else if meta {
+        // A MetaImage may hold an image or a volume: NDims decides.
+        match fluoreg_io::read_mha_volume(path) {
+            Ok(v) => Some(v),
+            Err(e) if e.to_string().contains("expected 3 for a volume") => None,
+            Err(e) => return Err(e.into()),
+        }
+    } else {
+        None
+    };
+    if let Some(volume) = volume {
+        println!(
+            "volume: {} ({:?})",
+            path.display(),
+            fluoreg_io::volume_format(path)?
+        );
+        print_volume(&volume);
+        return Ok(());
+    }
+    image_info(path, &name)
 }

@@ -115,10 +115,9 @@ fn axis_max(values: impl Iterator<Item = f64>) -> f64 {
     }
 }
 
-fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, plot: &Plot) -> Result<()> {
-    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("plot: {e}");
-    root.fill(&WHITE).map_err(e)?;
-    let (title, x_label, y_label, series) = match plot {
+/// Title, axis labels and series of a plot.
+fn parts(plot: &Plot) -> (&str, &str, &str, &[Series]) {
+    match plot {
         Plot::Scatter {
             title,
             x_label,
@@ -132,7 +131,13 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, plot: &Plot) -> Resul
             y_label,
             series,
         } => (title, x_label, y_label, series),
-    };
+    }
+}
+
+/// The axes' upper ends: the data's with a margin; a scatter with its diagonal is square, a
+/// rate runs to 105 %.
+fn ranges(plot: &Plot) -> (f64, f64) {
+    let series = parts(plot).3;
     let all = || series.iter().flat_map(|s| s.points.iter());
     let x_max = axis_max(all().map(|p| p.0));
     let y_max = match plot {
@@ -141,6 +146,14 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, plot: &Plot) -> Resul
         Plot::Scatter { .. } => axis_max(all().map(|p| p.1)),
         Plot::Rate { .. } => 105.0,
     };
+    (x_max, y_max)
+}
+
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, plot: &Plot) -> Result<()> {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("plot: {e}");
+    root.fill(&WHITE).map_err(e)?;
+    let (title, x_label, y_label, series) = parts(plot);
+    let (x_max, y_max) = ranges(plot);
     let mut chart = ChartBuilder::on(root)
         .caption(title, (FONT, 20))
         .margin(15)

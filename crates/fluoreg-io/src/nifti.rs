@@ -157,6 +157,29 @@ struct Geometry {
 }
 
 impl Geometry {
+    /// The geometry fields of a NIfTI-2 header (64-bit floats at their NIfTI-2 offsets).
+    fn of_nifti2(f: &Fields) -> Self {
+        let row = |at: usize| [f.f64(at), f.f64(at + 8), f.f64(at + 16), f.f64(at + 24)];
+        let mut pixdim = [0.0; 8];
+        for (k, p) in pixdim.iter_mut().enumerate() {
+            *p = f.f64(104 + 8 * k);
+        }
+        Geometry {
+            sform_code: f.i32(348),
+            srow_x: row(400),
+            srow_y: row(432),
+            srow_z: row(464),
+            qform_code: f.i32(344),
+            quatern_b: f.f64(352),
+            quatern_c: f.f64(360),
+            quatern_d: f.f64(368),
+            quatern_x: f.f64(376),
+            quatern_y: f.f64(384),
+            quatern_z: f.f64(392),
+            pixdim,
+        }
+    }
+
     fn of_nifti1(h: &nifti::NiftiHeader) -> Self {
         let f = |v: f32| v as f64;
         Self {
@@ -315,6 +338,29 @@ fn nifti2_bytes(path: &Path) -> Result<Option<Vec<u8>>, IoError> {
     Ok(Some(bytes))
 }
 
+/// Decodes the element at a byte offset of a NIfTI-2 file.
+type Nifti2Decoder = fn(&Fields, usize) -> f64;
+
+/// Bytes per element and decoder of a NIfTI-2 `datatype`.
+fn nifti2_scalar(path: &Path, datatype: i16) -> Result<(usize, Nifti2Decoder), IoError> {
+    Ok(match datatype {
+        2 => (1, |f, at| f.bytes[at] as f64),
+        256 => (1, |f, at| f.bytes[at] as i8 as f64),
+        4 => (2, |f, at| f.i16(at) as f64),
+        512 => (2, |f, at| f.u16(at) as f64),
+        8 => (4, |f, at| f.i32(at) as f64),
+        768 => (4, |f, at| f.u32(at) as f64),
+        16 => (4, |f, at| f.f32(at) as f64),
+        64 => (8, |f, at| f.f64(at)),
+        other => {
+            return Err(IoError::unsupported(
+                path,
+                format!("datatype: expected an integer or float scalar type (codes 2, 4, 8, 16, 64, 256, 512, 768), got {other}"),
+            ))
+        }
+    })
+}
+
 /// A NIfTI-2 file (header at byte 0, data at `vox_offset`).
 fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
     if b.len() < 540 {
@@ -328,12 +374,7 @@ fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
     }
     let big = i32::from_le_bytes(b[0..4].try_into().expect("4")) != 540;
     let f = Fields { bytes: b, big };
-    let (i16_at, i32_at, i64_at, f64_at) = (
-        |at| f.i16(at),
-        |at| f.i32(at),
-        |at| f.i64(at),
-        |at| f.f64(at),
-    );
+    let (i16_at, i64_at, f64_at) = (|at| f.i16(at), |at| f.i64(at), |at| f.f64(at));
     if &b[4..8] != b"n+2\0" {
         return Err(IoError::format(
             path,
@@ -359,23 +400,7 @@ fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
     }
     let dims = [dim[1] as usize, dim[2] as usize, dim[3] as usize];
     let datatype = i16_at(12);
-    type Decoder = fn(&Fields, usize) -> f64;
-    let (size, decode): (usize, Decoder) = match datatype {
-        2 => (1, |f, at| f.bytes[at] as f64),
-        256 => (1, |f, at| f.bytes[at] as i8 as f64),
-        4 => (2, |f, at| f.i16(at) as f64),
-        512 => (2, |f, at| f.u16(at) as f64),
-        8 => (4, |f, at| f.i32(at) as f64),
-        768 => (4, |f, at| f.u32(at) as f64),
-        16 => (4, |f, at| f.f32(at) as f64),
-        64 => (8, |f, at| f.f64(at)),
-        other => {
-            return Err(IoError::format(
-                path,
-                format!("datatype: expected an integer or float scalar type (codes 2, 4, 8, 16, 64, 256, 512, 768), got {other}"),
-            ))
-        }
-    };
+    let (size, decode) = nifti2_scalar(path, datatype)?;
     let offset = i64_at(168);
     let count = DEFAULT_LIMITS.volume(path, "dim", &dims, size)?.count;
     let end = (offset.max(0) as usize).checked_add(count * size);
@@ -405,26 +430,7 @@ fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
         .step_by(size)
         .map(|at| (slope * decode(&f, at) + inter) as f32)
         .collect();
-    let row = |at: usize| [f64_at(at), f64_at(at + 8), f64_at(at + 16), f64_at(at + 24)];
-    let mut pixdim = [0.0; 8];
-    for (k, p) in pixdim.iter_mut().enumerate() {
-        *p = f64_at(104 + 8 * k);
-    }
-    let geometry = Geometry {
-        sform_code: i32_at(348),
-        srow_x: row(400),
-        srow_y: row(432),
-        srow_z: row(464),
-        qform_code: i32_at(344),
-        quatern_b: f64_at(352),
-        quatern_c: f64_at(360),
-        quatern_d: f64_at(368),
-        quatern_x: f64_at(376),
-        quatern_y: f64_at(384),
-        quatern_z: f64_at(392),
-        pixdim,
-    };
-    volume_from(path, dims, &geometry, data)
+    volume_from(path, dims, &Geometry::of_nifti2(&f), data)
 }
 
 /// Write a volume as single-file NIfTI-1 float32 (`.nii`, or gzip-compressed when the name

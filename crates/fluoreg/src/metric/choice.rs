@@ -100,6 +100,102 @@ fn number<T: FromStr>(text: &str, part: &str, expected: &str) -> Result<T, Error
     part.parse().map_err(|_| bad(text, expected))
 }
 
+/// Fails with the usage when more than `n` parameters are given.
+fn at_most(text: &str, args: &[&str], n: usize, usage: &str) -> Result<(), Error> {
+    if args.len() > n {
+        Err(bad(text, usage))
+    } else {
+        Ok(())
+    }
+}
+
+fn local_ncc(text: &str, args: &[&str]) -> Result<MetricChoice, Error> {
+    let usage = "local-ncc[:PATCH] with an odd PATCH >= 3";
+    at_most(text, args, 1, usage)?;
+    let patch = match args.first() {
+        Some(p) => number(text, p, usage)?,
+        None => 11,
+    };
+    if patch < 3 || patch % 2 == 0 {
+        return Err(bad(text, usage));
+    }
+    Ok(MetricChoice::LocalNcc { patch })
+}
+
+fn grad_ncc(text: &str, args: &[&str]) -> Result<MetricChoice, Error> {
+    let usage = "grad-ncc[:SIGMA] with a smoothing SIGMA >= 0 pixels";
+    at_most(text, args, 1, usage)?;
+    let sigma_px: f64 = match args.first() {
+        Some(p) => number(text, p, usage)?,
+        None => 0.0,
+    };
+    if !(sigma_px.is_finite() && sigma_px >= 0.0) {
+        return Err(bad(text, usage));
+    }
+    Ok(MetricChoice::GradientNcc { sigma_px })
+}
+
+fn mutual_information(text: &str, args: &[&str], normalized: bool) -> Result<MetricChoice, Error> {
+    let usage = "mi[:BINS[:linear|parzen]] (or nmi) with 4 <= BINS <= 4096";
+    at_most(text, args, 2, usage)?;
+    let bins = match args.first() {
+        Some(p) => number(text, p, usage)?,
+        None => 64,
+    };
+    if !(4..=4096).contains(&bins) {
+        return Err(bad(text, usage));
+    }
+    let binning = match args.get(1).copied() {
+        None | Some("parzen") => Binning::Parzen,
+        Some("linear") => Binning::Linear,
+        Some(_) => return Err(bad(text, usage)),
+    };
+    Ok(MetricChoice::MutualInformation(MutualInformation {
+        bins,
+        binning,
+        normalized,
+    }))
+}
+
+fn pattern_intensity(text: &str, args: &[&str]) -> Result<MetricChoice, Error> {
+    let usage = "pattern-intensity[:RADIUS[:SIGMA]] with RADIUS in 1..=32, SIGMA > 0";
+    at_most(text, args, 2, usage)?;
+    let mut p = PatternIntensity::default();
+    if let Some(r) = args.first() {
+        p.radius = number(text, r, usage)?;
+    }
+    if let Some(s) = args.get(1) {
+        p.sigma_fraction = number(text, s, usage)?;
+    }
+    if !((1..=32).contains(&p.radius) && p.sigma_fraction.is_finite() && p.sigma_fraction > 0.0) {
+        return Err(bad(text, usage));
+    }
+    Ok(MetricChoice::PatternIntensity(p))
+}
+
+fn multiscale_ncc(text: &str, args: &[&str]) -> Result<MetricChoice, Error> {
+    let usage = "multiscale-ncc[:SCALE*WEIGHT,...] with SCALE = global or an odd \
+                 window side >= 3 and WEIGHT > 0";
+    at_most(text, args, 1, usage)?;
+    let Some(list) = args.first() else {
+        return Ok(MetricChoice::MultiscaleNcc(MultiscaleNcc::default()));
+    };
+    let mut scales = Vec::new();
+    for item in list.split(',') {
+        let (scale, weight) = item.split_once('*').ok_or_else(|| bad(text, usage))?;
+        let weight: f64 = number(text, weight, usage)?;
+        let scale = match scale {
+            "global" => None,
+            p => Some(number::<usize>(text, p, usage)?),
+        };
+        if !(weight.is_finite() && weight > 0.0) || scale.is_some_and(|p| p < 3 || p % 2 == 0) {
+            return Err(bad(text, usage));
+        }
+        scales.push((scale, weight));
+    }
+    Ok(MetricChoice::MultiscaleNcc(MultiscaleNcc { scales }))
+}
+
 impl FromStr for MetricChoice {
     type Err = Error;
 
@@ -107,122 +203,26 @@ impl FromStr for MetricChoice {
         let mut parts = text.trim().split(':');
         let name = parts.next().unwrap_or("");
         let args: Vec<&str> = parts.collect();
-        let at_most = |n: usize, usage: &str| -> Result<(), Error> {
-            if args.len() > n {
-                Err(bad(text, usage))
-            } else {
-                Ok(())
-            }
+        let plain = |choice: MetricChoice| {
+            at_most(text, &args, 0, name)?;
+            Ok(choice)
         };
-        let choice = match name {
-            "ncc" => {
-                at_most(0, "ncc")?;
-                MetricChoice::Ncc
-            }
-            "ssd" => {
-                at_most(0, "ssd")?;
-                MetricChoice::Ssd
-            }
-            "grad-diff" => {
-                at_most(0, "grad-diff")?;
-                MetricChoice::GradientDifference
-            }
-            "local-ncc" => {
-                let usage = "local-ncc[:PATCH] with an odd PATCH >= 3";
-                at_most(1, usage)?;
-                let patch = match args.first() {
-                    Some(p) => number(text, p, usage)?,
-                    None => 11,
-                };
-                if patch < 3 || patch % 2 == 0 {
-                    return Err(bad(text, usage));
-                }
-                MetricChoice::LocalNcc { patch }
-            }
-            "grad-ncc" => {
-                let usage = "grad-ncc[:SIGMA] with a smoothing SIGMA >= 0 pixels";
-                at_most(1, usage)?;
-                let sigma_px: f64 = match args.first() {
-                    Some(p) => number(text, p, usage)?,
-                    None => 0.0,
-                };
-                if !(sigma_px.is_finite() && sigma_px >= 0.0) {
-                    return Err(bad(text, usage));
-                }
-                MetricChoice::GradientNcc { sigma_px }
-            }
-            "mi" | "nmi" => {
-                let usage = "mi[:BINS[:linear|parzen]] (or nmi) with 4 <= BINS <= 4096";
-                at_most(2, usage)?;
-                let bins = match args.first() {
-                    Some(p) => number(text, p, usage)?,
-                    None => 64,
-                };
-                if !(4..=4096).contains(&bins) {
-                    return Err(bad(text, usage));
-                }
-                let binning = match args.get(1).copied() {
-                    None | Some("parzen") => Binning::Parzen,
-                    Some("linear") => Binning::Linear,
-                    Some(_) => return Err(bad(text, usage)),
-                };
-                MetricChoice::MutualInformation(MutualInformation {
-                    bins,
-                    binning,
-                    normalized: name == "nmi",
-                })
-            }
-            "pattern-intensity" => {
-                let usage = "pattern-intensity[:RADIUS[:SIGMA]] with RADIUS in 1..=32, SIGMA > 0";
-                at_most(2, usage)?;
-                let mut p = PatternIntensity::default();
-                if let Some(r) = args.first() {
-                    p.radius = number(text, r, usage)?;
-                }
-                if let Some(s) = args.get(1) {
-                    p.sigma_fraction = number(text, s, usage)?;
-                }
-                if !((1..=32).contains(&p.radius)
-                    && p.sigma_fraction.is_finite()
-                    && p.sigma_fraction > 0.0)
-                {
-                    return Err(bad(text, usage));
-                }
-                MetricChoice::PatternIntensity(p)
-            }
-            "multiscale-ncc" => {
-                let usage = "multiscale-ncc[:SCALE*WEIGHT,...] with SCALE = global or an odd \
-                             window side >= 3 and WEIGHT > 0";
-                at_most(1, usage)?;
-                let Some(list) = args.first() else {
-                    return Ok(MetricChoice::MultiscaleNcc(MultiscaleNcc::default()));
-                };
-                let mut scales = Vec::new();
-                for item in list.split(',') {
-                    let (scale, weight) = item.split_once('*').ok_or_else(|| bad(text, usage))?;
-                    let weight: f64 = number(text, weight, usage)?;
-                    let scale = match scale {
-                        "global" => None,
-                        p => Some(number::<usize>(text, p, usage)?),
-                    };
-                    if !(weight.is_finite() && weight > 0.0)
-                        || scale.is_some_and(|p| p < 3 || p % 2 == 0)
-                    {
-                        return Err(bad(text, usage));
-                    }
-                    scales.push((scale, weight));
-                }
-                MetricChoice::MultiscaleNcc(MultiscaleNcc { scales })
-            }
-            _ => {
-                return Err(bad(
-                    text,
-                    "one of ncc, local-ncc, multiscale-ncc, grad-ncc, grad-diff, mi, nmi, ssd, \
-                     pattern-intensity",
-                ))
-            }
-        };
-        Ok(choice)
+        match name {
+            "ncc" => plain(MetricChoice::Ncc),
+            "ssd" => plain(MetricChoice::Ssd),
+            "grad-diff" => plain(MetricChoice::GradientDifference),
+            "local-ncc" => local_ncc(text, &args),
+            "grad-ncc" => grad_ncc(text, &args),
+            "mi" => mutual_information(text, &args, false),
+            "nmi" => mutual_information(text, &args, true),
+            "pattern-intensity" => pattern_intensity(text, &args),
+            "multiscale-ncc" => multiscale_ncc(text, &args),
+            _ => Err(bad(
+                text,
+                "one of ncc, local-ncc, multiscale-ncc, grad-ncc, grad-diff, mi, nmi, ssd, \
+                 pattern-intensity",
+            )),
+        }
     }
 }
 
