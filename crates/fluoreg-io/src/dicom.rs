@@ -461,6 +461,52 @@ pub struct DicomImage {
     pub frames: u32,
 }
 
+/// NumberOfFrames (1 when absent), checked to hold `frame`, and every frame's size checked
+/// against the limits before the decoder allocates them (Rows or Columns = 0 refused too).
+fn frame_count(
+    object: &DefaultDicomObject,
+    path: &Path,
+    frame: u32,
+    rows: usize,
+    columns: usize,
+) -> Result<u32, IoError> {
+    let frames = object
+        .element_opt(tags::NUMBER_OF_FRAMES)
+        .ok()
+        .flatten()
+        .and_then(|e| e.to_int::<u32>().ok())
+        .unwrap_or(1);
+    if frame >= frames {
+        return Err(IoError::format(
+            path,
+            format!("NumberOfFrames: frame {frame} asked, the file has {frames} (0-based)"),
+        ));
+    }
+    DEFAULT_LIMITS.image(
+        path,
+        "Rows x Columns x NumberOfFrames",
+        &[columns, rows, frames as usize],
+        2,
+    )?;
+    Ok(frames)
+}
+
+/// `[between columns, between rows]` at the detector: ImagerPixelSpacing, else PixelSpacing
+/// (both stored row spacing first); `None` when absent or not positive.
+fn detector_spacing(object: &DefaultDicomObject, path: &Path) -> Option<[f64; 2]> {
+    floats(
+        object,
+        tags::IMAGER_PIXEL_SPACING,
+        "ImagerPixelSpacing",
+        2,
+        path,
+    )
+    .or_else(|_| floats(object, tags::PIXEL_SPACING, "PixelSpacing", 2, path))
+    .ok()
+    .filter(|s| s.iter().all(|&v| v > 0.0))
+    .map(|s| [s[1], s[0]])
+}
+
 /// Read frame `frame` (0-based) of a greyscale DICOM image. MONOCHROME1 (low values shown
 /// bright) is inverted about the stored range `2^BitsStored - 1` (rescale applied after), so
 /// that for every file larger values mean more attenuation. Errors name the file and the
@@ -478,25 +524,7 @@ pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> 
     }
     let rows = int(&object, tags::ROWS, "Rows", path)?;
     let columns = int(&object, tags::COLUMNS, "Columns", path)?;
-    let frames = object
-        .element_opt(tags::NUMBER_OF_FRAMES)
-        .ok()
-        .flatten()
-        .and_then(|e| e.to_int::<u32>().ok())
-        .unwrap_or(1);
-    if frame >= frames {
-        return Err(IoError::format(
-            path,
-            format!("NumberOfFrames: frame {frame} asked, the file has {frames} (0-based)"),
-        ));
-    }
-    // Before the decoder allocates every frame: Rows = 0 or Columns = 0 is refused too.
-    DEFAULT_LIMITS.image(
-        path,
-        "Rows x Columns x NumberOfFrames",
-        &[columns, rows, frames as usize],
-        2,
-    )?;
+    let frames = frame_count(&object, path, frame, rows, columns)?;
     let photometric = text(&object, tags::PHOTOMETRIC_INTERPRETATION).unwrap_or_default();
     if photometric != "MONOCHROME1" && photometric != "MONOCHROME2" {
         return Err(IoError::format(
@@ -535,17 +563,7 @@ pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> 
             format!("PixelData: non-finite value at pixel {i}"),
         ));
     }
-    let spacing = floats(
-        &object,
-        tags::IMAGER_PIXEL_SPACING,
-        "ImagerPixelSpacing",
-        2,
-        path,
-    )
-    .or_else(|_| floats(&object, tags::PIXEL_SPACING, "PixelSpacing", 2, path))
-    .ok()
-    .filter(|s| s.iter().all(|&v| v > 0.0))
-    .map(|s| [s[1], s[0]]);
+    let spacing = detector_spacing(&object, path);
     Ok(DicomImage {
         image: Image2::new(columns, rows, data)
             .map_err(|e| IoError::format(path, e.to_string()))?,

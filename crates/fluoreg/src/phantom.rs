@@ -156,6 +156,62 @@ fn grow_tree(rng: &mut impl Rng, branch: Branch, inside: &Ellipsoid, out: &mut V
     }
 }
 
+/// Every voxel's value from the layers painted in order (each replaces the earlier ones by
+/// its partial coverage of the voxel).
+fn paint_layers(grid: &Grid3, layers: &[Ellipsoid], h: f64) -> Vec<f32> {
+    let [nx, ny, _] = grid.dims;
+    let mut data = vec![0.0f32; grid.len()];
+    data.par_chunks_mut(nx * ny)
+        .enumerate()
+        .for_each(|(k, slice)| {
+            for j in 0..ny {
+                for i in 0..nx {
+                    let p = grid
+                        .point_from_index(&Vector3::new(i as f64, j as f64, k as f64))
+                        .coords;
+                    let mut v = 0.0f32;
+                    for e in layers {
+                        let w = coverage(e.signed_distance(&p), h);
+                        if w > 0.0 {
+                            v += w * (e.value - v);
+                        }
+                    }
+                    slice[j * nx + i] = v;
+                }
+            }
+        });
+    data
+}
+
+/// Contrast-filled vessels painted over `data`: only the voxels near each capsule.
+fn paint_vessels(grid: &Grid3, vessels: &[Capsule], h: f64, data: &mut [f32]) {
+    for c in vessels {
+        let lo = c.a.inf(&c.b) - Vector3::repeat(c.radius + h);
+        let hi = c.a.sup(&c.b) + Vector3::repeat(c.radius + h);
+        let to_index = |p: Vector3<f64>| (p - grid.origin_mm) / h;
+        let (il, ih) = (to_index(lo), to_index(hi));
+        let range = |axis: usize| {
+            let a = il[axis].floor().max(0.0) as usize;
+            let b = (ih[axis].ceil().max(0.0) as usize).min(grid.dims[axis] - 1);
+            a..=b
+        };
+        for k in range(2) {
+            for j in range(1) {
+                for i in range(0) {
+                    let p = grid
+                        .point_from_index(&Vector3::new(i as f64, j as f64, k as f64))
+                        .coords;
+                    let w = coverage(c.signed_distance(&p), h);
+                    if w > 0.0 {
+                        let n = grid.linear_index(i, j, k);
+                        data[n] += w * (mu::CONTRAST - data[n]);
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// Make the phantom. Its physical size is the grid's (`dims * voxel_mm`); structures are laid
 /// out for a 192 mm field and scale with the smallest side.
 pub fn head_phantom(options: &PhantomOptions) -> Result<Volume<f32>> {
@@ -224,53 +280,8 @@ pub fn head_phantom(options: &PhantomOptions) -> Result<Volume<f32>> {
         grow_tree(&mut rng, root, &brain, &mut vessels);
     }
 
-    let [nx, ny, _] = grid.dims;
-    let mut data = vec![0.0f32; grid.len()];
-    data.par_chunks_mut(nx * ny)
-        .enumerate()
-        .for_each(|(k, slice)| {
-            for j in 0..ny {
-                for i in 0..nx {
-                    let p = grid
-                        .point_from_index(&Vector3::new(i as f64, j as f64, k as f64))
-                        .coords;
-                    let mut v = 0.0f32;
-                    for e in &layers {
-                        let w = coverage(e.signed_distance(&p), h);
-                        if w > 0.0 {
-                            v += w * (e.value - v);
-                        }
-                    }
-                    slice[j * nx + i] = v;
-                }
-            }
-        });
-    // Vessels: only the voxels near each capsule.
-    for c in &vessels {
-        let lo = c.a.inf(&c.b) - Vector3::repeat(c.radius + h);
-        let hi = c.a.sup(&c.b) + Vector3::repeat(c.radius + h);
-        let to_index = |p: Vector3<f64>| (p - grid.origin_mm) / h;
-        let (il, ih) = (to_index(lo), to_index(hi));
-        let range = |axis: usize| {
-            let a = il[axis].floor().max(0.0) as usize;
-            let b = (ih[axis].ceil().max(0.0) as usize).min(grid.dims[axis] - 1);
-            a..=b
-        };
-        for k in range(2) {
-            for j in range(1) {
-                for i in range(0) {
-                    let p = grid
-                        .point_from_index(&Vector3::new(i as f64, j as f64, k as f64))
-                        .coords;
-                    let w = coverage(c.signed_distance(&p), h);
-                    if w > 0.0 {
-                        let n = grid.linear_index(i, j, k);
-                        data[n] += w * (mu::CONTRAST - data[n]);
-                    }
-                }
-            }
-        }
-    }
+    let mut data = paint_layers(&grid, &layers, h);
+    paint_vessels(&grid, &vessels, h, &mut data);
     Volume::new(grid, data)
 }
 

@@ -64,16 +64,16 @@ fn summary_without_times(dir: &Path) -> serde_json::Value {
     v
 }
 
-#[test]
-fn a_killed_and_resumed_experiment_gives_the_uninterrupted_summary() {
-    let dir = tempfile::tempdir().unwrap();
-    let whole = dir.path().join("whole");
-    let o = fluoreg(
-        &tiny_experiment(&whole, &[])
-            .iter()
-            .map(String::as_str)
-            .collect::<Vec<_>>(),
-    );
+/// Run the tiny experiment into `out` with `extra` arguments.
+fn run_tiny(out: &Path, extra: &[&str]) -> std::process::Output {
+    let args = tiny_experiment(out, extra);
+    fluoreg(&args.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+/// The uninterrupted tiny experiment in `dir/whole`, checked for its table and plots.
+fn whole_experiment(dir: &Path) -> std::path::PathBuf {
+    let whole = dir.join("whole");
+    let o = run_tiny(&whole, &[]);
     assert!(o.status.success(), "{}", stderr(&o));
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
@@ -89,16 +89,19 @@ fn a_killed_and_resumed_experiment_gives_the_uninterrupted_summary() {
         assert!(whole.join(f).is_file(), "{f}");
     }
     assert_eq!(runs_without_times(&whole).len(), 12);
+    whole
+}
 
-    // Kill a second run of the same experiment once its first registration is on disk.
-    let killed = dir.path().join("killed");
+/// Start the tiny experiment into `out` and kill it once its first registration is on disk;
+/// returns the runs kept.
+fn kill_after_first_run(out: &Path) -> usize {
     let mut child = Command::new(env!("CARGO_BIN_EXE_fluoreg"))
-        .args(tiny_experiment(&killed, &[]))
+        .args(tiny_experiment(out, &[]))
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    let runs = killed.join("runs.jsonl");
+    let runs = out.join("runs.jsonl");
     let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
     while std::fs::read_to_string(&runs).map_or(0, |t| t.lines().count()) < 1 {
         assert!(std::time::Instant::now() < deadline, "no run finished");
@@ -106,37 +109,28 @@ fn a_killed_and_resumed_experiment_gives_the_uninterrupted_summary() {
     }
     child.kill().unwrap();
     child.wait().unwrap();
-    let kept = std::fs::read_to_string(&runs).unwrap().lines().count();
     assert!(
-        !killed.join("summary.json").exists(),
+        !out.join("summary.json").exists(),
         "killed before the summary"
     );
+    std::fs::read_to_string(&runs).unwrap().lines().count()
+}
 
+#[test]
+fn a_killed_and_resumed_experiment_gives_the_uninterrupted_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = whole_experiment(dir.path());
+    let killed = dir.path().join("killed");
+    let kept = kill_after_first_run(&killed);
     // Without --resume the folder is refused, untouched.
-    let o = fluoreg(
-        &tiny_experiment(&killed, &[])
-            .iter()
-            .map(String::as_str)
-            .collect::<Vec<_>>(),
-    );
+    let o = run_tiny(&killed, &[]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("--resume"), "{}", stderr(&o));
     // With other settings, --resume is refused.
-    let o = fluoreg(
-        &tiny_experiment(&killed, &["--resume", "--noise", "0.1"])
-            .iter()
-            .map(String::as_str)
-            .collect::<Vec<_>>(),
-    );
+    let o = run_tiny(&killed, &["--resume", "--noise", "0.1"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("other settings"), "{}", stderr(&o));
-
-    let o = fluoreg(
-        &tiny_experiment(&killed, &["--resume"])
-            .iter()
-            .map(String::as_str)
-            .collect::<Vec<_>>(),
-    );
+    let o = run_tiny(&killed, &["--resume"]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
         stderr(&o).contains(&format!("{} registrations to do", 12 - kept)),
@@ -148,31 +142,33 @@ fn a_killed_and_resumed_experiment_gives_the_uninterrupted_summary() {
         summary_without_times(&killed),
         summary_without_times(&whole)
     );
+}
 
-    // Two shards, merged, are the whole experiment too.
+#[test]
+fn shards_merge_into_the_whole_experiment_and_other_experiments_do_not() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = whole_experiment(dir.path());
     let shards: Vec<_> = (1..=2)
         .map(|i| dir.path().join(format!("shard{i}")))
         .collect();
     for (i, shard) in shards.iter().enumerate() {
-        let spec = format!("{}/2", i + 1);
-        let o = fluoreg(
-            &tiny_experiment(shard, &["--shard", &spec])
-                .iter()
-                .map(String::as_str)
-                .collect::<Vec<_>>(),
-        );
+        let o = run_tiny(shard, &["--shard", &format!("{}/2", i + 1)]);
         assert!(o.status.success(), "{}", stderr(&o));
         assert_eq!(runs_without_times(shard).len(), 6);
     }
+    let merge = |a: &Path, b: &Path, out: &Path| {
+        let paths = [a, b, out].map(|p| p.to_str().unwrap().to_string());
+        fluoreg(&[
+            "experiment",
+            "merge",
+            &paths[0],
+            &paths[1],
+            "--out",
+            &paths[2],
+        ])
+    };
     let merged = dir.path().join("merged");
-    let o = fluoreg(&[
-        "experiment",
-        "merge",
-        shards[0].to_str().unwrap(),
-        shards[1].to_str().unwrap(),
-        "--out",
-        merged.to_str().unwrap(),
-    ]);
+    let o = merge(&shards[0], &shards[1], &merged);
     assert!(o.status.success(), "{}", stderr(&o));
     assert_eq!(runs_without_times(&merged), runs_without_times(&whole));
     assert_eq!(
@@ -190,14 +186,7 @@ fn a_killed_and_resumed_experiment_gives_the_uninterrupted_summary() {
         manifest.replace("\"seed\": 5", "\"seed\": 6"),
     )
     .unwrap();
-    let o = fluoreg(&[
-        "experiment",
-        "merge",
-        shards[0].to_str().unwrap(),
-        other.to_str().unwrap(),
-        "--out",
-        dir.path().join("bad").to_str().unwrap(),
-    ]);
+    let o = merge(&shards[0], &other, &dir.path().join("bad"));
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("differ"), "{}", stderr(&o));
 }

@@ -1,24 +1,37 @@
 //! `fluoreg register`, `drr` and `info` on case files and real data.
 
+use std::path::{Path, PathBuf};
+
 use crate::common::{fluoreg, stderr};
 
-#[test]
-fn bad_inputs_give_errors_naming_the_file_and_field_and_leave_no_output() {
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
-    let run = |args: &[&str]| {
-        let o = fluoreg(args);
-        assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
-        stderr(&o)
-    };
-    // A truncated .nii.gz.
+/// The MetaImage header of a 4^3 float volume of 2 mm voxels.
+const HEADER: &str = "ObjectType = Image\nNDims = 3\nDimSize = 4 4 4\nElementSpacing = 2 2 2\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n";
+
+/// A valid 4^3 volume, `dir/v.mha`.
+fn small_volume(d: &Path) -> PathBuf {
     let vol = d.join("v.mha");
-    let header = "ObjectType = Image\nNDims = 3\nDimSize = 4 4 4\nElementSpacing = 2 2 2\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n";
-    let mut bytes = header.as_bytes().to_vec();
+    let mut bytes = HEADER.as_bytes().to_vec();
     bytes.extend((0..64).flat_map(|v| (v as f32 * 0.01).to_le_bytes()));
     std::fs::write(&vol, &bytes).unwrap();
     let o = fluoreg(&["info", vol.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
+    vol
+}
+
+/// Run a command that must fail with exit code 1; its stderr.
+fn refused(args: &[&str]) -> String {
+    let o = fluoreg(args);
+    assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
+    stderr(&o)
+}
+
+#[test]
+fn bad_volume_and_image_files_give_errors_naming_the_file_and_field() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let run = refused;
+    let header = HEADER;
+    small_volume(d);
     let gz = d.join("t.nii.gz");
     std::fs::write(&gz, [0x1f, 0x8b, 8, 0, 0, 0, 0, 0, 0, 3, 1, 2, 3]).unwrap();
     assert!(run(&["info", gz.to_str().unwrap()]).contains("t.nii.gz"));
@@ -56,7 +69,14 @@ fn bad_inputs_give_errors_naming_the_file_and_field_and_leave_no_output() {
     let txt = d.join("notes.txt");
     std::fs::write(&txt, "not an image").unwrap();
     assert!(run(&["info", txt.to_str().unwrap()]).contains("notes.txt"));
-    // A singular projection matrix; the output is not written.
+}
+
+#[test]
+fn a_singular_projection_matrix_is_refused_and_no_drr_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let run = refused;
+    let vol = small_volume(d);
     let p = d.join("p.txt");
     std::fs::write(&p, "1 0 0 0\n2 0 0 0\n0 0 0 1\n").unwrap();
     let out = d.join("drr.tif");
@@ -71,6 +91,14 @@ fn bad_inputs_give_errors_naming_the_file_and_field_and_leave_no_output() {
     ]);
     assert!(e.contains("p.txt") && e.contains("non-singular"), "{e}");
     assert!(!out.exists());
+}
+
+#[test]
+fn bad_case_files_name_the_case_the_table_and_the_field_and_leave_no_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let run = refused;
+    let vol = small_volume(d);
     // Case files: a typo in a key, a missing file, an image whose size disagrees with the
     // geometry.
     let img = d.join("img.tif");

@@ -33,23 +33,24 @@ pub struct CmaEs {
     pub options: CmaEsOptions,
 }
 
-impl ContinuousOptimizer for CmaEs {
-    fn minimise(
-        &self,
-        objective: &dyn Objective,
-        start: &[f64],
-        stop: &StopRule,
-        on_iteration: &mut dyn FnMut(&IterationRecord),
-    ) -> Outcome {
-        let n = start.len();
-        let o = &self.options;
-        assert_eq!(o.sigma.len(), n, "one sigma per parameter");
-        assert_eq!(stop.tolerance.len(), n, "one tolerance per parameter");
+/// The strategy's constants (Hansen's defaults for `n` parameters and `lambda` offspring).
+struct Strategy {
+    n: usize,
+    lambda: usize,
+    mu: usize,
+    weights: Vec<f64>,
+    mu_eff: f64,
+    c_sigma: f64,
+    d_sigma: f64,
+    c_c: f64,
+    c_1: f64,
+    c_mu: f64,
+    chi_n: f64,
+}
+
+impl Strategy {
+    fn new(n: usize, lambda: usize) -> Self {
         let nf = n as f64;
-        let lambda = o
-            .population
-            .unwrap_or(4 + (3.0 * nf.ln()).floor() as usize)
-            .max(2);
         let mu = lambda / 2;
         let raw: Vec<f64> = (0..mu)
             .map(|i| (mu as f64 + 0.5).ln() - ((i + 1) as f64).ln())
@@ -64,78 +65,149 @@ impl ContinuousOptimizer for CmaEs {
         let c_mu =
             (1.0 - c_1).min(2.0 * (mu_eff - 2.0 + 1.0 / mu_eff) / ((nf + 2.0).powi(2) + mu_eff));
         let chi_n = nf.sqrt() * (1.0 - 1.0 / (4.0 * nf) + 1.0 / (21.0 * nf * nf));
+        Self {
+            n,
+            lambda,
+            mu,
+            weights,
+            mu_eff,
+            c_sigma,
+            d_sigma,
+            c_c,
+            c_1,
+            c_mu,
+            chi_n,
+        }
+    }
+}
 
+/// The distribution: mean, step size, covariance and evolution paths (in scaled units).
+struct Search {
+    mean: DVector<f64>,
+    sigma: f64,
+    cov: DMatrix<f64>,
+    p_sigma: DVector<f64>,
+    p_c: DVector<f64>,
+}
+
+impl Search {
+    /// Move the mean, the paths, the covariance and the step size after a generation whose
+    /// steps `ys` ranked `order` (best first), `b`, `d` the covariance's eigen-decomposition.
+    fn update(
+        &mut self,
+        s: &Strategy,
+        ys: &[DVector<f64>],
+        order: &[usize],
+        (b, d): (&DMatrix<f64>, &DVector<f64>),
+        generation: usize,
+    ) {
+        let (n, nf) = (s.n, s.n as f64);
+        let y_w: DVector<f64> = order[..s.mu]
+            .iter()
+            .zip(&s.weights)
+            .map(|(&k, w)| &ys[k] * *w)
+            .fold(DVector::zeros(n), |a, b| a + b);
+        self.mean += &y_w * self.sigma;
+        // C^(-1/2) y_w = B D^-1 B^T y_w.
+        let inv_sqrt_c_yw = b * (b.transpose() * &y_w).component_div(d);
+        self.p_sigma = &self.p_sigma * (1.0 - s.c_sigma)
+            + inv_sqrt_c_yw * (s.c_sigma * (2.0 - s.c_sigma) * s.mu_eff).sqrt();
+        let h_sigma = self.p_sigma.norm()
+            / (1.0 - (1.0 - s.c_sigma).powi(2 * (generation as i32 + 1))).sqrt()
+            < (1.4 + 2.0 / (nf + 1.0)) * s.chi_n;
+        let h = if h_sigma { 1.0 } else { 0.0 };
+        self.p_c =
+            &self.p_c * (1.0 - s.c_c) + &y_w * (h * (s.c_c * (2.0 - s.c_c) * s.mu_eff).sqrt());
+        let rank_mu = order[..s.mu]
+            .iter()
+            .zip(&s.weights)
+            .map(|(&k, w)| &ys[k] * ys[k].transpose() * *w)
+            .fold(DMatrix::zeros(n, n), |a, b| a + b);
+        let cov = &self.cov * (1.0 - s.c_1 - s.c_mu)
+            + (&self.p_c * self.p_c.transpose() + &self.cov * ((1.0 - h) * s.c_c * (2.0 - s.c_c)))
+                * s.c_1
+            + rank_mu * s.c_mu;
+        self.cov = (&cov + cov.transpose()) * 0.5;
+        self.sigma *= ((s.c_sigma / s.d_sigma) * (self.p_sigma.norm() / s.chi_n - 1.0)).exp();
+    }
+
+    /// The standard deviation per parameter, in parameter units.
+    fn sd(&self, scale: &DVector<f64>) -> Vec<f64> {
+        (0..scale.len())
+            .map(|i| self.sigma * self.cov[(i, i)].sqrt() * scale[i])
+            .collect()
+    }
+}
+
+impl ContinuousOptimizer for CmaEs {
+    fn minimise(
+        &self,
+        objective: &dyn Objective,
+        start: &[f64],
+        stop: &StopRule,
+        on_iteration: &mut dyn FnMut(&IterationRecord),
+    ) -> Outcome {
+        let n = start.len();
+        let o = &self.options;
+        assert_eq!(o.sigma.len(), n, "one sigma per parameter");
+        assert_eq!(stop.tolerance.len(), n, "one tolerance per parameter");
+        let lambda = o
+            .population
+            .unwrap_or(4 + (3.0 * (n as f64).ln()).floor() as usize)
+            .max(2);
+        let strategy = Strategy::new(n, lambda);
         let scale = DVector::from_vec(o.sigma.clone());
         let to_params =
             |y: &DVector<f64>| -> Vec<f64> { (0..n).map(|i| start[i] + y[i] * scale[i]).collect() };
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(o.seed);
-        let mut mean = DVector::<f64>::zeros(n);
-        let mut sigma = 1.0f64;
-        let mut cov = DMatrix::<f64>::identity(n, n);
-        let (mut p_sigma, mut p_c) = (DVector::<f64>::zeros(n), DVector::<f64>::zeros(n));
+        let mut dist = Search {
+            mean: DVector::<f64>::zeros(n),
+            sigma: 1.0,
+            cov: DMatrix::<f64>::identity(n, n),
+            p_sigma: DVector::<f64>::zeros(n),
+            p_c: DVector::<f64>::zeros(n),
+        };
         let mut best = (start.to_vec(), objective.cost(start));
         let mut evaluations = 1;
         let mut generation = 0;
         let converged = loop {
-            let eig = SymmetricEigen::new(cov.clone());
+            let eig = SymmetricEigen::new(dist.cov.clone());
             let d = eig.eigenvalues.map(|v| v.max(1e-30).sqrt());
             let b = eig.eigenvectors;
-            let sd: Vec<f64> = (0..n)
-                .map(|i| sigma * cov[(i, i)].sqrt() * scale[i])
-                .collect();
-            if sd.iter().zip(&stop.tolerance).all(|(s, t)| s <= t) {
+            if dist
+                .sd(&scale)
+                .iter()
+                .zip(&stop.tolerance)
+                .all(|(s, t)| s <= t)
+            {
                 break true;
             }
             if generation >= stop.max_iterations {
                 break false;
             }
-            let zs: Vec<DVector<f64>> = (0..lambda)
+            let zs: Vec<DVector<f64>> = (0..strategy.lambda)
                 .map(|_| DVector::from_fn(n, |_, _| StandardNormal.sample(&mut rng)))
                 .collect();
             let ys: Vec<DVector<f64>> = zs.iter().map(|z| &b * d.component_mul(z)).collect();
-            let points: Vec<Vec<f64>> =
-                ys.iter().map(|y| to_params(&(&mean + y * sigma))).collect();
+            let points: Vec<Vec<f64>> = ys
+                .iter()
+                .map(|y| to_params(&(&dist.mean + y * dist.sigma)))
+                .collect();
             let costs = objective.cost_batch(&points);
-            evaluations += lambda;
-            let mut order: Vec<usize> = (0..lambda).collect();
+            evaluations += strategy.lambda;
+            let mut order: Vec<usize> = (0..strategy.lambda).collect();
             order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]));
             if costs[order[0]] < best.1 {
                 best = (points[order[0]].clone(), costs[order[0]]);
             }
-            let y_w: DVector<f64> = order[..mu]
-                .iter()
-                .zip(&weights)
-                .map(|(&k, w)| &ys[k] * *w)
-                .fold(DVector::zeros(n), |a, b| a + b);
-            mean += &y_w * sigma;
-            // C^(-1/2) y_w = B D^-1 B^T y_w.
-            let inv_sqrt_c_yw = &b * (b.transpose() * &y_w).component_div(&d);
-            p_sigma = &p_sigma * (1.0 - c_sigma)
-                + inv_sqrt_c_yw * (c_sigma * (2.0 - c_sigma) * mu_eff).sqrt();
-            let h_sigma = p_sigma.norm()
-                / (1.0 - (1.0 - c_sigma).powi(2 * (generation as i32 + 1))).sqrt()
-                < (1.4 + 2.0 / (nf + 1.0)) * chi_n;
-            let h = if h_sigma { 1.0 } else { 0.0 };
-            p_c = &p_c * (1.0 - c_c) + &y_w * (h * (c_c * (2.0 - c_c) * mu_eff).sqrt());
-            let rank_mu = order[..mu]
-                .iter()
-                .zip(&weights)
-                .map(|(&k, w)| &ys[k] * ys[k].transpose() * *w)
-                .fold(DMatrix::zeros(n, n), |a, b| a + b);
-            cov = &cov * (1.0 - c_1 - c_mu)
-                + (&p_c * p_c.transpose() + &cov * ((1.0 - h) * c_c * (2.0 - c_c))) * c_1
-                + rank_mu * c_mu;
-            cov = (&cov + cov.transpose()) * 0.5;
-            sigma *= ((c_sigma / d_sigma) * (p_sigma.norm() / chi_n - 1.0)).exp();
+            dist.update(&strategy, &ys, &order, (&b, &d), generation);
             generation += 1;
             on_iteration(&IterationRecord {
                 level: 0,
                 iteration: generation - 1,
                 cost: best.1,
                 params: best.0.clone(),
-                scale: (0..n)
-                    .map(|i| sigma * cov[(i, i)].sqrt() * scale[i])
-                    .collect(),
+                scale: dist.sd(&scale),
                 evaluations,
             });
         };

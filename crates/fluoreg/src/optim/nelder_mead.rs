@@ -44,6 +44,96 @@ pub struct NelderMead {
     pub options: NelderMeadOptions,
 }
 
+/// The simplex: `n + 1` vertices and their costs.
+struct Simplex {
+    vertices: Vec<Vec<f64>>,
+    costs: Vec<f64>,
+}
+
+impl Simplex {
+    /// Order the vertices by cost, best first.
+    fn sort(&mut self) {
+        let mut order: Vec<usize> = (0..self.vertices.len()).collect();
+        order.sort_by(|&a, &b| self.costs[a].total_cmp(&self.costs[b]));
+        self.vertices = order.iter().map(|&i| self.vertices[i].clone()).collect();
+        self.costs = order.iter().map(|&i| self.costs[i]).collect();
+    }
+
+    /// Per parameter, the largest distance of a vertex from the first one.
+    fn extent(&self) -> Vec<f64> {
+        let s = &self.vertices;
+        (0..s[0].len())
+            .map(|i| s.iter().map(|v| (v[i] - s[0][i]).abs()).fold(0.0, f64::max))
+            .collect()
+    }
+
+    /// The index of the lowest cost.
+    fn best(&self) -> usize {
+        (0..self.costs.len())
+            .min_by(|&a, &b| self.costs[a].total_cmp(&self.costs[b]))
+            .unwrap_or(0)
+    }
+
+    /// Replace the worst vertex.
+    fn accept(&mut self, p: Vec<f64>, f: f64) {
+        let n = self.vertices.len() - 1;
+        self.vertices[n] = p;
+        self.costs[n] = f;
+    }
+
+    /// One Nelder-Mead step on a sorted simplex: reflect the worst vertex through the
+    /// centroid of the others, then expand, contract (outside or inside) or shrink towards
+    /// the best vertex. Returns the cost evaluations used.
+    fn step(&mut self, objective: &dyn Objective, o: &NelderMeadOptions) -> usize {
+        let n = self.vertices.len() - 1;
+        let centroid: Vec<f64> = (0..n)
+            .map(|i| self.vertices[..n].iter().map(|v| v[i]).sum::<f64>() / n as f64)
+            .collect();
+        let worst_vertex = self.vertices[n].clone();
+        let along = |t: f64| -> Vec<f64> {
+            (0..n)
+                .map(|i| centroid[i] + t * (worst_vertex[i] - centroid[i]))
+                .collect()
+        };
+        let reflected = along(-o.reflection);
+        let fr = objective.cost(&reflected);
+        let (best, second_worst, worst) = (self.costs[0], self.costs[n - 1], self.costs[n]);
+        if fr < best {
+            let expanded = along(-o.reflection * o.expansion);
+            let fe = objective.cost(&expanded);
+            if fe < fr {
+                self.accept(expanded, fe);
+            } else {
+                self.accept(reflected, fr);
+            }
+            return 2;
+        }
+        if fr < second_worst {
+            self.accept(reflected, fr);
+            return 1;
+        }
+        let (contracted, limit) = if fr < worst {
+            (along(-o.reflection * o.contraction), fr)
+        } else {
+            (along(o.contraction), worst)
+        };
+        let fc = objective.cost(&contracted);
+        if fc < limit {
+            self.accept(contracted, fc);
+            return 2;
+        }
+        let x0 = self.vertices[0].clone();
+        for v in self.vertices.iter_mut().skip(1) {
+            for i in 0..n {
+                v[i] = x0[i] + o.shrink * (v[i] - x0[i]);
+            }
+        }
+        let shrunk = objective.cost_batch(&self.vertices[1..]);
+        self.costs[1..].copy_from_slice(&shrunk);
+        2 + n
+    }
+}
+
 impl ContinuousOptimizer for NelderMead {
     fn minimise(
         &self,
@@ -56,97 +146,40 @@ impl ContinuousOptimizer for NelderMead {
         let o = &self.options;
         assert_eq!(o.initial_steps.len(), n, "one initial step per parameter");
         assert_eq!(stop.tolerance.len(), n, "one tolerance per parameter");
-        let mut simplex: Vec<Vec<f64>> = vec![start.to_vec()];
+        let mut vertices: Vec<Vec<f64>> = vec![start.to_vec()];
         for i in 0..n {
             let mut v = start.to_vec();
             v[i] += o.initial_steps[i];
-            simplex.push(v);
+            vertices.push(v);
         }
-        let mut costs = objective.cost_batch(&simplex);
+        let costs = objective.cost_batch(&vertices);
+        let mut simplex = Simplex { vertices, costs };
         let mut evaluations = n + 1;
         let mut iterations = 0;
-        let extent = |s: &[Vec<f64>]| -> Vec<f64> {
-            (0..n)
-                .map(|i| s.iter().map(|v| (v[i] - s[0][i]).abs()).fold(0.0, f64::max))
-                .collect()
-        };
         let converged = loop {
-            let mut order: Vec<usize> = (0..=n).collect();
-            order.sort_by(|&a, &b| costs[a].total_cmp(&costs[b]));
-            simplex = order.iter().map(|&i| simplex[i].clone()).collect();
-            costs = order.iter().map(|&i| costs[i]).collect();
-            let scale = extent(&simplex);
+            simplex.sort();
+            let scale = simplex.extent();
             if scale.iter().zip(&stop.tolerance).all(|(s, t)| s <= t) {
                 break true;
             }
             if iterations >= stop.max_iterations {
                 break false;
             }
-            let centroid: Vec<f64> = (0..n)
-                .map(|i| simplex[..n].iter().map(|v| v[i]).sum::<f64>() / n as f64)
-                .collect();
-            let along = |t: f64| -> Vec<f64> {
-                (0..n)
-                    .map(|i| centroid[i] + t * (simplex[n][i] - centroid[i]))
-                    .collect()
-            };
-            let reflected = along(-o.reflection);
-            let fr = objective.cost(&reflected);
-            evaluations += 1;
-            let (best, second_worst, worst) = (costs[0], costs[n - 1], costs[n]);
-            let accept = |p: Vec<f64>, f: f64, s: &mut Vec<Vec<f64>>, c: &mut Vec<f64>| {
-                s[n] = p;
-                c[n] = f;
-            };
-            if fr < best {
-                let expanded = along(-o.reflection * o.expansion);
-                let fe = objective.cost(&expanded);
-                evaluations += 1;
-                if fe < fr {
-                    accept(expanded, fe, &mut simplex, &mut costs);
-                } else {
-                    accept(reflected, fr, &mut simplex, &mut costs);
-                }
-            } else if fr < second_worst {
-                accept(reflected, fr, &mut simplex, &mut costs);
-            } else {
-                let (contracted, limit) = if fr < worst {
-                    (along(-o.reflection * o.contraction), fr)
-                } else {
-                    (along(o.contraction), worst)
-                };
-                let fc = objective.cost(&contracted);
-                evaluations += 1;
-                if fc < limit {
-                    accept(contracted, fc, &mut simplex, &mut costs);
-                } else {
-                    let x0 = simplex[0].clone();
-                    for v in simplex.iter_mut().skip(1) {
-                        for i in 0..n {
-                            v[i] = x0[i] + o.shrink * (v[i] - x0[i]);
-                        }
-                    }
-                    let shrunk = objective.cost_batch(&simplex[1..]);
-                    costs[1..].copy_from_slice(&shrunk);
-                    evaluations += n;
-                }
-            }
+            evaluations += simplex.step(objective, o);
             iterations += 1;
-            let best_index = (0..=n)
-                .min_by(|&a, &b| costs[a].total_cmp(&costs[b]))
-                .unwrap_or(0);
+            let best = simplex.best();
             on_iteration(&IterationRecord {
                 level: 0,
                 iteration: iterations - 1,
-                cost: costs[best_index],
-                params: simplex[best_index].clone(),
-                scale: extent(&simplex),
+                cost: simplex.costs[best],
+                params: simplex.vertices[best].clone(),
+                scale: simplex.extent(),
                 evaluations,
             });
         };
         ContinuousOutcome {
-            best: simplex[0].clone(),
-            cost: costs[0],
+            best: simplex.vertices[0].clone(),
+            cost: simplex.costs[0],
             evaluations,
             iterations,
             termination: super::Termination::from_converged(converged),

@@ -128,6 +128,106 @@ impl Line<'_> {
     }
 }
 
+/// The line search's tolerance in `t` along `d`: a tenth of the tightest parameter
+/// tolerance along it (at most 0.1).
+fn line_tolerance(d: &[f64], tolerance: &[f64]) -> f64 {
+    d.iter()
+        .zip(tolerance)
+        .filter(|(d, _)| d.abs() > 0.0)
+        .map(|(d, t)| t / d.abs())
+        .fold(f64::INFINITY, f64::min)
+        .min(1.0)
+        * 0.1
+}
+
+/// Bracket and Brent-minimise along `d` from `x`; move there when the cost drops.
+fn minimise_along(
+    objective: &dyn Objective,
+    x: &mut Vec<f64>,
+    fx: &mut f64,
+    d: &[f64],
+    tolerance: &[f64],
+    evaluations: &mut usize,
+) {
+    let mut line = Line {
+        objective,
+        x,
+        d,
+        evaluations: 0,
+    };
+    let (a, b, c, fb) = line.bracket(*fx);
+    let (t, ft) = line.brent(a, b, c, fb, line_tolerance(d, tolerance));
+    *evaluations += line.evaluations;
+    if ft < *fx {
+        *x = line.at(t);
+        *fx = ft;
+    }
+}
+
+/// The state of Powell's method between iterations.
+struct Search<'a> {
+    objective: &'a dyn Objective,
+    tolerance: &'a [f64],
+    dirs: Vec<Vec<f64>>,
+    x: Vec<f64>,
+    fx: f64,
+    evaluations: usize,
+}
+
+impl Search<'_> {
+    /// One iteration: a line search along every direction, then Powell's test for replacing
+    /// the direction of the largest drop by the iteration's net move. Returns the move.
+    fn iterate(&mut self) -> Vec<f64> {
+        let (x0, f0) = (self.x.clone(), self.fx);
+        let (mut biggest, mut biggest_drop) = (0, 0.0);
+        for (i, d) in self.dirs.iter().enumerate() {
+            let before = self.fx;
+            minimise_along(
+                self.objective,
+                &mut self.x,
+                &mut self.fx,
+                d,
+                self.tolerance,
+                &mut self.evaluations,
+            );
+            if before - self.fx > biggest_drop {
+                (biggest, biggest_drop) = (i, before - self.fx);
+            }
+        }
+        let moved: Vec<f64> = self.x.iter().zip(&x0).map(|(a, b)| a - b).collect();
+        if self.is_small(&moved) {
+            return moved;
+        }
+        let extrapolated: Vec<f64> = self.x.iter().zip(&x0).map(|(a, b)| 2.0 * a - b).collect();
+        let fe = self.objective.cost(&extrapolated);
+        self.evaluations += 1;
+        let fx = self.fx;
+        if fe < f0 {
+            let t = 2.0 * (f0 - 2.0 * fx + fe) * (f0 - fx - biggest_drop).powi(2)
+                - biggest_drop * (f0 - fe).powi(2);
+            if t < 0.0 {
+                minimise_along(
+                    self.objective,
+                    &mut self.x,
+                    &mut self.fx,
+                    &moved,
+                    self.tolerance,
+                    &mut self.evaluations,
+                );
+                let n = self.dirs.len();
+                self.dirs[biggest] = self.dirs[n - 1].clone();
+                self.dirs[n - 1] = moved.clone();
+            }
+        }
+        moved
+    }
+
+    /// Every parameter moved by at most its tolerance.
+    fn is_small(&self, moved: &[f64]) -> bool {
+        moved.iter().zip(self.tolerance).all(|(m, t)| m.abs() <= *t)
+    }
+}
+
 impl ContinuousOptimizer for Powell {
     fn minimise(
         &self,
@@ -143,91 +243,44 @@ impl ContinuousOptimizer for Powell {
             "one initial step per parameter"
         );
         assert_eq!(stop.tolerance.len(), n, "one tolerance per parameter");
-        let mut dirs: Vec<Vec<f64>> = (0..n)
+        let dirs: Vec<Vec<f64>> = (0..n)
             .map(|i| {
                 let mut d = vec![0.0; n];
                 d[i] = self.initial_steps[i];
                 d
             })
             .collect();
-        let mut x = start.to_vec();
-        let mut fx = objective.cost(&x);
-        let mut evaluations = 1;
+        let mut search = Search {
+            objective,
+            tolerance: &stop.tolerance,
+            dirs,
+            x: start.to_vec(),
+            fx: objective.cost(start),
+            evaluations: 1,
+        };
         let mut iterations = 0;
-        // Line tolerance in t: a tenth of the tightest parameter tolerance along d.
-        let line_tol = |d: &[f64]| -> f64 {
-            d.iter()
-                .zip(&stop.tolerance)
-                .filter(|(d, _)| d.abs() > 0.0)
-                .map(|(d, t)| t / d.abs())
-                .fold(f64::INFINITY, f64::min)
-                .min(1.0)
-                * 0.1
-        };
-        let minimise_along = |x: &mut Vec<f64>, fx: &mut f64, d: &[f64], evals: &mut usize| {
-            let mut line = Line {
-                objective,
-                x,
-                d,
-                evaluations: 0,
-            };
-            let (a, b, c, fb) = line.bracket(*fx);
-            let (t, ft) = line.brent(a, b, c, fb, line_tol(d));
-            *evals += line.evaluations;
-            if ft < *fx {
-                *x = line.at(t);
-                *fx = ft;
-            }
-        };
         let converged = loop {
             if iterations >= stop.max_iterations {
                 break false;
             }
-            let (x0, f0) = (x.clone(), fx);
-            let (mut biggest, mut biggest_drop) = (0, 0.0);
-            for (i, d) in dirs.iter().enumerate() {
-                let before = fx;
-                minimise_along(&mut x, &mut fx, d, &mut evaluations);
-                if before - fx > biggest_drop {
-                    (biggest, biggest_drop) = (i, before - fx);
-                }
-            }
+            let moved = search.iterate();
             iterations += 1;
-            let moved: Vec<f64> = x.iter().zip(&x0).map(|(a, b)| a - b).collect();
-            let small = moved
-                .iter()
-                .zip(&stop.tolerance)
-                .all(|(m, t)| m.abs() <= *t);
-            if !small {
-                let extrapolated: Vec<f64> = x.iter().zip(&x0).map(|(a, b)| 2.0 * a - b).collect();
-                let fe = objective.cost(&extrapolated);
-                evaluations += 1;
-                if fe < f0 {
-                    let t = 2.0 * (f0 - 2.0 * fx + fe) * (f0 - fx - biggest_drop).powi(2)
-                        - biggest_drop * (f0 - fe).powi(2);
-                    if t < 0.0 {
-                        minimise_along(&mut x, &mut fx, &moved, &mut evaluations);
-                        dirs[biggest] = dirs[n - 1].clone();
-                        dirs[n - 1] = moved.clone();
-                    }
-                }
-            }
             on_iteration(&IterationRecord {
                 level: 0,
                 iteration: iterations - 1,
-                cost: fx,
-                params: x.clone(),
+                cost: search.fx,
+                params: search.x.clone(),
                 scale: moved.iter().map(|m| m.abs()).collect(),
-                evaluations,
+                evaluations: search.evaluations,
             });
-            if small {
+            if search.is_small(&moved) {
                 break true;
             }
         };
         Outcome {
-            best: x,
-            cost: fx,
-            evaluations,
+            best: search.x,
+            cost: search.fx,
+            evaluations: search.evaluations,
             iterations,
             termination: super::Termination::from_converged(converged),
         }
