@@ -45,7 +45,7 @@ pub struct MethodArgs {
     /// grad-diff, mi[:BINS[:linear|parzen]], nmi[:BINS], ssd, pattern-intensity[:R[:SIGMA]].
     #[arg(long, default_value_t = defaults().metric, value_parser = parse_text::<MetricChoice>)]
     pub metric: MetricChoice,
-    /// Pyramid levels (1 = full resolution only).
+    /// Pyramid levels, 1 (full resolution only) to 12.
     #[arg(long, default_value_t = defaults().levels)]
     pub levels: usize,
     /// DRR renderer: trilinear or siddon.

@@ -54,7 +54,7 @@ impl OptimizerChoice {
 pub struct RegistrationOptions {
     /// Optimiser. Default the MRF.
     pub optimizer: OptimizerChoice,
-    /// Pyramid levels (1 = full resolution only). Default 3.
+    /// Pyramid levels, 1 (full resolution only) to 12. Default 3.
     pub levels: usize,
     /// Similarity measure, in its text form. Default `local-ncc:11`.
     #[serde(with = "crate::choice::as_text")]
