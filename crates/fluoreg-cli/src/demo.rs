@@ -31,7 +31,12 @@ impl FromStr for OptimizerSet {
     fn from_str(text: &str) -> Result<Self, String> {
         match text.trim() {
             "both" => Ok(Self(vec![OptimizerChoice::Mrf, OptimizerChoice::Simplex])),
-            "all" => Ok(Self(OptimizerChoice::ALL.to_vec())),
+            "all" => Ok(Self(vec![
+                OptimizerChoice::Mrf,
+                OptimizerChoice::Simplex,
+                OptimizerChoice::Powell,
+                OptimizerChoice::Cmaes,
+            ])),
             one => parse_text::<OptimizerChoice>(one)
                 .map(|o| Self(vec![o]))
                 .map_err(|e| format!("{e}, both or all")),
@@ -51,7 +56,8 @@ pub struct DemoArgs {
     /// X-ray views: 1 (AP) or 2 (AP and lateral).
     #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u8).range(1..=2))]
     pub views: u8,
-    /// Which optimiser(s) to run: mrf, simplex, powell, cmaes, both (mrf and simplex) or all.
+    /// Which optimiser(s) to run: mrf, mrf-paper, simplex, powell, cmaes, both (mrf and
+    /// simplex) or all (mrf, simplex, powell, cmaes).
     #[arg(long, default_value = "both", value_parser = parse_text::<OptimizerSet>)]
     pub optimizer: OptimizerSet,
     /// Seed of the phantom's vessel trees and shape variations.
@@ -77,6 +83,7 @@ const MAX_ROTATION_DEG: f64 = 10.0;
 /// Edge colours of the overlays.
 const INITIAL_COLOUR: [u8; 3] = [255, 70, 70];
 const MRF_COLOUR: [u8; 3] = [60, 230, 60];
+const MRF_PAPER_COLOUR: [u8; 3] = [20, 140, 90];
 const SIMPLEX_COLOUR: [u8; 3] = [70, 170, 255];
 const POWELL_COLOUR: [u8; 3] = [255, 200, 40];
 const CMAES_COLOUR: [u8; 3] = [230, 90, 230];
@@ -333,6 +340,7 @@ fn write_pictures(
         for r in runs {
             let colour = match r.optimizer {
                 OptimizerChoice::Mrf => MRF_COLOUR,
+                OptimizerChoice::MrfPaper => MRF_PAPER_COLOUR,
                 OptimizerChoice::Simplex => SIMPLEX_COLOUR,
                 OptimizerChoice::Powell => POWELL_COLOUR,
                 OptimizerChoice::Cmaes => CMAES_COLOUR,

@@ -2,7 +2,7 @@
 //! with its defaults and its parsers, and the usage error that exits with 2.
 
 use clap::Args;
-use fluoreg::optim::mrf::{SolverChoice, UpdateRule};
+use fluoreg::optim::mrf::{MrfSchedule, SolverChoice, UpdateRule};
 use fluoreg::{MetricChoice, RegistrationOptions, RendererChoice};
 
 /// A bad command-line value found after clap parsed the line (a range the library checks):
@@ -63,6 +63,10 @@ pub struct MethodArgs {
     /// MRF update rule: paper or verified.
     #[arg(long, default_value_t = defaults().mrf_rule, value_parser = parse_text::<UpdateRule>)]
     pub mrf_rule: UpdateRule,
+    /// MRF range schedule: paper (every range shrinks by alpha) or adaptive (ranges at an
+    /// edge grow, at the centre shrink faster).
+    #[arg(long, default_value_t = defaults().mrf_schedule, value_parser = parse_text::<MrfSchedule>)]
+    pub mrf_schedule: MrfSchedule,
 }
 
 impl MethodArgs {
@@ -77,6 +81,7 @@ impl MethodArgs {
             alpha: self.alpha,
             mrf_solver: self.mrf_solver,
             mrf_rule: self.mrf_rule,
+            mrf_schedule: self.mrf_schedule,
             ..RegistrationOptions::default()
         };
         options.validate().map_err(|e| usage(e.to_string()))?;

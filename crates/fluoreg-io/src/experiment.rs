@@ -8,7 +8,7 @@ use std::io::{BufRead, BufReader};
 use std::path::Path;
 
 use fluoreg::eval::experiment::{CasePlan, Protocol, RunOutcome};
-use fluoreg::optim::mrf::{SolverChoice, UpdateRule};
+use fluoreg::optim::mrf::{MrfSchedule, SolverChoice, UpdateRule};
 use fluoreg::{OptimizerChoice, RendererChoice};
 use serde::{Deserialize, Serialize};
 
@@ -124,6 +124,9 @@ pub struct Config {
     /// Absent in experiments made before the renderer was a choice: trilinear.
     #[serde(default)]
     pub renderer: RendererChoice,
+    /// The MRF's range schedule; absent in experiments made before it was a choice: paper.
+    #[serde(default)]
+    pub mrf_schedule: MrfSchedule,
     /// The MRF's (labels, alpha) grid (the paper's robustness study): when given, the MRF
     /// runs once per pair; empty otherwise.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]

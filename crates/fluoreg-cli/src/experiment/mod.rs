@@ -47,7 +47,8 @@ pub struct ExperimentArgs {
     /// Seed of the cases: run k draws its offset and noise from stream k of ChaCha8(seed).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Optimisers to compare: mrf, simplex, powell, cmaes (comma-separated).
+    /// Optimisers to compare: mrf, mrf-paper (the paper's schedule whatever --mrf-schedule
+    /// says), simplex, powell, cmaes (comma-separated).
     #[arg(long, value_delimiter = ',', default_value = "mrf,simplex", value_parser = parse_text::<OptimizerChoice>)]
     pub optimizers: Vec<OptimizerChoice>,
     /// Output folder [default: ./fluoreg-experiment-PROTOCOL].

@@ -45,6 +45,7 @@ pub(super) fn config_from(protocol: Protocol, args: &ExperimentArgs) -> Config {
         mrf_solver: args.method.mrf_solver,
         mrf_rule: args.method.mrf_rule,
         renderer: args.method.renderer,
+        mrf_schedule: args.method.mrf_schedule,
         grid_labels: args.grid_labels.clone(),
         grid_alphas: args.grid_alphas.clone(),
     }

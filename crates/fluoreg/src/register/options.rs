@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::geometry::PoseParams;
 use crate::metric::MetricChoice;
-use crate::optim::mrf::{MrfLevels, MrfOptions, SolverChoice, UpdateRule};
+use crate::optim::mrf::{MrfLevels, MrfOptions, MrfSchedule, SolverChoice, UpdateRule};
 use crate::optim::{
     CmaEs, CmaEsOptions, ContinuousOptimizer, EachLevel, LevelOptimizer, NelderMead,
     NelderMeadOptions, Powell,
@@ -17,9 +17,13 @@ crate::closed_choice! {
     /// The optimiser of a registration (a closed choice).
     #[derive(Default)]
     pub enum OptimizerChoice as "optimizer" {
-        /// The MRF method of Zikic et al. (2010). The default.
+        /// The MRF method of Zikic et al. (2010), with the range schedule of the settings'
+        /// `mrf_schedule`. The default.
         #[default]
         Mrf = "mrf",
+        /// The MRF with the paper's range schedule whatever `mrf_schedule` says: the
+        /// reference that a study runs beside `mrf`.
+        MrfPaper = "mrf-paper",
         /// The Nelder-Mead simplex, initial steps the search ranges.
         Simplex = "simplex",
         /// Powell's direction set with Brent line searches, initial directions the ranges.
@@ -35,7 +39,7 @@ impl OptimizerChoice {
     /// Powell (six line searches), 300 for CMA-ES (one generation of about nine).
     pub fn default_max_iterations_per_level(self) -> usize {
         match self {
-            OptimizerChoice::Mrf => 25,
+            OptimizerChoice::Mrf | OptimizerChoice::MrfPaper => 25,
             OptimizerChoice::Simplex => 1000,
             OptimizerChoice::Powell => 60,
             OptimizerChoice::Cmaes => 300,
@@ -69,6 +73,8 @@ pub struct RegistrationOptions {
     pub mrf_solver: SolverChoice,
     /// MRF update rule. Default the paper's.
     pub mrf_rule: UpdateRule,
+    /// MRF range schedule. Default the paper's.
+    pub mrf_schedule: MrfSchedule,
     /// CMA-ES offspring per generation; `None`: `4 + floor(3 ln 6)` = 9.
     pub cmaes_population: Option<usize>,
     /// CMA-ES sampling seed (level `l` uses `seed + l`). Default 0.
@@ -103,6 +109,7 @@ impl Default for RegistrationOptions {
             alpha: 0.66,
             mrf_solver: SolverChoice::Exact,
             mrf_rule: UpdateRule::Paper,
+            mrf_schedule: MrfSchedule::Paper,
             cmaes_population: None,
             cmaes_seed: 0,
             ranges: [15.0, 15.0, 15.0, 9.0, 9.0, 9.0],
@@ -199,6 +206,7 @@ impl RegistrationOptions {
             initial_ranges: self.ranges.to_vec(),
             solver: self.mrf_solver,
             rule: self.mrf_rule,
+            schedule: self.mrf_schedule,
         }
     }
 
@@ -219,6 +227,10 @@ impl RegistrationOptions {
     pub fn level_optimizer(&self) -> Box<dyn LevelOptimizer> {
         match self.optimizer {
             OptimizerChoice::Mrf => Box::new(MrfLevels::new(self.mrf_options())),
+            OptimizerChoice::MrfPaper => Box::new(MrfLevels::new(MrfOptions {
+                schedule: MrfSchedule::Paper,
+                ..self.mrf_options()
+            })),
             OptimizerChoice::Simplex => Box::new(EachLevel(|steps, _| {
                 Box::new(NelderMead {
                     options: NelderMeadOptions::new(steps),

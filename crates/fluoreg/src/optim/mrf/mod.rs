@@ -79,6 +79,60 @@ crate::closed_choice! {
     }
 }
 
+crate::closed_choice! {
+    /// How the label ranges change after each iteration (a closed choice).
+    #[derive(Default)]
+    pub enum MrfSchedule as "mrf_schedule" {
+        /// The paper's label space refinement: every range shrinks, `r_i *= alpha`, whatever
+        /// was chosen. A parameter can then travel at most `r0_i / (1 - alpha)` in all (about
+        /// 2.9 `r0_i` for alpha = 0.66). The default, and the reference of every study.
+        #[default]
+        Paper = "paper",
+        /// Per parameter, from the label it chose: at an edge of its range (`|dp_i| = r_i`)
+        /// the range grows, `r_i *= 1 / alpha`, up to `ADAPTIVE_MAX_GROWTH` times its
+        /// initial value, so the search travels as far as the cost keeps falling; at the
+        /// centre (no move) it shrinks twice as fast, `r_i *= alpha^2`; elsewhere as the
+        /// paper's, `r_i *= alpha`. Provisional constants, not yet chosen by a study.
+        Adaptive = "adaptive",
+    }
+}
+
+/// The adaptive schedule's bound: no range grows past this multiple of its initial value.
+pub const ADAPTIVE_MAX_GROWTH: f64 = 2.0;
+
+impl MrfSchedule {
+    /// The ranges after an iteration that chose `labels` (of `count` per parameter), from
+    /// the ranges `ranges` the iteration used; `initial` bounds the adaptive growth.
+    pub fn next_ranges(
+        self,
+        ranges: &mut [f64],
+        labels: &[usize],
+        count: usize,
+        alpha: f64,
+        initial: &[f64],
+    ) {
+        match self {
+            MrfSchedule::Paper => {
+                for r in ranges.iter_mut() {
+                    *r *= alpha;
+                }
+            }
+            MrfSchedule::Adaptive => {
+                for (i, r) in ranges.iter_mut().enumerate() {
+                    let label = labels[i];
+                    *r = if label == 0 || label + 1 == count {
+                        (*r / alpha).min(initial[i] * ADAPTIVE_MAX_GROWTH)
+                    } else if label == count / 2 {
+                        *r * alpha * alpha
+                    } else {
+                        *r * alpha
+                    };
+                }
+            }
+        }
+    }
+}
+
 /// MRF settings. Defaults are the paper's: 7 labels, alpha 0.66, ranges 15 mm and 9 degrees,
 /// exact inference, the paper's update rule.
 #[derive(Clone, Debug, PartialEq)]
@@ -93,6 +147,8 @@ pub struct MrfOptions {
     pub solver: SolverChoice,
     /// Update rule.
     pub rule: UpdateRule,
+    /// How the ranges change per iteration.
+    pub schedule: MrfSchedule,
 }
 
 impl Default for MrfOptions {
@@ -103,6 +159,7 @@ impl Default for MrfOptions {
             initial_ranges: vec![15.0, 15.0, 15.0, 9.0, 9.0, 9.0],
             solver: SolverChoice::Exact,
             rule: UpdateRule::Paper,
+            schedule: MrfSchedule::Paper,
         }
     }
 }
@@ -158,6 +215,8 @@ impl MrfState {
 pub struct MrfStep {
     /// The chosen update.
     pub dp: Vec<f64>,
+    /// The chosen label of each parameter (`labels / 2` is no move).
+    pub labels: Vec<usize>,
     /// The minimum pairwise energy.
     pub energy: f64,
     /// The cost at the current parameters (the all-zero labelling's pose).
@@ -275,6 +334,7 @@ pub fn mrf_step(
         .collect();
     Ok(MrfStep {
         dp,
+        labels: solution.labels.clone(),
         energy: solution.energy,
         cost_at_start: costs[0],
         mrf,
@@ -324,9 +384,13 @@ pub fn run_level(
                 }
             }
         }
-        for r in state.ranges.iter_mut() {
-            *r *= options.alpha;
-        }
+        options.schedule.next_ranges(
+            &mut state.ranges,
+            &step.labels,
+            options.labels,
+            options.alpha,
+            &options.initial_ranges,
+        );
         on_iteration(&IterationRecord {
             level,
             iteration: state.iterations,
@@ -481,5 +545,48 @@ mod tests {
         o.labels = 5;
         o.alpha = 1.0;
         assert!(o.validate().unwrap_err().to_string().contains("alpha"));
+    }
+
+    #[test]
+    fn the_adaptive_schedule_travels_past_the_papers_reach() {
+        // Minimum 4 r0 away on every parameter: beyond r0 / (1 - alpha) = 2.94 r0.
+        let f = FnObjective::new(6, |x: &[f64]| x.iter().map(|v| (v - 4.0).powi(2)).sum());
+        let stop = StopRule {
+            tolerance: vec![1e-3; 6],
+            max_iterations: 100,
+        };
+        let run = |schedule| {
+            let options = MrfOptions {
+                initial_ranges: vec![1.0; 6],
+                schedule,
+                ..MrfOptions::default()
+            };
+            let mut state = MrfState::new(&options);
+            run_level(&f, &[0.0; 6], &options, &mut state, &stop, 0, &mut |_| {})
+                .unwrap()
+                .params
+        };
+        let paper = run(MrfSchedule::Paper);
+        assert!(
+            paper.iter().all(|&p| p < 1.0 / (1.0 - 0.66) + 1e-9),
+            "{paper:?}"
+        );
+        let adaptive = run(MrfSchedule::Adaptive);
+        assert!(
+            adaptive.iter().all(|&p| (p - 4.0).abs() < 0.01),
+            "{adaptive:?}"
+        );
+    }
+
+    #[test]
+    fn the_adaptive_rule_grows_at_an_edge_shrinks_at_the_centre_and_is_bounded() {
+        let mut r = vec![1.0, 1.0, 1.0, 1.9];
+        let initial = [1.0; 4];
+        // 7 labels: 0 and 6 are edges, 3 the centre.
+        MrfSchedule::Adaptive.next_ranges(&mut r, &[0, 3, 4, 6], 7, 0.5, &initial);
+        assert_eq!(r, vec![2.0, 0.25, 0.5, 2.0]);
+        let mut p = vec![1.0; 2];
+        MrfSchedule::Paper.next_ranges(&mut p, &[0, 3], 7, 0.5, &initial);
+        assert_eq!(p, vec![0.5, 0.5]);
     }
 }
