@@ -316,11 +316,13 @@ pub(super) fn run_protocol(protocol: Protocol, args: &ExperimentArgs) -> Result<
         config,
         shard: args.shard,
     };
+    // The volume is read (and checked) before the folder is touched, so that a bad volume
+    // leaves no experiment behind.
+    let setup = build_setup(args)?;
+    let points = experiment_points(&setup);
     let done = open_folder(&out, &manifest, args.resume)?;
     let todo = work_to_do(args, &methods, &done);
     let total: usize = todo.iter().map(|(_, m)| m.len()).sum();
-    let setup = build_setup(args)?;
-    let points = experiment_points(&setup);
     let threads = args
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));

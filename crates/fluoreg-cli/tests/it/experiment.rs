@@ -278,3 +278,22 @@ fn a_label_and_alpha_grid_runs_the_mrf_once_per_pair_and_resumes() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("labels"), "{}", stderr(&o));
 }
+
+#[test]
+fn a_bad_volume_is_refused_before_the_experiment_folder_is_made() {
+    let dir = tempfile::tempdir().unwrap();
+    let bogus = dir.path().join("ct.nii");
+    std::fs::write(&bogus, b"hello").unwrap();
+    let out = dir.path().join("exp");
+    let o = fluoreg(&[
+        "experiment",
+        "two-view",
+        "--volume",
+        bogus.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("ct.nii"), "{}", stderr(&o));
+    assert!(!out.join("experiment.json").exists(), "no experiment left");
+}
