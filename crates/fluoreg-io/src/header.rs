@@ -2,7 +2,6 @@
 //! name, and the data section (raw or deflated, then decoded to `f32` and checked finite).
 
 use std::collections::HashMap;
-use std::io::Read;
 use std::path::Path;
 use std::str::FromStr;
 
@@ -268,15 +267,6 @@ pub(crate) fn decode_data(
         return Err(IoError::format(path, message));
     }
     Ok(data)
-}
-
-/// Read a whole file the header names (a detached data file).
-pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, IoError> {
-    let mut bytes = Vec::new();
-    std::fs::File::open(path)
-        .and_then(|mut f| f.read_to_end(&mut bytes))
-        .map_err(|e| IoError::io(path, e))?;
-    Ok(bytes)
 }
 
 #[cfg(test)]

@@ -126,7 +126,9 @@ pub(crate) fn read_at_most(
     path: &Path,
     field: &str,
 ) -> Result<Vec<u8>, IoError> {
-    let mut out = Vec::with_capacity(expected);
+    // No reservation of `expected` up front: the buffer grows with what the stream really
+    // holds, so a short stream behind a large header costs only its own size.
+    let mut out = Vec::new();
     stream
         .take(expected as u64 + 1)
         .read_to_end(&mut out)

@@ -13,9 +13,7 @@ use std::path::{Path, PathBuf};
 use fluoreg::{Grid3, Image2, Volume};
 use nalgebra::{Matrix3, Vector3};
 
-use crate::header::{
-    decode_data, metaimage_scalar, next_line, read_file, truncate, Encoding, Header, Scalar,
-};
+use crate::header::{decode_data, metaimage_scalar, next_line, truncate, Encoding, Header, Scalar};
 use crate::{atomic_write, IoError, DEFAULT_LIMITS};
 
 /// Header fields, the detached data file (if any) and the offset of attached data.
@@ -188,7 +186,7 @@ fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
     let (stored, data_path): (&[u8], &Path) = match &data_file {
         None => (&bytes[offset..], path),
         Some(file) => {
-            detached = read_file(file)?;
+            detached = std::fs::read(file).map_err(|e| IoError::io(file, e))?;
             (&detached, file.as_path())
         }
     };

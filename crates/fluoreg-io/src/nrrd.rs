@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use fluoreg::{Grid3, Volume};
 use nalgebra::{Matrix3, Vector3};
 
-use crate::header::{decode_data, next_line, nrrd_scalar, read_file, Encoding, Header, Scalar};
+use crate::header::{decode_data, next_line, nrrd_scalar, Encoding, Header, Scalar};
 use crate::{IoError, DEFAULT_LIMITS};
 
 /// A parsed `(x,y,z)` vector.
@@ -254,7 +254,7 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
     let (stored, data_path): (&[u8], PathBuf) = match data_file(&header)? {
         None => (&bytes[at..], path.to_path_buf()),
         Some(file) => {
-            detached = read_file(&file)?;
+            detached = std::fs::read(&file).map_err(|e| IoError::io(&file, e))?;
             (&detached, file)
         }
     };
