@@ -5,13 +5,12 @@ use std::path::{Path, PathBuf};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use fluoreg::{
-    render, CArm, Camera, DrrValue, Placement, RayMarcher, Renderer, RendererChoice, Siddon,
-    VolumeValues,
+    render, CArm, Camera, DrrValue, HuToMu, Placement, RayMarcher, Renderer, RendererChoice,
+    Siddon, VolumeValues,
 };
 use nalgebra::Matrix3x4;
 
 use crate::method::{parse_text, usage};
-use fluoreg_io::case::hu_conversion;
 
 /// Arguments of `fluoreg drr`.
 #[derive(Args, Debug)]
@@ -138,7 +137,7 @@ pub fn run(args: &DrrArgs) -> Result<()> {
         return Err(usage("--pose: expected finite numbers"));
     }
     // Every value is checked before the volume is read.
-    let hu_to_mu = hu_conversion(args.mu_water, args.min_hu).map_err(|e| usage(e.to_string()))?;
+    let hu_to_mu = HuToMu::new(args.mu_water, args.min_hu).map_err(|e| usage(e.to_string()))?;
     let value = match args.intensity_i0 {
         Some(i0) if i0.is_finite() && i0 > 0.0 => DrrValue::Intensity { i0 },
         Some(i0) => {

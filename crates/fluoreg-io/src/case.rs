@@ -151,16 +151,6 @@ impl Case {
     }
 }
 
-/// The HU conversion of a case or a command line, checked before any file is read.
-pub fn hu_conversion(mu_water: f64, min_hu: Option<f64>) -> Result<HuToMu, fluoreg::Error> {
-    let conversion = HuToMu {
-        mu_water: mu_water as f32,
-        min_hu: min_hu.map(|v| v as f32),
-    };
-    conversion.validate()?;
-    Ok(conversion)
-}
-
 /// What the case file's values give before any other file is read.
 struct Checked {
     options: RegistrationOptions,
@@ -222,7 +212,7 @@ fn check_values(path: &Path, file: &CaseFile) -> Result<Checked, IoError> {
     file.method
         .validate()
         .map_err(|e| bad(path, "[method]", e))?;
-    let conversion = hu_conversion(file.volume.mu_water, file.volume.min_hu)
+    let conversion = HuToMu::new(file.volume.mu_water, file.volume.min_hu)
         .map_err(|e| bad(path, "[volume]", e))?;
     if file.views.is_empty() {
         return Err(bad(path, "[[view]]", "expected at least one view"));
@@ -261,7 +251,11 @@ fn camera_of(
             let p = Matrix3x4::from_fn(|r, c| rows[r][c]);
             Camera::from_projection_matrix(&p, width, height, spacing)
         }
-        (None, None) => unreachable!("checked by check_view_spec"),
+        (None, None) => Err(fluoreg::Error::invalid(
+            "geometry",
+            "one of `carm` and `projection_matrix`",
+            "neither",
+        )),
     }
 }
 

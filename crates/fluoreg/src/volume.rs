@@ -157,6 +157,17 @@ impl VolumeValues {
 }
 
 impl HuToMu {
+    /// The mapping of `mu_water` (1/mm) and an optional air threshold `min_hu`, as given on a
+    /// command line or in a case file, checked (see [`HuToMu::validate`]).
+    pub fn new(mu_water: f64, min_hu: Option<f64>) -> Result<Self> {
+        let conversion = Self {
+            mu_water: mu_water as f32,
+            min_hu: min_hu.map(|v| v as f32),
+        };
+        conversion.validate()?;
+        Ok(conversion)
+    }
+
     /// Fails unless `mu_water` is a finite attenuation > 0 and `min_hu` finite: checked
     /// before any volume is read.
     pub fn validate(&self) -> Result<()> {
