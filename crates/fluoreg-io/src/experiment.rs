@@ -185,8 +185,35 @@ pub struct RunRecord {
     pub wall_s: f64,
 }
 
-pub(crate) fn mean(v: &[f64]) -> f64 {
+fn mean(v: &[f64]) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+impl Config {
+    /// The experiment's methods, in order: each optimiser once (sorted, duplicates dropped),
+    /// the MRF once per (labels, alpha) pair of the grid when one is given.
+    pub fn methods(&self) -> Vec<Method> {
+        let mut optimizers = self.optimizers.clone();
+        optimizers.sort();
+        optimizers.dedup();
+        let mut methods = Vec::new();
+        for optimizer in optimizers {
+            if optimizer != OptimizerChoice::Mrf || self.grid_labels.is_empty() {
+                methods.push(Method {
+                    optimizer,
+                    grid: None,
+                });
+                continue;
+            }
+            for &labels in &self.grid_labels {
+                for &alpha in &self.grid_alphas {
+                    let grid = Some(GridPoint { labels, alpha });
+                    methods.push(Method { optimizer, grid });
+                }
+            }
+        }
+        methods
+    }
 }
 
 impl RunRecord {
@@ -203,9 +230,19 @@ impl RunRecord {
         RunOutcome {
             initial_tre_mm: self.initial_tre_mm,
             final_tre_mm: self.final_tre_mm,
-            final_pe_px: mean(&self.final_pe_px),
+            final_pe_px: self.mean_final_pe_px(),
             wall_s: self.wall_s,
         }
+    }
+
+    /// The projection error at the start, mean over views, pixels.
+    pub fn mean_initial_pe_px(&self) -> f64 {
+        mean(&self.initial_pe_px)
+    }
+
+    /// The projection error at the result, mean over views, pixels.
+    pub fn mean_final_pe_px(&self) -> f64 {
+        mean(&self.final_pe_px)
     }
 }
 

@@ -15,15 +15,13 @@ use fluoreg::eval::protocol::TwoViewSetup;
 use fluoreg::eval::score;
 use fluoreg::geometry::centred_on_origin;
 use fluoreg::pyramid::downsample_volume;
-use fluoreg::{
-    head_phantom, register, HuToMu, OptimizerChoice, PhantomOptions, RegistrationOptions,
-};
+use fluoreg::{head_phantom, register, HuToMu, PhantomOptions, RegistrationOptions};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use fluoreg_io::experiment::{
-    plan_from, read_manifest, read_runs, write_manifest, GridPoint, Manifest, Method, RunRecord,
-    MANIFEST, RUNS,
+    plan_from, read_manifest, read_runs, write_manifest, Config, GridPoint, Manifest, Method,
+    RunRecord, MANIFEST, RUNS,
 };
 
 use super::store::config_from;
@@ -77,39 +75,28 @@ fn build_setup(args: &ExperimentArgs) -> Result<TwoViewSetup> {
     Ok(setup)
 }
 
-/// The methods of an experiment, each with its settings: every optimiser once, the MRF once
-/// per grid point when a grid is given.
-fn methods_of(args: &ExperimentArgs) -> Result<Vec<(Method, RegistrationOptions)>> {
+/// The experiment's methods (`Config::methods`), each with its settings: the command line's,
+/// with the method's optimiser and, for a grid point, its labels and alpha (checked).
+fn methods_of(
+    args: &ExperimentArgs,
+    config: &Config,
+) -> Result<Vec<(Method, RegistrationOptions)>> {
     let base = args.method.options()?;
-    let mut methods = Vec::new();
-    for &optimizer in args.optimizers.iter().collect::<BTreeSet<_>>() {
-        let options = base.clone().with_optimizer(optimizer);
-        if optimizer != OptimizerChoice::Mrf || args.grid_labels.is_empty() {
-            methods.push((
-                Method {
-                    optimizer,
-                    grid: None,
-                },
-                options,
-            ));
-            continue;
-        }
-        for &labels in &args.grid_labels {
-            for &alpha in &args.grid_alphas {
-                let point = RegistrationOptions {
-                    labels,
-                    alpha,
-                    ..options.clone()
-                };
-                point
+    config
+        .methods()
+        .into_iter()
+        .map(|method| {
+            let mut options = base.clone().with_optimizer(method.optimizer);
+            if let Some(GridPoint { labels, alpha }) = method.grid {
+                options.labels = labels;
+                options.alpha = alpha;
+                options
                     .validate()
                     .map_err(|e| usage(format!("--grid-*: {e}")))?;
-                let grid = Some(GridPoint { labels, alpha });
-                methods.push((Method { optimizer, grid }, point));
             }
-        }
-    }
-    Ok(methods)
+            Ok((method, options))
+        })
+        .collect()
 }
 
 /// Open the experiment folder: a new one gets its manifest; `--resume` checks the stored
@@ -306,7 +293,7 @@ pub(super) fn run_protocol(protocol: Protocol, args: &ExperimentArgs) -> Result<
     check_args(args)?;
     let config = config_from(protocol, args);
     let plan = plan_from(&config).map_err(|e| usage(e.to_string()))?;
-    let methods = methods_of(args)?;
+    let methods = methods_of(args, &config)?;
     let out = args
         .out
         .clone()

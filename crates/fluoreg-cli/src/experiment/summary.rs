@@ -1,6 +1,6 @@
 //! The summary of an experiment: a table per optimiser (Markdown and JSON) and the plots.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
 
@@ -16,13 +16,7 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
     let mut records = records.to_vec();
     records.sort_by_key(|r| (r.run, r.method()));
     let records = &records[..];
-    let expected = records
-        .iter()
-        .map(|r| r.method())
-        .collect::<BTreeSet<_>>()
-        .len()
-        .max(config.optimizers.iter().collect::<BTreeSet<_>>().len())
-        * config.runs;
+    let expected = config.methods().len() * config.runs;
     if records.len() < expected {
         eprintln!(
             "note: {} of the experiment's {expected} registrations are here (a shard, or \
@@ -248,17 +242,13 @@ fn write_plots(
                 title: format!("Initial vs final projection error, {title}"),
                 x_label: "initial PE (px)".into(),
                 y_label: "final PE (px)".into(),
-                series: series(&|r| Some((mean(&r.initial_pe_px), mean(&r.final_pe_px)))),
+                series: series(&|r| Some((r.mean_initial_pe_px(), r.mean_final_pe_px()))),
                 diagonal: true,
                 y_max: None,
             },
         )?;
     }
     write_rate_plot(out, config, by_method, &title)
-}
-
-fn mean(v: &[f64]) -> f64 {
-    v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
 /// The volume's file name, for plot titles.
