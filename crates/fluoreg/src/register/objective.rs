@@ -68,11 +68,6 @@ impl<R: Renderer> RegistrationObjective<R> {
     pub fn drr_count(&self) -> usize {
         self.drrs.load(Ordering::Relaxed)
     }
-
-    /// The cost of typed pose parameters (mm, degrees).
-    pub fn cost_of(&self, params: &PoseParams) -> f64 {
-        self.cost(params)
-    }
 }
 
 impl<R: Renderer> Objective for RegistrationObjective<R> {
