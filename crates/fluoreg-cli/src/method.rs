@@ -63,8 +63,9 @@ pub struct MethodArgs {
     /// MRF update rule: paper or verified.
     #[arg(long, default_value_t = defaults().mrf_rule, value_parser = parse_text::<UpdateRule>)]
     pub mrf_rule: UpdateRule,
-    /// MRF range schedule: paper (every range shrinks by alpha) or adaptive (ranges at an
-    /// edge grow, at the centre shrink faster).
+    /// MRF schedule: staged (adaptive ranges on a deeper pyramid's coarse levels, then a
+    /// simplex finish), adaptive (ranges at an edge grow, at the centre shrink faster, every
+    /// level) or paper (every range shrinks by alpha, every level).
     #[arg(long, default_value_t = defaults().mrf_schedule, value_parser = parse_text::<MrfSchedule>)]
     pub mrf_schedule: MrfSchedule,
 }

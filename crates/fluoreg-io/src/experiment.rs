@@ -125,7 +125,7 @@ pub struct Config {
     #[serde(default)]
     pub renderer: RendererChoice,
     /// The MRF's range schedule; absent in experiments made before it was a choice: paper.
-    #[serde(default)]
+    #[serde(default = "paper_schedule")]
     pub mrf_schedule: MrfSchedule,
     /// The MRF's (labels, alpha) grid (the paper's robustness study): when given, the MRF
     /// runs once per pair; empty otherwise.
@@ -134,6 +134,11 @@ pub struct Config {
     /// The grid's shrink factors.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub grid_alphas: Vec<f64>,
+}
+
+/// The schedule of experiments stored before the schedule was a choice.
+fn paper_schedule() -> MrfSchedule {
+    MrfSchedule::Paper
 }
 
 /// `experiment.json`.

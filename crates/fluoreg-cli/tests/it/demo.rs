@@ -125,3 +125,82 @@ fn a_bad_method_value_reads_the_same_from_the_command_line_and_a_case_file() {
         );
     }
 }
+
+/// `fluoreg demo --seed 1` with the paper's MRF schedule, as found by the binary before the
+/// staged schedule existed (commit ed9c62f, and every commit since): the paper's schedule is
+/// the reference of every study and must not drift. A change of the renderer may move it;
+/// then the new poses must stay within 0.05 mm TRE of these before they replace them.
+const PAPER_DEMO_SEED_1: [f64; 6] = [
+    -1.0995318832537766,
+    -4.2416232570464505,
+    0.9082274578896693,
+    1.3990659866149509,
+    -0.342880054827167,
+    -2.2465427072441395,
+];
+
+#[test]
+fn the_paper_schedule_reproduces_the_reference_demo_poses() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let o = fluoreg(&[
+        "demo",
+        "--optimizer",
+        "mrf-paper",
+        "--seed",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = read_json(&out.join("result.json"));
+    let run = &r["runs"][0];
+    assert_eq!(run["optimizer"], "mrf-paper");
+    let found: Vec<f64> = run["found_params"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    for (f, reference) in found.iter().zip(PAPER_DEMO_SEED_1) {
+        assert!((f - reference).abs() < 1e-9, "{found:?}");
+    }
+    assert_eq!(run["drr_count"], 15004);
+}
+
+#[test]
+fn the_default_mrf_is_staged_on_a_deeper_pyramid_and_reaches_the_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let o = fluoreg(&[
+        "demo",
+        "--optimizer",
+        "mrf",
+        "--seed",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let r: serde_json::Value = read_json(&out.join("result.json"));
+    assert_eq!(r["settings"]["mrf_schedule"], "staged");
+    let run = &r["runs"][0];
+    // 17 mm from the truth at the start; the simplex of the same demo ends at 0.15 mm.
+    assert!(run["initial_tre_mm"].as_f64().unwrap() > 10.0);
+    assert!(run["final_tre_mm"].as_f64().unwrap() < 0.3, "{run}");
+    // Levels 3 (16 px, the extra one) and 2 are the MRF's, 1 and 0 the finish's; every
+    // level says why it stopped.
+    let levels = run["levels"].as_array().unwrap();
+    let sides: Vec<u64> = levels
+        .iter()
+        .map(|l| l["detector_px"][0].as_u64().unwrap())
+        .collect();
+    assert_eq!(sides, vec![16, 32, 64, 128]);
+    for l in levels {
+        let why = l["termination"].as_str().unwrap();
+        assert!(
+            ["converged", "stopped-improving", "iteration-limit"].contains(&why),
+            "{why}"
+        );
+    }
+}

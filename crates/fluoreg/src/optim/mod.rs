@@ -76,6 +76,9 @@ crate::closed_choice! {
         Converged = "converged",
         /// The iteration limit came first.
         IterationLimit = "iteration-limit",
+        /// The staged MRF's early stop: the level's last iterations stopped lowering the
+        /// cost (see `mrf::EARLY_STOP_FRACTION`).
+        StoppedImproving = "stopped-improving",
     }
 }
 

@@ -56,10 +56,11 @@ pub fn build_levels<'a>(
     volume: &'a Volume<f32>,
     views: &[View],
     options: &RegistrationOptions,
+    depth: usize,
 ) -> Result<Vec<Level<'a>>> {
     let mut volumes: Vec<Cow<'a, Volume<f32>>> = vec![Cow::Borrowed(volume)];
     let mut view_sets: Vec<Vec<View>> = vec![views.to_vec()];
-    for l in 1..options.levels {
+    for l in 1..depth {
         volumes.push(Cow::Owned(downsample_volume(&volumes[l - 1])?));
         let coarser = view_sets[l - 1]
             .iter()
@@ -67,8 +68,8 @@ pub fn build_levels<'a>(
             .collect::<Result<Vec<_>>>()?;
         view_sets.push(coarser);
     }
-    let coarsest = options.levels - 1;
-    let mut levels = Vec::with_capacity(options.levels);
+    let coarsest = depth - 1;
+    let mut levels = Vec::with_capacity(depth);
     for (index, (volume, views)) in volumes.into_iter().zip(view_sets).enumerate().rev() {
         let voxel_mm = volume.grid.min_spacing_mm();
         let restart_scale = if index == coarsest {

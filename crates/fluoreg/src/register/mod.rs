@@ -134,6 +134,12 @@ pub fn register(
     let started = Instant::now();
     options.validate()?;
     check_views(views, options.levels)?;
+    let smallest_side = views
+        .iter()
+        .map(|v| v.camera.width().min(v.camera.height()))
+        .min()
+        .unwrap_or(0);
+    let depth = options.pyramid_depth(smallest_side);
     volume.check_finite()?;
     if let Some(i) = initial.params.iter().position(|v| !v.is_finite()) {
         return Err(Error::invalid(
@@ -142,7 +148,7 @@ pub fn register(
             initial.params[i],
         ));
     }
-    let levels = build_levels(volume, views, options)?;
+    let levels = build_levels(volume, views, options, depth)?;
     let metric = options.metric.build();
     let mut optimizer = options.level_optimizer();
     let mut run = Run {
@@ -156,7 +162,7 @@ pub fn register(
     for level in &levels {
         progress(Progress::Level {
             level: level.index,
-            levels: options.levels,
+            levels: depth,
             detector: level.detector(),
             voxel_mm: level.voxel_mm,
         });

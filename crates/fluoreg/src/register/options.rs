@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::geometry::PoseParams;
 use crate::metric::MetricChoice;
-use crate::optim::mrf::{MrfLevels, MrfOptions, MrfSchedule, SolverChoice, UpdateRule};
+use crate::optim::mrf::{MrfLevels, MrfOptions, MrfSchedule, SolverChoice, StagedMrf, UpdateRule};
 use crate::optim::{
     CmaEs, CmaEsOptions, ContinuousOptimizer, EachLevel, LevelOptimizer, NelderMead,
     NelderMeadOptions, Powell,
@@ -47,10 +47,21 @@ impl OptimizerChoice {
     }
 }
 
+/// Extra pyramid levels of the staged MRF below the `levels` of the settings.
+pub const STAGED_EXTRA_LEVELS: usize = 1;
+/// The staged MRF's coarsest detector keeps at least this many pixels a side.
+pub const STAGED_COARSEST_SIDE: usize = 16;
+/// The staged MRF's labels per parameter on its levels after the coarsest.
+pub const STAGED_FINE_LABELS: usize = 3;
+/// The staged MRF's finish on the finest `levels - 1` levels: the simplex, which needed
+/// fewer DRRs than Powell from the MRF's coarse result (docs/mrf-schedule.md).
+pub const STAGED_FINISH: OptimizerChoice = OptimizerChoice::Simplex;
+
 /// Registration settings (the "method"). Units: mm for translations, degrees for rotations.
 ///
-/// The defaults are the paper's MRF (7 labels, alpha 0.66, exact inference, the paper's
-/// update rule) with local NCC over 11-pixel windows on 3 pyramid levels. In a case file this
+/// The defaults are the MRF with the paper's labels (7 labels, alpha 0.66, exact inference,
+/// the paper's update rule) on the staged schedule, with local NCC over 11-pixel windows on 3
+/// pyramid levels (4 for the staged MRF where the images allow). In a case file this
 /// is the `[method]` table with the same field names; names of closed choices are the
 /// kebab-case text forms (`optimizer = "simplex"`, `mrf_solver = "trw-s"`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -73,7 +84,7 @@ pub struct RegistrationOptions {
     pub mrf_solver: SolverChoice,
     /// MRF update rule. Default the paper's.
     pub mrf_rule: UpdateRule,
-    /// MRF range schedule. Default the paper's.
+    /// MRF schedule (ranges and levels). Default staged.
     pub mrf_schedule: MrfSchedule,
     /// CMA-ES offspring per generation; `None`: `4 + floor(3 ln 6)` = 9.
     pub cmaes_population: Option<usize>,
@@ -109,7 +120,7 @@ impl Default for RegistrationOptions {
             alpha: 0.66,
             mrf_solver: SolverChoice::Exact,
             mrf_rule: UpdateRule::Paper,
-            mrf_schedule: MrfSchedule::Paper,
+            mrf_schedule: MrfSchedule::Staged,
             cmaes_population: None,
             cmaes_seed: 0,
             ranges: [15.0, 15.0, 15.0, 9.0, 9.0, 9.0],
@@ -210,6 +221,24 @@ impl RegistrationOptions {
         }
     }
 
+    /// The pyramid depth of a registration whose smallest detector side is `detector_side`
+    /// pixels: `levels`, and for the staged MRF up to `STAGED_EXTRA_LEVELS` more, as long as
+    /// the coarsest detector keeps at least `STAGED_COARSEST_SIDE` pixels a side (the extra
+    /// levels are where the MRF's wide search is cheap).
+    pub fn pyramid_depth(&self, detector_side: usize) -> usize {
+        if !(self.optimizer == OptimizerChoice::Mrf && self.mrf_schedule == MrfSchedule::Staged) {
+            return self.levels;
+        }
+        let mut depth = self.levels;
+        while depth < self.levels + STAGED_EXTRA_LEVELS
+            && depth < 12
+            && detector_side >> depth >= STAGED_COARSEST_SIDE
+        {
+            depth += 1;
+        }
+        depth
+    }
+
     /// The iteration limit of every level.
     pub fn max_iterations(&self) -> usize {
         self.max_iterations_per_level
@@ -226,6 +255,16 @@ impl RegistrationOptions {
     /// a new optimiser cannot silently run as another.
     pub fn level_optimizer(&self) -> Box<dyn LevelOptimizer> {
         match self.optimizer {
+            OptimizerChoice::Mrf if self.mrf_schedule == MrfSchedule::Staged => {
+                let finish = self.clone().with_optimizer(STAGED_FINISH);
+                Box::new(StagedMrf {
+                    mrf: MrfLevels::new(self.mrf_options()),
+                    finish: finish.level_optimizer(),
+                    fine_labels: STAGED_FINE_LABELS,
+                    finish_levels: self.levels - 1,
+                    finish_max_iterations: finish.max_iterations(),
+                })
+            }
             OptimizerChoice::Mrf => Box::new(MrfLevels::new(self.mrf_options())),
             OptimizerChoice::MrfPaper => Box::new(MrfLevels::new(MrfOptions {
                 schedule: MrfSchedule::Paper,
@@ -279,6 +318,25 @@ mod tests {
         let json = serde_json::to_value(&o).unwrap();
         assert_eq!(json["mrf_solver"], "trw-s");
         assert_eq!(json["metric"], "mi:32:linear");
+    }
+
+    #[test]
+    fn only_the_staged_mrf_gets_a_deeper_pyramid_and_only_where_the_detector_allows() {
+        let staged = RegistrationOptions::default();
+        assert_eq!(staged.mrf_schedule, MrfSchedule::Staged);
+        // 128 px: 3 levels reach 32 px, one more reaches 16 px.
+        assert_eq!(staged.pyramid_depth(128), 4);
+        // 48 px: the fourth level would have 6 px a side.
+        assert_eq!(staged.pyramid_depth(48), 3);
+        let paper = RegistrationOptions {
+            mrf_schedule: MrfSchedule::Paper,
+            ..RegistrationOptions::default()
+        };
+        assert_eq!(paper.pyramid_depth(128), 3);
+        for optimizer in [OptimizerChoice::MrfPaper, OptimizerChoice::Simplex] {
+            let o = RegistrationOptions::default().with_optimizer(optimizer);
+            assert_eq!(o.pyramid_depth(1024), 3, "{optimizer}");
+        }
     }
 
     #[test]

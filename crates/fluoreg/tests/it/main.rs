@@ -108,17 +108,29 @@ fn run(optimizer: OptimizerChoice) -> Outcome {
 
 #[test]
 fn mrf_recovers_a_10_mm_5_degree_offset_to_sub_millimetre_tre() {
-    let o = run(OptimizerChoice::Mrf);
-    check(
-        "initial TRE is about 10 mm or more",
-        8.0 - o.initial_tre,
-        0.0,
-    );
-    check("MRF final TRE (mm)", o.tre, 1.0);
-    check("MRF final projection error (px)", o.pe, 0.3);
-    // Every iteration renders 577 poses in each of the two views.
-    let iterations = o.result.history.len();
-    assert_eq!(o.result.drr_count, (iterations * 577 + 1) * 2);
+    // The default (staged) schedule and the paper's, from the same start.
+    for optimizer in [OptimizerChoice::Mrf, OptimizerChoice::MrfPaper] {
+        let o = run(optimizer);
+        check(
+            "initial TRE is about 10 mm or more",
+            8.0 - o.initial_tre,
+            0.0,
+        );
+        check(&format!("{optimizer} final TRE (mm)"), o.tre, 1.0);
+        check(
+            &format!("{optimizer} final projection error (px)"),
+            o.pe,
+            0.3,
+        );
+        if optimizer == OptimizerChoice::MrfPaper {
+            // Every iteration of the paper's schedule renders 577 poses in each view.
+            let iterations = o.result.history.len();
+            assert_eq!(o.result.drr_count, (iterations * 577 + 1) * 2);
+        } else {
+            // The staged MRF adds a coarser level.
+            assert_eq!(o.result.levels.len(), 3);
+        }
+    }
 }
 
 #[test]

@@ -19,6 +19,7 @@ mod messages;
 pub mod model;
 #[cfg(test)]
 mod solver_tests;
+pub mod staged;
 #[cfg(test)]
 pub(crate) mod testing;
 pub mod trws;
@@ -28,6 +29,7 @@ pub use exact::ExactSolver;
 pub use expansion::Expansion;
 pub use icm::Icm;
 pub use model::{MrfSolver, PairwiseMrf, Solution};
+pub use staged::StagedMrf;
 pub use trws::TrwS;
 
 use super::{
@@ -80,21 +82,61 @@ crate::closed_choice! {
 }
 
 crate::closed_choice! {
-    /// How the label ranges change after each iteration (a closed choice).
+    /// How the MRF's work is planned: how the label ranges change after each iteration,
+    /// and for `staged` which pyramid levels the MRF runs on (a closed choice).
     #[derive(Default)]
     pub enum MrfSchedule as "mrf_schedule" {
         /// The paper's label space refinement: every range shrinks, `r_i *= alpha`, whatever
-        /// was chosen. A parameter can then travel at most `r0_i / (1 - alpha)` in all (about
-        /// 2.9 `r0_i` for alpha = 0.66). The default, and the reference of every study.
-        #[default]
+        /// was chosen, on every pyramid level. A parameter can then travel at most
+        /// `r0_i / (1 - alpha)` in all (about 2.9 `r0_i` for alpha = 0.66). The reference of
+        /// every study (`mrf-paper` runs it whatever this setting says).
         Paper = "paper",
         /// Per parameter, from the label it chose: at an edge of its range (`|dp_i| = r_i`)
         /// the range grows, `r_i *= 1 / alpha`, up to `ADAPTIVE_MAX_GROWTH` times its
         /// initial value, so the search travels as far as the cost keeps falling; at the
         /// centre (no move) it shrinks twice as fast, `r_i *= alpha^2`; elsewhere as the
-        /// paper's, `r_i *= alpha`. Provisional constants, not yet chosen by a study.
+        /// paper's, `r_i *= alpha`. On every pyramid level.
         Adaptive = "adaptive",
+        /// The default: the adaptive ranges on a pyramid up to `STAGED_EXTRA_LEVELS` deeper,
+        /// the MRF only on the coarse levels (all its labels on the coarsest, 3 on the next),
+        /// each stopped early when it stops improving (`EARLY_STOP_FRACTION`), then a
+        /// Nelder-Mead finish on the finest `levels - 1` levels ([`StagedMrf`]); see
+        /// docs/mrf-schedule.md.
+        #[default]
+        Staged = "staged",
     }
+}
+
+/// The staged schedule's early stop: a level ends when each of its last
+/// `EARLY_STOP_ITERATIONS` iterations lowered the cost at the current pose by less than this
+/// fraction of the level's whole decrease so far (scale-free: the cost's floor, set by noise
+/// and the measure, cancels).
+pub const EARLY_STOP_FRACTION: f64 = 0.05;
+/// How many iterations in a row must fall short of `EARLY_STOP_FRACTION` (and the fewest
+/// iterations a level makes before it may stop early).
+pub const EARLY_STOP_ITERATIONS: usize = 2;
+
+impl MrfSchedule {
+    /// Whether a level stops when it stops improving.
+    pub fn stops_early(self) -> bool {
+        self == MrfSchedule::Staged
+    }
+}
+
+/// Whether a level whose costs at the current pose, iteration by iteration, were `costs`
+/// has stopped improving (see `EARLY_STOP_FRACTION`).
+pub fn stopped_improving(costs: &[f64]) -> bool {
+    let n = costs.len();
+    if n < EARLY_STOP_ITERATIONS + 1 {
+        return false;
+    }
+    let total = costs[0] - costs[n - 1];
+    if !(total.is_finite() && total > 0.0) {
+        return n > EARLY_STOP_ITERATIONS && costs[n - 1] >= costs[n - 1 - EARLY_STOP_ITERATIONS];
+    }
+    costs[n - 1 - EARLY_STOP_ITERATIONS..]
+        .windows(2)
+        .all(|w| w[0] - w[1] < EARLY_STOP_FRACTION * total)
 }
 
 /// The adaptive schedule's bound: no range grows past this multiple of its initial value.
@@ -117,7 +159,7 @@ impl MrfSchedule {
                     *r *= alpha;
                 }
             }
-            MrfSchedule::Adaptive => {
+            MrfSchedule::Adaptive | MrfSchedule::Staged => {
                 for (i, r) in ranges.iter_mut().enumerate() {
                     let label = labels[i];
                     *r = if label == 0 || label + 1 == count {
@@ -362,6 +404,9 @@ pub fn run_level(
     let per_iteration = distinct_pose_count(params.len(), options.labels);
     let solver = options.solver.build();
     let converged = |ranges: &[f64]| ranges.iter().zip(&stop.tolerance).all(|(r, t)| r <= t);
+    // The cost at the current pose before each iteration, and after the last.
+    let mut costs = Vec::new();
+    let mut stopped_early = false;
     while iterations_here < stop.max_iterations && !converged(&state.ranges) {
         let step = mrf_step(
             objective,
@@ -401,10 +446,22 @@ pub fn run_level(
         });
         state.iterations += 1;
         iterations_here += 1;
+        if options.schedule.stops_early() {
+            costs.push(step.cost_at_start);
+            if stopped_improving(&costs) {
+                stopped_early = true;
+                break;
+            }
+        }
     }
+    let termination = if stopped_early {
+        Termination::StoppedImproving
+    } else {
+        Termination::from_converged(converged(&state.ranges))
+    };
     Ok(LevelOutcome {
         params,
-        termination: Termination::from_converged(converged(&state.ranges)),
+        termination,
     })
 }
 
@@ -562,20 +619,40 @@ mod tests {
                 ..MrfOptions::default()
             };
             let mut state = MrfState::new(&options);
-            run_level(&f, &[0.0; 6], &options, &mut state, &stop, 0, &mut |_| {})
-                .unwrap()
-                .params
+            run_level(&f, &[0.0; 6], &options, &mut state, &stop, 0, &mut |_| {}).unwrap()
         };
-        let paper = run(MrfSchedule::Paper);
+        let paper = run(MrfSchedule::Paper).params;
         assert!(
             paper.iter().all(|&p| p < 1.0 / (1.0 - 0.66) + 1e-9),
             "{paper:?}"
         );
         let adaptive = run(MrfSchedule::Adaptive);
         assert!(
-            adaptive.iter().all(|&p| (p - 4.0).abs() < 0.01),
+            adaptive.params.iter().all(|&p| (p - 4.0).abs() < 0.01),
             "{adaptive:?}"
         );
+        assert_eq!(adaptive.termination, Termination::Converged);
+        // The staged schedule travels as far, and hands over to the next level once the
+        // gains are under 5 % of the level's decrease (there, 0.04 from the minimum).
+        let staged = run(MrfSchedule::Staged);
+        assert!(
+            staged.params.iter().all(|&p| (p - 4.0).abs() < 0.1),
+            "{staged:?}"
+        );
+        assert_eq!(staged.termination, Termination::StoppedImproving);
+    }
+
+    #[test]
+    fn a_level_stops_early_only_when_its_last_iterations_gain_little() {
+        // Decreases 5, 3, 1, 0.1, 0.1 of a total 9.2: the last two are below 5 % of it.
+        assert!(stopped_improving(&[10.0, 5.0, 2.0, 1.0, 0.9, 0.8]));
+        // One small gain after a large one is not enough.
+        assert!(!stopped_improving(&[10.0, 5.0, 2.0, 1.0, 0.9]));
+        // Too few iterations to judge.
+        assert!(!stopped_improving(&[10.0, 10.0]));
+        // A level that never improved, and has not for two iterations, stops.
+        assert!(stopped_improving(&[1.0, 1.0, 1.0]));
+        assert!(!stopped_improving(&[1.0, 1.5, 0.5]));
     }
 
     #[test]
