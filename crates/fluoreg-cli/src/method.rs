@@ -68,6 +68,11 @@ pub struct MethodArgs {
     /// level) or paper (every range shrinks by alpha, every level).
     #[arg(long, default_value_t = defaults().mrf_schedule, value_parser = parse_text::<MrfSchedule>)]
     pub mrf_schedule: MrfSchedule,
+    /// Compute the cost on a fixed, stratified sample of about N detector pixels per view
+    /// and level (each with the pixels its measure reads around it), rendered alone
+    /// [default: every pixel].
+    #[arg(long, value_name = "N")]
+    pub sample_rays: Option<usize>,
 }
 
 impl MethodArgs {
@@ -83,6 +88,7 @@ impl MethodArgs {
             mrf_solver: self.mrf_solver,
             mrf_rule: self.mrf_rule,
             mrf_schedule: self.mrf_schedule,
+            sample_rays: self.sample_rays,
             ..RegistrationOptions::default()
         };
         options.validate().map_err(|e| usage(e.to_string()))?;

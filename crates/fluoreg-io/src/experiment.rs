@@ -127,6 +127,9 @@ pub struct Config {
     /// The MRF's range schedule; absent in experiments made before it was a choice: paper.
     #[serde(default = "paper_schedule")]
     pub mrf_schedule: MrfSchedule,
+    /// Rays per view and level of a sampled cost; absent: every pixel.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sample_rays: Option<usize>,
     /// The MRF's (labels, alpha) grid (the paper's robustness study): when given, the MRF
     /// runs once per pair; empty otherwise.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]

@@ -46,6 +46,7 @@ pub(super) fn config_from(protocol: Protocol, args: &ExperimentArgs) -> Config {
         mrf_rule: args.method.mrf_rule,
         renderer: args.method.renderer,
         mrf_schedule: args.method.mrf_schedule,
+        sample_rays: args.method.sample_rays,
         grid_labels: args.grid_labels.clone(),
         grid_alphas: args.grid_alphas.clone(),
     }

@@ -9,10 +9,12 @@
 mod levels;
 mod objective;
 mod options;
+mod sample;
 
 pub use levels::{build_levels, Level};
 pub use objective::RegistrationObjective;
 pub use options::{OptimizerChoice, RegistrationOptions};
+pub use sample::{support_radius, PixelSample};
 
 use std::time::Instant;
 
@@ -228,13 +230,34 @@ impl Run {
     ) -> Result<()> {
         let level = context.level;
         let started = Instant::now();
-        let objective = RegistrationObjective::new(
-            renderer,
-            &level.views,
-            context.metric,
-            context.centre_in_ct,
-            context.options.drr_value,
-        )?;
+        let objective = match context.options.sample_rays {
+            None => RegistrationObjective::new(
+                renderer,
+                &level.views,
+                context.metric,
+                context.centre_in_ct,
+                context.options.drr_value,
+            )?,
+            Some(rays) => {
+                let support = support_radius(&context.options.metric);
+                let samples: Vec<PixelSample> = level
+                    .views
+                    .iter()
+                    .map(|v| {
+                        let (w, h) = (v.camera.width(), v.camera.height());
+                        PixelSample::stratified(w, h, rays, support, v.mask.as_ref())
+                    })
+                    .collect();
+                RegistrationObjective::sampled(
+                    renderer,
+                    &level.views,
+                    &samples,
+                    context.metric,
+                    context.centre_in_ct,
+                    context.options.drr_value,
+                )?
+            }
+        };
         let plan = LevelPlan {
             index: level.index,
             stop: &level.stop,
@@ -363,6 +386,74 @@ mod tests {
         let expected = (3.0 * single[0] + single[1]) / 4.0;
         assert!((combined.cost(&p) - expected).abs() < 1e-12);
         assert_eq!((combined.evaluations(), combined.drr_count()), (1, 2));
+    }
+
+    #[test]
+    fn a_sample_of_every_pixel_is_exactly_the_full_cost_for_every_measure() {
+        let (volume, views) = small_case();
+        let centre = volume.grid.centre_in_ct();
+        let points = vec![
+            vec![0.0; 6],
+            vec![1.0, 0.5, -1.0, 2.0, 0.0, 1.0],
+            vec![3.0, -2.0, 1.0, 0.0, 0.0, 0.0],
+        ];
+        for choice in crate::metric::MetricChoice::all_defaults() {
+            let metric = choice.build();
+            let support = support_radius(&choice);
+            let renderer = || RayMarcher::new(&volume, None).unwrap();
+            let value = crate::render::DrrValue::LineIntegral;
+            let full =
+                RegistrationObjective::new(renderer(), &views, metric.as_ref(), centre, value)
+                    .unwrap();
+            let every_pixel: Vec<PixelSample> = views
+                .iter()
+                .map(|v| {
+                    let (w, h) = (v.camera.width(), v.camera.height());
+                    PixelSample::stratified(w, h, w * h, support, None)
+                })
+                .collect();
+            let sampled = RegistrationObjective::sampled(
+                renderer(),
+                &views,
+                &every_pixel,
+                metric.as_ref(),
+                centre,
+                value,
+            )
+            .unwrap();
+            assert_eq!(
+                full.cost_batch(&points),
+                sampled.cost_batch(&points),
+                "{choice}"
+            );
+            // A real sample renders fewer rays and still ranks the truth first.
+            let few: Vec<PixelSample> = views
+                .iter()
+                .map(|v| {
+                    let (w, h) = (v.camera.width(), v.camera.height());
+                    PixelSample::stratified(w, h, 256, support, None)
+                })
+                .collect();
+            if support == 0 {
+                assert!(few
+                    .iter()
+                    .all(|s| s.rendered() == s.picks && s.picks < 32 * 32 / 3));
+                let sparse = RegistrationObjective::sampled(
+                    renderer(),
+                    &views,
+                    &few,
+                    metric.as_ref(),
+                    centre,
+                    value,
+                )
+                .unwrap();
+                let costs = sparse.cost_batch(&points);
+                assert!(
+                    costs[2] < costs[0] && costs[2] < costs[1],
+                    "{choice}: {costs:?}"
+                );
+            }
+        }
     }
 
     #[test]

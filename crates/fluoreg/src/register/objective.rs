@@ -5,23 +5,26 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use nalgebra::{Isometry3, Point3};
 use rayon::prelude::*;
 
-use super::View;
+use super::{PixelSample, View};
 use crate::error::Result;
 use crate::geometry::Camera;
 use crate::geometry::{Pose, PoseParams};
 use crate::metric::{Metric, PreparedMetric};
 use crate::optim::Objective;
-use crate::render::{render_batch_into, DrrValue, Renderer};
+use crate::render::{render_batch_into, render_spans_into, DrrValue, Renderer};
 
 /// The registration cost at one resolution:
 /// `C(p) = sum_k w_k cost_k(DRR_k(p), J_k) / sum_k w_k`, the weighted mean over views of the
 /// prepared metric between each target (within its mask) and the DRR of the volume at the pose
 /// with parameters `p` (about a fixed rotation centre). With equal weights it is the paper's
 /// `(1/n) sum_k`. It counts its evaluations and DRRs (the registration's one count); batches
-/// are rendered in chunks of at most 64 MiB of pixels per view.
+/// are rendered in chunks of at most 64 MiB of pixels per view. With pixel samples
+/// ([`RegistrationObjective::sampled`]) each view renders and scores its sample alone.
 pub struct RegistrationObjective<R: Renderer> {
     renderer: R,
     views: Vec<(Camera, Box<dyn PreparedMetric>, f64)>,
+    /// Per view, the row spans to render; `None`: every pixel.
+    spans: Vec<Option<Vec<(usize, usize, usize)>>>,
     centre_in_ct: Point3<f64>,
     value: DrrValue,
     evaluations: AtomicUsize,
@@ -51,12 +54,42 @@ impl<R: Renderer> RegistrationObjective<R> {
             .collect::<Result<Vec<_>>>()?;
         Ok(Self {
             renderer,
+            spans: vec![None; views.len()],
             views,
             centre_in_ct,
             value,
             evaluations: AtomicUsize::new(0),
             drrs: AtomicUsize::new(0),
         })
+    }
+
+    /// The objective on a sample of each view's pixels: `samples[k]` (one per view, of its
+    /// detector's size) replaces view `k`'s mask, and only its pixels are rendered. A sample
+    /// of every pixel gives exactly the full cost. Fails as [`RegistrationObjective::new`],
+    /// or when there is not one sample of the right size per view.
+    pub fn sampled(
+        renderer: R,
+        views: &[View],
+        samples: &[PixelSample],
+        metric: &dyn Metric,
+        centre_in_ct: Point3<f64>,
+        value: DrrValue,
+    ) -> Result<Self> {
+        if samples.len() != views.len() {
+            return Err(crate::Error::SizeMismatch {
+                what: "pixel samples (one per view)".into(),
+                expected: views.len(),
+                got: samples.len(),
+            });
+        }
+        let sampled_views: Vec<View> = views
+            .iter()
+            .zip(samples)
+            .map(|(v, s)| v.clone().with_mask(s.mask.clone()))
+            .collect();
+        let mut objective = Self::new(renderer, &sampled_views, metric, centre_in_ct, value)?;
+        objective.spans = samples.iter().map(|s| Some(s.spans.clone())).collect();
+        Ok(objective)
     }
 
     /// Poses evaluated so far (one evaluation = one pose, all views).
@@ -85,12 +118,36 @@ impl<R: Renderer> Objective for RegistrationObjective<R> {
             .collect();
         let mut total = vec![0.0f64; poses.len()];
         let mut buffer = Vec::new();
-        for (camera, metric, weight) in &self.views {
+        for ((camera, metric, weight), spans) in self.views.iter().zip(&self.spans) {
             let pixels = camera.width() * camera.height();
             let chunk = (BATCH_PIXELS / pixels).max(1);
             for (c, poses_chunk) in poses.chunks(chunk).enumerate() {
-                buffer.resize(poses_chunk.len() * pixels, 0.0f32);
-                render_batch_into(&self.renderer, camera, poses_chunk, self.value, &mut buffer);
+                match spans {
+                    None => {
+                        buffer.resize(poses_chunk.len() * pixels, 0.0f32);
+                        render_batch_into(
+                            &self.renderer,
+                            camera,
+                            poses_chunk,
+                            self.value,
+                            &mut buffer,
+                        );
+                    }
+                    Some(spans) => {
+                        // The pixels outside the sample are masked out; zero them so that
+                        // no measure ever sees a previous pose's values.
+                        buffer.clear();
+                        buffer.resize(poses_chunk.len() * pixels, 0.0f32);
+                        render_spans_into(
+                            &self.renderer,
+                            camera,
+                            poses_chunk,
+                            self.value,
+                            spans,
+                            &mut buffer,
+                        );
+                    }
+                }
                 let costs: Vec<f64> = buffer
                     .par_chunks(pixels)
                     .map(|img| metric.cost(img))

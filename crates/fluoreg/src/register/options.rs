@@ -47,6 +47,9 @@ impl OptimizerChoice {
     }
 }
 
+/// The fewest sampled rays per view a cost may use: below, a similarity estimate is noise.
+pub const MIN_SAMPLE_RAYS: usize = 64;
+
 /// Extra pyramid levels of the staged MRF below the `levels` of the settings.
 pub const STAGED_EXTRA_LEVELS: usize = 1;
 /// The staged MRF's coarsest detector keeps at least this many pixels a side.
@@ -103,6 +106,12 @@ pub struct RegistrationOptions {
     /// Ray-marching step as a fraction of the level's smallest voxel size (trilinear only).
     /// Default 0.5.
     pub step_fraction: f64,
+    /// Rays per view and level on which the cost is computed: a fixed, stratified sample of
+    /// about this many detector pixels, each with the pixels its measure reads around it
+    /// (none for NCC, MI and SSD; the Sobel support for gradient measures; the window for
+    /// local ones), rendered alone. `None` (the default): every pixel. A level with fewer
+    /// pixels uses them all. See `fluoreg::register::PixelSample`.
+    pub sample_rays: Option<usize>,
     /// What the DRRs hold; must match the targets. Default the line integral. Not part of a
     /// case file (its targets are X-ray images of line integrals).
     #[serde(skip)]
@@ -128,6 +137,7 @@ impl Default for RegistrationOptions {
             coarse_tolerance_factor: 4.0,
             max_iterations_per_level: None,
             step_fraction: 0.5,
+            sample_rays: None,
             drr_value: DrrValue::LineIntegral,
         }
     }
@@ -189,6 +199,13 @@ impl RegistrationOptions {
                 "step_fraction",
                 "a finite fraction > 0",
                 self.step_fraction,
+            ));
+        }
+        if self.sample_rays.is_some_and(|n| n < MIN_SAMPLE_RAYS) {
+            return Err(Error::invalid(
+                "sample_rays",
+                format!("at least {MIN_SAMPLE_RAYS} rays per view"),
+                self.sample_rays,
             ));
         }
         if self.max_iterations_per_level == Some(0) {

@@ -219,6 +219,59 @@ pub fn render_batch_into(
         });
 }
 
+/// DRRs of only some pixels, for many poses in one view: the runs `spans` (`(row, first
+/// column, length)`) of each image are rendered into `out` (`poses.len() * width * height`
+/// values), the other pixels are left as they are. A pixel's value is the same as
+/// [`render_batch_into`]'s (each ray is traced alone). Work is spread over the poses and
+/// chunks of spans.
+pub fn render_spans_into(
+    renderer: &dyn Renderer,
+    camera: &Camera,
+    poses: &[Isometry3<f64>],
+    value: DrrValue,
+    spans: &[(usize, usize, usize)],
+    out: &mut [f32],
+) {
+    let (w, h) = (camera.width(), camera.height());
+    assert_eq!(out.len(), poses.len() * w * h, "output buffer size");
+    // About 64 spans per work item: enough rays to amortise a task, many items per pose.
+    const SPANS_PER_ITEM: usize = 64;
+    let rendered: Vec<Vec<f32>> = poses
+        .par_iter()
+        .flat_map(|pose| {
+            let rays = ViewRays::new(camera, pose, renderer.grid());
+            spans
+                .par_chunks(SPANS_PER_ITEM)
+                .map(move |chunk| {
+                    let mut values = Vec::with_capacity(chunk.iter().map(|s| s.2).sum());
+                    for &(v, u0, len) in chunk {
+                        let start = values.len();
+                        values.resize(start + len, 0.0);
+                        renderer.render_span(&rays, v, u0, &mut values[start..]);
+                    }
+                    if value != DrrValue::LineIntegral {
+                        for x in values.iter_mut() {
+                            *x = value.apply(*x);
+                        }
+                    }
+                    values
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let items = spans.len().div_ceil(SPANS_PER_ITEM);
+    for (p, image) in out.chunks_mut(w * h).enumerate() {
+        for (c, chunk) in spans.chunks(SPANS_PER_ITEM).enumerate() {
+            let mut values = rendered[p * items + c].iter();
+            for &(v, u0, len) in chunk {
+                for (px, x) in image[v * w + u0..][..len].iter_mut().zip(&mut values) {
+                    *px = *x;
+                }
+            }
+        }
+    }
+}
+
 /// DRRs for many poses as separate images (see [`render_batch_into`]).
 pub fn render_batch(
     renderer: &dyn Renderer,
