@@ -31,11 +31,16 @@ proptest! {
 
     #[test]
     fn ncc_family_is_invariant_under_positive_affine_maps(
-        seed in 0u64..10_000, a in 0.01f32..50.0, b in -500.0f32..500.0,
+        seed in 0u64..10_000, a in 0.01f32..50.0, shift in -100.0f32..100.0,
     ) {
         let fixed = random_image(seed, 24, 20);
         let moving = random_image(seed + 7, 24, 20);
-        let mapped: Vec<f32> = moving.data.iter().map(|v| a * v + b).collect();
+        // The offset is `b = a shift`, |shift| <= 100 (a dozen times the images' range of
+        // about 8), so an f32 keeps about 20 bits of the image's detail on top of it. A larger
+        // ratio |b| / a rounds the detail away in the input itself (a = 0.01, b = 390 keeps
+        // about 11 bits: the gradient measures then differ by 3e-4), and no measure can be
+        // invariant to a map that quantises its input.
+        let mapped: Vec<f32> = moving.data.iter().map(|v| a * (v + shift)).collect();
         for choice in ncc_family() {
             let p = choice.build().prepare(&fixed, None).unwrap();
             let (c0, c1) = (p.cost(&moving.data), p.cost(&mapped));
