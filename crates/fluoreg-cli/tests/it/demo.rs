@@ -139,21 +139,27 @@ const PAPER_DEMO_SEED_1: [f64; 6] = [
     -2.2465427072441395,
 ];
 
-#[test]
-fn the_paper_schedule_reproduces_the_reference_demo_poses() {
+/// The `result.json` of `fluoreg demo --optimizer OPTIMIZER --seed SEED`, which must succeed.
+fn demo_result(optimizer: &str, seed: u64) -> serde_json::Value {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");
+    let seed = seed.to_string();
     let o = fluoreg(&[
         "demo",
         "--optimizer",
-        "mrf-paper",
+        optimizer,
         "--seed",
-        "1",
+        &seed,
         "--out",
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let r: serde_json::Value = read_json(&out.join("result.json"));
+    read_json(&out.join("result.json"))
+}
+
+#[test]
+fn the_paper_schedule_reproduces_the_reference_demo_poses() {
+    let r = demo_result("mrf-paper", 1);
     let run = &r["runs"][0];
     assert_eq!(run["optimizer"], "mrf-paper");
     let found: Vec<f64> = run["found_params"]
@@ -170,19 +176,7 @@ fn the_paper_schedule_reproduces_the_reference_demo_poses() {
 
 #[test]
 fn the_default_mrf_is_staged_on_a_deeper_pyramid_and_reaches_the_truth() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("demo");
-    let o = fluoreg(&[
-        "demo",
-        "--optimizer",
-        "mrf",
-        "--seed",
-        "2",
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let r: serde_json::Value = read_json(&out.join("result.json"));
+    let r = demo_result("mrf", 2);
     assert_eq!(r["settings"]["mrf_schedule"], "staged");
     let run = &r["runs"][0];
     // 17 mm from the truth at the start; the simplex of the same demo ends at 0.15 mm.

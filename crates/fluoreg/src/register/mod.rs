@@ -239,15 +239,7 @@ impl Run {
                 context.options.drr_value,
             )?,
             Some(rays) => {
-                let support = support_radius(&context.options.metric);
-                let samples: Vec<PixelSample> = level
-                    .views
-                    .iter()
-                    .map(|v| {
-                        let (w, h) = (v.camera.width(), v.camera.height());
-                        PixelSample::stratified(w, h, rays, support, v.mask.as_ref())
-                    })
-                    .collect();
+                let samples = PixelSample::for_views(&level.views, rays, &context.options.metric);
                 RegistrationObjective::sampled(
                     renderer,
                     &level.views,

@@ -103,6 +103,19 @@ impl PixelSample {
         }
     }
 
+    /// One sample per view, each of about `rays` picks with `metric`'s support, within the
+    /// view's mask.
+    pub fn for_views(views: &[super::View], rays: usize, metric: &MetricChoice) -> Vec<Self> {
+        let support = support_radius(metric);
+        views
+            .iter()
+            .map(|v| {
+                let (w, h) = (v.camera.width(), v.camera.height());
+                Self::stratified(w, h, rays, support, v.mask.as_ref())
+            })
+            .collect()
+    }
+
     /// Pixels rendered per DRR.
     pub fn rendered(&self) -> usize {
         self.spans.iter().map(|s| s.2).sum()

@@ -220,10 +220,10 @@ pub fn render_batch_into(
 }
 
 /// DRRs of only some pixels, for many poses in one view: the runs `spans` (`(row, first
-/// column, length)`) of each image are rendered into `out` (`poses.len() * width * height`
-/// values), the other pixels are left as they are. A pixel's value is the same as
-/// [`render_batch_into`]'s (each ray is traced alone). Work is spread over the poses and
-/// chunks of spans.
+/// column, length)`, in row order as [`crate::register::PixelSample`] gives them) of each
+/// image are rendered into `out` (`poses.len() * width * height` values), the other pixels
+/// are left as they are. A pixel's value is the same as [`render_batch_into`]'s (each ray is
+/// traced alone), and the work is split the same way: bands of rows of every pose.
 pub fn render_spans_into(
     renderer: &dyn Renderer,
     camera: &Camera,
@@ -234,42 +234,37 @@ pub fn render_spans_into(
 ) {
     let (w, h) = (camera.width(), camera.height());
     assert_eq!(out.len(), poses.len() * w * h, "output buffer size");
-    // About 64 spans per work item: enough rays to amortise a task, many items per pose.
-    const SPANS_PER_ITEM: usize = 64;
-    let rendered: Vec<Vec<f32>> = poses
-        .par_iter()
-        .flat_map(|pose| {
-            let rays = ViewRays::new(camera, pose, renderer.grid());
-            spans
-                .par_chunks(SPANS_PER_ITEM)
-                .map(move |chunk| {
-                    let mut values = Vec::with_capacity(chunk.iter().map(|s| s.2).sum());
-                    for &(v, u0, len) in chunk {
-                        let start = values.len();
-                        values.resize(start + len, 0.0);
-                        renderer.render_span(&rays, v, u0, &mut values[start..]);
-                    }
-                    if value != DrrValue::LineIntegral {
-                        for x in values.iter_mut() {
-                            *x = value.apply(*x);
-                        }
-                    }
-                    values
-                })
-                .collect::<Vec<_>>()
-        })
+    debug_assert!(
+        spans.windows(2).all(|s| s[0].0 <= s[1].0),
+        "spans in row order"
+    );
+    let rays: Vec<ViewRays> = poses
+        .iter()
+        .map(|p| ViewRays::new(camera, p, renderer.grid()))
         .collect();
-    let items = spans.len().div_ceil(SPANS_PER_ITEM);
-    for (p, image) in out.chunks_mut(w * h).enumerate() {
-        for (c, chunk) in spans.chunks(SPANS_PER_ITEM).enumerate() {
-            let mut values = rendered[p * items + c].iter();
-            for &(v, u0, len) in chunk {
-                for (px, x) in image[v * w + u0..][..len].iter_mut().zip(&mut values) {
-                    *px = *x;
+    out.par_chunks_mut(w * h)
+        .enumerate()
+        .flat_map(|(p, image)| {
+            image
+                .par_chunks_mut(w * TILE_ROWS)
+                .enumerate()
+                .map(move |(b, band)| (p, b, band))
+        })
+        .for_each(|(p, b, band)| {
+            let v0 = b * TILE_ROWS;
+            let v1 = v0 + band.len() / w;
+            let first = spans.partition_point(|s| s.0 < v0);
+            let last = spans.partition_point(|s| s.0 < v1);
+            for &(v, u0, len) in &spans[first..last] {
+                let pixels = &mut band[(v - v0) * w + u0..][..len];
+                renderer.render_span(&rays[p], v, u0, pixels);
+                if value != DrrValue::LineIntegral {
+                    for x in pixels.iter_mut() {
+                        *x = value.apply(*x);
+                    }
                 }
             }
-        }
-    }
+        });
 }
 
 /// DRRs for many poses as separate images (see [`render_batch_into`]).

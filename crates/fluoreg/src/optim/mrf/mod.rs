@@ -132,7 +132,8 @@ pub fn stopped_improving(costs: &[f64]) -> bool {
     }
     let total = costs[0] - costs[n - 1];
     if !(total.is_finite() && total > 0.0) {
-        return n > EARLY_STOP_ITERATIONS && costs[n - 1] >= costs[n - 1 - EARLY_STOP_ITERATIONS];
+        // No decrease to measure against: stopped once the last iterations gained nothing.
+        return costs[n - 1] >= costs[n - 1 - EARLY_STOP_ITERATIONS];
     }
     costs[n - 1 - EARLY_STOP_ITERATIONS..]
         .windows(2)
