@@ -175,6 +175,32 @@ pub fn render(
     out
 }
 
+/// The batch renderers' work split: every pose's image (one after another in `out`) cut into
+/// bands of `TILE_ROWS` rows, handed in parallel to `work` with the pose's rays, the band's
+/// first row and the band's pixels, so that small images keep every core busy too.
+fn for_each_band(
+    renderer: &dyn Renderer,
+    camera: &Camera,
+    poses: &[Isometry3<f64>],
+    out: &mut [f32],
+    work: impl Fn(&ViewRays, usize, &mut [f32]) + Sync,
+) {
+    let (w, h) = (camera.width(), camera.height());
+    let rays: Vec<ViewRays> = poses
+        .iter()
+        .map(|p| ViewRays::new(camera, p, renderer.grid()))
+        .collect();
+    out.par_chunks_mut(w * h)
+        .enumerate()
+        .flat_map(|(p, image)| {
+            image
+                .par_chunks_mut(w * TILE_ROWS)
+                .enumerate()
+                .map(move |(b, band)| (p, b, band))
+        })
+        .for_each(|(p, b, band)| work(&rays[p], b * TILE_ROWS, band));
+}
+
 /// DRRs for many poses of the volume in one view, written one after another into `out`
 /// (`poses.len() * width * height` values). Work is spread over all rows of all poses, so it
 /// keeps every core busy for small images as well as large ones.
@@ -187,36 +213,23 @@ pub fn render_batch_into(
 ) {
     let (w, h) = (camera.width(), camera.height());
     assert_eq!(out.len(), poses.len() * w * h, "output buffer size");
-    let rays: Vec<ViewRays> = poses
-        .iter()
-        .map(|p| ViewRays::new(camera, p, renderer.grid()))
-        .collect();
-    // Work items are bands of TILE_ROWS rows of one view, walked in tiles of TILE_COLUMNS
-    // columns: neighbouring rays cross neighbouring voxels, so a tile's rays share the cache
-    // lines a row of the whole detector would have evicted.
-    out.par_chunks_mut(w * h)
-        .enumerate()
-        .flat_map(|(p, image)| {
-            image
-                .par_chunks_mut(w * TILE_ROWS)
-                .enumerate()
-                .map(move |(b, band)| (p, b, band))
-        })
-        .for_each(|(p, b, band)| {
-            let rows = band.len() / w;
-            let v0 = b * TILE_ROWS;
-            for u0 in (0..w).step_by(TILE_COLUMNS) {
-                let span = TILE_COLUMNS.min(w - u0);
-                for r in 0..rows {
-                    renderer.render_span(&rays[p], v0 + r, u0, &mut band[r * w + u0..][..span]);
-                }
+    // Bands are walked in tiles of TILE_COLUMNS columns: neighbouring rays cross neighbouring
+    // voxels, so a tile's rays share the cache lines a row of the whole detector would have
+    // evicted.
+    for_each_band(renderer, camera, poses, out, |rays, v0, band| {
+        let rows = band.len() / w;
+        for u0 in (0..w).step_by(TILE_COLUMNS) {
+            let span = TILE_COLUMNS.min(w - u0);
+            for r in 0..rows {
+                renderer.render_span(rays, v0 + r, u0, &mut band[r * w + u0..][..span]);
             }
-            if value != DrrValue::LineIntegral {
-                for x in band.iter_mut() {
-                    *x = value.apply(*x);
-                }
+        }
+        if value != DrrValue::LineIntegral {
+            for x in band.iter_mut() {
+                *x = value.apply(*x);
             }
-        });
+        }
+    });
 }
 
 /// DRRs of only some pixels, for many poses in one view: the runs `spans` (`(row, first
@@ -238,33 +251,20 @@ pub fn render_spans_into(
         spans.windows(2).all(|s| s[0].0 <= s[1].0),
         "spans in row order"
     );
-    let rays: Vec<ViewRays> = poses
-        .iter()
-        .map(|p| ViewRays::new(camera, p, renderer.grid()))
-        .collect();
-    out.par_chunks_mut(w * h)
-        .enumerate()
-        .flat_map(|(p, image)| {
-            image
-                .par_chunks_mut(w * TILE_ROWS)
-                .enumerate()
-                .map(move |(b, band)| (p, b, band))
-        })
-        .for_each(|(p, b, band)| {
-            let v0 = b * TILE_ROWS;
-            let v1 = v0 + band.len() / w;
-            let first = spans.partition_point(|s| s.0 < v0);
-            let last = spans.partition_point(|s| s.0 < v1);
-            for &(v, u0, len) in &spans[first..last] {
-                let pixels = &mut band[(v - v0) * w + u0..][..len];
-                renderer.render_span(&rays[p], v, u0, pixels);
-                if value != DrrValue::LineIntegral {
-                    for x in pixels.iter_mut() {
-                        *x = value.apply(*x);
-                    }
+    for_each_band(renderer, camera, poses, out, |rays, v0, band| {
+        let v1 = v0 + band.len() / w;
+        let first = spans.partition_point(|s| s.0 < v0);
+        let last = spans.partition_point(|s| s.0 < v1);
+        for &(v, u0, len) in &spans[first..last] {
+            let pixels = &mut band[(v - v0) * w + u0..][..len];
+            renderer.render_span(rays, v, u0, pixels);
+            if value != DrrValue::LineIntegral {
+                for x in pixels.iter_mut() {
+                    *x = value.apply(*x);
                 }
             }
-        });
+        }
+    });
 }
 
 /// DRRs for many poses as separate images (see [`render_batch_into`]).
