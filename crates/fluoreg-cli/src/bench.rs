@@ -1,19 +1,26 @@
 //! `fluoreg bench drr`: DRR rendering speed on a real CT at the reference geometry of PEERS.md.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use fluoreg::{render, CArm, Camera, DrrValue, HuToMu, Placement, RayMarcher, Renderer, Siddon};
+use fluoreg::{
+    render, CArm, Camera, DrrValue, HuToMu, Image2, Placement, RayMarcher, Renderer, Siddon, Volume,
+};
+use nalgebra::Isometry3;
 
 use crate::method::usage;
 
 /// Benchmarks.
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
-    /// Time DRRs of a CT: AP view, source 850 mm from the isocentre, detector at 1020 mm,
-    /// 256 x 256 px of 1.5 mm and 512 x 512 of 0.75 mm, each renderer, 1 and 2 threads.
+    /// Time DRRs of a CT at PEERS.md's AP reference geometry (source 850 mm from the
+    /// isocentre, detector at 1020 mm, a 384 mm square detector): each renderer and inner
+    /// loop at 1 and 2 threads, with the relative RMS difference from plastimatch's exact
+    /// DRRs in `$FLUOREG_DATA/reference` where the detector is 256 or 512 px. `--steps` adds
+    /// the marcher's accuracy-against-time curve, `--scaling` the growth of the time with the
+    /// detector and the volume.
     Drr(DrrBenchArgs),
 }
 
@@ -26,19 +33,30 @@ pub struct DrrBenchArgs {
     /// Timed DRRs per setting (after one untimed warm-up); the median is reported.
     #[arg(long, default_value_t = 5)]
     pub repeats: usize,
-    /// Detector sizes to time: 256 (1.5 mm pixels) and/or 512 (0.75 mm).
+    /// Detector sizes to time, px a side (the 384 mm detector: 256 px are 1.5 mm pixels).
     #[arg(long, value_delimiter = ',', default_value = "256,512")]
     pub detector: Vec<usize>,
     /// Thread counts to time.
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     pub threads: Vec<usize>,
+    /// Time only the renderers whose names (as in the table) contain this text.
+    #[arg(long)]
+    pub only: Option<String>,
+    /// The marcher's step study instead: these steps, as fractions of the smallest voxel
+    /// size, each timed (fastest inner loop, with skipping) and compared with plastimatch.
+    #[arg(long, value_delimiter = ',')]
+    pub steps: Option<Vec<f64>>,
+    /// The scaling table instead: detectors of 64 to 1024 px a side and the CT at full, 1/2
+    /// and 1/4 resolution, each renderer at each thread count, with fitted exponents.
+    #[arg(long)]
+    pub scaling: bool,
 }
 
 /// The median wall time of one DRR, ms, over `repeats` after one warm-up, on `threads`.
 fn median_ms(
     renderer: &dyn Renderer,
     camera: &Camera,
-    world_from_ct: &nalgebra::Isometry3<f64>,
+    world_from_ct: &Isometry3<f64>,
     threads: usize,
     repeats: usize,
 ) -> Result<f64> {
@@ -64,35 +82,71 @@ fn median_ms(
 fn volume_path(args: &DrrBenchArgs) -> Result<PathBuf> {
     Ok(match &args.volume {
         Some(p) => p.clone(),
-        None => PathBuf::from(
-            std::env::var_os("FLUOREG_DATA")
-                .context("no --volume given and FLUOREG_DATA is not set")?,
-        )
-        .join("chest_ct.nii.gz"),
+        None => data_dir()?.join("chest_ct.nii.gz"),
     })
+}
+
+fn data_dir() -> Result<PathBuf> {
+    Ok(PathBuf::from(std::env::var_os("FLUOREG_DATA").context(
+        "no --volume given and FLUOREG_DATA is not set",
+    )?))
+}
+
+/// The reference AP camera with a `size` px square detector of 384 mm.
+fn camera(size: usize) -> Result<Camera> {
+    Ok(CArm::new(850.0, 1020.0, size, size, 384.0 / size as f64).camera()?)
+}
+
+/// plastimatch's exact DRR of the chest CT for a `size` detector, when the shared data has
+/// it and the CT timed is the shared chest CT.
+fn reference(args: &DrrBenchArgs, size: usize) -> Option<Image2<f32>> {
+    if args.volume.is_some() {
+        return None;
+    }
+    let dir = data_dir().ok()?;
+    let path = dir.join(format!("reference/chest_ap_{size}_plastimatch_exact.mha"));
+    fluoreg_io::read_mha_image(&path).ok()
+}
+
+/// Relative RMS difference `sqrt(sum (a - r)^2 / sum r^2)` over the pixels where the
+/// reference is above 1e-3 (the pixels the volume covers), as `bench/peers/compare_drr.py`.
+fn relative_rms(a: &Image2<f32>, reference: &Image2<f32>) -> f64 {
+    let (mut num, mut den) = (0.0f64, 0.0f64);
+    for (&x, &r) in a.data.iter().zip(&reference.data) {
+        if r > 1e-3 {
+            num += ((x - r) as f64).powi(2);
+            den += (r as f64).powi(2);
+        }
+    }
+    (num / den).sqrt()
+}
+
+/// The CT as mu by plastimatch's HU rule, so that the numbers compare with
+/// `bench/peers/plastimatch.sh`, and its placement on the isocentre.
+fn load(path: &Path) -> Result<(Volume<f32>, Isometry3<f64>)> {
+    let hu = fluoreg_io::read_volume(path, None)?;
+    let mu = HuToMu::plastimatch().apply(&hu);
+    let placement = Placement::isocentre(&mu.grid)
+        .pose([0.0; 6])
+        .world_from_ct();
+    Ok((mu, placement))
 }
 
 /// Run a benchmark.
 pub fn run(command: &BenchCommand) -> Result<()> {
     let BenchCommand::Drr(args) = command;
-    if args.repeats == 0 || args.threads.contains(&0) {
-        return Err(usage("--repeats and --threads: expected counts >= 1"));
+    if args.repeats == 0 || args.threads.contains(&0) || args.detector.contains(&0) {
+        return Err(usage(
+            "--repeats, --threads and --detector: expected counts >= 1",
+        ));
     }
-    if let Some(d) = args.detector.iter().find(|d| **d != 256 && **d != 512) {
+    if let Some(d) = args.detector.iter().find(|d| **d > 4096) {
         return Err(usage(format!(
-            "--detector: expected 256 or 512 (the reference geometries), got {d}"
+            "--detector: expected at most 4096 px a side, got {d}"
         )));
     }
     let path = volume_path(args)?;
-    let hu = fluoreg_io::read_volume(&path, None)?;
-    // plastimatch's HU rule, so that the numbers compare with `bench/peers/plastimatch.sh`.
-    let mu = HuToMu::plastimatch().apply(&hu);
-    drop(hu);
-    let placement = Placement::isocentre(&mu.grid)
-        .pose([0.0; 6])
-        .world_from_ct();
-    let marcher = RayMarcher::new(&mu, None)?;
-    let siddon = Siddon::new(&mu)?;
+    let (mu, placement) = load(&path)?;
     println!(
         "volume {} ({} x {} x {}, {:.1} MB as f32), {} repeats, median ms per DRR (volume \
          loading not timed)",
@@ -103,48 +157,205 @@ pub fn run(command: &BenchCommand) -> Result<()> {
         mu.data.len() as f64 * 4.0 / 1e6,
         args.repeats
     );
+    if let Some(steps) = &args.steps {
+        return step_study(args, &mu, &placement, steps);
+    }
+    if args.scaling {
+        return scaling(args, mu, &placement);
+    }
+    renderers_table(args, &mu, &placement)
+}
+
+/// Each renderer and inner loop at each detector size and thread count.
+fn renderers_table(
+    args: &DrrBenchArgs,
+    mu: &Volume<f32>,
+    placement: &Isometry3<f64>,
+) -> Result<()> {
+    let marcher = RayMarcher::new(mu, None)?;
+    let siddon = Siddon::new(mu)?;
+    let voxels = mu.data.len() as f64;
     println!(
-        "held: trilinear {:.1} MB (padded volume + empty-space map, {:.0} % of 8^3 blocks \
-         empty), siddon {:.1} MB",
+        "held: trilinear {:.1} MB ({:.2} bytes per voxel: 16-bit padded volume + distance map, \
+         {:.0} % of 8^3 blocks empty), siddon {:.1} MB ({:.2} bytes per voxel)",
         marcher.bytes_held() as f64 / 1e6,
+        marcher.bytes_held() as f64 / voxels,
         100.0 * marcher.empty_fraction(),
-        siddon.bytes_held() as f64 / 1e6
+        siddon.bytes_held() as f64 / 1e6,
+        siddon.bytes_held() as f64 / voxels,
     );
-    drop(mu);
-    let renderers: [(&str, Box<dyn Renderer>); 3] = [
-        ("trilinear", Box::new(marcher.clone())),
-        (
-            "trilinear, no skipping",
-            Box::new(marcher.clone().without_empty_space_skipping()),
-        ),
-        ("siddon", Box::new(siddon)),
-    ];
-    println!("| detector | renderer | threads | ms per DRR | Mrays/s | Msamples/s |");
-    println!("| --- | --- | --- | --- | --- | --- |");
-    let sizes = [(256usize, 1.5), (512, 0.75)];
-    for (size, pixel_mm) in sizes.into_iter().filter(|(s, _)| args.detector.contains(s)) {
-        let camera = CArm::new(850.0, 1020.0, size, size, pixel_mm).camera()?;
-        // The marcher's samples along the clipped rays: the nominal work of one DRR.
-        let (samples, _) = marcher.sample_counts(&camera, &placement);
+    let mut renderers: Vec<(String, Box<dyn Renderer>)> = Vec::new();
+    for inner in marcher.inner_loops() {
+        let m = marcher
+            .clone()
+            .with_inner_loop(inner)
+            .expect("a loop this CPU runs");
+        renderers.push((format!("trilinear {inner}"), Box::new(m.clone())));
+        renderers.push((
+            format!("trilinear {inner}, no skipping"),
+            Box::new(m.without_empty_space_skipping()),
+        ));
+    }
+    renderers.push(("siddon".into(), Box::new(siddon)));
+    if let Some(only) = &args.only {
+        renderers.retain(|(name, _)| name.contains(only.as_str()));
+    }
+    println!(
+        "| detector | renderer | threads | ms per DRR | Mrays/s | Msamples/s per core | rel. RMS to plastimatch |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    for &size in &args.detector {
+        let camera = camera(size)?;
+        // The marcher's samples: along the clipped rays (the nominal work of one DRR) and
+        // those it visits.
+        let (samples, visited) = marcher.sample_counts(&camera, placement);
+        println!(
+            "| {size}^2: {samples} trilinear samples along the clipped rays, {visited} visited | | | | | | |"
+        );
+        let reference = reference(args, size);
         for (name, renderer) in &renderers {
+            let rms = match &reference {
+                Some(r) => {
+                    let drr = render(
+                        renderer.as_ref(),
+                        &camera,
+                        placement,
+                        DrrValue::LineIntegral,
+                    );
+                    format!("{:.2e}", relative_rms(&drr, r))
+                }
+                None => "-".into(),
+            };
             for &threads in &args.threads {
-                let ms = median_ms(
-                    renderer.as_ref(),
-                    &camera,
-                    &placement,
-                    threads,
-                    args.repeats,
-                )?;
+                let ms = median_ms(renderer.as_ref(), &camera, placement, threads, args.repeats)?;
                 let msamples = if name.starts_with("trilinear") {
-                    format!("{:.0}", samples as f64 / (ms * 1e3))
+                    format!("{:.0}", visited as f64 / (ms * 1e3) / threads as f64)
                 } else {
                     "-".into()
                 };
                 println!(
-                    "| {size}^2 @ {pixel_mm} mm | {name} | {threads} | {ms:.1} | {:.1} | {msamples} |",
+                    "| {size}^2 @ {:.3} mm | {name} | {threads} | {ms:.1} | {:.2} | {msamples} | {rms} |",
+                    384.0 / size as f64,
                     (size * size) as f64 / (ms * 1e3)
                 );
             }
+        }
+    }
+    Ok(())
+}
+
+/// The marcher at each step: samples, time and accuracy against plastimatch's exact DRR.
+fn step_study(
+    args: &DrrBenchArgs,
+    mu: &Volume<f32>,
+    placement: &Isometry3<f64>,
+    steps: &[f64],
+) -> Result<()> {
+    if let Some(s) = steps.iter().find(|s| !(s.is_finite() && **s > 0.0)) {
+        return Err(usage(format!("--steps: expected fractions > 0, got {s}")));
+    }
+    let voxel = mu.grid.min_spacing_mm();
+    println!("| detector | step (voxel) | step (mm) | samples visited | threads | ms per DRR | rel. RMS to plastimatch |");
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    for &size in &args.detector {
+        let camera = camera(size)?;
+        let reference = reference(args, size);
+        for &fraction in steps {
+            let marcher = RayMarcher::new(mu, Some(fraction * voxel))?;
+            let (_, visited) = marcher.sample_counts(&camera, placement);
+            let rms = match &reference {
+                Some(r) => format!(
+                    "{:.2e}",
+                    relative_rms(
+                        &render(&marcher, &camera, placement, DrrValue::LineIntegral),
+                        r
+                    )
+                ),
+                None => "-".into(),
+            };
+            for &threads in &args.threads {
+                let ms = median_ms(&marcher, &camera, placement, threads, args.repeats)?;
+                println!(
+                    "| {size}^2 | {fraction} | {:.3} | {visited} | {threads} | {ms:.1} | {rms} |",
+                    fraction * voxel
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// DRR time against detector size and volume size, each renderer, each thread count, with
+/// the exponents of least-squares power laws `time ~ pixels^a` (per volume) and `time ~
+/// voxels^b` (per detector), at the largest thread count.
+fn scaling(args: &DrrBenchArgs, full: Volume<f32>, placement: &Isometry3<f64>) -> Result<()> {
+    let sizes = [64usize, 128, 256, 512, 1024];
+    let half = fluoreg::pyramid::downsample_volume(&full)?;
+    let quarter = fluoreg::pyramid::downsample_volume(&half)?;
+    let volumes = [("full", full), ("1/2", half), ("1/4", quarter)];
+    let threads = *args.threads.iter().max().expect("a thread count");
+    println!("| volume | voxels | detector | renderer | threads | ms per DRR |");
+    println!("| --- | --- | --- | --- | --- | --- |");
+    // (renderer, volume index, size index) -> ms at the largest thread count.
+    let mut at_most = std::collections::BTreeMap::new();
+    for (v, (label, volume)) in volumes.iter().enumerate() {
+        // Each level is placed like the full CT: its grid has the same centre.
+        let renderers: [(&str, Box<dyn Renderer>); 2] = [
+            ("trilinear", Box::new(RayMarcher::new(volume, None)?)),
+            ("siddon", Box::new(Siddon::new(volume)?)),
+        ];
+        let [nx, ny, nz] = volume.grid.dims;
+        for (s, &size) in sizes.iter().enumerate() {
+            let camera = camera(size)?;
+            for (name, renderer) in &renderers {
+                for &t in &args.threads {
+                    let ms = median_ms(renderer.as_ref(), &camera, placement, t, args.repeats)?;
+                    println!(
+                        "| {label} | {nx} x {ny} x {nz} | {size}^2 | {name} | {t} | {ms:.2} |"
+                    );
+                    if t == threads {
+                        at_most.insert((*name, v, s), ms);
+                    }
+                }
+            }
+        }
+    }
+    let fit = |points: &[(f64, f64)]| {
+        // Least squares slope of ln(time) on ln(size).
+        let n = points.len() as f64;
+        let (sx, sy) = points
+            .iter()
+            .fold((0.0, 0.0), |(a, b), (x, y)| (a + x.ln(), b + y.ln()));
+        let (mx, my) = (sx / n, sy / n);
+        let (num, den) = points.iter().fold((0.0, 0.0), |(a, b), (x, y)| {
+            (a + (x.ln() - mx) * (y.ln() - my), b + (x.ln() - mx).powi(2))
+        });
+        num / den
+    };
+    println!();
+    println!("fitted exponents at {threads} threads (time ~ size^a):");
+    for name in ["trilinear", "siddon"] {
+        for (v, (label, _)) in volumes.iter().enumerate() {
+            let points: Vec<(f64, f64)> = sizes
+                .iter()
+                .enumerate()
+                .map(|(s, &size)| ((size * size) as f64, at_most[&(name, v, s)]))
+                .collect();
+            println!(
+                "- {name}, {label} volume: time ~ detector pixels^{:.2}",
+                fit(&points)
+            );
+        }
+        for (s, &size) in sizes.iter().enumerate() {
+            let points: Vec<(f64, f64)> = volumes
+                .iter()
+                .enumerate()
+                .map(|(v, (_, vol))| (vol.data.len() as f64, at_most[&(name, v, s)]))
+                .collect();
+            println!(
+                "- {name}, {size}^2 detector: time ~ voxels^{:.2}",
+                fit(&points)
+            );
         }
     }
     Ok(())

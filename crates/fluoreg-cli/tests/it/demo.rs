@@ -126,17 +126,19 @@ fn a_bad_method_value_reads_the_same_from_the_command_line_and_a_case_file() {
     }
 }
 
-/// `fluoreg demo --seed 1` with the paper's MRF schedule, as found by the binary before the
-/// staged schedule existed (commit ed9c62f, and every commit since): the paper's schedule is
-/// the reference of every study and must not drift. A change of the renderer may move it;
-/// then the new poses must stay within 0.05 mm TRE of these before they replace them.
+/// `fluoreg demo --seed 1` with the paper's MRF schedule: the paper's schedule is the
+/// reference of every study and must not drift. A change of the renderer may move it; then
+/// the new poses must stay within 0.05 mm TRE of these before they replace them. Found by
+/// the binary before the staged schedule existed (commit ed9c62f) until the 16-bit SIMD
+/// marcher (issue 13) moved them by 0.040 mm TRE (final TRE to the truth 0.284 -> 0.259 mm,
+/// the same 15,004 DRRs).
 const PAPER_DEMO_SEED_1: [f64; 6] = [
-    -1.0995318832537766,
-    -4.2416232570464505,
+    -1.0653735059875395,
+    -4.252981818093048,
     0.9082274578896693,
-    1.3990659866149509,
-    -0.342880054827167,
-    -2.2465427072441395,
+    1.4071497928760817,
+    -0.3394014985552295,
+    -2.257802713271874,
 ];
 
 /// The `result.json` of `fluoreg demo --optimizer OPTIMIZER --seed SEED`, which must succeed.

@@ -85,7 +85,7 @@ impl Metric for LocalNcc {
     }
 
     fn prepare(&self, fixed: &Image2<f32>, mask: Option<&Mask>) -> Result<Box<dyn PreparedMetric>> {
-        if self.patch < 3 || self.patch % 2 == 0 {
+        if self.patch < 3 || self.patch.is_multiple_of(2) {
             return Err(crate::Error::invalid(
                 "local-ncc patch",
                 "an odd window side >= 3 pixels",

@@ -230,7 +230,31 @@ impl Run {
     ) -> Result<()> {
         let level = context.level;
         let started = Instant::now();
-        let objective = match context.options.sample_rays {
+        let support = support_radius(&context.options.metric);
+        let samples = match context.options.sample_rays {
+            Some(rays) => Some(PixelSample::for_views(
+                &level.views,
+                rays,
+                &context.options.metric,
+            )),
+            // Masked views trace only their mask (and the support the measure reads around
+            // it); views without a mask trace every pixel.
+            None if level.views.iter().any(|v| v.mask.is_some()) => Some(
+                level
+                    .views
+                    .iter()
+                    .map(|v| match &v.mask {
+                        Some(mask) => PixelSample::within_mask(mask, support),
+                        None => {
+                            let (w, h) = (v.camera.width(), v.camera.height());
+                            PixelSample::stratified(w, h, w * h, support, None)
+                        }
+                    })
+                    .collect(),
+            ),
+            None => None,
+        };
+        let objective = match samples {
             None => RegistrationObjective::new(
                 renderer,
                 &level.views,
@@ -238,17 +262,14 @@ impl Run {
                 context.centre_in_ct,
                 context.options.drr_value,
             )?,
-            Some(rays) => {
-                let samples = PixelSample::for_views(&level.views, rays, &context.options.metric);
-                RegistrationObjective::sampled(
-                    renderer,
-                    &level.views,
-                    &samples,
-                    context.metric,
-                    context.centre_in_ct,
-                    context.options.drr_value,
-                )?
-            }
+            Some(samples) => RegistrationObjective::sampled(
+                renderer,
+                &level.views,
+                &samples,
+                context.metric,
+                context.centre_in_ct,
+                context.options.drr_value,
+            )?,
         };
         let plan = LevelPlan {
             index: level.index,
@@ -417,6 +438,49 @@ mod tests {
                 full.cost_batch(&points),
                 sampled.cost_batch(&points),
                 "{choice}"
+            );
+            // A mask traced alone (with the support around it) costs exactly what the full
+            // DRR under that mask costs, and traces fewer rays.
+            let masked_views: Vec<View> = views
+                .iter()
+                .map(|v| {
+                    let (w, h) = (v.camera.width(), v.camera.height());
+                    let data = (0..w * h)
+                        .map(|n| (n % w) * 3 > w && n / w < h - 5)
+                        .collect();
+                    v.clone().with_mask(Image2 {
+                        width: w,
+                        height: h,
+                        data,
+                    })
+                })
+                .collect();
+            let within: Vec<PixelSample> = masked_views
+                .iter()
+                .map(|v| PixelSample::within_mask(v.mask.as_ref().unwrap(), support))
+                .collect();
+            assert!(within.iter().all(|s| s.rendered() < s.mask.data.len()));
+            let masked_full = RegistrationObjective::new(
+                renderer(),
+                &masked_views,
+                metric.as_ref(),
+                centre,
+                value,
+            )
+            .unwrap();
+            let masked_traced = RegistrationObjective::sampled(
+                renderer(),
+                &masked_views,
+                &within,
+                metric.as_ref(),
+                centre,
+                value,
+            )
+            .unwrap();
+            assert_eq!(
+                masked_full.cost_batch(&points),
+                masked_traced.cost_batch(&points),
+                "{choice} masked"
             );
             // A real sample renders fewer rays and still ranks the truth first.
             let few: Vec<PixelSample> = views

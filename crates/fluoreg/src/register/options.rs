@@ -104,7 +104,7 @@ pub struct RegistrationOptions {
     /// ([`OptimizerChoice::default_max_iterations_per_level`]).
     pub max_iterations_per_level: Option<usize>,
     /// Ray-marching step as a fraction of the level's smallest voxel size (trilinear only).
-    /// Default 0.5.
+    /// Default [`crate::render::march::DEFAULT_STEP_FRACTION`] (half a voxel).
     pub step_fraction: f64,
     /// Rays per view and level on which the cost is computed: a fixed, stratified sample of
     /// about this many detector pixels, each with the pixels its measure reads around it
@@ -136,7 +136,7 @@ impl Default for RegistrationOptions {
             tolerance: [0.1, 0.1, 0.1, 0.06, 0.06, 0.06],
             coarse_tolerance_factor: 4.0,
             max_iterations_per_level: None,
-            step_fraction: 0.5,
+            step_fraction: crate::render::march::DEFAULT_STEP_FRACTION,
             sample_rays: None,
             drr_value: DrrValue::LineIntegral,
         }

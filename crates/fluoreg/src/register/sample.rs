@@ -32,15 +32,18 @@ pub fn support_radius(metric: &MetricChoice) -> usize {
     }
 }
 
-/// One view's sample at one level: the pixels to render and score, and their row spans.
+/// The pixels of one view that are traced and scored at one level: a sample of them
+/// ([`PixelSample::stratified`]) or those of its mask ([`PixelSample::within_mask`]); the
+/// one pixel-subset type of both, so that masked-out pixels are never traced.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PixelSample {
-    /// The rendered pixels (picks, their supports, within the view's mask): the measure's
-    /// mask.
+    /// The pixels the measure scores: a sample's picks with their supports, within the
+    /// view's mask; or the view's mask.
     pub mask: Mask,
     /// The picked pixels (before the support was added).
     pub picks: usize,
-    /// Runs of rendered pixels: `(row, first column, length)`.
+    /// Runs of rendered pixels, `(row, first column, length)`: the scored pixels and the
+    /// neighbours the measure reads around them.
     pub spans: Vec<(usize, usize, usize)>,
 }
 
@@ -100,6 +103,18 @@ impl PixelSample {
             },
             picks,
             spans,
+        }
+    }
+
+    /// Every pixel of `mask` scored, and traced with the pixels within `support` of it that
+    /// the measure reads (so that the cost is exactly the cost on a full DRR); the rest of
+    /// the detector is never traced.
+    pub fn within_mask(mask: &Mask, support: usize) -> Self {
+        let traced = dilate(&mask.data, mask.width, mask.height, support);
+        Self {
+            mask: mask.clone(),
+            picks: mask.data.iter().filter(|&&m| m).count(),
+            spans: row_spans(&traced, mask.width),
         }
     }
 

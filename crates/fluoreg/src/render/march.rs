@@ -2,7 +2,8 @@
 
 use nalgebra::Vector3;
 
-use super::Renderer;
+use super::lanes::{sum_packet_on, Packet, Path, Voxels, LANES};
+use super::{Renderer, ViewRays};
 use crate::error::{Error, Result};
 use crate::geometry::clip_to_box;
 use crate::grid::Grid3;
@@ -15,43 +16,93 @@ use crate::volume::Volume;
 /// `L / N * sum(mu)`. Values between the outermost voxel centres and the box face take the
 /// edge voxel's value (edge replication), so a uniform volume integrates exactly to `mu * L`.
 ///
+/// The volume is held as 16-bit values with a scale (`mu = scale * (q - q_zero)`, `q_zero`
+/// the value of mu = 0; 0 unless the volume has negative values): half the memory, and half
+/// the memory traffic, of f32. The rounding is at most half a step of `(max - min(0, min))
+/// / 65535` per voxel (a relative error below 1e-5 of the largest mu).
+///
+/// Rays are traced 16 at a time (16-lane AVX-512 or 8-lane AVX2 gathers where the CPU has
+/// them, chosen at run time; a scalar loop elsewhere, see [`RayMarcher::inner_loops`]);
+/// sample `s` of a ray lies at `start + s * inc` in f64, the same on every path.
 /// Two exact shortcuts: rays are first clipped to the box around the non-zero voxels (air
-/// outside it adds nothing), and positions advance in 32.32 fixed point, so the voxel index
-/// of a sample is a shift and its interpolation weight a mask (no float-to-integer
-/// conversion in the loop; the position error stays below 1e-6 voxel over any ray).
+/// outside it adds nothing), then each ray's leading and trailing samples in empty 8^3
+/// blocks more than a block away from the content are dropped (they read only zeros).
 #[derive(Clone, Debug)]
 pub struct RayMarcher {
     grid: Grid3,
-    /// The volume with one replicated voxel on every side: no bounds logic in the inner loop.
-    padded: Vec<f32>,
+    /// The quantised volume with one replicated voxel on every side: no bounds logic in the
+    /// inner loop.
+    padded: Vec<u16>,
     padded_dims: [usize; 3],
+    /// mu per unit of `padded`.
+    scale: f64,
+    /// The value of `padded` that stands for mu = 0.
+    q_zero: u16,
     /// The box (index space) outside which every sample is 0: the non-zero voxels' bounding
     /// box grown by one voxel (the reach of trilinear interpolation), within the volume box.
     content_lo: Vector3<f64>,
     content_hi: Vector3<f64>,
     step_mm: f64,
-    /// Per block of `BLOCK^3` padded voxels: every sample whose base voxel lies in the block
-    /// reads only zeros (the block and its one-voxel reach are all 0), so it can be skipped.
-    empty_blocks: Vec<bool>,
+    /// Per block of `BLOCK^3` padded voxels, the Chebyshev distance in blocks to the nearest
+    /// block that is not empty (at most `MAX_BLOCK_DISTANCE`); 0 for a non-empty block. In an
+    /// empty block every sample whose base voxel lies there reads only zeros (the block and
+    /// its one-voxel reach are all 0), so it can be skipped, and so can every sample within
+    /// `(distance - 1) * BLOCK` voxels of it on every axis.
+    block_distance: Vec<u8>,
     block_dims: [usize; 3],
+    /// The inner loop (SIMD or scalar) that traces the packets.
+    path: Path,
 }
+
+/// The cap of the empty-space distance map (in blocks).
+const MAX_BLOCK_DISTANCE: u8 = 16;
+
+/// The default step along rays as a fraction of the smallest voxel size: half a voxel. The
+/// step study of BENCHMARKS.md ("The marcher's step") found the chest CT's DRR as close to
+/// plastimatch's exact one from a quarter voxel (6.35e-3 relative RMS) to two voxels
+/// (6.39e-3), but registrations less accurate at larger steps (the demo at two voxels: one
+/// run of ten 0.47 mm from the truth; the end-to-end simplex test 0.28 mm at one voxel
+/// against 0.17 mm at half a voxel): the number of samples of a ray, and with it every
+/// sample's place, jumps as the pose moves, and the jumps grow with the step.
+pub const DEFAULT_STEP_FRACTION: f64 = 0.5;
 
 /// log2 of the block side of the empty-space map (8 voxels).
 const BLOCK_SHIFT: u32 = 3;
 const BLOCK: usize = 1 << BLOCK_SHIFT;
 
-/// One in 32.32 fixed point.
-const FIXED_ONE: f64 = 4_294_967_296.0;
+/// The largest 16-bit value.
+const Q_MAX: f64 = 65535.0;
+
+/// One ray set up for a packet: its samples are `start + s * inc` for `s` in `begin..end`
+/// (padded index space), each adding `mu * weight`.
+#[derive(Clone, Copy, Debug, Default)]
+struct Lane {
+    start: [f64; 3],
+    inc: [f64; 3],
+    begin: u32,
+    end: u32,
+    weight: f64,
+}
 
 impl RayMarcher {
-    /// A marcher over `volume` (mu in 1/mm) with the given step in mm, or by default half the
-    /// smallest voxel size. Fails on non-finite voxels or a step that is not > 0.
+    /// A marcher over `volume` (mu in 1/mm) with the given step in mm, or by default
+    /// [`DEFAULT_STEP_FRACTION`] of the smallest voxel size. Fails on non-finite voxels or a
+    /// step that is not > 0.
     pub fn new(volume: &Volume<f32>, step_mm: Option<f64>) -> Result<Self> {
         volume.check_finite()?;
-        let step_mm = step_mm.unwrap_or(0.5 * volume.grid.min_spacing_mm());
+        let step_mm = step_mm.unwrap_or(DEFAULT_STEP_FRACTION * volume.grid.min_spacing_mm());
         if !(step_mm.is_finite() && step_mm > 0.0) {
             return Err(Error::invalid("step_mm", "a finite step > 0 mm", step_mm));
         }
+        let (lo, hi) = volume
+            .data
+            .iter()
+            .fold((0.0f32, 0.0f32), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+        let range = (hi as f64 - lo as f64).max(f64::MIN_POSITIVE);
+        let scale = range / Q_MAX;
+        let q_zero = (-(lo as f64) / scale).round().min(Q_MAX) as u16;
+        // Rounded to nearest (+0.5, then truncated: the value is >= 0), without libm's round.
+        let quantise = |v: f32| ((v as f64 / scale + q_zero as f64).clamp(0.0, Q_MAX) + 0.5) as u16;
         let [nx, ny, nz] = volume.grid.dims;
         let padded_dims = [nx + 2, ny + 2, nz + 2];
         let mut padded = Vec::with_capacity(padded_dims.iter().product());
@@ -59,24 +110,57 @@ impl RayMarcher {
             let kk = k.saturating_sub(1).min(nz - 1);
             for j in 0..ny + 2 {
                 let jj = j.saturating_sub(1).min(ny - 1);
-                let row = volume.grid.linear_index(0, jj, kk);
-                padded.push(volume.data[row]);
-                padded.extend_from_slice(&volume.data[row..row + nx]);
-                padded.push(volume.data[row + nx - 1]);
+                let row = &volume.data[volume.grid.linear_index(0, jj, kk)..][..nx];
+                padded.push(quantise(row[0]));
+                padded.extend(row.iter().map(|&v| quantise(v)));
+                padded.push(quantise(row[nx - 1]));
             }
         }
         let (content_lo, content_hi) = content_box(volume);
-        let (empty_blocks, block_dims) = empty_blocks(&padded, padded_dims);
+        let (empty, block_dims) = empty_blocks(&padded, padded_dims, q_zero);
+        let block_distance = block_distances(&empty, block_dims);
         Ok(Self {
             grid: volume.grid.clone(),
             padded,
             padded_dims,
+            scale,
+            q_zero,
             content_lo,
             content_hi,
             step_mm,
-            empty_blocks,
+            block_distance,
             block_dims,
-        })
+            path: Path::Scalar,
+        }
+        .with_fastest_loop())
+    }
+
+    fn with_fastest_loop(mut self) -> Self {
+        self.path = Path::detect(&self.voxels());
+        self
+    }
+
+    /// The inner loops this CPU runs for this volume, fastest first: `avx512`, `avx2`
+    /// (x86-64 CPUs that have them) and `scalar` (every CPU).
+    pub fn inner_loops(&self) -> Vec<&'static str> {
+        Path::available(&self.voxels())
+            .into_iter()
+            .map(Path::name)
+            .collect()
+    }
+
+    /// The inner loop in use (the first of [`Self::inner_loops`] unless chosen).
+    pub fn inner_loop(&self) -> &'static str {
+        self.path.name()
+    }
+
+    /// The same marcher with the inner loop `name`, one of [`Self::inner_loops`] (else
+    /// `None`), to compare them; they agree to float rounding.
+    pub fn with_inner_loop(mut self, name: &str) -> Option<Self> {
+        self.path = *Path::available(&self.voxels())
+            .iter()
+            .find(|p| p.name() == name)?;
+        Some(self)
     }
 
     /// The sampling step along rays, mm.
@@ -84,22 +168,22 @@ impl RayMarcher {
         self.step_mm
     }
 
-    /// Bytes held: the padded volume and the empty-space map.
+    /// Bytes held: the padded 16-bit volume and the empty-space map.
     pub fn bytes_held(&self) -> usize {
-        self.padded.len() * std::mem::size_of::<f32>() + self.empty_blocks.len()
+        self.padded.len() * std::mem::size_of::<u16>() + self.block_distance.len()
     }
 
-    /// The same marcher without empty-space skipping (every sample visited), to measure what
-    /// the skipping gains; the results are identical.
+    /// The same marcher without empty-space skipping (every sample in the content box
+    /// visited), to measure what the skipping gains; the results are identical.
     pub fn without_empty_space_skipping(mut self) -> Self {
-        self.empty_blocks.iter_mut().for_each(|e| *e = false);
+        self.block_distance.iter_mut().for_each(|e| *e = 0);
         self
     }
 
     /// The fraction of blocks of the empty-space map that are skipped (all zero).
     pub fn empty_fraction(&self) -> f64 {
-        self.empty_blocks.iter().filter(|&&e| e).count() as f64
-            / self.empty_blocks.len().max(1) as f64
+        self.block_distance.iter().filter(|&&e| e > 0).count() as f64
+            / self.block_distance.len().max(1) as f64
     }
 
     /// The samples of one ray `source + t d` (`t` in `[0, 1]`, `|d| = d_len_mm` mm) that
@@ -117,17 +201,18 @@ impl RayMarcher {
         let box_hi = Vector3::new(nx as f64 - 0.5, ny as f64 - 0.5, nz as f64 - 0.5);
         let (t0, t1) = clip_to_box(source, d, &box_lo, &box_hi, 0.0, 1.0)?;
         let length_mm = (t1 - t0) * d_len_mm;
-        let n = (length_mm / self.step_mm).ceil().max(1.0);
+        let n = ceil(length_mm / self.step_mm).max(1.0);
         let dt = (t1 - t0) / n;
         // The samples are fixed by the whole clipped ray (so results do not depend on the
         // content box); only those inside the content box are visited.
         let (c0, c1) = clip_to_box(source, d, &self.content_lo, &self.content_hi, t0, t1)?;
-        let first = ((c0 - t0) / dt - 0.5).ceil().max(0.0);
-        let last = ((c1 - t0) / dt - 0.5).floor().min(n - 1.0);
+        let first = ceil((c0 - t0) / dt - 0.5).max(0.0);
+        let last = floor((c1 - t0) / dt - 0.5).min(n - 1.0);
         (last >= first).then_some((first, last, t0, dt, length_mm / n))
     }
 
-    /// Samples per DRR: `(along the clipped rays, inside the content box)`, for benchmarks'
+    /// Samples per DRR: `(along the clipped rays, visited)`, visited being those in the
+    /// content box less the leading and trailing ones in empty blocks, for benchmarks'
     /// samples-per-second figures.
     pub fn sample_counts(
         &self,
@@ -146,100 +231,133 @@ impl RayMarcher {
                 {
                     all += ((t1 - t0) * len / self.step_mm).ceil().max(1.0) as u64;
                 }
-                if let Some((first, last, ..)) = self.samples(&rays.source, &d, len) {
-                    visited += (last - first) as u64 + 1;
-                }
+                let lane = self.lane(&rays.source, &d, len);
+                visited += u64::from(lane.end - lane.begin);
             }
         }
         (all, visited)
     }
 
-    /// The line integral along one ray `source + t d`, `t` in `[0, 1]`, `d_len_mm = |d|` in mm.
-    #[inline]
-    fn march(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32 {
+    /// One ray `source + t d` (`t` in `[0, 1]`, `d_len_mm = |d|` in mm) set up for a packet:
+    /// its samples in the content box, less those at either end that lie in empty blocks.
+    fn lane(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> Lane {
         let Some((first, last, t0, dt, weight)) = self.samples(source, d, d_len_mm) else {
-            return 0.0;
+            return Lane::default();
         };
-        // +1: index space of the padded volume, where every sample lies in [0.5, n + 0.5].
-        let start = source + d * (t0 + (first + 0.5) * dt) + Vector3::repeat(1.0);
+        // Sample s at t0 + (s + 0.5) dt; +1: index space of the padded volume, where every
+        // sample lies in [0.5, n + 0.5].
+        let start = source + d * (t0 + 0.5 * dt) + Vector3::repeat(1.0);
         let inc = d * dt;
-        let fixed = |x: f64| (x * FIXED_ONE).round() as i64;
-        let (mut x, mut y, mut z) = (fixed(start.x), fixed(start.y), fixed(start.z));
-        let (ix, iy, iz) = (fixed(inc.x), fixed(inc.y), fixed(inc.z));
-        let [px, py, pz] = self.padded_dims;
-        let (sy, sz) = (px, px * py);
-        let data = &self.padded[..];
-        const FRAC: f32 = 1.0 / 4_294_967_296.0;
-        let [bx, by, _] = self.block_dims;
-        let empty = &self.empty_blocks[..];
-        let mut sum = 0.0f32;
-        let mut left = (last - first) as u64 + 1;
-        // Per axis, 1 / increment, for the samples left in a block (0 when not moving).
-        let inv = |inc: i64| if inc != 0 { 1.0 / inc as f64 } else { 0.0 };
-        let (vx, vy, vz) = (inv(ix), inv(iy), inv(iz));
-        while left > 0 {
-            let (i, j, k) = ((x >> 32) as usize, (y >> 32) as usize, (z >> 32) as usize);
-            let block = (i >> BLOCK_SHIFT) + bx * ((j >> BLOCK_SHIFT) + by * (k >> BLOCK_SHIFT));
-            // The samples from here that stay in this block: a tight loop without checks.
-            let run = samples_in_block(x, ix, vx)
-                .min(samples_in_block(y, iy, vy))
-                .min(samples_in_block(z, iz, vz))
-                .min(left);
-            left -= run;
-            if empty[block] {
-                // They all add exactly 0: jump past them.
-                x += ix * run as i64;
-                y += iy * run as i64;
-                z += iz * run as i64;
-                continue;
-            }
-            for _ in 0..run {
-                let (i, j, k) = ((x >> 32) as usize, (y >> 32) as usize, (z >> 32) as usize);
-                debug_assert!(x >= 0 && y >= 0 && z >= 0 && i + 1 < px && j + 1 < py && k + 1 < pz);
-                let fx = (x & 0xFFFF_FFFF) as f32 * FRAC;
-                let fy = (y & 0xFFFF_FFFF) as f32 * FRAC;
-                let fz = (z & 0xFFFF_FFFF) as f32 * FRAC;
-                let b = i + j * sy + k * sz;
-                let c00 = data[b] + fx * (data[b + 1] - data[b]);
-                let c10 = data[b + sy] + fx * (data[b + sy + 1] - data[b + sy]);
-                let c01 = data[b + sz] + fx * (data[b + sz + 1] - data[b + sz]);
-                let c11 = data[b + sy + sz] + fx * (data[b + sy + sz + 1] - data[b + sy + sz]);
-                let c0 = c00 + fy * (c10 - c00);
-                let c1 = c01 + fy * (c11 - c01);
-                sum += c0 + fz * (c1 - c0);
-                x += ix;
-                y += iy;
-                z += iz;
-            }
+        let mut lane = Lane {
+            start: [start.x, start.y, start.z],
+            inc: [inc.x, inc.y, inc.z],
+            begin: first as u32,
+            end: last as u32 + 1,
+            weight,
+        };
+        lane.begin = self.skip_empty(&lane, lane.begin, lane.end, 1);
+        if lane.begin < lane.end {
+            // Sample `begin` is in a non-empty block, so the backward search stops there at
+            // the latest.
+            lane.end = self.skip_empty(&lane, lane.end - 1, lane.begin, -1) + 1;
         }
-        sum * weight as f32
+        lane
+    }
+
+    /// The position of sample `s` of `lane` on `axis`: the packet loop's formula.
+    #[inline]
+    fn position(lane: &Lane, axis: usize, s: u32) -> f64 {
+        lane.start[axis] + s as f64 * lane.inc[axis]
+    }
+
+    /// The empty-space block of sample `s` of `lane` (its base voxel's block).
+    fn block_of(&self, lane: &Lane, s: u32) -> usize {
+        let cell: [usize; 3] = std::array::from_fn(|a| {
+            (floor_index(Self::position(lane, a, s))).min(self.padded_dims[a] - 1)
+        });
+        let [bx, by, _] = self.block_dims;
+        (cell[0] >> BLOCK_SHIFT) + bx * ((cell[1] >> BLOCK_SHIFT) + by * (cell[2] >> BLOCK_SHIFT))
+    }
+
+    /// From sample `from` towards `to` (`direction` +1 or -1, `to` excluded when going up),
+    /// the first sample within one block of a non-empty block; `to` when there is none.
+    /// Samples further from the content are jumped by the distance map, many blocks at a
+    /// time; the block next to the content is left to the packet loop (its samples read
+    /// zeros, and stepping it exactly would cost more per ray than tracing it does).
+    fn skip_empty(&self, lane: &Lane, from: u32, to: u32, direction: i64) -> u32 {
+        let mut s = from as i64;
+        let to = to as i64;
+        let done = |s: i64| if direction > 0 { s >= to } else { s < to };
+        let fastest = lane.inc.iter().fold(0.0f64, |m, &i| m.max(i.abs()));
+        while !done(s) {
+            let distance = self.block_distance[self.block_of(lane, s as u32)];
+            if distance <= 1 {
+                return s as u32;
+            }
+            // Every voxel within (distance - 1) blocks of this block is in an empty block;
+            // the margin covers the rounding of positions.
+            let reach = (distance as f64 - 1.0) * BLOCK as f64 - 0.01;
+            let left = if direction > 0 { to - s } else { s - to + 1 };
+            s += direction * ((reach / fastest) as i64).clamp(1, left);
+        }
+        to as u32
+    }
+
+    /// The packet loop's view of the volume.
+    fn voxels(&self) -> Voxels<'_> {
+        let [px, py, _] = self.padded_dims;
+        Voxels {
+            data: &self.padded,
+            sy: px,
+            sz: px * py,
+        }
+    }
+
+    /// Line integrals of up to [`LANES`] rays set up by [`Self::lane`], into `out`.
+    fn trace_lanes(&self, lanes: &[Lane], out: &mut [f32]) {
+        let mut packet = Packet::default();
+        for (l, lane) in lanes.iter().enumerate() {
+            for a in 0..3 {
+                packet.start[a][l] = lane.start[a];
+                packet.inc[a][l] = lane.inc[a];
+            }
+            packet.begin[l] = lane.begin as f32;
+            packet.end[l] = lane.end as f32;
+        }
+        let sums = sum_packet_on(self.path, &self.voxels(), &packet);
+        for ((x, lane), sum) in out.iter_mut().zip(lanes).zip(sums) {
+            let count = f64::from(lane.end - lane.begin);
+            *x = (lane.weight * self.scale * (sum as f64 - count * self.q_zero as f64)) as f32;
+        }
     }
 }
 
-/// How many samples, starting at fixed-point coordinate `x` and stepping by `inc` (`inv` =
-/// `1 / inc`), stay in the current block along this axis: at least 1, never more than the
-/// exact count (so a run never leaves its block), unbounded when the axis does not move.
+/// `floor(x)` for |x| < 2^52 without libm's `floor` (a call on baseline x86-64, which has no
+/// rounding instruction); the per-ray set-up uses it.
 #[inline]
-fn samples_in_block(x: i64, inc: i64, inv: f64) -> u64 {
-    let shift = 32 + BLOCK_SHIFT;
-    // The exact count is ceil(distance / |inc|) to the face ahead; computed in f64 with a
-    // margin of 1e-6 below, it can only come out one short, which is safe.
-    let distance = if inc > 0 {
-        (((x >> shift) + 1) << shift) - x
-    } else if inc < 0 {
-        x - ((x >> shift) << shift) + 1
-    } else {
-        return u64::MAX;
-    };
-    // ceil by hand: baseline x86-64 has no rounding instruction, and libm's ceil is a call.
-    let c = distance as f64 * inv.abs() - 1e-6;
-    let whole = c as u64;
-    (whole + u64::from((whole as f64) < c)).max(1)
+fn floor(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    t - f64::from(u8::from(t > x))
+}
+
+/// `ceil(x)` for |x| < 2^52, as [`floor`].
+#[inline]
+fn ceil(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    t + f64::from(u8::from(t < x))
+}
+
+/// `floor(p)` as an index, 0 for negative or NaN `p`, without libm's `floor` (a call on
+/// baseline x86-64, which has no rounding instruction).
+#[inline]
+fn floor_index(p: f64) -> usize {
+    let t = p as usize;
+    t - usize::from(t as f64 > p)
 }
 
 /// The empty-space map of a padded volume: block `b` is empty when every voxel a sample based
-/// in it can read (the block grown by one voxel on its high sides) is 0.
-fn empty_blocks(padded: &[f32], dims: [usize; 3]) -> (Vec<bool>, [usize; 3]) {
+/// in it can read (the block grown by one voxel on its high sides) is `zero`.
+fn empty_blocks(padded: &[u16], dims: [usize; 3], zero: u16) -> (Vec<bool>, [usize; 3]) {
     let block_dims = dims.map(|d| d.div_ceil(BLOCK));
     let [bx, by, bz] = block_dims;
     let mut nonzero = vec![false; bx * by * bz];
@@ -248,7 +366,7 @@ fn empty_blocks(padded: &[f32], dims: [usize; 3]) -> (Vec<bool>, [usize; 3]) {
         for j in 0..py {
             let row = &padded[(k * py + j) * px..][..px];
             for (i, &v) in row.iter().enumerate() {
-                if v != 0.0 {
+                if v != zero {
                     // A non-zero voxel is read by samples based in its own block and, as the
                     // "+1" corner, by those based in the blocks just below it on each axis.
                     // Only a voxel on a block's low face is read from the block below too.
@@ -268,6 +386,30 @@ fn empty_blocks(padded: &[f32], dims: [usize; 3]) -> (Vec<bool>, [usize; 3]) {
         }
     }
     (nonzero.into_iter().map(|n| !n).collect(), block_dims)
+}
+
+/// Per block, the Chebyshev distance in blocks to the nearest non-empty block, capped at
+/// [`MAX_BLOCK_DISTANCE`] (0 for a non-empty block): one pass per axis, each the minimum over
+/// the row of `max(|offset|, distance so far)`, which composes to the 3D Chebyshev distance.
+fn block_distances(empty: &[bool], dims: [usize; 3]) -> Vec<u8> {
+    let cap = MAX_BLOCK_DISTANCE;
+    let mut d: Vec<u8> = empty.iter().map(|&e| if e { cap } else { 0 }).collect();
+    let stride = [1, dims[0], dims[0] * dims[1]];
+    for axis in 0..3 {
+        let previous = d.clone();
+        let n = dims[axis] as isize;
+        for (b, out) in d.iter_mut().enumerate() {
+            let c = ((b / stride[axis]) % dims[axis]) as isize;
+            let lo = (c - cap as isize).max(0);
+            let hi = (c + cap as isize).min(n - 1);
+            for o in lo..=hi {
+                let at = (b as isize + (o - c) * stride[axis] as isize) as usize;
+                let via = (o - c).unsigned_abs().min(cap as usize) as u8;
+                *out = (*out).min(via.max(previous[at]));
+            }
+        }
+    }
+    d
 }
 
 /// The index-space box outside which trilinear samples of `volume` are 0 (see
@@ -293,7 +435,36 @@ impl Renderer for RayMarcher {
     }
 
     fn trace(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32 {
-        self.march(source, d, d_len_mm)
+        let mut out = [0.0];
+        self.trace_lanes(&[self.lane(source, d, d_len_mm)], &mut out);
+        out[0]
+    }
+
+    fn render_pixels(&self, rays: &ViewRays, pixels: &[(usize, usize)], out: &mut [f32]) {
+        for (chunk, out) in pixels.chunks(LANES).zip(out.chunks_mut(LANES)) {
+            let lanes: [Lane; LANES] = std::array::from_fn(|l| match chunk.get(l) {
+                Some(&(u, v)) => {
+                    let (d, len) = rays.direction(u as f64, v as f64);
+                    self.lane(&rays.source, &d, len)
+                }
+                None => Lane::default(),
+            });
+            self.trace_lanes(&lanes[..chunk.len()], out);
+        }
+    }
+
+    fn render_span(&self, rays: &ViewRays, v: usize, u0: usize, out: &mut [f32]) {
+        for (c, out) in out.chunks_mut(LANES).enumerate() {
+            let lanes: [Lane; LANES] = std::array::from_fn(|l| {
+                if l < out.len() {
+                    let (d, len) = rays.direction((u0 + c * LANES + l) as f64, v as f64);
+                    self.lane(&rays.source, &d, len)
+                } else {
+                    Lane::default()
+                }
+            });
+            self.trace_lanes(&lanes[..out.len()], out);
+        }
     }
 }
 
@@ -483,30 +654,28 @@ mod tests {
     }
 
     #[test]
-    fn samples_in_block_counts_to_the_block_face() {
-        let one = 1i64 << 32;
-        let count = |x: i64, inc: i64| samples_in_block(x, inc, 1.0 / inc as f64);
-        // From 2.5 voxels by +0.5: 11 samples up to 7.5 (the margin may count one fewer).
-        assert!((10..=11).contains(&count(5 * one / 2, one / 2)));
-        assert!((5..=6).contains(&count(5 * one / 2, one)));
-        // Downwards from 9.0 by 1: 9.0 and 8.0 are in block 1.
-        assert!((1..=2).contains(&count(9 * one, -one)));
-        assert_eq!(samples_in_block(9 * one, 0, 0.0), u64::MAX);
-        // Against the definition, for awkward increments: the count never exceeds the samples
-        // really in the block, and misses at most one.
-        for (x, inc) in [
-            (3 * one + 12345, 987_654_321),
-            (one * 15 - 1, -(one / 3)),
-            (7, one),
-        ] {
-            let mut exact = 0;
-            let mut p = x;
-            while (p >> 35) == (x >> 35) {
-                exact += 1;
-                p += inc;
-            }
-            let c = count(x, inc);
-            assert!(c <= exact && c + 1 >= exact, "{x} {inc}: {c} vs {exact}");
+    fn block_distances_are_chebyshev_distances_to_the_nearest_full_block() {
+        let dims = [9, 7, 5];
+        let full = [[1, 2, 0], [7, 6, 4], [4, 0, 2]];
+        let empty: Vec<bool> = (0..dims.iter().product::<usize>())
+            .map(|b| {
+                let c = [b % 9, (b / 9) % 7, b / 63];
+                !full.contains(&c)
+            })
+            .collect();
+        let d = block_distances(&empty, dims);
+        for (b, &got) in d.iter().enumerate() {
+            let c = [b % 9, (b / 9) % 7, b / 63];
+            let expected = full
+                .iter()
+                .map(|f| (0..3).map(|a| c[a].abs_diff(f[a])).max().unwrap())
+                .min()
+                .unwrap();
+            assert_eq!(
+                got as usize,
+                expected.min(MAX_BLOCK_DISTANCE as usize),
+                "{c:?}"
+            );
         }
     }
 

@@ -7,6 +7,7 @@
 //! Renderers work in the volume's continuous index space: [`ViewRays`] transforms the camera's
 //! rays there once per pose, so the inner loop steps a ray with additions only.
 
+mod lanes;
 pub mod march;
 pub mod siddon;
 
@@ -126,6 +127,16 @@ pub trait Renderer: Sync + Send {
     fn render_span(&self, rays: &ViewRays, v: usize, u0: usize, out: &mut [f32]) {
         for (k, px) in out.iter_mut().enumerate() {
             let (d, len) = rays.direction((u0 + k) as f64, v as f64);
+            *px = self.trace(&rays.source, &d, len);
+        }
+    }
+
+    /// Line integrals for any pixels `(column, row)` of a view into `out` (one per pixel),
+    /// each the same value as [`Self::render_span`] gives it: sparse rays, for pixel samples
+    /// and masks.
+    fn render_pixels(&self, rays: &ViewRays, pixels: &[(usize, usize)], out: &mut [f32]) {
+        for (&(u, v), px) in pixels.iter().zip(out) {
+            let (d, len) = rays.direction(u as f64, v as f64);
             *px = self.trace(&rays.source, &d, len);
         }
     }
@@ -255,14 +266,16 @@ pub fn render_spans_into(
         let v1 = v0 + band.len() / w;
         let first = spans.partition_point(|s| s.0 < v0);
         let last = spans.partition_point(|s| s.0 < v1);
-        for &(v, u0, len) in &spans[first..last] {
-            let pixels = &mut band[(v - v0) * w + u0..][..len];
-            renderer.render_span(rays, v, u0, pixels);
-            if value != DrrValue::LineIntegral {
-                for x in pixels.iter_mut() {
-                    *x = value.apply(*x);
-                }
-            }
+        // The band's pixels as one list, so that a renderer tracing rays in packets fills
+        // them however short the runs are.
+        let pixels: Vec<(usize, usize)> = spans[first..last]
+            .iter()
+            .flat_map(|&(v, u0, len)| (u0..u0 + len).map(move |u| (u, v)))
+            .collect();
+        let mut values = vec![0.0f32; pixels.len()];
+        renderer.render_pixels(rays, &pixels, &mut values);
+        for (&(u, v), x) in pixels.iter().zip(values) {
+            band[(v - v0) * w + u] = value.apply(x);
         }
     });
 }

@@ -210,7 +210,7 @@ impl Default for MrfOptions {
 impl MrfOptions {
     /// Fails with the field named when a setting is out of range.
     pub fn validate(&self) -> Result<()> {
-        if self.labels < 3 || self.labels % 2 == 0 {
+        if self.labels < 3 || self.labels.is_multiple_of(2) {
             return Err(Error::invalid("labels", "an odd count >= 3", self.labels));
         }
         if !(self.alpha > 0.0 && self.alpha < 1.0) {
@@ -338,7 +338,7 @@ pub fn mrf_step(
     labels: usize,
     solver: &dyn MrfSolver,
 ) -> Result<MrfStep> {
-    if labels < 3 || labels % 2 == 0 {
+    if labels < 3 || labels.is_multiple_of(2) {
         return Err(Error::invalid("labels", "an odd count >= 3", labels));
     }
     if ranges.len() != params.len() {

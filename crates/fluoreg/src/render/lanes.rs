@@ -1,0 +1,512 @@
+//! The trilinear marcher's inner loop over a packet of [`LANES`] rays at once: 16-lane
+//! AVX-512 or 8-lane AVX2 gathers where the CPU has them (chosen at run time, by
+//! `is_x86_feature_detected!`), a portable scalar loop everywhere else.
+//!
+//! This is the crate's only module with `unsafe` code: the SIMD intrinsics. Every load it
+//! makes is from an index clamped into the voxel slice first, so no input (a NaN position, a
+//! ray far outside the volume) can read outside it; the safety argument is at each block.
+//!
+//! All paths compute each lane's sum with the same formula in the same order; the SIMD paths
+//! fuse each interpolation's multiply and add (FMA), so they agree with the scalar path to
+//! float rounding, not bit for bit (test `simd_and_scalar_packets_agree`).
+#![allow(unsafe_code)]
+
+/// Rays per packet: one AVX-512 register of f32, two AVX2 registers.
+pub(crate) const LANES: usize = 16;
+
+/// The padded volume of the marcher as 16-bit values (a scale turns them into mu, outside
+/// this module), `i` fastest, with the strides of `j` and `k` in elements.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Voxels<'a> {
+    /// The values; sample bases are clamped to `0 ..= last_base()`.
+    pub data: &'a [u16],
+    /// Elements per row (the padded x size).
+    pub sy: usize,
+    /// Elements per slice.
+    pub sz: usize,
+}
+
+impl Voxels<'_> {
+    /// The largest base index whose eight trilinear corners are all in `data`
+    /// (`base + sy + sz + 1 < len`); 0 for a slice too small to hold one cell.
+    fn last_base(&self) -> usize {
+        self.data.len().saturating_sub(self.sy + self.sz + 2)
+    }
+}
+
+/// The samples of [`LANES`] rays: lane `l`'s sample `s` (for `s` from `begin[l]` while
+/// `s < end[l]`, whole numbers held as f32) lies at `start + s * inc` (in f64) in the padded
+/// volume's index space. A lane with `begin == end` has no samples.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Packet {
+    /// Per axis, per lane: the position of sample 0 (f64: an f32 position of a voxel a few
+    /// hundred voxels in is off by up to 3e-5 voxel, which makes the DRR move in steps as
+    /// the pose moves smoothly, enough to stall the simplex's last steps).
+    pub start: [[f64; LANES]; 3],
+    /// Per axis, per lane: the step between samples.
+    pub inc: [[f64; LANES]; 3],
+    /// Per lane: the first sample.
+    pub begin: [f32; LANES],
+    /// Per lane: one past the last sample.
+    pub end: [f32; LANES],
+}
+
+/// Per lane, the sum of the trilinear samples of `packet` in `voxels` (in the voxels' 16-bit
+/// units), by `path` when this CPU runs it for `voxels`, else by the scalar path.
+pub(crate) fn sum_packet_on(path: Path, voxels: &Voxels, packet: &Packet) -> [f32; LANES] {
+    let path = if path.runs_here(voxels) {
+        path
+    } else {
+        Path::Scalar
+    };
+    match path {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX-512F (`Path::detect`), the only requirement of a
+        // `#[target_feature(enable = "avx512f")]` function beyond its own arguments.
+        Path::Avx512 => unsafe { avx512::sum_packet(voxels, packet) },
+        #[cfg(target_arch = "x86_64")]
+        Path::Avx2 => {
+            let mut out = [0.0f32; LANES];
+            for half in [0, LANES / 2] {
+                // SAFETY: the CPU has AVX2 and FMA (`Path::detect`).
+                let sums = unsafe { avx2::sum_half(voxels, packet, half) };
+                out[half..half + LANES / 2].copy_from_slice(&sums);
+            }
+            out
+        }
+        Path::Scalar => sum_packet_scalar(voxels, packet),
+    }
+}
+
+/// The inner loops there are.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) enum Path {
+    /// 16 lanes of AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+    /// 8 lanes of AVX2 with FMA, twice per packet.
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    /// One lane at a time.
+    Scalar,
+}
+
+impl Path {
+    /// The fastest path this CPU runs for `voxels`.
+    pub(crate) fn detect(voxels: &Voxels) -> Path {
+        Path::available(voxels)[0]
+    }
+
+    /// The paths this CPU runs for `voxels`, fastest first, the scalar one last.
+    pub(crate) fn available(voxels: &Voxels) -> Vec<Path> {
+        #[cfg(target_arch = "x86_64")]
+        let all = [Path::Avx512, Path::Avx2, Path::Scalar];
+        #[cfg(not(target_arch = "x86_64"))]
+        let all = [Path::Scalar];
+        all.into_iter().filter(|p| p.runs_here(voxels)).collect()
+    }
+
+    /// Whether this CPU runs the path for `voxels` (the SIMD paths address voxels with i32
+    /// offsets, so a volume of 2^31 values or more takes the scalar one). Feature detection
+    /// is cached by the standard library: a load and a test per call.
+    fn runs_here(self, voxels: &Voxels) -> bool {
+        let _ = voxels;
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx512 => {
+                voxels.data.len() < i32::MAX as usize
+                    && std::arch::is_x86_feature_detected!("avx512f")
+            }
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx2 => {
+                voxels.data.len() < i32::MAX as usize
+                    && std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
+            }
+            Path::Scalar => true,
+        }
+    }
+
+    /// The path's name, for benchmark reports.
+    pub(crate) fn name(self) -> &'static str {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx512 => "avx512",
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx2 => "avx2",
+            Path::Scalar => "scalar",
+        }
+    }
+}
+
+/// [`sum_packet_on`] one lane at a time, without SIMD (every architecture).
+pub(crate) fn sum_packet_scalar(voxels: &Voxels, packet: &Packet) -> [f32; LANES] {
+    let last = voxels.last_base() as i64;
+    let (sy, sz) = (voxels.sy, voxels.sz);
+    let data = voxels.data;
+    let pair = |b: usize| (data[b] as f32, data[b + 1] as f32);
+    let lerp = |(a, b): (f32, f32), w: f32| a + w * (b - a);
+    let mut sums = [0.0f32; LANES];
+    for (l, sum) in sums.iter_mut().enumerate() {
+        let mut s = packet.begin[l];
+        while s < packet.end[l] {
+            let mut cell = [0.0f64; 3];
+            let mut w = [0.0f32; 3];
+            for a in 0..3 {
+                let p = packet.start[a][l] + s as f64 * packet.inc[a][l];
+                cell[a] = p.floor();
+                w[a] = (p - cell[a]) as f32;
+            }
+            let b = base_index(cell, sy, sz).clamp(0, last) as usize;
+            let c00 = lerp(pair(b), w[0]);
+            let c10 = lerp(pair(b + sy), w[0]);
+            let c01 = lerp(pair(b + sz), w[0]);
+            let c11 = lerp(pair(b + sy + sz), w[0]);
+            let c0 = lerp((c00, c10), w[1]);
+            let c1 = lerp((c01, c11), w[1]);
+            *sum += lerp((c0, c1), w[2]);
+            s += 1.0;
+        }
+    }
+    sums
+}
+
+/// `i + j sy + k sz` for a sample's cell (whole coordinates), saturating; NaN counts as 0. For positions inside the volume it is the AVX2 path's index; outside it both paths
+/// clamp to some index inside the slice (not always the same one).
+fn base_index(cell: [f64; 3], sy: usize, sz: usize) -> i64 {
+    let [i, j, k] = cell.map(|c| c as i64);
+    i.saturating_add(j.saturating_mul(sy as i64))
+        .saturating_add(k.saturating_mul(sz as i64))
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{Packet, Voxels};
+    use std::arch::x86_64::*;
+
+    /// [`super::sum_packet_on`] for lanes `half .. half + 8` with 8-lane AVX2 gathers. Each
+    /// trilinear sample reads its eight corners as four 32-bit gathers: a 32-bit load at a
+    /// 16-bit element's address holds the element and its `+x` neighbour.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn sum_half(voxels: &Voxels, packet: &Packet, half: usize) -> [f32; 8] {
+        let load = |a: &[f32]| {
+            let lanes: &[f32; 8] = a[half..half + 8].try_into().expect("8 lanes");
+            // SAFETY: `lanes` holds the 8 f32 an unaligned 256-bit load reads.
+            unsafe { _mm256_loadu_ps(lanes.as_ptr()) }
+        };
+        // Positions in two f64 registers of 4 lanes each.
+        let load_f64 = |a: &[f64], quarter: usize| {
+            let lanes: &[f64; 4] = a[half + 4 * quarter..][..4].try_into().expect("4 lanes");
+            // SAFETY: `lanes` holds the 4 f64 an unaligned 256-bit load reads.
+            unsafe { _mm256_loadu_pd(lanes.as_ptr()) }
+        };
+        let start = packet
+            .start
+            .each_ref()
+            .map(|a| [0, 1].map(|q| load_f64(a, q)));
+        let inc = packet
+            .inc
+            .each_ref()
+            .map(|a| [0, 1].map(|q| load_f64(a, q)));
+        let mut s64 = [0, 1].map(|q| {
+            let lanes: [f64; 4] = std::array::from_fn(|l| packet.begin[half + 4 * q + l] as f64);
+            // SAFETY: `lanes` holds the 4 f64 an unaligned 256-bit load reads.
+            unsafe { _mm256_loadu_pd(lanes.as_ptr()) }
+        });
+        let one64 = _mm256_set1_pd(1.0);
+        let end = load(&packet.end);
+        let mut s = load(&packet.begin);
+        let steps = (half..half + 8)
+            .map(|l| (packet.end[l] - packet.begin[l]).max(0.0))
+            .fold(0.0f32, f32::max) as usize;
+        let sy = _mm256_set1_epi32(voxels.sy as i32);
+        let sz = _mm256_set1_epi32(voxels.sz as i32);
+        let syz = _mm256_set1_epi32((voxels.sy + voxels.sz) as i32);
+        let last = _mm256_set1_epi32(voxels.last_base() as i32);
+        let low16 = _mm256_set1_epi32(0xFFFF);
+        let one = _mm256_set1_ps(1.0);
+        let base_ptr = voxels.data.as_ptr() as *const i32;
+        let mut sum = _mm256_setzero_ps();
+        for _ in 0..steps {
+            let active = _mm256_cmp_ps::<_CMP_LT_OQ>(s, end);
+            let mut i = [_mm256_setzero_si256(); 3];
+            let mut w = [_mm256_setzero_ps(); 3];
+            for a in 0..3 {
+                // Not fused: the position is the scalar path's, to the bit.
+                let [(c0, w0), (c1, w1)] = [0, 1].map(|q| {
+                    let p = _mm256_add_pd(start[a][q], _mm256_mul_pd(s64[q], inc[a][q]));
+                    let c = _mm256_floor_pd(p);
+                    (_mm256_cvttpd_epi32(c), _mm256_cvtpd_ps(_mm256_sub_pd(p, c)))
+                });
+                i[a] = _mm256_set_m128i(c1, c0);
+                w[a] = _mm256_set_m128(w1, w0);
+            }
+            let b = _mm256_add_epi32(
+                i[0],
+                _mm256_add_epi32(_mm256_mullo_epi32(i[1], sy), _mm256_mullo_epi32(i[2], sz)),
+            );
+            // Clamped to 0 ..= last_base: every corner index below is then inside the slice.
+            let b = _mm256_min_epi32(_mm256_max_epi32(b, _mm256_setzero_si256()), last);
+            let mask = _mm256_castps_si256(active);
+            // SAFETY: `b` lies in 0 ..= last_base, so `b + o` for o in {0, sy, sz, sy + sz}
+            // is at most last_base + sy + sz < len - 1, and the 4 bytes read at element
+            // `b + o` (scale 2: offsets in 16-bit elements) are elements `b + o` and
+            // `b + o + 1` of `data`; all offsets fit in i32 (`Path::detect` checked the
+            // length). Inactive lanes load nothing (masked gather).
+            let gather = |o: __m256i| unsafe {
+                _mm256_mask_i32gather_epi32::<2>(
+                    _mm256_setzero_si256(),
+                    base_ptr,
+                    _mm256_add_epi32(b, o),
+                    mask,
+                )
+            };
+            let lerp_pair = |g: __m256i| {
+                let a = _mm256_cvtepi32_ps(_mm256_and_si256(g, low16));
+                let c = _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(g));
+                _mm256_fmadd_ps(w[0], _mm256_sub_ps(c, a), a)
+            };
+            let lerp = |a: __m256, c: __m256, w: __m256| _mm256_fmadd_ps(w, _mm256_sub_ps(c, a), a);
+            let c00 = lerp_pair(gather(_mm256_setzero_si256()));
+            let c10 = lerp_pair(gather(sy));
+            let c01 = lerp_pair(gather(sz));
+            let c11 = lerp_pair(gather(syz));
+            let c0 = lerp(c00, c10, w[1]);
+            let c1 = lerp(c01, c11, w[1]);
+            let value = lerp(c0, c1, w[2]);
+            sum = _mm256_add_ps(sum, _mm256_and_ps(value, active));
+            s = _mm256_add_ps(s, one);
+            s64 = s64.map(|x| _mm256_add_pd(x, one64));
+        }
+        let mut out = [0.0f32; 8];
+        // SAFETY: `out` holds 8 f32, the 32 bytes an unaligned 256-bit store writes.
+        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sum) };
+        out
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::{Packet, Voxels, LANES};
+    use std::arch::x86_64::*;
+
+    /// [`super::sum_packet_on`] with 16-lane AVX-512 gathers, the same scheme as the AVX2 path.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn sum_packet(voxels: &Voxels, packet: &Packet) -> [f32; LANES] {
+        // SAFETY: each array holds the 16 f32 an unaligned 512-bit load reads.
+        let load = |a: &[f32; LANES]| unsafe { _mm512_loadu_ps(a.as_ptr()) };
+        // Positions in two f64 registers of 8 lanes each.
+        // SAFETY: lanes `8 h .. 8 h + 8` of a 16-lane array: the 8 f64 a 512-bit load reads.
+        let load_f64 = |a: &[f64; LANES], h: usize| unsafe { _mm512_loadu_pd(a[8 * h..].as_ptr()) };
+        let start = packet
+            .start
+            .each_ref()
+            .map(|a| [0, 1].map(|h| load_f64(a, h)));
+        let inc = packet
+            .inc
+            .each_ref()
+            .map(|a| [0, 1].map(|h| load_f64(a, h)));
+        let begin64: [f64; LANES] = packet.begin.map(f64::from);
+        let mut s64 = [0, 1].map(|h| load_f64(&begin64, h));
+        let one64 = _mm512_set1_pd(1.0);
+        let end = load(&packet.end);
+        let mut s = load(&packet.begin);
+        let steps = (0..LANES)
+            .map(|l| (packet.end[l] - packet.begin[l]).max(0.0))
+            .fold(0.0f32, f32::max) as usize;
+        let sy = _mm512_set1_epi32(voxels.sy as i32);
+        let sz = _mm512_set1_epi32(voxels.sz as i32);
+        let syz = _mm512_set1_epi32((voxels.sy + voxels.sz) as i32);
+        let last = _mm512_set1_epi32(voxels.last_base() as i32);
+        let low16 = _mm512_set1_epi32(0xFFFF);
+        let one = _mm512_set1_ps(1.0);
+        let base_ptr = voxels.data.as_ptr() as *const i32;
+        let mut sum = _mm512_setzero_ps();
+        for _ in 0..steps {
+            let active = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s, end);
+            let mut i = [_mm512_setzero_si512(); 3];
+            let mut w = [_mm512_setzero_ps(); 3];
+            for a in 0..3 {
+                let [(c0, w0), (c1, w1)] = [0, 1].map(|h| {
+                    let p = _mm512_add_pd(start[a][h], _mm512_mul_pd(s64[h], inc[a][h]));
+                    let c =
+                        _mm512_roundscale_pd::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(p);
+                    (_mm512_cvttpd_epi32(c), _mm512_cvtpd_ps(_mm512_sub_pd(p, c)))
+                });
+                i[a] = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(c0), c1);
+                w[a] = _mm512_castpd_ps(_mm512_insertf64x4::<1>(
+                    _mm512_castpd256_pd512(_mm256_castps_pd(w0)),
+                    _mm256_castps_pd(w1),
+                ));
+            }
+            let b = _mm512_add_epi32(
+                i[0],
+                _mm512_add_epi32(_mm512_mullo_epi32(i[1], sy), _mm512_mullo_epi32(i[2], sz)),
+            );
+            let b = _mm512_min_epi32(_mm512_max_epi32(b, _mm512_setzero_si512()), last);
+            // SAFETY: as in the AVX2 path: `b + o` is at most last_base + sy + sz < len - 1,
+            // the 4 bytes at element `b + o` are elements `b + o` and `b + o + 1` of `data`,
+            // offsets fit in i32; inactive lanes load nothing.
+            let gather = |o: __m512i| unsafe {
+                _mm512_mask_i32gather_epi32::<2>(
+                    _mm512_setzero_si512(),
+                    active,
+                    _mm512_add_epi32(b, o),
+                    base_ptr,
+                )
+            };
+            let lerp_pair = |g: __m512i| {
+                let a = _mm512_cvtepi32_ps(_mm512_and_si512(g, low16));
+                let c = _mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(g));
+                _mm512_fmadd_ps(w[0], _mm512_sub_ps(c, a), a)
+            };
+            let lerp = |a: __m512, c: __m512, w: __m512| _mm512_fmadd_ps(w, _mm512_sub_ps(c, a), a);
+            let c00 = lerp_pair(gather(_mm512_setzero_si512()));
+            let c10 = lerp_pair(gather(sy));
+            let c01 = lerp_pair(gather(sz));
+            let c11 = lerp_pair(gather(syz));
+            let c0 = lerp(c00, c10, w[1]);
+            let c1 = lerp(c01, c11, w[1]);
+            let value = lerp(c0, c1, w[2]);
+            sum = _mm512_mask_add_ps(sum, active, sum, value);
+            s = _mm512_add_ps(s, one);
+            s64 = s64.map(|x| _mm512_add_pd(x, one64));
+        }
+        let mut out = [0.0f32; LANES];
+        // SAFETY: `out` holds 16 f32, the 64 bytes an unaligned 512-bit store writes.
+        unsafe { _mm512_storeu_ps(out.as_mut_ptr(), sum) };
+        out
+    }
+}
+
+#[cfg(test)]
+// Lanes and axes are indices into several arrays at once.
+#[allow(clippy::needless_range_loop)]
+mod tests {
+    use super::*;
+
+    /// A packet of random rays through a random 16-bit volume, some ending outside it.
+    fn random_case(seed: u64) -> (Vec<u16>, [usize; 3], Packet) {
+        let mut state = seed;
+        let mut next = move || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as u32
+        };
+        let dims = [19, 13, 11];
+        let data: Vec<u16> = (0..dims.iter().product::<usize>())
+            .map(|_| next() as u16)
+            .collect();
+        let mut p = Packet::default();
+        let unit = |n: u32| n as f32 / u32::MAX as f32 * 2.0;
+        for l in 0..LANES {
+            for a in 0..3 {
+                p.start[a][l] = (1.0 + unit(next()) * (dims[a] as f32 - 3.0) * 0.5) as f64;
+                p.inc[a][l] = ((unit(next()) - 0.5) * 0.3) as f64;
+            }
+            p.begin[l] = (next() % 5) as f32;
+            p.end[l] = p.begin[l] + (next() % 60) as f32;
+        }
+        (data, dims, p)
+    }
+
+    /// Every path this CPU runs (on an AVX-512 machine: AVX-512, AVX2 and scalar) gives the
+    /// scalar path's sums to float rounding.
+    #[test]
+    fn simd_and_scalar_packets_agree() {
+        for seed in 0..50 {
+            let (data, dims, packet) = random_case(seed);
+            let voxels = Voxels {
+                data: &data,
+                sy: dims[0],
+                sz: dims[0] * dims[1],
+            };
+            let plain = sum_packet_scalar(&voxels, &packet);
+            for path in Path::available(&voxels) {
+                let fast = sum_packet_on(path, &voxels, &packet);
+                for l in 0..LANES {
+                    let tolerance = 1e-5 * plain[l].abs().max(1.0);
+                    assert!(
+                        (fast[l] - plain[l]).abs() <= tolerance,
+                        "{} seed {seed} lane {l}: {} vs {}",
+                        path.name(),
+                        fast[l],
+                        plain[l]
+                    );
+                }
+            }
+        }
+    }
+
+    /// The scalar path against trilinear interpolation written out from its definition, in
+    /// f64, inside the volume.
+    #[test]
+    fn scalar_packet_is_trilinear_interpolation() {
+        let (data, dims, mut packet) = random_case(7);
+        let value = |i: usize, j: usize, k: usize| data[i + dims[0] * (j + dims[1] * k)] as f64;
+        for l in 0..LANES {
+            // Keep every sample inside: start in the middle, short rays.
+            packet.end[l] = packet.begin[l] + 3.0;
+        }
+        let voxels = Voxels {
+            data: &data,
+            sy: dims[0],
+            sz: dims[0] * dims[1],
+        };
+        let sums = sum_packet_scalar(&voxels, &packet);
+        for l in 0..LANES {
+            let mut expected = 0.0;
+            let mut s = packet.begin[l];
+            while s < packet.end[l] {
+                let p: [f64; 3] =
+                    std::array::from_fn(|a| packet.start[a][l] + s as f64 * packet.inc[a][l]);
+                let c = p.map(|x| x.floor() as usize);
+                let w = [0, 1, 2].map(|a| p[a] - c[a] as f64);
+                for (di, dj, dk) in (0..8).map(|n| (n & 1, (n >> 1) & 1, n >> 2)) {
+                    let weight = |d: usize, w: f64| if d == 1 { w } else { 1.0 - w };
+                    expected += weight(di, w[0])
+                        * weight(dj, w[1])
+                        * weight(dk, w[2])
+                        * value(c[0] + di, c[1] + dj, c[2] + dk);
+                }
+                s += 1.0;
+            }
+            assert!(
+                (sums[l] as f64 - expected).abs() <= 1e-5 * expected.max(1.0),
+                "lane {l}: {} vs {expected}",
+                sums[l]
+            );
+        }
+    }
+
+    #[test]
+    fn positions_outside_the_volume_read_inside_it() {
+        let data = vec![7u16; 4 * 4 * 4];
+        let voxels = Voxels {
+            data: &data,
+            sy: 4,
+            sz: 16,
+        };
+        let mut packet = Packet::default();
+        let far = [1e9, -1e9, f64::NAN];
+        for l in 0..LANES {
+            for a in 0..3 {
+                packet.start[a][l] = far[l % 3];
+            }
+            packet.end[l] = 2.0;
+        }
+        // Every clamped read is a 7: two samples of 7 per lane on both paths, NaN for a NaN
+        // position (its weights are NaN), and no read outside the slice.
+        let paths = Path::available(&voxels);
+        for sums in paths.iter().map(|&p| sum_packet_on(p, &voxels, &packet)) {
+            for (l, sum) in sums.iter().enumerate() {
+                if l % 3 == 2 {
+                    assert!(sum.is_nan());
+                } else {
+                    assert_eq!(*sum, 14.0, "lane {l}");
+                }
+            }
+        }
+    }
+}
