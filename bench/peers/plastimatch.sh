@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # plastimatch (exact Siddon) and fluoreg side by side on the same machine, at the reference
 # AP geometry of shared/PEERS.md: the chest CT centred on the isocentre, source 850 mm,
-# detector 1020 mm, 256 x 256 px of 1.5 mm. Prints each tool's median time per DRR over
+# detector 1020 mm, 256 x 256 px of 1.5 mm and 512 x 512 px of 0.75 mm. Prints each tool's median time per DRR over
 # REPEATS runs (volume loading excluded: plastimatch's own "Total time" minus its "I/O time")
 # and fluoreg's / plastimatch's ratio; then the relative RMS difference of fluoreg's DRRs from
 # plastimatch's, pixel by pixel (compare_drr.py).
@@ -28,19 +28,22 @@ cargo build --release -q -p fluoreg-cli
 
 median() { sort -g | awk '{v[NR]=$1} END {print v[int((NR+1)/2)]}'; }
 
-echo "| threads | plastimatch exact (ms) | fluoreg siddon (ms) | ratio | fluoreg trilinear (ms) | ratio |"
-echo "| --- | --- | --- | --- | --- | --- |"
-for threads in 1 2; do
-  pm=$(for _ in $(seq "$REPEATS"); do
-    OMP_NUM_THREADS=$threads plastimatch drr --sad 850 --sid 1020 -r "256 256" -z "384 384" \
-      --nrm "0 -1 0" -i exact -t raw -O "$WORK/drr" -a 1 "$WORK/ct.mha" 2>&1 |
-      awk '/I\/O time/ {io = $3} /Total time/ {printf "%.1f\n", ($3 - io) * 1000}'
-  done | median)
-  table=$(./target/release/fluoreg bench drr --volume "$CT" --repeats "$REPEATS" --threads "$threads")
-  siddon=$(echo "$table" | awk -F'|' '/256\^2/ && $3 == " siddon " {gsub(/ /, "", $5); print $5}')
-  trilinear=$(echo "$table" | awk -F'|' '/256\^2/ && $3 == " trilinear " {gsub(/ /, "", $5); print $5}')
-  awk -v t="$threads" -v p="$pm" -v s="$siddon" -v l="$trilinear" \
-    'BEGIN {printf "| %d | %.1f | %.1f | %.2f | %.1f | %.2f |\n", t, p, s, s / p, l, l / p}'
+echo "| detector | threads | plastimatch exact (ms) | fluoreg siddon (ms) | ratio | fluoreg trilinear (ms) | ratio |"
+echo "| --- | --- | --- | --- | --- | --- | --- |"
+for size in 256 512; do
+  for threads in 1 2; do
+    pm=$(for _ in $(seq "$REPEATS"); do
+      OMP_NUM_THREADS=$threads plastimatch drr --sad 850 --sid 1020 -r "$size $size" -z "384 384" \
+        --nrm "0 -1 0" -i exact -t raw -O "$WORK/drr" -a 1 "$WORK/ct.mha" 2>&1 |
+        awk '/I\/O time/ {io = $3} /Total time/ {printf "%.1f\n", ($3 - io) * 1000}'
+    done | median)
+    table=$(./target/release/fluoreg bench drr --volume "$CT" --repeats "$REPEATS" --threads "$threads" \
+      --detector "$size" --defaults)
+    siddon=$(echo "$table" | awk -F'|' '$3 == " siddon " {gsub(/ /, "", $5); print $5}')
+    trilinear=$(echo "$table" | awk -F'|' '$3 == " trilinear " {gsub(/ /, "", $5); print $5}')
+    awk -v n="$size" -v t="$threads" -v p="$pm" -v s="$siddon" -v l="$trilinear" \
+      'BEGIN {printf "| %d^2 | %d | %.1f | %.1f | %.2f | %.1f | %.2f |\n", n, t, p, s, s / p, l, l / p}'
+  done
 done
 
 # Accuracy, pixel by pixel: plastimatch's exact DRR against fluoreg's two renderers, same

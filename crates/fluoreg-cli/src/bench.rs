@@ -42,6 +42,10 @@ pub struct DrrBenchArgs {
     /// Time only the renderers whose names (as in the table) contain this text.
     #[arg(long)]
     pub only: Option<String>,
+    /// Time only each renderer as registration uses it (its fastest inner loop, with
+    /// empty-space skipping), in rows named `trilinear` and `siddon`.
+    #[arg(long)]
+    pub defaults: bool,
     /// The marcher's step study instead: these steps, as fractions of the smallest voxel
     /// size, each timed (fastest inner loop, with skipping) and compared with plastimatch.
     #[arg(long, value_delimiter = ',')]
@@ -185,18 +189,29 @@ fn renderers_table(
         siddon.bytes_held() as f64 / voxels,
     );
     let mut renderers: Vec<(String, Box<dyn Renderer>)> = Vec::new();
-    for inner in marcher.inner_loops() {
-        let m = marcher
-            .clone()
-            .with_inner_loop(inner)
-            .expect("a loop this CPU runs");
-        renderers.push((format!("trilinear {inner}"), Box::new(m.clone())));
-        renderers.push((
-            format!("trilinear {inner}, no skipping"),
-            Box::new(m.without_empty_space_skipping()),
-        ));
+    if args.defaults {
+        renderers.push(("trilinear".into(), Box::new(marcher.clone())));
+        renderers.push(("siddon".into(), Box::new(siddon.clone())));
+    } else {
+        for inner in marcher.inner_loops() {
+            let m = marcher
+                .clone()
+                .with_inner_loop(inner)
+                .expect("a loop this CPU runs");
+            renderers.push((format!("trilinear {inner}"), Box::new(m.clone())));
+            renderers.push((
+                format!("trilinear {inner}, no skipping"),
+                Box::new(m.without_empty_space_skipping()),
+            ));
+        }
+        for inner in siddon.inner_loops() {
+            let s = siddon
+                .clone()
+                .with_inner_loop(inner)
+                .expect("a walk this CPU runs");
+            renderers.push((format!("siddon {inner}"), Box::new(s)));
+        }
     }
-    renderers.push(("siddon".into(), Box::new(siddon)));
     if let Some(only) = &args.only {
         renderers.retain(|(name, _)| name.contains(only.as_str()));
     }
@@ -239,6 +254,111 @@ fn renderers_table(
                     (size * size) as f64 / (ms * 1e3)
                 );
             }
+        }
+    }
+    batches_and_sparse_rays(args, mu, placement, &marcher, &siddon)
+}
+
+/// The wall time of `work` on `threads`, ms: the median of `repeats` after a warm-up.
+fn median_ms_of(threads: usize, repeats: usize, work: impl Fn() + Sync + Send) -> Result<f64> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
+    let mut times: Vec<f64> = pool.install(|| {
+        work();
+        (0..repeats)
+            .map(|_| {
+                let t = Instant::now();
+                work();
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .collect()
+    });
+    times.sort_by(f64::total_cmp);
+    Ok(times[times.len() / 2])
+}
+
+/// Per ray: a batch of 32 nearby poses (the spread of an MRF iteration's labels, up to 2
+/// mm and 2 degrees) in pose-major and ray-major order, and sparse rays (a stratified
+/// sample of 1/16 of the pixels) against the full image, at the largest thread count.
+fn batches_and_sparse_rays(
+    args: &DrrBenchArgs,
+    mu: &Volume<f32>,
+    placement: &Isometry3<f64>,
+    marcher: &RayMarcher,
+    siddon: &Siddon,
+) -> Result<()> {
+    let threads = *args.threads.iter().max().expect("a thread count");
+    let centre = mu.grid.centre_in_ct();
+    let poses: Vec<Isometry3<f64>> = (0..32)
+        .map(|k| {
+            let f = k as f64 / 31.0 - 0.5;
+            let offset = fluoreg::Pose::new(
+                [4.0 * f, -2.0 * f, 3.0 * f, 4.0 * f, 2.0 * f, -3.0 * f],
+                centre,
+            );
+            placement * offset.world_from_ct()
+        })
+        .collect();
+    println!();
+    println!("| detector | renderer | threads | full image (us per ray) | batch of 32, pose-major | ray-major | 1/16 sample (us per ray) | sample / full |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
+    for &size in &args.detector {
+        let camera = camera(size)?;
+        let rays = (size * size) as f64;
+        let sample =
+            fluoreg::register::PixelSample::stratified(size, size, size * size / 16, 0, None);
+        let renderers: [(&str, &dyn Renderer); 2] = [("trilinear", marcher), ("siddon", siddon)];
+        for (name, renderer) in renderers {
+            let per_ray = |ms: f64, n: f64| ms * 1e3 / n;
+            let full = median_ms(renderer, &camera, placement, threads, args.repeats)?;
+            let mut out = vec![0.0f32; poses.len() * size * size];
+            let out = std::sync::Mutex::new(&mut out[..]);
+            let batch = |ray_major: bool| {
+                median_ms_of(threads, args.repeats, || {
+                    let mut out = out.lock().expect("one user");
+                    if ray_major {
+                        fluoreg::render::render_batch_ray_major_into(
+                            renderer,
+                            &camera,
+                            &poses,
+                            DrrValue::LineIntegral,
+                            &mut out,
+                        );
+                    } else {
+                        fluoreg::render::render_batch_into(
+                            renderer,
+                            &camera,
+                            &poses,
+                            DrrValue::LineIntegral,
+                            &mut out,
+                        );
+                    }
+                })
+            };
+            let (pose_major, ray_major) = (batch(false)?, batch(true)?);
+            let mut image = vec![0.0f32; size * size];
+            let image = std::sync::Mutex::new(&mut image[..]);
+            let sparse = median_ms_of(threads, args.repeats, || {
+                let mut image = image.lock().expect("one user");
+                fluoreg::render::render_spans_into(
+                    renderer,
+                    &camera,
+                    std::slice::from_ref(placement),
+                    DrrValue::LineIntegral,
+                    &sample.spans,
+                    &mut image,
+                );
+            })?;
+            let n_batch = rays * poses.len() as f64;
+            let sparse_per_ray = per_ray(sparse, sample.rendered() as f64);
+            println!(
+                "| {size}^2 | {name} | {threads} | {:.3} | {:.3} | {:.3} | {sparse_per_ray:.3} | {:.2} |",
+                per_ray(full, rays),
+                per_ray(pose_major, n_batch),
+                per_ray(ray_major, n_batch),
+                sparse_per_ray / per_ray(full, rays),
+            );
         }
     }
     Ok(())

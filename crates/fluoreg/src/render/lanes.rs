@@ -179,6 +179,74 @@ fn base_index(cell: [f64; 3], sy: usize, sz: usize) -> i64 {
         .saturating_add(k.saturating_mul(sz as i64))
 }
 
+/// Rays per Siddon packet: one AVX-512 register of f64.
+pub(crate) const WALK_LANES: usize = 8;
+
+/// [`WALK_LANES`] Siddon walks where they start ([`super::siddon`]'s `walk_start`), in the
+/// face coordinates of the volume: lane `l` is at parameter `t[l]` in voxel `n[l]` (linear
+/// index) and ends at `t1[l]`; per axis the next crossing, the crossing step, the signed
+/// voxel stride and the voxels left. A lane with `t >= t1` is empty.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct WalkPacket {
+    pub t: [f64; WALK_LANES],
+    pub t1: [f64; WALK_LANES],
+    pub t_next: [[f64; WALK_LANES]; 3],
+    pub t_delta: [[f64; WALK_LANES]; 3],
+    pub n: [i64; WALK_LANES],
+    pub stride: [[i64; WALK_LANES]; 3],
+    pub left: [[i64; WALK_LANES]; 3],
+}
+
+/// Per lane, `sum over the voxels crossed of mu * (parameter length)` of `packet` in `data`
+/// (multiply by the ray's length in mm for the line integral): each step goes to the
+/// nearest face crossing (ties: x, then y, then z) until the exit or the volume's edge.
+/// By the AVX-512 path when `path` is that one and this CPU runs it, else the scalar path
+/// (there is no 4-lane f64 AVX2 walk yet).
+pub(crate) fn walk_packet_on(path: Path, data: &[f32], packet: &WalkPacket) -> [f64; WALK_LANES] {
+    #[cfg(target_arch = "x86_64")]
+    if path == Path::Avx512 && std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU has AVX-512F (`runs_here`), the requirement of the
+        // `#[target_feature(enable = "avx512f")]` function beyond its own arguments.
+        return unsafe { avx512::walk_packet(data, packet) };
+    }
+    let _ = path;
+    walk_packet_scalar(data, packet)
+}
+
+/// [`walk_packet_on`] one lane at a time.
+pub(crate) fn walk_packet_scalar(data: &[f32], packet: &WalkPacket) -> [f64; WALK_LANES] {
+    let last = data.len() as i64 - 1;
+    let mut sums = [0.0f64; WALK_LANES];
+    for (l, sum) in sums.iter_mut().enumerate() {
+        let (mut t, t1) = (packet.t[l], packet.t1[l]);
+        let mut t_next = [0, 1, 2].map(|a| packet.t_next[a][l]);
+        let mut left = [0, 1, 2].map(|a| packet.left[a][l]);
+        let mut n = packet.n[l];
+        while t < t1 {
+            let value = data[n.clamp(0, last.max(0)) as usize] as f64;
+            let [tx, ty, tz] = t_next;
+            let a = if tx <= ty && tx <= tz {
+                0
+            } else if ty <= tz {
+                1
+            } else {
+                2
+            };
+            let tm = t_next[a];
+            if tm >= t1 || left[a] == 0 {
+                *sum += value * (t1.min(tm) - t);
+                break;
+            }
+            *sum += value * (tm - t);
+            t = tm;
+            left[a] -= 1;
+            n += packet.stride[a][l];
+            t_next[a] += packet.t_delta[a][l];
+        }
+    }
+    sums
+}
+
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::{Packet, Voxels};
@@ -287,7 +355,7 @@ mod avx2 {
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::{Packet, Voxels, LANES};
+    use super::{Packet, Voxels, WalkPacket, LANES, WALK_LANES};
     use std::arch::x86_64::*;
 
     /// [`super::sum_packet_on`] with 16-lane AVX-512 gathers, the same scheme as the AVX2 path.
@@ -375,6 +443,66 @@ mod avx512 {
         let mut out = [0.0f32; LANES];
         // SAFETY: `out` holds 16 f32, the 64 bytes an unaligned 512-bit store writes.
         unsafe { _mm512_storeu_ps(out.as_mut_ptr(), sum) };
+        out
+    }
+
+    /// [`super::walk_packet_on`] with 8 lanes of f64: every lane takes its own nearest
+    /// crossing each step (masked blends), until every lane has left.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn walk_packet(data: &[f32], packet: &WalkPacket) -> [f64; WALK_LANES] {
+        // SAFETY: each array holds the 8 f64 (or i64) a 512-bit load reads.
+        let load = |a: &[f64; WALK_LANES]| unsafe { _mm512_loadu_pd(a.as_ptr()) };
+        let load_i = |a: &[i64; WALK_LANES]| unsafe { _mm512_loadu_epi64(a.as_ptr()) };
+        let mut t = load(&packet.t);
+        let t1 = load(&packet.t1);
+        let [mut tx, mut ty, mut tz] = packet.t_next.each_ref().map(load);
+        let [dx, dy, dz] = packet.t_delta.each_ref().map(load);
+        let [sx, sy, sz] = packet.stride.each_ref().map(load_i);
+        let [mut lx, mut ly, mut lz] = packet.left.each_ref().map(load_i);
+        let mut n = load_i(&packet.n);
+        let last = _mm512_set1_epi64(data.len() as i64 - 1);
+        let zero = _mm512_setzero_si512();
+        let one = _mm512_set1_epi64(1);
+        let mut sum = _mm512_setzero_pd();
+        let mut active = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(t, t1);
+        while active != 0 {
+            let index = _mm512_min_epi64(_mm512_max_epi64(n, zero), last);
+            // SAFETY: `index` lies in 0 ..= len - 1 (clamped just above; an empty slice
+            // has no lane to walk: `Siddon` never builds one), so each 4-byte load is one
+            // element of `data`; inactive lanes load nothing.
+            let value = _mm512_cvtps_pd(unsafe {
+                _mm512_mask_i64gather_ps::<4>(_mm256_setzero_ps(), active, index, data.as_ptr())
+            });
+            let ax =
+                _mm512_cmp_pd_mask::<_CMP_LE_OQ>(tx, ty) & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(tx, tz);
+            let ay = !ax & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(ty, tz);
+            let az = !ax & !ay;
+            // blend(k, a, b): b where k is set.
+            let tm = _mm512_mask_blend_pd(ax, _mm512_mask_blend_pd(ay, tz, ty), tx);
+            let l = _mm512_mask_blend_epi64(ax, _mm512_mask_blend_epi64(ay, lz, ly), lx);
+            let finish =
+                _mm512_cmp_pd_mask::<_CMP_GE_OQ>(tm, t1) | _mm512_cmpeq_epi64_mask(l, zero);
+            let end = _mm512_mask_blend_pd(finish, tm, _mm512_min_pd(t1, tm));
+            // Not fused: the scalar path's rounding.
+            let add = _mm512_mul_pd(value, _mm512_sub_pd(end, t));
+            sum = _mm512_mask_add_pd(sum, active, sum, add);
+            let go = active & !finish;
+            t = _mm512_mask_mov_pd(t, go, tm);
+            let (gx, gy, gz) = (go & ax, go & ay, go & az);
+            tx = _mm512_mask_add_pd(tx, gx, tx, dx);
+            ty = _mm512_mask_add_pd(ty, gy, ty, dy);
+            tz = _mm512_mask_add_pd(tz, gz, tz, dz);
+            lx = _mm512_mask_sub_epi64(lx, gx, lx, one);
+            ly = _mm512_mask_sub_epi64(ly, gy, ly, one);
+            lz = _mm512_mask_sub_epi64(lz, gz, lz, one);
+            n = _mm512_mask_add_epi64(n, gx, n, sx);
+            n = _mm512_mask_add_epi64(n, gy, n, sy);
+            n = _mm512_mask_add_epi64(n, gz, n, sz);
+            active = go;
+        }
+        let mut out = [0.0f64; WALK_LANES];
+        // SAFETY: `out` holds 8 f64, the 64 bytes an unaligned 512-bit store writes.
+        unsafe { _mm512_storeu_pd(out.as_mut_ptr(), sum) };
         out
     }
 }

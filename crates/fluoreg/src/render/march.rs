@@ -55,7 +55,7 @@ pub struct RayMarcher {
 }
 
 /// The cap of the empty-space distance map (in blocks).
-const MAX_BLOCK_DISTANCE: u8 = 16;
+pub(crate) const MAX_BLOCK_DISTANCE: u8 = 16;
 
 /// The default step along rays as a fraction of the smallest voxel size: half a voxel. The
 /// step study of BENCHMARKS.md ("The marcher's step") found the chest CT's DRR as close to
@@ -391,7 +391,7 @@ fn empty_blocks(padded: &[u16], dims: [usize; 3], zero: u16) -> (Vec<bool>, [usi
 /// Per block, the Chebyshev distance in blocks to the nearest non-empty block, capped at
 /// [`MAX_BLOCK_DISTANCE`] (0 for a non-empty block): one pass per axis, each the minimum over
 /// the row of `max(|offset|, distance so far)`, which composes to the 3D Chebyshev distance.
-fn block_distances(empty: &[bool], dims: [usize; 3]) -> Vec<u8> {
+pub(crate) fn block_distances(empty: &[bool], dims: [usize; 3]) -> Vec<u8> {
     let cap = MAX_BLOCK_DISTANCE;
     let mut d: Vec<u8> = empty.iter().map(|&e| if e { cap } else { 0 }).collect();
     let stride = [1, dims[0], dims[0] * dims[1]];

@@ -243,6 +243,53 @@ pub fn render_batch_into(
     });
 }
 
+/// [`render_batch_into`] in ray-major order: each work item is one band of rows, rendered
+/// for every pose in turn, so that the poses' rays through the same pixels (near each other
+/// in the volume when the poses are) follow one another in the cache. Only to measure
+/// against the pose-major order of [`render_batch_into`] (BENCHMARKS.md, "Batches").
+pub fn render_batch_ray_major_into(
+    renderer: &dyn Renderer,
+    camera: &Camera,
+    poses: &[Isometry3<f64>],
+    value: DrrValue,
+    out: &mut [f32],
+) {
+    let (w, h) = (camera.width(), camera.height());
+    assert_eq!(out.len(), poses.len() * w * h, "output buffer size");
+    let rays: Vec<ViewRays> = poses
+        .iter()
+        .map(|p| ViewRays::new(camera, p, renderer.grid()))
+        .collect();
+    // Split every image into bands, then group the bands of the same rows of all poses.
+    let mut bands: Vec<Vec<&mut [f32]>> = (0..h.div_ceil(TILE_ROWS)).map(|_| Vec::new()).collect();
+    for image in out.chunks_mut(w * h) {
+        for (b, band) in image.chunks_mut(w * TILE_ROWS).enumerate() {
+            bands[b].push(band);
+        }
+    }
+    bands
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(b, mut group)| {
+            let v0 = b * TILE_ROWS;
+            for u0 in (0..w).step_by(TILE_COLUMNS) {
+                let span = TILE_COLUMNS.min(w - u0);
+                for (rays, band) in rays.iter().zip(group.iter_mut()) {
+                    for r in 0..band.len() / w {
+                        renderer.render_span(rays, v0 + r, u0, &mut band[r * w + u0..][..span]);
+                    }
+                }
+            }
+            if value != DrrValue::LineIntegral {
+                for band in group {
+                    for x in band.iter_mut() {
+                        *x = value.apply(*x);
+                    }
+                }
+            }
+        });
+}
+
 /// DRRs of only some pixels, for many poses in one view: the runs `spans` (`(row, first
 /// column, length)`, in row order as [`crate::register::PixelSample`] gives them) of each
 /// image are rendered into `out` (`poses.len() * width * height` values), the other pixels

@@ -2,7 +2,8 @@
 
 use nalgebra::Vector3;
 
-use super::Renderer;
+use super::lanes::{walk_packet_on, Path, WalkPacket, WALK_LANES};
+use super::{Renderer, ViewRays};
 use crate::error::Result;
 use crate::geometry::clip_to_box;
 use crate::grid::Grid3;
@@ -28,7 +29,24 @@ pub struct Siddon {
     content_hi: Vector3<f64>,
     /// Per block of `BLOCK^3` voxels: all zero, so the walk jumps over it.
     empty_blocks: Vec<bool>,
+    /// Per block, the Chebyshev distance in blocks to the nearest non-empty one (see
+    /// [`super::march::block_distances`]): the packet walk starts and ends each ray within a
+    /// block of the content.
+    block_distance: Vec<u8>,
     block_dims: [usize; 3],
+    /// How rays are walked: 8 at a time with AVX-512 (no empty-space skipping inside the
+    /// content box), or one at a time (the scalar walk, with skipping).
+    path: Path,
+}
+
+/// A walk's state where it starts (see [`Siddon::walk_start`]).
+struct WalkStart {
+    index: [isize; 3],
+    step: [isize; 3],
+    t_next: [f64; 3],
+    t_delta: [f64; 3],
+    n: isize,
+    left: [isize; 3],
 }
 
 /// log2 of the block side of the empty-space map (8 voxels).
@@ -62,15 +80,119 @@ impl Siddon {
             data: volume.data.clone(),
             content_lo,
             content_hi,
+            block_distance: super::march::block_distances(
+                &nonzero.iter().map(|n| !n).collect::<Vec<_>>(),
+                block_dims,
+            ),
             empty_blocks: nonzero.into_iter().map(|n| !n).collect(),
             block_dims,
-        })
+            path: Path::Scalar,
+        }
+        .with_fastest_walk())
+    }
+
+    fn with_fastest_walk(mut self) -> Self {
+        self.path = *Self::paths().first().expect("the scalar walk");
+        self
+    }
+
+    fn paths() -> Vec<Path> {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return vec![Path::Avx512, Path::Scalar];
+        }
+        vec![Path::Scalar]
+    }
+
+    /// The walks this CPU runs, fastest first: `avx512` (8 rays at a time, x86-64 CPUs
+    /// with AVX-512F) and `scalar` (one ray at a time, with empty-space skipping; every CPU).
+    pub fn inner_loops(&self) -> Vec<&'static str> {
+        Self::paths().into_iter().map(Path::name).collect()
+    }
+
+    /// The walk in use (the first of [`Self::inner_loops`] unless chosen).
+    pub fn inner_loop(&self) -> &'static str {
+        self.path.name()
+    }
+
+    /// The same renderer with the walk `name`, one of [`Self::inner_loops`] (else `None`);
+    /// they agree to rounding.
+    pub fn with_inner_loop(mut self, name: &str) -> Option<Self> {
+        self.path = *Self::paths().iter().find(|p| p.name() == name)?;
+        Some(self)
+    }
+
+    /// Line integrals of up to [`WALK_LANES`] rays `(source, d, |d| in mm)` by the packet
+    /// walk, into `out`.
+    fn walk_lanes(&self, rays: &[(Vector3<f64>, Vector3<f64>, f64)], out: &mut [f32]) {
+        let mut packet = WalkPacket::default();
+        let dims = self.grid.dims;
+        let stride = [1i64, dims[0] as i64, (dims[0] * dims[1]) as i64];
+        for (l, (source, d, _)) in rays.iter().enumerate() {
+            let s = source + Vector3::repeat(0.5);
+            let Some((t0, t1)) = clip_to_box(&s, d, &self.content_lo, &self.content_hi, 0.0, 1.0)
+            else {
+                continue;
+            };
+            let (t0, t1) = (
+                self.skip_far_blocks(&s, d, t0, t1, 1.0),
+                self.skip_far_blocks(&s, d, t1, t0, -1.0),
+            );
+            if t0 >= t1 {
+                continue;
+            }
+            let w = self.walk_start(&s, d, t0, t1);
+            packet.t[l] = t0;
+            packet.t1[l] = t1;
+            packet.n[l] = w.n as i64;
+            for (a, stride) in stride.iter().enumerate() {
+                packet.t_next[a][l] = w.t_next[a];
+                packet.t_delta[a][l] = w.t_delta[a];
+                packet.stride[a][l] = w.step[a] as i64 * stride;
+                packet.left[a][l] = w.left[a] as i64;
+            }
+        }
+        let sums = walk_packet_on(self.path, &self.data, &packet);
+        for ((x, (_, _, len)), sum) in out.iter_mut().zip(rays).zip(sums) {
+            *x = (sum * len) as f32;
+        }
+    }
+
+    /// From parameter `t` towards `to` (`direction` +1 or -1), the first parameter within a
+    /// block of a non-empty block (`to` when there is none), jumping by the distance map: a
+    /// block at distance `D` has only empty blocks within `D - 1` blocks of it on every
+    /// axis. Face coordinates `s + t d`.
+    fn skip_far_blocks(
+        &self,
+        s: &Vector3<f64>,
+        d: &Vector3<f64>,
+        mut t: f64,
+        to: f64,
+        direction: f64,
+    ) -> f64 {
+        let fastest = d.abs().max();
+        let [bx, by, _] = self.block_dims;
+        let dims = self.grid.dims;
+        while (to - t) * direction > 0.0 {
+            let block: [usize; 3] = std::array::from_fn(|a| {
+                ((s[a] + d[a] * t).max(0.0) as usize).min(dims[a] - 1) >> BLOCK_SHIFT
+            });
+            let distance = self.block_distance[block[0] + bx * (block[1] + by * block[2])];
+            if distance <= 1 {
+                return t;
+            }
+            // The margin covers the rounding of positions.
+            let reach = (distance as f64 - 1.0) * BLOCK as f64 - 0.01;
+            t += direction * reach / fastest;
+        }
+        to
     }
 
     /// The same renderer without empty-space skipping (every voxel on a ray visited), to
     /// measure what the skipping gains; the results agree to rounding.
     pub fn without_empty_space_skipping(mut self) -> Self {
         self.empty_blocks.iter_mut().for_each(|e| *e = false);
+        self.block_distance.iter_mut().for_each(|e| *e = 0);
         self
     }
 
@@ -83,6 +205,63 @@ impl Siddon {
     /// Bytes held: the volume and the empty-space map.
     pub fn bytes_held(&self) -> usize {
         self.data.len() * std::mem::size_of::<f32>() + self.empty_blocks.len()
+    }
+
+    /// Where a walk starting at `t` (the entry, or where the ray leaves an empty block) is:
+    /// the voxel the ray is in just after `t`, and per axis the next crossing, the crossing
+    /// step, the voxel step and the voxels left.
+    fn walk_start(&self, s: &Vector3<f64>, d: &Vector3<f64>, t: f64, t1: f64) -> WalkStart {
+        let dims = self.grid.dims;
+        let stride = [1isize, dims[0] as isize, (dims[0] * dims[1]) as isize];
+        let mut index = [0isize; 3];
+        let mut step = [0isize; 3];
+        let mut t_next = [f64::INFINITY; 3];
+        let mut t_delta = [f64::INFINITY; 3];
+        // The voxel the ray is in just after `t`: evaluated between `t` and the first
+        // face crossing, so that a ray starting on a face starts in the right voxel; the
+        // next crossings are then derived from that voxel, so that rounding at a face can
+        // only cost a zero-length visit, never put the walk a voxel off.
+        let mut first = t1;
+        for a in 0..3 {
+            let p = s[a] + d[a] * t;
+            if d[a] > 0.0 {
+                first = first.min((p.floor() + 1.0 - s[a]) / d[a]);
+            } else if d[a] < 0.0 {
+                first = first.min((p.ceil() - 1.0 - s[a]) / d[a]);
+            }
+        }
+        let mid = 0.5 * (t + first);
+        for a in 0..3 {
+            index[a] = ((s[a] + d[a] * mid).floor() as isize).clamp(0, dims[a] as isize - 1);
+            if d[a] > 0.0 {
+                step[a] = 1;
+                t_delta[a] = 1.0 / d[a];
+                t_next[a] = ((index[a] + 1) as f64 - s[a]) / d[a];
+            } else if d[a] < 0.0 {
+                step[a] = -1;
+                t_delta[a] = -1.0 / d[a];
+                t_next[a] = (index[a] as f64 - s[a]) / d[a];
+            }
+        }
+        // The linear index and the voxels left along each axis step incrementally, so a
+        // visit is a comparison, an addition and a load.
+        let n = index[0] * stride[0] + index[1] * stride[1] + index[2] * stride[2];
+        let mut left = [0isize; 3];
+        for a in 0..3 {
+            left[a] = if step[a] > 0 {
+                dims[a] as isize - 1 - index[a]
+            } else {
+                index[a]
+            };
+        }
+        WalkStart {
+            index,
+            step,
+            t_next,
+            t_delta,
+            n,
+            left,
+        }
     }
 
     /// The exact line integral along `source + t d`, `t` in `[0, 1]`; `d_len_mm = |d|` in mm.
@@ -103,47 +282,14 @@ impl Siddon {
         // Each pass starts the walk at `t` (the entry, or where the ray leaves an empty
         // block) and walks voxel by voxel until the exit or the next empty block.
         'walk: while t < t1 {
-            let mut index = [0isize; 3];
-            let mut step = [0isize; 3];
-            let mut t_next = [f64::INFINITY; 3];
-            let mut t_delta = [f64::INFINITY; 3];
-            // The voxel the ray is in just after `t`: evaluated between `t` and the first
-            // face crossing, so that a ray starting on a face starts in the right voxel; the
-            // next crossings are then derived from that voxel, so that rounding at a face can
-            // only cost a zero-length visit, never put the walk a voxel off.
-            let mut first = t1;
-            for a in 0..3 {
-                let p = s[a] + d[a] * t;
-                if d[a] > 0.0 {
-                    first = first.min((p.floor() + 1.0 - s[a]) / d[a]);
-                } else if d[a] < 0.0 {
-                    first = first.min((p.ceil() - 1.0 - s[a]) / d[a]);
-                }
-            }
-            let mid = 0.5 * (t + first);
-            for a in 0..3 {
-                index[a] = ((s[a] + d[a] * mid).floor() as isize).clamp(0, dims[a] as isize - 1);
-                if d[a] > 0.0 {
-                    step[a] = 1;
-                    t_delta[a] = 1.0 / d[a];
-                    t_next[a] = ((index[a] + 1) as f64 - s[a]) / d[a];
-                } else if d[a] < 0.0 {
-                    step[a] = -1;
-                    t_delta[a] = -1.0 / d[a];
-                    t_next[a] = (index[a] as f64 - s[a]) / d[a];
-                }
-            }
-            // The linear index and the voxels left along each axis step incrementally, so a
-            // visit is a comparison, an addition and a load.
-            let mut n = index[0] * stride[0] + index[1] * stride[1] + index[2] * stride[2];
-            let mut left = [0isize; 3];
-            for a in 0..3 {
-                left[a] = if step[a] > 0 {
-                    dims[a] as isize - 1 - index[a]
-                } else {
-                    index[a]
-                };
-            }
+            let WalkStart {
+                index,
+                step,
+                t_next,
+                t_delta,
+                mut n,
+                left,
+            } = self.walk_start(&s, d, t, t1);
             // The hot loop keeps every per-axis quantity in its own variable (registers, not
             // an indexed array on the stack).
             let [mut tx, mut ty, mut tz] = t_next;
@@ -230,6 +376,44 @@ impl Renderer for Siddon {
 
     fn trace(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32 {
         self.walk(source, d, d_len_mm)
+    }
+
+    fn render_pixels(&self, rays: &ViewRays, pixels: &[(usize, usize)], out: &mut [f32]) {
+        self.walk_pixels(rays, |k| pixels[k], out);
+    }
+
+    fn render_span(&self, rays: &ViewRays, v: usize, u0: usize, out: &mut [f32]) {
+        self.walk_pixels(rays, |k| (u0 + k, v), out);
+    }
+}
+
+impl Siddon {
+    /// Line integrals of the pixels `pixel(0) .. pixel(out.len() - 1)` of a view into `out`,
+    /// by the walk in use.
+    fn walk_pixels(
+        &self,
+        rays: &ViewRays,
+        pixel: impl Fn(usize) -> (usize, usize),
+        out: &mut [f32],
+    ) {
+        let ray = |k: usize| {
+            let (u, v) = pixel(k);
+            let (d, len) = rays.direction(u as f64, v as f64);
+            (rays.source, d, len)
+        };
+        if self.path == Path::Scalar {
+            for (k, px) in out.iter_mut().enumerate() {
+                let (source, d, len) = ray(k);
+                *px = self.walk(&source, &d, len);
+            }
+            return;
+        }
+        for (c, out) in out.chunks_mut(WALK_LANES).enumerate() {
+            let lanes: [_; WALK_LANES] = std::array::from_fn(|l| {
+                ray((c * WALK_LANES + l).min(c * WALK_LANES + out.len() - 1))
+            });
+            self.walk_lanes(&lanes[..out.len()], out);
+        }
     }
 }
 
@@ -423,6 +607,62 @@ mod random_ray_tests {
                     (a as f64 - reference).abs() < 3e-4,
                     "ray {k}: {a} vs {reference}"
                 );
+            }
+        }
+    }
+
+    /// Every walk this CPU runs, 8 rays at a time, gives the scalar walk's integrals (with
+    /// its empty-space skipping) to rounding, on rays from anywhere to anywhere.
+    #[test]
+    fn packet_walks_match_the_scalar_walk() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let g = Grid3::centred([23, 17, 19], Vector3::repeat(1.0)).unwrap();
+        let data: Vec<f32> = (0..g.len())
+            .map(|_| {
+                if rng.gen_bool(0.2) {
+                    rng.gen_range(0.0..1.0)
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let v = Volume::new(g, data).unwrap();
+        let reference = Siddon::new(&v).unwrap().with_inner_loop("scalar").unwrap();
+        let loops = reference.inner_loops();
+        for name in loops {
+            let packed = reference.clone().with_inner_loop(name).unwrap();
+            for k in 0..200 {
+                let rays: Vec<_> = (0..1 + k % 8)
+                    .map(|l| {
+                        let mut s = Vector3::new(
+                            rng.gen_range(-30.0..50.0),
+                            rng.gen_range(-30.0..50.0),
+                            rng.gen_range(-30.0..50.0),
+                        );
+                        if l % 3 == 0 {
+                            s.y = -0.5; // on the box face
+                        }
+                        let d = Vector3::new(
+                            rng.gen_range(-80.0..80.0),
+                            rng.gen_range(-80.0..80.0),
+                            if l == 1 {
+                                0.0
+                            } else {
+                                rng.gen_range(-80.0..80.0)
+                            },
+                        );
+                        (s, d, 1.0)
+                    })
+                    .collect();
+                let mut out = vec![0.0f32; rays.len()];
+                packed.walk_lanes(&rays, &mut out);
+                for ((s, d, len), got) in rays.iter().zip(&out) {
+                    let expected = reference.walk(s, d, *len);
+                    assert!(
+                        (got - expected).abs() <= 1e-5 * expected.abs().max(1.0),
+                        "{name}, packet {k}: {got} vs {expected}"
+                    );
+                }
             }
         }
     }
