@@ -279,7 +279,7 @@ fn median_ms_of(threads: usize, repeats: usize, work: impl Fn() + Sync + Send) -
 }
 
 /// Per ray: a batch of 32 nearby poses (the spread of an MRF iteration's labels, up to 2
-/// mm and 2 degrees) in pose-major and ray-major order, and sparse rays (a stratified
+/// mm and 2 degrees), and sparse rays (a stratified
 /// sample of 1/16 of the pixels) against the full image, at the largest thread count.
 fn batches_and_sparse_rays(
     args: &DrrBenchArgs,
@@ -301,8 +301,8 @@ fn batches_and_sparse_rays(
         })
         .collect();
     println!();
-    println!("| detector | renderer | threads | full image (us per ray) | batch of 32, pose-major | ray-major | 1/16 sample (us per ray) | sample / full |");
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
+    println!("| detector | renderer | threads | full image (us per ray) | batch of 32 (us per ray) | 1/16 sample (us per ray) | sample / full |");
+    println!("| --- | --- | --- | --- | --- | --- | --- |");
     for &size in &args.detector {
         let camera = camera(size)?;
         let rays = (size * size) as f64;
@@ -314,29 +314,16 @@ fn batches_and_sparse_rays(
             let full = median_ms(renderer, &camera, placement, threads, args.repeats)?;
             let mut out = vec![0.0f32; poses.len() * size * size];
             let out = std::sync::Mutex::new(&mut out[..]);
-            let batch = |ray_major: bool| {
-                median_ms_of(threads, args.repeats, || {
-                    let mut out = out.lock().expect("one user");
-                    if ray_major {
-                        fluoreg::render::render_batch_ray_major_into(
-                            renderer,
-                            &camera,
-                            &poses,
-                            DrrValue::LineIntegral,
-                            &mut out,
-                        );
-                    } else {
-                        fluoreg::render::render_batch_into(
-                            renderer,
-                            &camera,
-                            &poses,
-                            DrrValue::LineIntegral,
-                            &mut out,
-                        );
-                    }
-                })
-            };
-            let (pose_major, ray_major) = (batch(false)?, batch(true)?);
+            let batch = median_ms_of(threads, args.repeats, || {
+                let mut out = out.lock().expect("one user");
+                fluoreg::render::render_batch_into(
+                    renderer,
+                    &camera,
+                    &poses,
+                    DrrValue::LineIntegral,
+                    &mut out,
+                );
+            })?;
             let mut image = vec![0.0f32; size * size];
             let image = std::sync::Mutex::new(&mut image[..]);
             let sparse = median_ms_of(threads, args.repeats, || {
@@ -353,10 +340,9 @@ fn batches_and_sparse_rays(
             let n_batch = rays * poses.len() as f64;
             let sparse_per_ray = per_ray(sparse, sample.rendered() as f64);
             println!(
-                "| {size}^2 | {name} | {threads} | {:.3} | {:.3} | {:.3} | {sparse_per_ray:.3} | {:.2} |",
+                "| {size}^2 | {name} | {threads} | {:.3} | {:.3} | {sparse_per_ray:.3} | {:.2} |",
                 per_ray(full, rays),
-                per_ray(pose_major, n_batch),
-                per_ray(ray_major, n_batch),
+                per_ray(batch, n_batch),
                 sparse_per_ray / per_ray(full, rays),
             );
         }

@@ -186,35 +186,43 @@ pub fn render(
     out
 }
 
-/// The batch renderers' work split: every pose's image (one after another in `out`) cut into
-/// bands of `TILE_ROWS` rows, handed in parallel to `work` with the pose's rays, the band's
-/// first row and the band's pixels, so that small images keep every core busy too.
+/// The batch renderers' work split, in ray-major order: every pose's image (one after
+/// another in `out`) is cut into bands of `TILE_ROWS` rows, and the bands of the same rows
+/// of all poses are handed together, in parallel, to `work` with the poses' rays, the
+/// band's first row and one band per pose. A work item thus renders the same pixels for
+/// every pose, whose rays (near each other in the volume when the poses are) then follow
+/// one another in the cache: measured faster than pose-major order (one pose's band per
+/// item) in 7 of 8 cases (BENCHMARKS.md, "Batches"). Small images still keep every core
+/// busy when there are at least as many bands as cores.
 fn for_each_band(
     renderer: &dyn Renderer,
     camera: &Camera,
     poses: &[Isometry3<f64>],
     out: &mut [f32],
-    work: impl Fn(&ViewRays, usize, &mut [f32]) + Sync,
+    work: impl Fn(&[ViewRays], usize, &mut [&mut [f32]]) + Sync,
 ) {
     let (w, h) = (camera.width(), camera.height());
     let rays: Vec<ViewRays> = poses
         .iter()
         .map(|p| ViewRays::new(camera, p, renderer.grid()))
         .collect();
-    out.par_chunks_mut(w * h)
+    let mut groups: Vec<Vec<&mut [f32]>> = (0..h.div_ceil(TILE_ROWS))
+        .map(|_| Vec::with_capacity(poses.len()))
+        .collect();
+    for image in out.chunks_mut(w * h) {
+        for (b, band) in image.chunks_mut(w * TILE_ROWS).enumerate() {
+            groups[b].push(band);
+        }
+    }
+    groups
+        .into_par_iter()
         .enumerate()
-        .flat_map(|(p, image)| {
-            image
-                .par_chunks_mut(w * TILE_ROWS)
-                .enumerate()
-                .map(move |(b, band)| (p, b, band))
-        })
-        .for_each(|(p, b, band)| work(&rays[p], b * TILE_ROWS, band));
+        .for_each(|(b, mut bands)| work(&rays, b * TILE_ROWS, &mut bands));
 }
 
 /// DRRs for many poses of the volume in one view, written one after another into `out`
-/// (`poses.len() * width * height` values). Work is spread over all rows of all poses, so it
-/// keeps every core busy for small images as well as large ones.
+/// (`poses.len() * width * height` values). Work is spread over the bands of rows, each
+/// rendered for all poses (see `for_each_band`).
 pub fn render_batch_into(
     renderer: &dyn Renderer,
     camera: &Camera,
@@ -226,75 +234,32 @@ pub fn render_batch_into(
     assert_eq!(out.len(), poses.len() * w * h, "output buffer size");
     // Bands are walked in tiles of TILE_COLUMNS columns: neighbouring rays cross neighbouring
     // voxels, so a tile's rays share the cache lines a row of the whole detector would have
-    // evicted.
-    for_each_band(renderer, camera, poses, out, |rays, v0, band| {
-        let rows = band.len() / w;
+    // evicted; each tile for every pose in turn.
+    for_each_band(renderer, camera, poses, out, |rays, v0, bands| {
+        let rows = bands[0].len() / w;
         for u0 in (0..w).step_by(TILE_COLUMNS) {
             let span = TILE_COLUMNS.min(w - u0);
-            for r in 0..rows {
-                renderer.render_span(rays, v0 + r, u0, &mut band[r * w + u0..][..span]);
+            for (rays, band) in rays.iter().zip(bands.iter_mut()) {
+                for r in 0..rows {
+                    renderer.render_span(rays, v0 + r, u0, &mut band[r * w + u0..][..span]);
+                }
             }
         }
         if value != DrrValue::LineIntegral {
-            for x in band.iter_mut() {
-                *x = value.apply(*x);
+            for band in bands.iter_mut() {
+                for x in band.iter_mut() {
+                    *x = value.apply(*x);
+                }
             }
         }
     });
-}
-
-/// [`render_batch_into`] in ray-major order: each work item is one band of rows, rendered
-/// for every pose in turn, so that the poses' rays through the same pixels (near each other
-/// in the volume when the poses are) follow one another in the cache. Only to measure
-/// against the pose-major order of [`render_batch_into`] (BENCHMARKS.md, "Batches").
-pub fn render_batch_ray_major_into(
-    renderer: &dyn Renderer,
-    camera: &Camera,
-    poses: &[Isometry3<f64>],
-    value: DrrValue,
-    out: &mut [f32],
-) {
-    let (w, h) = (camera.width(), camera.height());
-    assert_eq!(out.len(), poses.len() * w * h, "output buffer size");
-    let rays: Vec<ViewRays> = poses
-        .iter()
-        .map(|p| ViewRays::new(camera, p, renderer.grid()))
-        .collect();
-    // Split every image into bands, then group the bands of the same rows of all poses.
-    let mut bands: Vec<Vec<&mut [f32]>> = (0..h.div_ceil(TILE_ROWS)).map(|_| Vec::new()).collect();
-    for image in out.chunks_mut(w * h) {
-        for (b, band) in image.chunks_mut(w * TILE_ROWS).enumerate() {
-            bands[b].push(band);
-        }
-    }
-    bands
-        .into_par_iter()
-        .enumerate()
-        .for_each(|(b, mut group)| {
-            let v0 = b * TILE_ROWS;
-            for u0 in (0..w).step_by(TILE_COLUMNS) {
-                let span = TILE_COLUMNS.min(w - u0);
-                for (rays, band) in rays.iter().zip(group.iter_mut()) {
-                    for r in 0..band.len() / w {
-                        renderer.render_span(rays, v0 + r, u0, &mut band[r * w + u0..][..span]);
-                    }
-                }
-            }
-            if value != DrrValue::LineIntegral {
-                for band in group {
-                    for x in band.iter_mut() {
-                        *x = value.apply(*x);
-                    }
-                }
-            }
-        });
 }
 
 /// DRRs of only some pixels, for many poses in one view: the runs `spans` (`(row, first
 /// column, length)`, in row order as [`crate::register::PixelSample`] gives them) of each
 /// image are rendered into `out` (`poses.len() * width * height` values), the other pixels
 /// are left as they are. A pixel's value is the same as [`render_batch_into`]'s (each ray is
-/// traced alone), and the work is split the same way: bands of rows of every pose.
+/// traced alone), and the work is split the same way.
 pub fn render_spans_into(
     renderer: &dyn Renderer,
     camera: &Camera,
@@ -309,8 +274,8 @@ pub fn render_spans_into(
         spans.windows(2).all(|s| s[0].0 <= s[1].0),
         "spans in row order"
     );
-    for_each_band(renderer, camera, poses, out, |rays, v0, band| {
-        let v1 = v0 + band.len() / w;
+    for_each_band(renderer, camera, poses, out, |rays, v0, bands| {
+        let v1 = v0 + bands[0].len() / w;
         let first = spans.partition_point(|s| s.0 < v0);
         let last = spans.partition_point(|s| s.0 < v1);
         // The band's pixels as one list, so that a renderer tracing rays in packets fills
@@ -320,9 +285,11 @@ pub fn render_spans_into(
             .flat_map(|&(v, u0, len)| (u0..u0 + len).map(move |u| (u, v)))
             .collect();
         let mut values = vec![0.0f32; pixels.len()];
-        renderer.render_pixels(rays, &pixels, &mut values);
-        for (&(u, v), x) in pixels.iter().zip(values) {
-            band[(v - v0) * w + u] = value.apply(x);
+        for (rays, band) in rays.iter().zip(bands.iter_mut()) {
+            renderer.render_pixels(rays, &pixels, &mut values);
+            for (&(u, v), &x) in pixels.iter().zip(&values) {
+                band[(v - v0) * w + u] = value.apply(x);
+            }
         }
     });
 }
