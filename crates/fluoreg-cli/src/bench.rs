@@ -170,24 +170,14 @@ pub fn run(command: &BenchCommand) -> Result<()> {
     renderers_table(args, &mu, &placement)
 }
 
-/// Each renderer and inner loop at each detector size and thread count.
-fn renderers_table(
+/// The renderers `renderers_table` times, by name: each inner loop of each renderer (and the
+/// marcher without skipping), or with `--defaults` each renderer as registration uses it;
+/// only those `--only` names.
+fn renderers_to_time(
     args: &DrrBenchArgs,
-    mu: &Volume<f32>,
-    placement: &Isometry3<f64>,
-) -> Result<()> {
-    let marcher = RayMarcher::new(mu, None)?;
-    let siddon = Siddon::new(mu)?;
-    let voxels = mu.data.len() as f64;
-    println!(
-        "held: trilinear {:.1} MB ({:.2} bytes per voxel: 16-bit padded volume + distance map, \
-         {:.0} % of 8^3 blocks empty), siddon {:.1} MB ({:.2} bytes per voxel)",
-        marcher.bytes_held() as f64 / 1e6,
-        marcher.bytes_held() as f64 / voxels,
-        100.0 * marcher.empty_fraction(),
-        siddon.bytes_held() as f64 / 1e6,
-        siddon.bytes_held() as f64 / voxels,
-    );
+    marcher: &RayMarcher,
+    siddon: &Siddon,
+) -> Vec<(String, Box<dyn Renderer>)> {
     let mut renderers: Vec<(String, Box<dyn Renderer>)> = Vec::new();
     if args.defaults {
         renderers.push(("trilinear".into(), Box::new(marcher.clone())));
@@ -215,8 +205,30 @@ fn renderers_table(
     if let Some(only) = &args.only {
         renderers.retain(|(name, _)| name.contains(only.as_str()));
     }
+    renderers
+}
+
+/// Each renderer and inner loop at each detector size and thread count.
+fn renderers_table(
+    args: &DrrBenchArgs,
+    mu: &Volume<f32>,
+    placement: &Isometry3<f64>,
+) -> Result<()> {
+    let marcher = RayMarcher::new(mu, None)?;
+    let siddon = Siddon::new(mu)?;
+    let voxels = mu.data.len() as f64;
     println!(
-        "| detector | renderer | threads | ms per DRR | Mrays/s | Msamples/s per core | rel. RMS to plastimatch |"
+        "held: trilinear {:.1} MB ({:.2} bytes per voxel: 16-bit padded volume + distance map, \
+         {:.0} % of 8^3 blocks empty), siddon {:.1} MB ({:.2} bytes per voxel)",
+        marcher.bytes_held() as f64 / 1e6,
+        marcher.bytes_held() as f64 / voxels,
+        100.0 * marcher.empty_fraction(),
+        siddon.bytes_held() as f64 / 1e6,
+        siddon.bytes_held() as f64 / voxels,
+    );
+    let renderers = renderers_to_time(args, &marcher, &siddon);
+    println!(
+        "| detector | renderer | threads | ms per DRR | Mrays/s | M samples or visits /s per core | rel. RMS to plastimatch |"
     );
     println!("| --- | --- | --- | --- | --- | --- | --- |");
     for &size in &args.detector {
@@ -224,8 +236,9 @@ fn renderers_table(
         // The marcher's samples: along the clipped rays (the nominal work of one DRR) and
         // those it visits.
         let (samples, visited) = marcher.sample_counts(&camera, placement);
+        let visits = siddon.visit_count(&camera, placement);
         println!(
-            "| {size}^2: {samples} trilinear samples along the clipped rays, {visited} visited | | | | | | |"
+            "| {size}^2: {samples} trilinear samples along the clipped rays, {visited} visited; {visits} Siddon voxel visits | | | | | | |"
         );
         let reference = reference(args, size);
         for (name, renderer) in &renderers {
@@ -243,11 +256,13 @@ fn renderers_table(
             };
             for &threads in &args.threads {
                 let ms = median_ms(renderer.as_ref(), &camera, placement, threads, args.repeats)?;
-                let msamples = if name.starts_with("trilinear") {
-                    format!("{:.0}", visited as f64 / (ms * 1e3) / threads as f64)
+                // Samples (trilinear) or voxel visits (Siddon) per second per core.
+                let work = if name.starts_with("trilinear") {
+                    visited
                 } else {
-                    "-".into()
+                    visits
                 };
+                let msamples = format!("{:.0}", work as f64 / (ms * 1e3) / threads as f64);
                 println!(
                     "| {size}^2 @ {:.3} mm | {name} | {threads} | {ms:.1} | {:.2} | {msamples} | {rms} |",
                     384.0 / size as f64,

@@ -188,6 +188,32 @@ impl Siddon {
         to
     }
 
+    /// Voxel visits per DRR (face crossings plus one per ray, within the content box):
+    /// the nominal work of one DRR, for benchmarks' visits-per-second figures.
+    pub fn visit_count(
+        &self,
+        camera: &crate::geometry::Camera,
+        world_from_ct: &nalgebra::Isometry3<f64>,
+    ) -> u64 {
+        let rays = ViewRays::new(camera, world_from_ct, &self.grid);
+        let s = rays.source + Vector3::repeat(0.5);
+        let mut visits = 0u64;
+        for v in 0..camera.height() {
+            for u in 0..camera.width() {
+                let (d, _) = rays.direction(u as f64, v as f64);
+                if let Some((t0, t1)) =
+                    clip_to_box(&s, &d, &self.content_lo, &self.content_hi, 0.0, 1.0)
+                {
+                    let crossings: f64 = (0..3)
+                        .map(|a| ((s[a] + d[a] * t1).floor() - (s[a] + d[a] * t0).floor()).abs())
+                        .sum();
+                    visits += crossings as u64 + 1;
+                }
+            }
+        }
+        visits
+    }
+
     /// The same renderer without empty-space skipping (every voxel on a ray visited), to
     /// measure what the skipping gains; the results agree to rounding.
     pub fn without_empty_space_skipping(mut self) -> Self {
