@@ -149,6 +149,14 @@ pub fn run(command: &BenchCommand) -> Result<()> {
             "--detector: expected at most 4096 px a side, got {d}"
         )));
     }
+    if let Some(s) = args
+        .steps
+        .iter()
+        .flatten()
+        .find(|s| !(s.is_finite() && **s > 0.0))
+    {
+        return Err(usage(format!("--steps: expected fractions > 0, got {s}")));
+    }
     let path = volume_path(args)?;
     let (mu, placement) = load(&path)?;
     println!(
@@ -372,9 +380,6 @@ fn step_study(
     placement: &Isometry3<f64>,
     steps: &[f64],
 ) -> Result<()> {
-    if let Some(s) = steps.iter().find(|s| !(s.is_finite() && **s > 0.0)) {
-        return Err(usage(format!("--steps: expected fractions > 0, got {s}")));
-    }
     let voxel = mu.grid.min_spacing_mm();
     println!("| detector | step (voxel) | step (mm) | samples visited | threads | ms per DRR | rel. RMS to plastimatch |");
     println!("| --- | --- | --- | --- | --- | --- | --- |");

@@ -20,3 +20,26 @@ fn bench_drr_without_a_volume_says_what_is_missing() {
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("not-a-ct.nii"), "{}", stderr(&o));
 }
+
+#[test]
+fn bench_drr_refuses_bad_counts_and_steps_before_reading_anything() {
+    for args in [
+        &["bench", "drr", "--detector", "0"][..],
+        &["bench", "drr", "--detector", "5000"],
+        &["bench", "drr", "--threads", "0"],
+        &["bench", "drr", "--steps", "0.5,-1"],
+        &["bench", "drr", "--steps", "nan"],
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_fluoreg"))
+            .args(args)
+            .env_remove("FLUOREG_DATA")
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(
+            !stderr(&o).contains("FLUOREG_DATA"),
+            "{args:?}: {}",
+            stderr(&o)
+        );
+    }
+}
