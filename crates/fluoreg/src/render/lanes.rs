@@ -1,14 +1,16 @@
-//! The trilinear marcher's inner loop over a packet of [`LANES`] rays at once: 16-lane
-//! AVX-512 or 8-lane AVX2 gathers where the CPU has them (chosen at run time, by
-//! `is_x86_feature_detected!`), a portable scalar loop everywhere else.
+//! The renderers' inner loops over packets of rays: the trilinear marcher's [`LANES`] rays
+//! at once with 16-lane AVX-512 or 8-lane AVX2 gathers, Siddon's [`WALK_LANES`] walks with
+//! 8 lanes of AVX-512 or twice 4 of AVX2, where the CPU has them (chosen at run time, by
+//! `is_x86_feature_detected!`); portable scalar loops everywhere else.
 //!
 //! This is the crate's only module with `unsafe` code: the SIMD intrinsics. Every load it
 //! makes is from an index clamped into the voxel slice first, so no input (a NaN position, a
 //! ray far outside the volume) can read outside it; the safety argument is at each block.
 //!
-//! All paths compute each lane's sum with the same formula in the same order; the SIMD paths
-//! fuse each interpolation's multiply and add (FMA), so they agree with the scalar path to
-//! float rounding, not bit for bit (test `simd_and_scalar_packets_agree`).
+//! All paths compute each lane's sum with the same formula in the same order; the marcher's
+//! SIMD paths fuse each interpolation's multiply and add (FMA), so they agree with the scalar
+//! path to float rounding, not bit for bit (tests `simd_and_scalar_packets_agree`,
+//! `packet_walks_match_the_scalar_walk`).
 #![allow(unsafe_code)]
 
 /// Rays per packet: one AVX-512 register of f32, two AVX2 registers.
@@ -200,14 +202,24 @@ pub(crate) struct WalkPacket {
 /// Per lane, `sum over the voxels crossed of mu * (parameter length)` of `packet` in `data`
 /// (multiply by the ray's length in mm for the line integral): each step goes to the
 /// nearest face crossing (ties: x, then y, then z) until the exit or the volume's edge.
-/// By the AVX-512 path when `path` is that one and this CPU runs it, else the scalar path
-/// (there is no 4-lane f64 AVX2 walk yet).
+/// By `path` (AVX-512: 8 lanes; AVX2: twice 4) when this CPU runs it, else the scalar path.
 pub(crate) fn walk_packet_on(path: Path, data: &[f32], packet: &WalkPacket) -> [f64; WALK_LANES] {
     #[cfg(target_arch = "x86_64")]
-    if path == Path::Avx512 && std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU has AVX-512F (`runs_here`), the requirement of the
-        // `#[target_feature(enable = "avx512f")]` function beyond its own arguments.
-        return unsafe { avx512::walk_packet(data, packet) };
+    {
+        if path == Path::Avx512 && std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F (checked just above), the requirement of the
+            // `#[target_feature(enable = "avx512f")]` function beyond its own arguments.
+            return unsafe { avx512::walk_packet(data, packet) };
+        }
+        if path == Path::Avx2 && std::arch::is_x86_feature_detected!("avx2") {
+            let mut out = [0.0f64; WALK_LANES];
+            for half in [0, WALK_LANES / 2] {
+                // SAFETY: the CPU has AVX2 (checked just above).
+                let sums = unsafe { avx2::walk_half(data, packet, half) };
+                out[half..half + WALK_LANES / 2].copy_from_slice(&sums);
+            }
+            return out;
+        }
     }
     let _ = path;
     walk_packet_scalar(data, packet)
@@ -249,7 +261,7 @@ pub(crate) fn walk_packet_scalar(data: &[f32], packet: &WalkPacket) -> [f64; WAL
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{Packet, Voxels};
+    use super::{Packet, Voxels, WalkPacket, WALK_LANES};
     use std::arch::x86_64::*;
 
     /// [`super::sum_packet_on`] for lanes `half .. half + 8` with 8-lane AVX2 gathers. Each
@@ -349,6 +361,85 @@ mod avx2 {
         let mut out = [0.0f32; 8];
         // SAFETY: `out` holds 8 f32, the 32 bytes an unaligned 256-bit store writes.
         unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sum) };
+        out
+    }
+
+    /// [`super::walk_packet_on`] for lanes `half .. half + 4` with 4 lanes of f64: the
+    /// AVX-512 walk's steps with vector masks and blends in place of mask registers.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn walk_half(data: &[f32], packet: &WalkPacket, half: usize) -> [f64; 4] {
+        let lanes =
+            |a: &[f64; WALK_LANES]| -> [f64; 4] { a[half..half + 4].try_into().expect("4") };
+        let lanes_i =
+            |a: &[i64; WALK_LANES]| -> [i64; 4] { a[half..half + 4].try_into().expect("4") };
+        // SAFETY: each array holds the 4 f64 (or i64) a 256-bit load reads.
+        let load = |a: &[f64; WALK_LANES]| unsafe { _mm256_loadu_pd(lanes(a).as_ptr()) };
+        let load_i =
+            |a: &[i64; WALK_LANES]| unsafe { _mm256_loadu_si256(lanes_i(a).as_ptr().cast()) };
+        let mut t = load(&packet.t);
+        let t1 = load(&packet.t1);
+        let [mut tx, mut ty, mut tz] = packet.t_next.each_ref().map(load);
+        let [dx, dy, dz] = packet.t_delta.each_ref().map(load);
+        let [sx, sy, sz] = packet.stride.each_ref().map(load_i);
+        let [mut lx, mut ly, mut lz] = packet.left.each_ref().map(load_i);
+        let mut n = load_i(&packet.n);
+        let last = _mm256_set1_epi64x(data.len() as i64 - 1);
+        let zero = _mm256_setzero_si256();
+        let one = _mm256_set1_epi64x(1);
+        let all = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
+        let as_pd = |x: __m256i| _mm256_castsi256_pd(x);
+        let as_si = |x: __m256d| _mm256_castpd_si256(x);
+        // Lane-wise `b` where `k`, else `a` (k all ones or all zeros per lane).
+        let pick = |k: __m256d, a: __m256d, b: __m256d| _mm256_blendv_pd(a, b, k);
+        let pick_i =
+            |k: __m256d, a: __m256i, b: __m256i| as_si(_mm256_blendv_pd(as_pd(a), as_pd(b), k));
+        let mut sum = _mm256_setzero_pd();
+        let mut active = _mm256_cmp_pd::<_CMP_LT_OQ>(t, t1);
+        while _mm256_movemask_pd(active) != 0 {
+            // Clamped into 0 ..= len - 1 (AVX2 has no 64-bit min and max: compare and blend).
+            let low = as_pd(_mm256_cmpgt_epi64(zero, n));
+            let high = as_pd(_mm256_cmpgt_epi64(n, last));
+            let index = pick_i(high, pick_i(low, n, zero), last);
+            // SAFETY: `index` lies in 0 ..= len - 1, so each 4-byte load is one element of
+            // `data` (inactive lanes load too, from a valid index; their values are dropped).
+            let value = _mm256_cvtps_pd(unsafe { _mm256_i64gather_ps::<4>(data.as_ptr(), index) });
+            let ax = _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_LE_OQ>(tx, ty),
+                _mm256_cmp_pd::<_CMP_LE_OQ>(tx, tz),
+            );
+            let ay = _mm256_andnot_pd(ax, _mm256_cmp_pd::<_CMP_LE_OQ>(ty, tz));
+            let az = _mm256_andnot_pd(_mm256_or_pd(ax, ay), all);
+            let tm = pick(ax, pick(ay, tz, ty), tx);
+            let l = pick_i(ax, pick_i(ay, lz, ly), lx);
+            let finish = _mm256_or_pd(
+                _mm256_cmp_pd::<_CMP_GE_OQ>(tm, t1),
+                as_pd(_mm256_cmpeq_epi64(l, zero)),
+            );
+            let end = pick(finish, tm, _mm256_min_pd(t1, tm));
+            // Not fused: the scalar path's rounding.
+            let add = _mm256_mul_pd(value, _mm256_sub_pd(end, t));
+            sum = _mm256_add_pd(sum, _mm256_and_pd(add, active));
+            let go = _mm256_andnot_pd(finish, active);
+            t = pick(go, t, tm);
+            let (gx, gy, gz) = (
+                _mm256_and_pd(go, ax),
+                _mm256_and_pd(go, ay),
+                _mm256_and_pd(go, az),
+            );
+            tx = _mm256_add_pd(tx, _mm256_and_pd(dx, gx));
+            ty = _mm256_add_pd(ty, _mm256_and_pd(dy, gy));
+            tz = _mm256_add_pd(tz, _mm256_and_pd(dz, gz));
+            lx = _mm256_sub_epi64(lx, _mm256_and_si256(one, as_si(gx)));
+            ly = _mm256_sub_epi64(ly, _mm256_and_si256(one, as_si(gy)));
+            lz = _mm256_sub_epi64(lz, _mm256_and_si256(one, as_si(gz)));
+            n = _mm256_add_epi64(n, _mm256_and_si256(sx, as_si(gx)));
+            n = _mm256_add_epi64(n, _mm256_and_si256(sy, as_si(gy)));
+            n = _mm256_add_epi64(n, _mm256_and_si256(sz, as_si(gz)));
+            active = go;
+        }
+        let mut out = [0.0f64; 4];
+        // SAFETY: `out` holds 4 f64, the 32 bytes an unaligned 256-bit store writes.
+        unsafe { _mm256_storeu_pd(out.as_mut_ptr(), sum) };
         out
     }
 }

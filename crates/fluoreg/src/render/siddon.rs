@@ -34,8 +34,8 @@ pub struct Siddon {
     /// block of the content.
     block_distance: Vec<u8>,
     block_dims: [usize; 3],
-    /// How rays are walked: 8 at a time with AVX-512 (no empty-space skipping inside the
-    /// content box), or one at a time (the scalar walk, with skipping).
+    /// How rays are walked: 8 at a time with AVX-512 or AVX2 (far-empty ends trimmed, no
+    /// skipping inside), or one at a time (the scalar walk, with skipping).
     path: Path,
 }
 
@@ -97,15 +97,23 @@ impl Siddon {
     }
 
     fn paths() -> Vec<Path> {
+        let mut paths = Vec::new();
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            return vec![Path::Avx512, Path::Scalar];
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                paths.push(Path::Avx512);
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                paths.push(Path::Avx2);
+            }
         }
-        vec![Path::Scalar]
+        paths.push(Path::Scalar);
+        paths
     }
 
     /// The walks this CPU runs, fastest first: `avx512` (8 rays at a time, x86-64 CPUs
-    /// with AVX-512F) and `scalar` (one ray at a time, with empty-space skipping; every CPU).
+    /// with AVX-512F), `avx2` (twice 4 rays) and `scalar` (one ray at a time, with
+    /// empty-space skipping; every CPU).
     pub fn inner_loops(&self) -> Vec<&'static str> {
         Self::paths().into_iter().map(Path::name).collect()
     }
