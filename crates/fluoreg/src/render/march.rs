@@ -679,6 +679,64 @@ mod tests {
         }
     }
 
+    /// The 16-bit volume with a zero offset: negative values (a library user's volume need
+    /// not be mu >= 0) and a mix of signs render as their f32 values would, to the
+    /// quantisation step.
+    #[test]
+    fn negative_and_mixed_values_render_through_the_zero_offset() {
+        let negative = {
+            let mut v = uniform_box([40, 30, 20], Matrix3::identity());
+            v.data.iter_mut().for_each(|x| *x = -*x);
+            v
+        };
+        let cam = CArm::new(850.0, 1020.0, 41, 41, 0.5).camera().unwrap();
+        let drr = render(
+            &RayMarcher::new(&negative, Some(0.7)).unwrap(),
+            &cam,
+            &Isometry3::identity(),
+            DrrValue::LineIntegral,
+        );
+        let (_, d) = cam.ray_through_pixel(20.0, 20.0);
+        let expected = -(MU as f64) * 30.0 * d.norm() / d.y.abs();
+        let got = drr.get(20, 20) as f64;
+        assert!(
+            (got - expected).abs() < 1e-5 * expected.abs(),
+            "{got} vs {expected}"
+        );
+        // Half the box negative, half positive: the two halves' chords cancel on rays through
+        // the middle of both, and each half alone gives its own sign.
+        let mut mixed = uniform_box([40, 30, 20], Matrix3::identity());
+        for k in 0..20 {
+            for j in 0..30 {
+                for i in 0..20 {
+                    let n = mixed.grid.linear_index(i, j, k);
+                    mixed.data[n] = -MU;
+                }
+            }
+        }
+        let marcher = RayMarcher::new(&mixed, Some(0.7)).unwrap();
+        let siddon = crate::render::Siddon::new(&mixed).unwrap();
+        let a = render(
+            &marcher,
+            &cam,
+            &Isometry3::identity(),
+            DrrValue::LineIntegral,
+        );
+        let b = render(
+            &siddon,
+            &cam,
+            &Isometry3::identity(),
+            DrrValue::LineIntegral,
+        );
+        for (u, v) in [(5, 20), (35, 20), (10, 3), (30, 38)] {
+            let (x, y) = (a.get(u, v), b.get(u, v));
+            assert!(
+                x.signum() == y.signum() && (x - y).abs() < 1e-4,
+                "({u}, {v}): {x} vs {y}"
+            );
+        }
+    }
+
     #[test]
     fn bad_volumes_and_steps_are_refused() {
         let mut vol = ball(8, 2.0);
