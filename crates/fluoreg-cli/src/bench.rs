@@ -64,22 +64,14 @@ fn median_ms(
     threads: usize,
     repeats: usize,
 ) -> Result<f64> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()?;
-    let mut times: Vec<f64> = pool.install(|| {
-        render(renderer, camera, world_from_ct, DrrValue::LineIntegral);
-        (0..repeats)
-            .map(|_| {
-                let t = Instant::now();
-                let drr = render(renderer, camera, world_from_ct, DrrValue::LineIntegral);
-                std::hint::black_box(drr);
-                t.elapsed().as_secs_f64() * 1e3
-            })
-            .collect()
-    });
-    times.sort_by(f64::total_cmp);
-    Ok(times[times.len() / 2])
+    median_ms_of(threads, repeats, || {
+        std::hint::black_box(render(
+            renderer,
+            camera,
+            world_from_ct,
+            DrrValue::LineIntegral,
+        ));
+    })
 }
 
 /// The CT to time: `--volume`, else the shared data's chest CT.
@@ -283,7 +275,7 @@ fn renderers_table(
 }
 
 /// The wall time of `work` on `threads`, ms: the median of `repeats` after a warm-up.
-fn median_ms_of(threads: usize, repeats: usize, work: impl Fn() + Sync + Send) -> Result<f64> {
+fn median_ms_of(threads: usize, repeats: usize, mut work: impl FnMut() + Send) -> Result<f64> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()?;
@@ -336,9 +328,7 @@ fn batches_and_sparse_rays(
             let per_ray = |ms: f64, n: f64| ms * 1e3 / n;
             let full = median_ms(renderer, &camera, placement, threads, args.repeats)?;
             let mut out = vec![0.0f32; poses.len() * size * size];
-            let out = std::sync::Mutex::new(&mut out[..]);
             let batch = median_ms_of(threads, args.repeats, || {
-                let mut out = out.lock().expect("one user");
                 fluoreg::render::render_batch_into(
                     renderer,
                     &camera,
@@ -348,9 +338,7 @@ fn batches_and_sparse_rays(
                 );
             })?;
             let mut image = vec![0.0f32; size * size];
-            let image = std::sync::Mutex::new(&mut image[..]);
             let sparse = median_ms_of(threads, args.repeats, || {
-                let mut image = image.lock().expect("one user");
                 fluoreg::render::render_spans_into(
                     renderer,
                     &camera,

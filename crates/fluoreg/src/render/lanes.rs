@@ -129,6 +129,27 @@ impl Path {
         }
     }
 
+    /// The Siddon walks this CPU runs, fastest first, the scalar one last.
+    pub(crate) fn walks_available() -> Vec<Path> {
+        #[cfg(target_arch = "x86_64")]
+        let all = [Path::Avx512, Path::Avx2, Path::Scalar];
+        #[cfg(not(target_arch = "x86_64"))]
+        let all = [Path::Scalar];
+        all.into_iter().filter(|p| p.walks_here()).collect()
+    }
+
+    /// Whether this CPU runs the path's Siddon walk (AVX-512F; AVX2 without FMA: the walk
+    /// uses no fused operations; i64 offsets, so any volume length).
+    fn walks_here(self) -> bool {
+        match self {
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            Path::Scalar => true,
+        }
+    }
+
     /// The path's name, for benchmark reports.
     pub(crate) fn name(self) -> &'static str {
         match self {
@@ -206,15 +227,15 @@ pub(crate) struct WalkPacket {
 pub(crate) fn walk_packet_on(path: Path, data: &[f32], packet: &WalkPacket) -> [f64; WALK_LANES] {
     #[cfg(target_arch = "x86_64")]
     {
-        if path == Path::Avx512 && std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F (checked just above), the requirement of the
+        if path == Path::Avx512 && path.walks_here() {
+            // SAFETY: the CPU has AVX-512F (`walks_here`), the requirement of the
             // `#[target_feature(enable = "avx512f")]` function beyond its own arguments.
             return unsafe { avx512::walk_packet(data, packet) };
         }
-        if path == Path::Avx2 && std::arch::is_x86_feature_detected!("avx2") {
+        if path == Path::Avx2 && path.walks_here() {
             let mut out = [0.0f64; WALK_LANES];
             for half in [0, WALK_LANES / 2] {
-                // SAFETY: the CPU has AVX2 (checked just above).
+                // SAFETY: the CPU has AVX2 (`walks_here`).
                 let sums = unsafe { avx2::walk_half(data, packet, half) };
                 out[half..half + WALK_LANES / 2].copy_from_slice(&sums);
             }

@@ -54,6 +54,13 @@ pub struct RayMarcher {
     path: Path,
 }
 
+/// How far (voxels, on every axis) a point may move from anywhere in a block at Chebyshev
+/// distance `distance` (blocks) from the nearest non-empty block and still be in an empty
+/// block: `distance - 1` blocks, less a margin for the rounding of positions.
+pub(crate) fn empty_reach(distance: u8) -> f64 {
+    (distance as f64 - 1.0) * BLOCK as f64 - 0.01
+}
+
 /// The cap of the empty-space distance map (in blocks).
 pub(crate) const MAX_BLOCK_DISTANCE: u8 = 16;
 
@@ -294,11 +301,8 @@ impl RayMarcher {
             if distance <= 1 {
                 return s as u32;
             }
-            // Every voxel within (distance - 1) blocks of this block is in an empty block;
-            // the margin covers the rounding of positions.
-            let reach = (distance as f64 - 1.0) * BLOCK as f64 - 0.01;
             let left = if direction > 0 { to - s } else { s - to + 1 };
-            s += direction * ((reach / fastest) as i64).clamp(1, left);
+            s += direction * ((empty_reach(distance) / fastest) as i64).clamp(1, left);
         }
         to as u32
     }
@@ -441,23 +445,28 @@ impl Renderer for RayMarcher {
     }
 
     fn render_pixels(&self, rays: &ViewRays, pixels: &[(usize, usize)], out: &mut [f32]) {
-        for (chunk, out) in pixels.chunks(LANES).zip(out.chunks_mut(LANES)) {
-            let lanes: [Lane; LANES] = std::array::from_fn(|l| match chunk.get(l) {
-                Some(&(u, v)) => {
-                    let (d, len) = rays.direction(u as f64, v as f64);
-                    self.lane(&rays.source, &d, len)
-                }
-                None => Lane::default(),
-            });
-            self.trace_lanes(&lanes[..chunk.len()], out);
-        }
+        self.march_pixels(rays, |k| pixels[k], out);
     }
 
     fn render_span(&self, rays: &ViewRays, v: usize, u0: usize, out: &mut [f32]) {
+        self.march_pixels(rays, |k| (u0 + k, v), out);
+    }
+}
+
+impl RayMarcher {
+    /// Line integrals of the pixels `pixel(0) .. pixel(out.len() - 1)` of a view into `out`,
+    /// [`LANES`] rays per packet.
+    fn march_pixels(
+        &self,
+        rays: &ViewRays,
+        pixel: impl Fn(usize) -> (usize, usize),
+        out: &mut [f32],
+    ) {
         for (c, out) in out.chunks_mut(LANES).enumerate() {
             let lanes: [Lane; LANES] = std::array::from_fn(|l| {
                 if l < out.len() {
-                    let (d, len) = rays.direction((u0 + c * LANES + l) as f64, v as f64);
+                    let (u, v) = pixel(c * LANES + l);
+                    let (d, len) = rays.direction(u as f64, v as f64);
                     self.lane(&rays.source, &d, len)
                 } else {
                     Lane::default()

@@ -75,16 +75,14 @@ impl Siddon {
                     true;
             }
         }
+        let empty: Vec<bool> = nonzero.into_iter().map(|n| !n).collect();
         Ok(Self {
             grid: volume.grid.clone(),
             data: volume.data.clone(),
             content_lo,
             content_hi,
-            block_distance: super::march::block_distances(
-                &nonzero.iter().map(|n| !n).collect::<Vec<_>>(),
-                block_dims,
-            ),
-            empty_blocks: nonzero.into_iter().map(|n| !n).collect(),
+            block_distance: super::march::block_distances(&empty, block_dims),
+            empty_blocks: empty,
             block_dims,
             path: Path::Scalar,
         }
@@ -97,18 +95,7 @@ impl Siddon {
     }
 
     fn paths() -> Vec<Path> {
-        let mut paths = Vec::new();
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                paths.push(Path::Avx512);
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                paths.push(Path::Avx2);
-            }
-        }
-        paths.push(Path::Scalar);
-        paths
+        Path::walks_available()
     }
 
     /// The walks this CPU runs, fastest first: `avx512` (8 rays at a time, x86-64 CPUs
@@ -189,9 +176,7 @@ impl Siddon {
             if distance <= 1 {
                 return t;
             }
-            // The margin covers the rounding of positions.
-            let reach = (distance as f64 - 1.0) * BLOCK as f64 - 0.01;
-            t += direction * reach / fastest;
+            t += direction * super::march::empty_reach(distance) / fastest;
         }
         to
     }
