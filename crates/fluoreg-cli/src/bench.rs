@@ -151,7 +151,7 @@ pub fn run(command: &BenchCommand) -> Result<()> {
     }
     let path = volume_path(args)?;
     let (mu, placement) = load(&path)?;
-    println!(
+    say!(
         "volume {} ({} x {} x {}, {:.1} MB as f32), {} repeats, median ms per DRR (volume \
          loading not timed)",
         path.display(),
@@ -217,7 +217,7 @@ fn renderers_table(
     let marcher = RayMarcher::new(mu, None)?;
     let siddon = Siddon::new(mu)?;
     let voxels = mu.data.len() as f64;
-    println!(
+    say!(
         "held: trilinear {:.1} MB ({:.2} bytes per voxel: 16-bit padded volume + distance map, \
          {:.0} % of 8^3 blocks empty), siddon {:.1} MB ({:.2} bytes per voxel)",
         marcher.bytes_held() as f64 / 1e6,
@@ -227,17 +227,17 @@ fn renderers_table(
         siddon.bytes_held() as f64 / voxels,
     );
     let renderers = renderers_to_time(args, &marcher, &siddon);
-    println!(
+    say!(
         "| detector | renderer | threads | ms per DRR | Mrays/s | M samples or visits /s per core | rel. RMS to plastimatch |"
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    say!("| --- | --- | --- | --- | --- | --- | --- |");
     for &size in &args.detector {
         let camera = camera(size)?;
         // The marcher's samples: along the clipped rays (the nominal work of one DRR) and
         // those it visits.
         let (samples, visited) = marcher.sample_counts(&camera, placement);
         let visits = siddon.visit_count(&camera, placement);
-        println!(
+        say!(
             "| {size}^2: {samples} trilinear samples along the clipped rays, {visited} visited; {visits} Siddon voxel visits | | | | | | |"
         );
         let reference = reference(args, size);
@@ -263,7 +263,7 @@ fn renderers_table(
                     visits
                 };
                 let msamples = format!("{:.0}", work as f64 / (ms * 1e3) / threads as f64);
-                println!(
+                say!(
                     "| {size}^2 @ {:.3} mm | {name} | {threads} | {ms:.1} | {:.2} | {msamples} | {rms} |",
                     384.0 / size as f64,
                     (size * size) as f64 / (ms * 1e3)
@@ -315,9 +315,9 @@ fn batches_and_sparse_rays(
             placement * offset.world_from_ct()
         })
         .collect();
-    println!();
-    println!("| detector | renderer | threads | full image (us per ray) | batch of 32 (us per ray) | 1/16 sample (us per ray) | sample / full |");
-    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    say!();
+    say!("| detector | renderer | threads | full image (us per ray) | batch of 32 (us per ray) | 1/16 sample (us per ray) | sample / full |");
+    say!("| --- | --- | --- | --- | --- | --- | --- |");
     for &size in &args.detector {
         let camera = camera(size)?;
         let rays = (size * size) as f64;
@@ -350,7 +350,7 @@ fn batches_and_sparse_rays(
             })?;
             let n_batch = rays * poses.len() as f64;
             let sparse_per_ray = per_ray(sparse, sample.rendered() as f64);
-            println!(
+            say!(
                 "| {size}^2 | {name} | {threads} | {:.3} | {:.3} | {sparse_per_ray:.3} | {:.2} |",
                 per_ray(full, rays),
                 per_ray(batch, n_batch),
@@ -369,8 +369,8 @@ fn step_study(
     steps: &[f64],
 ) -> Result<()> {
     let voxel = mu.grid.min_spacing_mm();
-    println!("| detector | step (voxel) | step (mm) | samples visited | threads | ms per DRR | rel. RMS to plastimatch |");
-    println!("| --- | --- | --- | --- | --- | --- | --- |");
+    say!("| detector | step (voxel) | step (mm) | samples visited | threads | ms per DRR | rel. RMS to plastimatch |");
+    say!("| --- | --- | --- | --- | --- | --- | --- |");
     for &size in &args.detector {
         let camera = camera(size)?;
         let reference = reference(args, size);
@@ -389,7 +389,7 @@ fn step_study(
             };
             for &threads in &args.threads {
                 let ms = median_ms(&marcher, &camera, placement, threads, args.repeats)?;
-                println!(
+                say!(
                     "| {size}^2 | {fraction} | {:.3} | {visited} | {threads} | {ms:.1} | {rms} |",
                     fraction * voxel
                 );
@@ -408,8 +408,8 @@ fn scaling(args: &DrrBenchArgs, full: Volume<f32>, placement: &Isometry3<f64>) -
     let quarter = fluoreg::pyramid::downsample_volume(&half)?;
     let volumes = [("full", full), ("1/2", half), ("1/4", quarter)];
     let threads = *args.threads.iter().max().expect("a thread count");
-    println!("| volume | voxels | detector | renderer | threads | ms per DRR |");
-    println!("| --- | --- | --- | --- | --- | --- |");
+    say!("| volume | voxels | detector | renderer | threads | ms per DRR |");
+    say!("| --- | --- | --- | --- | --- | --- |");
     // (renderer, volume index, size index) -> ms at the largest thread count.
     let mut at_most = std::collections::BTreeMap::new();
     for (v, (label, volume)) in volumes.iter().enumerate() {
@@ -424,9 +424,7 @@ fn scaling(args: &DrrBenchArgs, full: Volume<f32>, placement: &Isometry3<f64>) -
             for (name, renderer) in &renderers {
                 for &t in &args.threads {
                     let ms = median_ms(renderer.as_ref(), &camera, placement, t, args.repeats)?;
-                    println!(
-                        "| {label} | {nx} x {ny} x {nz} | {size}^2 | {name} | {t} | {ms:.2} |"
-                    );
+                    say!("| {label} | {nx} x {ny} x {nz} | {size}^2 | {name} | {t} | {ms:.2} |");
                     if t == threads {
                         at_most.insert((*name, v, s), ms);
                     }
@@ -446,8 +444,8 @@ fn scaling(args: &DrrBenchArgs, full: Volume<f32>, placement: &Isometry3<f64>) -
         });
         num / den
     };
-    println!();
-    println!("fitted exponents at {threads} threads (time ~ size^a):");
+    say!();
+    say!("fitted exponents at {threads} threads (time ~ size^a):");
     for name in ["trilinear", "siddon"] {
         for (v, (label, _)) in volumes.iter().enumerate() {
             let points: Vec<(f64, f64)> = sizes
@@ -455,7 +453,7 @@ fn scaling(args: &DrrBenchArgs, full: Volume<f32>, placement: &Isometry3<f64>) -
                 .enumerate()
                 .map(|(s, &size)| ((size * size) as f64, at_most[&(name, v, s)]))
                 .collect();
-            println!(
+            say!(
                 "- {name}, {label} volume: time ~ detector pixels^{:.2}",
                 fit(&points)
             );
@@ -466,7 +464,7 @@ fn scaling(args: &DrrBenchArgs, full: Volume<f32>, placement: &Isometry3<f64>) -
                 .enumerate()
                 .map(|(v, (_, vol))| (vol.data.len() as f64, at_most[&(name, v, s)]))
                 .collect();
-            println!(
+            say!(
                 "- {name}, {size}^2 detector: time ~ voxels^{:.2}",
                 fit(&points)
             );

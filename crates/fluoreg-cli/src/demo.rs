@@ -155,7 +155,7 @@ fn make_problem(args: &DemoArgs) -> Result<Problem> {
     };
     let volume = head_phantom(&phantom)?;
     let renderer = RayMarcher::new(&volume, None)?;
-    eprintln!(
+    tell!(
         "phantom: {}^3 voxels of {} mm (seed {}), made in {:.1} s",
         phantom.dims[0],
         phantom.voxel_mm,
@@ -182,7 +182,7 @@ fn make_problem(args: &DemoArgs) -> Result<Problem> {
         &mut rng,
     );
     let t = truth.params;
-    eprintln!(
+    tell!(
         "unknown pose (seed {}): t = [{:.2}, {:.2}, {:.2}] mm, r = [{:.2}, {:.2}, {:.2}] deg; \
          {} view(s), {:.0} % noise",
         args.seed,
@@ -301,7 +301,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
     let report = report(args, &options, &problem, &runs);
     fluoreg_io::write_json(&out.join("result.json"), &report)?;
     print_table(&runs);
-    println!(
+    say!(
         "wrote {} (targets, DRRs, overlays, result.json)",
         out.display()
     );
@@ -310,12 +310,17 @@ pub fn run(args: &DemoArgs) -> Result<()> {
 
 /// The summary table, from the same values as result.json.
 fn print_table(runs: &[Run]) {
-    println!(
+    say!(
         "{:<9} {:>12} {:>10} {:>9} {:>7} {:>8}",
-        "optimizer", "initial TRE", "final TRE", "final PE", "DRRs", "time"
+        "optimizer",
+        "initial TRE",
+        "final TRE",
+        "final PE",
+        "DRRs",
+        "time"
     );
     for r in runs {
-        println!(
+        say!(
             "{:<9} {:>9.2} mm {:>7.3} mm {:>6.3} px {:>7} {:>6.1} s",
             r.optimizer.name(),
             r.score.initial_tre_mm,

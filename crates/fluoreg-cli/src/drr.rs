@@ -192,7 +192,7 @@ pub fn run(args: &DrrArgs) -> Result<()> {
         .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
             (a.min(v), b.max(v))
         });
-    println!(
+    say!(
         "wrote {} ({} x {} px of {} mm, values {lo:.4} .. {hi:.4}, rendered in {ms:.1} ms)",
         args.out.display(),
         drr.width,

@@ -29,26 +29,32 @@ fn range(data: &[f32]) -> (f32, f32) {
 fn print_volume(v: &Volume<f32>) {
     let g = &v.grid;
     let (lo, hi) = range(&v.data);
-    println!(
+    say!(
         "size:      {} x {} x {} voxels",
-        g.dims[0], g.dims[1], g.dims[2]
+        g.dims[0],
+        g.dims[1],
+        g.dims[2]
     );
-    println!(
+    say!(
         "spacing:   {:.4} x {:.4} x {:.4} mm",
-        g.spacing_mm[0], g.spacing_mm[1], g.spacing_mm[2]
+        g.spacing_mm[0],
+        g.spacing_mm[1],
+        g.spacing_mm[2]
     );
-    println!(
+    say!(
         "origin:    ({:.3}, {:.3}, {:.3}) mm, LPS (voxel 0's centre)",
-        g.origin_mm[0], g.origin_mm[1], g.origin_mm[2]
+        g.origin_mm[0],
+        g.origin_mm[1],
+        g.origin_mm[2]
     );
     for (axis, name) in ["i", "j", "k"].iter().enumerate() {
         let d = g.direction.column(axis);
-        println!("direction {name}: ({:.5}, {:.5}, {:.5})", d[0], d[1], d[2]);
+        say!("direction {name}: ({:.5}, {:.5}, {:.5})", d[0], d[1], d[2]);
     }
     let c = g.centre_in_ct();
-    println!("centre:    ({:.3}, {:.3}, {:.3}) mm", c.x, c.y, c.z);
-    println!("values:    {lo} .. {hi}");
-    println!(
+    say!("centre:    ({:.3}, {:.3}, {:.3}) mm", c.x, c.y, c.z);
+    say!("values:    {lo} .. {hi}");
+    say!(
         "memory:    {:.1} MB as f32",
         v.data.len() as f64 * 4.0 / 1e6
     );
@@ -67,16 +73,16 @@ fn is_volume_name(path: &Path) -> bool {
 /// A case file: everything it names read and checked.
 fn case_info(path: &Path) -> Result<()> {
     let case = load_case(path)?;
-    println!(
+    say!(
         "case file: {} (every file it names was read)",
         path.display()
     );
     print_volume(&case.volume);
-    println!("  (values above are attenuation, 1/mm, after the case's HU conversion)");
+    say!("  (values above are attenuation, 1/mm, after the case's HU conversion)");
     for v in &case.views {
         let (lo, hi) = range(&v.image.data);
         let s = v.camera.source_in_world();
-        println!(
+        say!(
             "view {}: {} x {} px of {:?} mm, values {lo} .. {hi}, source at ({:.1}, {:.1}, {:.1}) mm, weight {}{}",
             v.name,
             v.image.width,
@@ -89,7 +95,7 @@ fn case_info(path: &Path) -> Result<()> {
             if v.mask.is_some() { ", masked" } else { "" }
         );
     }
-    println!(
+    say!(
         "start: {:?} (case convention); method: {} with {} levels, metric {}",
         case.user_params(&case.start),
         case.options.optimizer.name(),
@@ -97,30 +103,30 @@ fn case_info(path: &Path) -> Result<()> {
         case.options.metric
     );
     if let Some(t) = &case.truth {
-        println!("truth: {:?}", case.user_params(t));
+        say!("truth: {:?}", case.user_params(t));
     }
-    println!("case OK");
+    say!("case OK");
     Ok(())
 }
 
 /// A DICOM series folder.
 fn dicom_folder_info(path: &Path, series_uid: Option<&str>) -> Result<()> {
     let (volume, info) = fluoreg_io::read_dicom_series(path, series_uid)?;
-    println!("DICOM folder: {}", path.display());
+    say!("DICOM folder: {}", path.display());
     for (uid, n) in &info.series_found {
         let mark = if *uid == info.series_uid {
             " (read)"
         } else {
             ""
         };
-        println!("series {uid}: {n} slices{mark}");
+        say!("series {uid}: {n} slices{mark}");
     }
     for s in &info.skipped {
-        println!("skipped (not a DICOM image): {}", s.display());
+        say!("skipped (not a DICOM image): {}", s.display());
     }
-    println!("transfer syntax: {}", info.transfer_syntax);
+    say!("transfer syntax: {}", info.transfer_syntax);
     if let Some(t) = info.slice_thickness_mm {
-        println!(
+        say!(
             "SliceThickness {t} mm; spacing from ImagePositionPatient {:.4} mm",
             volume.grid.spacing_mm[2]
         );
@@ -145,15 +151,15 @@ fn image_info(path: &Path, name: &str) -> Result<()> {
         }
     };
     let (lo, hi) = range(&image.data);
-    println!("image: {}", path.display());
-    println!("size:    {} x {} px", image.width, image.height);
+    say!("image: {}", path.display());
+    say!("size:    {} x {} px", image.width, image.height);
     match spacing {
-        Some(s) => println!("spacing: {} x {} mm (columns, rows)", s[0], s[1]),
-        None => println!("spacing: not recorded in the file"),
+        Some(s) => say!("spacing: {} x {} mm (columns, rows)", s[0], s[1]),
+        None => say!("spacing: not recorded in the file"),
     }
-    println!("values:  {lo} .. {hi}");
+    say!("values:  {lo} .. {hi}");
     if let Some(d) = &dicom {
-        println!(
+        say!(
             "DICOM:   modality {}, {}{}, {} frame(s)",
             d.modality,
             d.photometric,
@@ -192,7 +198,7 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         None
     };
     if let Some(volume) = volume {
-        println!(
+        say!(
             "volume: {} ({:?})",
             path.display(),
             fluoreg_io::volume_format(path)?

@@ -3,6 +3,31 @@
 //! A thin layer over the `fluoreg` library: arguments become validated option structs,
 //! errors become messages and exit codes (0 success, 1 failure, 2 bad usage).
 
+/// `println!` that never panics: a closed stdout (`fluoreg info F | head -1`) silences the
+/// report and the work goes on (the results are the files, the report is a courtesy).
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
+    }};
+}
+
+/// `print!` without the newline, on the same terms as [`say!`].
+macro_rules! say_raw {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = write!(std::io::stdout().lock(), $($arg)*);
+    }};
+}
+
+/// `eprintln!` that never panics on a closed stderr.
+macro_rules! tell {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr().lock(), $($arg)*);
+    }};
+}
+
 mod bench;
 mod demo;
 mod drr;
@@ -24,6 +49,34 @@ use clap::{Parser, Subcommand};
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// Change a size limit for big data (repeatable): voxels (default 2^30), pixels (2^28,
+    /// per image or detector), bytes (8 GiB of stored or decompressed data) or labels (31 MRF
+    /// labels per parameter); e.g. `--limit voxels=4e9`
+    #[arg(long = "limit", global = true, value_name = "NAME=VALUE")]
+    limits: Vec<String>,
+}
+
+/// The limits in force after `--limit NAME=VALUE` options, or a usage error.
+fn limits_from(options: &[String]) -> anyhow::Result<fluoreg::Limits> {
+    let mut limits = fluoreg::Limits::current();
+    for option in options {
+        let bad = || {
+            method::usage(format!(
+                "--limit: expected NAME=VALUE with a count >= 1 (voxels, pixels, bytes or \
+                 labels), got {option:?}"
+            ))
+        };
+        let (name, value) = option.split_once('=').ok_or_else(bad)?;
+        let value: f64 = value.trim().parse().map_err(|_| bad())?;
+        if !(value.is_finite() && value >= 1.0 && value <= u64::MAX as f64 && value.fract() == 0.0)
+        {
+            return Err(bad());
+        }
+        limits = limits
+            .set(name.trim(), value as u64)
+            .map_err(|e| method::usage(format!("--limit: {e}")))?;
+    }
+    Ok(limits)
 }
 
 #[derive(Subcommand, Debug)]
@@ -48,23 +101,30 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
-        Command::Demo(args) => demo::run(&args),
-        Command::Register(args) => register_cmd::run(&args),
-        Command::Drr(args) => drr::run(&args),
-        Command::Info(args) => info::run(&args),
-        Command::Experiment(command) => experiment::run(&command),
-        Command::Bench(command) => bench::run(&command),
-    };
+    let result = limits_from(&cli.limits).and_then(|limits| {
+        fluoreg::Limits::set_current(limits);
+        run(cli.command)
+    });
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            tell!("error: {e:#}");
             if e.downcast_ref::<method::UsageError>().is_some() {
                 ExitCode::from(2)
             } else {
                 ExitCode::FAILURE
             }
         }
+    }
+}
+
+fn run(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Demo(args) => demo::run(&args),
+        Command::Register(args) => register_cmd::run(&args),
+        Command::Drr(args) => drr::run(&args),
+        Command::Info(args) => info::run(&args),
+        Command::Experiment(command) => experiment::run(&command),
+        Command::Bench(command) => bench::run(&command),
     }
 }

@@ -32,7 +32,7 @@ impl Reporter {
 
     /// Print a permanent line above the spinner.
     pub fn line(&self, text: &str) {
-        self.bar.suspend(|| eprintln!("{text}"));
+        self.bar.suspend(|| tell!("{text}"));
     }
 
     /// Handle one progress event from the library.

@@ -45,7 +45,7 @@ struct RegisterReport<'a> {
 /// The case's summary line.
 fn describe(case: &Case) {
     let g = &case.volume.grid;
-    eprintln!(
+    tell!(
         "case {}: volume {} x {} x {} voxels of {:.3} x {:.3} x {:.3} mm, {} view(s), {} with {} levels, {}, {}",
         case.path.display(),
         g.dims[0],
@@ -141,17 +141,18 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
 /// The found pose (case convention), cost, counts and, with a truth, the TRE.
 fn print_summary(case: &Case, result: &RegistrationResult, truth: Option<&TruthScore>, out: &Path) {
     let p = case.user_params(&result.pose);
-    println!(
+    say!(
         "found: t = [{:.3}, {:.3}, {:.3}] mm, r = [{:.3}, {:.3}, {:.3}] deg; cost {:.5}; {} DRRs in {:.1} s",
         p[0], p[1], p[2], p[3], p[4], p[5], result.final_cost, result.drr_count, result.wall_s
     );
     if let Some(t) = truth {
-        println!(
+        say!(
             "TRE {:.3} mm -> {:.3} mm (truth given in the case)",
-            t.initial_tre_mm, t.final_tre_mm
+            t.initial_tre_mm,
+            t.final_tre_mm
         );
     }
-    println!(
+    say!(
         "wrote {} (result.json, targets, DRRs, overlays)",
         out.display()
     );

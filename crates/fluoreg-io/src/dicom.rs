@@ -15,7 +15,7 @@ use dicom_pixeldata::{ConvertOptions, ModalityLutOption, PixelDecoder, VoiLutOpt
 use fluoreg::{Grid3, Image2, Volume};
 use nalgebra::{Matrix3, Vector3};
 
-use crate::{IoError, DEFAULT_LIMITS};
+use crate::IoError;
 
 /// What was found in a series folder.
 #[derive(Clone, Debug, PartialEq)]
@@ -404,16 +404,15 @@ fn assemble(
 ) -> Result<Volume<f32>, IoError> {
     let first = &slices[0];
     let (rows, columns) = (first.rows, first.columns);
-    let plane = DEFAULT_LIMITS
-        .image(folder, "Rows x Columns", &[columns, rows], 4)?
-        .count;
-    let size = DEFAULT_LIMITS.volume(
+    let plane = crate::limits::image_size(folder, "Rows x Columns", &[columns, rows], 4)?.count;
+    let size = crate::limits::volume_size(
         folder,
         "Rows x Columns x slices",
         &[columns, rows, slices.len()],
         4,
     )?;
-    let mut data = Vec::with_capacity(size.count);
+    let mut data = Vec::new();
+    crate::limits::reserve(folder, &mut data, size.count, "the series' voxels")?;
     for s in slices {
         let (slope, intercept) = rescale(&s.object, &s.path)?;
         let raw = raw_frame(&s.object, 0, &s.path)?;
@@ -482,7 +481,7 @@ fn frame_count(
             format!("NumberOfFrames: frame {frame} asked, the file has {frames} (0-based)"),
         ));
     }
-    DEFAULT_LIMITS.image(
+    crate::limits::image_size(
         path,
         "Rows x Columns x NumberOfFrames",
         &[columns, rows, frames as usize],

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use fluoreg::{Image2, Volume};
 
-use crate::{atomic_write, IoError, DEFAULT_LIMITS};
+use crate::{atomic_write, IoError};
 
 /// The volume formats fluoreg reads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -152,7 +152,7 @@ fn read_png(path: &Path) -> Result<Image2<f32>, IoError> {
         .map_err(|e| IoError::io(path, e))?
         .into_dimensions()
         .map_err(|e| IoError::format(path, format!("PNG: cannot read the header: {e}")))?;
-    DEFAULT_LIMITS.image(path, "IHDR width x height", &[w as usize, h as usize], 4)?;
+    crate::limits::image_size(path, "IHDR width x height", &[w as usize, h as usize], 4)?;
     let decoded = image::ImageReader::open(path)
         .map_err(|e| IoError::io(path, e))?
         .with_guessed_format()
@@ -195,7 +195,7 @@ fn read_tiff(path: &Path) -> Result<Image2<f32>, IoError> {
     let (w, h) = decoder
         .dimensions()
         .map_err(|e| IoError::format(path, format!("TIFF: {e}")))?;
-    DEFAULT_LIMITS.image(
+    crate::limits::image_size(
         path,
         "ImageWidth x ImageLength",
         &[w as usize, h as usize],

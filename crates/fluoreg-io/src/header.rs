@@ -6,8 +6,9 @@ use std::path::Path;
 use std::str::FromStr;
 
 use crate::bytes::Fields;
-use crate::limits::{read_at_most, Checked};
+use crate::limits::read_at_most;
 use crate::IoError;
+use fluoreg::limits::Checked;
 
 /// Decodes one element from its bytes, given the byte order (`true`: big endian).
 pub(crate) type Decoder = fn(&[u8], bool) -> f32;
@@ -258,10 +259,12 @@ pub(crate) fn decode_data(
         );
         return Err(IoError::format(path, message));
     }
-    let data: Vec<f32> = raw
-        .chunks_exact(scalar.size)
-        .map(|b| (scalar.decode)(b, big))
-        .collect();
+    let mut data: Vec<f32> = Vec::new();
+    crate::limits::reserve(path, &mut data, size.count, "the decoded data")?;
+    data.extend(
+        raw.chunks_exact(scalar.size)
+            .map(|b| (scalar.decode)(b, big)),
+    );
     if let Some(n) = data.iter().position(|v| !v.is_finite()) {
         let message = format!("{}: expected a finite value, got {}", index(n), data[n]);
         return Err(IoError::format(path, message));

@@ -29,10 +29,10 @@ mod png;
 
 pub use atomic::atomic_write;
 pub use dicom::{read_dicom_image, read_dicom_series, DicomImage, DicomSeriesInfo};
+pub use fluoreg::limits::{Checked, Limits, DEFAULT_LIMITS};
 pub use formats::{
     read_image, read_volume, volume_format, write_png16, write_tiff_f32, VolumeFormat, XrayImage,
 };
-pub use limits::{Checked, Limits, DEFAULT_LIMITS};
 pub use mha::{read_mha_image, read_mha_volume, write_mha_image, write_mha_volume};
 pub use nifti::{read_nifti, write_nifti};
 pub use nrrd::read_nrrd;
@@ -44,12 +44,14 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum IoError {
     /// The operating system refused or failed.
-    #[error("{}: {source}", path.display())]
+    // `error` is deliberately not `#[source]`: the message already holds it, and a chain
+    // printer (anyhow's `{:#}`) would print the OS's words twice.
+    #[error("{}: {}", path.display(), describe_io(error))]
     Io {
         /// The file.
         path: PathBuf,
         /// What the OS said.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The file's contents are not what its format requires (the message names the field).
     #[error("{}: {message}", path.display())]
@@ -105,11 +107,23 @@ impl IoError {
         }
     }
 
-    pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
+    pub(crate) fn io(path: &Path, error: std::io::Error) -> Self {
         IoError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         }
+    }
+}
+
+/// An I/O error in words: the OS's message, or for errors without one (a stream that ends
+/// early, a corrupt compressed stream) what happened, instead of `Kind(UnexpectedEof)`.
+pub(crate) fn describe_io(e: &std::io::Error) -> String {
+    match e.kind() {
+        std::io::ErrorKind::UnexpectedEof => "the file ends early (truncated?)".into(),
+        std::io::ErrorKind::InvalidInput | std::io::ErrorKind::InvalidData => {
+            format!("corrupt data ({e})")
+        }
+        _ => e.to_string(),
     }
 }
 

@@ -1,121 +1,94 @@
-//! Upper bounds on what a reader allocates, checked before any voxel or pixel buffer exists.
-//!
-//! A corrupt or hostile header can claim any size; every reader turns the sizes it read into
-//! an element count and a byte count here, with overflow-safe arithmetic, before it reserves
-//! memory, decompresses or decodes, and a compressed stream is inflated no further than the
-//! size the header promised.
+//! The readers' side of [`fluoreg::limits`]: sizes read from a header are checked against the
+//! limits in force before any voxel or pixel buffer exists, with the file named, and a
+//! compressed stream is inflated no further than the size the header promised.
 
 use std::io::Read;
 use std::path::Path;
 
+use fluoreg::limits::{Checked, Limits};
+
 use crate::IoError;
 
-/// The largest volume, image and decoded data a reader accepts.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Limits {
-    /// Voxels of a volume (all slices). Default 2^30 (4 GiB as 32-bit floats).
-    pub max_voxels: u64,
-    /// Pixels of a 2D image (all frames of a multi-frame file). Default 2^28 (16384^2).
-    pub max_pixels: u64,
-    /// Bytes of stored or decompressed voxel or pixel data. Default 8 GiB.
-    pub max_bytes: u64,
-}
-
-impl Default for Limits {
-    fn default() -> Self {
-        DEFAULT_LIMITS
+/// A limit's refusal as a reader's error: the file, then the field and the bound.
+fn in_file(path: &Path, e: fluoreg::Error) -> IoError {
+    match e {
+        fluoreg::Error::TooLarge { .. } => IoError::unsupported(path, e.to_string()),
+        e => IoError::format(path, e.to_string()),
     }
 }
 
-/// The limits every reader applies.
-pub const DEFAULT_LIMITS: Limits = Limits {
-    max_voxels: 1 << 30,
-    max_pixels: 1 << 28,
-    max_bytes: 8 << 30,
-};
-
-/// What a checked size allows: the element count and the data's byte count.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Checked {
-    /// Voxels or pixels.
-    pub count: usize,
-    /// `count * element_size`.
-    pub bytes: usize,
+/// The voxel and byte counts of a volume of `dims` elements of `element_size` bytes read from
+/// `path`, under the limits in force.
+pub(crate) fn volume_size(
+    path: &Path,
+    field: &str,
+    dims: &[usize],
+    element_size: usize,
+) -> Result<Checked, IoError> {
+    Limits::current()
+        .volume(field, dims, element_size)
+        .map_err(|e| in_file(path, e))
 }
 
-impl Limits {
-    /// The voxel count and byte count of a volume of `dims` elements of `element_size` bytes,
-    /// or an error naming `field` when a size is 0, the product overflows or a limit is
-    /// passed.
-    pub fn volume(
-        &self,
-        path: &Path,
-        field: &str,
-        dims: &[usize],
-        element_size: usize,
-    ) -> Result<Checked, IoError> {
-        self.check(path, field, dims, element_size, self.max_voxels, "voxels")
-    }
+/// The same for a 2D image (the frames of a multi-frame file as a third size).
+pub(crate) fn image_size(
+    path: &Path,
+    field: &str,
+    dims: &[usize],
+    element_size: usize,
+) -> Result<Checked, IoError> {
+    Limits::current()
+        .image(field, dims, element_size)
+        .map_err(|e| in_file(path, e))
+}
 
-    /// The same for a 2D image (the frames of a multi-frame file as a third size).
-    pub fn image(
-        &self,
-        path: &Path,
-        field: &str,
-        dims: &[usize],
-        element_size: usize,
-    ) -> Result<Checked, IoError> {
-        self.check(path, field, dims, element_size, self.max_pixels, "pixels")
-    }
+/// Reserve room for `additional` more elements of the data of `path`, or an error when the
+/// memory cannot be had.
+pub(crate) fn reserve<T>(
+    path: &Path,
+    v: &mut Vec<T>,
+    additional: usize,
+    what: &str,
+) -> Result<(), IoError> {
+    fluoreg::limits::reserve(v, additional, what).map_err(|e| in_file(path, e))
+}
 
-    fn check(
-        &self,
-        path: &Path,
-        field: &str,
-        dims: &[usize],
-        element_size: usize,
-        max_count: u64,
-        unit: &str,
-    ) -> Result<Checked, IoError> {
-        if dims.contains(&0) {
-            return Err(IoError::format(
-                path,
-                format!("{field}: expected sizes >= 1, got {dims:?}"),
-            ));
-        }
-        let count = dims
-            .iter()
-            .try_fold(1u64, |acc, &d| acc.checked_mul(d as u64))
-            .filter(|&c| c <= max_count);
-        let Some(count) = count else {
-            return Err(IoError::unsupported(
-                path,
-                format!("{field}: {dims:?} is more than the {max_count} {unit} fluoreg reads"),
-            ));
+/// The bytes of the regular file `path` (not a folder, FIFO or device: those could hang or
+/// never end), refused before reading when it holds more than the `bytes` limit allows or the
+/// memory cannot be had.
+pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, IoError> {
+    let meta = std::fs::metadata(path).map_err(|e| IoError::io(path, e))?;
+    if !meta.is_file() {
+        let what = if meta.is_dir() {
+            "a folder"
+        } else {
+            "a FIFO, device or socket"
         };
-        let bytes = count
-            .checked_mul(element_size as u64)
-            .filter(|&b| b <= self.max_bytes);
-        let Some(bytes) = bytes else {
-            return Err(IoError::unsupported(
-                path,
-                format!(
-                    "{field}: {dims:?} of {element_size}-byte elements is more than the {} bytes \
-                     fluoreg reads",
-                    self.max_bytes
-                ),
-            ));
-        };
-        // Both fit in u64 below limits that fit in usize on 64-bit targets; on 32-bit ones
-        // the conversion refuses what cannot be addressed.
-        match (usize::try_from(count), usize::try_from(bytes)) {
-            (Ok(count), Ok(bytes)) => Ok(Checked { count, bytes }),
-            _ => Err(IoError::unsupported(
-                path,
-                format!("{field}: {dims:?} is too large for this machine's address space"),
-            )),
-        }
+        return Err(IoError::format(
+            path,
+            format!("expected a file, found {what}"),
+        ));
     }
+    let max = Limits::current().max_bytes;
+    if meta.len() > max.saturating_add(1 << 20) {
+        return Err(IoError::unsupported(
+            path,
+            format!(
+                "{} bytes is more than the {max} bytes fluoreg reads (the limit `bytes`)",
+                meta.len()
+            ),
+        ));
+    }
+    let len = usize::try_from(meta.len())
+        .map_err(|_| IoError::unsupported(path, "too large for this machine's address space"))?;
+    let mut bytes = Vec::new();
+    reserve(path, &mut bytes, len, "the file's bytes")?;
+    let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
+    // At most what the metadata promised (plus one byte to see a file that grew meanwhile).
+    file.take(len as u64 + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| IoError::io(path, e))?;
+    Ok(bytes)
 }
 
 /// Read a decompressing stream to its end, refusing it as soon as it yields more than
@@ -127,12 +100,29 @@ pub(crate) fn read_at_most(
     field: &str,
 ) -> Result<Vec<u8>, IoError> {
     // No reservation of `expected` up front: the buffer grows with what the stream really
-    // holds, so a short stream behind a large header costs only its own size.
-    let mut out = Vec::new();
-    stream
-        .take(expected as u64 + 1)
-        .read_to_end(&mut out)
-        .map_err(|e| IoError::format(path, format!("{field}: unreadable stream: {e}")))?;
+    // holds, so a short stream behind a large header costs only its own size. Growth is
+    // fallible: memory that is not there is an error, not an abort.
+    let mut out: Vec<u8> = Vec::new();
+    let mut stream = stream.take(expected as u64 + 1);
+    let mut chunk = vec![0u8; 1 << 16];
+    loop {
+        let n = match stream.read(&mut chunk) {
+            Ok(0) => break,
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => {
+                return Err(IoError::format(
+                    path,
+                    format!("{field}: unreadable stream: {}", crate::describe_io(&e)),
+                ))
+            }
+        };
+        if out.len() + n > out.capacity() {
+            let grow = (out.capacity().max(n)).min(expected + 1 - out.len());
+            reserve(path, &mut out, grow.max(n), field)?;
+        }
+        out.extend_from_slice(&chunk[..n]);
+    }
     if out.len() > expected {
         return Err(IoError::format(
             path,
@@ -147,36 +137,38 @@ mod tests {
     use super::*;
 
     #[test]
-    fn sizes_are_checked_without_overflow_and_named() {
+    fn sizes_are_named_with_the_file() {
         let p = Path::new("v.mha");
-        let l = DEFAULT_LIMITS;
-        assert_eq!(
-            l.volume(p, "DimSize", &[512, 512, 100], 2).unwrap(),
-            Checked {
-                count: 512 * 512 * 100,
-                bytes: 512 * 512 * 200
-            }
-        );
-        let e = l
-            .volume(p, "DimSize", &[2305843009213693952, 4, 4], 2)
-            .unwrap_err();
+        let e = volume_size(p, "DimSize", &[2305843009213693952, 4, 4], 2).unwrap_err();
         assert!(matches!(e, IoError::Unsupported { .. }), "{e}");
-        assert!(e.to_string().contains("DimSize"), "{e}");
-        let e = l.volume(p, "DimSize", &[1024, 1024, 1024], 16).unwrap_err();
-        assert!(e.to_string().contains("bytes"), "{e}");
-        let e = l.image(p, "DimSize", &[100000, 100000], 1).unwrap_err();
-        assert!(e.to_string().contains("pixels"), "{e}");
-        assert!(l.volume(p, "sizes", &[0, 3, 3], 1).is_err());
+        let e = e.to_string();
+        assert!(e.contains("v.mha") && e.contains("DimSize"), "{e}");
+        let e = image_size(p, "DimSize", &[0, 3], 1).unwrap_err();
+        assert!(matches!(e, IoError::Format { .. }), "{e}");
     }
 
     #[test]
     fn a_stream_longer_than_promised_is_refused() {
-        let data = vec![7u8; 100];
+        let data: Vec<u8> = (0..200_000u32).map(|i| (i % 251) as u8).collect();
         assert_eq!(
-            read_at_most(&data[..], 100, Path::new("a"), "x").unwrap(),
+            read_at_most(&data[..], data.len(), Path::new("a"), "x").unwrap(),
             data
         );
         let e = read_at_most(&data[..], 99, Path::new("a"), "data").unwrap_err();
         assert!(e.to_string().contains("more than the 99 bytes"), "{e}");
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_fifo_or_a_folder_is_refused_without_reading() {
+        let dir = tempfile::tempdir().unwrap();
+        let fifo = dir.path().join("v.mha");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        assert!(made.is_ok_and(|s| s.success()), "mkfifo");
+        // Reading a FIFO with no writer would block for ever; this returns at once.
+        let e = read_file(&fifo).unwrap_err().to_string();
+        assert!(e.contains("v.mha") && e.contains("FIFO"), "{e}");
+        let e = read_file(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("a folder"), "{e}");
     }
 }

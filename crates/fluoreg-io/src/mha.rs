@@ -14,7 +14,7 @@ use fluoreg::{Grid3, Image2, Volume};
 use nalgebra::{Matrix3, Vector3};
 
 use crate::header::{decode_data, metaimage_scalar, next_line, truncate, Encoding, Header, Scalar};
-use crate::{atomic_write, IoError, DEFAULT_LIMITS};
+use crate::{atomic_write, IoError};
 
 /// Header fields, the detached data file (if any) and the offset of attached data.
 type ParsedHeader<'a> = (Header<'a>, Option<PathBuf>, usize);
@@ -169,14 +169,14 @@ fn element_name(dims: &[usize], n: usize) -> String {
 /// Header, then grid and sizes (checked against the limits before any data is read), then
 /// the data.
 fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
-    let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
+    let bytes = crate::limits::read_file(path)?;
     let (header, data_file, offset) = parse_header(path, &bytes)?;
     let grid = meta_grid(&header)?;
     let (scalar, msb) = meta_scalar(&header)?;
     let size = if grid.dims.len() == 2 {
-        DEFAULT_LIMITS.image(path, "DimSize", &grid.dims, scalar.size)?
+        crate::limits::image_size(path, "DimSize", &grid.dims, scalar.size)?
     } else {
-        DEFAULT_LIMITS.volume(path, "DimSize", &grid.dims, scalar.size)?
+        crate::limits::volume_size(path, "DimSize", &grid.dims, scalar.size)?
     };
     let encoding = match header.opt("CompressedData") {
         Some(v) if v.eq_ignore_ascii_case("true") => Encoding::Zlib,
@@ -186,7 +186,7 @@ fn read_meta(path: &Path) -> Result<MetaImage, IoError> {
     let (stored, data_path): (&[u8], &Path) = match &data_file {
         None => (&bytes[offset..], path),
         Some(file) => {
-            detached = std::fs::read(file).map_err(|e| IoError::io(file, e))?;
+            detached = crate::limits::read_file(file)?;
             (&detached, file.as_path())
         }
     };
@@ -253,7 +253,7 @@ pub fn read_mha_volume(path: &Path) -> Result<Volume<f32>, IoError> {
 
 /// The `ElementSpacing` of a 2D MetaImage (`[between columns, between rows]`, mm), if given.
 pub(crate) fn image_spacing(path: &Path) -> Result<Option<[f64; 2]>, IoError> {
-    let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
+    let bytes = crate::limits::read_file(path)?;
     let (header, _, _) = parse_header(path, &bytes)?;
     let spacing: Option<Vec<f64>> = header.numbers("ElementSpacing", 2)?;
     Ok(spacing

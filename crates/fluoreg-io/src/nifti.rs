@@ -13,7 +13,7 @@ use nalgebra::{Matrix3, Matrix4, Quaternion, UnitQuaternion, Vector3};
 use nifti::{NiftiObject, NiftiType, ReaderOptions};
 
 use crate::bytes::Fields;
-use crate::{IoError, DEFAULT_LIMITS};
+use crate::IoError;
 
 /// Read a NIfTI-1 or NIfTI-2 volume, `.nii` or `.nii.gz`, as `f32` values after the file's scaling
 /// (`value = scl_slope * stored + scl_inter` when `scl_slope != 0`; Hounsfield units for CT).
@@ -28,10 +28,19 @@ pub fn read_nifti(path: &Path) -> Result<Volume<f32>, IoError> {
     if let Some(bytes) = nifti2_bytes(path)? {
         return read_nifti2(path, &bytes);
     }
-    check_nifti1_size(path)?;
-    let object = ReaderOptions::new()
-        .read_file(path)
-        .map_err(|e| IoError::format(path, format!("not a readable NIfTI-1 file: {e}")))?;
+    let inflated = check_nifti1_size(path)?;
+    let object = match inflated {
+        // A gzip file was inflated whole by `check_nifti1_size` (to its end, so that its CRC
+        // and length were checked): the crate parses those bytes.
+        Some(bytes) => nifti::InMemNiftiObject::from_reader(&bytes[..]),
+        None => ReaderOptions::new().read_file(path),
+    }
+    .map_err(|e| {
+        IoError::format(
+            path,
+            format!("not a readable NIfTI-1 file: {}", nifti_error(&e)),
+        )
+    })?;
     let header = object.header().clone();
     let dim = header.dim;
     let rank = dim[0] as usize;
@@ -240,10 +249,21 @@ fn affine(h: &Geometry) -> Result<Matrix4<f64>, String> {
     Ok(m)
 }
 
+/// A `nifti` crate error in words (its I/O errors otherwise print as `Io(Kind(..))`).
+fn nifti_error(e: &nifti::NiftiError) -> String {
+    match e {
+        nifti::NiftiError::Io(io) => crate::describe_io(io),
+        e => e.to_string(),
+    }
+}
+
 /// Refuse a NIfTI-1 header whose sizes pass the reader limits, or (uncompressed) need more
 /// voxel bytes than the file holds, before the `nifti` crate reserves memory for them (a
-/// corrupt header could ask for terabytes). A gzip file's header is inflated alone for this.
-fn check_nifti1_size(path: &Path) -> Result<(), IoError> {
+/// corrupt header could ask for terabytes). A gzip file is then inflated whole, no further
+/// than the header's data size, and checked (CRC and length: a corrupt byte is an error); its
+/// bytes are returned. `None` for an uncompressed file (or one too short for a header, left
+/// to the crate's errors).
+fn check_nifti1_size(path: &Path) -> Result<Option<Vec<u8>>, IoError> {
     let mut file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
     let mut start = [0u8; 2];
     let gz = file.read_exact(&mut start).is_ok() && start == [0x1f, 0x8b];
@@ -255,7 +275,7 @@ fn check_nifti1_size(path: &Path) -> Result<(), IoError> {
     };
     let mut h = [0u8; 348];
     if reader.read_exact(&mut h).is_err() {
-        return Ok(()); // too short, or not NIfTI: the reader says so
+        return Ok(None); // too short, or not NIfTI: the reader says so
     }
     let f = Fields {
         bytes: &h,
@@ -268,10 +288,18 @@ fn check_nifti1_size(path: &Path) -> Result<(), IoError> {
         .collect();
     let element = (i16_at(72).max(0) as usize / 8).max(1);
     if rank >= 1 {
-        DEFAULT_LIMITS.volume(path, "dim", &dims, element)?;
+        let data = crate::limits::volume_size(path, "dim", &dims, element)?;
+        if gz {
+            let offset = f32_at(108).clamp(348.0, 1e9) as usize;
+            let expected = offset.saturating_add(data.bytes) - 348;
+            let rest = crate::limits::read_at_most(reader, expected, path, "gzip data")?;
+            let mut bytes = h.to_vec();
+            bytes.extend_from_slice(&rest);
+            return Ok(Some(bytes));
+        }
     }
     if gz {
-        return Ok(());
+        return Ok(None);
     }
     let voxels: u128 = dims.iter().map(|&d| d as u128).product();
     let bytes = voxels * (i16_at(72).max(0) as u128 / 8) + f32_at(108).max(0.0) as u128;
@@ -286,7 +314,7 @@ fn check_nifti1_size(path: &Path) -> Result<(), IoError> {
             ),
         ));
     }
-    Ok(())
+    Ok(None)
 }
 
 /// The whole (decompressed) file when it is NIfTI-2, `None` for anything else (NIfTI-1 or not
@@ -330,7 +358,7 @@ fn nifti2_bytes(path: &Path) -> Result<Option<Vec<u8>>, IoError> {
         .map(|k| f.i64(16 + 8 * k).max(0) as usize)
         .collect();
     let element = (f.i16(14).max(0) as usize / 8).max(1);
-    let data = DEFAULT_LIMITS.volume(path, "dim", &dims, element)?;
+    let data = crate::limits::volume_size(path, "dim", &dims, element)?;
     let offset = usize::try_from(f.i64(168).max(540)).unwrap_or(usize::MAX);
     let to_read = offset.saturating_add(data.bytes) - 540;
     let rest = crate::limits::read_at_most(reader, to_read, path, "NIfTI-2 data")?;
@@ -402,7 +430,7 @@ fn read_nifti2(path: &Path, b: &[u8]) -> Result<Volume<f32>, IoError> {
     let datatype = i16_at(12);
     let (size, decode) = nifti2_scalar(path, datatype)?;
     let offset = i64_at(168);
-    let count = DEFAULT_LIMITS.volume(path, "dim", &dims, size)?.count;
+    let count = crate::limits::volume_size(path, "dim", &dims, size)?.count;
     let end = (offset.max(0) as usize).checked_add(count * size);
     let Some(end) = end.filter(|&e| offset >= 540 && e <= b.len()) else {
         return Err(IoError::format(
@@ -692,7 +720,7 @@ pub(crate) mod tests {
             .unwrap_err()
             .to_string();
         assert!(
-            e.contains("huge.nii") && e.contains("voxels fluoreg reads"),
+            e.contains("huge.nii") && e.contains("voxels fluoreg accepts"),
             "{e}"
         );
         // Within the limits but more than the file holds: refused before any allocation.
@@ -846,5 +874,28 @@ pub(crate) mod tests {
         std::fs::write(&path, &bytes[..bytes.len() / 2]).unwrap();
         let e = read_nifti(&path).unwrap_err().to_string();
         assert!(e.contains("t.nii.gz"), "{e}");
+    }
+
+    #[test]
+    fn a_gzip_file_with_a_bad_crc_or_a_corrupt_byte_is_refused() {
+        use std::io::Write;
+        let bytes = nifti_bytes(&int16_header(), &ramp_i16(12));
+        let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::none());
+        gz.write_all(&bytes).unwrap();
+        let good = gz.finish().unwrap();
+        assert!(read(&good, "good.nii.gz").is_ok());
+        // The trailer's CRC32 (8 bytes from the end), then one stored data byte: with stored
+        // (uncompressed) deflate blocks the stream still inflates, only the CRC tells.
+        for at in [good.len() - 8, good.len() - 20] {
+            let mut bad = good.clone();
+            bad[at] ^= 0x5a;
+            let e = read(&bad, "bad.nii.gz").unwrap_err().to_string();
+            assert!(e.contains("bad.nii.gz") && e.contains("corrupt"), "byte {at}: {e}");
+        }
+        // A truncated stream says so in words, not `Kind(UnexpectedEof)`.
+        let e = read(&good[..good.len() - 30], "short.nii.gz")
+            .unwrap_err()
+            .to_string();
+        assert!(!e.contains("Kind("), "{e}");
     }
 }

@@ -12,7 +12,7 @@ use fluoreg::{Grid3, Volume};
 use nalgebra::{Matrix3, Vector3};
 
 use crate::header::{decode_data, next_line, nrrd_scalar, Encoding, Header, Scalar};
-use crate::{IoError, DEFAULT_LIMITS};
+use crate::IoError;
 
 /// A parsed `(x,y,z)` vector.
 fn vector(text: &str) -> Option<Vector3<f64>> {
@@ -240,7 +240,7 @@ fn data_file(h: &Header<'_>) -> Result<Option<PathBuf>, IoError> {
 /// against the limits before any data is read), then the data. Errors name the file and the
 /// field.
 pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
-    let bytes = std::fs::read(path).map_err(|e| IoError::io(path, e))?;
+    let bytes = crate::limits::read_file(path)?;
     let (header, at) = parse_header(path, &bytes)?;
     let NrrdGrid {
         sizes,
@@ -249,12 +249,12 @@ pub fn read_nrrd(path: &Path) -> Result<Volume<f32>, IoError> {
         origin,
     } = nrrd_grid(&header)?;
     let (scalar, big, encoding) = nrrd_storage(&header)?;
-    let size = DEFAULT_LIMITS.volume(path, "sizes", &sizes, scalar.size)?;
+    let size = crate::limits::volume_size(path, "sizes", &sizes, scalar.size)?;
     let detached;
     let (stored, data_path): (&[u8], PathBuf) = match data_file(&header)? {
         None => (&bytes[at..], path.to_path_buf()),
         Some(file) => {
-            detached = std::fs::read(&file).map_err(|e| IoError::io(&file, e))?;
+            detached = crate::limits::read_file(&file)?;
             (&detached, file)
         }
     };

@@ -28,6 +28,15 @@ pub enum Error {
         /// The count found.
         got: usize,
     },
+    /// A size or a setting passes a [`crate::limits::Limits`] bound, or its memory cannot be
+    /// had.
+    #[error("{field}: {message}")]
+    TooLarge {
+        /// The field, e.g. `DimSize` or `detector`.
+        field: String,
+        /// The size and the bound it passes.
+        message: String,
+    },
 }
 
 impl Error {

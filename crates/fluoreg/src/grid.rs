@@ -39,6 +39,8 @@ impl Grid3 {
                 ));
             }
         }
+        // The voxel count within the limits before anyone allocates for it (overflow-safe).
+        crate::limits::Limits::current().volume("dims", &dims, 4)?;
         for axis in 0..3 {
             let s = spacing_mm[axis];
             if !(s.is_finite() && s > 0.0) {

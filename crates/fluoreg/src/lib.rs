@@ -31,6 +31,7 @@ pub mod error;
 pub mod eval;
 pub mod geometry;
 pub mod grid;
+pub mod limits;
 pub mod metric;
 pub mod optim;
 pub mod phantom;
@@ -43,6 +44,7 @@ pub mod volume;
 pub use error::{Error, Result};
 pub use geometry::{CArm, Camera, Placement, Pose, PoseParams};
 pub use grid::Grid3;
+pub use limits::{Limits, DEFAULT_LIMITS};
 pub use metric::MetricChoice;
 pub use phantom::{head_phantom, PhantomOptions};
 pub use register::{

@@ -57,7 +57,7 @@ fn build_setup(args: &ExperimentArgs) -> Result<TwoViewSetup> {
         args.pixel_mm,
     )?;
     let g = &setup.volume.grid;
-    eprintln!(
+    tell!(
         "volume: {} ({} x {} x {} voxels of {:.2} x {:.2} x {:.2} mm); detector {} x {} px of {} mm",
         args.volume
             .as_ref()
@@ -140,7 +140,7 @@ fn open_folder(out: &Path, manifest: &Manifest, resume: bool) -> Result<Vec<RunR
         .with_context(|| format!("cannot open {}", runs_path.display()))?;
     file.set_len(good_len)
         .with_context(|| format!("cannot cut the partial line of {}", runs_path.display()))?;
-    eprintln!(
+    tell!(
         "resuming {}: {} runs already done",
         out.display(),
         records.len()
@@ -214,7 +214,7 @@ impl Progress {
         if self.bar.is_hidden() {
             let elapsed = self.started.elapsed().as_secs_f64();
             let eta = elapsed / n as f64 * (self.total - n) as f64;
-            eprintln!("[{n}/{}] {message} (ETA {eta:.0} s)", self.total);
+            tell!("[{n}/{}] {message} (ETA {eta:.0} s)", self.total);
         } else {
             self.bar.set_message(message);
         }
@@ -314,10 +314,11 @@ pub(super) fn run_protocol(protocol: Protocol, args: &ExperimentArgs) -> Result<
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let (shard_i, shard_n) = args.shard.unwrap_or((1, 1));
-    eprintln!(
+    tell!(
         "{protocol} experiment: runs {} of shard {shard_i}/{shard_n}, {total} registrations to \
          do, {} at once on {threads} threads",
-        args.runs, args.jobs
+        args.runs,
+        args.jobs
     );
     let runs_path = out.join(RUNS);
     let writer = OpenOptions::new()
@@ -350,7 +351,7 @@ pub(super) fn run_protocol(protocol: Protocol, args: &ExperimentArgs) -> Result<
     };
     study.progress.bar.finish_and_clear();
     let new_records: Vec<RunRecord> = per_case.into_iter().flatten().collect();
-    eprintln!(
+    tell!(
         "{} registrations in {:.1} s",
         new_records.len(),
         study.progress.started.elapsed().as_secs_f64()

@@ -18,7 +18,7 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
     let records = &records[..];
     let expected = config.methods().len() * config.runs;
     if records.len() < expected {
-        eprintln!(
+        tell!(
             "note: {} of the experiment's {expected} registrations are here (a shard, or \
              runs still missing); the summary covers those",
             records.len()
@@ -42,7 +42,7 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
         .collect();
     let table = markdown_table(config, &summaries);
     let heading = heading(config, records);
-    print!("{heading}{table}");
+    say_raw!("{heading}{table}");
     fluoreg_io::atomic_write(&out.join("summary.md"), |w| {
         w.write_all(heading.as_bytes())?;
         w.write_all(table.as_bytes())
@@ -50,7 +50,7 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
     let json = summary_json(config, records.len(), &summaries, &by_method);
     fluoreg_io::write_json(&out.join("summary.json"), &json)?;
     write_plots(out, config, &by_method)?;
-    eprintln!("wrote {}", out.display());
+    tell!("wrote {}", out.display());
     Ok(())
 }
 

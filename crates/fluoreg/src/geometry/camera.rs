@@ -43,6 +43,8 @@ impl Camera {
                 (width, height),
             ));
         }
+        // The pixel count within the limits before any image of this detector is allocated.
+        crate::limits::Limits::current().image("detector size", &[width, height], 4)?;
         for (i, s) in pixel_spacing_mm.iter().enumerate() {
             if !(s.is_finite() && *s > 0.0) {
                 return Err(Error::invalid(

@@ -92,6 +92,14 @@ impl fmt::Display for MetricChoice {
     }
 }
 
+/// The largest local window side (local and multiscale NCC), pixels: wider than any
+/// detector's pyramid level, where the window is clipped to the image anyway.
+const MAX_WINDOW_PX: usize = 255;
+
+/// The largest gradient pre-smoothing, pixels: its kernel spans 6 sigma (385 px at 64); a
+/// larger one would smooth every level to a constant and cost memory in the kernel.
+const MAX_SIGMA_PX: f64 = 64.0;
+
 fn bad(text: &str, expected: &str) -> Error {
     Error::invalid("metric", expected, text)
 }
@@ -110,26 +118,26 @@ fn at_most(text: &str, args: &[&str], n: usize, usage: &str) -> Result<(), Error
 }
 
 fn local_ncc(text: &str, args: &[&str]) -> Result<MetricChoice, Error> {
-    let usage = "local-ncc[:PATCH] with an odd PATCH >= 3";
+    let usage = "local-ncc[:PATCH] with an odd PATCH from 3 to 255 pixels";
     at_most(text, args, 1, usage)?;
     let patch = match args.first() {
         Some(p) => number(text, p, usage)?,
         None => 11,
     };
-    if patch < 3 || patch % 2 == 0 {
+    if !(3..=MAX_WINDOW_PX).contains(&patch) || patch % 2 == 0 {
         return Err(bad(text, usage));
     }
     Ok(MetricChoice::LocalNcc { patch })
 }
 
 fn grad_ncc(text: &str, args: &[&str]) -> Result<MetricChoice, Error> {
-    let usage = "grad-ncc[:SIGMA] with a smoothing SIGMA >= 0 pixels";
+    let usage = "grad-ncc[:SIGMA] with a smoothing SIGMA from 0 to 64 pixels";
     at_most(text, args, 1, usage)?;
     let sigma_px: f64 = match args.first() {
         Some(p) => number(text, p, usage)?,
         None => 0.0,
     };
-    if !(sigma_px.is_finite() && sigma_px >= 0.0) {
+    if !(sigma_px.is_finite() && (0.0..=MAX_SIGMA_PX).contains(&sigma_px)) {
         return Err(bad(text, usage));
     }
     Ok(MetricChoice::GradientNcc { sigma_px })
@@ -175,7 +183,7 @@ fn pattern_intensity(text: &str, args: &[&str]) -> Result<MetricChoice, Error> {
 
 fn multiscale_ncc(text: &str, args: &[&str]) -> Result<MetricChoice, Error> {
     let usage = "multiscale-ncc[:SCALE*WEIGHT,...] with SCALE = global or an odd \
-                 window side >= 3 and WEIGHT > 0";
+                 window side from 3 to 255 and a finite WEIGHT > 0";
     at_most(text, args, 1, usage)?;
     let Some(list) = args.first() else {
         return Ok(MetricChoice::MultiscaleNcc(MultiscaleNcc::default()));
@@ -188,7 +196,9 @@ fn multiscale_ncc(text: &str, args: &[&str]) -> Result<MetricChoice, Error> {
             "global" => None,
             p => Some(number::<usize>(text, p, usage)?),
         };
-        if !(weight.is_finite() && weight > 0.0) || scale.is_some_and(|p| p < 3 || p % 2 == 0) {
+        if !(weight.is_finite() && weight > 0.0)
+            || scale.is_some_and(|p| !(3..=MAX_WINDOW_PX).contains(&p) || p % 2 == 0)
+        {
             return Err(bad(text, usage));
         }
         scales.push((scale, weight));
@@ -260,6 +270,10 @@ mod tests {
             ("ncc:3", "ncc"),
             ("multiscale-ncc:global", "SCALE*WEIGHT"),
             ("grad-ncc:-1", "SIGMA"),
+            // Sizes that would allocate gigabytes are refused by the parser (issue 18).
+            ("grad-ncc:1e9", "from 0 to 64 pixels"),
+            ("local-ncc:1000001", "from 3 to 255"),
+            ("multiscale-ncc:100001*1", "from 3 to 255"),
         ] {
             let e = text.parse::<MetricChoice>().unwrap_err().to_string();
             assert!(e.contains(expected) && e.contains("metric"), "{text}: {e}");

@@ -112,7 +112,12 @@ impl RayMarcher {
         let quantise = |v: f32| ((v as f64 / scale + q_zero as f64).clamp(0.0, Q_MAX) + 0.5) as u16;
         let [nx, ny, nz] = volume.grid.dims;
         let padded_dims = [nx + 2, ny + 2, nz + 2];
-        let mut padded = Vec::with_capacity(padded_dims.iter().product());
+        let mut padded = Vec::new();
+        crate::limits::reserve(
+            &mut padded,
+            padded_dims.iter().product(),
+            "the marcher's volume",
+        )?;
         for k in 0..nz + 2 {
             let kk = k.saturating_sub(1).min(nz - 1);
             for j in 0..ny + 2 {

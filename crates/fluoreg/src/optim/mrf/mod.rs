@@ -213,6 +213,7 @@ impl MrfOptions {
         if self.labels < 3 || self.labels.is_multiple_of(2) {
             return Err(Error::invalid("labels", "an odd count >= 3", self.labels));
         }
+        crate::limits::Limits::current().labels("labels", self.labels)?;
         if !(self.alpha > 0.0 && self.alpha < 1.0) {
             return Err(Error::invalid("alpha", "a factor in (0, 1)", self.alpha));
         }
