@@ -333,6 +333,69 @@ pub fn read_runs(path: &Path) -> Result<(Vec<RunRecord>, u64), IoError> {
     Ok((records, good_len))
 }
 
+/// The runs of `path` that belong to the experiment of `manifest`, each counted once.
+///
+/// A record whose run index is outside `0..runs`, outside the manifest's shard, or whose method
+/// is not one of the experiment's is an error naming its line (a hand edit or another
+/// experiment's file); a second record of the same run and method is dropped and reported in
+/// the returned warnings, never counted twice. Also returns the byte length of the complete
+/// lines, as [`read_runs`].
+pub fn read_experiment_runs(
+    path: &Path,
+    manifest: &Manifest,
+) -> Result<(Vec<RunRecord>, u64, Vec<String>), IoError> {
+    let (records, good_len) = read_runs(path)?;
+    let methods = manifest.config.methods();
+    let runs = manifest.config.runs;
+    let mut seen = std::collections::BTreeMap::new();
+    let (mut kept, mut warnings) = (Vec::new(), Vec::new());
+    for (i, r) in records.into_iter().enumerate() {
+        let line = i + 1;
+        if r.run >= runs {
+            return Err(IoError::format(
+                path,
+                format!(
+                    "line {line}: run {} is outside this experiment's runs 0..{runs}",
+                    r.run
+                ),
+            ));
+        }
+        if let Some((shard_i, shard_n)) = manifest.shard {
+            if r.run % shard_n != shard_i - 1 {
+                return Err(IoError::format(
+                    path,
+                    format!(
+                        "line {line}: run {} does not belong to shard {shard_i}/{shard_n}",
+                        r.run
+                    ),
+                ));
+            }
+        }
+        if !methods.contains(&r.method()) {
+            return Err(IoError::format(
+                path,
+                format!(
+                    "line {line}: method {} is not one of this experiment's",
+                    r.method().name()
+                ),
+            ));
+        }
+        match seen.get(&(r.run, r.method())) {
+            Some(first) => warnings.push(format!(
+                "{}: line {line} repeats run {} ({}) of line {first}; it is not counted",
+                path.display(),
+                r.run,
+                r.method().name()
+            )),
+            None => {
+                seen.insert((r.run, r.method()), line);
+                kept.push(r);
+            }
+        }
+    }
+    Ok((kept, good_len, warnings))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

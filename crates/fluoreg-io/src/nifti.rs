@@ -890,7 +890,10 @@ pub(crate) mod tests {
             let mut bad = good.clone();
             bad[at] ^= 0x5a;
             let e = read(&bad, "bad.nii.gz").unwrap_err().to_string();
-            assert!(e.contains("bad.nii.gz") && e.contains("corrupt"), "byte {at}: {e}");
+            assert!(
+                e.contains("bad.nii.gz") && e.contains("corrupt"),
+                "byte {at}: {e}"
+            );
         }
         // A truncated stream says so in words, not `Kind(UnexpectedEof)`.
         let e = read(&good[..good.len() - 30], "short.nii.gz")

@@ -20,8 +20,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use fluoreg_io::experiment::{
-    plan_from, read_manifest, read_runs, write_manifest, Config, GridPoint, Manifest, Method,
-    RunRecord, MANIFEST, RUNS,
+    plan_from, read_experiment_runs, read_manifest, write_manifest, Config, GridPoint, Manifest,
+    Method, RunRecord, MANIFEST, RUNS,
 };
 
 use super::store::config_from;
@@ -99,14 +99,81 @@ fn methods_of(
         .collect()
 }
 
-/// Open the experiment folder: a new one gets its manifest; `--resume` checks the stored
-/// settings, cuts a partial last line and returns the runs already done.
-fn open_folder(out: &Path, manifest: &Manifest, resume: bool) -> Result<Vec<RunRecord>> {
+/// The lock file of an experiment folder, held (an OS advisory lock) while a process runs it.
+const LOCK: &str = ".fluoreg-experiment.lock";
+
+/// A lock on an experiment folder: a second process is refused while this one runs. The OS
+/// releases it when the process ends in any way (a kill included), so a lock file left by a
+/// killed process is stale by construction and the next run takes it over. Dropping the guard
+/// removes the file.
+struct FolderLock {
+    file: File,
+    path: PathBuf,
+}
+
+impl FolderLock {
+    fn take(out: &Path) -> Result<FolderLock> {
+        let path = out.join(LOCK);
+        loop {
+            let file = OpenOptions::new()
+                .create(true)
+                .truncate(false)
+                .write(true)
+                .open(&path)
+                .with_context(|| format!("cannot create the lock file {}", path.display()))?;
+            match file.try_lock() {
+                Ok(()) => {}
+                Err(std::fs::TryLockError::WouldBlock) => bail!(
+                    "{}: another fluoreg process is running this experiment (it holds {}); \
+                     wait for it to end or choose another --out",
+                    out.display(),
+                    path.display()
+                ),
+                Err(std::fs::TryLockError::Error(e)) => {
+                    return Err(e).with_context(|| format!("cannot lock {}", path.display()))
+                }
+            }
+            // The holder before us may have removed the file after we opened it: then our lock
+            // is on a deleted file, and we take the lock again on the one at `path`.
+            if same_file(&file, &path) {
+                let mut file = file;
+                let _ = file.set_len(0);
+                let _ = writeln!(file, "{}", std::process::id());
+                return Ok(FolderLock { file, path });
+            }
+        }
+    }
+}
+
+#[cfg(unix)]
+fn same_file(file: &File, path: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (file.metadata(), std::fs::metadata(path)) {
+        (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+        _ => false,
+    }
+}
+
+#[cfg(not(unix))]
+fn same_file(_: &File, path: &Path) -> bool {
+    path.exists()
+}
+
+impl Drop for FolderLock {
+    fn drop(&mut self) {
+        // Removed while still locked, so that no other process can hold this file meanwhile.
+        let _ = std::fs::remove_file(&self.path);
+        let _ = self.file.unlock();
+    }
+}
+
+/// Open the experiment folder (locked by the caller): a new one gets its manifest (and `true`
+/// says so); `--resume` checks the stored settings, cuts a partial last line and returns the
+/// runs already done, each counted once (see [`read_experiment_runs`]).
+fn open_folder(out: &Path, manifest: &Manifest, resume: bool) -> Result<(Vec<RunRecord>, bool)> {
     let runs_path = out.join(RUNS);
     let manifest_path = out.join(MANIFEST);
     if !manifest_path.exists() {
-        std::fs::create_dir_all(out)
-            .with_context(|| format!("cannot create the output folder {}", out.display()))?;
         if runs_path.exists() {
             bail!(
                 "{} has runs but no {MANIFEST}: expected an empty folder or an experiment",
@@ -114,7 +181,7 @@ fn open_folder(out: &Path, manifest: &Manifest, resume: bool) -> Result<Vec<RunR
             );
         }
         write_manifest(out, manifest)?;
-        return Ok(Vec::new());
+        return Ok((Vec::new(), true));
     }
     if !resume {
         bail!(
@@ -132,7 +199,10 @@ fn open_folder(out: &Path, manifest: &Manifest, resume: bool) -> Result<Vec<RunR
             serde_json::to_string(&(&manifest.config, manifest.shard))?
         );
     }
-    let (records, good_len) = read_runs(&runs_path)?;
+    let (records, good_len, warnings) = read_experiment_runs(&runs_path, manifest)?;
+    for w in warnings {
+        tell!("warning: {w}");
+    }
     let file = OpenOptions::new()
         .write(true)
         .open(&runs_path)
@@ -145,7 +215,22 @@ fn open_folder(out: &Path, manifest: &Manifest, resume: bool) -> Result<Vec<RunR
         out.display(),
         records.len()
     );
-    Ok(records)
+    Ok((records, false))
+}
+
+/// Undo a start that failed before any run was recorded: the manifest and the empty runs file
+/// this process wrote, and the folder when this process made it and nothing else is in it.
+fn remove_failed_start(out: &Path, made_folder: bool) {
+    let runs = out.join(RUNS);
+    if std::fs::metadata(&runs).is_ok_and(|m| m.len() > 0) {
+        return;
+    }
+    let _ = std::fs::remove_file(&runs);
+    let _ = std::fs::remove_file(out.join(MANIFEST));
+    if made_folder {
+        // Fails, as it should, when anything else is there (the lock is dropped by then).
+        let _ = std::fs::remove_dir(out);
+    }
 }
 
 /// The cases of this shard with the methods each still needs.
@@ -307,7 +392,61 @@ pub(super) fn run_protocol(protocol: Protocol, args: &ExperimentArgs) -> Result<
     // leaves no experiment behind.
     let setup = build_setup(args)?;
     let points = experiment_points(&setup);
-    let done = open_folder(&out, &manifest, args.resume)?;
+    let made_folder = !out.exists();
+    std::fs::create_dir_all(&out)
+        .with_context(|| format!("cannot create the output folder {}", out.display()))?;
+    let lock = FolderLock::take(&out)?;
+    let (done, fresh) = match open_folder(&out, &manifest, args.resume) {
+        Ok(opened) => opened,
+        Err(e) => {
+            drop(lock);
+            if made_folder {
+                remove_failed_start(&out, true);
+            }
+            return Err(e);
+        }
+    };
+    let result = run_cases(
+        args,
+        &out,
+        &manifest,
+        Prepared {
+            setup,
+            plan,
+            points,
+            methods,
+        },
+        done,
+    );
+    drop(lock);
+    if result.is_err() && fresh {
+        remove_failed_start(&out, made_folder);
+    }
+    result
+}
+
+/// What `run_cases` needs besides the arguments: the setup and the methods, checked.
+struct Prepared {
+    setup: TwoViewSetup,
+    plan: CasePlan,
+    points: Vec<nalgebra::Point3<f64>>,
+    methods: Vec<(Method, RegistrationOptions)>,
+}
+
+/// The registrations still to do in the locked folder `out`, then the summary of all runs.
+fn run_cases(
+    args: &ExperimentArgs,
+    out: &Path,
+    manifest: &Manifest,
+    start: Prepared,
+    done: Vec<RunRecord>,
+) -> Result<()> {
+    let Prepared {
+        setup,
+        plan,
+        points,
+        methods,
+    } = start;
     let todo = work_to_do(args, &methods, &done);
     let total: usize = todo.iter().map(|(_, m)| m.len()).sum();
     let threads = args
@@ -315,8 +454,9 @@ pub(super) fn run_protocol(protocol: Protocol, args: &ExperimentArgs) -> Result<
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     let (shard_i, shard_n) = args.shard.unwrap_or((1, 1));
     tell!(
-        "{protocol} experiment: runs {} of shard {shard_i}/{shard_n}, {total} registrations to \
+        "{} experiment: runs {} of shard {shard_i}/{shard_n}, {total} registrations to \
          do, {} at once on {threads} threads",
+        manifest.config.protocol,
         args.runs,
         args.jobs
     );

@@ -7,7 +7,8 @@ use std::io::Write;
 use anyhow::{anyhow, bail, Context, Result};
 use fluoreg::eval::experiment::Protocol;
 use fluoreg_io::experiment::{
-    read_manifest, read_runs, write_manifest, Config, Manifest, Method, RunRecord, MANIFEST, RUNS,
+    read_experiment_runs, read_manifest, write_manifest, Config, Manifest, Method, RunRecord,
+    MANIFEST, RUNS,
 };
 
 use super::{ExperimentArgs, MergeArgs};
@@ -67,7 +68,10 @@ pub(super) fn merge(args: &MergeArgs) -> Result<()> {
             ),
             Some(_) => {}
         }
-        let (runs, _) = read_runs(&dir.join(RUNS))?;
+        let (runs, _, warnings) = read_experiment_runs(&dir.join(RUNS), &manifest)?;
+        for w in warnings {
+            tell!("warning: {w}");
+        }
         for r in runs {
             match records.get(&(r.run, r.method())) {
                 Some(old) if old.final_tre_mm != r.final_tre_mm || old.offset != r.offset => bail!(

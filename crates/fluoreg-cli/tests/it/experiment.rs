@@ -297,3 +297,96 @@ fn a_bad_volume_is_refused_before_the_experiment_folder_is_made() {
     assert!(stderr(&o).contains("ct.nii"), "{}", stderr(&o));
     assert!(!out.join("experiment.json").exists(), "no experiment left");
 }
+
+#[test]
+fn a_failed_start_leaves_no_experiment_behind() {
+    // Twelve levels need a detector of 16384 px: the first registration refuses, after the
+    // folder and its manifest were made (issue 18: every rerun was then refused).
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exp");
+    let twelve_levels = |out: &Path| {
+        let mut args = tiny_experiment(out, &[]);
+        let at = args.iter().position(|a| a == "--levels").unwrap();
+        args[at + 1] = "12".into();
+        fluoreg(&args.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let o = twelve_levels(&out);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("16384"), "{}", stderr(&o));
+    assert!(!out.exists(), "the folder this run made is gone");
+    // A folder the user made stays, emptied of what the run wrote.
+    std::fs::create_dir(&out).unwrap();
+    let o = twelve_levels(&out);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert_eq!(std::fs::read_dir(&out).unwrap().count(), 0);
+    let o = run_tiny(&out, &[]);
+    assert!(o.status.success(), "a rerun is not refused: {}", stderr(&o));
+}
+
+#[test]
+fn a_second_process_is_refused_while_the_first_runs_and_a_killed_ones_lock_is_not() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exp");
+    let mut first = Command::new(env!("CARGO_BIN_EXE_fluoreg"))
+        .args(tiny_experiment(&out, &[]))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let manifest = out.join("experiment.json");
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while !manifest.exists() {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the first never started"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    let second = run_tiny(&out, &["--resume"]);
+    let still_running = first.try_wait().unwrap().is_none();
+    if still_running {
+        assert_eq!(second.status.code(), Some(1), "{}", stderr(&second));
+        assert!(
+            stderr(&second).contains("another fluoreg process"),
+            "{}",
+            stderr(&second)
+        );
+    }
+    first.kill().unwrap();
+    first.wait().unwrap();
+    // The killed process's lock file may remain; the OS released its lock, so a resume runs.
+    let o = run_tiny(&out, &["--resume"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(runs_without_times(&out).len(), 12, "each run once");
+    let left: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(left.is_empty(), "no lock or temporary files left: {left:?}");
+}
+
+#[test]
+fn duplicated_and_foreign_run_lines_are_never_counted() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = whole_experiment(dir.path());
+    let runs = out.join("runs.jsonl");
+    let text = std::fs::read_to_string(&runs).unwrap();
+    let first = text.lines().next().unwrap().to_string();
+    std::fs::write(&runs, format!("{text}{first}\n")).unwrap();
+    let o = run_tiny(&out, &["--resume"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("not counted"), "{}", stderr(&o));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains("| mrf | 6 |") && stdout.contains("| simplex | 6 |"),
+        "{stdout}"
+    );
+    let mut foreign: serde_json::Value = serde_json::from_str(&first).unwrap();
+    foreign["run"] = 400.into();
+    std::fs::write(&runs, format!("{text}{foreign}\n")).unwrap();
+    let o = run_tiny(&out, &["--resume"]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("line 13") && e.contains("run 400"), "{e}");
+}
