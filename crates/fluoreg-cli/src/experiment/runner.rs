@@ -498,5 +498,5 @@ fn run_cases(
     );
     let mut all = done;
     all.extend(new_records);
-    super::summary::report(&out, &manifest.config, &all)
+    super::summary::report(out, &manifest.config, &all)
 }
