@@ -19,8 +19,46 @@ fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.tmp-{}-{n}", std::process::id()))
 }
 
+/// Remove the temporary files of earlier writes to `path` whose process is gone (a process
+/// killed while writing leaves its temporary file; a later write to the same target sweeps
+/// it). A temporary name holds its writer's process id; a file of a live process (this one
+/// included: another thread may be writing) is left alone. Where `/proc` does not tell
+/// whether a process lives (not Linux), nothing is removed.
+fn sweep_stale_temporaries(path: &Path) {
+    let (Some(dir), Some(name)) = (path.parent(), path.file_name()) else {
+        return;
+    };
+    let dir = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
+    let prefix = format!(".{}.tmp-", name.to_string_lossy());
+    let proc = Path::new("/proc");
+    if !proc.join("self").exists() {
+        return;
+    }
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let file_name = entry.file_name();
+        let file_name = file_name.to_string_lossy();
+        let Some(rest) = file_name.strip_prefix(&prefix) else {
+            continue;
+        };
+        let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
+            continue;
+        };
+        if pid != std::process::id() && !proc.join(pid.to_string()).exists() {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
+}
+
 /// Write `path` through `fill`, atomically: readers see the old file or the whole new one,
-/// never a part. On any failure the temporary file is removed and `path` is left untouched.
+/// never a part. On any failure the temporary file is removed and `path` is left untouched;
+/// temporary files that killed processes left beside `path` are removed afterwards.
 pub fn atomic_write(
     path: &Path,
     fill: impl FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
@@ -34,10 +72,12 @@ pub fn atomic_write(
         file.sync_all()?;
         std::fs::rename(&tmp, path)
     })();
-    result.map_err(|e| {
+    let result = result.map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
         IoError::io(path, e)
-    })
+    });
+    sweep_stale_temporaries(path);
+    result
 }
 
 #[cfg(test)]
@@ -59,6 +99,25 @@ mod tests {
         assert_eq!(std::fs::read(&path).unwrap(), b"old");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
         atomic_write(&path, |w| w.write_all(b"new")).unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"new");
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_killed_writers_temporary_is_swept_by_the_next_write() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("big.tif");
+        // A process id above the kernel's maximum (2^22) cannot be alive.
+        let stale = dir.path().join(".big.tif.tmp-4194305-0");
+        let live = dir.path().join(format!(".big.tif.tmp-{}-99", std::process::id()));
+        let other = dir.path().join(".other.tif.tmp-4194305-0");
+        for p in [&stale, &live, &other] {
+            std::fs::write(p, b"half").unwrap();
+        }
+        atomic_write(&path, |w| w.write_all(b"new")).unwrap();
+        assert!(!stale.exists(), "the dead writer's temporary is gone");
+        assert!(live.exists(), "a live process's temporary stays");
+        assert!(other.exists(), "another target's temporary stays");
         assert_eq!(std::fs::read(&path).unwrap(), b"new");
     }
 }
