@@ -137,9 +137,29 @@ fn rescale(obj: &DefaultDicomObject, path: &Path) -> Result<(f64, f64), IoError>
     Ok((slope, intercept))
 }
 
+/// Whether `path` starts like a DICOM Part 10 file (the "DICM" marker after the preamble).
+fn has_dicom_marker(path: &Path) -> bool {
+    let mut head = [0u8; 132];
+    std::fs::File::open(path)
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
+        .is_ok()
+        && &head[128..132] == b"DICM"
+}
+
+/// One slice of a folder, `None` for a file that is not a DICOM image (a README, a DICOMDIR,
+/// a structured report). A file that is DICOM but cannot be parsed (truncated, damaged), or an
+/// image whose pixel data is missing, is an error naming it: dropping it silently would make a
+/// thinner volume, or an uneven spacing blamed on its neighbour.
 fn read_slice(path: &Path) -> Result<Option<(String, Slice)>, IoError> {
-    let Ok(object) = open_file(path) else {
-        return Ok(None);
+    let object = match open_file(path) {
+        Ok(object) => object,
+        Err(e) if has_dicom_marker(path) => {
+            return Err(IoError::format(
+                path,
+                format!("not a readable DICOM file (truncated or damaged?): {e}"),
+            ))
+        }
+        Err(_) => return Ok(None),
     };
     if object
         .element_opt(tags::PIXEL_DATA)
@@ -147,6 +167,15 @@ fn read_slice(path: &Path) -> Result<Option<(String, Slice)>, IoError> {
         .flatten()
         .is_none()
     {
+        let is_image = [tags::IMAGE_POSITION_PATIENT, tags::ROWS]
+            .iter()
+            .any(|&tag| object.element_opt(tag).ok().flatten().is_some());
+        if is_image {
+            return Err(IoError::format(
+                path,
+                "PixelData: missing from an image slice (damaged or truncated?)",
+            ));
+        }
         return Ok(None);
     }
     let uid = text(&object, tags::SERIES_INSTANCE_UID)

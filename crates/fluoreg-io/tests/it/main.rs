@@ -254,4 +254,35 @@ mod real_data {
             .to_string();
         assert!(e.contains("no series 9.9"), "{e}");
     }
+
+    #[test]
+    #[ignore = "needs FLUOREG_DATA"]
+    fn a_damaged_slice_is_an_error_naming_it_never_dropped() {
+        let series = data().join("abdomen_ct_dicom");
+        // Truncated first and middle slices, cut inside the header or inside the pixels.
+        for (k, keep) in [(0usize, 1000usize), (0, usize::MAX), (10, usize::MAX)] {
+            let (dir, files) = copy_series(&series, &[]);
+            let bytes = std::fs::read(&files[k]).unwrap();
+            let keep = keep.min(bytes.len() / 2);
+            std::fs::write(&files[k], &bytes[..keep]).unwrap();
+            let e = fluoreg_io::read_dicom_series(dir.path(), None)
+                .unwrap_err()
+                .to_string();
+            let name = files[k].file_name().unwrap().to_string_lossy().into_owned();
+            assert!(e.contains(&name), "slice {k} cut at {keep}: {e}");
+        }
+        // The last slice without its pixels.
+        let (dir, files) = copy_series(&series, &[]);
+        let last = files.last().unwrap();
+        let mut obj = dicom_object::open_file(last).unwrap();
+        obj.remove_element(dicom_dictionary_std::tags::PIXEL_DATA);
+        obj.write_to_file(last).unwrap();
+        let e = fluoreg_io::read_dicom_series(dir.path(), None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains(&*last.file_name().unwrap().to_string_lossy()) && e.contains("PixelData"),
+            "{e}"
+        );
+    }
 }
