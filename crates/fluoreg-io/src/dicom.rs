@@ -561,6 +561,16 @@ pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> 
         ));
     }
     let bits_stored = int(&object, tags::BITS_STORED, "BitsStored", path)?;
+    let bits_allocated = int(&object, tags::BITS_ALLOCATED, "BitsAllocated", path)?;
+    if !(1..=32).contains(&bits_allocated) || !(1..=bits_allocated).contains(&bits_stored) {
+        return Err(IoError::format(
+            path,
+            format!(
+                "BitsStored/BitsAllocated: expected 1 <= BitsStored <= BitsAllocated <= 32, got \
+                 {bits_stored} / {bits_allocated}"
+            ),
+        ));
+    }
     let (slope, intercept) = rescale(&object, path)?;
     let raw = raw_frame(&object, frame, path)?;
     if raw.len() != rows * columns {

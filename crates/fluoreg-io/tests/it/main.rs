@@ -285,4 +285,25 @@ mod real_data {
             "{e}"
         );
     }
+
+    #[test]
+    #[ignore = "needs FLUOREG_DATA"]
+    fn a_radiograph_with_impossible_bits_stored_is_refused() {
+        use dicom_core::{DataElement, PrimitiveValue, VR};
+        let dir = tempfile::tempdir().unwrap();
+        for bits in [0u16, 40] {
+            let path = dir.path().join(format!("bits{bits}.dcm"));
+            let mut obj = dicom_object::open_file(data().join("chest_xray_cr.dcm")).unwrap();
+            obj.put(DataElement::new(
+                dicom_dictionary_std::tags::BITS_STORED,
+                VR::US,
+                PrimitiveValue::from(bits),
+            ));
+            obj.write_to_file(&path).unwrap();
+            let e = fluoreg_io::read_dicom_image(&path, 0)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains("BitsStored") && e.contains(&format!("bits{bits}")), "{e}");
+        }
+    }
 }
