@@ -291,7 +291,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         .with_context(|| format!("cannot create the output folder {}", out.display()))?;
     let problem = make_problem(args)?;
     let runs = register_all(args, &options, &problem)?;
-    write_pictures(
+    let mut written = write_pictures(
         &out,
         &problem.renderer,
         &problem.views,
@@ -299,7 +299,9 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         &runs,
     )?;
     let report = report(args, &options, &problem, &runs);
-    fluoreg_io::write_json(&out.join("result.json"), &report)?;
+    written.push(out.join("result.json"));
+    fluoreg_io::write_json(&written[written.len() - 1], &report)?;
+    crate::report::report_stale_outputs(&out, &written);
     print_table(&runs);
     say!(
         "wrote {} (targets, DRRs, overlays, result.json)",
@@ -339,7 +341,8 @@ fn write_pictures(
     views: &[View],
     initial: &Pose,
     runs: &[Run],
-) -> Result<()> {
+) -> Result<Vec<PathBuf>> {
+    let mut written = Vec::new();
     for view in views {
         let mut poses = vec![("initial", *initial, INITIAL_COLOUR)];
         for r in runs {
@@ -352,7 +355,9 @@ fn write_pictures(
             };
             poses.push((r.optimizer.name(), r.result.pose, colour));
         }
-        crate::report::write_view_pictures(out, renderer, view, &poses)?;
+        written.extend(crate::report::write_view_pictures(
+            out, renderer, view, &poses,
+        )?);
     }
-    Ok(())
+    Ok(written)
 }

@@ -105,6 +105,20 @@ pub fn read_projection(path: &Path) -> Result<Matrix3x4<f64>> {
     Ok(Matrix3x4::from_fn(|r, c| numbers[4 * r + c]))
 }
 
+/// Whether two output names are one file (compared after resolving the folder, since the
+/// files may not exist yet).
+fn same_path(a: &Path, b: &Path) -> bool {
+    let resolved = |p: &Path| {
+        let dir = p.parent().filter(|d| !d.as_os_str().is_empty());
+        let dir = dir.map_or_else(|| std::path::PathBuf::from("."), Path::to_path_buf);
+        (
+            dir.canonicalize().unwrap_or(dir),
+            p.file_name().map(|n| n.to_owned()),
+        )
+    };
+    resolved(a) == resolved(b)
+}
+
 fn camera(args: &DrrArgs) -> Result<Camera> {
     let (w, h) = match args.detector_px[..] {
         [w] => (w, w),
@@ -158,6 +172,18 @@ pub fn run(args: &DrrArgs) -> Result<()> {
             args.out.display()
         )));
     }
+    if args
+        .preview
+        .as_ref()
+        .is_some_and(|p| same_path(p, &args.out))
+    {
+        return Err(usage(format!(
+            "--preview {}: expected another file than --out",
+            args.out.display()
+        )));
+    }
+    fluoreg::limits::check_spacing("--pixel-mm", args.pixel_mm)
+        .map_err(|e| usage(e.to_string()))?;
     let camera = camera(args)?;
     let hu = fluoreg_io::read_volume(&args.volume, args.series_uid.as_deref())?;
     let mu = args.values.to_mu(hu, &hu_to_mu);
@@ -170,6 +196,16 @@ pub fn run(args: &DrrArgs) -> Result<()> {
     let started = std::time::Instant::now();
     let drr = render(renderer.as_ref(), &camera, &pose.world_from_ct(), value);
     let ms = started.elapsed().as_secs_f64() * 1e3;
+    if let Some(i) = drr.data.iter().position(|v| !v.is_finite()) {
+        bail!(
+            "{}: the DRR's pixel ({}, {}) is {}: the volume's values are too large for a line \
+             integral in 32-bit floats (check --values and the file's scaling); nothing written",
+            args.volume.display(),
+            i % drr.width,
+            i / drr.width,
+            drr.data[i]
+        );
+    }
     match ext.as_str() {
         "mha" => fluoreg_io::write_mha_image(&args.out, &drr, camera.pixel_spacing_mm())?,
         "png" => {

@@ -63,10 +63,11 @@ fn describe(case: &Case) {
 }
 
 /// Targets, DRRs and overlays of the start and of the result, per view.
-fn write_pictures(out: &Path, case: &Case, result: &RegistrationResult) -> Result<()> {
+fn write_pictures(out: &Path, case: &Case, result: &RegistrationResult) -> Result<Vec<PathBuf>> {
     let renderer = RayMarcher::new(&case.volume, None)?;
+    let mut written = Vec::new();
     for view in &case.views {
-        crate::report::write_view_pictures(
+        written.extend(crate::report::write_view_pictures(
             out,
             &renderer,
             view,
@@ -74,9 +75,9 @@ fn write_pictures(out: &Path, case: &Case, result: &RegistrationResult) -> Resul
                 ("initial", case.start, [255, 70, 70]),
                 ("found", result.pose, [60, 230, 60]),
             ],
-        )?;
+        )?);
     }
-    Ok(())
+    Ok(written)
 }
 
 /// Run `fluoreg register`.
@@ -107,7 +108,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             &score(&truth, &result.pose, cameras(), &points),
         )
     });
-    write_pictures(&out, &case, &result)?;
+    let mut written = write_pictures(&out, &case, &result)?;
     let report = RegisterReport {
         fluoreg_version: env!("CARGO_PKG_VERSION"),
         command: "register",
@@ -133,7 +134,9 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             .map(|v| ViewRecord::new(v, None))
             .collect(),
     };
-    fluoreg_io::write_json(&out.join("result.json"), &report)?;
+    written.push(out.join("result.json"));
+    fluoreg_io::write_json(&written[written.len() - 1], &report)?;
+    crate::report::report_stale_outputs(&out, &written);
     print_summary(&case, &result, truth_score.as_ref(), &out);
     Ok(())
 }

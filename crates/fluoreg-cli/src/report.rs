@@ -1,7 +1,7 @@
 //! The result files: typed records of `result.json` (demo and register share the conventions
 //! block and the run record; docs/result-json.md documents every field), and the pictures.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use fluoreg::eval::Score;
 use fluoreg::optim::IterationRecord;
@@ -169,15 +169,16 @@ impl PoseRecord {
 
 /// A view's pictures in `out`: `target_NAME.png`, and for each labelled pose its DRR
 /// (`drr_NAME_LABEL.png`) and an overlay of the DRR's edges in its colour on the target
-/// (`overlay_NAME_LABEL.png`).
+/// (`overlay_NAME_LABEL.png`). Returns the files written.
 pub fn write_view_pictures(
     out: &Path,
     renderer: &dyn Renderer,
     view: &View,
     poses: &[(&str, Pose, [u8; 3])],
-) -> Result<(), fluoreg_io::IoError> {
+) -> Result<Vec<PathBuf>, fluoreg_io::IoError> {
     let name = &view.name;
-    fluoreg_io::write_preview_png(&out.join(format!("target_{name}.png")), &view.image)?;
+    let mut written = vec![out.join(format!("target_{name}.png"))];
+    fluoreg_io::write_preview_png(&written[0], &view.image)?;
     for (label, pose, colour) in poses {
         let drr = render(
             renderer,
@@ -185,13 +186,48 @@ pub fn write_view_pictures(
             &pose.world_from_ct(),
             DrrValue::LineIntegral,
         );
-        fluoreg_io::write_preview_png(&out.join(format!("drr_{name}_{label}.png")), &drr)?;
-        fluoreg_io::write_png_rgb(
-            &out.join(format!("overlay_{name}_{label}.png")),
-            &edge_overlay(&view.image, &drr, *colour),
-        )?;
+        let (drr_path, overlay_path) = (
+            out.join(format!("drr_{name}_{label}.png")),
+            out.join(format!("overlay_{name}_{label}.png")),
+        );
+        fluoreg_io::write_preview_png(&drr_path, &drr)?;
+        fluoreg_io::write_png_rgb(&overlay_path, &edge_overlay(&view.image, &drr, *colour))?;
+        written.extend([drr_path, overlay_path]);
     }
-    Ok(())
+    Ok(written)
+}
+
+/// Says which files in `out` look like this command's outputs (`result.json`, `target_*`,
+/// `drr_*`, `overlay_*` pictures) but were not in `written`: they are from an earlier run
+/// into the same folder (other views, other optimisers) and do not belong to this result.
+pub fn report_stale_outputs(out: &Path, written: &[PathBuf]) {
+    let Ok(entries) = std::fs::read_dir(out) else {
+        return;
+    };
+    let written: std::collections::BTreeSet<_> =
+        written.iter().filter_map(|p| p.file_name()).collect();
+    let mut stale: Vec<String> = entries
+        .flatten()
+        .map(|e| e.file_name())
+        .filter(|n| !written.contains(n.as_os_str()))
+        .map(|n| n.to_string_lossy().into_owned())
+        .filter(|n| {
+            n == "result.json"
+                || (n.ends_with(".png")
+                    && ["target_", "drr_", "overlay_"]
+                        .iter()
+                        .any(|p| n.starts_with(p)))
+        })
+        .collect();
+    stale.sort();
+    if !stale.is_empty() {
+        tell!(
+            "note: {} file(s) in {} are from an earlier run, not this one: {}",
+            stale.len(),
+            out.display(),
+            stale.join(", ")
+        );
+    }
 }
 
 /// A 4x4 matrix as rows.

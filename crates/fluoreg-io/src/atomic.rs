@@ -109,7 +109,9 @@ mod tests {
         let path = dir.path().join("big.tif");
         // A process id above the kernel's maximum (2^22) cannot be alive.
         let stale = dir.path().join(".big.tif.tmp-4194305-0");
-        let live = dir.path().join(format!(".big.tif.tmp-{}-99", std::process::id()));
+        let live = dir
+            .path()
+            .join(format!(".big.tif.tmp-{}-99", std::process::id()));
         let other = dir.path().join(".other.tif.tmp-4194305-0");
         for p in [&stale, &live, &other] {
             std::fs::write(p, b"half").unwrap();

@@ -220,6 +220,9 @@ fn check_values(path: &Path, file: &CaseFile) -> Result<Checked, IoError> {
     for (k, spec) in file.views.iter().enumerate() {
         check_view_spec(spec).map_err(|e| bad(path, &format!("[[view]] {}", k + 1), e))?;
     }
+    let names: Vec<String> = (0..file.views.len()).map(|k| view_name(file, k)).collect();
+    fluoreg::register::check_view_names(names.iter().map(String::as_str))
+        .map_err(|e| bad(path, "[[view]] name", e))?;
     let start = user_pose(&file.start).map_err(|e| bad(path, "[start]", e))?;
     let truth = match &file.truth {
         Some(t) => Some(user_pose(t).map_err(|e| bad(path, "[truth]", e))?),
@@ -301,6 +304,10 @@ fn load_view(case: &Path, k: usize, spec: &ViewSpec) -> Result<View, IoError> {
             );
             bad(case, &section, message)
         })?;
+    for (axis, &mm) in spacing.iter().enumerate() {
+        fluoreg::limits::check_spacing(&format!("pixel_spacing_mm[{axis}]"), mm)
+            .map_err(|e| bad(case, &section, e))?;
+    }
     let camera =
         camera_of(spec, w, h, spacing).map_err(|e| bad(case, &format!("{section} geometry"), e))?;
     let name = spec
@@ -314,6 +321,14 @@ fn load_view(case: &Path, k: usize, spec: &ViewSpec) -> Result<View, IoError> {
         view = view.with_mask(mask);
     }
     Ok(view)
+}
+
+/// The name of view `k` (0-based): its `name`, or `view<k+1>`.
+fn view_name(file: &CaseFile, k: usize) -> String {
+    file.views[k]
+        .name
+        .clone()
+        .unwrap_or_else(|| format!("view{}", k + 1))
 }
 
 /// A path of the case file, relative to its folder unless absolute.
@@ -332,7 +347,9 @@ pub fn parse_case(path: &Path, text: &str) -> Result<CaseFile, IoError> {
 
 /// Read and check a case file and everything it names.
 pub fn load_case(path: &Path) -> Result<Case, IoError> {
-    let text = std::fs::read_to_string(path).map_err(|e| IoError::io(path, e))?;
+    let bytes = crate::limits::read_file(path)?;
+    let text = String::from_utf8(bytes)
+        .map_err(|e| IoError::format(path, format!("expected UTF-8 text (TOML): {e}")))?;
     let file = parse_case(path, &text)?;
     let checked = check_values(path, &file)?;
     let volume_path = resolve(path, &file.volume.path);
@@ -346,11 +363,15 @@ pub fn load_case(path: &Path) -> Result<Case, IoError> {
         .enumerate()
         .map(|(k, spec)| load_view(path, k, spec))
         .collect::<Result<Vec<_>, _>>()?;
+    let start = placement.pose(checked.start);
+    // What `register` would refuse is refused here, so that `info` says so too.
+    fluoreg::register::check_inputs(&volume, &views, &start, &checked.options)
+        .map_err(|e| bad(path, "case", e))?;
     Ok(Case {
         path: path.to_path_buf(),
         volume,
         views,
-        start: placement.pose(checked.start),
+        start,
         truth: checked.truth.map(|t| placement.pose(t)),
         options: checked.options,
         placement,
@@ -415,5 +436,31 @@ mod tests {
             e.contains("[volume] path") && e.contains("ct.nii.gz"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn the_examples_commented_projection_matrix_is_its_lateral_carm() {
+        // The lateral view's C-arm (256 px of 1.5 mm, as the example's images) and the matrix
+        // the example offers instead, uncommented: one camera (issue 18: it was singular).
+        let lateral = EXAMPLE.split("name = \"lateral\"").nth(1).unwrap();
+        let line = lateral
+            .lines()
+            .find(|l| l.starts_with("# projection_matrix"))
+            .unwrap()
+            .trim_start_matches("# ");
+        let with_matrix = EXAMPLE.replace(
+            "carm = { sid_mm = 850.0, sdd_mm = 1020.0, primary_deg = 90.0 }",
+            line,
+        );
+        let file = parse_case(Path::new("case.toml"), &with_matrix).unwrap();
+        let example = parse_case(Path::new("case.toml"), EXAMPLE).unwrap();
+        let p = |spec: &ViewSpec| {
+            camera_of(spec, 256, 256, [1.5, 1.5])
+                .unwrap()
+                .projection_matrix()
+        };
+        let (a, b) = (p(&file.views[1]), p(&example.views[1]));
+        let (a, b) = (a / a[(2, 3)], b / b[(2, 3)]);
+        assert!((a - b).abs().max() < 1e-6 * b.abs().max(), "{a} vs {b}");
     }
 }

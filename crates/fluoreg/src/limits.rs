@@ -177,6 +177,28 @@ impl Limits {
     }
 }
 
+/// The voxel and detector pixel sizes fluoreg accepts from its inputs, mm: from a micron
+/// (micro-CT) to 10 cm. Outside them a file's spacing is a unit mistake or damage (at 1e20 mm
+/// the renderers' arithmetic loses every digit), so it is refused rather than rendered.
+/// Pyramid levels may go coarser; only inputs are checked.
+pub const PLAUSIBLE_SPACING_MM: std::ops::RangeInclusive<f64> = 1e-3..=100.0;
+
+/// Refuses an input voxel or pixel size outside [`PLAUSIBLE_SPACING_MM`], naming `field`.
+pub fn check_spacing(field: &str, mm: f64) -> Result<()> {
+    if !PLAUSIBLE_SPACING_MM.contains(&mm) {
+        return Err(Error::invalid(
+            field,
+            format!(
+                "a spacing from {} to {} mm",
+                PLAUSIBLE_SPACING_MM.start(),
+                PLAUSIBLE_SPACING_MM.end()
+            ),
+            mm,
+        ));
+    }
+    Ok(())
+}
+
 /// A vector of `len` copies of `value`, or an error naming `what` when the memory cannot be
 /// had (where `vec![value; len]` would abort the process).
 pub fn try_vec<T: Clone>(len: usize, value: T, what: &str) -> Result<Vec<T>> {

@@ -74,16 +74,16 @@ fn markdown_table(config: &Config, summaries: &Summaries) -> String {
     );
     for (m, s, drrs) in summaries {
         table.push_str(&format!(
-            "| {} | {} | {} ({:.0} %) | {} | {:.3} mm | {:.3} mm |{} {:.0} mm | {:.1} s | {:.0} |\n",
+            "| {} | {} | {} ({:.0} %) | {} | {} | {} |{} {:.0} mm | {:.1} s | {:.0} |\n",
             m.name(),
             s.runs,
             s.successes,
             100.0 * s.successes as f64 / s.runs.max(1) as f64,
             s.successes_below_1mm,
-            s.mean_success_tre_mm,
-            s.median_success_tre_mm,
+            or_none(s.mean_success_tre_mm, "mm"),
+            or_none(s.median_success_tre_mm, "mm"),
             if one_view {
-                format!(" {:.3} px |", s.median_success_pe_px)
+                format!(" {} |", or_none(s.median_success_pe_px, "px"))
             } else {
                 String::new()
             },
@@ -123,16 +123,13 @@ fn summary_json(
         "success_mm": config.success_mm,
         "bin_mm": config.bin_mm,
         "registrations": registrations,
-        "optimizers": summaries.iter().map(|(m, s, drrs)| serde_json::json!({
+        "optimizers": summaries.iter().map(|(m, s, drrs)| with_success_stats(s, serde_json::json!({
             "optimizer": m.optimizer,
             "method": m.name(),
             "grid": m.grid,
             "runs": s.runs,
             "successes": s.successes,
             "successes_below_1mm": s.successes_below_1mm,
-            "mean_success_tre_mm": finite_or_null(s.mean_success_tre_mm),
-            "median_success_tre_mm": finite_or_null(s.median_success_tre_mm),
-            "median_success_pe_px": finite_or_null(s.median_success_pe_px),
             "capture_range_mm": s.capture_range_mm,
             "median_wall_s": s.median_wall_s,
             "median_drr_count": drrs,
@@ -143,7 +140,7 @@ fn summary_json(
             ).iter().map(|b| serde_json::json!({
                 "lo_mm": b.lo_mm, "hi_mm": b.hi_mm, "runs": b.runs, "successes": b.successes,
             })).collect::<Vec<_>>(),
-        })).collect::<Vec<_>>(),
+        }))).collect::<Vec<_>>(),
     })
 }
 
@@ -188,12 +185,24 @@ fn write_rate_plot(
     Ok(())
 }
 
-fn finite_or_null(v: f64) -> serde_json::Value {
-    if v.is_finite() {
-        serde_json::json!(v)
-    } else {
-        serde_json::Value::Null
+/// `entry` with the successes' statistics of `s` where there are successes: absent, never
+/// null or NaN, without any.
+fn with_success_stats(s: &Summary, mut entry: serde_json::Value) -> serde_json::Value {
+    for (key, value) in [
+        ("mean_success_tre_mm", s.mean_success_tre_mm),
+        ("median_success_tre_mm", s.median_success_tre_mm),
+        ("median_success_pe_px", s.median_success_pe_px),
+    ] {
+        if let Some(v) = value {
+            entry[key] = serde_json::json!(v);
+        }
     }
+    entry
+}
+
+/// A statistic of the successes for the table: `0.123 mm`, or `none` without a success.
+fn or_none(v: Option<f64>, unit: &str) -> String {
+    v.map_or_else(|| "none".into(), |v| format!("{v:.3} {unit}"))
 }
 
 fn write_plots(

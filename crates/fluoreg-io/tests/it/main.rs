@@ -303,7 +303,10 @@ mod real_data {
             let e = fluoreg_io::read_dicom_image(&path, 0)
                 .unwrap_err()
                 .to_string();
-            assert!(e.contains("BitsStored") && e.contains(&format!("bits{bits}")), "{e}");
+            assert!(
+                e.contains("BitsStored") && e.contains(&format!("bits{bits}")),
+                "{e}"
+            );
         }
     }
 }

@@ -292,12 +292,12 @@ pub struct Summary {
     pub successes: usize,
     /// Runs with a final mTRE below 1 mm.
     pub successes_below_1mm: usize,
-    /// Mean final mTRE of the successes, mm (NaN without any).
-    pub mean_success_tre_mm: f64,
-    /// Median final mTRE of the successes, mm (NaN without any).
-    pub median_success_tre_mm: f64,
-    /// Median final projection error of the successes, px (NaN without any).
-    pub median_success_pe_px: f64,
+    /// Mean final mTRE of the successes, mm (`None` without any).
+    pub mean_success_tre_mm: Option<f64>,
+    /// Median final mTRE of the successes, mm (`None` without any).
+    pub median_success_tre_mm: Option<f64>,
+    /// Median final projection error of the successes, px (`None` without any).
+    pub median_success_pe_px: Option<f64>,
     /// The capture range (95 % success per bin of `bin_mm`), mm.
     pub capture_range_mm: f64,
     /// Median wall time per registration, s.
@@ -329,13 +329,10 @@ pub fn summarize(outcomes: &[RunOutcome], success_mm: f64, bin_mm: f64) -> Summa
         runs: outcomes.len(),
         successes: successes.len(),
         successes_below_1mm: outcomes.iter().filter(|o| o.final_tre_mm < 1.0).count(),
-        mean_success_tre_mm: if tres.is_empty() {
-            f64::NAN
-        } else {
-            tres.iter().sum::<f64>() / tres.len() as f64
-        },
-        median_success_tre_mm: median(&tres),
-        median_success_pe_px: median(&pes),
+        mean_success_tre_mm: (!tres.is_empty())
+            .then(|| tres.iter().sum::<f64>() / tres.len() as f64),
+        median_success_tre_mm: (!tres.is_empty()).then(|| median(&tres)),
+        median_success_pe_px: (!pes.is_empty()).then(|| median(&pes)),
         capture_range_mm: capture_range(&success_by_bin(outcomes, success_mm, bin_mm), 0.95),
         median_wall_s: median(&times),
     }
@@ -378,9 +375,12 @@ mod tests {
         let runs = [outcome(3.0, 0.5), outcome(4.0, 1.5), outcome(30.0, 25.0)];
         let s = summarize(&runs, 2.0, 2.0);
         assert_eq!((s.runs, s.successes, s.successes_below_1mm), (3, 2, 1));
-        assert!((s.mean_success_tre_mm - 1.0).abs() < 1e-12);
-        assert!((s.median_success_tre_mm - 1.0).abs() < 1e-12);
-        assert!((s.median_success_pe_px - 0.5).abs() < 1e-12);
+        assert!((s.mean_success_tre_mm.unwrap() - 1.0).abs() < 1e-12);
+        assert!((s.median_success_tre_mm.unwrap() - 1.0).abs() < 1e-12);
+        assert!((s.median_success_pe_px.unwrap() - 0.5).abs() < 1e-12);
+        // Without a success there is no success statistic (never NaN in an output).
+        let none = summarize(&[], 2.0, 5.0);
+        assert_eq!(none.median_success_tre_mm, None);
         assert_eq!(s.capture_range_mm, 6.0);
         assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
         assert!(median(&[]).is_nan());

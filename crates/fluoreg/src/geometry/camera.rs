@@ -24,6 +24,12 @@ pub struct Camera {
     pixel_spacing_mm: [f64; 2],
 }
 
+/// A matrix as its rows, for messages (nalgebra's `Debug` prints the column-major storage,
+/// which reads as the transpose).
+fn rows<const R: usize, const C: usize>(m: &nalgebra::SMatrix<f64, R, C>) -> Vec<Vec<f64>> {
+    m.row_iter().map(|r| r.iter().copied().collect()).collect()
+}
+
 impl Camera {
     /// A camera from intrinsics `K` (upper triangular, positive focal lengths in pixels; it is
     /// scaled so that `K[2][2] = 1`), the rigid `camera_from_world`, the detector size in pixels
@@ -59,7 +65,7 @@ impl Camera {
             return Err(Error::invalid(
                 "intrinsics",
                 "a finite matrix with K[2][2] > 0",
-                intrinsics,
+                rows(&intrinsics),
             ));
         }
         let k = intrinsics / k22;
@@ -67,7 +73,7 @@ impl Camera {
             return Err(Error::invalid(
                 "intrinsics",
                 "an upper triangular matrix",
-                k,
+                rows(&k),
             ));
         }
         if k[(0, 0)] <= 0.0 || k[(1, 1)] <= 0.0 {
@@ -106,7 +112,11 @@ impl Camera {
         pixel_spacing_mm: [f64; 2],
     ) -> Result<Self> {
         if !p.iter().all(|v| v.is_finite()) {
-            return Err(Error::invalid("projection matrix", "finite entries", p));
+            return Err(Error::invalid(
+                "projection matrix",
+                "finite entries",
+                rows(p),
+            ));
         }
         let mut m: Matrix3<f64> = p.fixed_view::<3, 3>(0, 0).into_owned();
         let mut p4: Vector3<f64> = p.column(3).into_owned();
@@ -115,7 +125,7 @@ impl Camera {
             return Err(Error::invalid(
                 "projection matrix",
                 "a non-singular left 3x3 block (a finite pinhole camera)",
-                p,
+                rows(p),
             ));
         }
         if det < 0.0 {

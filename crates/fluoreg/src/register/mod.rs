@@ -134,22 +134,13 @@ pub fn register(
     progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<RegistrationResult> {
     let started = Instant::now();
-    options.validate()?;
-    check_views(views, options.levels)?;
+    check_inputs(volume, views, initial, options)?;
     let smallest_side = views
         .iter()
         .map(|v| v.camera.width().min(v.camera.height()))
         .min()
         .unwrap_or(0);
     let depth = options.pyramid_depth(smallest_side);
-    volume.check_finite()?;
-    if let Some(i) = initial.params.iter().position(|v| !v.is_finite()) {
-        return Err(Error::invalid(
-            format!("initial pose parameter {i}"),
-            "a finite value",
-            initial.params[i],
-        ));
-    }
     let levels = build_levels(volume, views, options, depth)?;
     let metric = options.metric.build();
     let mut optimizer = options.level_optimizer();
@@ -190,6 +181,19 @@ pub fn register(
         .as_slice()
         .try_into()
         .expect("six pose parameters");
+    // A cost that overflowed (images of values near f32's range under `ssd`, a volume whose
+    // line integrals overflow) is an error, never a result.
+    if !run.final_cost.is_finite() || params.iter().any(|p| !p.is_finite()) {
+        return Err(Error::invalid(
+            "cost",
+            format!(
+                "a finite cost and pose ({}): the images' or the volume's values are too large \
+                 for it; rescale them",
+                metric.name()
+            ),
+            run.final_cost,
+        ));
+    }
     Ok(RegistrationResult {
         pose: Pose::new(params, initial.centre_in_ct),
         final_cost: run.final_cost,
@@ -199,6 +203,30 @@ pub fn register(
         history: run.history,
         levels: run.levels,
     })
+}
+
+/// Every check [`register`] makes of its inputs before it renders anything, for callers that
+/// want to refuse a case without registering it (`fluoreg info case.toml`): the options, the
+/// views (sizes, weights, finite pixels, a mask that keeps something, an image that is not
+/// constant, unique plain names), a finite volume, and a finite start at which the CT projects
+/// onto every detector.
+pub fn check_inputs(
+    volume: &Volume<f32>,
+    views: &[View],
+    initial: &Pose,
+    options: &RegistrationOptions,
+) -> Result<()> {
+    options.validate()?;
+    check_views(views, options.levels)?;
+    volume.check_finite()?;
+    if let Some(i) = initial.params.iter().position(|v| !v.is_finite()) {
+        return Err(Error::invalid(
+            format!("initial pose parameter {i}"),
+            "a finite value",
+            initial.params[i],
+        ));
+    }
+    check_start_in_view(volume, views, initial)
 }
 
 /// What one level's run needs besides the renderer and the optimiser.
@@ -350,6 +378,113 @@ fn check_views(views: &[View], levels: usize) -> Result<()> {
                 format!("view '{}' pixel ({}, {})", v.name, i % w, i / w),
                 "a finite value",
                 v.image.data[i],
+            ));
+        }
+        let used = |i: usize| v.mask.as_ref().is_none_or(|m| m.data[i]);
+        let Some(first) = (0..v.image.data.len()).find(|&i| used(i)) else {
+            return Err(Error::invalid(
+                format!("view '{}' mask", v.name),
+                "a mask that keeps at least one pixel",
+                "no pixel",
+            ));
+        };
+        let value = v.image.data[first];
+        if (0..v.image.data.len()).all(|i| !used(i) || v.image.data[i] == value) {
+            return Err(Error::invalid(
+                format!("view '{}' image", v.name),
+                "an image with some contrast where it is used (no measure can align to a \
+                 constant)",
+                format!("every pixel {value}"),
+            ));
+        }
+    }
+    check_view_names(views.iter().map(|v| v.name.as_str()))
+}
+
+/// View names become file names (`drr_<name>.png`): each must be unique and a plain name of
+/// letters, digits, `_`, `-` and `.` (not starting with `.`), never a path.
+pub fn check_view_names<'a>(names: impl IntoIterator<Item = &'a str>) -> Result<()> {
+    let mut seen = std::collections::BTreeSet::new();
+    for name in names {
+        let plain = !name.is_empty()
+            && name.len() <= 64
+            && !name.starts_with('.')
+            && name
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || matches!(c, '_' | '-' | '.'));
+        if !plain {
+            return Err(Error::invalid(
+                "view name",
+                "1 to 64 letters, digits, '_', '-' or '.', not starting with '.' (it names \
+                 output files)",
+                name,
+            ));
+        }
+        if !seen.insert(name) {
+            return Err(Error::invalid(
+                "view name",
+                "a name no other view has (it names output files)",
+                name,
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Refuses a start pose at which the CT's box projects onto no part of a view's detector (or
+/// lies behind its source): a registration from there could only wander (the measures see no
+/// CT), and it is nearly always a unit or frame mistake (metres for mm, the CT file's frame
+/// for the isocentre's).
+fn check_start_in_view(volume: &Volume<f32>, views: &[View], start: &Pose) -> Result<()> {
+    let g = &volume.grid;
+    let ct_from_index = g.ct_from_index();
+    let world_from_ct = start.world_from_ct();
+    let corners: Vec<nalgebra::Point3<f64>> = (0..8)
+        .map(|c| {
+            let idx = nalgebra::Vector4::new(
+                if c & 1 == 0 {
+                    -0.5
+                } else {
+                    g.dims[0] as f64 - 0.5
+                },
+                if c & 2 == 0 {
+                    -0.5
+                } else {
+                    g.dims[1] as f64 - 0.5
+                },
+                if c & 4 == 0 {
+                    -0.5
+                } else {
+                    g.dims[2] as f64 - 0.5
+                },
+                1.0,
+            );
+            world_from_ct * nalgebra::Point3::from((ct_from_index * idx).xyz())
+        })
+        .collect();
+    for v in views {
+        let (w, h) = (v.camera.width() as f64, v.camera.height() as f64);
+        let projected: Vec<_> = corners.iter().filter_map(|p| v.camera.project(p)).collect();
+        // With a corner behind the source the box straddles it: the CT fills the view.
+        let onto = projected.len() < corners.len() || {
+            let (lo_u, hi_u) = projected
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.x), b.max(p.x)));
+            let (lo_v, hi_v) = projected
+                .iter()
+                .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.y), b.max(p.y)));
+            hi_u >= -0.5 && lo_u <= w - 0.5 && hi_v >= -0.5 && lo_v <= h - 0.5
+        };
+        let in_front = !projected.is_empty();
+        if !(onto && in_front) {
+            return Err(Error::invalid(
+                "start pose",
+                format!(
+                    "a pose at which the CT projects onto view '{}''s detector (check the \
+                     start's units, mm, and its frame)",
+                    v.name
+                ),
+                start.params,
             ));
         }
     }
