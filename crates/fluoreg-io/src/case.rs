@@ -169,7 +169,7 @@ fn named(path: &Path, section: &str, source: IoError) -> IoError {
     IoError::Named {
         path: path.to_path_buf(),
         context: section.to_string(),
-        source: Box::new(source),
+        error: Box::new(source),
     }
 }
 

@@ -97,6 +97,12 @@ pub fn read_image(path: &Path, frame: u32) -> Result<XrayImage, IoError> {
         .map(|n| n.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
     let ext = |e: &str| name.ends_with(e);
+    if path.is_dir() {
+        return Err(IoError::format(
+            path,
+            "expected an image file, found a folder",
+        ));
+    }
     if !path.is_file() {
         return Err(IoError::io(
             path,

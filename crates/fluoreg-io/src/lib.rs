@@ -71,14 +71,15 @@ pub enum IoError {
         message: String,
     },
     /// A file named by another one (a case file's volume, image or mask) could not be used.
-    #[error("{}: {context}: {source}", path.display())]
+    // Not a `#[source]` either, for the same reason as `Io`.
+    #[error("{}: {context}: {error}", path.display())]
     Named {
         /// The naming file (the case file).
         path: PathBuf,
         /// Where in it the name is, e.g. `[[view]] 2 image`.
         context: String,
         /// What went wrong with the named file.
-        source: Box<IoError>,
+        error: Box<IoError>,
     },
     /// The data could not be encoded in the file's format.
     #[error("{}: {message}", path.display())]

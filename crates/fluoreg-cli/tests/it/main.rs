@@ -5,4 +5,5 @@ mod bench;
 mod common;
 mod demo;
 mod experiment;
+mod hostile;
 mod register;

@@ -1,0 +1,387 @@
+//! Hostile and nonsensical input (issue 18): every probe ends in exit 1 or 2 with a message
+//! naming the file and the field; no panic, no abort, no hang, nothing half-written.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use crate::common::{fluoreg, stderr};
+
+/// Run `fluoreg` with `args`; its exit code and stderr. A panic or an abort fails the test.
+fn run(args: &[&str]) -> (Option<i32>, String) {
+    let o = fluoreg(args);
+    let e = stderr(&o);
+    assert!(
+        !e.contains("panicked") && !e.contains("memory allocation"),
+        "{args:?}: {e}"
+    );
+    (o.status.code(), e)
+}
+
+/// Run `fluoreg` with `args` under an address-space limit of `gib` GiB (`ulimit -v`).
+fn run_limited(gib: u64, args: &[&str]) -> (Option<i32>, String) {
+    let script = format!("ulimit -v {}; exec \"$0\" \"$@\"", gib << 20);
+    let o = Command::new("sh")
+        .arg("-c")
+        .arg(script)
+        .arg(env!("CARGO_BIN_EXE_fluoreg"))
+        .args(args)
+        .output()
+        .expect("sh runs");
+    let e = stderr(&o);
+    assert!(
+        !e.contains("panicked") && !e.contains("memory allocation"),
+        "{args:?}: {e}"
+    );
+    (o.status.code(), e)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// A 16^3 volume of attenuation values (1/mm) with a bright off-centre block, `dir/v.mha`.
+fn volume(dir: &Path) -> PathBuf {
+    let path = dir.join("v.mha");
+    let mut bytes = b"ObjectType = Image\nNDims = 3\nDimSize = 16 16 16\nElementSpacing = 4 4 4\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n".to_vec();
+    for k in 0..16 {
+        for j in 0..16 {
+            for i in 0..16 {
+                let block = (3..9).contains(&i) && (5..12).contains(&j) && (2..10).contains(&k);
+                let v: f32 = if block { 0.05 } else { 0.01 };
+                bytes.extend(v.to_le_bytes());
+            }
+        }
+    }
+    std::fs::write(&path, bytes).unwrap();
+    path
+}
+
+/// A two-view case of `volume` in `dir` (targets rendered at a small offset), with `edit`
+/// applied to its text; the case file's path.
+fn case(dir: &Path, edit: impl Fn(String) -> String) -> PathBuf {
+    let vol = volume(dir);
+    for (name, primary) in [("ap.tif", "0"), ("lat.tif", "90")] {
+        let (code, e) = run(&[
+            "drr",
+            "--volume",
+            s(&vol),
+            "--values",
+            "mu",
+            "--detector-px",
+            "32",
+            "--pixel-mm",
+            "4",
+            "--primary-deg",
+            primary,
+            "--pose",
+            "2,1,0,1,0,0",
+            "--out",
+            s(&dir.join(name)),
+        ]);
+        assert_eq!(code, Some(0), "{e}");
+    }
+    let text = "[volume]\npath = \"v.mha\"\nvalues = \"mu\"\n\
+        [[view]]\nname = \"ap\"\nimage = \"ap.tif\"\npixel_spacing_mm = [4.0, 4.0]\n\
+        carm = { sid_mm = 850.0, sdd_mm = 1020.0, primary_deg = 0.0 }\n\
+        [[view]]\nname = \"lateral\"\nimage = \"lat.tif\"\npixel_spacing_mm = [4.0, 4.0]\n\
+        carm = { sid_mm = 850.0, sdd_mm = 1020.0, primary_deg = 90.0 }\n\
+        [start]\ntranslation_mm = [0.0, 0.0, 0.0]\nrotation_deg = [0.0, 0.0, 0.0]\n\
+        [method]\noptimizer = \"simplex\"\nlevels = 1\n";
+    let path = dir.join("case.toml");
+    std::fs::write(&path, edit(text.to_string())).unwrap();
+    path
+}
+
+#[test]
+fn overflowing_sizes_are_refused_by_every_command() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let nrrd = d.join("big.nrrd");
+    std::fs::write(
+        &nrrd,
+        "NRRD0004\ntype: short\ndimension: 3\nsizes: 2305843009213693952 4 4\nencoding: raw\nendian: little\n\n",
+    )
+    .unwrap();
+    let mha = d.join("big.mha");
+    std::fs::write(
+        &mha,
+        "ObjectType = Image\nNDims = 3\nDimSize = 2305843009213693952 4 4\nElementType = MET_SHORT\nElementDataFile = LOCAL\n",
+    )
+    .unwrap();
+    for (file, field) in [(&nrrd, "sizes"), (&mha, "DimSize")] {
+        for args in [
+            vec!["info", s(file)],
+            vec!["drr", "--volume", s(file), "--out", s(&d.join("o.tif"))],
+        ] {
+            let (code, e) = run(&args);
+            assert_eq!(code, Some(1), "{e}");
+            assert!(
+                e.contains(s(file)) && e.contains(field) && e.contains("voxels"),
+                "{e}"
+            );
+        }
+    }
+    assert!(!d.join("o.tif").exists());
+}
+
+#[cfg(target_os = "linux")]
+#[test]
+fn a_volume_larger_than_the_memory_is_an_error_not_an_abort() {
+    // 1024^3 int16 in a sparse file: within the voxel limit, but its 4 GiB of floats do not
+    // fit under a 3 GiB address-space limit (issue 18: exit 134, "memory allocation failed").
+    let dir = tempfile::tempdir().unwrap();
+    let raw = dir.path().join("v.raw");
+    std::fs::File::create(&raw)
+        .unwrap()
+        .set_len(2 << 30)
+        .unwrap();
+    let mhd = dir.path().join("v.mhd");
+    std::fs::write(
+        &mhd,
+        "ObjectType = Image\nNDims = 3\nDimSize = 1024 1024 1024\nElementType = MET_SHORT\nElementDataFile = v.raw\n",
+    )
+    .unwrap();
+    let (code, e) = run_limited(3, &["info", s(&mhd)]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(
+        e.contains("v.raw") && e.contains("not enough memory"),
+        "{e}"
+    );
+}
+
+#[cfg(unix)]
+#[test]
+fn a_fifo_named_like_a_volume_is_refused_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("v.mha");
+    assert!(Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap()
+        .success());
+    let (code, e) = run(&["info", s(&fifo)]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(e.contains("FIFO"), "{e}");
+}
+
+#[test]
+fn sizes_past_the_limits_are_refused_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let vol = volume(d);
+    let out = d.join("o.tif");
+    let (code, e) = run(&[
+        "drr",
+        "--volume",
+        s(&vol),
+        "--detector-px",
+        "100000",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(e.contains("detector size") && e.contains("pixels"), "{e}");
+    let (code, e) = run(&[
+        "experiment",
+        "two-view",
+        "--phantom-dims",
+        "3000",
+        "--out",
+        s(&d.join("x")),
+    ]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(e.contains("voxels") && !d.join("x").exists(), "{e}");
+    let c = case(d, |t| t.replace("levels = 1", "levels = 1\nlabels = 10001"));
+    let (code, e) = run(&["info", s(&c)]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(e.contains("labels") && e.contains("31"), "{e}");
+    let c = case(d, |t| {
+        t.replace("levels = 1", "levels = 1\nmetric = \"grad-ncc:1e9\"")
+    });
+    let (code, e) = run(&["info", s(&c)]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(e.contains("metric") && e.contains("SIGMA"), "{e}");
+    // The limits can be raised or lowered by name; a bad name is a usage error.
+    let (code, e) = run(&["--limit", "voxels=100", "info", s(&vol)]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(e.contains("the limit `voxels`"), "{e}");
+    let (code, e) = run(&["info", s(&vol), "--limit", "voxel=100"]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(e.contains("voxels, pixels, bytes, labels"), "{e}");
+}
+
+#[test]
+fn nonsense_in_a_case_file_is_refused_by_info_as_by_register() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let good = case(d, |t| t);
+    let (code, e) = run(&["info", s(&good)]);
+    assert_eq!(code, Some(0), "{e}");
+    let zero_mask = d.join("zero.png");
+    let (code, e) = run(&[
+        "drr",
+        "--volume",
+        s(&volume(d)),
+        "--values",
+        "mu",
+        "--detector-px",
+        "32",
+        "--pixel-mm",
+        "4",
+        "--pose",
+        "0,0,5000,0,0,0",
+        "--out",
+        s(&zero_mask),
+    ]);
+    assert_eq!(code, Some(0), "an all-zero DRR as a mask: {e}");
+    for (edit, expected) in [
+        ("name = \"lateral\"", "name = \"ap\"", "a name no other view has"),
+        ("name = \"lateral\"", "name = \"../../escape\"", "not starting with '.'"),
+        ("pixel_spacing_mm = [4.0, 4.0]\ncarm = { sid_mm = 850.0, sdd_mm = 1020.0, primary_deg = 90.0 }",
+         "pixel_spacing_mm = [1e30, 1e30]\ncarm = { sid_mm = 850.0, sdd_mm = 1020.0, primary_deg = 90.0 }",
+         "pixel_spacing_mm[0]"),
+        ("translation_mm = [0.0, 0.0, 0.0]", "translation_mm = [1e9, 0.0, 0.0]", "projects onto view"),
+        ("image = \"lat.tif\"", "image = \"lat.tif\"\nmask = \"zero.png\"", "keeps at least one pixel"),
+        ("image = \"lat.tif\"", "image = \"zero.png\"", "some contrast"),
+        ("values = \"mu\"", "values = \"hu\"\nmin_hu = nan", "min_hu"),
+    ]
+    .map(|(a, b, c)| ((a, b), c))
+    {
+        let (from, to) = edit;
+        let c = case(d, |t| {
+            assert!(t.contains(from), "{from}");
+            t.replacen(from, to, 1)
+        });
+        for command in ["info", "register"] {
+            let out = d.join("r");
+            let (code, e) = run(&[command, s(&c), "--out", s(&out)][..if command == "info" { 2 } else { 4 }]);
+            assert_eq!(code, Some(1), "{command} {to}: {e}");
+            assert!(e.contains("case.toml") && e.contains(expected), "{command} {to}: {e}");
+            assert!(!out.join("result.json").exists(), "{to}");
+        }
+    }
+}
+
+#[test]
+fn overflowing_values_are_errors_and_nothing_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let huge = d.join("huge.mha");
+    let mut bytes = b"ObjectType = Image\nNDims = 3\nDimSize = 8 8 8\nElementSpacing = 4 4 4\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n".to_vec();
+    bytes.extend((0..512).flat_map(|_| 3e38f32.to_le_bytes()));
+    std::fs::write(&huge, bytes).unwrap();
+    let out = d.join("o.tif");
+    let (code, e) = run(&[
+        "drr",
+        "--volume",
+        s(&huge),
+        "--values",
+        "mu",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(e.contains("huge.mha") && e.contains("too large"), "{e}");
+    assert!(!out.exists());
+    // Targets near f32's largest value under ssd (issue 18: `"cost": null`): either a
+    // finite cost in result.json or an error naming the cost, and then no result.
+    let c = case(d, |t| {
+        t.replace("levels = 1", "levels = 2\nmetric = \"ssd\"")
+    });
+    let big = d.join("big.mha");
+    let mut bytes = b"ObjectType = Image\nNDims = 2\nDimSize = 32 32\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n".to_vec();
+    bytes.extend((0..1024).flat_map(|i| ((3.4e38 * (i % 7) as f64 / 6.0) as f32).to_le_bytes()));
+    std::fs::write(&big, bytes).unwrap();
+    let text = std::fs::read_to_string(&c)
+        .unwrap()
+        .replace("ap.tif", "big.mha");
+    std::fs::write(&c, text).unwrap();
+    let r = d.join("r");
+    let (code, e) = run(&["register", s(&c), "--out", s(&r)]);
+    if code == Some(0) {
+        let result = crate::common::read_json(&r.join("result.json"));
+        let cost = &result["result"]["final_cost"];
+        assert!(cost.as_f64().is_some_and(f64::is_finite), "{cost}");
+    } else {
+        assert_eq!(code, Some(1), "{e}");
+        assert!(e.contains("cost"), "{e}");
+        assert!(!r.join("result.json").exists());
+    }
+}
+
+#[test]
+fn messages_are_clear_and_outputs_are_not_clobbered() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The OS's words once, not twice.
+    let missing = d.join("missing.mha");
+    let (code, e) = run(&["info", s(&missing)]);
+    assert_eq!(code, Some(1), "{e}");
+    assert_eq!(e.matches("No such file").count(), 1, "{e}");
+    // A named file's error once, after the naming file's context.
+    let c = case(d, |t| {
+        t.replace("image = \"ap.tif\"", "image = \"gone.tif\"")
+    });
+    let (_, e) = run(&["info", s(&c)]);
+    assert_eq!(e.matches("gone.tif").count(), 1, "{e}");
+    // --preview onto --out is refused before anything is rendered.
+    let vol = volume(d);
+    let out = d.join("o.png");
+    let (code, e) = run(&[
+        "drr",
+        "--volume",
+        s(&vol),
+        "--out",
+        s(&out),
+        "--preview",
+        s(&out),
+    ]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(!out.exists());
+    // A folder given as an image says so.
+    let c = case(d, |t| t.replace("image = \"ap.tif\"", "image = \"sub\""));
+    std::fs::create_dir(d.join("sub")).unwrap();
+    let (_, e) = run(&["info", s(&c)]);
+    assert!(e.contains("found a folder"), "{e}");
+}
+
+#[test]
+fn a_closed_stdout_ends_the_report_not_the_process() {
+    let dir = tempfile::tempdir().unwrap();
+    let vol = volume(dir.path());
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fluoreg"))
+        .args(["info", s(&vol)])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take()); // as `| head -0` would
+    let o = child.wait_with_output().unwrap();
+    let e = stderr(&o);
+    assert!(!e.contains("panicked"), "{e}");
+    assert_eq!(o.status.code(), Some(0), "{e}");
+}
+
+#[test]
+fn outputs_of_an_earlier_run_in_the_folder_are_listed() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let out = d.join("r");
+    let c = case(d, |t| {
+        t.replace("levels = 1", "levels = 1\nmax_iterations_per_level = 2")
+    });
+    let (code, e) = run(&["register", s(&c), "--out", s(&out)]);
+    assert_eq!(code, Some(0), "{e}");
+    assert!(!e.contains("earlier run"), "{e}");
+    let renamed = std::fs::read_to_string(&c)
+        .unwrap()
+        .replace("\"lateral\"", "\"side\"");
+    std::fs::write(&c, renamed).unwrap();
+    let (code, e) = run(&["register", s(&c), "--out", s(&out)]);
+    assert_eq!(code, Some(0), "{e}");
+    assert!(
+        e.contains("earlier run") && e.contains("drr_lateral_found.png"),
+        "{e}"
+    );
+    assert!(!e.contains("drr_side_found.png"), "{e}");
+}
