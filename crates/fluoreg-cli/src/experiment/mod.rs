@@ -206,6 +206,15 @@ fn check_values(args: &ExperimentArgs) -> Result<()> {
             bail!("{name}: expected a finite value > 0, got {value}");
         }
     }
+    for (name, mm) in [
+        ("--phantom-voxel-mm", args.phantom_voxel_mm),
+        ("--pixel-mm", args.pixel_mm),
+    ] {
+        fluoreg::limits::check_spacing(name, mm)?;
+    }
+    let limits = fluoreg::Limits::current();
+    limits.volume("--phantom-dims", &[args.phantom_dims; 3], 4)?;
+    limits.image("--detector-px", &[args.detector_px; 2], 4)?;
     if args.sdd_mm <= args.sid_mm {
         bail!(
             "--sdd-mm: expected the detector beyond the isocentre (> --sid-mm = {}), got {}",

@@ -271,6 +271,21 @@ mod real_data {
             let name = files[k].file_name().unwrap().to_string_lossy().into_owned();
             assert!(e.contains(&name), "slice {k} cut at {keep}: {e}");
         }
+        // Columns = 0 in every slice (issue 18: a panic inside the JPEG 2000 adapter).
+        let (dir, files) = copy_series(&series, &[]);
+        for f in &files {
+            let mut obj = dicom_object::open_file(f).unwrap();
+            obj.put(dicom_core::DataElement::new(
+                dicom_dictionary_std::tags::COLUMNS,
+                dicom_core::VR::US,
+                dicom_core::PrimitiveValue::from(0u16),
+            ));
+            obj.write_to_file(f).unwrap();
+        }
+        let e = fluoreg_io::read_dicom_series(dir.path(), None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("Columns"), "{e}");
         // The last slice without its pixels.
         let (dir, files) = copy_series(&series, &[]);
         let last = files.last().unwrap();

@@ -1,5 +1,6 @@
 //! Integration tests of the whole pipeline on the built-in phantom.
 
+mod finite;
 mod metrics;
 
 use fluoreg::eval::{mean_projection_error, mean_tre, target_points};
