@@ -105,13 +105,10 @@ proptest! {
         options.labels = 3;
         options.max_iterations_per_level = Some(3);
         let start = Pose::new(start, volume.grid.centre_in_ct());
-        match fluoreg::register(&volume, &views, &start, &options, &mut |_| {}) {
-            Ok(r) => {
-                prop_assert!(r.final_cost.is_finite(), "{optimizer}: cost {}", r.final_cost);
-                prop_assert!(r.pose.params.iter().all(|p| p.is_finite()), "{:?}", r.pose.params);
-            }
-            // A refusal is allowed (the spec: a finite result or a clear error).
-            Err(_) => {}
+        // A refusal is allowed (the spec: a finite result or a clear error).
+        if let Ok(r) = fluoreg::register(&volume, &views, &start, &options, &mut |_| {}) {
+            prop_assert!(r.final_cost.is_finite(), "{optimizer}: cost {}", r.final_cost);
+            prop_assert!(r.pose.params.iter().all(|p| p.is_finite()), "{:?}", r.pose.params);
         }
     }
 }
