@@ -347,9 +347,7 @@ pub fn parse_case(path: &Path, text: &str) -> Result<CaseFile, IoError> {
 
 /// Read and check a case file and everything it names.
 pub fn load_case(path: &Path) -> Result<Case, IoError> {
-    let bytes = crate::limits::read_file(path)?;
-    let text = String::from_utf8(bytes)
-        .map_err(|e| IoError::format(path, format!("expected UTF-8 text (TOML): {e}")))?;
+    let text = crate::limits::read_text(path)?;
     let file = parse_case(path, &text)?;
     let checked = check_values(path, &file)?;
     let volume_path = resolve(path, &file.volume.path);

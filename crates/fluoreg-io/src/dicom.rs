@@ -540,6 +540,7 @@ fn detector_spacing(object: &DefaultDicomObject, path: &Path) -> Option<[f64; 2]
 /// that for every file larger values mean more attenuation. Errors name the file and the
 /// attribute: no pixel data, colour images, a frame past the last, non-finite values.
 pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> {
+    crate::limits::regular_file(path)?;
     let object = open_file(path)
         .map_err(|e| IoError::format(path, format!("not a readable DICOM file: {e}")))?;
     if object

@@ -4,7 +4,7 @@
 //! replaced: an interruption can leave at most a partial last line, which the reader skips.
 
 use std::fs::File;
-use std::io::{BufRead, BufReader};
+use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
 
 use fluoreg::eval::experiment::{CasePlan, Protocol, RunOutcome};
@@ -269,6 +269,9 @@ pub fn plan_from(config: &Config) -> Result<CasePlan, fluoreg::Error> {
     Ok(plan)
 }
 
+/// The longest line of `runs.jsonl` read as a record.
+const MAX_RUN_LINE_BYTES: u64 = 1 << 20;
+
 /// The settings file of an experiment folder.
 pub const MANIFEST: &str = "experiment.json";
 /// The run records of an experiment folder.
@@ -277,7 +280,7 @@ pub const RUNS: &str = "runs.jsonl";
 /// The manifest of the experiment folder `dir`.
 pub fn read_manifest(dir: &Path) -> Result<Manifest, IoError> {
     let path = dir.join(MANIFEST);
-    let text = std::fs::read_to_string(&path).map_err(|e| IoError::io(&path, e))?;
+    let text = crate::limits::read_text(&path)?;
     serde_json::from_str(&text).map_err(|e| {
         IoError::format(
             &path,
@@ -305,13 +308,22 @@ pub fn read_runs(path: &Path) -> Result<(Vec<RunRecord>, u64), IoError> {
     let mut pending_error: Option<IoError> = None;
     loop {
         let mut line = String::new();
-        let n = reader
+        // One record is about a kilobyte; a longer line is damage, refused before it fills
+        // the memory.
+        let n = (&mut reader)
+            .take(MAX_RUN_LINE_BYTES + 1)
             .read_line(&mut line)
             .map_err(|e| IoError::io(path, e))?;
         if n == 0 {
             break;
         }
         line_no += 1;
+        if n as u64 > MAX_RUN_LINE_BYTES {
+            return Err(IoError::format(
+                path,
+                format!("line {line_no}: longer than {MAX_RUN_LINE_BYTES} bytes, not a run record"),
+            ));
+        }
         if let Some(e) = pending_error.take() {
             return Err(e);
         }
@@ -430,5 +442,9 @@ mod tests {
         let err = read_runs(&path).unwrap_err().to_string();
         assert!(err.contains("line 2"), "{err}");
         assert!((record.outcome().final_pe_px - 0.15).abs() < 1e-12);
+        // A line of megabytes is refused, not read into memory whole.
+        std::fs::write(&path, format!("{line}{}\n{line}", "x".repeat(3 << 20))).unwrap();
+        let err = read_runs(&path).unwrap_err().to_string();
+        assert!(err.contains("line 2: longer than"), "{err}");
     }
 }

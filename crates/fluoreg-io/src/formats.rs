@@ -54,7 +54,11 @@ pub fn volume_format(path: &Path) -> Result<VolumeFormat, IoError> {
 /// defines them (Hounsfield units for a CT: NIfTI scl_slope/scl_inter, DICOM
 /// RescaleSlope/Intercept applied). `series_uid` picks one series of a DICOM folder.
 pub fn read_volume(path: &Path, series_uid: Option<&str>) -> Result<Volume<f32>, IoError> {
-    let volume = match volume_format(path)? {
+    let format = volume_format(path)?;
+    if format != VolumeFormat::DicomSeries {
+        crate::limits::regular_file(path)?;
+    }
+    let volume = match format {
         VolumeFormat::Nifti => crate::read_nifti(path)?,
         VolumeFormat::MetaImage => crate::read_mha_volume(path)?,
         VolumeFormat::Nrrd => crate::read_nrrd(path)?,
@@ -97,18 +101,7 @@ pub fn read_image(path: &Path, frame: u32) -> Result<XrayImage, IoError> {
         .map(|n| n.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
     let ext = |e: &str| name.ends_with(e);
-    if path.is_dir() {
-        return Err(IoError::format(
-            path,
-            "expected an image file, found a folder",
-        ));
-    }
-    if !path.is_file() {
-        return Err(IoError::io(
-            path,
-            std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
-        ));
-    }
+    crate::limits::regular_file(path)?;
     let image = if ext(".dcm") || ext(".dicom") || is_dicom(path) {
         let d = crate::read_dicom_image(path, frame)?;
         return Ok(XrayImage {

@@ -53,10 +53,9 @@ pub(crate) fn reserve<T>(
     fluoreg::limits::reserve(v, additional, what).map_err(|e| in_file(path, e))
 }
 
-/// The bytes of the regular file `path` (not a folder, FIFO or device: those could hang or
-/// never end), refused before reading when it holds more than the `bytes` limit allows or the
-/// memory cannot be had.
-pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, IoError> {
+/// The metadata of `path` when it is a regular file; an error naming what it is otherwise (a
+/// FIFO or a device would block a reader or never end; a folder is not a file).
+pub(crate) fn regular_file(path: &Path) -> Result<std::fs::Metadata, IoError> {
     let meta = std::fs::metadata(path).map_err(|e| IoError::io(path, e))?;
     if !meta.is_file() {
         let what = if meta.is_dir() {
@@ -69,6 +68,14 @@ pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, IoError> {
             format!("expected a file, found {what}"),
         ));
     }
+    Ok(meta)
+}
+
+/// The bytes of the regular file `path` (not a folder, FIFO or device: those could hang or
+/// never end), refused before reading when it holds more than the `bytes` limit allows or the
+/// memory cannot be had.
+pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, IoError> {
+    let meta = regular_file(path)?;
     let max = Limits::current().max_bytes;
     if meta.len() > max.saturating_add(1 << 20) {
         return Err(IoError::unsupported(
@@ -89,6 +96,26 @@ pub(crate) fn read_file(path: &Path) -> Result<Vec<u8>, IoError> {
         .read_to_end(&mut bytes)
         .map_err(|e| IoError::io(path, e))?;
     Ok(bytes)
+}
+
+/// The largest text file fluoreg reads (a case file, an experiment's manifest): 16 MiB, far
+/// above any real one, so that a wrong path to a big binary file is refused at once.
+pub(crate) const MAX_TEXT_BYTES: u64 = 16 << 20;
+
+/// The text of the regular file `path` (UTF-8, at most [`MAX_TEXT_BYTES`]).
+pub(crate) fn read_text(path: &Path) -> Result<String, IoError> {
+    let meta = regular_file(path)?;
+    if meta.len() > MAX_TEXT_BYTES {
+        return Err(IoError::format(
+            path,
+            format!(
+                "expected a text file of at most {MAX_TEXT_BYTES} bytes, found {} bytes",
+                meta.len()
+            ),
+        ));
+    }
+    String::from_utf8(read_file(path)?)
+        .map_err(|e| IoError::format(path, format!("expected UTF-8 text: {e}")))
 }
 
 /// Read a decompressing stream to its end, refusing it as soon as it yields more than

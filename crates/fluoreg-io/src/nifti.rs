@@ -25,6 +25,7 @@ use crate::IoError;
 /// [`fluoreg::Grid3`]. Errors name the file and the field: a 4D volume, an unsupported data
 /// type, a non-positive spacing, a sheared affine, non-finite voxels, a truncated file.
 pub fn read_nifti(path: &Path) -> Result<Volume<f32>, IoError> {
+    crate::limits::regular_file(path)?;
     if let Some(bytes) = nifti2_bytes(path)? {
         return read_nifti2(path, &bytes);
     }

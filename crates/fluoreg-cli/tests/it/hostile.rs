@@ -153,15 +153,21 @@ fn a_volume_larger_than_the_memory_is_an_error_not_an_abort() {
 #[test]
 fn a_fifo_named_like_a_volume_is_refused_at_once() {
     let dir = tempfile::tempdir().unwrap();
-    let fifo = dir.path().join("v.mha");
-    assert!(Command::new("mkfifo")
-        .arg(&fifo)
-        .status()
-        .unwrap()
-        .success());
-    let (code, e) = run(&["info", s(&fifo)]);
-    assert_eq!(code, Some(1), "{e}");
-    assert!(e.contains("FIFO"), "{e}");
+    // Each reader would block on a FIFO with no writer (issue 18: `.mha` hung; so did
+    // `.nii`): refused at once, whatever the name says.
+    for name in [
+        "v.mha", "v.nii", "v.nii.gz", "v.nrrd", "x.png", "x.tif", "x.dcm", "c.toml",
+    ] {
+        let fifo = dir.path().join(name);
+        assert!(Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success());
+        let (code, e) = run(&["info", s(&fifo)]);
+        assert_eq!(code, Some(1), "{name}: {e}");
+        assert!(e.contains(name) && e.contains("FIFO"), "{name}: {e}");
+    }
 }
 
 #[test]
