@@ -138,7 +138,7 @@ fn rescale(obj: &DefaultDicomObject, path: &Path) -> Result<(f64, f64), IoError>
 }
 
 /// Whether `path` starts like a DICOM Part 10 file (the "DICM" marker after the preamble).
-fn has_dicom_marker(path: &Path) -> bool {
+pub(crate) fn has_dicom_marker(path: &Path) -> bool {
     let mut head = [0u8; 132];
     std::fs::File::open(path)
         .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))

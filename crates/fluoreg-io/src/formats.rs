@@ -83,14 +83,6 @@ pub struct XrayImage {
     pub pixel_spacing_mm: Option<[f64; 2]>,
 }
 
-fn is_dicom(path: &Path) -> bool {
-    let mut head = [0u8; 132];
-    std::fs::File::open(path)
-        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))
-        .is_ok()
-        && &head[128..132] == b"DICM"
-}
-
 /// Read an X-ray image: PNG (8 or 16-bit grey), TIFF (8, 16 or 32-bit grey, float included),
 /// DICOM (frame `frame` of CR, DX, XA, RF; MONOCHROME1 inverted, see
 /// [`crate::read_dicom_image`]) or 2D MetaImage. Values are as stored otherwise. Colour images
@@ -102,7 +94,7 @@ pub fn read_image(path: &Path, frame: u32) -> Result<XrayImage, IoError> {
         .unwrap_or_default();
     let ext = |e: &str| name.ends_with(e);
     crate::limits::regular_file(path)?;
-    let image = if ext(".dcm") || ext(".dicom") || is_dicom(path) {
+    let image = if ext(".dcm") || ext(".dicom") || crate::dicom::has_dicom_marker(path) {
         let d = crate::read_dicom_image(path, frame)?;
         return Ok(XrayImage {
             image: d.image,
