@@ -43,17 +43,20 @@ impl Grid3 {
         crate::limits::Limits::current().volume("dims", &dims, 4)?;
         for axis in 0..3 {
             let s = spacing_mm[axis];
-            if !(s.is_finite() && s > 0.0) {
+            // Wide numeric bounds (inputs are held to `limits::PLAUSIBLE_SPACING_MM`; pyramid
+            // levels go coarser): beyond them the renderers' f64 arithmetic loses the digits
+            // of a voxel (Siddon gave negative line integrals at spacings of 1e20 mm).
+            if !(s.is_finite() && (1e-6..=1e6).contains(&s)) {
                 return Err(Error::invalid(
                     format!("spacing[{axis}]"),
-                    "a finite spacing > 0 mm",
+                    "a spacing from 1e-6 to 1e6 mm",
                     s,
                 ));
             }
-            if !origin_mm[axis].is_finite() {
+            if !(origin_mm[axis].is_finite() && origin_mm[axis].abs() <= 1e9) {
                 return Err(Error::invalid(
                     format!("origin[{axis}]"),
-                    "a finite position in mm",
+                    "a finite position within 1e9 mm",
                     origin_mm[axis],
                 ));
             }

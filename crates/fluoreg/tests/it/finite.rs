@@ -55,7 +55,7 @@ proptest! {
         log_mu in -20i32..30,
         t in prop::array::uniform3(-2000.0f64..2000.0),
         r in prop::array::uniform3(-360.0f64..360.0),
-        log_spacing in -3i32..2,
+        log_spacing in -6i32..7,
     ) {
         let spacing = 10f64.powi(log_spacing);
         let grid = Grid3::new([6, 5, 4], Vector3::repeat(spacing), Vector3::zeros(), Matrix3::identity()).unwrap();
@@ -73,6 +73,17 @@ proptest! {
         for renderer in &renderers {
             let drr = render(renderer.as_ref(), &camera, &pose.world_from_ct(), DrrValue::LineIntegral);
             prop_assert!(drr.data.iter().all(|v| v.is_finite()), "mu {mu}, spacing {spacing}");
+        }
+        // A volume of non-negative values never gives a negative line integral (issue 18:
+        // Siddon did, at spacings of 1e20 mm).
+        let positive = Volume::new(volume.grid.clone(), volume.data.iter().map(|v| v.abs()).collect()).unwrap();
+        let renderers: Vec<Box<dyn Renderer>> = vec![
+            Box::new(RayMarcher::new(&positive, None).unwrap()),
+            Box::new(Siddon::new(&positive).unwrap()),
+        ];
+        for renderer in &renderers {
+            let drr = render(renderer.as_ref(), &camera, &pose.world_from_ct(), DrrValue::LineIntegral);
+            prop_assert!(drr.data.iter().all(|&v| v >= 0.0), "mu {mu}, spacing {spacing}");
         }
     }
 }
