@@ -54,6 +54,10 @@ pub const MIN_SAMPLE_RAYS: usize = 64;
 pub const STAGED_EXTRA_LEVELS: usize = 1;
 /// The staged MRF's coarsest detector keeps at least this many pixels a side.
 pub const STAGED_COARSEST_SIDE: usize = 16;
+/// The largest CMA-ES population: a generation renders one DRR per offspring and view (the
+/// default population for six parameters is 9).
+pub const MAX_CMAES_POPULATION: usize = 1000;
+
 /// The staged MRF's labels per parameter on its levels after the coarsest.
 pub const STAGED_FINE_LABELS: usize = 3;
 /// The staged MRF's finish on the finest `levels - 1` levels: the simplex, which needed
@@ -187,17 +191,37 @@ impl RegistrationOptions {
                 ));
             }
         }
-        if !(self.coarse_tolerance_factor.is_finite() && self.coarse_tolerance_factor >= 1.0) {
+        // A search wider than a metre or half a turn is no longer a registration's: the CT
+        // leaves every view long before.
+        for (i, &r) in self.ranges.iter().enumerate() {
+            let (max, unit) = if i < 3 {
+                (1000.0, "mm")
+            } else {
+                (180.0, "degrees")
+            };
+            if r > max {
+                return Err(Error::invalid(
+                    format!("ranges[{i}]"),
+                    format!("at most {max} {unit}"),
+                    r,
+                ));
+            }
+        }
+        if !(self.coarse_tolerance_factor.is_finite()
+            && (1.0..=100.0).contains(&self.coarse_tolerance_factor))
+        {
             return Err(Error::invalid(
                 "coarse_tolerance_factor",
-                "a finite factor >= 1",
+                "a factor from 1 to 100",
                 self.coarse_tolerance_factor,
             ));
         }
-        if !(self.step_fraction.is_finite() && self.step_fraction > 0.0) {
+        // From a hundred samples per voxel to one per ten voxels: beyond, the marcher either
+        // takes hours or skips whole structures.
+        if !(self.step_fraction.is_finite() && (0.01..=10.0).contains(&self.step_fraction)) {
             return Err(Error::invalid(
                 "step_fraction",
-                "a finite fraction > 0",
+                "a fraction of the voxel from 0.01 to 10",
                 self.step_fraction,
             ));
         }
@@ -211,10 +235,13 @@ impl RegistrationOptions {
         if self.max_iterations_per_level == Some(0) {
             return Err(Error::invalid("max_iterations_per_level", "at least 1", 0));
         }
-        if self.cmaes_population.is_some_and(|p| p < 2) {
+        if self
+            .cmaes_population
+            .is_some_and(|p| !(2..=MAX_CMAES_POPULATION).contains(&p))
+        {
             return Err(Error::invalid(
                 "cmaes_population",
-                "at least 2 offspring",
+                format!("2 to {MAX_CMAES_POPULATION} offspring (each a DRR per view)"),
                 self.cmaes_population,
             ));
         }
@@ -374,5 +401,64 @@ mod tests {
         o.metric = MetricChoice::LocalNcc { patch: 4 };
         let e = o.validate().unwrap_err().to_string();
         assert!(e.contains("odd PATCH"), "{e}");
+    }
+
+    #[test]
+    fn settings_that_would_abort_or_never_end_are_refused() {
+        // Issue 18's probes: each ran (or aborted allocating 4 GB) before.
+        let d = RegistrationOptions::default;
+        for (o, field) in [
+            (
+                RegistrationOptions {
+                    cmaes_population: Some(1_000_000_000),
+                    ..d()
+                },
+                "cmaes_population",
+            ),
+            (
+                RegistrationOptions {
+                    step_fraction: 1e-30,
+                    ..d()
+                },
+                "step_fraction",
+            ),
+            (
+                RegistrationOptions {
+                    step_fraction: 1e30,
+                    ..d()
+                },
+                "step_fraction",
+            ),
+            (
+                RegistrationOptions {
+                    coarse_tolerance_factor: 1e300,
+                    ..d()
+                },
+                "coarse_tolerance_factor",
+            ),
+            (
+                RegistrationOptions {
+                    ranges: [1e300; 6],
+                    ..d()
+                },
+                "ranges[0]",
+            ),
+            (
+                RegistrationOptions {
+                    labels: 10_001,
+                    ..d()
+                },
+                "labels",
+            ),
+        ] {
+            let e = o.validate().unwrap_err().to_string();
+            assert!(e.contains(field), "{field}: {e}");
+        }
+        assert!(RegistrationOptions {
+            cmaes_population: Some(MAX_CMAES_POPULATION),
+            ..d()
+        }
+        .validate()
+        .is_ok());
     }
 }
