@@ -353,16 +353,18 @@ fn messages_are_clear_and_outputs_are_not_clobbered() {
 
 #[test]
 fn a_closed_stdout_ends_the_report_not_the_process() {
+    // `fluoreg info F | head -0`, without the race: the pipe's reading end is closed before
+    // the process starts (issue 18: a panic, "failed printing to stdout: Broken pipe").
     let dir = tempfile::tempdir().unwrap();
     let vol = volume(dir.path());
-    let mut child = Command::new(env!("CARGO_BIN_EXE_fluoreg"))
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let o = Command::new(env!("CARGO_BIN_EXE_fluoreg"))
         .args(["info", s(&vol)])
-        .stdout(Stdio::piped())
+        .stdout(writer)
         .stderr(Stdio::piped())
-        .spawn()
+        .output()
         .unwrap();
-    drop(child.stdout.take()); // as `| head -0` would
-    let o = child.wait_with_output().unwrap();
     let e = stderr(&o);
     assert!(!e.contains("panicked"), "{e}");
     assert_eq!(o.status.code(), Some(0), "{e}");
