@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use dicom_dictionary_std::tags;
-use dicom_object::{open_file, DefaultDicomObject};
+use dicom_object::DefaultDicomObject;
 use dicom_pixeldata::{ConvertOptions, ModalityLutOption, PixelDecoder, VoiLutOption};
 use fluoreg::{Grid3, Image2, Volume};
 use nalgebra::{Matrix3, Vector3};
@@ -137,6 +137,20 @@ fn rescale(obj: &DefaultDicomObject, path: &Path) -> Result<(f64, f64), IoError>
     Ok((slope, intercept))
 }
 
+/// The DICOM file `path` parsed by dicom-rs (the inner result), after its element lengths
+/// were checked against its size (`dicom_lengths`: a declared length past the end is refused,
+/// the outer error, before dicom-rs zero-fills it).
+fn open_checked(
+    path: &Path,
+) -> Result<Result<DefaultDicomObject, dicom_object::ReadError>, IoError> {
+    let bytes = crate::limits::read_file(path)?;
+    crate::dicom_lengths::check_element_lengths(path, &bytes)?;
+    // `Auto`: the 128-byte preamble is detected (a file without one reads too).
+    Ok(dicom_object::OpenFileOptions::new()
+        .read_preamble(dicom_object::file::ReadPreamble::Auto)
+        .from_reader(&bytes[..]))
+}
+
 /// Whether `path` starts like a DICOM Part 10 file (the "DICM" marker after the preamble).
 pub(crate) fn has_dicom_marker(path: &Path) -> bool {
     let mut head = [0u8; 132];
@@ -151,7 +165,7 @@ pub(crate) fn has_dicom_marker(path: &Path) -> bool {
 /// image whose pixel data is missing, is an error naming it: dropping it silently would make a
 /// thinner volume, or an uneven spacing blamed on its neighbour.
 fn read_slice(path: &Path) -> Result<Option<(String, Slice)>, IoError> {
-    let object = match open_file(path) {
+    let object = match open_checked(path)? {
         Ok(object) => object,
         Err(e) if has_dicom_marker(path) => {
             return Err(IoError::format(
@@ -541,7 +555,7 @@ fn detector_spacing(object: &DefaultDicomObject, path: &Path) -> Option<[f64; 2]
 /// attribute: no pixel data, colour images, a frame past the last, non-finite values.
 pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> {
     crate::limits::regular_file(path)?;
-    let object = open_file(path)
+    let object = open_checked(path)?
         .map_err(|e| IoError::format(path, format!("not a readable DICOM file: {e}")))?;
     if object
         .element_opt(tags::PIXEL_DATA)

@@ -18,6 +18,7 @@ mod atomic;
 mod bytes;
 pub mod case;
 mod dicom;
+mod dicom_lengths;
 pub mod experiment;
 mod formats;
 mod header;
