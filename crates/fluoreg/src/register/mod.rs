@@ -439,26 +439,17 @@ fn check_start_in_view(volume: &Volume<f32>, views: &[View], start: &Pose) -> Re
     let g = &volume.grid;
     let ct_from_index = g.ct_from_index();
     let world_from_ct = start.world_from_ct();
+    // Corner `c` of the box takes the low or high face on axis `a` by bit `a` of `c`.
+    let face = |c: usize, a: usize| {
+        if c & (1 << a) == 0 {
+            -0.5
+        } else {
+            g.dims[a] as f64 - 0.5
+        }
+    };
     let corners: Vec<nalgebra::Point3<f64>> = (0..8)
         .map(|c| {
-            let idx = nalgebra::Vector4::new(
-                if c & 1 == 0 {
-                    -0.5
-                } else {
-                    g.dims[0] as f64 - 0.5
-                },
-                if c & 2 == 0 {
-                    -0.5
-                } else {
-                    g.dims[1] as f64 - 0.5
-                },
-                if c & 4 == 0 {
-                    -0.5
-                } else {
-                    g.dims[2] as f64 - 0.5
-                },
-                1.0,
-            );
+            let idx = nalgebra::Vector4::new(face(c, 0), face(c, 1), face(c, 2), 1.0);
             world_from_ct * nalgebra::Point3::from((ct_from_index * idx).xyz())
         })
         .collect();
