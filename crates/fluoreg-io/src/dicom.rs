@@ -100,6 +100,7 @@ fn int(
 
 /// Stored pixel values of one frame, as `f32`, with no rescale and no window applied.
 fn raw_frame(obj: &DefaultDicomObject, frame: u32, path: &Path) -> Result<Vec<f32>, IoError> {
+    check_native_pixel_length(obj, path)?;
     let decoded = obj
         .decode_pixel_data()
         .map_err(|e| IoError::format(path, format!("PixelData: cannot decode: {e}")))?;
@@ -123,6 +124,49 @@ fn raw_frame(obj: &DefaultDicomObject, frame: u32, path: &Path) -> Result<Vec<f3
                 format!("PixelData frame {frame}: cannot convert: {e}"),
             )
         })
+}
+
+/// Refuses native (uncompressed) pixel data shorter than its attributes say, before the
+/// decoder allocates the whole image for it: a few hundred bytes that claim 16384^2 pixels
+/// would otherwise cost a gigabyte (found by fuzzing). Encapsulated (compressed) data has no
+/// such bound beyond the limits.
+fn check_native_pixel_length(obj: &DefaultDicomObject, path: &Path) -> Result<(), IoError> {
+    let Some(len) = obj
+        .element_opt(tags::PIXEL_DATA)
+        .ok()
+        .flatten()
+        .and_then(|e| e.header().len.get())
+    else {
+        return Ok(()); // encapsulated (undefined length) or absent: the decoder says
+    };
+    let attribute = |tag, default: u64| {
+        obj.element_opt(tag)
+            .ok()
+            .flatten()
+            .and_then(|e| e.to_int::<u64>().ok())
+            .unwrap_or(default)
+    };
+    let bits: u128 = [
+        attribute(tags::ROWS, 0),
+        attribute(tags::COLUMNS, 0),
+        attribute(tags::NUMBER_OF_FRAMES, 1),
+        attribute(tags::SAMPLES_PER_PIXEL, 1),
+        attribute(tags::BITS_ALLOCATED, 16),
+    ]
+    .iter()
+    .map(|&v| v as u128)
+    .product();
+    let needed = bits.div_ceil(8);
+    if (len as u128) < needed {
+        return Err(IoError::format(
+            path,
+            format!(
+                "PixelData: {len} bytes, but Rows x Columns x NumberOfFrames x SamplesPerPixel x \
+                 BitsAllocated need {needed} (truncated or damaged)"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 fn rescale(obj: &DefaultDicomObject, path: &Path) -> Result<(f64, f64), IoError> {

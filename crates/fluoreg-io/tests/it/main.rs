@@ -323,5 +323,22 @@ mod real_data {
                 "{e}"
             );
         }
+        // Native pixel data far shorter than Rows x Columns say: refused before the decoder
+        // allocates the whole image.
+        let path = dir.path().join("short.dcm");
+        let mut obj = dicom_object::open_file(data().join("chest_xray_cr.dcm")).unwrap();
+        obj.put(DataElement::new(
+            dicom_dictionary_std::tags::PIXEL_DATA,
+            VR::OW,
+            PrimitiveValue::U16(vec![7u16; 50].into()),
+        ));
+        obj.write_to_file(&path).unwrap();
+        let e = fluoreg_io::read_dicom_image(&path, 0)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("short.dcm") && e.contains("PixelData: 100 bytes"),
+            "{e}"
+        );
     }
 }
