@@ -208,6 +208,14 @@ pub fn try_vec<T: Clone>(len: usize, value: T, what: &str) -> Result<Vec<T>> {
     Ok(v)
 }
 
+/// A copy of `v`, or an error naming `what` when the memory cannot be had.
+pub fn try_copy<T: Clone>(v: &[T], what: &str) -> Result<Vec<T>> {
+    let mut out = Vec::new();
+    reserve(&mut out, v.len(), what)?;
+    out.extend_from_slice(v);
+    Ok(out)
+}
+
 /// Reserve room for `additional` more elements in `v`, or an error naming `what`.
 pub fn reserve<T>(v: &mut Vec<T>, additional: usize, what: &str) -> Result<()> {
     v.try_reserve_exact(additional)
@@ -271,5 +279,6 @@ mod tests {
         let e = try_vec(usize::MAX / 8, 0u64, "the test buffer").unwrap_err();
         assert!(e.to_string().contains("the test buffer"), "{e}");
         assert_eq!(try_vec(3, 1.5f32, "x").unwrap(), vec![1.5; 3]);
+        assert_eq!(try_copy(&[1, 2, 3], "x").unwrap(), vec![1, 2, 3]);
     }
 }

@@ -114,7 +114,8 @@ pub fn downsample_volume(volume: &Volume<f32>) -> Result<Volume<f32>> {
         ));
     }
     let kernel = gaussian_kernel(1.0);
-    let mut data = volume.data.clone();
+    // Volume-sized buffers are reserved fallibly: memory that is not there is an error.
+    let mut data = crate::limits::try_copy(&volume.data, "a pyramid level's volume")?;
     // Blur along each axis in turn; each line is independent.
     for axis in 0..3 {
         let (n, stride) = match axis {
@@ -122,7 +123,7 @@ pub fn downsample_volume(volume: &Volume<f32>) -> Result<Volume<f32>> {
             1 => (ny, nx),
             _ => (nz, nx * ny),
         };
-        let src = data.clone();
+        let src = crate::limits::try_copy(&data, "a pyramid level's volume")?;
         let lines: Vec<usize> = (0..g.len()).filter(|&i| (i / stride) % n == 0).collect();
         let blurred: Vec<(usize, Vec<f32>)> = lines
             .par_iter()
@@ -140,7 +141,8 @@ pub fn downsample_volume(volume: &Volume<f32>) -> Result<Volume<f32>> {
         }
     }
     let at = |i: usize, j: usize, k: usize| data[i + nx * (j + ny * k)];
-    let mut out = vec![0.0f32; dims.iter().product()];
+    let mut out =
+        crate::limits::try_vec(dims.iter().product(), 0.0f32, "a pyramid level's volume")?;
     out.par_chunks_mut(dims[0] * dims[1])
         .enumerate()
         .for_each(|(k, slice)| {

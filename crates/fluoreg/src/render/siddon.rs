@@ -78,7 +78,7 @@ impl Siddon {
         let empty: Vec<bool> = nonzero.into_iter().map(|n| !n).collect();
         Ok(Self {
             grid: volume.grid.clone(),
-            data: volume.data.clone(),
+            data: crate::limits::try_copy(&volume.data, "Siddon's volume")?,
             content_lo,
             content_hi,
             block_distance: super::march::block_distances(&empty, block_dims),
