@@ -345,6 +345,12 @@ pub fn read_runs(path: &Path) -> Result<(Vec<RunRecord>, u64), IoError> {
     Ok((records, good_len))
 }
 
+/// Whether run `run` belongs to `shard` (`[i, n]`, 1-based: the runs k with k mod n = i - 1;
+/// `None`, a whole experiment, holds every run).
+pub fn in_shard(shard: Option<(usize, usize)>, run: usize) -> bool {
+    shard.is_none_or(|(i, n)| run % n == i - 1)
+}
+
 /// The runs of `path` that belong to the experiment of `manifest`, each counted once.
 ///
 /// A record whose run index is outside `0..runs`, outside the manifest's shard, or whose method
@@ -372,16 +378,15 @@ pub fn read_experiment_runs(
                 ),
             ));
         }
-        if let Some((shard_i, shard_n)) = manifest.shard {
-            if r.run % shard_n != shard_i - 1 {
-                return Err(IoError::format(
-                    path,
-                    format!(
-                        "line {line}: run {} does not belong to shard {shard_i}/{shard_n}",
-                        r.run
-                    ),
-                ));
-            }
+        if !in_shard(manifest.shard, r.run) {
+            let (shard_i, shard_n) = manifest.shard.unwrap_or((1, 1));
+            return Err(IoError::format(
+                path,
+                format!(
+                    "line {line}: run {} does not belong to shard {shard_i}/{shard_n}",
+                    r.run
+                ),
+            ));
         }
         if !methods.contains(&r.method()) {
             return Err(IoError::format(

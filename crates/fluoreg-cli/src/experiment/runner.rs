@@ -20,8 +20,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
 use fluoreg_io::experiment::{
-    plan_from, read_experiment_runs, read_manifest, write_manifest, Config, GridPoint, Manifest,
-    Method, RunRecord, MANIFEST, RUNS,
+    in_shard, plan_from, read_experiment_runs, read_manifest, write_manifest, Config, GridPoint,
+    Manifest, Method, RunRecord, MANIFEST, RUNS,
 };
 
 use super::store::config_from;
@@ -239,10 +239,9 @@ fn work_to_do(
     methods: &[(Method, RegistrationOptions)],
     done: &[RunRecord],
 ) -> Vec<(usize, Vec<Method>)> {
-    let (shard_i, shard_n) = args.shard.unwrap_or((1, 1));
     let finished: BTreeSet<(usize, Method)> = done.iter().map(|r| (r.run, r.method())).collect();
     (0..args.runs)
-        .filter(|k| k % shard_n == shard_i - 1)
+        .filter(|&k| in_shard(args.shard, k))
         .map(|k| {
             let todo = methods
                 .iter()
