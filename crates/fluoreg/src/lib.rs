@@ -40,9 +40,10 @@ pub mod register;
 pub mod render;
 pub mod viz;
 pub mod volume;
+pub mod xray_mask;
 
 pub use error::{Error, Result};
-pub use geometry::{CArm, Camera, Placement, Pose, PoseParams};
+pub use geometry::{CArm, Camera, PatientOrientation, Placement, Pose, PoseParams, Positioner};
 pub use grid::Grid3;
 pub use limits::{Limits, DEFAULT_LIMITS};
 pub use metric::MetricChoice;

@@ -14,7 +14,12 @@ use crate::error::{Error, Result};
 /// A calibrated pinhole X-ray view: intrinsics, pose of the source, detector size.
 ///
 /// The detector plane lies at `z = sdd_mm` in the camera frame, where
-/// `sdd_mm = fx * pixel_spacing_mm[0]`; the pixel `(u, v)` is the point `sdd_mm * K^-1 (u, v, 1)`.
+/// `sdd_mm = fy * pixel_spacing_mm[1]`; the pixel `(u, v)` is the point `sdd_mm * K^-1 (u, v, 1)`.
+///
+/// A **mirrored** detector has `fx < 0`: its columns run along the camera's -x, so that the
+/// image is seen from the detector's side looking back at the source (how radiographs are
+/// displayed: a PA chest film shows the patient's left on the viewer's right). `fy` is always
+/// positive; a detector mirrored in its rows is a column-mirrored one turned by 180 degrees.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Camera {
     intrinsics: Matrix3<f64>,
@@ -76,21 +81,21 @@ impl Camera {
                 rows(&k),
             ));
         }
-        if k[(0, 0)] <= 0.0 || k[(1, 1)] <= 0.0 {
+        if k[(0, 0)] == 0.0 || k[(1, 1)] <= 0.0 {
             return Err(Error::invalid(
                 "intrinsics",
-                "positive focal lengths fx, fy (pixels)",
+                "focal lengths fx != 0 (negative: a mirrored detector), fy > 0 (pixels)",
                 (k[(0, 0)], k[(1, 1)]),
             ));
         }
         let (dx, dy) = (
-            k[(0, 0)] * pixel_spacing_mm[0],
+            k[(0, 0)].abs() * pixel_spacing_mm[0],
             k[(1, 1)] * pixel_spacing_mm[1],
         );
         if (dx - dy).abs() > 1e-3 * dx.max(dy) {
             return Err(Error::invalid(
                 "intrinsics and pixel spacing",
-                "one source-to-detector distance (fx * spacing_u == fy * spacing_v)",
+                "one source-to-detector distance (|fx| * spacing_u == fy * spacing_v)",
                 (dx, dy),
             ));
         }
@@ -103,8 +108,13 @@ impl Camera {
         })
     }
 
-    /// A camera from any 3x4 projection matrix (defined up to scale, either sign), decomposed
-    /// by RQ into `K [R | t]` with a positive-diagonal `K`.
+    /// A camera from any 3x4 projection matrix, decomposed by RQ into `K [R | t]`.
+    ///
+    /// A projection matrix is defined up to scale, and its sign alone cannot say on which side
+    /// of the source the scene lies. The sign is chosen so that the **world origin (the
+    /// isocentre) is in front of the source**; a left-handed left 3x3 block is then a mirrored
+    /// detector (`fx < 0`, see [`Camera`]). Only where the origin lies in the source's own
+    /// plane does the sign fall back to a right-handed block.
     pub fn from_projection_matrix(
         p: &Matrix3x4<f64>,
         width: usize,
@@ -128,23 +138,127 @@ impl Camera {
                 rows(p),
             ));
         }
-        if det < 0.0 {
+        // The origin's depth has the sign of P[2][3] (row 3 of P is K22 (r3, t_z), K22 > 0).
+        let origin_depth = p4[2];
+        let flip = if origin_depth.abs() > 1e-12 * p.norm() {
+            origin_depth < 0.0
+        } else {
+            det < 0.0
+        };
+        if flip {
             m = -m;
             p4 = -p4;
         }
         let (mut k, mut r) = rq3(&m);
-        // Make K's diagonal positive: K D, D R with D = diag(sign K_ii); det R stays +1 because
-        // det M > 0 and det K > 0 afterwards.
-        for i in 0..3 {
+        // K's last two diagonal entries positive (K D, D R with D = diag(1, +-1, +-1)), then
+        // R proper: where det R < 0 the detector is mirrored and fx takes the sign.
+        for i in 1..3 {
             if k[(i, i)] < 0.0 {
                 k.column_mut(i).neg_mut();
                 r.row_mut(i).neg_mut();
             }
         }
+        if r.determinant() < 0.0 {
+            k.column_mut(0).neg_mut();
+            r.row_mut(0).neg_mut();
+        }
         let t = k.try_inverse().expect("K is non-singular") * p4;
         let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r));
         let camera_from_world = Isometry3::from_parts(Translation3::from(t), rotation);
         Self::new(k, camera_from_world, width, height, pixel_spacing_mm)
+    }
+
+    /// A camera from where its parts are: the source, the detector pixel `(0, 0)`'s centre, the
+    /// unit directions of increasing column and row on the detector (world frame, mm). The
+    /// detector may be seen from either side: columns x rows pointing away from the source is
+    /// a direct detector, towards it a mirrored one (see [`Camera`]).
+    pub fn from_detector(
+        source_in_world: Point3<f64>,
+        first_pixel_in_world: Point3<f64>,
+        column_direction: Vector3<f64>,
+        row_direction: Vector3<f64>,
+        width: usize,
+        height: usize,
+        pixel_spacing_mm: [f64; 2],
+    ) -> Result<Self> {
+        let finite = |v: &Vector3<f64>| v.iter().all(|x| x.is_finite());
+        if !(finite(&source_in_world.coords)
+            && finite(&first_pixel_in_world.coords)
+            && finite(&column_direction)
+            && finite(&row_direction))
+        {
+            return Err(Error::invalid(
+                "detector geometry",
+                "finite source, detector and directions",
+                (source_in_world, first_pixel_in_world),
+            ));
+        }
+        let (eu, ev) = (column_direction.normalize(), row_direction.normalize());
+        if eu.dot(&ev).abs() > 1e-6 || !eu.norm().is_finite() || !ev.norm().is_finite() {
+            return Err(Error::invalid(
+                "detector directions",
+                "two perpendicular non-zero directions (columns, rows)",
+                (column_direction, row_direction),
+            ));
+        }
+        let normal = eu.cross(&ev);
+        let height_above = (first_pixel_in_world - source_in_world).dot(&normal);
+        if height_above.abs() < 1e-6 {
+            return Err(Error::invalid(
+                "detector geometry",
+                "a source off the detector's plane",
+                (source_in_world, first_pixel_in_world),
+            ));
+        }
+        // Camera axes: z from the source towards the plane, y along the rows, x = y x z.
+        let z = normal * height_above.signum();
+        let mirrored = height_above < 0.0;
+        let x = if mirrored { -eu } else { eu };
+        let world_from_camera_r = Matrix3::from_columns(&[x, ev, z]);
+        let sdd = height_above.abs();
+        // Where the source's foot on the plane falls, in pixels.
+        let foot = source_in_world + z * sdd - first_pixel_in_world;
+        let (cx, cy) = (
+            foot.dot(&eu) / pixel_spacing_mm[0],
+            foot.dot(&ev) / pixel_spacing_mm[1],
+        );
+        let fx = sdd / pixel_spacing_mm[0] * if mirrored { -1.0 } else { 1.0 };
+        let k = Matrix3::new(
+            fx,
+            0.0,
+            cx,
+            0.0,
+            sdd / pixel_spacing_mm[1],
+            cy,
+            0.0,
+            0.0,
+            1.0,
+        );
+        let world_from_camera = Isometry3::from_parts(
+            Translation3::from(source_in_world.coords),
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+                world_from_camera_r,
+            )),
+        );
+        Self::new(
+            k,
+            world_from_camera.inverse(),
+            width,
+            height,
+            pixel_spacing_mm,
+        )
+    }
+
+    /// Whether the detector is mirrored (`fx < 0`): its columns x rows point towards the
+    /// source, as a radiograph is displayed (see [`Camera`]).
+    pub fn is_mirrored(&self) -> bool {
+        self.intrinsics[(0, 0)] < 0.0
+    }
+
+    /// The unit directions of increasing column and row on the detector, world frame.
+    pub fn detector_directions(&self) -> (Vector3<f64>, Vector3<f64>) {
+        let (_, du, dv) = self.pixel_direction_basis();
+        (du.normalize(), dv.normalize())
     }
 
     /// Intrinsics `K`, with `K[2][2] = 1`.
@@ -174,7 +288,7 @@ impl Camera {
 
     /// Source-to-detector distance (mm), along the principal ray.
     pub fn sdd_mm(&self) -> f64 {
-        self.intrinsics[(0, 0)] * self.pixel_spacing_mm[0]
+        self.intrinsics[(1, 1)] * self.pixel_spacing_mm[1]
     }
 
     /// The 3x4 projection matrix `P = K [R | t]` mapping world points to homogeneous pixels.
@@ -353,7 +467,9 @@ impl CArm {
         let source_in_world = q * Vector3::new(0.0, -self.sid_mm, 0.0);
         let world_from_camera = Isometry3::from_parts(
             Translation3::from(source_in_world),
-            UnitQuaternion::from_matrix(&world_from_camera_r),
+            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+                world_from_camera_r,
+            )),
         );
         Camera::new(
             k,

@@ -5,9 +5,11 @@
 pub mod camera;
 pub mod placement;
 pub mod pose;
+pub mod positioner;
 pub mod ray;
 
 pub use camera::{CArm, Camera};
 pub use placement::{centred_on_origin, Placement};
 pub use pose::{angles_deg_from_rotation, rotation_from_angles_deg, Pose, PoseParams};
+pub use positioner::{PatientOrientation, Positioner};
 pub use ray::clip_to_box;
