@@ -1,4 +1,5 @@
-//! `fluoreg drr`: one DRR of a volume at a pose, written as float TIFF, MHA or a 16-bit PNG.
+//! `fluoreg drr`: one DRR of a volume at a pose, written as float TIFF, MHA, a 16-bit PNG or a
+//! DICOM X-ray with its geometry.
 
 use std::path::{Path, PathBuf};
 
@@ -46,6 +47,17 @@ pub struct DrrArgs {
     /// text file, instead of the C-arm.
     #[arg(long)]
     pub projection: Option<PathBuf>,
+    /// DICOM's C-arm geometry instead of fluoreg's: SOD,SID,PRIMARY,SECONDARY
+    /// (DistanceSourceToPatient and DistanceSourceToDetector in mm; the detector's angles in
+    /// degrees, LAO and cranial positive; the image heads-up as a radiograph is viewed; see
+    /// docs/carm-geometry.md).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        conflicts_with = "projection"
+    )]
+    pub positioner: Vec<f64>,
     /// Detector size: W or W,H pixels.
     #[arg(long, value_delimiter = ',', default_value = "256")]
     pub detector_px: Vec<usize>,
@@ -71,10 +83,18 @@ pub struct DrrArgs {
     /// Write detected intensity I0 exp(-L) instead of the line integral L.
     #[arg(long)]
     pub intensity_i0: Option<f32>,
-    /// Output: .tif/.tiff (32-bit float), .mha (float, with spacing) or .png (16-bit, windowed
-    /// to the DRR's range).
+    /// Output: .tif/.tiff (32-bit float), .mha (float, with spacing), .png (16-bit, windowed
+    /// to the DRR's range) or .dcm (a DICOM X-ray with the geometry tags; see
+    /// --dicom-modality).
     #[arg(long)]
     pub out: PathBuf,
+    /// A .dcm output's object: xa (X-Ray Angiographic) or dx (Digital X-Ray).
+    #[arg(long, default_value_t = fluoreg_io::XrayModality::Xa, value_parser = parse_text::<fluoreg_io::XrayModality>)]
+    pub dicom_modality: fluoreg_io::XrayModality,
+    /// A .dcm output's rectangular display shutter LEFT,RIGHT,UPPER,LOWER: the visible
+    /// columns and rows, 1-based as DICOM counts them.
+    #[arg(long, value_delimiter = ',')]
+    pub shutter: Vec<f64>,
     /// Also write an 8-bit windowed preview PNG here.
     #[arg(long)]
     pub preview: Option<PathBuf>,
@@ -125,6 +145,26 @@ fn camera(args: &DrrArgs) -> Result<Camera> {
         [w, h] => (w, h),
         _ => bail!("--detector-px: expected W or W,H"),
     };
+    if !args.positioner.is_empty() {
+        let [sod, sid, primary, secondary] = args.positioner[..] else {
+            return Err(usage(
+                "--positioner: expected 4 numbers SOD,SID,PRIMARY,SECONDARY",
+            ));
+        };
+        let positioner = fluoreg::Positioner {
+            source_to_isocentre_mm: sod,
+            source_to_detector_mm: sid,
+            primary_deg: primary,
+            secondary_deg: secondary,
+            width: w,
+            height: h,
+            pixel_spacing_mm: [args.pixel_mm, args.pixel_mm],
+            orientation: None,
+        };
+        return positioner
+            .camera()
+            .map_err(|e| usage(format!("--positioner: {e}")));
+    }
     Ok(match &args.projection {
         Some(path) => Camera::from_projection_matrix(
             &read_projection(path)?,
@@ -166,12 +206,27 @@ pub fn run(args: &DrrArgs) -> Result<()> {
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
-    if !matches!(ext.as_str(), "tif" | "tiff" | "mha" | "png") {
+    if !matches!(ext.as_str(), "tif" | "tiff" | "mha" | "png" | "dcm") {
         return Err(usage(format!(
-            "--out {}: expected a .tif, .tiff, .mha or .png file name",
+            "--out {}: expected a .tif, .tiff, .mha, .png or .dcm file name",
             args.out.display()
         )));
     }
+    let shutter = match args.shutter[..] {
+        [] => None,
+        [left, right, upper, lower] if ext == "dcm" => {
+            let s = fluoreg::xray_mask::Shutter::Rectangle {
+                left,
+                right,
+                upper,
+                lower,
+            };
+            s.validate().map_err(|e| usage(format!("--shutter: {e}")))?;
+            Some(s)
+        }
+        [_, _, _, _] => return Err(usage("--shutter: only for a .dcm output")),
+        _ => return Err(usage("--shutter: expected LEFT,RIGHT,UPPER,LOWER")),
+    };
     if args
         .preview
         .as_ref()
@@ -185,6 +240,17 @@ pub fn run(args: &DrrArgs) -> Result<()> {
     fluoreg::limits::check_spacing("--pixel-mm", args.pixel_mm)
         .map_err(|e| usage(e.to_string()))?;
     let camera = camera(args)?;
+    // A DICOM output states the geometry as a positioner: checked before any rendering.
+    let positioner = if ext == "dcm" {
+        Some(fluoreg::Positioner::from_camera(&camera).map_err(|e| {
+            usage(format!(
+                "--out {}: this geometry cannot be written as a DICOM X-ray: {e}",
+                args.out.display()
+            ))
+        })?)
+    } else {
+        None
+    };
     let hu = fluoreg_io::read_volume(&args.volume, args.series_uid.as_deref())?;
     let mu = args.values.to_mu(hu, &hu_to_mu);
     let pose = Placement::new(&mu.grid, !args.ct_frame).pose(user_pose);
@@ -217,6 +283,13 @@ pub fn run(args: &DrrArgs) -> Result<()> {
                 });
             fluoreg_io::write_png16(&args.out, &drr, lo, hi)?
         }
+        "dcm" => fluoreg_io::write_xray_dicom(
+            &args.out,
+            &drr,
+            positioner.as_ref().expect("made for .dcm"),
+            args.dicom_modality,
+            shutter.as_ref(),
+        )?,
         _ => fluoreg_io::write_tiff_f32(&args.out, &drr)?,
     }
     if let Some(p) = &args.preview {

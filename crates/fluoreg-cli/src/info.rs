@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Result;
 use clap::Args;
-use fluoreg::Volume;
+use fluoreg::{Image2, Volume};
 
 use fluoreg_io::case::load_case;
 
@@ -17,6 +17,9 @@ pub struct InfoArgs {
     /// DICOM folder: which series.
     #[arg(long)]
     pub series_uid: Option<String>,
+    /// A DICOM X-ray: also write its mask over the image here (PNG; masked pixels red).
+    #[arg(long)]
+    pub overlay: Option<PathBuf>,
 }
 
 fn range(data: &[f32]) -> (f32, f32) {
@@ -135,8 +138,123 @@ fn dicom_folder_info(path: &Path, series_uid: Option<&str>) -> Result<()> {
     Ok(())
 }
 
+/// A DICOM X-ray's geometry attributes, found and missing, the positioner they make, and
+/// what its mask leaves out (shutters, collimator, collimated borders, burned-in markers).
+fn xray_header_info(path: &Path, image: &Image2<f32>, overlay: Option<&Path>) -> Result<()> {
+    use fluoreg_io::xray_header::describe;
+    let h = fluoreg_io::xray_header::read_xray_header(path)?;
+    say!("geometry attributes:");
+    for (name, value) in [
+        (
+            "DistanceSourceToDetector (0018,1110)",
+            describe(&h.source_to_detector_mm),
+        ),
+        (
+            "DistanceSourceToPatient (0018,1111)",
+            describe(&h.source_to_patient_mm),
+        ),
+        (
+            "EstimatedRadiographicMagnificationFactor (0018,1114)",
+            describe(&h.magnification),
+        ),
+        (
+            "PositionerPrimaryAngle (0018,1510)",
+            describe(&h.primary_deg),
+        ),
+        (
+            "PositionerSecondaryAngle (0018,1511)",
+            describe(&h.secondary_deg),
+        ),
+        (
+            "ImagerPixelSpacing (0018,1164)",
+            describe(&h.imager_pixel_spacing_mm),
+        ),
+        ("PixelSpacing (0028,0030)", describe(&h.pixel_spacing_mm)),
+        (
+            "PatientOrientation (0020,0020)",
+            describe(&h.patient_orientation),
+        ),
+        (
+            "PatientPosition (0018,5100)",
+            format!("{:?}", h.patient_position),
+        ),
+        ("ViewPosition (0018,5101)", format!("{:?}", h.view_position)),
+    ] {
+        say!("  {name}: {value}");
+    }
+    say!("  ShutterShape (0018,1600): {:?}", h.shutters);
+    say!(
+        "  CollimatorShape (0018,1700): {:?} (1-based columns and rows)",
+        h.collimator
+    );
+    for p in &h.problems {
+        tell!("warning: {}: {p}", path.display());
+    }
+    match h.positioner(0, &Default::default()) {
+        Ok((p, notes)) => {
+            say!(
+                "positioner: primary {} deg, secondary {} deg, source to isocentre {} mm, to \
+                 detector {} mm, {:?} mm pixels, orientation {:?}",
+                p.primary_deg,
+                p.secondary_deg,
+                p.source_to_isocentre_mm,
+                p.source_to_detector_mm,
+                p.pixel_spacing_mm,
+                p.orientation
+                    .as_ref()
+                    .map(|o| format!("{}\\{}", o.row, o.column))
+            );
+            for n in notes {
+                say!("  note: {n}");
+            }
+        }
+        Err(e) => say!("positioner: cannot be made: {e}"),
+    }
+    if h.modality_lut_sequence {
+        say!("Modality LUT Sequence: present, NOT applied (only RescaleSlope/Intercept are)");
+    }
+    if h.voi_lut {
+        say!("VOI LUT / window: present, not applied (registration uses the stored values)");
+    }
+    let m = h.mask(image, true)?;
+    for w in &m.warnings {
+        tell!("warning: {}: {w}", path.display());
+    }
+    let total = m.mask.data.len() as f64;
+    let e = m.exclusions.as_ref().expect("looked for");
+    let [top, bottom, left, right] = e.border_lines;
+    say!(
+        "mask: {:.1} % masked: {:.1} % outside the shutters/collimator; collimated borders: \
+         top {top}, bottom {bottom}, left {left}, right {right} lines; {} burned-in marker(s) \
+         of {} px",
+        100.0 * m.masked() as f64 / total,
+        100.0 * m.outside_shutters as f64 / total,
+        e.markers,
+        e.marker_pixels
+    );
+    if let Some(out) = overlay {
+        let (lo, hi) = fluoreg::viz::quantile_window(image, 0.01, 0.99);
+        let grey = fluoreg::viz::window_to_u8(image, lo, hi);
+        let data = grey
+            .data
+            .iter()
+            .zip(&m.mask.data)
+            .map(|(&g, &used)| {
+                if used {
+                    [g, g, g]
+                } else {
+                    [g / 2 + 127, g / 3, g / 3]
+                }
+            })
+            .collect();
+        fluoreg_io::write_png_rgb(out, &Image2::new(image.width, image.height, data)?)?;
+        say!("wrote {} (masked pixels red)", out.display());
+    }
+    Ok(())
+}
+
 /// A 2D image (DICOM, PNG, TIFF, MetaImage).
-fn image_info(path: &Path, name: &str) -> Result<()> {
+fn image_info(path: &Path, name: &str, overlay: Option<&Path>) -> Result<()> {
     // A DICOM file is decoded once, keeping what the file says about it.
     let dicom = if name.ends_with(".dcm") || name.ends_with(".dicom") {
         Some(fluoreg_io::read_dicom_image(path, 0)?)
@@ -170,6 +288,9 @@ fn image_info(path: &Path, name: &str) -> Result<()> {
             },
             d.frames
         );
+        xray_header_info(path, &d.image, overlay)?;
+    } else if overlay.is_some() {
+        anyhow::bail!("--overlay: only for a DICOM X-ray (its mask comes from the header)");
     }
     Ok(())
 }
@@ -206,5 +327,5 @@ pub fn run(args: &InfoArgs) -> Result<()> {
         print_volume(&volume);
         return Ok(());
     }
-    image_info(path, &name)
+    image_info(path, &name, args.overlay.as_deref())
 }

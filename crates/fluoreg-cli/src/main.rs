@@ -29,6 +29,7 @@ macro_rules! tell {
 }
 
 mod bench;
+mod case_cmd;
 mod demo;
 mod drr;
 mod experiment;
@@ -86,10 +87,14 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Register a CT to X-ray images as a case file (TOML) describes them.
     Register(register_cmd::RegisterArgs),
-    /// Render one DRR of a volume at a pose (float TIFF, MHA or 16-bit PNG).
+    /// Render one DRR of a volume at a pose (float TIFF, MHA, 16-bit PNG or a DICOM X-ray).
     Drr(drr::DrrArgs),
-    /// Show what a volume, image, DICOM folder or case file holds (a case file: check it all).
+    /// Show what a volume, image, DICOM folder or case file holds (a case file: check it all;
+    /// a DICOM X-ray: its geometry tags, found and missing, and its mask).
     Info(info::InfoArgs),
+    /// Case files: `fluoreg case new` writes one from a CT and DICOM X-rays.
+    #[command(subcommand)]
+    Case(case_cmd::CaseCommand),
     /// The paper's evaluation: many seeded random starts, every chosen optimiser on the same
     /// cases, one JSON line per run (resumable, shardable), a summary table and plots.
     #[command(subcommand)]
@@ -124,6 +129,7 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Register(args) => register_cmd::run(&args),
         Command::Drr(args) => drr::run(&args),
         Command::Info(args) => info::run(&args),
+        Command::Case(command) => case_cmd::run(&command),
         Command::Experiment(command) => experiment::run(&command),
         Command::Bench(command) => bench::run(&command),
     }

@@ -10,8 +10,8 @@
 use std::path::{Path, PathBuf};
 
 use fluoreg::{
-    CArm, Camera, HuToMu, Image2, Placement, Pose, PoseParams, RegistrationOptions, View, Volume,
-    VolumeValues,
+    CArm, Camera, HuToMu, Image2, PatientOrientation, Placement, Pose, PoseParams, Positioner,
+    RegistrationOptions, View, Volume, VolumeValues,
 };
 use nalgebra::Matrix3x4;
 use serde::Deserialize;
@@ -82,6 +82,30 @@ pub struct ViewSpec {
     pub carm: Option<CArmSpec>,
     /// 3x4 matrix from world mm to homogeneous pixels `(column, row, 1)`, rows as arrays.
     pub projection_matrix: Option<[[f64; 4]; 3]>,
+    /// The geometry in DICOM's terms, as an X-ray header states it (what `fluoreg case new`
+    /// writes); see [`PositionerSpec`].
+    pub positioner: Option<PositionerSpec>,
+}
+
+/// `positioner = { ... }`: DICOM's patient-based C-arm geometry (PS3.3 C.8.7.5.1.2; see
+/// `fluoreg::Positioner`): the angles place the **detector**, LAO and cranial positive, 0 / 0
+/// with the patient facing the detector; the image is heads-up unless `patient_orientation`
+/// says otherwise.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PositionerSpec {
+    /// DistanceSourceToPatient (0018,1111): source to isocentre, mm.
+    pub source_to_patient_mm: f64,
+    /// DistanceSourceToDetector (0018,1110): source to detector centre, mm.
+    pub source_to_detector_mm: f64,
+    /// PositionerPrimaryAngle (0018,1510), degrees, LAO positive.
+    #[serde(default)]
+    pub primary_deg: f64,
+    /// PositionerSecondaryAngle (0018,1511), degrees, cranial positive.
+    #[serde(default)]
+    pub secondary_deg: f64,
+    /// PatientOrientation (0020,0020): `[row direction, column direction]`, e.g. `["L", "F"]`.
+    pub patient_orientation: Option<[String; 2]>,
 }
 
 /// `carm = { ... }`.
@@ -190,13 +214,31 @@ fn user_pose(spec: &PoseSpec) -> Result<PoseParams, String> {
 
 /// The checks of one view that need no file: one geometry, finite numbers, a weight > 0.
 fn check_view_spec(spec: &ViewSpec) -> Result<(), String> {
-    match (&spec.carm, &spec.projection_matrix) {
-        (Some(c), None) => finite(
+    match (&spec.carm, &spec.projection_matrix, &spec.positioner) {
+        (Some(c), None, None) => finite(
             "carm",
             &[c.sid_mm, c.sdd_mm, c.primary_deg, c.secondary_deg],
         )?,
-        (None, Some(rows)) => finite("projection_matrix", &rows.concat())?,
-        _ => return Err("expected exactly one of `carm` and `projection_matrix`".into()),
+        (None, Some(rows), None) => finite("projection_matrix", &rows.concat())?,
+        (None, None, Some(p)) => {
+            finite(
+                "positioner",
+                &[
+                    p.source_to_patient_mm,
+                    p.source_to_detector_mm,
+                    p.primary_deg,
+                    p.secondary_deg,
+                ],
+            )?;
+            positioner_of(p, 1, 1, [1.0, 1.0])
+                .validate()
+                .map_err(|e| format!("positioner: {e}"))?;
+        }
+        _ => {
+            return Err(
+                "expected exactly one of `carm`, `projection_matrix` and `positioner`".into(),
+            )
+        }
     }
     if !(spec.weight.is_finite() && spec.weight > 0.0) {
         return Err(format!(
@@ -236,12 +278,41 @@ fn check_values(path: &Path, file: &CaseFile) -> Result<Checked, IoError> {
     })
 }
 
+/// The library's positioner of a `positioner = {...}` (orientation letters checked by
+/// [`Positioner::camera`]).
+fn positioner_of(
+    spec: &PositionerSpec,
+    width: usize,
+    height: usize,
+    spacing: [f64; 2],
+) -> Positioner {
+    Positioner {
+        source_to_isocentre_mm: spec.source_to_patient_mm,
+        source_to_detector_mm: spec.source_to_detector_mm,
+        primary_deg: spec.primary_deg,
+        secondary_deg: spec.secondary_deg,
+        width,
+        height,
+        pixel_spacing_mm: spacing,
+        orientation: spec
+            .patient_orientation
+            .as_ref()
+            .map(|[r, c]| PatientOrientation {
+                row: r.clone(),
+                column: c.clone(),
+            }),
+    }
+}
+
 fn camera_of(
     spec: &ViewSpec,
     width: usize,
     height: usize,
     spacing: [f64; 2],
 ) -> Result<Camera, fluoreg::Error> {
+    if let Some(p) = &spec.positioner {
+        return positioner_of(p, width, height, spacing).camera();
+    }
     match (&spec.carm, &spec.projection_matrix) {
         (Some(c), _) => {
             let mut carm = CArm::new(c.sid_mm, c.sdd_mm, width, height, spacing[0])
@@ -256,7 +327,7 @@ fn camera_of(
         }
         (None, None) => Err(fluoreg::Error::invalid(
             "geometry",
-            "one of `carm` and `projection_matrix`",
+            "one of `carm`, `projection_matrix` and `positioner`",
             "neither",
         )),
     }

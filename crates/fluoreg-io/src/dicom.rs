@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use dicom_dictionary_std::tags;
-use dicom_object::DefaultDicomObject;
+use dicom_object::{DefaultDicomObject, InMemDicomObject};
 use dicom_pixeldata::{ConvertOptions, ModalityLutOption, PixelDecoder, VoiLutOption};
 use fluoreg::{Grid3, Image2, Volume};
 use nalgebra::{Matrix3, Vector3};
@@ -44,8 +44,8 @@ struct Slice {
     columns: usize,
 }
 
-fn floats(
-    obj: &DefaultDicomObject,
+pub(crate) fn floats(
+    obj: &InMemDicomObject,
     tag: dicom_core::Tag,
     name: &str,
     n: usize,
@@ -68,7 +68,7 @@ fn floats(
     Ok(v)
 }
 
-fn text(obj: &DefaultDicomObject, tag: dicom_core::Tag) -> Option<String> {
+pub(crate) fn text(obj: &InMemDicomObject, tag: dicom_core::Tag) -> Option<String> {
     obj.element_opt(tag)
         .ok()
         .flatten()
@@ -76,15 +76,15 @@ fn text(obj: &DefaultDicomObject, tag: dicom_core::Tag) -> Option<String> {
         .map(|s| s.trim().trim_end_matches('\0').to_string())
 }
 
-fn float_opt(obj: &DefaultDicomObject, tag: dicom_core::Tag) -> Option<f64> {
+pub(crate) fn float_opt(obj: &InMemDicomObject, tag: dicom_core::Tag) -> Option<f64> {
     obj.element_opt(tag)
         .ok()
         .flatten()
         .and_then(|e| e.to_float64().ok())
 }
 
-fn int(
-    obj: &DefaultDicomObject,
+pub(crate) fn int(
+    obj: &InMemDicomObject,
     tag: dicom_core::Tag,
     name: &str,
     path: &Path,
@@ -184,7 +184,7 @@ fn rescale(obj: &DefaultDicomObject, path: &Path) -> Result<(f64, f64), IoError>
 /// The DICOM file `path` parsed by dicom-rs (the inner result), after its element lengths
 /// were checked against its size (`dicom_lengths`: a declared length past the end is refused,
 /// the outer error, before dicom-rs zero-fills it).
-fn open_checked(
+pub(crate) fn open_checked(
     path: &Path,
 ) -> Result<Result<DefaultDicomObject, dicom_object::ReadError>, IoError> {
     let bytes = crate::limits::read_file(path)?;

@@ -19,6 +19,7 @@ mod bytes;
 pub mod case;
 mod dicom;
 mod dicom_lengths;
+mod dicom_write;
 pub mod experiment;
 mod formats;
 mod header;
@@ -27,9 +28,11 @@ mod mha;
 mod nifti;
 mod nrrd;
 mod png;
+pub mod xray_header;
 
 pub use atomic::atomic_write;
 pub use dicom::{read_dicom_image, read_dicom_series, DicomImage, DicomSeriesInfo};
+pub use dicom_write::{write_xray_dicom, XrayModality};
 pub use fluoreg::limits::{Checked, Limits, DEFAULT_LIMITS};
 pub use formats::{
     read_image, read_volume, volume_format, write_png16, write_tiff_f32, VolumeFormat, XrayImage,

@@ -4,6 +4,7 @@
 mod bench;
 mod common;
 mod demo;
+mod dicom_geometry;
 mod experiment;
 mod hostile;
 mod register;

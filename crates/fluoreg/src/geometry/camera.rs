@@ -585,6 +585,45 @@ mod tests {
     }
 
     #[test]
+    fn mirrored_detectors_round_trip_through_the_projection_matrix() {
+        // Seen from the detector: columns to -x at a source on -y (the mirror of the AP view).
+        let cam = Camera::from_detector(
+            Point3::new(0.0, -800.0, 0.0),
+            Point3::new(60.0, 300.0, 50.0),
+            -Vector3::x(),
+            -Vector3::z(),
+            100,
+            90,
+            [1.2, 1.2],
+        )
+        .unwrap();
+        assert!(cam.is_mirrored());
+        assert!((cam.sdd_mm() - 1100.0).abs() < 1e-9);
+        let x = Point3::new(10.0, 5.0, -20.0);
+        let px = cam.project(&x).unwrap();
+        // A point to the patient's left (+x) lands at a smaller column.
+        assert!(cam.project(&Point3::new(20.0, 5.0, -20.0)).unwrap().x < px.x);
+        // The pixel's ray passes through the point.
+        let (o, d) = cam.ray_through_pixel(px.x, px.y);
+        assert!(((x - o).normalize() - d.normalize()).norm() < 1e-9);
+        for scale in [1.0, -2.0] {
+            let back = Camera::from_projection_matrix(
+                &(cam.projection_matrix() * scale),
+                100,
+                90,
+                [1.2, 1.2],
+            )
+            .unwrap();
+            assert!(back.is_mirrored());
+            assert!((back.source_in_world() - cam.source_in_world()).norm() < 1e-6);
+            assert!((back.project(&x).unwrap() - px).norm() < 1e-9);
+            let coarse = back.downsampled().unwrap();
+            let c = coarse.project(&x).unwrap();
+            assert!((c.x - ((px.x + 0.5) / 2.0 - 0.5)).abs() < 1e-9);
+        }
+    }
+
+    #[test]
     fn singular_projection_matrices_are_refused() {
         let p = Matrix3x4::new(1.0, 2.0, 3.0, 4.0, 2.0, 4.0, 6.0, 8.0, 0.0, 0.0, 1.0, 1.0);
         let e = Camera::from_projection_matrix(&p, 10, 10, [1.0, 1.0]).unwrap_err();

@@ -299,12 +299,14 @@ impl Positioner {
                 (source, centre),
             ));
         }
-        let secondary_deg = d.z.clamp(-1.0, 1.0).asin().to_degrees();
-        let primary_deg = d.x.atan2(-d.y).to_degrees();
+        // Rounded to 1e-9 degrees: a header shows 30, not 29.999999999999996.
+        let round = |a: f64| (a * 1e9).round() / 1e9;
+        let secondary_deg = round(d.z.clamp(-1.0, 1.0).asin().to_degrees());
+        let primary_deg = round(d.x.atan2(-d.y).to_degrees());
         let (u, v) = camera.detector_directions();
         let mut positioner = Self {
-            source_to_isocentre_mm: sod,
-            source_to_detector_mm: (centre - source).norm(),
+            source_to_isocentre_mm: (sod * 1e6).round() / 1e6,
+            source_to_detector_mm: ((centre - source).norm() * 1e6).round() / 1e6,
             primary_deg,
             secondary_deg,
             width: w,
