@@ -508,6 +508,37 @@ mod tests {
     }
 
     #[test]
+    fn the_examples_commented_positioner_is_a_dicom_view_and_one_geometry_is_allowed() {
+        let commented: String = EXAMPLE
+            .lines()
+            .skip_while(|l| !l.starts_with("# positioner = {"))
+            .take(2)
+            .map(|l| l.trim_start_matches('#').trim().to_string())
+            .collect::<Vec<_>>()
+            .join(" ");
+        let spec: ViewSpec = toml::from_str(&format!("image = \"x.dcm\"\n{commented}")).unwrap();
+        check_view_spec(&spec).unwrap();
+        let cam = camera_of(&spec, 100, 80, [1.0, 1.0]).unwrap();
+        // LAO 30 / CRA 20: the source right, posterior and caudal of the isocentre, 800 mm.
+        let s = cam.source_in_world();
+        assert!(s.x < 0.0 && s.y > 0.0 && s.z < 0.0 && (s.coords.norm() - 800.0).abs() < 1e-9);
+        assert!(cam.is_mirrored(), "L\\F seen from the detector");
+        let both: ViewSpec = toml::from_str(&format!(
+            "image = \"x.dcm\"\ncarm = {{ sid_mm = 800.0, sdd_mm = 1200.0 }}\n{commented}"
+        ))
+        .unwrap();
+        assert!(check_view_spec(&both).unwrap_err().contains("exactly one"));
+        let bad: ViewSpec = toml::from_str(&format!(
+            "image = \"x.dcm\"\n{}",
+            commented.replace("secondary_deg = 20.0", "secondary_deg = 95.0")
+        ))
+        .unwrap();
+        assert!(check_view_spec(&bad)
+            .unwrap_err()
+            .contains("PositionerSecondaryAngle"));
+    }
+
+    #[test]
     fn the_examples_commented_projection_matrix_is_its_lateral_carm() {
         // The lateral view's C-arm (256 px of 1.5 mm, as the example's images) and the matrix
         // the example offers instead, uncommented: one camera (issue 18: it was singular).
