@@ -178,7 +178,20 @@ fn prepare_view(
 ) -> Result<NewView> {
     let path = &args.xrays[k];
     let header = read_xray_header(path)?;
-    let (positioner, notes) = header.positioner(args.frame, overrides)?;
+    let (positioner, notes) = header.positioner(args.frame, overrides).map_err(|e| {
+        let e = anyhow::Error::from(e);
+        if e.to_string().contains("(supply ") {
+            // The values are named as the case file's keys; say which flag gives each.
+            e.context(
+                "a value the header lacks is given by its flag: source_to_patient_mm \
+                 --source-to-patient-mm, source_to_detector_mm --source-to-detector-mm, \
+                 primary_deg --primary-deg, secondary_deg --secondary-deg, pixel_spacing_mm \
+                 --pixel-mm",
+            )
+        } else {
+            e
+        }
+    })?;
     let camera = positioner
         .camera()
         .with_context(|| format!("{}: geometry", path.display()))?;

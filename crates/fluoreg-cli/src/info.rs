@@ -138,6 +138,15 @@ fn dicom_folder_info(path: &Path, series_uid: Option<&str>) -> Result<()> {
     Ok(())
 }
 
+/// A value with its unit, unless it is "missing" or "implausible: ...".
+fn with_unit(text: String, unit: &str) -> String {
+    if text.starts_with("missing") || text.starts_with("implausible") {
+        text
+    } else {
+        format!("{text} {unit}")
+    }
+}
+
 /// A DICOM X-ray's geometry attributes, found and missing, the positioner they make, and
 /// what its mask leaves out (shutters, collimator, collimated borders, burned-in markers).
 fn xray_header_info(path: &Path, image: &Image2<f32>, overlay: Option<&Path>) -> Result<()> {
@@ -147,11 +156,11 @@ fn xray_header_info(path: &Path, image: &Image2<f32>, overlay: Option<&Path>) ->
     for (name, value) in [
         (
             "DistanceSourceToDetector (0018,1110)",
-            describe(&h.source_to_detector_mm),
+            with_unit(describe(&h.source_to_detector_mm), "mm"),
         ),
         (
             "DistanceSourceToPatient (0018,1111)",
-            describe(&h.source_to_patient_mm),
+            with_unit(describe(&h.source_to_patient_mm), "mm"),
         ),
         (
             "EstimatedRadiographicMagnificationFactor (0018,1114)",

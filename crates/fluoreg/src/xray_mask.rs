@@ -39,6 +39,9 @@ pub enum Shutter {
     Polygon(Vec<[f64; 2]>),
 }
 
+/// The most vertices a polygonal shutter may have.
+pub const MAX_POLYGON_VERTICES: usize = 1000;
+
 impl Shutter {
     /// Check the outline: finite numbers, `left <= right`, `upper <= lower`, a radius > 0, a
     /// polygon of at least 3 vertices.
@@ -73,10 +76,11 @@ impl Shutter {
                 }
             }
             Shutter::Polygon(v) => {
-                if v.len() < 3 || !v.iter().all(|p| finite(p)) {
+                // Each pixel is tested against every edge: the count is bounded.
+                if v.len() < 3 || v.len() > MAX_POLYGON_VERTICES || !v.iter().all(|p| finite(p)) {
                     return Err(Error::invalid(
                         "polygonal shutter",
-                        "at least 3 finite (row, column) vertices",
+                        "3 to 1000 finite (row, column) vertices",
                         v.len(),
                     ));
                 }

@@ -157,6 +157,7 @@ fn case_new_names_each_missing_tag_and_writes_nothing() {
     let e = stderr(&o);
     for needle in [
         "x.dcm",
+        "--source-to-patient-mm",
         "DistanceSourceToPatient (0018,1111): missing",
         "PositionerPrimaryAngle (0018,1510): missing",
     ] {
@@ -189,6 +190,36 @@ fn case_new_names_each_missing_tag_and_writes_nothing() {
     let o = run(&["--frame", "3"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("frame 3"), "{}", stderr(&o));
+    // A shutter that leaves nothing visible: refused, nothing written.
+    let shut = d.join("shut.dcm");
+    ok(&[
+        "drr",
+        "--volume",
+        ct.to_str().unwrap(),
+        "--positioner",
+        "800,1200,0,0",
+        "--detector-px",
+        "64",
+        "--pixel-mm",
+        "4",
+        "--shutter",
+        "100,120,100,120",
+        "--out",
+        shut.to_str().unwrap(),
+    ]);
+    let o = fluoreg(&[
+        "case",
+        "new",
+        "--volume",
+        ct.to_str().unwrap(),
+        "--xray",
+        shut.to_str().unwrap(),
+        "--out",
+        case.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("visible"), "{}", stderr(&o));
+    assert!(!case.exists());
     let o = run(&["--secondary-deg", "nan"]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(!case.exists());
@@ -216,7 +247,7 @@ mod real_data {
         assert!(o.status.success(), "{}", stderr(&o));
         let out = String::from_utf8_lossy(&o.stdout);
         for needle in [
-            "DistanceSourceToDetector (0018,1110): 1996",
+            "DistanceSourceToDetector (0018,1110): 1996 mm",
             "DistanceSourceToPatient (0018,1111): missing",
             "PixelSpacing (0028,0030): implausible",
             "CollimatorShape",
