@@ -29,6 +29,26 @@ fn ok(args: &[&str]) -> String {
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
 
+/// `fluoreg drr` of `ct` at DICOM positioner `positioner` (SOD,SID,PRIMARY,SECONDARY) onto a
+/// square detector of `px` pixels of `mm`, written as the DICOM file `out`.
+fn dicom_drr(ct: &Path, out: &Path, positioner: &str, px: &str, mm: &str, extra: &[&str]) {
+    let mut args = vec![
+        "drr",
+        "--volume",
+        ct.to_str().unwrap(),
+        "--positioner",
+        positioner,
+        "--detector-px",
+        px,
+        "--pixel-mm",
+        mm,
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    ok(&args);
+}
+
 const TRUTH: [f64; 6] = [4.0, -3.0, 5.0, 3.0, -2.0, 2.5];
 
 /// DRRs at DICOM positioner angles, a case from their headers, a registration from the
@@ -39,24 +59,20 @@ fn round_trip(dir: &Path, name: &str, angles: [(f64, f64, &str); 2]) -> f64 {
     let mut xrays = Vec::new();
     for (k, (primary, secondary, modality)) in angles.iter().enumerate() {
         let out = dir.join(format!("{name}{k}.dcm"));
-        ok(&[
-            "drr",
-            "--volume",
-            ct.to_str().unwrap(),
-            "--positioner",
+        dicom_drr(
+            &ct,
+            &out,
             &format!("800,1200,{primary},{secondary}"),
-            "--detector-px",
             "128",
-            "--pixel-mm",
             "2.4",
-            &format!("--pose={pose}"),
-            "--dicom-modality",
-            modality,
-            "--shutter",
-            "3,126,2,127",
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+            &[
+                &format!("--pose={pose}"),
+                "--dicom-modality",
+                modality,
+                "--shutter",
+                "3,126,2,127",
+            ],
+        );
         xrays.push(out);
     }
     let case = dir.join(format!("{name}.toml"));
@@ -116,19 +132,7 @@ fn case_new_names_each_missing_tag_and_writes_nothing() {
     let ct = phantom_ct(d);
     // A DICOM without positioner tags: write one, then blank them with a header edit.
     let x = d.join("x.dcm");
-    ok(&[
-        "drr",
-        "--volume",
-        ct.to_str().unwrap(),
-        "--positioner",
-        "800,1200,0,0",
-        "--detector-px",
-        "64",
-        "--pixel-mm",
-        "4",
-        "--out",
-        x.to_str().unwrap(),
-    ]);
+    dicom_drr(&ct, &x, "800,1200,0,0", "64", "4", &[]);
     let mut bytes = std::fs::read(&x).unwrap();
     // DistanceSourceToPatient (0018,1111), the magnification (0018,1114) that would give it,
     // and PositionerPrimaryAngle (0018,1510) renamed to private tags (0019,....): the file
@@ -192,21 +196,14 @@ fn case_new_names_each_missing_tag_and_writes_nothing() {
     assert!(stderr(&o).contains("frame 3"), "{}", stderr(&o));
     // A shutter that leaves nothing visible: refused, nothing written.
     let shut = d.join("shut.dcm");
-    ok(&[
-        "drr",
-        "--volume",
-        ct.to_str().unwrap(),
-        "--positioner",
+    dicom_drr(
+        &ct,
+        &shut,
         "800,1200,0,0",
-        "--detector-px",
         "64",
-        "--pixel-mm",
         "4",
-        "--shutter",
-        "100,120,100,120",
-        "--out",
-        shut.to_str().unwrap(),
-    ]);
+        &["--shutter", "100,120,100,120"],
+    );
     let o = fluoreg(&[
         "case",
         "new",
