@@ -265,11 +265,13 @@ fn xray_header_info(path: &Path, image: &Image2<f32>, overlay: Option<&Path>) ->
 /// A 2D image (DICOM, PNG, TIFF, MetaImage).
 fn image_info(path: &Path, name: &str, overlay: Option<&Path>) -> Result<()> {
     // A DICOM file is decoded once, keeping what the file says about it.
-    let dicom = if name.ends_with(".dcm") || name.ends_with(".dicom") {
-        Some(fluoreg_io::read_dicom_image(path, 0)?)
-    } else {
-        None
-    };
+    let dicom =
+        if name.ends_with(".dcm") || name.ends_with(".dicom") || fluoreg_io::has_dicom_marker(path)
+        {
+            Some(fluoreg_io::read_dicom_image(path, 0)?)
+        } else {
+            None
+        };
     let (image, spacing) = match &dicom {
         Some(d) => (d.image.clone(), d.pixel_spacing_mm),
         None => {
@@ -297,7 +299,15 @@ fn image_info(path: &Path, name: &str, overlay: Option<&Path>) -> Result<()> {
             },
             d.frames
         );
-        xray_header_info(path, &d.image, overlay)?;
+        // Cross-sectional images have no projection geometry to report.
+        if !matches!(d.modality.as_str(), "CT" | "MR" | "PT" | "NM" | "US") {
+            xray_header_info(path, &d.image, overlay)?;
+        } else if overlay.is_some() {
+            anyhow::bail!(
+                "--overlay: only for an X-ray (this is a {} image)",
+                d.modality
+            );
+        }
     } else if overlay.is_some() {
         anyhow::bail!("--overlay: only for a DICOM X-ray (its mask comes from the header)");
     }

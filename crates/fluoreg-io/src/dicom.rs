@@ -196,7 +196,7 @@ pub(crate) fn open_checked(
 }
 
 /// Whether `path` starts like a DICOM Part 10 file (the "DICM" marker after the preamble).
-pub(crate) fn has_dicom_marker(path: &Path) -> bool {
+pub fn has_dicom_marker(path: &Path) -> bool {
     let mut head = [0u8; 132];
     std::fs::File::open(path)
         .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))

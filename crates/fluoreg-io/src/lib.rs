@@ -31,7 +31,9 @@ mod png;
 pub mod xray_header;
 
 pub use atomic::atomic_write;
-pub use dicom::{read_dicom_image, read_dicom_series, DicomImage, DicomSeriesInfo};
+pub use dicom::{
+    has_dicom_marker, read_dicom_image, read_dicom_series, DicomImage, DicomSeriesInfo,
+};
 pub use dicom_write::{write_xray_dicom, XrayModality};
 pub use fluoreg::limits::{Checked, Limits, DEFAULT_LIMITS};
 pub use formats::{

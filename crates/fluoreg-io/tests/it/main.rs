@@ -153,6 +153,48 @@ mod real_data {
 
     #[test]
     #[ignore = "needs FLUOREG_DATA"]
+    fn the_chest_radiographs_header_geometry_is_read_as_written() {
+        use fluoreg::xray_mask::Shutter;
+        use fluoreg_io::xray_header::{read_xray_header, Found, GeometryOverrides};
+        for name in ["chest_xray_cr.dcm", "chest_xray_cr_j2k.dcm"] {
+            let h = read_xray_header(&data().join(name)).unwrap();
+            assert_eq!(h.source_to_detector_mm, Found::Value(1996.0));
+            assert_eq!(h.source_to_patient_mm, Found::Missing);
+            assert!(matches!(h.pixel_spacing_mm, Found::Implausible(_)));
+            assert_eq!(h.view_position.as_deref(), Some("PA"));
+            assert_eq!(
+                h.collimator,
+                vec![Shutter::Rectangle {
+                    left: -184.0,
+                    right: 184.0,
+                    upper: 907.0,
+                    lower: 1299.0
+                }]
+            );
+            // PA from ViewPosition, L\F seen from the detector: a mirrored camera with the
+            // source posterior; the patient's left lands right of the centre.
+            let overrides = GeometryOverrides {
+                source_to_patient_mm: Some(1800.0),
+                pixel_spacing_mm: Some([0.2, 0.2]),
+                ..Default::default()
+            };
+            let (p, _) = h.positioner(0, &overrides).unwrap();
+            let cam = p.camera().unwrap();
+            assert!(cam.is_mirrored() && cam.source_in_world().y > 1799.0);
+            let left = cam.project(&nalgebra::Point3::new(50.0, 0.0, 0.0)).unwrap();
+            assert!(left.x > 920.0 + 10.0, "{left}");
+            let image = fluoreg_io::read_dicom_image(&data().join(name), 0)
+                .unwrap()
+                .image;
+            let m = h.mask(&image, true).unwrap();
+            // Columns 1..=184, rows 907..=1299 (1-based) stay visible: 184 x 393 pixels.
+            assert_eq!(m.outside_shutters, 1841 * 1955 - 184 * 393);
+            assert_eq!(m.warnings.len(), 2, "{:?}", m.warnings);
+        }
+    }
+
+    #[test]
+    #[ignore = "needs FLUOREG_DATA"]
     fn the_chest_radiograph_reads_the_same_from_both_transfer_syntaxes() {
         let dir = data();
         let plain = fluoreg_io::read_dicom_image(&dir.join("chest_xray_cr.dcm"), 0).unwrap();
