@@ -313,24 +313,29 @@ pub fn run(args: &DemoArgs) -> Result<()> {
 /// The summary table, from the same values as result.json.
 fn print_table(runs: &[Run]) {
     say!(
-        "{:<9} {:>12} {:>10} {:>9} {:>7} {:>8}",
+        "{:<9} {:>12} {:>10} {:>9} {:>7} {:>8}  {}",
         "optimizer",
         "initial TRE",
         "final TRE",
         "final PE",
         "DRRs",
-        "time"
+        "time",
+        "confidence"
     );
     for r in runs {
         say!(
-            "{:<9} {:>9.2} mm {:>7.3} mm {:>6.3} px {:>7} {:>6.1} s",
+            "{:<9} {:>9.2} mm {:>7.3} mm {:>6.3} px {:>7} {:>6.1} s  {}",
             r.optimizer.name(),
             r.score.initial_tre_mm,
             r.score.final_tre_mm,
             r.score.final_pe_px,
             r.result.drr_count,
-            r.result.wall_s
+            r.result.wall_s,
+            r.result.confidence.verdict
         );
+    }
+    for r in runs {
+        crate::report::say_confidence(&format!("{}: ", r.optimizer.name()), &r.result.confidence);
     }
 }
 

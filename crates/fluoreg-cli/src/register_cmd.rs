@@ -155,6 +155,7 @@ fn print_summary(case: &Case, result: &RegistrationResult, truth: Option<&TruthS
             t.final_tre_mm
         );
     }
+    crate::report::say_confidence("", &result.confidence);
     say!(
         "wrote {} (result.json, targets, DRRs, overlays)",
         out.display()

@@ -121,6 +121,7 @@ pub struct RunRecord<'a> {
     wall_s: f64,
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     score: Option<TruthScore>,
+    confidence: &'a fluoreg::confidence::Confidence,
     levels: &'a [LevelSummary],
     history: &'a [IterationRecord],
 }
@@ -144,6 +145,7 @@ impl<'a> RunRecord<'a> {
             cost_evaluations: result.cost_evaluations,
             wall_s: result.wall_s,
             score,
+            confidence: &result.confidence,
             levels: &result.levels,
             history: &result.history,
         }
@@ -238,6 +240,34 @@ pub fn matrix4(m: &Matrix4<f64>) -> Matrix4Rows {
 /// A 3x4 matrix as rows.
 pub fn matrix3x4(m: &Matrix3x4<f64>) -> Matrix3x4Rows {
     std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
+}
+
+/// The confidence verdict and its reasons, and a warning for each poorly constrained direction,
+/// for the terminal (`label` names the run).
+pub fn say_confidence(label: &str, c: &fluoreg::confidence::Confidence) {
+    let [tx, ty, tz, rx, ry, rz] = c.sd;
+    say!(
+        "{label}confidence {}: sd {tx:.2}, {ty:.2}, {tz:.2} mm, {rx:.2}, {ry:.2}, {rz:.2} deg; worst \
+         {:.2} mm along ({:.2}, {:.2}, {:.2})",
+        c.verdict,
+        c.worst_sd_mm,
+        c.worst_direction[0],
+        c.worst_direction[1],
+        c.worst_direction[2]
+    );
+    for r in &c.reasons {
+        say!("  {r}");
+    }
+    if c.worst_sd_mm > 1.0 {
+        tell!(
+            "warning: {label}the pose is poorly constrained along ({:.2}, {:.2}, {:.2}) (world \
+             frame): sd {:.2} mm; another view at an angle to it would fix it",
+            c.worst_direction[0],
+            c.worst_direction[1],
+            c.worst_direction[2],
+            c.worst_sd_mm
+        );
+    }
 }
 
 #[cfg(test)]

@@ -195,8 +195,13 @@ pub(crate) fn open_checked(
         .from_reader(&bytes[..]))
 }
 
-/// Whether `path` starts like a DICOM Part 10 file (the "DICM" marker after the preamble).
+/// Whether `path` is a regular file that starts like a DICOM Part 10 file (the "DICM" marker
+/// after the preamble).
 pub fn has_dicom_marker(path: &Path) -> bool {
+    // Only a regular file is opened: opening a FIFO would wait for a writer.
+    if !std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
+        return false;
+    }
     let mut head = [0u8; 132];
     std::fs::File::open(path)
         .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut head))

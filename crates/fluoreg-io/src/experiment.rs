@@ -191,6 +191,9 @@ pub struct RunRecord {
     pub drr_count: usize,
     /// Wall time, seconds.
     pub wall_s: f64,
+    /// How sure the result is (absent in records written before it existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub confidence: Option<fluoreg::confidence::Confidence>,
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -437,6 +440,7 @@ mod tests {
             cost_evaluations: 10,
             drr_count: 20,
             wall_s: 1.5,
+            confidence: None,
         };
         let line = serde_json::to_string(&record).unwrap() + "\n";
         std::fs::write(&path, format!("{line}{line}{}", &line[..20])).unwrap();

@@ -27,6 +27,7 @@
 //! ```
 
 pub mod choice;
+pub mod confidence;
 pub mod error;
 pub mod eval;
 pub mod geometry;

@@ -347,6 +347,7 @@ impl Study<'_> {
                 cost_evaluations: result.cost_evaluations,
                 drr_count: result.drr_count,
                 wall_s: result.wall_s,
+                confidence: Some(result.confidence.clone()),
             };
             self.append(&record)?;
             self.progress.one_done(format!(

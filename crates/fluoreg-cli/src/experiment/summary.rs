@@ -42,12 +42,23 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
         .collect();
     let table = markdown_table(config, &summaries);
     let heading = heading(config, records);
-    say_raw!("{heading}{table}");
+    let detector: Vec<(Method, DetectorCounts)> = by_method
+        .iter()
+        .map(|(m, rs)| (*m, DetectorCounts::of(rs, config.success_mm)))
+        .collect();
+    let confidence_table =
+        confidence_table(config, &detector) + &calibration_table(config, &by_method);
+    say_raw!("{heading}{table}{confidence_table}");
     fluoreg_io::atomic_write(&out.join("summary.md"), |w| {
         w.write_all(heading.as_bytes())?;
-        w.write_all(table.as_bytes())
+        w.write_all(table.as_bytes())?;
+        w.write_all(confidence_table.as_bytes())
     })?;
-    let json = summary_json(config, records.len(), &summaries, &by_method);
+    let mut json = summary_json(config, records.len(), &summaries, &by_method);
+    json["confidence"] = serde_json::json!(detector
+        .iter()
+        .map(|(m, c)| serde_json::json!({"method": m.name(), "counts": c}))
+        .collect::<Vec<_>>());
     fluoreg_io::write_json(&out.join("summary.json"), &json)?;
     write_plots(out, config, &by_method)?;
     tell!("wrote {}", out.display());
@@ -257,7 +268,179 @@ fn write_plots(
             },
         )?;
     }
+    write_calibration_plot(out, config, by_method, &title)?;
     write_rate_plot(out, config, by_method, &title)
+}
+
+/// The failure detector's verdicts against the true outcome, for runs that carry one.
+#[derive(Clone, Debug, Default, serde::Serialize)]
+struct DetectorCounts {
+    /// Runs with a confidence record.
+    assessed: usize,
+    /// Failures (final mTRE >= the success threshold) and how many were flagged (doubtful or
+    /// failed).
+    failures: usize,
+    failures_flagged: usize,
+    /// Successes and how many were flagged (false alarms).
+    successes: usize,
+    successes_flagged: usize,
+    /// Verdict counts: ok, doubtful, failed.
+    ok: usize,
+    doubtful: usize,
+    failed: usize,
+}
+
+impl DetectorCounts {
+    fn of(runs: &[&RunRecord], success_mm: f64) -> Self {
+        use fluoreg::confidence::Verdict;
+        let mut c = Self::default();
+        for r in runs {
+            let Some(conf) = &r.confidence else { continue };
+            c.assessed += 1;
+            let flagged = conf.verdict != Verdict::Ok;
+            match conf.verdict {
+                Verdict::Ok => c.ok += 1,
+                Verdict::Doubtful => c.doubtful += 1,
+                Verdict::Failed => c.failed += 1,
+            }
+            if r.final_tre_mm < success_mm {
+                c.successes += 1;
+                c.successes_flagged += usize::from(flagged);
+            } else {
+                c.failures += 1;
+                c.failures_flagged += usize::from(flagged);
+            }
+        }
+        c
+    }
+}
+
+/// The detector table: per method, failures flagged and false alarms.
+fn confidence_table(config: &Config, detector: &[(Method, DetectorCounts)]) -> String {
+    if detector.iter().all(|(_, c)| c.assessed == 0) {
+        return String::new();
+    }
+    let pct = |a: usize, b: usize| {
+        if b == 0 {
+            "none".to_string()
+        } else {
+            format!("{:.0} %", 100.0 * a as f64 / b as f64)
+        }
+    };
+    let mut t = format!(
+        "\nFailure detector (flagged = verdict doubtful or failed; failure = final mTRE >= {} \
+         mm):\n\n| optimiser | assessed | failures flagged | false alarms on successes | ok / \
+         doubtful / failed |\n| --- | --- | --- | --- | --- |\n",
+        config.success_mm
+    );
+    for (m, c) in detector {
+        t.push_str(&format!(
+            "| {} | {} | {} of {} ({}) | {} of {} ({}) | {} / {} / {} |\n",
+            m.name(),
+            c.assessed,
+            c.failures_flagged,
+            c.failures,
+            pct(c.failures_flagged, c.failures),
+            c.successes_flagged,
+            c.successes,
+            pct(c.successes_flagged, c.successes),
+            c.ok,
+            c.doubtful,
+            c.failed
+        ));
+    }
+    t
+}
+
+/// Per method and parameter, on successes: the RMS observed error against the RMS predicted
+/// standard deviation.
+fn calibration_table(config: &Config, by_method: &BTreeMap<Method, Vec<&RunRecord>>) -> String {
+    let mut rows = String::new();
+    for (m, rs) in by_method {
+        let ok: Vec<(&RunRecord, &fluoreg::confidence::Confidence)> = rs
+            .iter()
+            .filter(|r| r.final_tre_mm < config.success_mm)
+            .filter_map(|r| r.confidence.as_ref().map(|c| (*r, c)))
+            .collect();
+        if ok.is_empty() {
+            continue;
+        }
+        let rms = |f: &dyn Fn(&RunRecord, &fluoreg::confidence::Confidence) -> f64| {
+            (ok.iter().map(|(r, c)| f(r, c).powi(2)).sum::<f64>() / ok.len() as f64).sqrt()
+        };
+        let cells: Vec<String> = (0..6)
+            .map(|i| {
+                let observed = rms(&|r, _| r.found[i] - r.offset[i]);
+                let predicted = rms(&|_, c| c.sd[i]);
+                format!(
+                    "{observed:.3} / {predicted:.3} ({:.1})",
+                    observed / predicted
+                )
+            })
+            .collect();
+        rows.push_str(&format!(
+            "| {} | {} | {} |\n",
+            m.name(),
+            ok.len(),
+            cells.join(" | ")
+        ));
+    }
+    if rows.is_empty() {
+        return rows;
+    }
+    format!(
+        "\nUncertainty on successes: RMS observed error / RMS predicted sd (ratio), mm and \
+         degrees:\n\n| optimiser | runs | tx | ty | tz | rx | ry | rz |\n| --- | --- | --- | --- \
+         | --- | --- | --- | --- |\n{rows}"
+    )
+}
+
+/// Predicted standard deviation against the observed error, per parameter, on successes.
+fn write_calibration_plot(
+    out: &Path,
+    config: &Config,
+    by_method: &BTreeMap<Method, Vec<&RunRecord>>,
+    title: &str,
+) -> Result<()> {
+    let mut translations = Vec::new();
+    let mut rotations = Vec::new();
+    for r in by_method.values().flatten() {
+        let Some(c) = &r.confidence else { continue };
+        if r.final_tre_mm >= config.success_mm {
+            continue;
+        }
+        for i in 0..6 {
+            let point = (c.sd[i], (r.found[i] - r.offset[i]).abs());
+            if i < 3 {
+                translations.push(point);
+            } else {
+                rotations.push(point);
+            }
+        }
+    }
+    if translations.is_empty() {
+        return Ok(());
+    }
+    save_plot(
+        &out.join("confidence_calibration"),
+        &Plot::Scatter {
+            title: format!("Predicted sd vs observed error, successes, {title}"),
+            x_label: "predicted standard deviation (mm or degrees)".into(),
+            y_label: "observed |error| (mm or degrees)".into(),
+            series: vec![
+                Series {
+                    name: "translations (mm)".into(),
+                    points: translations,
+                },
+                Series {
+                    name: "rotations (degrees)".into(),
+                    points: rotations,
+                },
+            ],
+            diagonal: true,
+            y_max: None,
+        },
+    )
 }
 
 /// The volume's file name, for plot titles.

@@ -40,7 +40,7 @@ fn tiny_experiment(out: &Path, extra: &[&str]) -> Vec<String> {
     args
 }
 
-/// The runs of an experiment folder without their wall times, sorted.
+/// The runs of an experiment folder without their wall times (the confidence's too), sorted.
 fn runs_without_times(dir: &Path) -> Vec<serde_json::Value> {
     let text = std::fs::read_to_string(dir.join("runs.jsonl")).unwrap();
     let mut runs: Vec<serde_json::Value> = text
@@ -48,6 +48,9 @@ fn runs_without_times(dir: &Path) -> Vec<serde_json::Value> {
         .map(|l| {
             let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
             v.as_object_mut().unwrap().remove("wall_s");
+            if let Some(c) = v.get_mut("confidence").and_then(|c| c.as_object_mut()) {
+                c.remove("wall_s");
+            }
             v
         })
         .collect();

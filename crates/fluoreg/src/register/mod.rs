@@ -18,6 +18,7 @@ pub use sample::{support_radius, PixelSample};
 
 use std::time::Instant;
 
+use crate::confidence::{assess, Confidence, ConfidenceThresholds};
 use crate::error::{Error, Result};
 use crate::geometry::{Camera, Pose, PoseParams};
 use crate::metric::{Mask, Metric};
@@ -122,6 +123,9 @@ pub struct RegistrationResult {
     pub history: Vec<IterationRecord>,
     /// One entry per level, in run order (coarse to fine).
     pub levels: Vec<LevelSummary>,
+    /// How sure the result is ([`crate::confidence`]); its DRRs and time are its own, not in
+    /// `drr_count` and `wall_s`.
+    pub confidence: Confidence,
 }
 
 /// Register `volume` (mu in 1/mm, in its CT frame) to the views, starting from `initial`
@@ -151,6 +155,7 @@ pub fn register(
         evaluations: 0,
         drrs: 0,
         final_cost: f64::NAN,
+        confidence: None,
     };
     for level in &levels {
         progress(Progress::Level {
@@ -199,9 +204,10 @@ pub fn register(
         final_cost: run.final_cost,
         cost_evaluations: run.evaluations,
         drr_count: run.drrs,
-        wall_s: started.elapsed().as_secs_f64(),
+        wall_s: started.elapsed().as_secs_f64() - run.confidence.as_ref().map_or(0.0, |c| c.wall_s),
         history: run.history,
         levels: run.levels,
+        confidence: run.confidence.expect("the finest level ran"),
     })
 }
 
@@ -245,6 +251,7 @@ struct Run {
     evaluations: usize,
     drrs: usize,
     final_cost: f64,
+    confidence: Option<Confidence>,
 }
 
 impl Run {
@@ -281,6 +288,10 @@ impl Run {
                     .collect(),
             ),
             None => None,
+        };
+        let used: Vec<Option<Mask>> = match &samples {
+            Some(samples) => samples.iter().map(|s| Some(s.mask.clone())).collect(),
+            None => level.views.iter().map(|v| v.mask.clone()).collect(),
         };
         let objective = match samples {
             None => RegistrationObjective::new(
@@ -322,14 +333,28 @@ impl Run {
         }
         self.evaluations += objective.evaluations();
         self.drrs += objective.drr_count();
+        let level_drrs = objective.drr_count();
+        let level_wall_s = started.elapsed().as_secs_f64();
+        if level.index == 0 {
+            let targets: Vec<Image2<f32>> = level.views.iter().map(|v| v.image.clone()).collect();
+            let step: [f64; 6] = std::array::from_fn(|i| 10.0 * context.options.tolerance[i]);
+            self.confidence = Some(assess(
+                &objective,
+                &targets,
+                &used,
+                &self.params,
+                &step,
+                &ConfidenceThresholds::default(),
+            ));
+        }
         self.levels.push(LevelSummary {
             level: level.index,
             detector: level.detector(),
             voxel_mm: level.voxel_mm,
             iterations: self.history.len() - before,
             termination: outcome.termination,
-            drr_count: objective.drr_count(),
-            wall_s: started.elapsed().as_secs_f64(),
+            drr_count: level_drrs,
+            wall_s: level_wall_s,
         });
         Ok(())
     }

@@ -101,6 +101,82 @@ impl<R: Renderer> RegistrationObjective<R> {
     pub fn drr_count(&self) -> usize {
         self.drrs.load(Ordering::Relaxed)
     }
+
+    /// The views' cameras, in order.
+    pub fn cameras(&self) -> impl Iterator<Item = &Camera> {
+        self.views.iter().map(|(camera, _, _)| camera)
+    }
+
+    fn world_from_ct(&self, points: &[Vec<f64>]) -> Vec<Isometry3<f64>> {
+        points
+            .iter()
+            .map(|p| {
+                let params: PoseParams = p.as_slice().try_into().expect("six pose parameters");
+                Pose::new(params, self.centre_in_ct).world_from_ct()
+            })
+            .collect()
+    }
+
+    /// Render view `k` at every pose of `poses` into `buffer` (pose after pose, each the
+    /// detector's size): every pixel, or only the view's sample, the rest zero.
+    fn render_view(&self, k: usize, poses: &[Isometry3<f64>], buffer: &mut Vec<f32>) {
+        let camera = &self.views[k].0;
+        let pixels = camera.width() * camera.height();
+        match &self.spans[k] {
+            // Every pixel is written: no need to clear.
+            None => {
+                buffer.resize(poses.len() * pixels, 0.0f32);
+                render_batch_into(&self.renderer, camera, poses, self.value, buffer)
+            }
+            Some(spans) => {
+                buffer.clear();
+                buffer.resize(poses.len() * pixels, 0.0f32);
+                render_spans_into(&self.renderer, camera, poses, self.value, spans, buffer)
+            }
+        }
+    }
+
+    /// Each view's DRRs at `points` (`[view][pose]`, each the detector's size, zero outside a
+    /// sample) and each view's cost of them (`[view][pose]`), counted as evaluations and DRRs
+    /// like [`Objective::cost_batch`]. For the confidence assessment, which needs the images
+    /// as well as the costs.
+    pub fn view_drrs_and_costs(&self, points: &[Vec<f64>]) -> (Vec<Vec<Vec<f32>>>, Vec<Vec<f64>>) {
+        let poses = self.world_from_ct(points);
+        let mut drrs = Vec::with_capacity(self.views.len());
+        let mut costs = Vec::with_capacity(self.views.len());
+        let mut buffer = Vec::new();
+        for (k, (camera, metric, _)) in self.views.iter().enumerate() {
+            let pixels = camera.width() * camera.height();
+            self.render_view(k, &poses, &mut buffer);
+            costs.push(
+                buffer
+                    .par_chunks(pixels)
+                    .map(|img| metric.cost(img))
+                    .collect(),
+            );
+            drrs.push(buffer.chunks(pixels).map(<[f32]>::to_vec).collect());
+        }
+        self.evaluations.fetch_add(poses.len(), Ordering::Relaxed);
+        self.drrs
+            .fetch_add(poses.len() * self.views.len(), Ordering::Relaxed);
+        (drrs, costs)
+    }
+
+    /// The weighted mean over views of per-view costs (`[view][pose]`), per pose.
+    pub fn combine(&self, view_costs: &[Vec<f64>]) -> Vec<f64> {
+        let total_weight: f64 = self.views.iter().map(|(_, _, w)| w).sum();
+        let n = view_costs.first().map_or(0, Vec::len);
+        (0..n)
+            .map(|i| {
+                self.views
+                    .iter()
+                    .zip(view_costs)
+                    .map(|((_, _, w), c)| w * c[i])
+                    .sum::<f64>()
+                    / total_weight
+            })
+            .collect()
+    }
 }
 
 impl<R: Renderer> Objective for RegistrationObjective<R> {
@@ -109,45 +185,16 @@ impl<R: Renderer> Objective for RegistrationObjective<R> {
     }
 
     fn cost_batch(&self, points: &[Vec<f64>]) -> Vec<f64> {
-        let poses: Vec<Isometry3<f64>> = points
-            .iter()
-            .map(|p| {
-                let params: PoseParams = p.as_slice().try_into().expect("six pose parameters");
-                Pose::new(params, self.centre_in_ct).world_from_ct()
-            })
-            .collect();
+        let poses = self.world_from_ct(points);
         let mut total = vec![0.0f64; poses.len()];
         let mut buffer = Vec::new();
-        for ((camera, metric, weight), spans) in self.views.iter().zip(&self.spans) {
+        for (k, (camera, metric, weight)) in self.views.iter().enumerate() {
             let pixels = camera.width() * camera.height();
             let chunk = (BATCH_PIXELS / pixels).max(1);
             for (c, poses_chunk) in poses.chunks(chunk).enumerate() {
-                match spans {
-                    None => {
-                        buffer.resize(poses_chunk.len() * pixels, 0.0f32);
-                        render_batch_into(
-                            &self.renderer,
-                            camera,
-                            poses_chunk,
-                            self.value,
-                            &mut buffer,
-                        );
-                    }
-                    Some(spans) => {
-                        // The pixels outside the sample are masked out; zero them so that
-                        // no measure ever sees a previous pose's values.
-                        buffer.clear();
-                        buffer.resize(poses_chunk.len() * pixels, 0.0f32);
-                        render_spans_into(
-                            &self.renderer,
-                            camera,
-                            poses_chunk,
-                            self.value,
-                            spans,
-                            &mut buffer,
-                        );
-                    }
-                }
+                // Outside a sample the pixels stay zero, so that no measure ever sees a
+                // previous pose's values.
+                self.render_view(k, poses_chunk, &mut buffer);
                 let costs: Vec<f64> = buffer
                     .par_chunks(pixels)
                     .map(|img| metric.cost(img))
