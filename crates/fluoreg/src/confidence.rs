@@ -1,5 +1,5 @@
-//! How sure a registration is: per-parameter uncertainty and a failure detector, from 25
-//! poses around the result at the finest level (25 DRRs per view).
+//! How sure a registration is: per-parameter uncertainty and a failure detector, from 15
+//! poses around the result at the finest level (15 DRRs per view).
 //!
 //! **Uncertainty** (Gauss-Newton, the least-squares covariance of the pose given the image
 //! noise): per view, the target `y` is fitted by `a d + b` to the DRR `d` at the found pose
@@ -18,7 +18,7 @@
 //!   (Immerkaer's estimator, "Fast noise variance estimation", CVIU 1996, on the used pixels),
 //!   `s_k^2 / (n_k^2 + 1e-3 var(y_k))`; near 1 where the DRR explains all but the noise;
 //! - *minimum*: the cost at the 12 nearby poses `+-h_i` is not below the found cost;
-//! - *depth*: the found cost against the median cost at 12 distant poses `+-5 h_i`;
+//! - *depth*: the found cost against the mean cost at the 2 distant poses `p +- 5 h`;
 //! - *agreement*: each view's own Gauss-Newton step from the found pose (the pose change
 //!   that view alone would want), in that view's own standard deviations;
 //! - *uncertainty*: the standard deviations.
@@ -51,7 +51,7 @@ pub struct ConfidenceThresholds {
     pub residual_failed: f64,
     /// A view's residual-to-noise ratio above this is doubtful.
     pub residual_doubtful: f64,
-    /// Distant poses' median cost rise over the found cost, relative to the larger of their
+    /// The distant poses' mean cost rise over the found cost, relative to the larger of their
     /// magnitudes, below this is doubtful (a shallow minimum).
     pub depth_doubtful: f64,
     /// A view's own step longer than this many of its own standard deviations is doubtful.
@@ -95,7 +95,7 @@ pub struct Confidence {
     pub view_step: Vec<Option<[f64; 2]>>,
     /// Per view: that step in the view's own standard deviations.
     pub view_step_sd: Vec<Option<f64>>,
-    /// Distant poses' median cost rise over the found cost, relative.
+    /// The distant poses' mean cost rise over the found cost, relative.
     pub depth: f64,
     /// DRRs rendered for the assessment (all views).
     pub drr_count: usize,
@@ -228,17 +228,25 @@ fn inverse_floored(m: &Matrix6<f64>) -> Matrix6<f64> {
     e.eigenvectors * Matrix6::from_diagonal(&inv) * e.eigenvectors.transpose()
 }
 
-/// The 25 poses of the assessment: the found pose, `+-h_i`, then `+-5 h_i`.
+/// The 15 poses of the assessment: the found pose, `+-h_i`, then the two distant poses
+/// `p +- 5 h` (every parameter moved at once).
 fn stencil(params: &[f64], h: &[f64; 6]) -> Vec<Vec<f64>> {
     let mut points = vec![params.to_vec()];
-    for scale in [1.0, 5.0] {
-        for i in 0..6 {
-            for sign in [1.0, -1.0] {
-                let mut p = params.to_vec();
-                p[i] += sign * scale * h[i];
-                points.push(p);
-            }
+    for i in 0..6 {
+        for sign in [1.0, -1.0] {
+            let mut p = params.to_vec();
+            p[i] += sign * h[i];
+            points.push(p);
         }
+    }
+    for sign in [1.0, -1.0] {
+        points.push(
+            params
+                .iter()
+                .zip(h)
+                .map(|(p, h)| p + sign * 5.0 * h)
+                .collect(),
+        );
     }
     points
 }
@@ -332,13 +340,11 @@ pub fn assess<R: Renderer>(
             );
         }
     }
-    let mut far: Vec<f64> = costs[13..].to_vec();
-    far.sort_by(f64::total_cmp);
-    let far_median = far[far.len() / 2];
+    let far_mean = 0.5 * (costs[13] + costs[14]);
     let names = ["tx", "ty", "tz", "rx", "ry", "rz"];
     // A neighbour counts as lower when it gains more than 1 % of the distant poses' rise:
     // an optimiser that stopped within its tolerance of the minimum is at the minimum.
-    let margin = 0.01 * (far_median - costs[0]).abs();
+    let margin = 0.01 * (far_mean - costs[0]).abs();
     for i in 0..6 {
         for (j, sign) in [(1 + 2 * i, "+"), (2 + 2 * i, "-")] {
             if costs[j] < costs[0] - margin {
@@ -353,12 +359,13 @@ pub fn assess<R: Renderer>(
             }
         }
     }
-    let depth = (far_median - costs[0]) / far_median.abs().max(costs[0].abs()).max(1e-300);
+    let depth = (far_mean - costs[0]) / far_mean.abs().max(costs[0].abs()).max(1e-300);
     if depth < thresholds.depth_doubtful {
         flag(
             Verdict::Doubtful,
             format!(
-                "a shallow minimum: poses {} mm / {} degrees away cost only {:.1} % more",
+                "a shallow minimum: poses {} mm / {} degrees away in every parameter cost only \
+                 {:.1} % more",
                 5.0 * step[0],
                 5.0 * step[3],
                 100.0 * depth
@@ -491,7 +498,7 @@ mod assessment_tests {
             "{at_truth:?}"
         );
         assert!(at_truth.sd.iter().all(|s| *s < 0.5), "{:?}", at_truth.sd);
-        assert_eq!(at_truth.drr_count, 25 * 2);
+        assert_eq!(at_truth.drr_count, 15 * 2);
         let mut wrong = truth;
         wrong[0] += 12.0;
         wrong[4] += 6.0;
