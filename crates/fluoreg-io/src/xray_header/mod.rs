@@ -1,0 +1,263 @@
+//! What a DICOM X-ray's header says about its geometry and its shutters (XA, RF, DX, CR):
+//! each attribute found, missing or implausible, and the [`Positioner`] of one frame with the
+//! user's values for what the file lacks.
+//!
+//! Read: DistanceSourceToDetector (0018,1110), DistanceSourceToPatient (0018,1111),
+//! EstimatedRadiographicMagnificationFactor (0018,1114), PositionerPrimaryAngle (0018,1510) and
+//! PositionerSecondaryAngle (0018,1511) with their per-frame increments (0018,1520/1521) or an
+//! enhanced file's per-frame PositionerPositionSequence (0018,9405), ImagerPixelSpacing
+//! (0018,1164), PixelSpacing (0028,0030), PatientOrientation (0020,0020), PatientPosition
+//! (0018,5100), ViewPosition (0018,5101), the shutters (0018,1600-1620) and the collimator
+//! (0018,1700-1720). Where the angles are missing, a radiograph's ViewPosition stands in: PA is
+//! 0 / 0, AP 180 / 0, LL +90 / 0, RL -90 / 0 (the detector's side; see `fluoreg::Positioner`).
+//!
+//! `mod.rs`: the header's values and their reading; `attributes.rs`: one attribute at a time
+//! (numbers, spacings, per-frame angles, shutter outlines); `positioner.rs`: the positioner of
+//! a frame; `mask.rs`: the mask of its outlines and of what the pixels show.
+
+mod attributes;
+mod mask;
+mod positioner;
+#[cfg(test)]
+mod tests;
+
+pub use mask::HeaderMask;
+
+use std::path::{Path, PathBuf};
+
+use dicom_dictionary_std::tags;
+use dicom_object::InMemDicomObject;
+use fluoreg::xray_mask::Shutter;
+use fluoreg::PatientOrientation;
+
+use crate::dicom::{int, open_checked, text};
+use crate::IoError;
+use attributes::{frame_angles, number_in, outlines, spacing};
+
+/// One header value: found (and plausible), missing, or present but implausible (why).
+#[derive(Clone, Debug, PartialEq)]
+pub enum Found<T> {
+    /// Present and plausible.
+    Value(T),
+    /// Absent or empty.
+    Missing,
+    /// Present but unusable: what was written and what was expected.
+    Implausible(String),
+}
+
+impl<T: Clone> Found<T> {
+    /// The value, if found.
+    pub fn value(&self) -> Option<T> {
+        match self {
+            Found::Value(v) => Some(v.clone()),
+            _ => None,
+        }
+    }
+}
+
+/// The geometry and shutter attributes of one DICOM X-ray file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct XrayHeader {
+    /// The file.
+    pub path: PathBuf,
+    /// Modality (CR, DX, XA, RF, ...).
+    pub modality: String,
+    /// Columns, rows, frames.
+    pub columns: usize,
+    /// Rows.
+    pub rows: usize,
+    /// NumberOfFrames (1 when absent).
+    pub frames: u32,
+    /// DistanceSourceToDetector (0018,1110), mm.
+    pub source_to_detector_mm: Found<f64>,
+    /// DistanceSourceToPatient (0018,1111), mm.
+    pub source_to_patient_mm: Found<f64>,
+    /// EstimatedRadiographicMagnificationFactor (0018,1114): SID / SOD.
+    pub magnification: Found<f64>,
+    /// PositionerPrimaryAngle (0018,1510) of each frame, degrees (LAO positive).
+    pub primary_deg: Found<Vec<f64>>,
+    /// PositionerSecondaryAngle (0018,1511) of each frame, degrees (cranial positive).
+    pub secondary_deg: Found<Vec<f64>>,
+    /// ImagerPixelSpacing (0018,1164) `[between columns, between rows]`, mm.
+    pub imager_pixel_spacing_mm: Found<[f64; 2]>,
+    /// PixelSpacing (0028,0030) `[between columns, between rows]`, mm.
+    pub pixel_spacing_mm: Found<[f64; 2]>,
+    /// PatientOrientation (0020,0020).
+    pub patient_orientation: Found<PatientOrientation>,
+    /// PatientPosition (0018,5100), e.g. HFS (informative: the angles are patient-based).
+    pub patient_position: Option<String>,
+    /// ViewPosition (0018,5101), e.g. PA.
+    pub view_position: Option<String>,
+    /// The display shutters (0018,1600-1620).
+    pub shutters: Vec<Shutter>,
+    /// The collimator (0018,1700-1720).
+    pub collimator: Vec<Shutter>,
+    /// Attributes present but unreadable (a shutter without its edges, ...).
+    pub problems: Vec<String>,
+    /// Whether a Modality LUT Sequence (0028,3000) is present (it is not applied).
+    pub modality_lut_sequence: bool,
+    /// Whether a VOI LUT Sequence (0028,3010) or a window is present (neither is applied).
+    pub voi_lut: bool,
+}
+
+/// A user's values for the geometry, each replacing the file's (or standing in for it).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct GeometryOverrides {
+    /// DistanceSourceToPatient, mm.
+    pub source_to_patient_mm: Option<f64>,
+    /// DistanceSourceToDetector, mm.
+    pub source_to_detector_mm: Option<f64>,
+    /// PositionerPrimaryAngle, degrees (LAO positive).
+    pub primary_deg: Option<f64>,
+    /// PositionerSecondaryAngle, degrees (cranial positive).
+    pub secondary_deg: Option<f64>,
+    /// Pixel spacing at the detector `[between columns, between rows]`, mm.
+    pub pixel_spacing_mm: Option<[f64; 2]>,
+    /// The image's row and column directions.
+    pub patient_orientation: Option<PatientOrientation>,
+}
+
+/// Read the geometry and shutter attributes of a DICOM X-ray. Errors only for a file that is
+/// not a readable DICOM image; every attribute's absence or implausibility is in the result.
+pub fn read_xray_header(path: &Path) -> Result<XrayHeader, IoError> {
+    crate::limits::regular_file(path)?;
+    let file = open_checked(path)?
+        .map_err(|e| IoError::format(path, format!("not a readable DICOM file: {e}")))?;
+    let obj: &InMemDicomObject = &file;
+    let columns = int(obj, tags::COLUMNS, "Columns", path)?;
+    let rows = int(obj, tags::ROWS, "Rows", path)?;
+    let frames = obj
+        .element_opt(tags::NUMBER_OF_FRAMES)
+        .ok()
+        .flatten()
+        .and_then(|e| e.to_int::<u32>().ok())
+        .unwrap_or(1)
+        .max(1);
+    let distance = |tag| number_in(obj, tag, 10.0..=10_000.0, "mm");
+    let mut problems = Vec::new();
+    let shutters = outlines(
+        obj,
+        tags::SHUTTER_SHAPE,
+        [
+            tags::SHUTTER_LEFT_VERTICAL_EDGE,
+            tags::SHUTTER_RIGHT_VERTICAL_EDGE,
+            tags::SHUTTER_UPPER_HORIZONTAL_EDGE,
+            tags::SHUTTER_LOWER_HORIZONTAL_EDGE,
+        ],
+        [
+            tags::CENTER_OF_CIRCULAR_SHUTTER,
+            tags::RADIUS_OF_CIRCULAR_SHUTTER,
+        ],
+        tags::VERTICES_OF_THE_POLYGONAL_SHUTTER,
+        "ShutterShape (0018,1600)",
+        &mut problems,
+    );
+    let collimator = outlines(
+        obj,
+        tags::COLLIMATOR_SHAPE,
+        [
+            tags::COLLIMATOR_LEFT_VERTICAL_EDGE,
+            tags::COLLIMATOR_RIGHT_VERTICAL_EDGE,
+            tags::COLLIMATOR_UPPER_HORIZONTAL_EDGE,
+            tags::COLLIMATOR_LOWER_HORIZONTAL_EDGE,
+        ],
+        [
+            tags::CENTER_OF_CIRCULAR_COLLIMATOR,
+            tags::RADIUS_OF_CIRCULAR_COLLIMATOR,
+        ],
+        tags::VERTICES_OF_THE_POLYGONAL_COLLIMATOR,
+        "CollimatorShape (0018,1700)",
+        &mut problems,
+    );
+    let orientation = match text(obj, tags::PATIENT_ORIENTATION).filter(|s| !s.is_empty()) {
+        None => Found::Missing,
+        Some(s) => match s.split_once('\\') {
+            Some((r, c)) => PatientOrientation::new(r, c)
+                .map(Found::Value)
+                .unwrap_or_else(|e| Found::Implausible(format!("{s:?}: {e}"))),
+            None => Found::Implausible(format!("{s:?}, expected two values ROW\\COLUMN")),
+        },
+    };
+    let present = |tag| obj.element_opt(tag).ok().flatten().is_some();
+    Ok(XrayHeader {
+        path: path.to_path_buf(),
+        modality: text(obj, tags::MODALITY).unwrap_or_default(),
+        columns,
+        rows,
+        frames,
+        source_to_detector_mm: distance(tags::DISTANCE_SOURCE_TO_DETECTOR),
+        source_to_patient_mm: distance(tags::DISTANCE_SOURCE_TO_PATIENT),
+        magnification: number_in(
+            obj,
+            tags::ESTIMATED_RADIOGRAPHIC_MAGNIFICATION_FACTOR,
+            1.0..=20.0,
+            "",
+        ),
+        primary_deg: frame_angles(
+            obj,
+            tags::POSITIONER_PRIMARY_ANGLE,
+            tags::POSITIONER_PRIMARY_ANGLE_INCREMENT,
+            frames as usize,
+            -180.0..=180.0,
+        ),
+        secondary_deg: frame_angles(
+            obj,
+            tags::POSITIONER_SECONDARY_ANGLE,
+            tags::POSITIONER_SECONDARY_ANGLE_INCREMENT,
+            frames as usize,
+            -90.0..=90.0,
+        ),
+        imager_pixel_spacing_mm: spacing(obj, tags::IMAGER_PIXEL_SPACING),
+        pixel_spacing_mm: spacing(obj, tags::PIXEL_SPACING),
+        patient_orientation: orientation,
+        patient_position: text(obj, tags::PATIENT_POSITION).filter(|s| !s.is_empty()),
+        view_position: text(obj, tags::VIEW_POSITION).filter(|s| !s.is_empty()),
+        shutters,
+        collimator,
+        problems,
+        modality_lut_sequence: present(tags::MODALITY_LUT_SEQUENCE),
+        voi_lut: present(tags::VOILUT_SEQUENCE) || present(tags::WINDOW_CENTER),
+    })
+}
+
+/// A header value as a report shows it.
+pub trait Shown {
+    /// The value in words: numbers as written (`1996`), lists with `\\` as DICOM writes them.
+    fn shown(&self) -> String;
+}
+
+impl Shown for f64 {
+    fn shown(&self) -> String {
+        format!("{self}")
+    }
+}
+
+impl Shown for Vec<f64> {
+    fn shown(&self) -> String {
+        match self.split_first() {
+            Some((first, rest)) if rest.iter().all(|v| v == first) => format!("{first}"),
+            _ => format!("{self:?} (per frame)"),
+        }
+    }
+}
+
+impl Shown for [f64; 2] {
+    fn shown(&self) -> String {
+        format!("{} \\ {} (columns, rows)", self[0], self[1])
+    }
+}
+
+impl Shown for PatientOrientation {
+    fn shown(&self) -> String {
+        format!("{}\\{}", self.row, self.column)
+    }
+}
+
+/// How one header value reads in a report: the value, "missing", or why it is implausible.
+pub fn describe<T: Shown>(found: &Found<T>) -> String {
+    match found {
+        Found::Value(v) => v.shown(),
+        Found::Missing => "missing".to_string(),
+        Found::Implausible(why) => format!("implausible: {why}"),
+    }
+}
