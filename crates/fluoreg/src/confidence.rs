@@ -208,8 +208,11 @@ fn fit_view(
             .sum::<f64>()
     });
     let jtr = Vector6::from_fn(|p, _| columns[p].iter().zip(&r).map(|(x, y)| x * y).sum());
-    let used_set: std::collections::HashSet<usize> = used.iter().copied().collect();
-    let noise = noise_variance(target, &|j| used_set.contains(&j));
+    let mut inside = vec![false; target.data.len()];
+    for &i in used {
+        inside[i] = true;
+    }
+    let noise = noise_variance(target, &|j| inside[j]);
     Some(ViewFit {
         information: jtj / s2,
         jtj,

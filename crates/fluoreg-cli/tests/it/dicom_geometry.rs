@@ -49,6 +49,22 @@ fn dicom_drr(ct: &Path, out: &Path, positioner: &str, px: &str, mm: &str, extra:
     ok(&args);
 }
 
+/// `fluoreg case new` of `ct` and one X-ray into `case`, with `extra` flags.
+fn case_new(ct: &Path, xray: &Path, case: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "case",
+        "new",
+        "--volume",
+        ct.to_str().unwrap(),
+        "--xray",
+        xray.to_str().unwrap(),
+        "--out",
+        case.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    fluoreg(&args)
+}
+
 const TRUTH: [f64; 6] = [4.0, -3.0, 5.0, 3.0, -2.0, 2.5];
 
 /// DRRs at DICOM positioner angles, a case from their headers, a registration from the
@@ -147,16 +163,7 @@ fn case_new_names_each_missing_tag_and_writes_nothing() {
     }
     std::fs::write(&x, &bytes).unwrap();
     let case = d.join("c.toml");
-    let o = fluoreg(&[
-        "case",
-        "new",
-        "--volume",
-        ct.to_str().unwrap(),
-        "--xray",
-        x.to_str().unwrap(),
-        "--out",
-        case.to_str().unwrap(),
-    ]);
+    let o = case_new(&ct, &x, &case, &[]);
     assert_eq!(o.status.code(), Some(1));
     let e = stderr(&o);
     for needle in [
@@ -174,22 +181,9 @@ fn case_new_names_each_missing_tag_and_writes_nothing() {
     }));
     // A frame past the last, a NaN override: errors too.
     let run = |extra: &[&str]| {
-        let mut args = vec![
-            "case",
-            "new",
-            "--volume",
-            ct.to_str().unwrap(),
-            "--xray",
-            x.to_str().unwrap(),
-            "--source-to-patient-mm",
-            "800",
-            "--primary-deg",
-            "0",
-            "--out",
-            case.to_str().unwrap(),
-        ];
+        let mut args = vec!["--source-to-patient-mm", "800", "--primary-deg", "0"];
         args.extend_from_slice(extra);
-        fluoreg(&args)
+        case_new(&ct, &x, &case, &args)
     };
     let o = run(&["--frame", "3"]);
     assert_eq!(o.status.code(), Some(1));
@@ -204,16 +198,7 @@ fn case_new_names_each_missing_tag_and_writes_nothing() {
         "4",
         &["--shutter", "100,120,100,120"],
     );
-    let o = fluoreg(&[
-        "case",
-        "new",
-        "--volume",
-        ct.to_str().unwrap(),
-        "--xray",
-        shut.to_str().unwrap(),
-        "--out",
-        case.to_str().unwrap(),
-    ]);
+    let o = case_new(&ct, &shut, &case, &[]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("visible"), "{}", stderr(&o));
     assert!(!case.exists());

@@ -120,9 +120,8 @@ fn per_frame_angles(obj: &InMemDicomObject, angle: Tag, frames: usize) -> Option
         let item = seq.items()?.first()?;
         float_opt(item, angle)
     };
-    let items = |tag: Tag| -> Option<Vec<InMemDicomObject>> {
-        Some(obj.element_opt(tag).ok().flatten()?.items()?.to_vec())
-    };
+    let items =
+        |tag: Tag| -> Option<&[InMemDicomObject]> { obj.element_opt(tag).ok().flatten()?.items() };
     let per_frame = items(tags::PER_FRAME_FUNCTIONAL_GROUPS_SEQUENCE);
     let shared = items(tags::SHARED_FUNCTIONAL_GROUPS_SEQUENCE)
         .and_then(|groups| groups.first().and_then(in_group));
