@@ -1,6 +1,6 @@
 //! What a DICOM X-ray's header says about its geometry and its shutters (XA, RF, DX, CR):
-//! each attribute found, missing or implausible, and the [`Positioner`](fluoreg::Positioner) of one frame with the
-//! user's values for what the file lacks.
+//! each attribute found, missing or implausible, and the [`Positioner`](fluoreg::Positioner)
+//! of one frame with the user's values for what the file lacks.
 //!
 //! Read: DistanceSourceToDetector (0018,1110), DistanceSourceToPatient (0018,1111),
 //! EstimatedRadiographicMagnificationFactor (0018,1114), PositionerPrimaryAngle (0018,1510) and
