@@ -336,6 +336,7 @@ fn print_table(runs: &[Run]) {
     }
     for r in runs {
         crate::report::say_confidence(&format!("{}: ", r.optimizer.name()), &r.result.confidence);
+        crate::report::say_search(&format!("{}: ", r.optimizer.name()), &r.result.search);
     }
 }
 

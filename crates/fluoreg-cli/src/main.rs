@@ -39,6 +39,7 @@ mod plot;
 mod progress;
 mod register_cmd;
 mod report;
+mod simulate;
 
 use std::process::ExitCode;
 
@@ -89,6 +90,9 @@ enum Command {
     Register(register_cmd::RegisterArgs),
     /// Render one DRR of a volume at a pose (float TIFF, MHA, 16-bit PNG or a DICOM X-ray).
     Drr(drr::DrrArgs),
+    /// Simulate realistic radiographs of a CT (polychromatic beam, scatter, quantum noise,
+    /// blur, the vendor's processing, collimation, a marker) and a case file with the truth.
+    Simulate(Box<simulate::SimulateArgs>),
     /// Show what a volume, image, DICOM folder or case file holds (a case file: check it all;
     /// a DICOM X-ray: its geometry tags, found and missing, and its mask).
     Info(info::InfoArgs),
@@ -128,6 +132,7 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Demo(args) => demo::run(&args),
         Command::Register(args) => register_cmd::run(&args),
         Command::Drr(args) => drr::run(&args),
+        Command::Simulate(args) => simulate::run(&args),
         Command::Info(args) => info::run(&args),
         Command::Case(command) => case_cmd::run(&command),
         Command::Experiment(command) => experiment::run(&command),

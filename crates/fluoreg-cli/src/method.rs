@@ -73,6 +73,15 @@ pub struct MethodArgs {
     /// [default: every pixel].
     #[arg(long, value_name = "N")]
     pub sample_rays: Option<usize>,
+    /// Half-widths of the search region around the start, TX,TY,TZ,RX,RY,RZ (mm, degrees): a
+    /// pose beyond costs the measure's worst value; the result says when the found pose lies
+    /// at the bound [default: 100,100,100,60,60,60].
+    #[arg(long, value_delimiter = ',', value_name = "MM,MM,MM,DEG,DEG,DEG")]
+    pub search_bound: Option<Vec<f64>>,
+    /// A DRR must show the CT on at least this fraction of the pixels it shows it on at the
+    /// start, else the view costs the measure's worst value (0: no rule).
+    #[arg(long, default_value_t = defaults().min_coverage)]
+    pub min_coverage: f64,
 }
 
 impl MethodArgs {
@@ -89,6 +98,14 @@ impl MethodArgs {
             mrf_rule: self.mrf_rule,
             mrf_schedule: self.mrf_schedule,
             sample_rays: self.sample_rays,
+            search_bound: match &self.search_bound {
+                None => defaults().search_bound,
+                Some(b) => b
+                    .as_slice()
+                    .try_into()
+                    .map_err(|_| usage("--search-bound: expected 6 numbers"))?,
+            },
+            min_coverage: self.min_coverage,
             ..RegistrationOptions::default()
         };
         options.validate().map_err(|e| usage(e.to_string()))?;

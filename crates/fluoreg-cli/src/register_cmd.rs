@@ -156,6 +156,7 @@ fn print_summary(case: &Case, result: &RegistrationResult, truth: Option<&TruthS
         );
     }
     crate::report::say_confidence("", &result.confidence);
+    crate::report::say_search("", &result.search);
     say!(
         "wrote {} (result.json, targets, DRRs, overlays)",
         out.display()

@@ -122,6 +122,7 @@ pub struct RunRecord<'a> {
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     score: Option<TruthScore>,
     confidence: &'a fluoreg::confidence::Confidence,
+    search: &'a fluoreg::register::SearchReport,
     levels: &'a [LevelSummary],
     history: &'a [IterationRecord],
 }
@@ -146,6 +147,7 @@ impl<'a> RunRecord<'a> {
             wall_s: result.wall_s,
             score,
             confidence: &result.confidence,
+            search: &result.search,
             levels: &result.levels,
             history: &result.history,
         }
@@ -266,6 +268,23 @@ pub fn say_confidence(label: &str, c: &fluoreg::confidence::Confidence) {
             c.worst_direction[1],
             c.worst_direction[2],
             c.worst_sd_mm
+        );
+    }
+}
+
+/// A warning when the search guard charged poses (beyond the bound, or showing too little of
+/// the CT), for the terminal.
+pub fn say_search(label: &str, s: &fluoreg::register::SearchReport) {
+    if s.at_bound {
+        tell!(
+            "warning: {label}the result lies at the search bound (--search-bound): the search              was stopped by the bound, not by the images; check the start and the views"
+        );
+    }
+    if s.poses_outside_bound > 0 || s.drrs_without_ct > 0 {
+        say!(
+            "{label}search guard: {} pose(s) beyond the search bound and {} DRR(s) showing too              little of the CT were charged the worst cost",
+            s.poses_outside_bound,
+            s.drrs_without_ct
         );
     }
 }

@@ -9,6 +9,7 @@
 
 use std::path::{Path, PathBuf};
 
+use fluoreg::roi::RegionOfInterest;
 use fluoreg::{
     CArm, Camera, HuToMu, Image2, PatientOrientation, Placement, Pose, PoseParams, Positioner,
     RegistrationOptions, View, Volume, VolumeValues,
@@ -56,6 +57,14 @@ pub struct VolumeSpec {
     /// Put the grid centre on the isocentre at zero translation (default true).
     #[serde(default = "default_true")]
     pub centre_at_isocentre: bool,
+    /// A region of interest: only voxels whose centres lie in this box `[[x0, y0, z0], [x1,
+    /// y1, z1]]` (the CT file's LPS frame, mm) project (`fluoreg::roi`).
+    pub roi_box_mm: Option<[[f64; 3]; 2]>,
+    /// A region of interest: a label map (NIfTI, MetaImage, NRRD; any grid in the CT's frame);
+    /// only voxels where it is non-zero (or equals `roi_label`) project.
+    pub roi_labels: Option<PathBuf>,
+    /// The label of `roi_labels` to keep (default: every non-zero one).
+    pub roi_label: Option<f64>,
 }
 
 /// One `[[view]]`.
@@ -85,6 +94,11 @@ pub struct ViewSpec {
     /// The geometry in DICOM's terms, as an X-ray header states it (what `fluoreg case new`
     /// writes); see [`PositionerSpec`].
     pub positioner: Option<PositionerSpec>,
+    /// What the image's values are: `"line-integral"` (a DRR or a log image; the default),
+    /// `"raw"` (detector counts, bone dark: the log is taken) or `"processed"` (a
+    /// display-ready radiograph); see `fluoreg::register::IntensityModel`.
+    #[serde(default)]
+    pub intensity: fluoreg::register::IntensityModel,
 }
 
 /// `positioner = { ... }`: DICOM's patient-based C-arm geometry (PS3.3 C.8.7.5.1.2; see
@@ -385,13 +399,50 @@ fn load_view(case: &Path, k: usize, spec: &ViewSpec) -> Result<View, IoError> {
         .name
         .clone()
         .unwrap_or_else(|| format!("view{}", k + 1));
-    let mut view = View::new(name, camera, xray.image).with_weight(spec.weight);
+    let mut view = View::new(name, camera, xray.image)
+        .with_weight(spec.weight)
+        .with_intensity(spec.intensity);
     if let Some(mask) = &spec.mask {
         let mask = load_mask(&resolve(mask), w, h)
             .map_err(|e| named(case, &format!("{section} mask"), e))?;
         view = view.with_mask(mask);
     }
     Ok(view)
+}
+
+/// The `[volume]`'s region of interest, its label map read (at most one of the box and the
+/// label map).
+fn region_of_interest(case: &Path, spec: &VolumeSpec) -> Result<Option<RegionOfInterest>, IoError> {
+    match (&spec.roi_box_mm, &spec.roi_labels) {
+        (Some(_), Some(_)) => Err(bad(
+            case,
+            "[volume]",
+            "roi_box_mm and roi_labels: expected at most one region of interest",
+        )),
+        (Some([min_mm, max_mm]), None) => {
+            let roi = RegionOfInterest::Box {
+                min_mm: *min_mm,
+                max_mm: *max_mm,
+            };
+            roi.validate()
+                .map_err(|e| bad(case, "[volume] roi_box_mm", e))?;
+            Ok(Some(roi))
+        }
+        (None, Some(labels)) => {
+            let map = crate::read_volume(&resolve(case, labels), None)
+                .map_err(|e| named(case, "[volume] roi_labels", e))?;
+            Ok(Some(RegionOfInterest::Labels {
+                map,
+                label: spec.roi_label.map(|l| l as f32),
+            }))
+        }
+        (None, None) if spec.roi_label.is_some() => Err(bad(
+            case,
+            "[volume] roi_label",
+            "a label of roi_labels, which is missing",
+        )),
+        (None, None) => Ok(None),
+    }
 }
 
 /// The name of view `k` (0-based): its `name`, or `view<k+1>`.
@@ -426,6 +477,12 @@ pub fn load_case(path: &Path) -> Result<Case, IoError> {
         .map_err(|e| named(path, "[volume] path", e))?;
     let volume = file.volume.values.to_mu(raw, &checked.conversion);
     let placement = Placement::new(&volume.grid, file.volume.centre_at_isocentre);
+    let volume = match region_of_interest(path, &file.volume)? {
+        Some(roi) => roi
+            .apply(&volume)
+            .map_err(|e| bad(path, "[volume] roi", e))?,
+        None => volume,
+    };
     let views = file
         .views
         .iter()

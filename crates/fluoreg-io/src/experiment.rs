@@ -130,6 +130,16 @@ pub struct Config {
     /// Rays per view and level of a sampled cost; absent: every pixel.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sample_rays: Option<usize>,
+    /// Half-widths of the search region around the start; absent in experiments made before
+    /// the bound existed: the default.
+    #[serde(default = "default_search_bound")]
+    pub search_bound: [f64; 6],
+    /// The coverage rule's fraction; absent in older experiments: the default.
+    #[serde(default = "default_min_coverage")]
+    pub min_coverage: f64,
+    /// Realistic targets' simulator settings; absent: DRR targets with uniform noise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub xray: Option<fluoreg::simulate::XraySettings>,
     /// The MRF's (labels, alpha) grid (the paper's robustness study): when given, the MRF
     /// runs once per pair; empty otherwise.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -137,6 +147,14 @@ pub struct Config {
     /// The grid's shrink factors.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub grid_alphas: Vec<f64>,
+}
+
+fn default_search_bound() -> [f64; 6] {
+    fluoreg::RegistrationOptions::default().search_bound
+}
+
+fn default_min_coverage() -> f64 {
+    fluoreg::RegistrationOptions::default().min_coverage
 }
 
 /// The schedule of experiments stored before the schedule was a choice.

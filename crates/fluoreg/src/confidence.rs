@@ -22,6 +22,14 @@
 //! - *agreement*: each view's own Gauss-Newton step from the found pose (the pose change
 //!   that view alone would want), in that view's own standard deviations;
 //! - *uncertainty*: the standard deviations.
+//!
+//! A view whose target is not a line integral (`IntensityModel::Processed`) is first mapped
+//! onto the DRR's values by histogram matching (the monotone map between them), so that the
+//! covariance is in the DRR's units; its residual and agreement tests are not applied: a
+//! processed radiograph differs from any DRR by more than noise (unsharp masking, scatter,
+//! the tone curve: 25-32 x the noise at the true pose in the realistic phantom study,
+//! docs/experiments/realistic-phantom-default), so those two tests would measure the
+//! mismatch, not the pose.
 
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
 
@@ -222,6 +230,35 @@ fn fit_view(
     })
 }
 
+/// `target` with its used pixels (`idx`) replaced by the values of `drr` of the same rank
+/// (histogram matching, ties in the target given the mean of their ranks' values): the
+/// monotone map that best turns the target into the DRR's units.
+fn rank_matched(target: &Image2<f32>, drr: &[f32], idx: &[usize]) -> Image2<f32> {
+    let mut by_target: Vec<usize> = idx.to_vec();
+    by_target.sort_by(|&a, &b| target.data[a].total_cmp(&target.data[b]));
+    let mut values: Vec<f32> = idx.iter().map(|&i| drr[i]).collect();
+    values.sort_by(f32::total_cmp);
+    let mut out = target.clone();
+    let mut start = 0;
+    while start < by_target.len() {
+        let level = target.data[by_target[start]];
+        let mut end = start;
+        while end < by_target.len() && target.data[by_target[end]] == level {
+            end += 1;
+        }
+        let mean = values[start..end]
+            .iter()
+            .map(|&v| f64::from(v))
+            .sum::<f64>()
+            / (end - start) as f64;
+        for &i in &by_target[start..end] {
+            out.data[i] = mean as f32;
+        }
+        start = end;
+    }
+    out
+}
+
 /// `m^-1` through its eigenvalues, each floored at `1e-12` of the largest (a direction with
 /// no information gets a huge, finite variance).
 fn inverse_floored(m: &Matrix6<f64>) -> Matrix6<f64> {
@@ -259,6 +296,7 @@ fn stencil(params: &[f64], h: &[f64; 6]) -> Vec<Vec<f64>> {
 pub fn assess<R: Renderer>(
     objective: &RegistrationObjective<R>,
     targets: &[Image2<f32>],
+    linear: &[bool],
     used: &[Option<Mask>],
     params: &[f64],
     step: &[f64; 6],
@@ -286,6 +324,15 @@ pub fn assess<R: Renderer>(
             Some(m) => (0..m.data.len()).filter(|&i| m.data[i]).collect(),
             None => (0..target.data.len()).collect(),
         };
+        // A target that is not a line integral (a processed radiograph) is first mapped onto
+        // the DRR's values by matching their histograms, so that the fit's linear model holds.
+        let matched;
+        let target = if linear.get(k).copied().unwrap_or(true) {
+            target
+        } else {
+            matched = rank_matched(target, &drrs[k][0], &idx);
+            &matched
+        };
         let Some(fit) = fit_view(target, &idx, &drrs[k][..13], step) else {
             residual_to_noise.push(None);
             view_step.push(None);
@@ -312,7 +359,11 @@ pub fn assess<R: Renderer>(
         residual_to_noise.push(Some(fit.residual_to_noise));
         view_step.push(Some(step_len));
         view_chi.push(Some(chi));
-        if fit.residual_to_noise > thresholds.residual_failed {
+        // A processed radiograph is not a DRR up to noise and a linear map (unsharp masking,
+        // scatter, a tone curve): its residual and its own step measure that mismatch, not
+        // the pose, so those two tests apply to line-integral views only.
+        let model_holds = linear.get(k).copied().unwrap_or(true);
+        if model_holds && fit.residual_to_noise > thresholds.residual_failed {
             flag(
                 Verdict::Failed,
                 format!(
@@ -321,7 +372,7 @@ pub fn assess<R: Renderer>(
                 ),
                 &mut reasons,
             );
-        } else if fit.residual_to_noise > thresholds.residual_doubtful {
+        } else if model_holds && fit.residual_to_noise > thresholds.residual_doubtful {
             flag(
                 Verdict::Doubtful,
                 format!(
@@ -331,7 +382,7 @@ pub fn assess<R: Renderer>(
                 &mut reasons,
             );
         }
-        if chi > thresholds.disagreement_sd {
+        if model_holds && chi > thresholds.disagreement_sd {
             flag(
                 Verdict::Doubtful,
                 format!(
@@ -475,15 +526,54 @@ mod assessment_tests {
         )
         .unwrap();
         let targets: Vec<Image2<f32>> = views.iter().map(|v| v.image.clone()).collect();
-        let used = vec![None; views.len()];
+        let used: Vec<Option<Mask>> = views.iter().map(|v| v.mask.clone()).collect();
+        let linear: Vec<bool> = views
+            .iter()
+            .map(|v| v.intensity == crate::register::IntensityModel::LineIntegral)
+            .collect();
         assess(
             &objective,
             &targets,
+            &linear,
             &used,
             &params,
             &[1.0, 1.0, 1.0, 0.6, 0.6, 0.6],
             &ConfidenceThresholds::default(),
         )
+    }
+
+    #[test]
+    fn processed_radiographs_are_judged_without_the_linear_model_tests() {
+        let truth = [3.0, -2.0, 4.0, 2.0, -1.0, 1.5];
+        let setup = TwoViewSetup::new(64, 3.0, 64, 4.0)
+            .unwrap()
+            .realistic(0.02, &crate::simulate::XraySettings::default())
+            .unwrap();
+        let pose = Pose::new(truth, setup.volume.grid.centre_in_ct());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let views: Vec<View> = setup
+            .views_at(&pose, 0.0, &mut rng)
+            .iter()
+            .map(View::as_registration_target)
+            .collect();
+        let at_truth = assess_at(&setup, &views, truth);
+        assert_eq!(at_truth.verdict, Verdict::Ok, "{:?}", at_truth.reasons);
+        // The residual is far above the noise (the processing), and would fail the view as a
+        // line integral.
+        assert!(at_truth.residual_to_noise.iter().all(|r| r.unwrap() > 4.0));
+        let as_drr: Vec<View> = views
+            .iter()
+            .map(|v| {
+                v.clone()
+                    .with_intensity(crate::register::IntensityModel::LineIntegral)
+            })
+            .collect();
+        assert_eq!(assess_at(&setup, &as_drr, truth).verdict, Verdict::Failed);
+        // A pose 6 mm off is still caught (not at a minimum).
+        let mut off = truth;
+        off[0] += 6.0;
+        let wrong = assess_at(&setup, &views, off);
+        assert_ne!(wrong.verdict, Verdict::Ok, "{:?}", wrong.reasons);
     }
 
     #[test]

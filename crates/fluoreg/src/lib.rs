@@ -39,6 +39,8 @@ pub mod phantom;
 pub mod pyramid;
 pub mod register;
 pub mod render;
+pub mod roi;
+pub mod simulate;
 pub mod viz;
 pub mod volume;
 pub mod xray_mask;

@@ -14,8 +14,16 @@ pub fn quantile_window(image: &Image2<f32>, lo: f64, hi: f64) -> (f32, f32) {
         return (0.0, 1.0);
     }
     v.sort_by(f32::total_cmp);
-    let at = |q: f64| v[((v.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize];
-    (at(lo), at(hi))
+    (sorted_quantile(&v, lo), sorted_quantile(&v, hi))
+}
+
+/// The value at quantile `q` (clamped to 0..1) of ascending `sorted` values, nearest rank; 0
+/// for no values.
+pub fn sorted_quantile(sorted: &[f32], q: f64) -> f32 {
+    match sorted.len() {
+        0 => 0.0,
+        n => sorted[((n - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize],
+    }
 }
 
 /// Map `[lo, hi]` linearly to `[0, 255]`, clamping (a constant window maps to 0).

@@ -103,6 +103,35 @@ impl<T: Copy> Image2<T> {
     pub fn get(&self, u: usize, v: usize) -> T {
         self.data[v * self.width + u]
     }
+
+    /// The image of the same size with `f` applied to every pixel.
+    pub fn map<U>(&self, f: impl FnMut(T) -> U) -> Image2<U> {
+        Image2 {
+            width: self.width,
+            height: self.height,
+            data: self.data.iter().copied().map(f).collect(),
+        }
+    }
+
+    /// The image of the same size with `f` applied to every pixel and the same pixel of
+    /// `other` (of this image's size: a programming error otherwise).
+    pub fn zip_map<U: Copy, V>(
+        &self,
+        other: &Image2<U>,
+        mut f: impl FnMut(T, U) -> V,
+    ) -> Image2<V> {
+        assert_eq!(self.data.len(), other.data.len(), "images of one size");
+        Image2 {
+            width: self.width,
+            height: self.height,
+            data: self
+                .data
+                .iter()
+                .zip(&other.data)
+                .map(|(&a, &b)| f(a, b))
+                .collect(),
+        }
+    }
 }
 
 /// Convert Hounsfield units to a linear attenuation coefficient in 1/mm:

@@ -183,6 +183,8 @@ const BORDER_LINE_FRACTION: f64 = 0.95;
 /// At most this fraction of the image's height (width) is taken as a top or bottom (left or
 /// right) border.
 const MAX_BORDER_FRACTION: f64 = 0.4;
+/// A found collimated border is widened by this fraction of the side (at least 2 pixels).
+const BORDER_MARGIN_FRACTION: f64 = 0.015;
 /// A saturated region of at most this fraction of the image is a marker.
 const MAX_MARKER_FRACTION: f64 = 0.02;
 /// A level counts as saturated when at least this many pixels share it (a rendered image's
@@ -193,7 +195,8 @@ const MIN_SATURATED_PIXELS: usize = 9;
 ///
 /// - **collimated borders**: from each edge inwards, lines (rows or columns) of which at least
 ///   95 % is one constant value (within 1e-3 of the image's range) or saturated, stopping at
-///   the first other line and at 40 % of the image;
+///   the first other line and at 40 % of the image; the mask leaves out a margin of 1.5 % of
+///   the side (at least 2 pixels) more (penumbra, edge-enhancement halos);
 /// - **burned-in markers and text**: 4-connected regions of saturated pixels (the image's
 ///   maximum or minimum, where at least 9 pixels share it) covering at most 2 % of the image,
 ///   masked with a 2-pixel margin.
@@ -244,8 +247,22 @@ pub fn find_exclusions(image: &Image2<f32>) -> Exclusions {
         run(w, &|i| col(i)),
         run(w, &|i| col(w - 1 - i)),
     ];
-    let [top, bottom, left, right] = border_lines;
-    let inside = |u: usize, v: usize| v >= top && v < h - bottom && u >= left && u < w - right;
+    // A found border is widened by a margin: the blades' penumbra and the halo that a
+    // vendor's edge enhancement leaves along them carry no anatomy either.
+    let widen = |lines: usize, side: usize| {
+        if lines == 0 {
+            0
+        } else {
+            (lines + ((BORDER_MARGIN_FRACTION * side as f64).ceil() as usize).max(2)).min(side / 2)
+        }
+    };
+    let [top, bottom, left, right] = [
+        widen(border_lines[0], h),
+        widen(border_lines[1], h),
+        widen(border_lines[2], w),
+        widen(border_lines[3], w),
+    ];
+    let inside = |u: usize, v: usize| v >= top && v + bottom < h && u >= left && u + right < w;
     let mut mask: Vec<bool> = (0..w * h).map(|i| inside(i % w, i / w)).collect();
     let (markers, marker_pixels) = mask_markers(image, &mut mask, &|u, v| {
         inside(u, v) && saturated(image.get(u, v))

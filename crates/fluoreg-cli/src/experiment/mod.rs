@@ -98,6 +98,14 @@ pub struct ExperimentArgs {
     /// Source to detector, mm.
     #[arg(long, default_value_t = 1020.0)]
     pub sdd_mm: f64,
+    /// Targets: drr (DRRs with --noise uniform noise, the paper's) or realistic (radiographs
+    /// from `fluoreg simulate`'s simulator with the --kvp ... --xray-output settings, masked
+    /// by what their pixels show; --noise is not used).
+    #[arg(long, default_value = "drr", value_parser = parse_text::<Targets>)]
+    pub targets: Targets,
+    /// The realistic targets' simulator.
+    #[command(flatten)]
+    pub xray: crate::simulate::XrayArgs,
     /// Uniform noise on the targets, fraction of each image's range.
     #[arg(long, default_value_t = 0.2)]
     pub noise: f64,
@@ -129,6 +137,16 @@ pub struct ExperimentArgs {
     /// The method settings.
     #[command(flatten)]
     pub method: MethodArgs,
+}
+
+fluoreg::closed_choice! {
+    /// What an experiment's targets are (a closed choice).
+    pub enum Targets as "targets" {
+        /// DRRs with uniform noise (the paper's).
+        Drr = "drr",
+        /// Realistic radiographs (`fluoreg::simulate`).
+        Realistic = "realistic",
+    }
 }
 
 /// Arguments of `fluoreg experiment merge`.
@@ -181,6 +199,9 @@ fn check_values(args: &ExperimentArgs) -> Result<()> {
     }
     if args.optimizers.is_empty() {
         bail!("--optimizers: expected at least one of mrf, simplex, powell, cmaes");
+    }
+    if args.targets == Targets::Realistic {
+        args.xray.settings()?;
     }
     if !(args.noise.is_finite() && (0.0..=1.0).contains(&args.noise)) {
         bail!("--noise: expected a fraction in [0, 1], got {}", args.noise);

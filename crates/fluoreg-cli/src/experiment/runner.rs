@@ -56,6 +56,17 @@ fn build_setup(args: &ExperimentArgs) -> Result<TwoViewSetup> {
         args.detector_px,
         args.pixel_mm,
     )?;
+    let setup = match args.targets {
+        super::Targets::Drr => setup,
+        super::Targets::Realistic => {
+            let settings = args.xray.settings()?;
+            tell!(
+                "targets: realistic radiographs, {}",
+                serde_json::to_string(&settings)?
+            );
+            setup.realistic(args.mu_water, &settings)?
+        }
+    };
     let g = &setup.volume.grid;
     tell!(
         "volume: {} ({} x {} x {} voxels of {:.2} x {:.2} x {:.2} mm); detector {} x {} px of {} mm",

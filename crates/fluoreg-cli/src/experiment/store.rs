@@ -11,7 +11,7 @@ use fluoreg_io::experiment::{
     MANIFEST, RUNS,
 };
 
-use super::{ExperimentArgs, MergeArgs};
+use super::{ExperimentArgs, MergeArgs, Targets};
 
 /// The settings an experiment's arguments describe.
 pub(super) fn config_from(protocol: Protocol, args: &ExperimentArgs) -> Config {
@@ -33,7 +33,11 @@ pub(super) fn config_from(protocol: Protocol, args: &ExperimentArgs) -> Config {
         pixel_mm: args.pixel_mm,
         sid_mm: args.sid_mm,
         sdd_mm: args.sdd_mm,
-        noise: args.noise,
+        noise: if args.targets == Targets::Realistic {
+            0.0
+        } else {
+            args.noise
+        },
         max_translation_mm: args.max_translation_mm.unwrap_or(t),
         max_rotation_deg: args.max_rotation_deg.unwrap_or(r),
         capture_max_mm: args.capture_max_mm,
@@ -48,6 +52,14 @@ pub(super) fn config_from(protocol: Protocol, args: &ExperimentArgs) -> Config {
         renderer: args.method.renderer,
         mrf_schedule: args.method.mrf_schedule,
         sample_rays: args.method.sample_rays,
+        search_bound: args
+            .method
+            .options()
+            .map_or(fluoreg::RegistrationOptions::default().search_bound, |o| {
+                o.search_bound
+            }),
+        min_coverage: args.method.min_coverage,
+        xray: (args.targets == Targets::Realistic).then(|| args.xray.unchecked()),
         grid_labels: args.grid_labels.clone(),
         grid_alphas: args.grid_alphas.clone(),
     }

@@ -131,7 +131,9 @@ fn a_bad_method_value_reads_the_same_from_the_command_line_and_a_case_file() {
 /// the new poses must stay within 0.05 mm TRE of these before they replace them. Found by
 /// the binary before the staged schedule existed (commit ed9c62f) until the 16-bit SIMD
 /// marcher (issue 13) moved them by 0.040 mm TRE (final TRE to the truth 0.284 -> 0.259 mm,
-/// the same 15,004 DRRs).
+/// the same 15,004 DRRs). The search guard (issue 15) renders each level's start once per
+/// view for its coverage rule (6 more DRRs) and, never firing here, leaves the poses as they
+/// were.
 const PAPER_DEMO_SEED_1: [f64; 6] = [
     -1.0653735059875395,
     -4.252981818093048,
@@ -173,7 +175,7 @@ fn the_paper_schedule_reproduces_the_reference_demo_poses() {
     for (f, reference) in found.iter().zip(PAPER_DEMO_SEED_1) {
         assert!((f - reference).abs() < 1e-9, "{found:?}");
     }
-    assert_eq!(run["drr_count"], 15004);
+    assert_eq!(run["drr_count"], 15010);
 }
 
 #[test]

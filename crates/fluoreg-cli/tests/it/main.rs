@@ -7,4 +7,5 @@ mod demo;
 mod dicom_geometry;
 mod experiment;
 mod hostile;
+mod realistic;
 mod register;

@@ -155,14 +155,7 @@ pub fn experiment_case(
     };
     let truth = Pose::new(offset, centre);
     let cameras = &setup.cameras[..plan.protocol.view_count().min(setup.cameras.len())];
-    let views = crate::eval::simulate_views(
-        &setup.renderer,
-        cameras,
-        &truth,
-        plan.noise_fraction,
-        crate::render::DrrValue::LineIntegral,
-        &mut rng,
-    );
+    let views = setup.targets(cameras, &truth, plan.noise_fraction, &mut rng);
     TwoViewCase {
         truth,
         start: Pose::new([0.0; 6], centre),

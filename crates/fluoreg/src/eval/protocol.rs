@@ -9,16 +9,21 @@ use crate::geometry::{CArm, Camera, Pose};
 use crate::phantom::{head_phantom, PhantomOptions};
 use crate::register::View;
 use crate::render::{DrrValue, RayMarcher};
+use crate::simulate::{XraySettings, XraySimulator};
 use crate::volume::Volume;
+use crate::xray_mask::find_exclusions;
 
 /// A phantom and a pair of orthogonal views (AP and lateral, the PEERS reference C-arm).
 pub struct TwoViewSetup {
     /// The volume (mu, 1/mm), centred on the CT origin.
     pub volume: Volume<f32>,
-    /// The renderer that makes the targets.
+    /// The renderer that makes DRR targets.
     pub renderer: RayMarcher,
     /// `("ap", camera)`, `("lateral", camera)`.
     pub cameras: Vec<(String, Camera)>,
+    /// With a simulator, targets are realistic radiographs ([`TwoViewSetup::realistic`])
+    /// instead of DRRs with uniform noise.
+    pub simulator: Option<XraySimulator>,
 }
 
 /// One case: the true pose, the start, and the targets.
@@ -68,7 +73,48 @@ impl TwoViewSetup {
             volume,
             renderer,
             cameras,
+            simulator: None,
         })
+    }
+
+    /// The same setup with realistic targets: radiographs simulated with `settings` (the
+    /// volume's HU taken with `mu_water`), each masked by what
+    /// [`crate::xray_mask::find_exclusions`] finds in its pixels (as a user's tools would),
+    /// of the intensity model the settings' output is. Uniform noise is then not added.
+    pub fn realistic(mut self, mu_water: f64, settings: &XraySettings) -> Result<Self> {
+        self.simulator = Some(XraySimulator::new(&self.volume, mu_water, settings)?);
+        Ok(self)
+    }
+
+    /// Every camera's target at the pose `truth`: a realistic radiograph with the setup's
+    /// simulator, else a DRR with uniform noise of `noise_fraction` of its range.
+    pub fn targets(
+        &self,
+        cameras: &[(String, Camera)],
+        truth: &Pose,
+        noise_fraction: f64,
+        rng: &mut impl Rng,
+    ) -> Vec<View> {
+        let Some(simulator) = &self.simulator else {
+            return simulate_views(
+                &self.renderer,
+                cameras,
+                truth,
+                noise_fraction,
+                DrrValue::LineIntegral,
+                rng,
+            );
+        };
+        cameras
+            .iter()
+            .map(|(name, camera)| {
+                let x = simulator.simulate(camera, &truth.world_from_ct(), rng);
+                let found = find_exclusions(&x.image);
+                View::new(name.clone(), camera.clone(), x.image)
+                    .with_mask(found.mask)
+                    .with_intensity(x.model)
+            })
+            .collect()
     }
 
     /// The small setup of the studies: 64^3 voxels of 3 mm, 80 x 80 px of 3.2 mm (two pyramid
@@ -77,17 +123,9 @@ impl TwoViewSetup {
         Self::new(64, 3.0, 80, 3.2)
     }
 
-    /// The targets of every camera at the pose `truth`, with uniform noise of
-    /// `noise_fraction` of their range.
+    /// The targets of every camera at the pose `truth` ([`TwoViewSetup::targets`]).
     pub fn views_at(&self, truth: &Pose, noise_fraction: f64, rng: &mut impl Rng) -> Vec<View> {
-        simulate_views(
-            &self.renderer,
-            &self.cameras,
-            truth,
-            noise_fraction,
-            DrrValue::LineIntegral,
-            rng,
-        )
+        self.targets(&self.cameras, truth, noise_fraction, rng)
     }
 
     /// A seeded case: a random offset (up to `max_translation_mm`, `max_rotation_deg`) from

@@ -76,6 +76,11 @@ impl PreparedGd {
 }
 
 impl PreparedMetric for PreparedGd {
+    fn worst(&self) -> f64 {
+        // every gradient difference infinite: `1 - 0`
+        1.0
+    }
+
     fn cost(&self, moving: &[f32]) -> f64 {
         assert_eq!(moving.len(), self.width * self.height, "moving image size");
         let (mu, mv) = sobel(moving, self.width, self.height);

@@ -89,6 +89,11 @@ impl Metric for GradientNcc {
 }
 
 impl PreparedMetric for PreparedGradientNcc {
+    fn worst(&self) -> f64 {
+        // both gradient correlations -1
+        2.0
+    }
+
     fn cost(&self, moving: &[f32]) -> f64 {
         assert_eq!(moving.len(), self.width * self.height, "moving image size");
         let (mu, mv) = smoothed_gradients(moving, self.width, self.height, self.sigma_px);

@@ -141,6 +141,11 @@ impl Metric for LocalNcc {
 }
 
 impl PreparedMetric for PreparedLocalNcc {
+    fn worst(&self) -> f64 {
+        // every window anti-correlated
+        2.0
+    }
+
     fn cost(&self, moving: &[f32]) -> f64 {
         assert_eq!(moving.len(), self.width * self.height, "moving image size");
         if self.windows.is_empty() {

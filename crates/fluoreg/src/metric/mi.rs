@@ -139,6 +139,15 @@ fn entropy(p: impl Iterator<Item = f64>) -> f64 {
 }
 
 impl PreparedMetric for PreparedMi {
+    fn worst(&self) -> f64 {
+        // independent images: MI 0, NMI 1
+        if self.options.normalized {
+            1.0
+        } else {
+            0.0
+        }
+    }
+
     fn cost(&self, moving: &[f32]) -> f64 {
         assert_eq!(moving.len(), self.valid.len(), "moving image size");
         let no_information = if self.options.normalized { 1.0 } else { 0.0 };

@@ -8,16 +8,20 @@
 //! only neighbours inside the mask. Every cost is finite for any finite input; each measure's
 //! documentation says what it returns for constant images and empty masks.
 //!
-//! | measure | cost | perfect match | no information |
-//! | --- | --- | --- | --- |
-//! | [`Ncc`] | `1 - NCC` | 0 | 1 |
-//! | [`LocalNcc`] | `1 - mean local NCC` | 0 | 1 |
-//! | [`MultiscaleNcc`] | weighted mean of NCC costs | 0 | 1 |
-//! | [`GradientNcc`] | `1 - (NCC(fx, mx) + NCC(fy, my)) / 2` | 0 | 1 |
-//! | [`GradientDifference`] | `1 - GD / 2N` | 0 | < 1 |
-//! | [`MutualInformation`] | `-MI` (nats), or `2 - NMI` | `-H(fixed)`, 0 | 0, 1 |
-//! | [`Ssd`] | mean squared difference | 0 | 0 (empty mask) |
-//! | [`PatternIntensity`] | `1 - P / pairs` | 0 | < 1 |
+//! | measure | cost | perfect match | no information | worst |
+//! | --- | --- | --- | --- | --- |
+//! | [`Ncc`] | `1 - NCC` | 0 | 1 | 2 |
+//! | [`LocalNcc`] | `1 - mean local NCC` | 0 | 1 | 2 |
+//! | [`MultiscaleNcc`] | weighted mean of NCC costs | 0 | 1 | 2 |
+//! | [`GradientNcc`] | `1 - (NCC(fx, mx) + NCC(fy, my)) / 2` | 0 | 1 | 2 |
+//! | [`GradientDifference`] | `1 - GD / 2N` | 0 | < 1 | 1 |
+//! | [`MutualInformation`] | `-MI` (nats), or `2 - NMI` | `-H(fixed)`, 0 | 0, 1 | 0, 1 |
+//! | [`Ssd`] | mean squared difference | 0 | 0 (empty mask) | 1e150 |
+//! | [`PatternIntensity`] | `1 - P / pairs` | 0 | < 1 | 1 |
+//!
+//! "No information" (a constant DRR, a CT that projects beside the detector) is a neutral
+//! value that a real but poor match can lose to; the registration's objective therefore
+//! charges [`PreparedMetric::worst`] to a pose whose DRR shows too little of the CT.
 
 pub mod choice;
 pub mod grad_diff;
@@ -63,6 +67,11 @@ pub trait PreparedMetric: Send + Sync {
     /// The cost of a moving image of the fixed image's size (row-major pixels). Always finite.
     /// Panics when the size differs (a programming error: the caller renders at that size).
     fn cost(&self, moving: &[f32]) -> f64;
+
+    /// The highest cost the measure can give (the table above): what a pose that shows the
+    /// target nothing of the CT costs, so that no pose away from the anatomy can beat a real
+    /// but poor match (`RegistrationObjective`'s coverage rule).
+    fn worst(&self) -> f64;
 }
 
 /// Variances below this fraction of the image's global variance count as "constant": a patch

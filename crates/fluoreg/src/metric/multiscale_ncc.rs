@@ -67,6 +67,11 @@ impl Metric for MultiscaleNcc {
 }
 
 impl PreparedMetric for PreparedMultiscale {
+    fn worst(&self) -> f64 {
+        // every scale anti-correlated
+        2.0
+    }
+
     fn cost(&self, moving: &[f32]) -> f64 {
         let total_weight: f64 = self.0.iter().map(|(_, w)| w).sum();
         self.0.iter().map(|(m, w)| w * m.cost(moving)).sum::<f64>() / total_weight

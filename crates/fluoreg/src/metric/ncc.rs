@@ -31,6 +31,11 @@ impl Metric for Ncc {
 struct PreparedNcc(MaskedNcc);
 
 impl PreparedMetric for PreparedNcc {
+    fn worst(&self) -> f64 {
+        // anti-correlated: NCC -1
+        2.0
+    }
+
     fn cost(&self, moving: &[f32]) -> f64 {
         1.0 - self.0.ncc(moving)
     }

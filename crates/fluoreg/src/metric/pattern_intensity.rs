@@ -82,6 +82,11 @@ impl Metric for PatternIntensity {
 }
 
 impl PreparedMetric for PreparedPi {
+    fn worst(&self) -> f64 {
+        // every pair infinitely far: `1 - 0`
+        1.0
+    }
+
     fn cost(&self, moving: &[f32]) -> f64 {
         assert_eq!(moving.len(), self.fixed.len(), "moving image size");
         if self.sigma2.is_nan() || self.sigma2 <= 0.0 {

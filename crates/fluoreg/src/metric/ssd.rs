@@ -30,7 +30,16 @@ impl Metric for Ssd {
     }
 }
 
+/// SSD's worst value: finite (so that sums of costs stay finite) and far beyond the mean
+/// squared difference of any images a registration meets.
+const WORST_SSD: f64 = 1e150;
+
 impl PreparedMetric for PreparedSsd {
+    fn worst(&self) -> f64 {
+        // no bound: a value far beyond any real mean squared difference
+        WORST_SSD
+    }
+
     fn cost(&self, moving: &[f32]) -> f64 {
         assert_eq!(moving.len(), self.fixed.len(), "moving image size");
         let (mut n, mut sum) = (0usize, 0.0f64);

@@ -48,6 +48,7 @@ fn downsampled_view(finer: &View) -> Result<View> {
         image: downsample_image(&finer.image),
         mask: finer.mask.as_ref().map(downsample_mask),
         weight: finer.weight,
+        intensity: finer.intensity,
     })
 }
 

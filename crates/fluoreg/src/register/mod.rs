@@ -6,17 +6,21 @@
 //! (Zikic et al. 2010, eq. 1, with optional view weights), starting where the previous level
 //! ended.
 
+mod intensity;
 mod levels;
 mod objective;
 mod options;
 mod sample;
 
+pub use intensity::IntensityModel;
 pub use levels::{build_levels, Level};
-pub use objective::RegistrationObjective;
+pub use objective::{GuardCounts, RegistrationObjective, SearchGuard};
 pub use options::{OptimizerChoice, RegistrationOptions};
 pub use sample::{support_radius, PixelSample};
 
 use std::time::Instant;
+
+use serde::Serialize;
 
 use crate::confidence::{assess, Confidence, ConfidenceThresholds};
 use crate::error::{Error, Result};
@@ -40,6 +44,9 @@ pub struct View {
     pub mask: Option<Mask>,
     /// Weight `w_k > 0` in `C = sum_k w_k cost_k / sum_k w_k`. Default 1.
     pub weight: f64,
+    /// What the image's values are; [`register`] converts it to a target once
+    /// ([`IntensityModel::registration_target`]). Default `line-integral`.
+    pub intensity: IntensityModel,
 }
 
 impl View {
@@ -51,12 +58,42 @@ impl View {
             image,
             mask: None,
             weight: 1.0,
+            intensity: IntensityModel::LineIntegral,
         }
     }
 
     /// The same view with a mask.
     pub fn with_mask(mut self, mask: Mask) -> Self {
         self.mask = Some(mask);
+        self
+    }
+
+    /// The view with its image converted to what the measures compare DRRs with
+    /// ([`IntensityModel::registration_target`]) and its mask to the pixels they use
+    /// ([`IntensityModel::registration_mask`]); its model is then `line-integral` for a
+    /// converted raw image.
+    pub fn as_registration_target(&self) -> View {
+        let image = self
+            .intensity
+            .registration_target(&self.image, self.mask.as_ref());
+        let mask = self
+            .intensity
+            .registration_mask(&self.image, self.mask.as_ref());
+        let intensity = match self.intensity {
+            IntensityModel::Raw => IntensityModel::LineIntegral,
+            other => other,
+        };
+        View {
+            image,
+            mask,
+            intensity,
+            ..self.clone()
+        }
+    }
+
+    /// The same view with another intensity model.
+    pub fn with_intensity(mut self, intensity: IntensityModel) -> Self {
+        self.intensity = intensity;
         self
     }
 
@@ -126,6 +163,21 @@ pub struct RegistrationResult {
     /// How sure the result is ([`crate::confidence`]); its DRRs and time are its own, not in
     /// `drr_count` and `wall_s`.
     pub confidence: Confidence,
+    /// What the search guard did ([`RegistrationOptions::search_bound`],
+    /// [`RegistrationOptions::min_coverage`]).
+    pub search: SearchReport,
+}
+
+/// What the search guard did over a registration.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct SearchReport {
+    /// Poses the optimiser asked for beyond the search bound (charged the worst cost).
+    pub poses_outside_bound: usize,
+    /// View DRRs that showed too little of the CT (charged the view's worst cost).
+    pub drrs_without_ct: usize,
+    /// The found pose lies within 2 % of the bound on some parameter: the search was stopped
+    /// by the bound, not by the images, and the result should not be trusted.
+    pub at_bound: bool,
 }
 
 /// Register `volume` (mu in 1/mm, in its CT frame) to the views, starting from `initial`
@@ -145,7 +197,8 @@ pub fn register(
         .min()
         .unwrap_or(0);
     let depth = options.pyramid_depth(smallest_side);
-    let levels = build_levels(volume, views, options, depth)?;
+    let targets: Vec<View> = views.iter().map(View::as_registration_target).collect();
+    let levels = build_levels(volume, &targets, options, depth)?;
     let metric = options.metric.build();
     let mut optimizer = options.level_optimizer();
     let mut run = Run {
@@ -156,6 +209,7 @@ pub fn register(
         drrs: 0,
         final_cost: f64::NAN,
         confidence: None,
+        guard: GuardCounts::default(),
     };
     for level in &levels {
         progress(Progress::Level {
@@ -168,6 +222,7 @@ pub fn register(
             level,
             metric: metric.as_ref(),
             centre_in_ct: initial.centre_in_ct,
+            start: &initial.params,
             options,
         };
         match options.renderer {
@@ -199,15 +254,32 @@ pub fn register(
             run.final_cost,
         ));
     }
+    let search = SearchReport {
+        poses_outside_bound: run.guard.outside_bound,
+        drrs_without_ct: run.guard.without_ct,
+        at_bound: params
+            .iter()
+            .zip(&initial.params)
+            .zip(&options.search_bound)
+            .any(|((p, s), b)| (p - s).abs() >= 0.98 * b),
+    };
+    let mut confidence = run.confidence.expect("the finest level ran");
+    if search.at_bound {
+        confidence.verdict = crate::confidence::Verdict::Failed;
+        confidence.reasons.push(
+            "the search stopped at its bound (search_bound), not at a minimum of the cost".into(),
+        );
+    }
     Ok(RegistrationResult {
         pose: Pose::new(params, initial.centre_in_ct),
         final_cost: run.final_cost,
         cost_evaluations: run.evaluations,
         drr_count: run.drrs,
-        wall_s: started.elapsed().as_secs_f64() - run.confidence.as_ref().map_or(0.0, |c| c.wall_s),
+        wall_s: started.elapsed().as_secs_f64() - confidence.wall_s,
         history: run.history,
         levels: run.levels,
-        confidence: run.confidence.expect("the finest level ran"),
+        confidence,
+        search,
     })
 }
 
@@ -240,6 +312,8 @@ struct LevelContext<'a> {
     level: &'a Level<'a>,
     metric: &'a dyn Metric,
     centre_in_ct: nalgebra::Point3<f64>,
+    /// The registration's start: the centre of the search bound.
+    start: &'a [f64],
     options: &'a RegistrationOptions,
 }
 
@@ -252,6 +326,7 @@ struct Run {
     drrs: usize,
     final_cost: f64,
     confidence: Option<Confidence>,
+    guard: GuardCounts,
 }
 
 impl Run {
@@ -310,6 +385,7 @@ impl Run {
                 context.options.drr_value,
             )?,
         };
+        let objective = objective.guarded(context.start, context.options.search_guard());
         let plan = LevelPlan {
             index: level.index,
             stop: &level.stop,
@@ -333,14 +409,23 @@ impl Run {
         }
         self.evaluations += objective.evaluations();
         self.drrs += objective.drr_count();
+        let counts = objective.guard_counts();
+        self.guard.outside_bound += counts.outside_bound;
+        self.guard.without_ct += counts.without_ct;
         let level_drrs = objective.drr_count();
         let level_wall_s = started.elapsed().as_secs_f64();
         if level.index == 0 {
             let targets: Vec<Image2<f32>> = level.views.iter().map(|v| v.image.clone()).collect();
             let step: [f64; 6] = std::array::from_fn(|i| 10.0 * context.options.tolerance[i]);
+            let linear: Vec<bool> = level
+                .views
+                .iter()
+                .map(|v| v.intensity == IntensityModel::LineIntegral)
+                .collect();
             self.confidence = Some(assess(
                 &objective,
                 &targets,
+                &linear,
                 &used,
                 &self.params,
                 &step,

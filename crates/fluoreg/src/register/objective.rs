@@ -20,9 +20,17 @@ use crate::render::{render_batch_into, render_spans_into, DrrValue, Renderer};
 /// `(1/n) sum_k`. It counts its evaluations and DRRs (the registration's one count); batches
 /// are rendered in chunks of at most 64 MiB of pixels per view. With pixel samples
 /// ([`RegistrationObjective::sampled`]) each view renders and scores its sample alone.
+///
+/// With a [`SearchGuard`] ([`RegistrationObjective::guarded`]) two rules keep the search on
+/// the anatomy: a pose outside the search bound around the start costs every view's worst
+/// value ([`PreparedMetric::worst`]) without being rendered, and a view whose DRR shows the CT
+/// on too few of its used pixels costs that view's worst value.
 pub struct RegistrationObjective<R: Renderer> {
     renderer: R,
     views: Vec<(Camera, Box<dyn PreparedMetric>, f64)>,
+    /// Per view, the pixels that count (mask or sample); `None`: every pixel.
+    used: Vec<Option<Vec<bool>>>,
+    guard: Option<Guard>,
     /// Per view, the row spans to render; `None`: every pixel.
     spans: Vec<Option<Vec<(usize, usize, usize)>>>,
     centre_in_ct: Point3<f64>,
@@ -33,6 +41,40 @@ pub struct RegistrationObjective<R: Renderer> {
 
 /// Upper bound on the pixels rendered in one batch (all poses of a chunk): 64 MiB of f32.
 const BATCH_PIXELS: usize = 16 << 20;
+
+/// The rules that keep a search on the anatomy (see [`RegistrationObjective`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SearchGuard {
+    /// Half-widths of the search region around the start, per parameter (mm, degrees).
+    pub bound: PoseParams,
+    /// A view's DRR must show the CT on at least this fraction of the used pixels it shows
+    /// it on at the start (0: no rule).
+    pub min_coverage: f64,
+}
+
+/// A pixel shows the CT when its attenuation is above this fraction of the start DRR's
+/// largest (a ray through the CT's air only, or beside the CT, stays below it).
+const SHOWS_CT_FRACTION: f32 = 0.01;
+
+/// A guard made ready at a start pose.
+struct Guard {
+    start: Vec<f64>,
+    bound: PoseParams,
+    /// Per view: the attenuation above which a pixel shows the CT, and the fewest pixels
+    /// that must.
+    coverage: Vec<(f32, usize)>,
+    outside_bound: AtomicUsize,
+    without_ct: AtomicUsize,
+}
+
+/// How often the guard's rules applied.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GuardCounts {
+    /// Poses outside the search bound (charged the worst cost, not rendered).
+    pub outside_bound: usize,
+    /// View DRRs that showed too little of the CT (charged the view's worst cost).
+    pub without_ct: usize,
+}
 
 impl<R: Renderer> RegistrationObjective<R> {
     /// An objective over `renderer`'s volume for the views, each target prepared once with
@@ -45,16 +87,23 @@ impl<R: Renderer> RegistrationObjective<R> {
         centre_in_ct: Point3<f64>,
         value: DrrValue,
     ) -> Result<Self> {
-        let views = views
+        let prepared = views
             .iter()
             .map(|v| {
                 let prepared = metric.prepare(&v.image, v.mask.as_ref())?;
                 Ok((v.camera.clone(), prepared, v.weight))
             })
             .collect::<Result<Vec<_>>>()?;
+        let used = views
+            .iter()
+            .map(|v| v.mask.as_ref().map(|m| m.data.clone()))
+            .collect();
+        let views = prepared;
         Ok(Self {
             renderer,
             spans: vec![None; views.len()],
+            used,
+            guard: None,
             views,
             centre_in_ct,
             value,
@@ -90,6 +139,95 @@ impl<R: Renderer> RegistrationObjective<R> {
         let mut objective = Self::new(renderer, &sampled_views, metric, centre_in_ct, value)?;
         objective.spans = samples.iter().map(|s| Some(s.spans.clone())).collect();
         Ok(objective)
+    }
+
+    /// The objective with `guard`'s rules about the start `start` (six parameters): the
+    /// start's DRRs are rendered once (and counted) to find, per view, what shows the CT and
+    /// on how many used pixels.
+    pub fn guarded(mut self, start: &[f64], guard: SearchGuard) -> Self {
+        let poses = self.world_from_ct(&[start.to_vec()]);
+        let mut buffer = Vec::new();
+        let coverage = (0..self.views.len())
+            .map(|k| {
+                self.render_view(k, &poses, &mut buffer);
+                let used = |n: usize| self.used[k].as_ref().is_none_or(|u| u[n]);
+                let largest = buffer
+                    .iter()
+                    .enumerate()
+                    .filter(|(n, _)| used(*n))
+                    .map(|(_, &v)| self.attenuation(v))
+                    .fold(0.0f32, f32::max);
+                let level = SHOWS_CT_FRACTION * largest;
+                let shown = self.pixels_showing_ct(k, &buffer, level);
+                (level, (guard.min_coverage * shown as f64).ceil() as usize)
+            })
+            .collect();
+        self.drrs.fetch_add(self.views.len(), Ordering::Relaxed);
+        self.evaluations.fetch_add(1, Ordering::Relaxed);
+        self.guard = Some(Guard {
+            start: start.to_vec(),
+            bound: guard.bound,
+            coverage,
+            outside_bound: AtomicUsize::new(0),
+            without_ct: AtomicUsize::new(0),
+        });
+        self
+    }
+
+    /// How often the guard's rules applied so far (zeros without a guard).
+    pub fn guard_counts(&self) -> GuardCounts {
+        self.guard
+            .as_ref()
+            .map_or_else(GuardCounts::default, |g| GuardCounts {
+                outside_bound: g.outside_bound.load(Ordering::Relaxed),
+                without_ct: g.without_ct.load(Ordering::Relaxed),
+            })
+    }
+
+    /// A DRR value as attenuation (0 where nothing attenuates).
+    fn attenuation(&self, v: f32) -> f32 {
+        match self.value {
+            DrrValue::LineIntegral => v,
+            DrrValue::Intensity { i0 } => i0 - v,
+        }
+    }
+
+    /// Used pixels of view `k`'s DRR `image` whose attenuation is above `level`.
+    fn pixels_showing_ct(&self, k: usize, image: &[f32], level: f32) -> usize {
+        let shows = |v: f32| self.attenuation(v) > level;
+        match &self.used[k] {
+            None => image.iter().filter(|&&v| shows(v)).count(),
+            Some(used) => image
+                .iter()
+                .zip(used)
+                .filter(|(&v, &u)| u && shows(v))
+                .count(),
+        }
+    }
+
+    /// View `k`'s cost of its DRR `image`: the measure's, or its worst when the guard finds
+    /// too little of the CT in it.
+    fn view_cost(&self, k: usize, image: &[f32]) -> f64 {
+        let metric = &self.views[k].1;
+        if let Some(g) = &self.guard {
+            let (level, fewest) = g.coverage[k];
+            if fewest > 0 && self.pixels_showing_ct(k, image, level) < fewest {
+                g.without_ct.fetch_add(1, Ordering::Relaxed);
+                return metric.worst();
+            }
+        }
+        metric.cost(image)
+    }
+
+    /// Whether `point` lies inside the guard's bound (always without a guard).
+    fn within_bound(&self, point: &[f64]) -> bool {
+        self.guard.as_ref().is_none_or(|g| {
+            point
+                .iter()
+                .zip(&g.start)
+                .zip(&g.bound)
+                .all(|((p, s), b)| (p - s).abs() <= *b)
+        })
     }
 
     /// Poses evaluated so far (one evaluation = one pose, all views).
@@ -145,13 +283,13 @@ impl<R: Renderer> RegistrationObjective<R> {
         let mut drrs = Vec::with_capacity(self.views.len());
         let mut costs = Vec::with_capacity(self.views.len());
         let mut buffer = Vec::new();
-        for (k, (camera, metric, _)) in self.views.iter().enumerate() {
+        for (k, (camera, _, _)) in self.views.iter().enumerate() {
             let pixels = camera.width() * camera.height();
             self.render_view(k, &poses, &mut buffer);
             costs.push(
                 buffer
                     .par_chunks(pixels)
-                    .map(|img| metric.cost(img))
+                    .map(|img| self.view_cost(k, img))
                     .collect(),
             );
             drrs.push(buffer.chunks(pixels).map(<[f32]>::to_vec).collect());
@@ -185,10 +323,26 @@ impl<R: Renderer> Objective for RegistrationObjective<R> {
     }
 
     fn cost_batch(&self, points: &[Vec<f64>]) -> Vec<f64> {
-        let poses = self.world_from_ct(points);
+        let total_weight: f64 = self.views.iter().map(|(_, _, w)| w).sum();
+        // Poses outside the bound are charged every view's worst cost and not rendered.
+        let inside: Vec<usize> = (0..points.len())
+            .filter(|&i| self.within_bound(&points[i]))
+            .collect();
+        let worst: f64 = self
+            .views
+            .iter()
+            .map(|(_, m, w)| w * m.worst())
+            .sum::<f64>()
+            / total_weight;
+        if let Some(g) = &self.guard {
+            g.outside_bound
+                .fetch_add(points.len() - inside.len(), Ordering::Relaxed);
+        }
+        let rendered: Vec<Vec<f64>> = inside.iter().map(|&i| points[i].clone()).collect();
+        let poses = self.world_from_ct(&rendered);
         let mut total = vec![0.0f64; poses.len()];
         let mut buffer = Vec::new();
-        for (k, (camera, metric, weight)) in self.views.iter().enumerate() {
+        for (k, (camera, _, weight)) in self.views.iter().enumerate() {
             let pixels = camera.width() * camera.height();
             let chunk = (BATCH_PIXELS / pixels).max(1);
             for (c, poses_chunk) in poses.chunks(chunk).enumerate() {
@@ -197,17 +351,150 @@ impl<R: Renderer> Objective for RegistrationObjective<R> {
                 self.render_view(k, poses_chunk, &mut buffer);
                 let costs: Vec<f64> = buffer
                     .par_chunks(pixels)
-                    .map(|img| metric.cost(img))
+                    .map(|img| self.view_cost(k, img))
                     .collect();
                 for (t, cost) in total[c * chunk..].iter_mut().zip(costs) {
                     *t += weight * cost;
                 }
             }
         }
-        let total_weight: f64 = self.views.iter().map(|(_, _, w)| w).sum();
-        self.evaluations.fetch_add(poses.len(), Ordering::Relaxed);
+        self.evaluations.fetch_add(points.len(), Ordering::Relaxed);
         self.drrs
             .fetch_add(poses.len() * self.views.len(), Ordering::Relaxed);
-        total.into_iter().map(|t| t / total_weight).collect()
+        let mut costs = vec![worst; points.len()];
+        for (&i, t) in inside.iter().zip(total) {
+            costs[i] = t / total_weight;
+        }
+        costs
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::CArm;
+    use crate::metric::MetricChoice;
+    use crate::phantom::{head_phantom, PhantomOptions};
+    use crate::render::{render, RayMarcher};
+
+    fn objective() -> RegistrationObjective<RayMarcher> {
+        let volume = head_phantom(&PhantomOptions {
+            seed: 1,
+            dims: [24; 3],
+            voxel_mm: 8.0,
+        })
+        .unwrap();
+        let centre = volume.grid.centre_in_ct();
+        let renderer = RayMarcher::new(&volume, None).unwrap();
+        let camera = CArm::new(850.0, 1020.0, 32, 32, 8.0).camera().unwrap();
+        let target = render(
+            &renderer,
+            &camera,
+            &Pose::new([0.0; 6], centre).world_from_ct(),
+            DrrValue::LineIntegral,
+        );
+        let metric = MetricChoice::Ncc.build();
+        let views = [View::new("ap", camera, target)];
+        RegistrationObjective::new(
+            renderer,
+            &views,
+            metric.as_ref(),
+            centre,
+            DrrValue::LineIntegral,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn poses_off_the_anatomy_or_beyond_the_bound_cost_the_worst_value() {
+        // 400 mm to the side the CT misses the 256 mm detector: the DRR is blank, NCC's "no
+        // information" value 1 would beat any real match worse than uncorrelated.
+        let off = vec![400.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let near = vec![2.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let plain = objective();
+        let c = plain.cost_batch(&[off.clone(), near.clone()]);
+        assert!((c[0] - 1.0).abs() < 1e-12, "{c:?}");
+        let wide = SearchGuard {
+            bound: [1000.0, 1000.0, 1000.0, 180.0, 180.0, 180.0],
+            min_coverage: 0.5,
+        };
+        let guarded = objective().guarded(&[0.0; 6], wide);
+        let g = guarded.cost_batch(&[off.clone(), near.clone()]);
+        assert_eq!(g[0], 2.0, "NCC's worst value");
+        assert!(
+            (g[1] - c[1]).abs() < 1e-12,
+            "a pose on the anatomy is unchanged"
+        );
+        assert_eq!(guarded.guard_counts().without_ct, 1);
+
+        // Beyond the bound: the worst value, nothing rendered.
+        let tight = SearchGuard {
+            bound: [100.0, 100.0, 100.0, 60.0, 60.0, 60.0],
+            min_coverage: 0.0,
+        };
+        let bounded = objective().guarded(&[0.0; 6], tight);
+        let drrs = bounded.drr_count();
+        let b = bounded.cost_batch(&[off, vec![0.0, 0.0, 0.0, 0.0, 70.0, 0.0]]);
+        assert_eq!(b, vec![2.0, 2.0]);
+        assert_eq!(
+            bounded.drr_count(),
+            drrs,
+            "no DRR for poses beyond the bound"
+        );
+        assert_eq!(bounded.guard_counts().outside_bound, 2);
+        assert_eq!(bounded.evaluations(), 3, "the start and the two poses");
+    }
+
+    #[test]
+    fn a_registration_stopped_by_its_bound_says_so_and_is_not_trusted() {
+        let volume = head_phantom(&PhantomOptions {
+            seed: 1,
+            dims: [32; 3],
+            voxel_mm: 6.0,
+        })
+        .unwrap();
+        let centre = volume.grid.centre_in_ct();
+        let renderer = RayMarcher::new(&volume, None).unwrap();
+        let truth = Pose::new([12.0, 0.0, 8.0, 0.0, 0.0, 0.0], centre);
+        let views: Vec<View> = [0.0, 90.0]
+            .iter()
+            .map(|&a| {
+                let camera = CArm::new(850.0, 1020.0, 48, 48, 5.0)
+                    .with_angles(a, 0.0)
+                    .camera()
+                    .unwrap();
+                let image = render(
+                    &renderer,
+                    &camera,
+                    &truth.world_from_ct(),
+                    DrrValue::LineIntegral,
+                );
+                View::new(format!("v{a}"), camera, image)
+            })
+            .collect();
+        let options = crate::RegistrationOptions {
+            levels: 2,
+            search_bound: [4.0, 4.0, 4.0, 60.0, 60.0, 60.0],
+            ..crate::RegistrationOptions::default()
+        }
+        .with_optimizer(crate::OptimizerChoice::Simplex);
+        let start = Pose::new([0.0; 6], centre);
+        let r = crate::register(&volume, &views, &start, &options, &mut |_| {}).unwrap();
+        assert!(
+            r.search.at_bound && r.search.poses_outside_bound > 0,
+            "{:?}",
+            r.search
+        );
+        assert!(r.pose.params[0].abs() <= 4.0 && r.pose.params[2].abs() <= 4.0);
+        assert_eq!(r.confidence.verdict, crate::confidence::Verdict::Failed);
+        // With the default bound the same case registers.
+        let free = options.clone();
+        let free = crate::RegistrationOptions {
+            search_bound: crate::RegistrationOptions::default().search_bound,
+            ..free
+        };
+        let r = crate::register(&volume, &views, &start, &free, &mut |_| {}).unwrap();
+        assert!(!r.search.at_bound);
+        assert!((r.pose.params[0] - 12.0).abs() < 0.5, "{:?}", r.pose.params);
     }
 }

@@ -116,6 +116,15 @@ pub struct RegistrationOptions {
     /// local ones), rendered alone. `None` (the default): every pixel. A level with fewer
     /// pixels uses them all. See `fluoreg::register::PixelSample`.
     pub sample_rays: Option<usize>,
+    /// Half-widths of the region around the start the search may explore, per parameter
+    /// `[tx, ty, tz, rx, ry, rz]` (mm, degrees): a pose beyond costs the measure's worst
+    /// value, and the result says when the found pose lies at the bound. Default 100 mm and
+    /// 60 degrees, room for starts 60 mm and 30 degrees off.
+    pub search_bound: PoseParams,
+    /// A view's DRR must show the CT on at least this fraction (0..1; 0: no rule) of the used
+    /// pixels it shows it on at the start, else the view costs the measure's worst value: no
+    /// pose that moves the CT off the detector can win. Default 0.5.
+    pub min_coverage: f64,
     /// What the DRRs hold; must match the targets. Default the line integral. Not part of a
     /// case file (its targets are X-ray images of line integrals).
     #[serde(skip)]
@@ -142,6 +151,8 @@ impl Default for RegistrationOptions {
             max_iterations_per_level: None,
             step_fraction: crate::render::march::DEFAULT_STEP_FRACTION,
             sample_rays: None,
+            search_bound: [100.0, 100.0, 100.0, 60.0, 60.0, 60.0],
+            min_coverage: 0.5,
             drr_value: DrrValue::LineIntegral,
         }
     }
@@ -207,6 +218,27 @@ impl RegistrationOptions {
                 ));
             }
         }
+        for (i, &b) in self.search_bound.iter().enumerate() {
+            let (max, unit) = if i < 3 {
+                (10000.0, "mm")
+            } else {
+                (360.0, "degrees")
+            };
+            if !(b.is_finite() && b > 0.0 && b <= max) {
+                return Err(Error::invalid(
+                    format!("search_bound[{i}]"),
+                    format!("a value > 0 and at most {max} {unit}"),
+                    b,
+                ));
+            }
+        }
+        if !(self.min_coverage.is_finite() && (0.0..=1.0).contains(&self.min_coverage)) {
+            return Err(Error::invalid(
+                "min_coverage",
+                "a fraction from 0 to 1",
+                self.min_coverage,
+            ));
+        }
         if !(self.coarse_tolerance_factor.is_finite()
             && (1.0..=100.0).contains(&self.coarse_tolerance_factor))
         {
@@ -251,6 +283,14 @@ impl RegistrationOptions {
         // One policy for every measure: the parser's, applied to the value itself.
         self.metric.to_string().parse::<MetricChoice>()?;
         Ok(())
+    }
+
+    /// The search guard these settings describe.
+    pub fn search_guard(&self) -> crate::register::SearchGuard {
+        crate::register::SearchGuard {
+            bound: self.search_bound,
+            min_coverage: self.min_coverage,
+        }
     }
 
     /// The MRF's settings (labels, alpha, ranges, solver, rule).

@@ -124,9 +124,11 @@ fn mrf_recovers_a_10_mm_5_degree_offset_to_sub_millimetre_tre() {
             0.3,
         );
         if optimizer == OptimizerChoice::MrfPaper {
-            // Every iteration of the paper's schedule renders 577 poses in each view.
+            // Every iteration of the paper's schedule renders 577 poses in each view; each
+            // level also renders its start once, for the search guard's coverage rule.
             let iterations = o.result.history.len();
-            assert_eq!(o.result.drr_count, (iterations * 577 + 1) * 2);
+            let levels = o.result.levels.len();
+            assert_eq!(o.result.drr_count, (iterations * 577 + 1 + levels) * 2);
         } else {
             // The staged MRF adds a coarser level.
             assert_eq!(o.result.levels.len(), 3);

@@ -1,0 +1,340 @@
+//! `fluoreg simulate`: realistic radiographs of a CT (`fluoreg::simulate`), written as images
+//! with a case file that holds the true pose; and the simulator's flags, shared with
+//! `fluoreg experiment --targets realistic`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use fluoreg::register::IntensityModel;
+use fluoreg::simulate::{DisplayLut, XraySettings, XraySimulator};
+use fluoreg::xray_mask::find_exclusions;
+use fluoreg::{CArm, HuToMu, Image2, Placement};
+use rand::SeedableRng;
+
+use crate::method::{parse_text, usage};
+
+fn defaults() -> XraySettings {
+    XraySettings::default()
+}
+
+/// The simulator's settings as flags (defaults: `fluoreg::simulate::XraySettings`).
+#[derive(Args, Debug, Clone)]
+pub struct XrayArgs {
+    /// Tube peak voltage, kV (40..150).
+    #[arg(long, default_value_t = defaults().kvp)]
+    pub kvp: f64,
+    /// Aluminium filtration, mm.
+    #[arg(long, default_value_t = defaults().filtration_mm_al)]
+    pub filtration_mm_al: f64,
+    /// Scatter-to-primary ratio over the patient.
+    #[arg(long, default_value_t = defaults().scatter_to_primary)]
+    pub scatter_to_primary: f64,
+    /// Width (sigma) of the scatter kernel at the detector, mm.
+    #[arg(long, default_value_t = defaults().scatter_sigma_mm)]
+    pub scatter_sigma_mm: f64,
+    /// Open-beam photons per pixel (the dose; quantum noise follows).
+    #[arg(long, default_value_t = defaults().photons_per_pixel)]
+    pub photons_per_pixel: f64,
+    /// Detector blur (sigma), pixels.
+    #[arg(long, default_value_t = defaults().blur_sigma_px)]
+    pub detector_blur_px: f64,
+    /// Unsharp-mask strength of the vendor's processing (0: none).
+    #[arg(long, default_value_t = defaults().unsharp_strength)]
+    pub unsharp_strength: f64,
+    /// Unsharp-mask width (sigma), mm at the detector.
+    #[arg(long, default_value_t = defaults().unsharp_sigma_mm)]
+    pub unsharp_sigma_mm: f64,
+    /// Display LUT: linear, sigmoid or gamma.
+    #[arg(long, default_value_t = defaults().lut, value_parser = parse_text::<DisplayLut>)]
+    pub display_lut: DisplayLut,
+    /// Collimated border, fraction of each side (0..0.4).
+    #[arg(long, default_value_t = defaults().collimation)]
+    pub collimation: f64,
+    /// No burned-in marker.
+    #[arg(long)]
+    pub no_marker: bool,
+    /// What the images hold: processed (display-ready), raw (detector counts) or
+    /// line-integral (the log).
+    #[arg(long, default_value_t = defaults().output, value_parser = parse_text::<IntensityModel>)]
+    pub xray_output: IntensityModel,
+}
+
+impl XrayArgs {
+    /// The settings, checked (a bad value is a usage error naming its field).
+    pub fn settings(&self) -> Result<XraySettings> {
+        let s = self.unchecked();
+        s.validate().map_err(|e| usage(e.to_string()))?;
+        Ok(s)
+    }
+
+    /// The settings as given.
+    pub fn unchecked(&self) -> XraySettings {
+        XraySettings {
+            kvp: self.kvp,
+            filtration_mm_al: self.filtration_mm_al,
+            scatter_to_primary: self.scatter_to_primary,
+            scatter_sigma_mm: self.scatter_sigma_mm,
+            photons_per_pixel: self.photons_per_pixel,
+            blur_sigma_px: self.detector_blur_px,
+            unsharp_strength: self.unsharp_strength,
+            unsharp_sigma_mm: self.unsharp_sigma_mm,
+            lut: self.display_lut,
+            collimation: self.collimation,
+            marker: !self.no_marker,
+            output: self.xray_output,
+            ..XraySettings::default()
+        }
+    }
+}
+
+/// Arguments of `fluoreg simulate`.
+#[derive(Args, Debug)]
+pub struct SimulateArgs {
+    /// The CT (NIfTI, MetaImage, NRRD or a DICOM folder; HU) [default: the built-in phantom].
+    #[arg(long)]
+    pub volume: Option<PathBuf>,
+    /// Attenuation of water at the CT's effective energy, 1/mm.
+    #[arg(long, default_value_t = 0.02)]
+    pub mu_water: f64,
+    /// The views, NAME:PRIMARY:SECONDARY (C-arm angles in degrees, as the case file's
+    /// `carm`: primary 0 = AP, 90 = source at the patient's left; secondary toward the head).
+    #[arg(long, value_delimiter = ',', default_value = "ap:0:0,lateral:90:0")]
+    pub views: Vec<String>,
+    /// Source to isocentre, mm.
+    #[arg(long, default_value_t = 850.0)]
+    pub sid_mm: f64,
+    /// Source to detector, mm.
+    #[arg(long, default_value_t = 1020.0)]
+    pub sdd_mm: f64,
+    /// Detector pixels per side.
+    #[arg(long, default_value_t = 256)]
+    pub detector_px: usize,
+    /// Detector pixel size, mm.
+    #[arg(long, default_value_t = 1.5)]
+    pub pixel_mm: f64,
+    /// The true pose TX,TY,TZ,RX,RY,RZ (mm, degrees; the grid centre at the isocentre plus
+    /// the translation), written as the case's [truth].
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        default_value = "0,0,0,0,0,0"
+    )]
+    pub pose: Vec<f64>,
+    /// Where the case's registration starts, TX,TY,TZ,RX,RY,RZ.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        default_value = "0,0,0,0,0,0"
+    )]
+    pub start: Vec<f64>,
+    /// Seed of the quantum noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output folder: VIEW.png (16-bit; a float VIEW.tif for line integrals), VIEW_mask.png
+    /// (what the pixels show to exclude) and case.toml.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// The simulator.
+    #[command(flatten)]
+    pub xray: XrayArgs,
+}
+
+fn six(name: &str, values: &[f64]) -> Result<[f64; 6]> {
+    let p: [f64; 6] = values
+        .try_into()
+        .map_err(|_| usage(format!("{name}: expected 6 numbers tx,ty,tz,rx,ry,rz")))?;
+    if p.iter().any(|v| !v.is_finite()) {
+        return Err(usage(format!("{name}: expected finite numbers")));
+    }
+    Ok(p)
+}
+
+/// One `NAME:PRIMARY:SECONDARY`.
+fn parse_view(text: &str) -> Result<(String, f64, f64)> {
+    let parts: Vec<&str> = text.split(':').collect();
+    let bad = || usage(format!("--views {text:?}: expected NAME:PRIMARY:SECONDARY"));
+    let [name, p, s] = parts.as_slice() else {
+        return Err(bad());
+    };
+    let (p, s): (f64, f64) = (p.parse().map_err(|_| bad())?, s.parse().map_err(|_| bad())?);
+    let plain = !name.is_empty()
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+    if !plain || !p.is_finite() || !s.is_finite() {
+        return Err(bad());
+    }
+    Ok((name.to_string(), p, s))
+}
+
+/// Run `fluoreg simulate`.
+pub fn run(args: &SimulateArgs) -> Result<()> {
+    let settings = args.xray.settings()?;
+    let truth = six("--pose", &args.pose)?;
+    let start = six("--start", &args.start)?;
+    let views: Vec<(String, f64, f64)> = args
+        .views
+        .iter()
+        .map(|v| parse_view(v))
+        .collect::<Result<_>>()?;
+    if views.is_empty() {
+        return Err(usage("--views: expected at least one"));
+    }
+    fluoreg::limits::check_spacing("--pixel-mm", args.pixel_mm)?;
+    fluoreg::Limits::current().image("--detector-px", &[args.detector_px; 2], 4)?;
+    let volume = match &args.volume {
+        None => fluoreg::head_phantom(&fluoreg::PhantomOptions {
+            seed: 0,
+            dims: [128; 3],
+            voxel_mm: 1.5,
+        })?,
+        Some(path) => {
+            let hu = fluoreg_io::read_volume(path, None)?;
+            HuToMu::new(args.mu_water, None)?.apply(&hu)
+        }
+    };
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create the output folder {}", args.out.display()))?;
+    if args.volume.is_none() {
+        let path = args.out.join("phantom.nii");
+        fluoreg_io::write_nifti(&path, &volume)?;
+        say!("wrote the built-in phantom as {}", path.display());
+    }
+    let simulator = XraySimulator::new(&volume, args.mu_water, &settings)?;
+    let placement = Placement::new(&volume.grid, true);
+    let pose = placement.pose(truth);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+    let mut written = Vec::new();
+    for (name, primary, secondary) in &views {
+        let camera = CArm::new(
+            args.sid_mm,
+            args.sdd_mm,
+            args.detector_px,
+            args.detector_px,
+            args.pixel_mm,
+        )
+        .with_angles(*primary, *secondary)
+        .camera()?;
+        let x = simulator.simulate(&camera, &pose.world_from_ct(), &mut rng);
+        let image = write_image(&args.out, name, &x.image, settings.output)?;
+        let found = find_exclusions(&x.image);
+        let mask = args.out.join(format!("{name}_mask.png"));
+        let pixels = found
+            .mask
+            .data
+            .iter()
+            .map(|&b| if b { 255 } else { 0 })
+            .collect();
+        fluoreg_io::write_png_gray(
+            &mask,
+            &Image2::new(found.mask.width, found.mask.height, pixels)?,
+        )?;
+        say!(
+            "view {name}: {} ({}), mask {} ({} border lines, {} marker(s) found)",
+            image.display(),
+            settings.output,
+            mask.display(),
+            found.border_lines.iter().sum::<usize>(),
+            found.markers
+        );
+        written.push((name.clone(), *primary, *secondary, image, mask));
+    }
+    let case = args.out.join("case.toml");
+    let text = case_text(args, &settings, &written, truth, start);
+    fluoreg_io::atomic_write(&case, |w| std::io::Write::write_all(w, text.as_bytes()))?;
+    say!(
+        "wrote {}; register it with `fluoreg register {}`",
+        case.display(),
+        case.display()
+    );
+    Ok(())
+}
+
+/// Write one image: 16-bit PNG of the values themselves (processed: 0..65535; raw: counts,
+/// refused above 65535), a float TIFF for line integrals.
+fn write_image(
+    dir: &Path,
+    name: &str,
+    image: &Image2<f32>,
+    model: IntensityModel,
+) -> Result<PathBuf> {
+    if model == IntensityModel::LineIntegral {
+        let path = dir.join(format!("{name}.tif"));
+        fluoreg_io::write_tiff_f32(&path, image)?;
+        return Ok(path);
+    }
+    let max = image.data.iter().copied().fold(0.0f32, f32::max);
+    if max > 65535.0 {
+        bail!(
+            "view {name}: {max:.0} counts do not fit a 16-bit PNG; lower --photons-per-pixel \
+             (at most 65535 counts per pixel) or write --xray-output line-integral"
+        );
+    }
+    let path = dir.join(format!("{name}.png"));
+    fluoreg_io::write_png16(&path, image, 0.0, 65535.0)?;
+    Ok(path)
+}
+
+/// The case file: the views (C-arm geometry, image, mask, intensity model), the truth, the
+/// start and the simulator's settings as a comment.
+fn case_text(
+    args: &SimulateArgs,
+    settings: &XraySettings,
+    views: &[(String, f64, f64, PathBuf, PathBuf)],
+    truth: [f64; 6],
+    start: [f64; 6],
+) -> String {
+    let file = |p: &Path| {
+        serde_json::to_string(
+            &p.file_name()
+                .map_or_else(String::new, |f| f.to_string_lossy().into_owned()),
+        )
+        .expect("a string serialises")
+    };
+    let mut t = String::from(
+        "# Written by `fluoreg simulate`: realistic radiographs of the CT at [truth].\n",
+    );
+    t.push_str(&format!(
+        "# simulator: {}\n\n[volume]\n",
+        serde_json::to_string(settings).unwrap_or_default()
+    ));
+    match &args.volume {
+        Some(p) => {
+            let abs = std::fs::canonicalize(p).unwrap_or_else(|_| p.clone());
+            t.push_str(&format!(
+                "path = {}\nvalues = \"hu\"\nmu_water = {:?}\n",
+                serde_json::to_string(&abs.to_string_lossy()).expect("a string serialises"),
+                args.mu_water
+            ));
+        }
+        None => t.push_str(
+            "path = \"phantom.nii\"          # the built-in phantom, mu in 1/mm\nvalues = \"mu\"\n",
+        ),
+    }
+    for (name, primary, secondary, image, mask) in views {
+        t.push_str(&format!(
+            "\n[[view]]\nname = {}\nimage = {}\nmask = {}\nintensity = \"{}\"\npixel_spacing_mm = [{:?}, {:?}]\n\
+             carm = {{ sid_mm = {:?}, sdd_mm = {:?}, primary_deg = {:?}, secondary_deg = {:?} }}\n",
+            serde_json::to_string(name).expect("a string serialises"),
+            file(image),
+            file(mask),
+            settings.output,
+            args.pixel_mm,
+            args.pixel_mm,
+            args.sid_mm,
+            args.sdd_mm,
+            primary,
+            secondary
+        ));
+    }
+    for (section, p) in [("start", start), ("truth", truth)] {
+        t.push_str(&format!(
+            "\n[{section}]\ntranslation_mm = [{:?}, {:?}, {:?}]\nrotation_deg = [{:?}, {:?}, {:?}]\n",
+            p[0], p[1], p[2], p[3], p[4], p[5]
+        ));
+    }
+    t
+}
