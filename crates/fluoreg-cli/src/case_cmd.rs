@@ -224,7 +224,9 @@ fn prepare_view(
             (any.then(|| found.mask.clone()), any.then_some(found.mask))
         }
     };
-    let mut view = View::new(name.clone(), camera, image);
+    let (intensity, why) = header.intensity_model();
+    say!("view {name}: intensity model {intensity} ({why})");
+    let mut view = View::new(name.clone(), camera, image).with_intensity(intensity);
     if let Some(m) = mask {
         view = view.with_mask(m);
     }
@@ -328,6 +330,8 @@ fn case_text(
         if let Some(m) = mask {
             t.push_str(&format!("mask = {}\n", case_path(case_dir, m)));
         }
+        let (intensity, why) = h.intensity_model();
+        t.push_str(&format!("intensity = \"{intensity}\"   # {why}\n"));
         t.push_str(&format!(
             "pixel_spacing_mm = [{:?}, {:?}]\ndetector_px = [{}, {}]\n",
             p.pixel_spacing_mm[0], p.pixel_spacing_mm[1], p.width, p.height

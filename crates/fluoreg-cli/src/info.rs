@@ -219,6 +219,8 @@ fn xray_header_info(path: &Path, image: &Image2<f32>, overlay: Option<&Path>) ->
         }
         Err(e) => say!("positioner: cannot be made: {e}"),
     }
+    let (intensity, why) = h.intensity_model();
+    say!("intensity model: {intensity} ({why})");
     if h.modality_lut_sequence {
         say!("Modality LUT Sequence: present, NOT applied (only RescaleSlope/Intercept are)");
     }

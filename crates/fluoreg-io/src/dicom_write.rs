@@ -190,6 +190,14 @@ pub fn write_xray_dicom(
         text_element(tags::RESCALE_INTERCEPT, VR::DS, &ds(intercept)),
         text_element(tags::RESCALE_SLOPE, VR::DS, &ds(slope)),
         text_element(tags::RESCALE_TYPE, VR::LO, "US"),
+        // The values are line integrals: logarithmic in the intensity, higher where less of
+        // it arrives (read back as the `line-integral` intensity model).
+        text_element(tags::PIXEL_INTENSITY_RELATIONSHIP, VR::CS, "LOG"),
+        DataElement::new(
+            tags::PIXEL_INTENSITY_RELATIONSHIP_SIGN,
+            VR::SS,
+            PrimitiveValue::from(-1i16),
+        ),
     ];
     if let Some(Shutter::Rectangle {
         left,

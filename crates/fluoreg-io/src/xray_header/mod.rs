@@ -98,6 +98,15 @@ pub struct XrayHeader {
     pub modality_lut_sequence: bool,
     /// Whether a VOI LUT Sequence (0028,3010) or a window is present (neither is applied).
     pub voi_lut: bool,
+    /// PresentationIntentType (0008,0068): FOR PRESENTATION or FOR PROCESSING.
+    pub presentation_intent: Option<String>,
+    /// PixelIntensityRelationship (0028,1040): LIN, LOG or DISP.
+    pub pixel_intensity_relationship: Option<String>,
+    /// PixelIntensityRelationshipSign (0028,1041): +1 when lower values mean less X-ray
+    /// intensity, -1 when they mean more.
+    pub pixel_intensity_sign: Option<i32>,
+    /// PhotometricInterpretation (0028,0004) is MONOCHROME1 (the reader inverts its pixels).
+    pub monochrome1: bool,
 }
 
 /// A user's values for the geometry, each replacing the file's (or standing in for it).
@@ -217,7 +226,60 @@ pub fn read_xray_header(path: &Path) -> Result<XrayHeader, IoError> {
         problems,
         modality_lut_sequence: present(tags::MODALITY_LUT_SEQUENCE),
         voi_lut: present(tags::VOILUT_SEQUENCE) || present(tags::WINDOW_CENTER),
+        presentation_intent: text(obj, tags::PRESENTATION_INTENT_TYPE).filter(|s| !s.is_empty()),
+        pixel_intensity_relationship: text(obj, tags::PIXEL_INTENSITY_RELATIONSHIP)
+            .filter(|s| !s.is_empty()),
+        pixel_intensity_sign: text(obj, tags::PIXEL_INTENSITY_RELATIONSHIP_SIGN)
+            .and_then(|s| s.trim().parse().ok()),
+        monochrome1: text(obj, tags::PHOTOMETRIC_INTERPRETATION)
+            .is_some_and(|p| p.trim() == "MONOCHROME1"),
     })
+}
+
+impl XrayHeader {
+    /// The intensity model the header implies for the pixels as read (a MONOCHROME1 image
+    /// inverted), and why (`fluoreg case new` writes it): PixelIntensityRelationship
+    /// (0028,1040) `LIN` of a MONOCHROME2 image is `raw` (values linear in the detected
+    /// intensity); `LOG` whose values, as read, grow with attenuation
+    /// (PixelIntensityRelationshipSign (0028,1041) -1, or +1 inverted from MONOCHROME1) is
+    /// `line-integral`; everything else (`DISP`, or no such attribute: a clinical image is
+    /// display-ready) is `processed`. PresentationIntentType is reported, not used: "FOR
+    /// PROCESSING" images may be linear or logarithmic.
+    pub fn intensity_model(&self) -> (fluoreg::register::IntensityModel, String) {
+        use fluoreg::register::IntensityModel;
+        let relationship = self.pixel_intensity_relationship.as_deref().map(str::trim);
+        // The sign of the pixels as read: the reader inverts MONOCHROME1.
+        let sign = self
+            .pixel_intensity_sign
+            .map(|s| if self.monochrome1 { -s } else { s });
+        match (relationship, sign) {
+            (Some("LIN"), _) if !self.monochrome1 => (
+                IntensityModel::Raw,
+                "PixelIntensityRelationship LIN: values linear in the detected intensity".into(),
+            ),
+            (Some("LOG"), Some(-1)) => (
+                IntensityModel::LineIntegral,
+                "PixelIntensityRelationship LOG: values (as read) grow with attenuation".into(),
+            ),
+            (Some(r), sign) => (
+                IntensityModel::Processed,
+                format!(
+                    "PixelIntensityRelationship {r}{}: taken as a display-ready image",
+                    sign.map(|s| format!(", sign {s:+}")).unwrap_or_default()
+                ),
+            ),
+            (None, _) => (
+                IntensityModel::Processed,
+                format!(
+                    "no PixelIntensityRelationship{}: taken as a display-ready image",
+                    self.presentation_intent
+                        .as_ref()
+                        .map(|p| format!(" (PresentationIntentType {p})"))
+                        .unwrap_or_default()
+                ),
+            ),
+        }
+    }
 }
 
 /// A header value as a report shows it.

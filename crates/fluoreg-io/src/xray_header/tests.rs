@@ -51,6 +51,11 @@ fn written_geometry_reads_back_as_the_same_camera() {
         let modality = [XrayModality::Xa, XrayModality::Dx][k % 2];
         write_xray_dicom(&path, &image(), &p, modality, Some(&shutter)).unwrap();
         let header = read_xray_header(&path).unwrap();
+        // A DRR is written as LOG, sign -1: read back as line integrals.
+        assert_eq!(
+            header.intensity_model().0,
+            fluoreg::register::IntensityModel::LineIntegral
+        );
         assert_eq!(header.shutters, vec![shutter]);
         assert!(header.problems.is_empty(), "{:?}", header.problems);
         let (back, _) = header.positioner(0, &GeometryOverrides::default()).unwrap();
@@ -197,4 +202,24 @@ fn missing_geometry_is_named_tag_by_tag_and_overrides_fill_it() {
         notes.iter().any(|n| n.contains("ViewPosition AP")),
         "{notes:?}"
     );
+    // The intensity model from PixelIntensityRelationship, its sign and MONOCHROME1.
+    use fluoreg::register::IntensityModel as M;
+    for (relationship, sign, monochrome1, expected) in [
+        (None, None, false, M::Processed),
+        (Some("LIN"), Some(1), false, M::Raw),
+        (Some("LIN"), Some(1), true, M::Processed),
+        (Some("LOG"), Some(-1), false, M::LineIntegral),
+        (Some("LOG"), Some(1), true, M::LineIntegral),
+        (Some("LOG"), Some(1), false, M::Processed),
+        (Some("DISP"), None, false, M::Processed),
+    ] {
+        header.pixel_intensity_relationship = relationship.map(String::from);
+        header.pixel_intensity_sign = sign;
+        header.monochrome1 = monochrome1;
+        let (model, why) = header.intensity_model();
+        assert_eq!(
+            model, expected,
+            "{relationship:?} {sign:?} {monochrome1}: {why}"
+        );
+    }
 }
