@@ -218,7 +218,9 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         )
         .with_angles(*primary, *secondary)
         .camera()?;
+        let started = std::time::Instant::now();
         let x = simulator.simulate(&camera, &pose.world_from_ct(), &mut rng);
+        let simulated_s = started.elapsed().as_secs_f64();
         let image = write_image(&args.out, name, &x.image, settings.output)?;
         let found = find_exclusions(&x.image);
         let mask = args.out.join(format!("{name}_mask.png"));
@@ -233,7 +235,8 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
             &Image2::new(found.mask.width, found.mask.height, pixels)?,
         )?;
         say!(
-            "view {name}: {} ({}), mask {} ({} border lines, {} marker(s) found)",
+            "view {name}: {} ({}, simulated in {simulated_s:.2} s), mask {} ({} border lines, \
+             {} marker(s) found)",
             image.display(),
             settings.output,
             mask.display(),

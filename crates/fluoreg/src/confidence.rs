@@ -27,7 +27,7 @@
 //! onto the DRR's values by histogram matching (the monotone map between them), so that the
 //! covariance is in the DRR's units; its residual and agreement tests are not applied: a
 //! processed radiograph differs from any DRR by more than noise (unsharp masking, scatter,
-//! the tone curve: 25-32 x the noise at the true pose in the realistic phantom study,
+//! the tone curve: 25-33 x the noise at the true pose in the realistic phantom study,
 //! docs/experiments/realistic-phantom-default), so those two tests would measure the
 //! mismatch, not the pose.
 
