@@ -2,6 +2,7 @@
 
 use crate::metric::Mask;
 use crate::volume::Image2;
+use crate::xray_mask::find_exclusions;
 
 crate::closed_choice! {
     /// What a target image's values are (a closed choice, per view).
@@ -17,12 +18,11 @@ crate::closed_choice! {
         /// it shifts the log by a constant, which the correlation measures ignore).
         Raw = "raw",
         /// A display-ready radiograph (bone bright, the log, unsharp masking and a tone curve
-        /// already applied): used as it is, except that its clipped pixels (those at the
+        /// already applied): used as it is, but without the pixels that carry no anatomy:
+        /// its collimated borders and burned-in marks as its pixels show them
+        /// (`fluoreg::xray_mask::find_exclusions`) and its clipped pixels (those at the
         /// image's lowest or highest value among the used pixels, when at least 0.5 % of them
-        /// share it: the tone curve's clipping, which carries no anatomy) are masked out. Its
-        /// collimated border and burned-in marks should be masked too
-        /// (`fluoreg::xray_mask::find_exclusions`, which `fluoreg case new`, `fluoreg
-        /// simulate` and the experiments' realistic targets apply).
+        /// share it: the tone curve's clipping).
         Processed = "processed",
     }
 }
@@ -67,11 +67,19 @@ fn without_clipped(image: &Image2<f32>, mask: Option<&Mask>) -> Option<Mask> {
 }
 
 impl IntensityModel {
-    /// The pixels of `image` to use: `mask`, for a processed image without its clipped
-    /// pixels.
+    /// The pixels of `image` to use: `mask`; for a processed image also without what its
+    /// pixels show to carry no anatomy: collimated borders and burned-in marks
+    /// ([`find_exclusions`]) and the tone curve's clipped pixels.
     pub fn registration_mask(self, image: &Image2<f32>, mask: Option<&Mask>) -> Option<Mask> {
         match self {
-            IntensityModel::Processed => without_clipped(image, mask),
+            IntensityModel::Processed => {
+                let found = find_exclusions(image).mask;
+                let both = match mask {
+                    Some(m) => m.zip_map(&found, |a, b| a && b),
+                    None => found,
+                };
+                without_clipped(image, Some(&both))
+            }
             IntensityModel::LineIntegral | IntensityModel::Raw => mask.cloned(),
         }
     }
@@ -124,23 +132,43 @@ mod tests {
                 .data,
             image.data
         );
-        // A processed image loses its clipped pixels (here the 3 at 65534 and the 2 at 0)
-        // and keeps the rest.
-        let processed = Image2::new(
-            10,
-            1,
-            vec![
-                0.0f32, 0.0, 5.0, 9.0, 7.0, 65534.0, 65534.0, 65534.0, 3.0, 8.0,
-            ],
-        )
-        .unwrap();
+        // A processed image loses its clipped pixels (a plateau of 80 at 65534 and one of
+        // 100 at 0, each more than 0.5 % of the image and too large to be a marker) and keeps
+        // the rest.
+        let (w, h) = (60, 60);
+        let mut data: Vec<f32> = (0..w * h)
+            .map(|n| 1000.0 + (n % w) as f32 * 300.0 + (n / w) as f32 * 200.0)
+            .collect();
+        let plateau =
+            |x0: usize, y0: usize, n: usize| (0..n).map(move |k| (y0 + k / 10) * w + x0 + k % 10);
+        for n in plateau(5, 5, 80) {
+            data[n] = 65534.0;
+        }
+        for n in plateau(40, 40, 100) {
+            data[n] = 0.0;
+        }
+        let processed = Image2::new(w, h, data).unwrap();
         let m = IntensityModel::Processed
             .registration_mask(&processed, None)
             .unwrap();
-        assert_eq!(
-            m.data,
-            [false, false, true, true, true, false, false, false, true, true]
-        );
+        let clipped: Vec<usize> = plateau(5, 5, 80).chain(plateau(40, 40, 100)).collect();
+        assert!(clipped.iter().all(|&n| !m.data[n]));
+        let kept = m.data.iter().filter(|&&v| v).count();
+        assert_eq!(kept, w * h - clipped.len(), "nothing else is masked");
+        // A white collimated border of 4 px is masked too, with its margin, mask or not.
+        let mut bordered = processed.clone();
+        for n in 0..w * h {
+            let (x, y) = (n % w, n / w);
+            if x < 4 || y < 4 || x >= w - 4 || y >= h - 4 {
+                bordered.data[n] = 65535.0;
+            }
+        }
+        let all = Image2::filled(w, h, true);
+        let m = IntensityModel::Processed
+            .registration_mask(&bordered, Some(&all))
+            .unwrap();
+        assert!((0..w * h).all(|n| !m.data[n] || (6..w - 6).contains(&(n % w))));
+        assert!(m.data[30 * w + 30]);
         assert_eq!(
             IntensityModel::Raw.registration_mask(&processed, None),
             None
