@@ -37,7 +37,8 @@ def read_pfm(path):
     return np.frombuffer(body[: 4 * w * h], dtype=dtype).reshape(h, w)
 
 
-def view(ct, out_dir, name, a_deg, b_deg):
+def view(ct, out_dir, name, a_deg, b_deg, process=None):
+    """Write OUT_DIR/NAME.dcm; `process` (optional) turns the DRR into the stored image."""
     a, b = math.radians(a_deg), math.radians(b_deg)
     left, anterior, head = np.eye(3)[0], -np.eye(3)[1], np.eye(3)[2]
     # The detector: a longitude a from anterior towards the left, a latitude b towards the head.
@@ -56,6 +57,8 @@ def view(ct, out_dir, name, a_deg, b_deg):
     # seen from the detector: its columns run the other way.
     image = drr[:, ::-1]
     columns_dir = -np.cross(up, to_source)
+    if process is not None:
+        image = process(image)
     lo, hi = float(image.min()), float(image.max())
     slope = (hi - lo) / 65535.0
     stored = np.round((image - lo) / slope).astype(np.uint16)
