@@ -289,6 +289,7 @@ pub fn run(args: &DrrArgs) -> Result<()> {
             positioner.as_ref().expect("made for .dcm"),
             args.dicom_modality,
             shutter.as_ref(),
+            fluoreg::register::IntensityModel::LineIntegral,
         )?,
         _ => fluoreg_io::write_tiff_f32(&args.out, &drr)?,
     }

@@ -137,6 +137,10 @@ pub struct SimulateArgs {
     /// (what the pixels show to exclude) and case.toml.
     #[arg(long)]
     pub out: PathBuf,
+    /// Also write each view as a DICOM XA file (VIEW.dcm) with its geometry, its intensity
+    /// model (PixelIntensityRelationship) and its collimation as a shutter.
+    #[arg(long)]
+    pub dicom: bool,
     /// The simulator.
     #[command(flatten)]
     pub xray: XrayArgs,
@@ -222,6 +226,19 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         let x = simulator.simulate(&camera, &pose.world_from_ct(), &mut rng);
         let simulated_s = started.elapsed().as_secs_f64();
         let image = write_image(&args.out, name, &x.image, settings.output)?;
+        if args.dicom {
+            let dcm = args.out.join(format!("{name}.dcm"));
+            let positioner = fluoreg::Positioner::from_camera(&camera)?;
+            fluoreg_io::write_xray_dicom(
+                &dcm,
+                &x.image,
+                &positioner,
+                fluoreg_io::XrayModality::Xa,
+                collimation_shutter(&x.field).as_ref(),
+                settings.output,
+            )?;
+            say!("view {name}: {}", dcm.display());
+        }
         let found = find_exclusions(&x.image);
         let mask = args.out.join(format!("{name}_mask.png"));
         let pixels = found
@@ -254,6 +271,30 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         case.display()
     );
     Ok(())
+}
+
+/// The rectangle of pixels a field mask keeps, as a DICOM shutter (1-based), when it keeps
+/// any.
+fn collimation_shutter(field: &Image2<bool>) -> Option<fluoreg::xray_mask::Shutter> {
+    let (w, h) = (field.width, field.height);
+    let kept: Vec<(usize, usize)> = (0..w * h)
+        .filter(|&n| field.data[n])
+        .map(|n| (n % w, n / w))
+        .collect();
+    let (x0, x1) = (
+        kept.iter().map(|p| p.0).min()?,
+        kept.iter().map(|p| p.0).max()?,
+    );
+    let (y0, y1) = (
+        kept.iter().map(|p| p.1).min()?,
+        kept.iter().map(|p| p.1).max()?,
+    );
+    Some(fluoreg::xray_mask::Shutter::Rectangle {
+        left: (x0 + 1) as f64,
+        right: (x1 + 1) as f64,
+        upper: (y0 + 1) as f64,
+        lower: (y1 + 1) as f64,
+    })
 }
 
 /// Write one image: 16-bit PNG of the values themselves (processed: 0..65535; raw: counts,

@@ -14,6 +14,7 @@ use std::path::Path;
 use dicom_core::{DataElement, PrimitiveValue, VR};
 use dicom_dictionary_std::{tags, uids};
 use dicom_object::{meta::FileMetaTableBuilder, InMemDicomObject};
+use fluoreg::register::IntensityModel;
 use fluoreg::xray_mask::Shutter;
 use fluoreg::{Image2, Positioner};
 
@@ -87,13 +88,18 @@ fn quantise(image: &Image2<f32>) -> (Vec<u16>, f64, f64) {
 }
 
 /// Write `image` as a DICOM X-ray of `modality` with `positioner`'s geometry and, when given,
-/// a display shutter, atomically. The image must have the positioner's size.
+/// a display shutter, atomically. The image must have the positioner's size. `intensity` says
+/// what its values are, as PixelIntensityRelationship (0028,1040) and its sign (0028,1041):
+/// line integrals `LOG` -1, detector counts `LIN` +1, a display image `DISP` -1 (bone white:
+/// higher values where less of the beam arrives), which `XrayHeader::intensity_model` reads
+/// back.
 pub fn write_xray_dicom(
     path: &Path,
     image: &Image2<f32>,
     positioner: &Positioner,
     modality: XrayModality,
     shutter: Option<&Shutter>,
+    intensity: IntensityModel,
 ) -> Result<(), IoError> {
     if (image.width, image.height) != (positioner.width, positioner.height) {
         return Err(IoError::format(
@@ -115,6 +121,11 @@ pub fn write_xray_dicom(
         fluoreg::PatientOrientation::of_directions(&u, &v)
     });
     let (stored, slope, intercept) = quantise(image);
+    let (relationship, sign): (&str, i16) = match intensity {
+        IntensityModel::LineIntegral => ("LOG", -1),
+        IntensityModel::Raw => ("LIN", 1),
+        IntensityModel::Processed => ("DISP", -1),
+    };
     let (sop_class, modality_text) = match modality {
         XrayModality::Xa => (uids::X_RAY_ANGIOGRAPHIC_IMAGE_STORAGE, "XA"),
         XrayModality::Dx => (uids::DIGITAL_X_RAY_IMAGE_STORAGE_FOR_PRESENTATION, "DX"),
@@ -190,13 +201,11 @@ pub fn write_xray_dicom(
         text_element(tags::RESCALE_INTERCEPT, VR::DS, &ds(intercept)),
         text_element(tags::RESCALE_SLOPE, VR::DS, &ds(slope)),
         text_element(tags::RESCALE_TYPE, VR::LO, "US"),
-        // The values are line integrals: logarithmic in the intensity, higher where less of
-        // it arrives (read back as the `line-integral` intensity model).
-        text_element(tags::PIXEL_INTENSITY_RELATIONSHIP, VR::CS, "LOG"),
+        text_element(tags::PIXEL_INTENSITY_RELATIONSHIP, VR::CS, relationship),
         DataElement::new(
             tags::PIXEL_INTENSITY_RELATIONSHIP_SIGN,
             VR::SS,
-            PrimitiveValue::from(-1i16),
+            PrimitiveValue::from(sign),
         ),
     ];
     if let Some(Shutter::Rectangle {

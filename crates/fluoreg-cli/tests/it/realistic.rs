@@ -19,14 +19,29 @@ fn simulated_processed_radiographs_register_back_and_a_region_of_interest_applie
         "6,-4,5,3,-2,2",
         "--seed",
         "2",
+        "--dicom",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let case = out.join("case.toml");
     let text = std::fs::read_to_string(&case).unwrap();
     assert!(text.contains("intensity = \"processed\"") && text.contains("[truth]"));
-    for f in ["ap.png", "ap_mask.png", "lateral.png", "phantom.nii"] {
+    for f in [
+        "ap.png",
+        "ap_mask.png",
+        "lateral.png",
+        "phantom.nii",
+        "ap.dcm",
+    ] {
         assert!(out.join(f).is_file(), "{f}");
     }
+    // The DICOM copy says what its values are, and where the collimation is.
+    let o = fluoreg(&["info", out.join("ap.dcm").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let info = String::from_utf8_lossy(&o.stdout).into_owned() + &stderr(&o);
+    assert!(
+        info.contains("intensity model: processed") && info.contains("ShutterShape"),
+        "{info}"
+    );
     let result = dir.path().join("reg");
     let o = fluoreg(&[
         "register",

@@ -49,7 +49,15 @@ fn written_geometry_reads_back_as_the_same_camera() {
             lower: 29.0,
         };
         let modality = [XrayModality::Xa, XrayModality::Dx][k % 2];
-        write_xray_dicom(&path, &image(), &p, modality, Some(&shutter)).unwrap();
+        write_xray_dicom(
+            &path,
+            &image(),
+            &p,
+            modality,
+            Some(&shutter),
+            fluoreg::register::IntensityModel::LineIntegral,
+        )
+        .unwrap();
         let header = read_xray_header(&path).unwrap();
         // A DRR is written as LOG, sign -1: read back as line integrals.
         assert_eq!(
@@ -146,8 +154,14 @@ fn missing_geometry_is_named_tag_by_tag_and_overrides_fill_it() {
         &positioner(0.0, 0.0, None),
         XrayModality::Dx,
         None,
+        fluoreg::register::IntensityModel::Raw,
     )
     .unwrap();
+    // Counts are written as LIN, +1: read back as raw.
+    assert_eq!(
+        read_xray_header(&path).unwrap().intensity_model().0,
+        fluoreg::register::IntensityModel::Raw
+    );
     let mut header = read_xray_header(&path).unwrap();
     header.source_to_patient_mm = Found::Missing;
     header.magnification = Found::Missing;
