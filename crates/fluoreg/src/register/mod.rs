@@ -198,6 +198,8 @@ pub fn register(
         .unwrap_or(0);
     let depth = options.pyramid_depth(smallest_side);
     let targets: Vec<View> = views.iter().map(View::as_registration_target).collect();
+    // A processed view's own exclusions may leave nothing: refused as an empty mask is.
+    check_views(&targets, options.levels)?;
     let levels = build_levels(volume, &targets, options, depth)?;
     let metric = options.metric.build();
     let mut optimizer = options.level_optimizer();

@@ -98,13 +98,12 @@ impl<R: Renderer> RegistrationObjective<R> {
             .iter()
             .map(|v| v.mask.as_ref().map(|m| m.data.clone()))
             .collect();
-        let views = prepared;
         Ok(Self {
             renderer,
-            spans: vec![None; views.len()],
+            spans: vec![None; prepared.len()],
             used,
             guard: None,
-            views,
+            views: prepared,
             centre_in_ct,
             value,
             evaluations: AtomicUsize::new(0),
