@@ -23,13 +23,13 @@
 //!   that view alone would want), in that view's own standard deviations;
 //! - *uncertainty*: the standard deviations.
 //!
-//! A view whose target is not a line integral (`IntensityModel::Processed`) is first mapped
-//! onto the DRR's values by histogram matching (the monotone map between them), so that the
-//! covariance is in the DRR's units; its residual and agreement tests are not applied: a
-//! processed radiograph differs from any DRR by more than noise (unsharp masking, scatter,
-//! the tone curve: 25-33 x the noise at the true pose in the realistic phantom study,
-//! docs/experiments/realistic-phantom-default), so those two tests would measure the
-//! mismatch, not the pose.
+//! A view given as a real radiograph (`IntensityModel::Raw` or `Processed`, `linear` false)
+//! is first mapped onto the DRR's values by histogram matching (the monotone map between
+//! them), so that the covariance is in the DRR's units; its residual and agreement tests are
+//! not applied: a real radiograph differs from any DRR by more than noise (scatter, beam
+//! hardening, blur, unsharp masking, the tone curve: 10-33 x the noise at the true pose in the
+//! realistic phantom study, docs/experiments/realistic-phantom-*), so those two tests would
+//! measure the mismatch, not the pose.
 
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
 
@@ -292,7 +292,9 @@ fn stencil(params: &[f64], h: &[f64; 6]) -> Vec<Vec<f64>> {
 }
 
 /// Assess a result `params` at the finest level's `objective`, whose views' targets are
-/// `targets` and whose used pixels are `used` (`None`: all). `step` is `h` (mm, degrees).
+/// `targets` and whose used pixels are `used` (`None`: all); `linear[k]` says whether view
+/// `k` is DRR-like (given as line integrals) or a real radiograph (see the module
+/// documentation). `step` is `h` (mm, degrees).
 pub fn assess<R: Renderer>(
     objective: &RegistrationObjective<R>,
     targets: &[Image2<f32>],
@@ -324,8 +326,8 @@ pub fn assess<R: Renderer>(
             Some(m) => (0..m.data.len()).filter(|&i| m.data[i]).collect(),
             None => (0..target.data.len()).collect(),
         };
-        // A target that is not a line integral (a processed radiograph) is first mapped onto
-        // the DRR's values by matching their histograms, so that the fit's linear model holds.
+        // A real radiograph is first mapped onto the DRR's values by matching their
+        // histograms, so that the fit's linear model holds as well as it can.
         let matched;
         let target = if linear.get(k).copied().unwrap_or(true) {
             target
@@ -359,9 +361,9 @@ pub fn assess<R: Renderer>(
         residual_to_noise.push(Some(fit.residual_to_noise));
         view_step.push(Some(step_len));
         view_chi.push(Some(chi));
-        // A processed radiograph is not a DRR up to noise and a linear map (unsharp masking,
-        // scatter, a tone curve): its residual and its own step measure that mismatch, not
-        // the pose, so those two tests apply to line-integral views only.
+        // A real radiograph is not a DRR up to noise and a linear map (scatter, beam
+        // hardening, processing): its residual and its own step measure that mismatch, not
+        // the pose, so those two tests apply to DRR-like (line-integral) views only.
         let model_holds = linear.get(k).copied().unwrap_or(true);
         if model_holds && fit.residual_to_noise > thresholds.residual_failed {
             flag(

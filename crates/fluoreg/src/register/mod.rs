@@ -197,6 +197,10 @@ pub fn register(
         .min()
         .unwrap_or(0);
     let depth = options.pyramid_depth(smallest_side);
+    let drr_like: Vec<bool> = views
+        .iter()
+        .map(|v| v.intensity == IntensityModel::LineIntegral)
+        .collect();
     let targets: Vec<View> = views.iter().map(View::as_registration_target).collect();
     // A processed view's own exclusions may leave nothing: refused as an empty mask is.
     check_views(&targets, options.levels)?;
@@ -225,6 +229,7 @@ pub fn register(
             metric: metric.as_ref(),
             centre_in_ct: initial.centre_in_ct,
             start: &initial.params,
+            drr_like: &drr_like,
             options,
         };
         match options.renderer {
@@ -316,6 +321,10 @@ struct LevelContext<'a> {
     centre_in_ct: nalgebra::Point3<f64>,
     /// The registration's start: the centre of the search bound.
     start: &'a [f64],
+    /// Per view, whether its target was given as line integrals (a DRR-like image, on which
+    /// the confidence's linear-model tests apply; `raw` and `processed` images are real
+    /// radiographs, which no DRR explains up to noise).
+    drr_like: &'a [bool],
     options: &'a RegistrationOptions,
 }
 
@@ -419,15 +428,10 @@ impl Run {
         if level.index == 0 {
             let targets: Vec<Image2<f32>> = level.views.iter().map(|v| v.image.clone()).collect();
             let step: [f64; 6] = std::array::from_fn(|i| 10.0 * context.options.tolerance[i]);
-            let linear: Vec<bool> = level
-                .views
-                .iter()
-                .map(|v| v.intensity == IntensityModel::LineIntegral)
-                .collect();
             self.confidence = Some(assess(
                 &objective,
                 &targets,
-                &linear,
+                context.drr_like,
                 &used,
                 &self.params,
                 &step,
