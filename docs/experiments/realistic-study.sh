@@ -33,8 +33,6 @@ for setting in "photons-per-pixel 1000" "scatter-to-primary 2"; do
     set -- $setting
     run "realistic-chest-$1-$2" "${C[@]}" "--$1" "$2"
 done
-# The paper's protocols with realistic targets: one view on the phantom, two views on the chest.
+# The paper's one-view protocol with realistic targets, on the phantom.
 [ -f $D/realistic-phantom-one-view/summary.md ] || $F experiment one-view --runs 40 \
     --targets realistic --seed 11 --out $D/realistic-phantom-one-view --resume
-[ -f $D/realistic-chest-two-view/summary.md ] || $F experiment two-view --runs 40 \
-    --targets realistic --seed 11 "${C[@]}" --out $D/realistic-chest-two-view --resume
