@@ -393,3 +393,57 @@ fn duplicated_and_foreign_run_lines_are_never_counted() {
     let e = stderr(&o);
     assert!(e.contains("line 13") && e.contains("run 400"), "{e}");
 }
+
+#[test]
+fn the_slurm_array_script_runs_shards_that_merge_into_the_whole_experiment() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = whole_experiment(dir.path());
+    let script =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/cluster/experiment.sbatch");
+    // The tiny experiment's flags, without the command, --out and --threads (the script's).
+    let all = tiny_experiment(&whole, &[]);
+    let mut flags: Vec<String> = Vec::new();
+    let mut k = 2;
+    while k < all.len() {
+        if all[k] == "--out" || all[k] == "--threads" {
+            k += 2;
+        } else {
+            flags.push(all[k].clone());
+            k += 1;
+        }
+    }
+    let out = dir.path().join("array");
+    let task = |id: &str| {
+        Command::new("bash")
+            .arg(&script)
+            .arg(&out)
+            .arg("two-view")
+            .args(&flags)
+            .env("SLURM_ARRAY_TASK_ID", id)
+            .env("SLURM_ARRAY_TASK_COUNT", "3")
+            .env("FLUOREG", env!("CARGO_BIN_EXE_fluoreg"))
+            .output()
+            .unwrap()
+    };
+    // The array's tasks, one after another as a loop stands in for SLURM; task 2 twice, as a
+    // requeued task would run: it resumes and adds nothing.
+    for id in ["1", "2", "3", "2"] {
+        let o = task(id);
+        assert!(o.status.success(), "task {id}: {}", stderr(&o));
+    }
+    assert_eq!(runs_without_times(&out.join("shard-2")).len(), 4);
+    let shards: Vec<String> = (1..=3)
+        .map(|i| out.join(format!("shard-{i}")).to_str().unwrap().to_string())
+        .collect();
+    let merged = dir.path().join("merged");
+    let mut args = vec!["experiment", "merge"];
+    args.extend(shards.iter().map(String::as_str));
+    args.extend(["--out", merged.to_str().unwrap()]);
+    let o = fluoreg(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(runs_without_times(&merged), runs_without_times(&whole));
+    // A task number outside the array is a usage error, and runs nothing.
+    let o = task("4");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(!out.join("shard-4").exists());
+}
