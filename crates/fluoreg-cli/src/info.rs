@@ -86,11 +86,12 @@ fn case_info(path: &Path) -> Result<()> {
         let (lo, hi) = range(&v.image.data);
         let s = v.camera.source_in_world();
         say!(
-            "view {}: {} x {} px of {:?} mm, values {lo} .. {hi}, source at ({:.1}, {:.1}, {:.1}) mm, weight {}{}",
+            "view {}: {} x {} px of {:?} mm, {} values {lo} .. {hi}, source at ({:.1}, {:.1}, {:.1}) mm, weight {}{}",
             v.name,
             v.image.width,
             v.image.height,
             v.camera.pixel_spacing_mm(),
+            v.intensity,
             s.x,
             s.y,
             s.z,
