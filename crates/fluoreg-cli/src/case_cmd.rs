@@ -364,12 +364,7 @@ fn case_text(
 
 /// Run `fluoreg case new`.
 fn new_case(args: &CaseNewArgs) -> Result<()> {
-    let Ok(start) = <[f64; 6]>::try_from(&args.start[..]) else {
-        return Err(usage("--start: expected 6 numbers tx,ty,tz,rx,ry,rz"));
-    };
-    if start.iter().any(|v| !v.is_finite()) {
-        return Err(usage("--start: expected finite numbers"));
-    }
+    let start = crate::method::pose_flag("--start", &args.start)?;
     if args.out.extension().is_none_or(|e| e != "toml") {
         return Err(usage(format!(
             "--out {}: expected a .toml file name",

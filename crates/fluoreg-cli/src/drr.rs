@@ -181,15 +181,7 @@ fn camera(args: &DrrArgs) -> Result<Camera> {
 
 /// Run `fluoreg drr`.
 pub fn run(args: &DrrArgs) -> Result<()> {
-    let Ok(user_pose) = <[f64; 6]>::try_from(&args.pose[..]) else {
-        return Err(usage(format!(
-            "--pose: expected 6 numbers tx,ty,tz,rx,ry,rz, got {}",
-            args.pose.len()
-        )));
-    };
-    if user_pose.iter().any(|v| !v.is_finite()) {
-        return Err(usage("--pose: expected finite numbers"));
-    }
+    let user_pose = crate::method::pose_flag("--pose", &args.pose)?;
     // Every value is checked before the volume is read.
     let hu_to_mu = HuToMu::new(args.mu_water, args.min_hu).map_err(|e| usage(e.to_string()))?;
     let value = match args.intensity_i0 {

@@ -84,6 +84,21 @@ pub struct MethodArgs {
     pub min_coverage: f64,
 }
 
+/// A pose flag's six numbers `tx,ty,tz,rx,ry,rz` (mm, degrees), checked: six, all finite (a
+/// usage error naming `flag` otherwise).
+pub fn pose_flag(flag: &str, values: &[f64]) -> anyhow::Result<[f64; 6]> {
+    let Ok(p) = <[f64; 6]>::try_from(values) else {
+        return Err(usage(format!(
+            "{flag}: expected 6 numbers tx,ty,tz,rx,ry,rz, got {}",
+            values.len()
+        )));
+    };
+    if p.iter().any(|v| !v.is_finite()) {
+        return Err(usage(format!("{flag}: expected finite numbers")));
+    }
+    Ok(p)
+}
+
 impl MethodArgs {
     /// The library settings these flags describe (optimiser: the library's default, the
     /// MRF), checked: a bad value is a usage error naming its flag's field.

@@ -12,7 +12,7 @@ use fluoreg::xray_mask::find_exclusions;
 use fluoreg::{CArm, HuToMu, Image2, Placement};
 use rand::SeedableRng;
 
-use crate::method::{parse_text, usage};
+use crate::method::{parse_text, pose_flag, usage};
 
 fn defaults() -> XraySettings {
     XraySettings::default()
@@ -146,16 +146,6 @@ pub struct SimulateArgs {
     pub xray: XrayArgs,
 }
 
-fn six(name: &str, values: &[f64]) -> Result<[f64; 6]> {
-    let p: [f64; 6] = values
-        .try_into()
-        .map_err(|_| usage(format!("{name}: expected 6 numbers tx,ty,tz,rx,ry,rz")))?;
-    if p.iter().any(|v| !v.is_finite()) {
-        return Err(usage(format!("{name}: expected finite numbers")));
-    }
-    Ok(p)
-}
-
 /// One `NAME:PRIMARY:SECONDARY`.
 fn parse_view(text: &str) -> Result<(String, f64, f64)> {
     let parts: Vec<&str> = text.split(':').collect();
@@ -177,8 +167,8 @@ fn parse_view(text: &str) -> Result<(String, f64, f64)> {
 /// Run `fluoreg simulate`.
 pub fn run(args: &SimulateArgs) -> Result<()> {
     let settings = args.xray.settings()?;
-    let truth = six("--pose", &args.pose)?;
-    let start = six("--start", &args.start)?;
+    let truth = pose_flag("--pose", &args.pose)?;
+    let start = pose_flag("--start", &args.start)?;
     let views: Vec<(String, f64, f64)> = args
         .views
         .iter()
