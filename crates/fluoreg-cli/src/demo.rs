@@ -17,7 +17,8 @@ use serde::Serialize;
 use crate::method::{parse_text, usage, MethodArgs};
 use crate::progress::Reporter;
 use crate::report::{
-    matrix4, Conventions, Matrix4Rows, RunRecord, TruthScore, ViewRecord, CONVENTIONS,
+    matrix4, Conventions, Matrix4Rows, PictureFormat, RunRecord, TruthScore, ViewRecord,
+    CONVENTIONS,
 };
 
 /// Which optimisers the demo runs: one of the library's, `both` (the paper's MRF-versus-simplex
@@ -66,6 +67,11 @@ pub struct DemoArgs {
     /// Uniform noise added to the targets, as a fraction of each image's range.
     #[arg(long, default_value_t = 0.2)]
     pub noise: f64,
+    /// How to write the targets, DRRs and overlays: png (to look at), nrrd (placed on the
+    /// detector in the world frame, for 3D Slicer with phantom.nrrd and result_*.tfm) or mha
+    /// (2D with spacing).
+    #[arg(long, default_value_t = PictureFormat::Png, value_parser = parse_text::<PictureFormat>)]
+    pub pictures: PictureFormat,
     /// The method settings.
     #[command(flatten)]
     pub method: MethodArgs,
@@ -291,20 +297,16 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         .with_context(|| format!("cannot create the output folder {}", out.display()))?;
     let problem = make_problem(args)?;
     let runs = register_all(args, &options, &problem)?;
-    let mut written = write_pictures(
-        &out,
-        &problem.renderer,
-        &problem.views,
-        &problem.initial,
-        &runs,
-    )?;
+    let mut written = write_pictures(&out, args.pictures, &problem, &runs)?;
+    written.extend(write_slicer_files(&out, &problem, &runs)?);
     let report = report(args, &options, &problem, &runs);
     written.push(out.join("result.json"));
     fluoreg_io::write_json(&written[written.len() - 1], &report)?;
     crate::report::report_stale_outputs(&out, &written);
     print_table(&runs);
     say!(
-        "wrote {} (targets, DRRs, overlays, result.json)",
+        "wrote {} (targets, DRRs, overlays, result.json, phantom.nrrd and result_OPTIMIZER.tfm \
+         for ITK and 3D Slicer)",
         out.display()
     );
     Ok(())
@@ -343,14 +345,13 @@ fn print_table(runs: &[Run]) {
 /// Targets, DRRs at the start and at each result, and overlays of their edges on the target.
 fn write_pictures(
     out: &Path,
-    renderer: &RayMarcher,
-    views: &[View],
-    initial: &Pose,
+    format: PictureFormat,
+    problem: &Problem,
     runs: &[Run],
 ) -> Result<Vec<PathBuf>> {
     let mut written = Vec::new();
-    for view in views {
-        let mut poses = vec![("initial", *initial, INITIAL_COLOUR)];
+    for view in &problem.views {
+        let mut poses = vec![("initial", problem.initial, INITIAL_COLOUR)];
         for r in runs {
             let colour = match r.optimizer {
                 OptimizerChoice::Mrf => MRF_COLOUR,
@@ -362,7 +363,26 @@ fn write_pictures(
             poses.push((r.optimizer.name(), r.result.pose, colour));
         }
         written.extend(crate::report::write_view_pictures(
-            out, renderer, view, &poses,
+            out,
+            &problem.renderer,
+            view,
+            &poses,
+            format,
+        )?);
+    }
+    Ok(written)
+}
+
+/// The phantom (mu, 1/mm, in its CT frame) as `phantom.nrrd` and each run's pose as
+/// `result_OPTIMIZER.tfm` (`ct_from_world`): what 3D Slicer opens (docs/slicer.md).
+fn write_slicer_files(out: &Path, problem: &Problem, runs: &[Run]) -> Result<Vec<PathBuf>> {
+    let phantom = out.join("phantom.nrrd");
+    fluoreg_io::write_nrrd_volume(&phantom, &problem.volume)?;
+    let mut written = vec![phantom];
+    for r in runs {
+        written.push(crate::report::write_transform(
+            out.join(format!("result_{}.tfm", r.optimizer.name())),
+            &r.result.pose,
         )?);
     }
     Ok(written)

@@ -1,5 +1,5 @@
-//! `fluoreg drr`: one DRR of a volume at a pose, written as float TIFF, MHA, a 16-bit PNG or a
-//! DICOM X-ray with its geometry.
+//! `fluoreg drr`: one DRR of a volume at a pose, written as float TIFF, MHA, NRRD, a 16-bit
+//! PNG or a DICOM X-ray with its geometry.
 
 use std::path::{Path, PathBuf};
 
@@ -83,9 +83,10 @@ pub struct DrrArgs {
     /// Write detected intensity I0 exp(-L) instead of the line integral L.
     #[arg(long)]
     pub intensity_i0: Option<f32>,
-    /// Output: .tif/.tiff (32-bit float), .mha (float, with spacing), .png (16-bit, windowed
-    /// to the DRR's range) or .dcm (a DICOM X-ray with the geometry tags; see
-    /// --dicom-modality).
+    /// Output: .tif/.tiff (32-bit float), .mha (2D float, with spacing), .nrrd (float, a
+    /// one-slice volume placed on the detector in the world frame, for 3D Slicer), .png
+    /// (16-bit, windowed to the DRR's range) or .dcm (a DICOM X-ray with the geometry tags;
+    /// see --dicom-modality).
     #[arg(long)]
     pub out: PathBuf,
     /// A .dcm output's object: xa (X-Ray Angiographic) or dx (Digital X-Ray).
@@ -198,9 +199,12 @@ pub fn run(args: &DrrArgs) -> Result<()> {
         .extension()
         .map(|e| e.to_string_lossy().to_ascii_lowercase())
         .unwrap_or_default();
-    if !matches!(ext.as_str(), "tif" | "tiff" | "mha" | "png" | "dcm") {
+    if !matches!(
+        ext.as_str(),
+        "tif" | "tiff" | "mha" | "nrrd" | "png" | "dcm"
+    ) {
         return Err(usage(format!(
-            "--out {}: expected a .tif, .tiff, .mha, .png or .dcm file name",
+            "--out {}: expected a .tif, .tiff, .mha, .nrrd, .png or .dcm file name",
             args.out.display()
         )));
     }
@@ -266,6 +270,11 @@ pub fn run(args: &DrrArgs) -> Result<()> {
     }
     match ext.as_str() {
         "mha" => fluoreg_io::write_mha_image(&args.out, &drr, camera.pixel_spacing_mm())?,
+        "nrrd" => fluoreg_io::write_nrrd_detector_image(
+            &args.out,
+            &drr,
+            &fluoreg_io::DetectorPlacement::of(&camera),
+        )?,
         "png" => {
             let (lo, hi) = drr
                 .data

@@ -9,9 +9,11 @@ use fluoreg::eval::{default_target_points, score};
 use fluoreg::{register, PoseParams, RayMarcher, RegistrationOptions, RegistrationResult};
 use serde::Serialize;
 
+use crate::method::parse_text;
 use crate::progress::Reporter;
 use crate::report::{
-    matrix4, Conventions, Matrix4Rows, PoseRecord, RunRecord, TruthScore, ViewRecord, CONVENTIONS,
+    matrix4, Conventions, Matrix4Rows, PictureFormat, PoseRecord, RunRecord, TruthScore,
+    ViewRecord, CONVENTIONS,
 };
 use fluoreg_io::case::{load_case, Case};
 
@@ -23,6 +25,10 @@ pub struct RegisterArgs {
     /// Output folder, created if missing [default: ./fluoreg-register].
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// How to write the targets, DRRs and overlays: png (to look at), nrrd (placed on the
+    /// detector in the world frame, for 3D Slicer with result.tfm) or mha (2D with spacing).
+    #[arg(long, default_value_t = PictureFormat::Png, value_parser = parse_text::<PictureFormat>)]
+    pub pictures: PictureFormat,
 }
 
 /// `register`'s `result.json`.
@@ -63,7 +69,12 @@ fn describe(case: &Case) {
 }
 
 /// Targets, DRRs and overlays of the start and of the result, per view.
-fn write_pictures(out: &Path, case: &Case, result: &RegistrationResult) -> Result<Vec<PathBuf>> {
+fn write_pictures(
+    out: &Path,
+    case: &Case,
+    result: &RegistrationResult,
+    format: PictureFormat,
+) -> Result<Vec<PathBuf>> {
     let renderer = RayMarcher::new(&case.volume, None)?;
     let mut written = Vec::new();
     for view in &case.views {
@@ -75,6 +86,7 @@ fn write_pictures(out: &Path, case: &Case, result: &RegistrationResult) -> Resul
                 ("initial", case.start, [255, 70, 70]),
                 ("found", result.pose, [60, 230, 60]),
             ],
+            format,
         )?);
     }
     Ok(written)
@@ -108,7 +120,11 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             &score(&truth, &result.pose, cameras(), &points),
         )
     });
-    let mut written = write_pictures(&out, &case, &result)?;
+    let mut written = write_pictures(&out, &case, &result, args.pictures)?;
+    written.push(crate::report::write_transform(
+        out.join("result.tfm"),
+        &result.pose,
+    )?);
     let report = RegisterReport {
         fluoreg_version: env!("CARGO_PKG_VERSION"),
         command: "register",
@@ -158,7 +174,7 @@ fn print_summary(case: &Case, result: &RegistrationResult, truth: Option<&TruthS
     crate::report::say_confidence("", &result.confidence);
     crate::report::say_search("", &result.search);
     say!(
-        "wrote {} (result.json, targets, DRRs, overlays)",
+        "wrote {} (result.json, result.tfm: ct_from_world for ITK and 3D Slicer, targets, DRRs, overlays)",
         out.display()
     );
 }

@@ -8,8 +8,10 @@ use fluoreg::optim::IterationRecord;
 use fluoreg::register::LevelSummary;
 use fluoreg::viz::edge_overlay;
 use fluoreg::{
-    render, CArm, DrrValue, OptimizerChoice, Pose, PoseParams, RegistrationResult, Renderer, View,
+    render, CArm, Camera, DrrValue, Image2, OptimizerChoice, Pose, PoseParams, RegistrationResult,
+    Renderer, View,
 };
+use fluoreg_io::{DetectorPlacement, IoError};
 use nalgebra::{Matrix3x4, Matrix4};
 use serde::Serialize;
 
@@ -171,38 +173,94 @@ impl PoseRecord {
     }
 }
 
-/// A view's pictures in `out`: `target_NAME.png`, and for each labelled pose its DRR
-/// (`drr_NAME_LABEL.png`) and an overlay of the DRR's edges in its colour on the target
-/// (`overlay_NAME_LABEL.png`). Returns the files written.
+fluoreg::closed_choice! {
+    /// How `register` and `demo` write a view's pictures (`--pictures`).
+    #[derive(Default)]
+    pub enum PictureFormat as "pictures" {
+        /// 8-bit windowed PNG (targets, DRRs) and RGB PNG (overlays): for looking at.
+        #[default]
+        Png = "png",
+        /// NRRD placed on the detector in the world frame (float targets and DRRs, RGB
+        /// overlays): opens in 3D Slicer beside the CT moved by `result.tfm` (docs/slicer.md).
+        Nrrd = "nrrd",
+        /// 2D MetaImage with the pixel spacing (float targets and DRRs, RGB overlays).
+        Mha = "mha",
+    }
+}
+
+impl PictureFormat {
+    /// Write a grey picture (float values as they are, or windowed for PNG).
+    fn write_grey(self, path: &Path, image: &Image2<f32>, camera: &Camera) -> Result<(), IoError> {
+        match self {
+            Self::Png => fluoreg_io::write_preview_png(path, image),
+            Self::Nrrd => {
+                fluoreg_io::write_nrrd_detector_image(path, image, &DetectorPlacement::of(camera))
+            }
+            Self::Mha => fluoreg_io::write_mha_image(path, image, camera.pixel_spacing_mm()),
+        }
+    }
+
+    /// Write a colour picture.
+    fn write_rgb(
+        self,
+        path: &Path,
+        image: &Image2<[u8; 3]>,
+        camera: &Camera,
+    ) -> Result<(), IoError> {
+        match self {
+            Self::Png => fluoreg_io::write_png_rgb(path, image),
+            Self::Nrrd => {
+                fluoreg_io::write_nrrd_detector_rgb(path, image, &DetectorPlacement::of(camera))
+            }
+            Self::Mha => fluoreg_io::write_mha_rgb(path, image, camera.pixel_spacing_mm()),
+        }
+    }
+}
+
+/// A view's pictures in `out`: `target_NAME`, and for each labelled pose its DRR
+/// (`drr_NAME_LABEL`) and an overlay of the DRR's edges in its colour on the target
+/// (`overlay_NAME_LABEL`), in `format` (its name is the extension). Returns the files written.
 pub fn write_view_pictures(
     out: &Path,
     renderer: &dyn Renderer,
     view: &View,
     poses: &[(&str, Pose, [u8; 3])],
-) -> Result<Vec<PathBuf>, fluoreg_io::IoError> {
-    let name = &view.name;
-    let mut written = vec![out.join(format!("target_{name}.png"))];
-    fluoreg_io::write_preview_png(&written[0], &view.image)?;
+    format: PictureFormat,
+) -> Result<Vec<PathBuf>, IoError> {
+    let (name, ext, camera) = (&view.name, format.name(), &view.camera);
+    let mut written = vec![out.join(format!("target_{name}.{ext}"))];
+    format.write_grey(&written[0], &view.image, camera)?;
     for (label, pose, colour) in poses {
         let drr = render(
             renderer,
-            &view.camera,
+            camera,
             &pose.world_from_ct(),
             DrrValue::LineIntegral,
         );
         let (drr_path, overlay_path) = (
-            out.join(format!("drr_{name}_{label}.png")),
-            out.join(format!("overlay_{name}_{label}.png")),
+            out.join(format!("drr_{name}_{label}.{ext}")),
+            out.join(format!("overlay_{name}_{label}.{ext}")),
         );
-        fluoreg_io::write_preview_png(&drr_path, &drr)?;
-        fluoreg_io::write_png_rgb(&overlay_path, &edge_overlay(&view.image, &drr, *colour))?;
+        format.write_grey(&drr_path, &drr, camera)?;
+        format.write_rgb(
+            &overlay_path,
+            &edge_overlay(&view.image, &drr, *colour),
+            camera,
+        )?;
         written.extend([drr_path, overlay_path]);
     }
     Ok(written)
 }
 
-/// Says which files in `out` look like this command's outputs (`result.json`, `target_*`,
-/// `drr_*`, `overlay_*` pictures) but were not in `written`: they are from an earlier run
+/// Write a registration's pose as an ITK transform file (`ct_from_world`, LPS; see
+/// [`fluoreg_io::write_itk_transform`]) and return its path.
+pub fn write_transform(path: PathBuf, pose: &Pose) -> Result<PathBuf, IoError> {
+    fluoreg_io::write_itk_transform(&path, &pose.world_from_ct())?;
+    Ok(path)
+}
+
+/// Says which files in `out` look like this command's outputs (`result.json`, `*.tfm`,
+/// `phantom.nrrd`, `target_*`, `drr_*`, `overlay_*` pictures) but were not in `written`: they are from an earlier run
 /// into the same folder (other views, other optimisers) and do not belong to this result.
 pub fn report_stale_outputs(out: &Path, written: &[PathBuf]) {
     let Ok(entries) = std::fs::read_dir(out) else {
@@ -217,7 +275,9 @@ pub fn report_stale_outputs(out: &Path, written: &[PathBuf]) {
         .map(|n| n.to_string_lossy().into_owned())
         .filter(|n| {
             n == "result.json"
-                || (n.ends_with(".png")
+                || n == "phantom.nrrd"
+                || n.ends_with(".tfm")
+                || ([".png", ".nrrd", ".mha"].iter().any(|e| n.ends_with(e))
                     && ["target_", "drr_", "overlay_"]
                         .iter()
                         .any(|p| n.starts_with(p)))

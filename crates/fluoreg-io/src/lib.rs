@@ -28,6 +28,7 @@ mod mha;
 mod nifti;
 mod nrrd;
 mod png;
+mod viewer;
 pub mod xray_header;
 
 pub use atomic::atomic_write;
@@ -39,10 +40,14 @@ pub use fluoreg::limits::{Checked, Limits, DEFAULT_LIMITS};
 pub use formats::{
     read_image, read_volume, volume_format, write_png16, write_tiff_f32, VolumeFormat, XrayImage,
 };
-pub use mha::{read_mha_image, read_mha_volume, write_mha_image, write_mha_volume};
+pub use mha::{read_mha_image, read_mha_volume, write_mha_image, write_mha_rgb, write_mha_volume};
 pub use nifti::{read_nifti, write_nifti};
 pub use nrrd::read_nrrd;
 pub use png::{write_png_gray, write_png_rgb, write_preview_png};
+pub use viewer::{
+    itk_transform_text, write_itk_transform, write_nrrd_detector_image, write_nrrd_detector_rgb,
+    write_nrrd_volume, DetectorPlacement,
+};
 
 use std::path::{Path, PathBuf};
 

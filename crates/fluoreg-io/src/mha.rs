@@ -287,6 +287,28 @@ pub fn write_mha_image(
     write_meta(path, &header, &image.data)
 }
 
+/// Write a colour image (an overlay) as a 2D `.mha` of MET_UCHAR with three channels (RGB),
+/// pixel spacing `spacing_mm` (`[between columns, between rows]`), atomically.
+pub fn write_mha_rgb(
+    path: &Path,
+    image: &Image2<[u8; 3]>,
+    spacing_mm: [f64; 2],
+) -> Result<(), IoError> {
+    let header = format!(
+        "ObjectType = Image\nNDims = 2\nBinaryData = True\nBinaryDataByteOrderMSB = False\n\
+         CompressedData = False\nDimSize = {} {}\nElementSpacing = {} {}\n\
+         ElementNumberOfChannels = 3\nElementType = MET_UCHAR\nElementDataFile = LOCAL\n",
+        image.width, image.height, spacing_mm[0], spacing_mm[1]
+    );
+    atomic_write(path, |w| {
+        w.write_all(header.as_bytes())?;
+        for px in &image.data {
+            w.write_all(px)?;
+        }
+        Ok(())
+    })
+}
+
 /// Write a volume as a `.mha` of MET_FLOAT (little endian, uncompressed) with its grid
 /// (`Offset`, `ElementSpacing`, `TransformMatrix`; LPS), atomically.
 pub fn write_mha_volume(path: &Path, volume: &Volume<f32>) -> Result<(), IoError> {

@@ -54,12 +54,109 @@ fn demo_writes_pictures_and_a_result_file_scripts_can_read() {
     assert_eq!(run["found_world_from_ct"].as_array().unwrap().len(), 4);
     // The registration improved on the start: the demo really registers.
     assert!(run["final_tre_mm"].as_f64().unwrap() < run["initial_tre_mm"].as_f64().unwrap());
+    // The transform file holds the inverse of the found world_from_ct, and the phantom file
+    // is the volume that the transform moves.
+    let ct_from_world = read_tfm(&out.join("result_simplex.tfm"));
+    let found = matrix_rows(&run["found_world_from_ct"]);
+    assert!(
+        (ct_from_world * found - nalgebra::Matrix4::identity())
+            .abs()
+            .max()
+            < 1e-9
+    );
+    let phantom = fluoreg_io::read_nrrd(&out.join("phantom.nrrd")).unwrap();
+    let centre = phantom.grid.centre_in_ct();
+    let stated = &r["rotation_centre_in_ct_mm"];
+    for a in 0..3 {
+        assert!((centre[a] - stated[a].as_f64().unwrap()).abs() < 1e-9);
+    }
+    assert!(phantom.data.iter().any(|&v| v > 0.01), "the phantom holds mu values");
     // Only outputs in the folder: no temporary files left behind.
     assert!(std::fs::read_dir(&out).unwrap().all(|e| !e
         .unwrap()
         .file_name()
         .to_string_lossy()
         .starts_with('.')));
+}
+
+/// A 4x4 matrix from result.json's rows.
+fn matrix_rows(rows: &serde_json::Value) -> nalgebra::Matrix4<f64> {
+    nalgebra::Matrix4::from_fn(|r, c| rows[r][c].as_f64().unwrap())
+}
+
+/// The affine map an ITK transform file holds (`Parameters`: the 3x3 matrix row by row, then
+/// the translation; `FixedParameters`: the centre, which must be the origin here).
+fn read_tfm(path: &Path) -> nalgebra::Matrix4<f64> {
+    let text = std::fs::read_to_string(path).unwrap();
+    assert!(
+        text.contains("Transform: AffineTransform_double_3_3\n"),
+        "{text}"
+    );
+    let numbers = |key: &str| -> Vec<f64> {
+        text.lines()
+            .find_map(|l| l.strip_prefix(key))
+            .unwrap()
+            .split_whitespace()
+            .map(|v| v.parse().unwrap())
+            .collect()
+    };
+    assert_eq!(numbers("FixedParameters: "), vec![0.0; 3]);
+    let p = numbers("Parameters: ");
+    let mut m = nalgebra::Matrix4::identity();
+    for r in 0..3 {
+        for c in 0..3 {
+            m[(r, c)] = p[3 * r + c];
+        }
+        m[(r, 3)] = p[9 + r];
+    }
+    m
+}
+
+#[test]
+fn nrrd_pictures_lie_on_the_detector_and_the_transform_moves_the_phantom_onto_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let o = fluoreg(&[
+        "demo",
+        "--optimizer",
+        "simplex",
+        "--levels",
+        "1",
+        "--pictures",
+        "nrrd",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in [
+        "target_ap.nrrd",
+        "drr_lateral_initial.nrrd",
+        "overlay_ap_simplex.nrrd",
+        "phantom.nrrd",
+        "result_simplex.tfm",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    assert!(!out.join("target_ap.png").exists());
+    // The AP target's first pixel lies on the AP detector: 1020 - 850 = 170 mm beyond the
+    // isocentre, opposite the source, whose side is the world's anterior (-y).
+    let r = read_json(&out.join("result.json"));
+    let ap = &r["views"][0];
+    assert_eq!(ap["name"], "ap");
+    let header = std::fs::read(out.join("target_ap.nrrd")).unwrap();
+    let header =
+        String::from_utf8_lossy(&header[..header.windows(2).position(|w| w == b"\n\n").unwrap()])
+            .into_owned();
+    let origin = header
+        .lines()
+        .find_map(|l| l.strip_prefix("space origin: ("))
+        .unwrap()
+        .trim_end_matches(')')
+        .split(',')
+        .map(|v| v.parse::<f64>().unwrap())
+        .collect::<Vec<_>>();
+    assert!((origin[1] - 170.0).abs() < 1e-6, "{header}");
+    assert!(header.contains("space: left-posterior-superior\n"));
 }
 
 #[test]
