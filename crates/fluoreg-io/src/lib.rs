@@ -28,6 +28,7 @@ mod mha;
 mod nifti;
 mod nrrd;
 mod png;
+pub mod report;
 mod viewer;
 pub mod xray_header;
 

@@ -70,7 +70,10 @@ fn demo_writes_pictures_and_a_result_file_scripts_can_read() {
     for a in 0..3 {
         assert!((centre[a] - stated[a].as_f64().unwrap()).abs() < 1e-9);
     }
-    assert!(phantom.data.iter().any(|&v| v > 0.01), "the phantom holds mu values");
+    assert!(
+        phantom.data.iter().any(|&v| v > 0.01),
+        "the phantom holds mu values"
+    );
     // Only outputs in the folder: no temporary files left behind.
     assert!(std::fs::read_dir(&out).unwrap().all(|e| !e
         .unwrap()

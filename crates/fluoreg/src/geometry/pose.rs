@@ -1,5 +1,7 @@
 //! Rigid poses from six parameters, `R = Rx Ry Rz` about a rotation centre.
 
+use crate::error::{Error, Result};
+
 use nalgebra::{
     Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion, Vector3,
 };
@@ -82,6 +84,35 @@ impl Pose {
         Self::new([t.x, t.y, t.z, rx, ry, rz], centre_in_ct)
     }
 
+    /// The pose of a 4x4 `world_from_ct` matrix (row `r`, column `c` at `m[(r, c)]`), checked:
+    /// finite, last row `0 0 0 1`, the upper 3x3 block a rotation (orthonormal to 1e-6,
+    /// determinant +1). The rotation centre is kept as given.
+    pub fn from_world_from_ct_matrix(m: &Matrix4<f64>, centre_in_ct: Point3<f64>) -> Result<Self> {
+        let rows =
+            || -> Vec<Vec<f64>> { m.row_iter().map(|r| r.iter().copied().collect()).collect() };
+        let last = [m[(3, 0)], m[(3, 1)], m[(3, 2)], m[(3, 3)]];
+        if !m.iter().all(|v| v.is_finite()) || last != [0.0, 0.0, 0.0, 1.0] {
+            return Err(Error::invalid(
+                "world_from_ct",
+                "a finite 4x4 rigid transform with last row 0 0 0 1",
+                rows(),
+            ));
+        }
+        let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
+        let off = (r.transpose() * r - Matrix3::identity()).abs().max();
+        if off > 1e-6 || r.determinant() <= 0.0 {
+            return Err(Error::invalid(
+                "world_from_ct",
+                "a rotation in the upper 3x3 block (orthonormal, determinant +1: no scaling, shear or mirroring)",
+                rows(),
+            ));
+        }
+        let rotation = Rotation3::from_matrix_unchecked(r);
+        let translation = Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
+        let iso = Isometry3::from_parts(translation, rotation.into());
+        Ok(Self::from_world_from_ct(&iso, centre_in_ct))
+    }
+
     /// The same pose with `dp` added to its parameters.
     pub fn offset(&self, dp: &PoseParams) -> Self {
         let mut params = self.params;
@@ -94,6 +125,25 @@ impl Pose {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_rigid_matrix_gives_back_its_pose_and_others_are_refused() {
+        let pose = Pose::new(
+            [5.0, -3.0, 12.0, 20.0, -35.0, 8.0],
+            Point3::new(1.0, -2.0, 4.0),
+        );
+        let m = pose.world_from_ct_matrix();
+        let back = Pose::from_world_from_ct_matrix(&m, pose.centre_in_ct).unwrap();
+        assert!((back.world_from_ct_matrix() - m).abs().max() < 1e-12);
+        for (r, c, v) in [(0, 0, 1.01), (3, 0, 0.1), (1, 3, f64::NAN)] {
+            let mut bad = m;
+            bad[(r, c)] = v;
+            let e = Pose::from_world_from_ct_matrix(&bad, pose.centre_in_ct).unwrap_err();
+            assert!(e.to_string().contains("world_from_ct"), "{e}");
+        }
+        let mirrored = m * Matrix4::from_diagonal(&nalgebra::Vector4::new(-1.0, 1.0, 1.0, 1.0));
+        assert!(Pose::from_world_from_ct_matrix(&mirrored, pose.centre_in_ct).is_err());
+    }
+
     use super::*;
     use proptest::prelude::*;
 
