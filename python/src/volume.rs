@@ -135,31 +135,14 @@ impl Volume {
     }
 
     /// The same as the constructor: `Volume.from_array(array, spacing, origin, direction, ...)`.
-    #[staticmethod]
-    #[pyo3(signature = (array, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), direction=None, *, values="hu", mu_water=None, min_hu=None, centre_at_isocentre=true))]
-    #[allow(clippy::too_many_arguments)]
-    fn from_array(
-        py: Python<'_>,
-        array: &Bound<'_, PyAny>,
-        spacing: (f64, f64, f64),
-        origin: (f64, f64, f64),
-        direction: Option<&Bound<'_, PyAny>>,
-        values: &str,
-        mu_water: Option<f64>,
-        min_hu: Option<f64>,
-        centre_at_isocentre: bool,
-    ) -> PyResult<Self> {
-        Self::new(
-            py,
-            array,
-            spacing,
-            origin,
-            direction,
-            values,
-            mu_water,
-            min_hu,
-            centre_at_isocentre,
-        )
+    #[classmethod]
+    #[pyo3(signature = (*args, **kwargs))]
+    fn from_array<'py>(
+        cls: &Bound<'py, pyo3::types::PyType>,
+        args: &Bound<'py, pyo3::types::PyTuple>,
+        kwargs: Option<&Bound<'py, pyo3::types::PyDict>>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        cls.call(args, kwargs)
     }
 
     /// The values, `[k, j, i]` (float32), read-only, sharing the volume's memory.

@@ -22,6 +22,9 @@ def test_a_volume_keeps_its_array_order_and_geometry_through_a_file(tmp_path):
     v = fluoreg.Volume(array, spacing=(0.5, 0.75, 2.0), origin=(-10, 20.5, 3.25), direction=direction)
     assert v.shape == (4, 5, 6)
     np.testing.assert_array_equal(v.array, array)
+    same = fluoreg.Volume.from_array(array, (0.5, 0.75, 2.0), (-10, 20.5, 3.25), direction)
+    np.testing.assert_array_equal(same.array, array)
+    assert same.spacing == v.spacing and same.origin == v.origin
     # Voxel (i, j, k) = (5, 0, 0) is array[0, 0, 5]: i is the fastest index.
     assert v.array[0, 0, 5] == array[0, 0, 5]
     for ext in ["nrrd", "mha", "nii.gz"]:
