@@ -20,8 +20,16 @@
 //! - *minimum*: the cost at the 12 nearby poses `+-h_i` is not below the found cost;
 //! - *depth*: the found cost against the mean cost at the 2 distant poses `p +- 5 h`;
 //! - *agreement*: each view's own Gauss-Newton step from the found pose (the pose change
-//!   that view alone would want), in that view's own standard deviations;
-//! - *uncertainty*: the standard deviations.
+//!   that view alone would want), in that view's own standard deviations, when the step is
+//!   also longer than half the derivative step (noise-free targets make the deviations tiny,
+//!   and a move of a few stop tolerances is no sign of failure);
+//! - *residual depth* (real radiographs only): `1 - s^2 / s_far^2`, the found pose's residual
+//!   variance over the mean of the two distant poses' (least-squares fits of the target,
+//!   histogram-matched to each DRR): a measure-independent depth that sees a false minimum of
+//!   the measure;
+//! - *uncertainty*: the standard deviations;
+//! - *one real radiograph*: its depth is never trusted (the imaging chain biases the
+//!   magnification cue by millimetres, far beyond the noise deviation).
 //!
 //! A view given as a real radiograph (`IntensityModel::Raw` or `Processed`, `linear` false)
 //! is first mapped onto the DRR's values by histogram matching (the monotone map between
@@ -29,7 +37,7 @@
 //! not applied: a real radiograph differs from any DRR by more than noise (scatter, beam
 //! hardening, blur, unsharp masking, the tone curve: 10-33 x the noise at the true pose in the
 //! realistic phantom study, docs/experiments/realistic-phantom-*), so those two tests would
-//! measure the mismatch, not the pose.
+//! measure the mismatch, not the pose; the residual depth test stands in for them.
 
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
 
@@ -62,8 +70,15 @@ pub struct ConfidenceThresholds {
     /// The distant poses' mean cost rise over the found cost, relative to the larger of their
     /// magnitudes, below this is doubtful (a shallow minimum).
     pub depth_doubtful: f64,
-    /// A view's own step longer than this many of its own standard deviations is doubtful.
+    /// A view's own step longer than this many of its own standard deviations is doubtful...
     pub disagreement_sd: f64,
+    /// ... when it is also longer than this fraction of the derivative step `h` (in mm or in
+    /// degrees): a smaller move is within what the registration resolves (5 stop tolerances
+    /// by default), however small the noise makes the standard deviations.
+    pub disagreement_min_step: f64,
+    /// A real radiograph's residual depth (`Confidence::residual_depth`) below this is
+    /// doubtful: the found pose explains the image hardly better than poses `5 h` away.
+    pub residual_depth_doubtful: f64,
     /// A translation standard deviation above this (mm) is doubtful.
     pub sd_mm: f64,
     /// A rotation standard deviation above this (degrees) is doubtful.
@@ -77,6 +92,8 @@ impl Default for ConfidenceThresholds {
             residual_doubtful: 1.5,
             depth_doubtful: 0.02,
             disagreement_sd: 8.0,
+            disagreement_min_step: 0.5,
+            residual_depth_doubtful: 0.1,
             sd_mm: 1.0,
             sd_deg: 1.0,
         }
@@ -103,6 +120,12 @@ pub struct Confidence {
     pub view_step: Vec<Option<[f64; 2]>>,
     /// Per view: that step in the view's own standard deviations.
     pub view_step_sd: Vec<Option<f64>>,
+    /// Per view: `1 - s^2 / s_far^2`, how much less of the target the DRR at the found pose
+    /// leaves unexplained than the DRRs at the two distant poses do (least-squares fits of the
+    /// target, histogram-matched to each DRR for a real radiograph): whatever the measure, a
+    /// right pose explains the image clearly better than poses `5 h` away.
+    #[serde(default)]
+    pub residual_depth: Vec<Option<f64>>,
     /// The distant poses' mean cost rise over the found cost, relative.
     pub depth: f64,
     /// DRRs rendered for the assessment (all views).
@@ -230,6 +253,141 @@ fn fit_view(
     })
 }
 
+/// The residual variance of the least-squares fit `y = a d + b` over the used pixels
+/// (denominator `n - 2`), or `None` when `d` is constant there.
+fn residual_variance(target: &Image2<f32>, used: &[usize], drr: &[f32]) -> Option<f64> {
+    let n = used.len() as f64;
+    if n < 16.0 {
+        return None;
+    }
+    let (mut sy, mut sd) = (0.0, 0.0);
+    for &i in used {
+        sy += f64::from(target.data[i]);
+        sd += f64::from(drr[i]);
+    }
+    let (my, md) = (sy / n, sd / n);
+    let (mut vyy, mut vdd, mut vyd) = (0.0, 0.0, 0.0);
+    for &i in used {
+        let (y, d) = (f64::from(target.data[i]) - my, f64::from(drr[i]) - md);
+        vyy += y * y;
+        vdd += d * d;
+        vyd += y * d;
+    }
+    if vdd <= 1e-12 * n * (md * md).max(f64::MIN_POSITIVE) {
+        return None;
+    }
+    Some(((vyy - vyd * vyd / vdd) / (n - 2.0)).max(0.0))
+}
+
+/// One view's part of the assessment: its information and figures, and the verdicts of the
+/// per-view tests (residual, blank, agreement, residual depth) with their reasons.
+#[derive(Default)]
+struct ViewAssessment {
+    information: Matrix6<f64>,
+    residual_to_noise: Option<f64>,
+    step: Option<[f64; 2]>,
+    step_sd: Option<f64>,
+    residual_depth: Option<f64>,
+    flags: Vec<(Verdict, String)>,
+}
+
+/// Assess view `k` from its DRRs at the 15 poses of [`stencil`]; `model_holds` is false for a
+/// real radiograph (histogram-matched first; residual and agreement tests not applied).
+fn assess_view(
+    k: usize,
+    target: &Image2<f32>,
+    model_holds: bool,
+    used: Option<&Mask>,
+    drrs: &[Vec<f32>],
+    step: &[f64; 6],
+    thresholds: &ConfidenceThresholds,
+) -> ViewAssessment {
+    let idx: Vec<usize> = match used {
+        Some(m) => (0..m.data.len()).filter(|&i| m.data[i]).collect(),
+        None => (0..target.data.len()).collect(),
+    };
+    // A real radiograph is first mapped onto the DRR's values by matching their histograms,
+    // so that the fit's linear model holds as well as it can.
+    let matched = |drr: &[f32]| {
+        if model_holds {
+            target.clone()
+        } else {
+            rank_matched(target, drr, &idx)
+        }
+    };
+    let mut out = ViewAssessment::default();
+    let Some(fit) = fit_view(&matched(&drrs[0]), &idx, &drrs[..13], step) else {
+        out.flags.push((
+            Verdict::Failed,
+            format!("view {k}: the DRR is blank where the target is used (the CT is out of view)"),
+        ));
+        return out;
+    };
+    out.information = fit.information;
+    let own = inverse_floored(&fit.jtj) * fit.jtr;
+    let step_len = [
+        Vector3::new(own[0], own[1], own[2]).norm(),
+        Vector3::new(own[3], own[4], own[5]).norm(),
+    ];
+    // The step in the view's own standard deviations: sqrt(g^T I^-1 g) with the score
+    // g = J^T r / s^2 and the information I = J^T J / s^2. Noise alone gives about sqrt(6);
+    // a view that disagrees with the others gives much more.
+    let chi = (fit.jtr.dot(&own) / fit.s2).max(0.0).sqrt();
+    out.residual_to_noise = Some(fit.residual_to_noise);
+    out.step = Some(step_len);
+    out.step_sd = Some(chi);
+    let far: Vec<f64> = drrs[13..15]
+        .iter()
+        .filter_map(|d| residual_variance(&matched(d), &idx, d))
+        .collect();
+    // The found pose's residual variance is the fit's `s^2` (the same least-squares fit).
+    if let &[a, b] = &far[..] {
+        let depth = 1.0 - fit.s2 / (0.5 * (a + b)).max(f64::MIN_POSITIVE);
+        out.residual_depth = Some(depth);
+        // A real radiograph has no noise reference for its residual (the residual test), but
+        // poses 5 h away are one: at a right pose the DRR explains the image clearly better
+        // than there, at a false minimum of the measure hardly at all.
+        if !model_holds && depth < thresholds.residual_depth_doubtful {
+            out.flags.push((
+                Verdict::Doubtful,
+                format!(
+                    "view {k}: the DRR explains the radiograph only {:.1} % better than at poses \
+                     {} mm / {} degrees away (a false minimum of the measure?)",
+                    100.0 * depth,
+                    5.0 * step[0],
+                    5.0 * step[3]
+                ),
+            ));
+        }
+    }
+    // A real radiograph is not a DRR up to noise and a linear map (scatter, beam hardening,
+    // processing): its residual and its own step measure that mismatch, not the pose, so
+    // those two tests apply to DRR-like (line-integral) views only.
+    let residual = format!(
+        "view {k}: the DRR leaves {:.1} x the image noise unexplained",
+        fit.residual_to_noise
+    );
+    if model_holds && fit.residual_to_noise > thresholds.residual_failed {
+        out.flags.push((Verdict::Failed, residual));
+    } else if model_holds && fit.residual_to_noise > thresholds.residual_doubtful {
+        out.flags.push((Verdict::Doubtful, residual));
+    }
+    let resolved = step_len[0]
+        > thresholds.disagreement_min_step * step[0].max(step[1]).max(step[2])
+        || step_len[1] > thresholds.disagreement_min_step * step[3].max(step[4]).max(step[5]);
+    if model_holds && chi > thresholds.disagreement_sd && resolved {
+        out.flags.push((
+            Verdict::Doubtful,
+            format!(
+                "view {k} disagrees: alone it would move the pose {:.2} mm and {:.2} degrees, \
+                 {chi:.1} of its own standard deviations",
+                step_len[0], step_len[1]
+            ),
+        ));
+    }
+    out
+}
+
 /// `target` with its used pixels (`idx`) replaced by the values of `drr` of the same rank
 /// (histogram matching, ties in the target given the mean of their ranks' values): the
 /// monotone map that best turns the target into the DRR's units.
@@ -318,83 +476,23 @@ pub fn assess<R: Renderer>(
         reasons.push(reason);
     };
     let mut information = Matrix6::zeros();
-    let mut residual_to_noise = Vec::new();
-    let mut view_step = Vec::new();
-    let mut view_chi = Vec::new();
+    let mut views = Vec::new();
     for (k, target) in targets.iter().enumerate() {
-        let idx: Vec<usize> = match &used[k] {
-            Some(m) => (0..m.data.len()).filter(|&i| m.data[i]).collect(),
-            None => (0..target.data.len()).collect(),
-        };
-        // A real radiograph is first mapped onto the DRR's values by matching their
-        // histograms, so that the fit's linear model holds as well as it can.
-        let matched;
-        let target = if linear.get(k).copied().unwrap_or(true) {
-            target
-        } else {
-            matched = rank_matched(target, &drrs[k][0], &idx);
-            &matched
-        };
-        let Some(fit) = fit_view(target, &idx, &drrs[k][..13], step) else {
-            residual_to_noise.push(None);
-            view_step.push(None);
-            view_chi.push(None);
-            flag(
-                Verdict::Failed,
-                format!(
-                    "view {k}: the DRR is blank where the target is used (the CT is out of view)"
-                ),
-                &mut reasons,
-            );
-            continue;
-        };
-        information += fit.information;
-        let own = inverse_floored(&fit.jtj) * fit.jtr;
-        let step_len = [
-            Vector3::new(own[0], own[1], own[2]).norm(),
-            Vector3::new(own[3], own[4], own[5]).norm(),
-        ];
-        // The step in the view's own standard deviations: sqrt(g^T I^-1 g) with the score
-        // g = J^T r / s^2 and the information I = J^T J / s^2. Noise alone gives about
-        // sqrt(6); a view that disagrees with the others gives much more.
-        let chi = (fit.jtr.dot(&own) / fit.s2).max(0.0).sqrt();
-        residual_to_noise.push(Some(fit.residual_to_noise));
-        view_step.push(Some(step_len));
-        view_chi.push(Some(chi));
-        // A real radiograph is not a DRR up to noise and a linear map (scatter, beam
-        // hardening, processing): its residual and its own step measure that mismatch, not
-        // the pose, so those two tests apply to DRR-like (line-integral) views only.
         let model_holds = linear.get(k).copied().unwrap_or(true);
-        if model_holds && fit.residual_to_noise > thresholds.residual_failed {
-            flag(
-                Verdict::Failed,
-                format!(
-                    "view {k}: the DRR leaves {:.1} x the image noise unexplained",
-                    fit.residual_to_noise
-                ),
-                &mut reasons,
-            );
-        } else if model_holds && fit.residual_to_noise > thresholds.residual_doubtful {
-            flag(
-                Verdict::Doubtful,
-                format!(
-                    "view {k}: the DRR leaves {:.1} x the image noise unexplained",
-                    fit.residual_to_noise
-                ),
-                &mut reasons,
-            );
+        let view = assess_view(
+            k,
+            target,
+            model_holds,
+            used[k].as_ref(),
+            &drrs[k],
+            step,
+            thresholds,
+        );
+        information += view.information;
+        for (v, reason) in &view.flags {
+            flag(*v, reason.clone(), &mut reasons);
         }
-        if model_holds && chi > thresholds.disagreement_sd {
-            flag(
-                Verdict::Doubtful,
-                format!(
-                    "view {k} disagrees: alone it would move the pose {:.2} mm and {:.2} \
-                     degrees, {chi:.1} of its own standard deviations",
-                    step_len[0], step_len[1]
-                ),
-                &mut reasons,
-            );
-        }
+        views.push(view);
     }
     let far_mean = 0.5 * (costs[13] + costs[14]);
     let names = ["tx", "ty", "tz", "rx", "ry", "rz"];
@@ -450,15 +548,31 @@ pub fn assess<R: Renderer>(
             &mut reasons,
         );
     }
+    // One real radiograph fixes the depth along its beam by magnification alone, and the
+    // imaging chain (scatter, blur, processing) biases that cue: 4-13 mm off in every one of
+    // the realistic one-view runs (docs/confidence.md), far beyond the noise deviation above.
+    if targets.len() == 1 && !linear.first().copied().unwrap_or(true) {
+        flag(
+            Verdict::Doubtful,
+            format!(
+                "one real radiograph: the depth along ({:.2}, {:.2}, {:.2}) rests on \
+                 magnification, which scatter, blur and processing bias by millimetres; add a \
+                 second view",
+                dir[0], dir[1], dir[2]
+            ),
+            &mut reasons,
+        );
+    }
     Confidence {
         verdict,
         reasons,
         sd,
         worst_direction: [dir[0], dir[1], dir[2]],
         worst_sd_mm,
-        residual_to_noise,
-        view_step,
-        view_step_sd: view_chi,
+        residual_to_noise: views.iter().map(|v| v.residual_to_noise).collect(),
+        view_step: views.iter().map(|v| v.step).collect(),
+        view_step_sd: views.iter().map(|v| v.step_sd).collect(),
+        residual_depth: views.iter().map(|v| v.residual_depth).collect(),
         depth,
         drr_count: objective.drr_count() - drrs_before,
         wall_s: started.elapsed().as_secs_f64(),
@@ -576,6 +690,32 @@ mod assessment_tests {
         off[0] += 6.0;
         let wrong = assess_at(&setup, &views, off);
         assert_ne!(wrong.verdict, Verdict::Ok, "{:?}", wrong.reasons);
+        // The residual depth: at the truth the DRR explains the radiograph far better than
+        // poses 5 mm / 3 degrees away; at a pose far off, hardly better, which is flagged.
+        assert!(
+            at_truth.residual_depth.iter().all(|d| d.unwrap() > 0.3),
+            "{:?}",
+            at_truth.residual_depth
+        );
+        let mut far = truth;
+        far[0] += 40.0;
+        far[2] -= 30.0;
+        // One real radiograph alone: its depth is not trusted, even at the truth.
+        let alone = assess_at(&setup, &views[..1], truth);
+        assert_eq!(alone.verdict, Verdict::Doubtful, "{:?}", alone.reasons);
+        assert!(alone
+            .reasons
+            .iter()
+            .any(|r| r.starts_with("one real radiograph")));
+        let lost = assess_at(&setup, &views, far);
+        assert!(
+            lost.reasons
+                .iter()
+                .any(|r| r.contains("better than at poses")),
+            "{:?} {:?}",
+            lost.residual_depth,
+            lost.reasons
+        );
     }
 
     #[test]
@@ -599,6 +739,37 @@ mod assessment_tests {
         wrong[4] += 6.0;
         let off = assess_at(&setup, &views, wrong);
         assert_ne!(off.verdict, Verdict::Ok, "{off:?}");
+    }
+
+    #[test]
+    fn noise_free_targets_do_not_make_a_converged_result_doubtful() {
+        // Without noise the standard deviations are tiny, so a result one stop tolerance off
+        // the truth (what a converged registration returns) is many of them away; the
+        // agreement test must not call that a disagreement, while a clearly wrong pose is
+        // still flagged.
+        let truth = [3.0, -2.0, 4.0, 2.0, -1.0, 1.5];
+        let setup = TwoViewSetup::new(64, 3.0, 64, 4.0).unwrap();
+        let pose = Pose::new(truth, setup.volume.grid.centre_in_ct());
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let views = setup.views_at(&pose, 0.0, &mut rng);
+        let mut near = truth;
+        near[0] += 0.1;
+        near[4] += 0.06;
+        let c = assess_at(&setup, &views, near);
+        let chi = c
+            .view_step_sd
+            .iter()
+            .flatten()
+            .fold(0.0f64, |a, &b| a.max(b));
+        assert!(
+            chi > ConfidenceThresholds::default().disagreement_sd,
+            "{c:?}"
+        );
+        assert_eq!(c.verdict, Verdict::Ok, "{:?}", c.reasons);
+        let mut wrong = truth;
+        wrong[0] += 4.0;
+        wrong[4] += 2.0;
+        assert_ne!(assess_at(&setup, &views, wrong).verdict, Verdict::Ok);
     }
 
     #[test]
