@@ -279,6 +279,49 @@ fn residual_variance(target: &Image2<f32>, used: &[usize], drr: &[f32]) -> Optio
     Some(((vyy - vyd * vyd / vdd) / (n - 2.0)).max(0.0))
 }
 
+/// The tests on the cost's shape about the found pose, from the costs at the 15 poses of
+/// [`stencil`]: the minimum (no neighbour `+-h_i` clearly lower) and its depth (the distant
+/// poses' mean cost rise, relative), which is returned with the flags.
+fn cost_shape(
+    costs: &[f64],
+    step: &[f64; 6],
+    thresholds: &ConfidenceThresholds,
+) -> (f64, Vec<(Verdict, String)>) {
+    let mut flags = Vec::new();
+    let far_mean = 0.5 * (costs[13] + costs[14]);
+    let names = ["tx", "ty", "tz", "rx", "ry", "rz"];
+    // A neighbour counts as lower when it gains more than 1 % of the distant poses' rise:
+    // an optimiser that stopped within its tolerance of the minimum is at the minimum.
+    let margin = 0.01 * (far_mean - costs[0]).abs();
+    for i in 0..6 {
+        for (j, sign) in [(1 + 2 * i, "+"), (2 + 2 * i, "-")] {
+            if costs[j] < costs[0] - margin {
+                flags.push((
+                    Verdict::Doubtful,
+                    format!(
+                        "not at a minimum: the cost is lower at {sign}{} {}",
+                        step[i], names[i]
+                    ),
+                ));
+            }
+        }
+    }
+    let depth = (far_mean - costs[0]) / far_mean.abs().max(costs[0].abs()).max(1e-300);
+    if depth < thresholds.depth_doubtful {
+        flags.push((
+            Verdict::Doubtful,
+            format!(
+                "a shallow minimum: poses {} mm / {} degrees away in every parameter cost only \
+                 {:.1} % more",
+                5.0 * step[0],
+                5.0 * step[3],
+                100.0 * depth
+            ),
+        ));
+    }
+    (depth, flags)
+}
+
 /// One view's part of the assessment: its information and figures, and the verdicts of the
 /// per-view tests (residual, blank, agreement, residual depth) with their reasons.
 #[derive(Default)]
@@ -494,38 +537,9 @@ pub fn assess<R: Renderer>(
         }
         views.push(view);
     }
-    let far_mean = 0.5 * (costs[13] + costs[14]);
-    let names = ["tx", "ty", "tz", "rx", "ry", "rz"];
-    // A neighbour counts as lower when it gains more than 1 % of the distant poses' rise:
-    // an optimiser that stopped within its tolerance of the minimum is at the minimum.
-    let margin = 0.01 * (far_mean - costs[0]).abs();
-    for i in 0..6 {
-        for (j, sign) in [(1 + 2 * i, "+"), (2 + 2 * i, "-")] {
-            if costs[j] < costs[0] - margin {
-                flag(
-                    Verdict::Doubtful,
-                    format!(
-                        "not at a minimum: the cost is lower at {sign}{} {}",
-                        step[i], names[i]
-                    ),
-                    &mut reasons,
-                );
-            }
-        }
-    }
-    let depth = (far_mean - costs[0]) / far_mean.abs().max(costs[0].abs()).max(1e-300);
-    if depth < thresholds.depth_doubtful {
-        flag(
-            Verdict::Doubtful,
-            format!(
-                "a shallow minimum: poses {} mm / {} degrees away in every parameter cost only \
-                 {:.1} % more",
-                5.0 * step[0],
-                5.0 * step[3],
-                100.0 * depth
-            ),
-            &mut reasons,
-        );
+    let (depth, shape_flags) = cost_shape(&costs, step, thresholds);
+    for (v, reason) in shape_flags {
+        flag(v, reason, &mut reasons);
     }
     let cov = inverse_floored(&information);
     let sd: [f64; 6] = std::array::from_fn(|i| cov[(i, i)].max(0.0).sqrt());
