@@ -4,7 +4,7 @@ use numpy::{PyArray2, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-use crate::pose::{float_array, matrix_to_numpy};
+use crate::pose::{float_array, matrix_rows, matrix_to_numpy};
 use crate::value_error;
 
 /// A pinhole X-ray camera in the world frame (mm): the source, the detector's pixels and the
@@ -45,14 +45,7 @@ impl Camera {
         height: usize,
         pixel_spacing_mm: Spacing,
     ) -> PyResult<Self> {
-        let a = float_array::<f64>(py, p)?;
-        if a.shape() != [3, 4] {
-            return Err(PyValueError::new_err(format!(
-                "invalid projection matrix: expected a 3x4 matrix, got shape {:?}",
-                a.shape()
-            )));
-        }
-        let v = a.readonly().as_slice()?.to_vec();
+        let v = matrix_rows(py, "projection matrix", p, 3, 4)?;
         let p = nalgebra::Matrix3x4::from_row_slice(&v);
         fluoreg::Camera::from_projection_matrix(&p, width, height, pixel_spacing_mm.pair())
             .map(|camera| Self { camera })

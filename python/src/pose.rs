@@ -25,21 +25,32 @@ pub(crate) fn float_array<'py, T: Element>(
     Ok(array.cast_into::<PyArrayDyn<T>>()?)
 }
 
-/// A finite 3x3 matrix from any array-like.
+/// The entries, row by row, of a `rows x cols` matrix given as any array-like; another shape
+/// is an error naming `name`.
+pub(crate) fn matrix_rows(
+    py: Python<'_>,
+    name: &str,
+    obj: &Bound<'_, PyAny>,
+    rows: usize,
+    cols: usize,
+) -> PyResult<Vec<f64>> {
+    let a = float_array::<f64>(py, obj)?;
+    if a.shape() != [rows, cols] {
+        return Err(PyValueError::new_err(format!(
+            "invalid {name}: expected a {rows}x{cols} matrix, got shape {:?}",
+            a.shape()
+        )));
+    }
+    Ok(a.readonly().as_slice()?.to_vec())
+}
+
+/// A 3x3 matrix from any array-like.
 pub(crate) fn matrix3(
     py: Python<'_>,
     name: &str,
     obj: &Bound<'_, PyAny>,
 ) -> PyResult<Matrix3<f64>> {
-    let a = float_array::<f64>(py, obj)?;
-    if a.shape() != [3, 3] {
-        return Err(PyValueError::new_err(format!(
-            "invalid {name}: expected a 3x3 matrix, got shape {:?}",
-            a.shape()
-        )));
-    }
-    let v = a.readonly().as_slice()?.to_vec();
-    Ok(Matrix3::from_row_slice(&v))
+    Ok(Matrix3::from_row_slice(&matrix_rows(py, name, obj, 3, 3)?))
 }
 
 /// A `rows x cols` float64 array of `f(r, c)`.

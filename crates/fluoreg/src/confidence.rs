@@ -350,13 +350,12 @@ fn assess_view(
         None => (0..target.data.len()).collect(),
     };
     // A real radiograph is first mapped onto the DRR's values by matching their histograms,
-    // so that the fit's linear model holds as well as it can.
-    let matched = |drr: &[f32]| {
-        if model_holds {
-            target.clone()
-        } else {
-            rank_matched(target, drr, &idx)
-        }
+    // so that the fit's linear model holds as well as it can; its pixels' rank order is the
+    // same for every DRR it is matched to.
+    let order = (!model_holds).then(|| rank_order(target, &idx));
+    let matched = |drr: &[f32]| match &order {
+        None => std::borrow::Cow::Borrowed(target),
+        Some(order) => std::borrow::Cow::Owned(rank_matched(target, order, drr, &idx)),
     };
     let mut out = ViewAssessment::default();
     let Some(fit) = fit_view(&matched(&drrs[0]), &idx, &drrs[..13], step) else {
@@ -431,12 +430,23 @@ fn assess_view(
     out
 }
 
-/// `target` with its used pixels (`idx`) replaced by the values of `drr` of the same rank
-/// (histogram matching, ties in the target given the mean of their ranks' values): the
-/// monotone map that best turns the target into the DRR's units.
-fn rank_matched(target: &Image2<f32>, drr: &[f32], idx: &[usize]) -> Image2<f32> {
+/// The used pixels (`idx`) in increasing order of the target's values.
+fn rank_order(target: &Image2<f32>, idx: &[usize]) -> Vec<usize> {
     let mut by_target: Vec<usize> = idx.to_vec();
     by_target.sort_by(|&a, &b| target.data[a].total_cmp(&target.data[b]));
+    by_target
+}
+
+/// `target` with its used pixels (`idx`) replaced by the values of `drr` of the same rank
+/// (histogram matching, ties in the target given the mean of their ranks' values): the
+/// monotone map that best turns the target into the DRR's units. `by_target` is
+/// [`rank_order`]`(target, idx)`.
+fn rank_matched(
+    target: &Image2<f32>,
+    by_target: &[usize],
+    drr: &[f32],
+    idx: &[usize],
+) -> Image2<f32> {
     let mut values: Vec<f32> = idx.iter().map(|&i| drr[i]).collect();
     values.sort_by(f32::total_cmp);
     let mut out = target.clone();
