@@ -46,8 +46,8 @@ pub struct DrrBenchArgs {
     /// empty-space skipping), in rows named `trilinear` and `siddon`.
     #[arg(long)]
     pub defaults: bool,
-    /// The marcher's step study instead: these steps, as fractions of the smallest voxel
-    /// size, each timed (fastest inner loop, with skipping) and compared with plastimatch.
+    /// The marcher's step study instead: these slab thicknesses, in voxels, each timed
+    /// (fastest inner loop, with skipping) and compared with plastimatch.
     #[arg(long, value_delimiter = ',')]
     pub steps: Option<Vec<f64>>,
     /// The scaling table instead: detectors of 64 to 1024 px a side and the CT at full, 1/2
@@ -369,13 +369,13 @@ fn step_study(
     steps: &[f64],
 ) -> Result<()> {
     let voxel = mu.grid.min_spacing_mm();
-    say!("| detector | step (voxel) | step (mm) | samples visited | threads | ms per DRR | rel. RMS to plastimatch |");
+    say!("| detector | slab (voxels) | slab (mm, smallest voxel) | samples visited | threads | ms per DRR | rel. RMS to plastimatch |");
     say!("| --- | --- | --- | --- | --- | --- | --- |");
     for &size in &args.detector {
         let camera = camera(size)?;
         let reference = reference(args, size);
         for &fraction in steps {
-            let marcher = RayMarcher::new(mu, Some(fraction * voxel))?;
+            let marcher = RayMarcher::new(mu, Some(fraction))?;
             let (_, visited) = marcher.sample_counts(&camera, placement);
             let rms = match &reference {
                 Some(r) => format!(

@@ -149,9 +149,11 @@ mod tests {
             &pose,
             DrrValue::LineIntegral,
         );
+        // Pixel 5 of a row passes 73 mm from the centre: outside the box, inside the skull
+        // (Siddon's exact line integral there is 0.61).
         assert!(only.get(20, 20) > 0.0 && only.get(20, 20) < full.get(20, 20));
-        assert_eq!(only.get(2, 20), 0.0);
-        assert!(full.get(2, 20) > 0.0 || full.get(20, 2) > 0.0);
+        assert_eq!(only.get(5, 20), 0.0);
+        assert!(full.get(5, 20) > 0.1);
 
         // The same box as a label map (label 3) on a finer grid of 4 mm voxels.
         let grid = Grid3::new(

@@ -233,14 +233,17 @@ fn a_bad_method_value_reads_the_same_from_the_command_line_and_a_case_file() {
 /// marcher (issue 13) moved them by 0.040 mm TRE (final TRE to the truth 0.284 -> 0.259 mm,
 /// the same 15,004 DRRs). The search guard (issue 15) renders each level's start once per
 /// view for its coverage rule (6 more DRRs) and, never firing here, leaves the poses as they
-/// were.
+/// were. The marcher's slabs (one sample per voxel plane instead of equal steps along each
+/// ray, issue 13: a different quadrature, not a rounding) moved them by 0.051 mm TRE (the
+/// 200 mm cube of target points), 0.001 mm over this rule, with the final TRE to the truth
+/// 0.259 -> 0.256 mm and the same 15,010 DRRs.
 const PAPER_DEMO_SEED_1: [f64; 6] = [
     -1.0653735059875395,
     -4.252981818093048,
-    0.9082274578896693,
-    1.4071497928760817,
-    -0.3394014985552295,
-    -2.257802713271874,
+    0.8740690806234321,
+    1.3942913492726585,
+    -0.31523527973874355,
+    -2.2682421111939814,
 ];
 
 /// The `result.json` of `fluoreg demo --optimizer OPTIMIZER --seed SEED`, which must succeed.

@@ -234,7 +234,7 @@ pub fn register(
         };
         match options.renderer {
             RendererChoice::Trilinear => {
-                let renderer = RayMarcher::new(&level.volume, Some(level.step_mm))?;
+                let renderer = RayMarcher::new(&level.volume, Some(level.step_fraction))?;
                 run.level(&context, renderer, optimizer.as_mut(), progress)?;
             }
             RendererChoice::Siddon => {

@@ -107,8 +107,9 @@ pub struct RegistrationOptions {
     /// Iteration limit per level; `None` takes the optimiser's default
     /// ([`OptimizerChoice::default_max_iterations_per_level`]).
     pub max_iterations_per_level: Option<usize>,
-    /// Ray-marching step as a fraction of the level's smallest voxel size (trilinear only).
-    /// Default [`crate::render::march::DEFAULT_STEP_FRACTION`] (half a voxel).
+    /// The trilinear marcher's slab thickness, in voxels of the axis the slabs cut (one
+    /// sample per slab, see [`crate::render::RayMarcher`]). Default
+    /// [`crate::render::march::DEFAULT_STEP_FRACTION`] (one voxel).
     pub step_fraction: f64,
     /// Rays per view and level on which the cost is computed: a fixed, stratified sample of
     /// about this many detector pixels, each with the pixels its measure reads around it

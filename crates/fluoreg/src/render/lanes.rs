@@ -51,6 +51,10 @@ pub(crate) struct Packet {
     pub begin: [f32; LANES],
     /// Per lane: one past the last sample.
     pub end: [f32; LANES],
+    /// An axis on which every lane's positions are whole numbers (`Some(1)` for `j`,
+    /// `Some(2)` for `k`), so that its interpolation weight is 0 and the SIMD loops skip
+    /// the four corners across it: the same sums, half the gathers.
+    pub flat_axis: Option<usize>,
 }
 
 /// Per lane, the sum of the trilinear samples of `packet` in `voxels` (in the voxels' 16-bit
@@ -65,13 +69,25 @@ pub(crate) fn sum_packet_on(path: Path, voxels: &Voxels, packet: &Packet) -> [f3
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX-512F (`Path::detect`), the only requirement of a
         // `#[target_feature(enable = "avx512f")]` function beyond its own arguments.
-        Path::Avx512 => unsafe { avx512::sum_packet(voxels, packet) },
+        Path::Avx512 => unsafe {
+            match packet.flat_axis {
+                Some(1) => avx512::sum_packet::<1>(voxels, packet),
+                Some(2) => avx512::sum_packet::<2>(voxels, packet),
+                _ => avx512::sum_packet::<0>(voxels, packet),
+            }
+        },
         #[cfg(target_arch = "x86_64")]
         Path::Avx2 => {
             let mut out = [0.0f32; LANES];
             for half in [0, LANES / 2] {
                 // SAFETY: the CPU has AVX2 and FMA (`Path::detect`).
-                let sums = unsafe { avx2::sum_half(voxels, packet, half) };
+                let sums = unsafe {
+                    match packet.flat_axis {
+                        Some(1) => avx2::sum_half::<1>(voxels, packet, half),
+                        Some(2) => avx2::sum_half::<2>(voxels, packet, half),
+                        _ => avx2::sum_half::<0>(voxels, packet, half),
+                    }
+                };
                 out[half..half + LANES / 2].copy_from_slice(&sums);
             }
             out
@@ -164,34 +180,40 @@ impl Path {
 
 /// [`sum_packet_on`] one lane at a time, without SIMD (every architecture).
 pub(crate) fn sum_packet_scalar(voxels: &Voxels, packet: &Packet) -> [f32; LANES] {
+    let mut sums = [0.0f32; LANES];
+    for (l, sum) in sums.iter_mut().enumerate() {
+        let mut s = packet.begin[l];
+        while s < packet.end[l] {
+            let p = std::array::from_fn(|a| packet.start[a][l] + s as f64 * packet.inc[a][l]);
+            *sum += trilinear_sample(voxels, p);
+            s += 1.0;
+        }
+    }
+    sums
+}
+
+/// The trilinear interpolation of `voxels` at `p` (padded index space), in the voxels' units,
+/// with the packet loops' formula and order; a position outside reads some voxel inside.
+pub(crate) fn trilinear_sample(voxels: &Voxels, p: [f64; 3]) -> f32 {
     let last = voxels.last_base() as i64;
     let (sy, sz) = (voxels.sy, voxels.sz);
     let data = voxels.data;
     let pair = |b: usize| (data[b] as f32, data[b + 1] as f32);
     let lerp = |(a, b): (f32, f32), w: f32| a + w * (b - a);
-    let mut sums = [0.0f32; LANES];
-    for (l, sum) in sums.iter_mut().enumerate() {
-        let mut s = packet.begin[l];
-        while s < packet.end[l] {
-            let mut cell = [0.0f64; 3];
-            let mut w = [0.0f32; 3];
-            for a in 0..3 {
-                let p = packet.start[a][l] + s as f64 * packet.inc[a][l];
-                cell[a] = p.floor();
-                w[a] = (p - cell[a]) as f32;
-            }
-            let b = base_index(cell, sy, sz).clamp(0, last) as usize;
-            let c00 = lerp(pair(b), w[0]);
-            let c10 = lerp(pair(b + sy), w[0]);
-            let c01 = lerp(pair(b + sz), w[0]);
-            let c11 = lerp(pair(b + sy + sz), w[0]);
-            let c0 = lerp((c00, c10), w[1]);
-            let c1 = lerp((c01, c11), w[1]);
-            *sum += lerp((c0, c1), w[2]);
-            s += 1.0;
-        }
+    let mut cell = [0.0f64; 3];
+    let mut w = [0.0f32; 3];
+    for a in 0..3 {
+        cell[a] = p[a].floor();
+        w[a] = (p[a] - cell[a]) as f32;
     }
-    sums
+    let b = base_index(cell, sy, sz).clamp(0, last) as usize;
+    let c00 = lerp(pair(b), w[0]);
+    let c10 = lerp(pair(b + sy), w[0]);
+    let c01 = lerp(pair(b + sz), w[0]);
+    let c11 = lerp(pair(b + sy + sz), w[0]);
+    let c0 = lerp((c00, c10), w[1]);
+    let c1 = lerp((c01, c11), w[1]);
+    lerp((c0, c1), w[2])
 }
 
 /// `i + j sy + k sz` for a sample's cell (whole coordinates), saturating; NaN counts as 0. For positions inside the volume it is the AVX2 path's index; outside it both paths
@@ -288,8 +310,15 @@ mod avx2 {
     /// [`super::sum_packet_on`] for lanes `half .. half + 8` with 8-lane AVX2 gathers. Each
     /// trilinear sample reads its eight corners as four 32-bit gathers: a 32-bit load at a
     /// 16-bit element's address holds the element and its `+x` neighbour.
+    ///
+    /// `FLAT` (1 or 2; 0 for none) is the packet's flat axis ([`Packet::flat_axis`]): its
+    /// corners are not read (their weight is 0, and `fma(0, c - a, a)` is `a` exactly).
     #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn sum_half(voxels: &Voxels, packet: &Packet, half: usize) -> [f32; 8] {
+    pub(super) unsafe fn sum_half<const FLAT: usize>(
+        voxels: &Voxels,
+        packet: &Packet,
+        half: usize,
+    ) -> [f32; 8] {
         let load = |a: &[f32]| {
             let lanes: &[f32; 8] = a[half..half + 8].try_into().expect("8 lanes");
             // SAFETY: `lanes` holds the 8 f32 an unaligned 256-bit load reads.
@@ -369,12 +398,18 @@ mod avx2 {
             };
             let lerp = |a: __m256, c: __m256, w: __m256| _mm256_fmadd_ps(w, _mm256_sub_ps(c, a), a);
             let c00 = lerp_pair(gather(_mm256_setzero_si256()));
-            let c10 = lerp_pair(gather(sy));
-            let c01 = lerp_pair(gather(sz));
-            let c11 = lerp_pair(gather(syz));
-            let c0 = lerp(c00, c10, w[1]);
-            let c1 = lerp(c01, c11, w[1]);
-            let value = lerp(c0, c1, w[2]);
+            let value = match FLAT {
+                1 => lerp(c00, lerp_pair(gather(sz)), w[2]),
+                2 => lerp(c00, lerp_pair(gather(sy)), w[1]),
+                _ => {
+                    let c10 = lerp_pair(gather(sy));
+                    let c01 = lerp_pair(gather(sz));
+                    let c11 = lerp_pair(gather(syz));
+                    let c0 = lerp(c00, c10, w[1]);
+                    let c1 = lerp(c01, c11, w[1]);
+                    lerp(c0, c1, w[2])
+                }
+            };
             sum = _mm256_add_ps(sum, _mm256_and_ps(value, active));
             s = _mm256_add_ps(s, one);
             s64 = s64.map(|x| _mm256_add_pd(x, one64));
@@ -470,9 +505,13 @@ mod avx512 {
     use super::{Packet, Voxels, WalkPacket, LANES, WALK_LANES};
     use std::arch::x86_64::*;
 
-    /// [`super::sum_packet_on`] with 16-lane AVX-512 gathers, the same scheme as the AVX2 path.
+    /// [`super::sum_packet_on`] with 16-lane AVX-512 gathers, the same scheme as the AVX2 path
+    /// (`FLAT` as there).
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn sum_packet(voxels: &Voxels, packet: &Packet) -> [f32; LANES] {
+    pub(super) unsafe fn sum_packet<const FLAT: usize>(
+        voxels: &Voxels,
+        packet: &Packet,
+    ) -> [f32; LANES] {
         // SAFETY: each array holds the 16 f32 an unaligned 512-bit load reads.
         let load = |a: &[f32; LANES]| unsafe { _mm512_loadu_ps(a.as_ptr()) };
         // Positions in two f64 registers of 8 lanes each.
@@ -542,12 +581,18 @@ mod avx512 {
             };
             let lerp = |a: __m512, c: __m512, w: __m512| _mm512_fmadd_ps(w, _mm512_sub_ps(c, a), a);
             let c00 = lerp_pair(gather(_mm512_setzero_si512()));
-            let c10 = lerp_pair(gather(sy));
-            let c01 = lerp_pair(gather(sz));
-            let c11 = lerp_pair(gather(syz));
-            let c0 = lerp(c00, c10, w[1]);
-            let c1 = lerp(c01, c11, w[1]);
-            let value = lerp(c0, c1, w[2]);
+            let value = match FLAT {
+                1 => lerp(c00, lerp_pair(gather(sz)), w[2]),
+                2 => lerp(c00, lerp_pair(gather(sy)), w[1]),
+                _ => {
+                    let c10 = lerp_pair(gather(sy));
+                    let c01 = lerp_pair(gather(sz));
+                    let c11 = lerp_pair(gather(syz));
+                    let c0 = lerp(c00, c10, w[1]);
+                    let c1 = lerp(c01, c11, w[1]);
+                    lerp(c0, c1, w[2])
+                }
+            };
             sum = _mm512_mask_add_ps(sum, active, sum, value);
             s = _mm512_add_ps(s, one);
             s64 = s64.map(|x| _mm512_add_pd(x, one64));
@@ -652,11 +697,21 @@ mod tests {
     }
 
     /// Every path this CPU runs (on an AVX-512 machine: AVX-512, AVX2 and scalar) gives the
-    /// scalar path's sums to float rounding.
+    /// scalar path's sums to float rounding, with and without a flat axis (positions whole
+    /// on `j` or `k`, stepping by whole voxels: the marcher's slabs of one voxel).
     #[test]
     fn simd_and_scalar_packets_agree() {
-        for seed in 0..50 {
-            let (data, dims, packet) = random_case(seed);
+        for seed in 0..150 {
+            let (data, dims, mut packet) = random_case(seed);
+            if let Some(axis) = [None, Some(1), Some(2)][seed as usize % 3] {
+                for l in 0..LANES {
+                    packet.start[axis][l] = packet.start[axis][l].floor();
+                    packet.inc[axis][l] = if l % 2 == 0 { 1.0 } else { -1.0 };
+                    // Stay within the axis's voxels, through the clamp when not.
+                    packet.end[l] = packet.end[l].min(packet.begin[l] + 8.0);
+                }
+                packet.flat_axis = Some(axis);
+            }
             let voxels = Voxels {
                 data: &data,
                 sy: dims[0],

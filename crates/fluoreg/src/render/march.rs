@@ -1,20 +1,29 @@
-//! Trilinear ray marching: the midpoint rule along each ray clipped to the volume box.
+//! Trilinear ray marching: one sample per slab of voxels along each ray (Joseph's scheme).
 
 use nalgebra::Vector3;
 
-use super::lanes::{sum_packet_on, Packet, Path, Voxels, LANES};
+use super::lanes::{sum_packet_on, trilinear_sample, Packet, Path, Voxels, LANES};
 use super::{Renderer, ViewRays};
 use crate::error::{Error, Result};
 use crate::geometry::clip_to_box;
 use crate::grid::Grid3;
 use crate::volume::Volume;
 
-/// Renders by sampling mu with trilinear interpolation at equal steps along each ray.
+/// Renders by sampling mu with trilinear interpolation where each ray crosses the planes of
+/// voxel centres across the axis it moves fastest along (Joseph, "An improved algorithm for
+/// reprojecting rays through pixel images", IEEE TMI 1982).
 ///
-/// For a ray clipped to the volume box `[-0.5, n - 0.5]` (index space) with length `L` mm, it
-/// takes `N = ceil(L / step)` samples at the midpoints of `N` equal segments and returns
-/// `L / N * sum(mu)`. Values between the outermost voxel centres and the box face take the
-/// edge voxel's value (edge replication), so a uniform volume integrates exactly to `mu * L`.
+/// For a ray `source + t d`, the axis `a` with the largest `|d_a|` (index space) cuts the
+/// volume box `[-0.5, n - 0.5]` into slabs `step_fraction` voxels thick, centred on the
+/// planes `x_a = c * step_fraction`. The ray's integral is the midpoint rule over the slabs:
+/// `sum_c mu(p_c) * len_c`, `p_c` where the ray meets plane `c`, `len_c` the ray's length in
+/// slab `c` within the box (the same for every slab, `step_fraction * |d| / |d_a|` mm, but
+/// at the ray's two ends). With the default one-voxel slabs every sample lies on a plane of
+/// voxel centres, where trilinear interpolation is bilinear: half the voxel reads.
+/// The samples are fixed to the volume, so they move smoothly as the pose moves (equal steps
+/// along each ray would add or drop a sample, and shift all of them, as its length changes).
+/// Values between the outermost voxel centres and the box face take the edge voxel's value
+/// (edge replication), so a uniform volume integrates exactly to `mu * L`.
 ///
 /// The volume is held as 16-bit values with a scale (`mu = scale * (q - q_zero)`, `q_zero`
 /// the value of mu = 0; 0 unless the volume has negative values): half the memory, and half
@@ -23,7 +32,8 @@ use crate::volume::Volume;
 ///
 /// Rays are traced 16 at a time (16-lane AVX-512 or 8-lane AVX2 gathers where the CPU has
 /// them, chosen at run time; a scalar loop elsewhere, see [`RayMarcher::inner_loops`]);
-/// sample `s` of a ray lies at `start + s * inc` in f64, the same on every path.
+/// sample `s` of a ray lies at `start + s * inc` in f64, the same on every path; packets
+/// whose rays share the slabs' axis skip the corners across it.
 /// Two exact shortcuts: rays are first clipped to the box around the non-zero voxels (air
 /// outside it adds nothing), then each ray's leading and trailing samples in empty 8^3
 /// blocks more than a block away from the content are dropped (they read only zeros).
@@ -42,7 +52,8 @@ pub struct RayMarcher {
     /// box grown by one voxel (the reach of trilinear interpolation), within the volume box.
     content_lo: Vector3<f64>,
     content_hi: Vector3<f64>,
-    step_mm: f64,
+    /// The slab thickness per axis, voxels (the step fraction on every axis).
+    plane_step: [f64; 3],
     /// Per block of `BLOCK^3` padded voxels, the Chebyshev distance in blocks to the nearest
     /// block that is not empty (at most `MAX_BLOCK_DISTANCE`); 0 for a non-empty block. In an
     /// empty block every sample whose base voxel lies there reads only zeros (the block and
@@ -64,14 +75,12 @@ pub(crate) fn empty_reach(distance: u8) -> f64 {
 /// The cap of the empty-space distance map (in blocks).
 pub(crate) const MAX_BLOCK_DISTANCE: u8 = 16;
 
-/// The default step along rays as a fraction of the smallest voxel size: half a voxel. The
-/// step study of BENCHMARKS.md ("The marcher's step") found the chest CT's DRR as close to
-/// plastimatch's exact one from a quarter voxel (6.35e-3 relative RMS) to two voxels
-/// (6.39e-3), but registrations less accurate at larger steps (the demo at two voxels: one
-/// run of ten 0.47 mm from the truth; the end-to-end simplex test 0.28 mm at one voxel
-/// against 0.17 mm at half a voxel): the number of samples of a ray, and with it every
-/// sample's place, jumps as the pose moves, and the jumps grow with the step.
-pub const DEFAULT_STEP_FRACTION: f64 = 0.5;
+/// The default slab thickness, voxels: one, so that every sample lies on a plane of voxel
+/// centres (bilinear interpolation there, half the reads of a trilinear sample). The step
+/// study of BENCHMARKS.md ("The marcher's step") found the chest CT's DRR as close to
+/// plastimatch's exact one at half a voxel as at one (6.35e-3 relative RMS) and a little
+/// further at two (6.44e-3).
+pub const DEFAULT_STEP_FRACTION: f64 = 1.0;
 
 /// log2 of the block side of the empty-space map (8 voxels).
 const BLOCK_SHIFT: u32 = 3;
@@ -81,25 +90,63 @@ const BLOCK: usize = 1 << BLOCK_SHIFT;
 const Q_MAX: f64 = 65535.0;
 
 /// One ray set up for a packet: its samples are `start + s * inc` for `s` in `begin..end`
-/// (padded index space), each adding `mu * weight`.
-#[derive(Clone, Copy, Debug, Default)]
+/// (padded index space), each adding `mu * weight`, except the samples of slabs cut by the
+/// volume box (`partial`: sample, fraction of the slab crossed; `u32::MAX` for none), which
+/// add `mu * weight * fraction`.
+#[derive(Clone, Copy, Debug)]
 struct Lane {
     start: [f64; 3],
     inc: [f64; 3],
     begin: u32,
     end: u32,
     weight: f64,
+    partial: [(u32, f64); 2],
+    /// The axis the slabs cut.
+    axis: usize,
+}
+
+impl Default for Lane {
+    fn default() -> Self {
+        Self {
+            start: [0.0; 3],
+            inc: [0.0; 3],
+            begin: 0,
+            end: 0,
+            weight: 0.0,
+            partial: [(u32::MAX, 0.0); 2],
+            axis: 0,
+        }
+    }
+}
+
+/// The slabs a ray crosses: slab `c` (for `c` in `first..=last`, whole numbers) is the part
+/// of the volume whose coordinate on `axis` is within half a `spacing` of `sign * c *
+/// spacing`; `w0 .. w1` is the ray's clipped extent in slab numbers (`c` increases along the
+/// ray).
+#[derive(Clone, Copy, Debug)]
+struct Slabs {
+    axis: usize,
+    sign: f64,
+    spacing: f64,
+    first: f64,
+    last: f64,
+    w0: f64,
+    w1: f64,
 }
 
 impl RayMarcher {
-    /// A marcher over `volume` (mu in 1/mm) with the given step in mm, or by default
-    /// [`DEFAULT_STEP_FRACTION`] of the smallest voxel size. Fails on non-finite voxels or a
-    /// step that is not > 0.
-    pub fn new(volume: &Volume<f32>, step_mm: Option<f64>) -> Result<Self> {
+    /// A marcher over `volume` (mu in 1/mm) whose slabs are `step_fraction` voxels thick
+    /// (by default [`DEFAULT_STEP_FRACTION`], one voxel). Fails on non-finite voxels or a
+    /// fraction that is not > 0.
+    pub fn new(volume: &Volume<f32>, step_fraction: Option<f64>) -> Result<Self> {
         volume.check_finite()?;
-        let step_mm = step_mm.unwrap_or(DEFAULT_STEP_FRACTION * volume.grid.min_spacing_mm());
-        if !(step_mm.is_finite() && step_mm > 0.0) {
-            return Err(Error::invalid("step_mm", "a finite step > 0 mm", step_mm));
+        let step_fraction = step_fraction.unwrap_or(DEFAULT_STEP_FRACTION);
+        if !(step_fraction.is_finite() && step_fraction > 0.0) {
+            return Err(Error::invalid(
+                "step_fraction",
+                "a finite slab thickness > 0 voxels",
+                step_fraction,
+            ));
         }
         let (lo, hi) = volume
             .data
@@ -139,7 +186,7 @@ impl RayMarcher {
             q_zero,
             content_lo,
             content_hi,
-            step_mm,
+            plane_step: [step_fraction; 3],
             block_distance,
             block_dims,
             path: Path::Scalar,
@@ -175,9 +222,9 @@ impl RayMarcher {
         Some(self)
     }
 
-    /// The sampling step along rays, mm.
-    pub fn step_mm(&self) -> f64 {
-        self.step_mm
+    /// The slab thickness, voxels of the axis the slabs cut.
+    pub fn step_fraction(&self) -> f64 {
+        self.plane_step[0]
     }
 
     /// Bytes held: the padded 16-bit volume and the empty-space map.
@@ -198,31 +245,6 @@ impl RayMarcher {
             / self.block_distance.len().max(1) as f64
     }
 
-    /// The samples of one ray `source + t d` (`t` in `[0, 1]`, `|d| = d_len_mm` mm) that
-    /// fall in the content box: `(first, last, t0, dt, weight)` where the samples are
-    /// `t0 + (s + 0.5) dt` for `s` in `first..=last` and each adds `mu * weight`.
-    #[inline]
-    fn samples(
-        &self,
-        source: &Vector3<f64>,
-        d: &Vector3<f64>,
-        d_len_mm: f64,
-    ) -> Option<(f64, f64, f64, f64, f64)> {
-        let [nx, ny, nz] = self.grid.dims;
-        let box_lo = Vector3::repeat(-0.5);
-        let box_hi = Vector3::new(nx as f64 - 0.5, ny as f64 - 0.5, nz as f64 - 0.5);
-        let (t0, t1) = clip_to_box(source, d, &box_lo, &box_hi, 0.0, 1.0)?;
-        let length_mm = (t1 - t0) * d_len_mm;
-        let n = ceil(length_mm / self.step_mm).max(1.0);
-        let dt = (t1 - t0) / n;
-        // The samples are fixed by the whole clipped ray (so results do not depend on the
-        // content box); only those inside the content box are visited.
-        let (c0, c1) = clip_to_box(source, d, &self.content_lo, &self.content_hi, t0, t1)?;
-        let first = ceil((c0 - t0) / dt - 0.5).max(0.0);
-        let last = floor((c1 - t0) / dt - 0.5).min(n - 1.0);
-        (last >= first).then_some((first, last, t0, dt, length_mm / n))
-    }
-
     /// Samples per DRR: `(along the clipped rays, visited)`, visited being those in the
     /// content box less the leading and trailing ones in empty blocks, for benchmarks'
     /// samples-per-second figures.
@@ -232,16 +254,12 @@ impl RayMarcher {
         world_from_ct: &nalgebra::Isometry3<f64>,
     ) -> (u64, u64) {
         let rays = super::ViewRays::new(camera, world_from_ct, &self.grid);
-        let [nx, ny, nz] = self.grid.dims;
-        let box_hi = Vector3::new(nx as f64 - 0.5, ny as f64 - 0.5, nz as f64 - 0.5);
         let (mut all, mut visited) = (0u64, 0u64);
         for v in 0..camera.height() {
             for u in 0..camera.width() {
                 let (d, len) = rays.direction(u as f64, v as f64);
-                if let Some((t0, t1)) =
-                    clip_to_box(&rays.source, &d, &Vector3::repeat(-0.5), &box_hi, 0.0, 1.0)
-                {
-                    all += ((t1 - t0) * len / self.step_mm).ceil().max(1.0) as u64;
+                if let Some(slabs) = self.slabs(&rays.source, &d, &self.volume_box()) {
+                    all += (slabs.last - slabs.first + 1.0) as u64;
                 }
                 let lane = self.lane(&rays.source, &d, len);
                 visited += u64::from(lane.end - lane.begin);
@@ -250,22 +268,99 @@ impl RayMarcher {
         (all, visited)
     }
 
+    /// The volume's box in index space, `[-0.5, n - 0.5]` on each axis.
+    fn volume_box(&self) -> (Vector3<f64>, Vector3<f64>) {
+        let [nx, ny, nz] = self.grid.dims;
+        (
+            Vector3::repeat(-0.5),
+            Vector3::new(nx as f64 - 0.5, ny as f64 - 0.5, nz as f64 - 0.5),
+        )
+    }
+
+    /// The slabs of the ray `source + t d` (`t` in `[0, 1]`) that meet `bounds` (index
+    /// space), on the axis along which the ray moves fastest; `None` when it misses.
+    #[inline]
+    fn slabs(
+        &self,
+        source: &Vector3<f64>,
+        d: &Vector3<f64>,
+        bounds: &(Vector3<f64>, Vector3<f64>),
+    ) -> Option<Slabs> {
+        let (t0, t1) = clip_to_box(source, d, &bounds.0, &bounds.1, 0.0, 1.0)?;
+        let axis = (0..3)
+            .max_by(|&a, &b| d[a].abs().total_cmp(&d[b].abs()))
+            .unwrap_or(0);
+        let sign = if d[axis] < 0.0 { -1.0 } else { 1.0 };
+        let spacing = self.plane_step[axis];
+        if d[axis] == 0.0 || d[axis].is_nan() {
+            return None;
+        }
+        // The plane coordinate `w` (slab numbers, increasing along the ray) of a parameter t.
+        let w = |t: f64| sign * (source[axis] + t * d[axis]) / spacing;
+        let (w0, w1) = (w(t0), w(t1));
+        let (first, last) = (floor(w0 + 0.5), ceil(w1 - 0.5));
+        (last >= first).then_some(Slabs {
+            axis,
+            sign,
+            spacing,
+            first,
+            last,
+            w0,
+            w1,
+        })
+    }
+
     /// One ray `source + t d` (`t` in `[0, 1]`, `d_len_mm = |d|` in mm) set up for a packet:
-    /// its samples in the content box, less those at either end that lie in empty blocks.
+    /// its slabs in the content box, less those at either end that lie in empty blocks.
     fn lane(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> Lane {
-        let Some((first, last, t0, dt, weight)) = self.samples(source, d, d_len_mm) else {
+        // The slabs are those of the whole clipped ray (so results do not depend on the
+        // content box); only those meeting the content box are visited.
+        let Some(all) = self.slabs(source, d, &self.volume_box()) else {
             return Lane::default();
         };
-        // Sample s at t0 + (s + 0.5) dt; +1: index space of the padded volume, where every
-        // sample lies in [0.5, n + 0.5].
-        let start = source + d * (t0 + 0.5 * dt) + Vector3::repeat(1.0);
-        let inc = d * dt;
+        let Some(content) = self.slabs(source, d, &(self.content_lo, self.content_hi)) else {
+            return Lane::default();
+        };
+        let Slabs {
+            axis,
+            sign,
+            spacing,
+            ..
+        } = all;
+        let first = content.first.max(all.first);
+        let last = content.last.min(all.last);
+        if last < first {
+            return Lane::default();
+        }
+        // Sample s lies on the mid-plane of slab `first + s`: w = first + s. The plane's own
+        // coordinate is set exactly (a whole number of voxels for whole spacings), the others
+        // follow the ray; +1: index space of the padded volume.
+        let speed = d[axis].abs() / spacing;
+        let t_first = (sign * first * spacing - source[axis]) / d[axis];
+        let mut start = source + d * t_first + Vector3::repeat(1.0);
+        start[axis] = sign * first * spacing + 1.0;
+        let mut inc = d / speed;
+        inc[axis] = sign * spacing;
+        // A slab cut by the volume box counts the part of it the ray crosses.
+        let mut partial = [(u32::MAX, 0.0); 2];
+        if all.first == all.last {
+            partial[0] = (0, all.w1 - all.w0);
+        } else {
+            if first == all.first {
+                partial[0] = (0, all.first + 0.5 - all.w0);
+            }
+            if last == all.last {
+                partial[1] = ((last - first) as u32, all.w1 - (all.last - 0.5));
+            }
+        }
         let mut lane = Lane {
             start: [start.x, start.y, start.z],
             inc: [inc.x, inc.y, inc.z],
-            begin: first as u32,
-            end: last as u32 + 1,
-            weight,
+            begin: 0,
+            end: (last - first) as u32 + 1,
+            weight: d_len_mm / speed,
+            partial,
+            axis,
         };
         lane.begin = self.skip_empty(&lane, lane.begin, lane.end, 1);
         if lane.begin < lane.end {
@@ -333,10 +428,26 @@ impl RayMarcher {
             packet.begin[l] = lane.begin as f32;
             packet.end[l] = lane.end as f32;
         }
-        let sums = sum_packet_on(self.path, &self.voxels(), &packet);
+        // Whole slab thicknesses put every sample on a whole plane of its axis: if the rays
+        // share it, the packet loop skips the corners across it.
+        let mut axes = lanes.iter().filter(|l| l.begin < l.end).map(|l| l.axis);
+        let axis = axes.next();
+        let whole = self.plane_step[0].fract() == 0.0;
+        packet.flat_axis = axis.filter(|&a| whole && a > 0 && axes.all(|b| b == a));
+        let voxels = self.voxels();
+        let sums = sum_packet_on(self.path, &voxels, &packet);
         for ((x, lane), sum) in out.iter_mut().zip(lanes).zip(sums) {
-            let count = f64::from(lane.end - lane.begin);
-            *x = (lane.weight * self.scale * (sum as f64 - count * self.q_zero as f64)) as f32;
+            let mut total = sum as f64 - f64::from(lane.end - lane.begin) * self.q_zero as f64;
+            // The cut slabs' samples counted once in full by the packet: take off the part of
+            // the slab the ray does not cross.
+            for (s, fraction) in lane.partial {
+                if (lane.begin..lane.end).contains(&s) {
+                    let p = std::array::from_fn(|a| Self::position(lane, a, s));
+                    let q = trilinear_sample(&voxels, p) as f64 - self.q_zero as f64;
+                    total -= (1.0 - fraction) * q;
+                }
+            }
+            *x = (lane.weight * self.scale * total) as f32;
         }
     }
 }
@@ -665,6 +776,48 @@ mod tests {
         assert!(fast.empty_fraction() > 0.2, "{}", fast.empty_fraction());
         let slow = fast.clone().without_empty_space_skipping();
         crate::render::testing::assert_same_drrs(&fast, &slow, &v, 1e-6);
+    }
+
+    /// The samples are fixed to the volume, so a pose moved in tiny equal steps moves every
+    /// pixel by nearly equal increments: no pixel jumps where its ray gains or loses a sample
+    /// (equal steps along each ray, the marcher before slabs, shifted every sample of a ray
+    /// whose sample count changed).
+    #[test]
+    fn a_tiny_pose_change_moves_pixels_without_jumps() {
+        let vol = ball(48, 18.0);
+        let marcher = RayMarcher::new(&vol, None).unwrap();
+        let cam = CArm::new(850.0, 1020.0, 64, 64, 1.0)
+            .with_angles(20.0, 10.0)
+            .camera()
+            .unwrap();
+        let drr = |k: usize| {
+            let pose = Pose::new(
+                [0.3, -0.2, k as f64 * 1e-3, 1.0, 2.0, 0.5],
+                Point3::origin(),
+            );
+            render(
+                &marcher,
+                &cam,
+                &pose.world_from_ct(),
+                DrrValue::LineIntegral,
+            )
+            .data
+        };
+        let frames: Vec<Vec<f32>> = (0..=20).map(drr).collect();
+        let (mut steady, mut jump) = (0.0f64, 0.0f64);
+        for p in 0..frames[0].len() {
+            let steps: Vec<f64> = frames
+                .windows(2)
+                .map(|w| w[1][p] as f64 - w[0][p] as f64)
+                .collect();
+            let mean = steps.iter().sum::<f64>() / steps.len() as f64;
+            steady = steady.max(mean.abs());
+            jump = steps.iter().fold(jump, |m, s| m.max((s - mean).abs()));
+        }
+        // Increments differ where samples cross voxel boundaries (trilinear interpolation's
+        // kinks): 0.1 of the largest increment here; the marcher before slabs jumped by 1.35.
+        assert!(steady > 0.0);
+        assert!(jump <= 0.25 * steady, "jump {jump} against steady {steady}");
     }
 
     #[test]
