@@ -471,8 +471,9 @@ fn ceil(x: f64) -> f64 {
 /// baseline x86-64, which has no rounding instruction).
 #[inline]
 fn floor_index(p: f64) -> usize {
-    let t = p as usize;
-    t - usize::from(t as f64 > p)
+    // Through i64: baseline x86-64 converts f64 to i64 in one instruction, to u64 in several.
+    let t = p as i64;
+    (t - i64::from(t as f64 > p)).max(0) as usize
 }
 
 /// The empty-space map of a padded volume: block `b` is empty when every voxel a sample based
