@@ -77,7 +77,7 @@ pub struct DrrArgs {
     /// grid centre on the isocentre.
     #[arg(long)]
     pub ct_frame: bool,
-    /// Renderer: siddon (exact) or trilinear (step half the smallest voxel).
+    /// Renderer: siddon (exact) or trilinear (one sample per voxel slab along each ray).
     #[arg(long, default_value_t = RendererChoice::Siddon, value_parser = parse_text::<RendererChoice>)]
     pub renderer: RendererChoice,
     /// Write detected intensity I0 exp(-L) instead of the line integral L.

@@ -77,9 +77,10 @@ pub(crate) const MAX_BLOCK_DISTANCE: u8 = 16;
 
 /// The default slab thickness, voxels: one, so that every sample lies on a plane of voxel
 /// centres (bilinear interpolation there, half the reads of a trilinear sample). The step
-/// study of BENCHMARKS.md ("The marcher's step") found the chest CT's DRR as close to
-/// plastimatch's exact one at half a voxel as at one (6.35e-3 relative RMS) and a little
-/// further at two (6.44e-3).
+/// study of BENCHMARKS.md ("One sample per voxel slab") found the chest CT's DRR as close to
+/// plastimatch's exact one at one voxel as at a quarter (6.35e-3 relative RMS) and a little
+/// further at two (6.44e-3), but the demo's registrations less accurate at two (mean TRE
+/// 0.23 against 0.18 mm): two-voxel slabs skip every other plane.
 pub const DEFAULT_STEP_FRACTION: f64 = 1.0;
 
 /// log2 of the block side of the empty-space map (8 voxels).

@@ -25,7 +25,7 @@ crate::closed_choice! {
     /// Which renderer makes the DRRs (a closed choice).
     #[derive(Default)]
     pub enum RendererChoice as "renderer" {
-        /// [`RayMarcher`]: trilinear samples at a fixed step (midpoint rule). The default.
+        /// [`RayMarcher`]: trilinear samples, one per voxel slab along the ray (Joseph). The default.
         #[default]
         Trilinear = "trilinear",
         /// [`Siddon`]: the exact radiological path through the voxels.
