@@ -262,7 +262,7 @@ impl RayMarcher {
                 if let Some(slabs) = self.slabs(&rays.source, &d, &self.volume_box()) {
                     all += (slabs.last - slabs.first + 1.0) as u64;
                 }
-                let lane = self.lane(&rays.source, &d, len);
+                let lane = self.skipped_lane(&rays.source, &d, len);
                 visited += u64::from(lane.end - lane.begin);
             }
         }
@@ -312,7 +312,7 @@ impl RayMarcher {
     }
 
     /// One ray `source + t d` (`t` in `[0, 1]`, `d_len_mm = |d|` in mm) set up for a packet:
-    /// its slabs in the content box, less those at either end that lie in empty blocks.
+    /// its slabs in the content box.
     fn lane(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> Lane {
         // The slabs are those of the whole clipped ray (so results do not depend on the
         // content box); only those meeting the content box are visited.
@@ -354,7 +354,7 @@ impl RayMarcher {
                 partial[1] = ((last - first) as u32, all.w1 - (all.last - 0.5));
             }
         }
-        let mut lane = Lane {
+        Lane {
             start: [start.x, start.y, start.z],
             inc: [inc.x, inc.y, inc.z],
             begin: 0,
@@ -362,14 +362,56 @@ impl RayMarcher {
             weight: d_len_mm / speed,
             partial,
             axis,
-        };
-        lane.begin = self.skip_empty(&lane, lane.begin, lane.end, 1);
-        if lane.begin < lane.end {
-            // Sample `begin` is in a non-empty block, so the backward search stops there at
-            // the latest.
-            lane.end = self.skip_empty(&lane, lane.end - 1, lane.begin, -1) + 1;
         }
-        lane
+    }
+
+    /// [`Self::lane`] less the samples at either end that lie in far-empty blocks.
+    fn skipped_lane(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> Lane {
+        let mut lane = [self.lane(source, d, d_len_mm)];
+        self.skip_empty(&mut lane);
+        lane[0]
+    }
+
+    /// Drops each lane's leading, then trailing, samples that lie in far-empty blocks (see
+    /// [`Self::skip_step`]). The lanes' walks take a step each in turn: every step waits for
+    /// a load from the distance map, and the walks of different lanes are independent, so
+    /// the processor overlaps them (one lane's walk after another waits for each load).
+    fn skip_empty(&self, lanes: &mut [Lane]) {
+        for direction in [1, -1] {
+            let mut at = [0i64; LANES];
+            let mut to = [0i64; LANES];
+            let mut walking = [false; LANES];
+            for (l, lane) in lanes.iter().enumerate() {
+                // Going down, the walk stops at `begin` at the latest: the walk up stopped
+                // there in a non-empty block.
+                (at[l], to[l]) = if direction > 0 {
+                    (lane.begin.into(), lane.end.into())
+                } else {
+                    (i64::from(lane.end) - 1, lane.begin.into())
+                };
+                walking[l] = lane.begin < lane.end;
+            }
+            while walking.contains(&true) {
+                for (l, lane) in lanes.iter().enumerate() {
+                    if walking[l] {
+                        match self.skip_step(lane, at[l], to[l], direction) {
+                            Ok(next) => at[l] = next,
+                            Err(stop) => {
+                                at[l] = stop;
+                                walking[l] = false;
+                            }
+                        }
+                    }
+                }
+            }
+            for (l, lane) in lanes.iter_mut().enumerate() {
+                if direction > 0 {
+                    lane.begin = at[l] as u32;
+                } else if lane.begin < lane.end {
+                    lane.end = at[l] as u32 + 1;
+                }
+            }
+        }
     }
 
     /// The position of sample `s` of `lane` on `axis`: the packet loop's formula.
@@ -387,25 +429,30 @@ impl RayMarcher {
         (cell[0] >> BLOCK_SHIFT) + bx * ((cell[1] >> BLOCK_SHIFT) + by * (cell[2] >> BLOCK_SHIFT))
     }
 
-    /// From sample `from` towards `to` (`direction` +1 or -1, `to` excluded when going up),
-    /// the first sample within one block of a non-empty block; `to` when there is none.
+    /// One step of the walk from sample `s` of `lane` towards `to` (`direction` +1 or -1,
+    /// `to` excluded when going up): `Err(s)` if `s` is within one block of a non-empty
+    /// block, `Err(to)` if the walk passes `to`, else `Ok` with the next sample to look at.
     /// Samples further from the content are jumped by the distance map, many blocks at a
     /// time; the block next to the content is left to the packet loop (its samples read
     /// zeros, and stepping it exactly would cost more per ray than tracing it does).
-    fn skip_empty(&self, lane: &Lane, from: u32, to: u32, direction: i64) -> u32 {
-        let mut s = from as i64;
-        let to = to as i64;
+    #[inline]
+    fn skip_step(&self, lane: &Lane, s: i64, to: i64, direction: i64) -> Result<i64, i64> {
         let done = |s: i64| if direction > 0 { s >= to } else { s < to };
-        let fastest = lane.inc.iter().fold(0.0f64, |m, &i| m.max(i.abs()));
-        while !done(s) {
-            let distance = self.block_distance[self.block_of(lane, s as u32)];
-            if distance <= 1 {
-                return s as u32;
-            }
-            let left = if direction > 0 { to - s } else { s - to + 1 };
-            s += direction * ((empty_reach(distance) / fastest) as i64).clamp(1, left);
+        if done(s) {
+            return Err(to);
         }
-        to as u32
+        let distance = self.block_distance[self.block_of(lane, s as u32)];
+        if distance <= 1 {
+            return Err(s);
+        }
+        let fastest = lane.inc.iter().fold(0.0f64, |m, &i| m.max(i.abs()));
+        let left = if direction > 0 { to - s } else { s - to + 1 };
+        let next = s + direction * ((empty_reach(distance) / fastest) as i64).clamp(1, left);
+        if done(next) {
+            Err(to)
+        } else {
+            Ok(next)
+        }
     }
 
     /// The packet loop's view of the volume.
@@ -558,7 +605,7 @@ impl Renderer for RayMarcher {
 
     fn trace(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32 {
         let mut out = [0.0];
-        self.trace_lanes(&[self.lane(source, d, d_len_mm)], &mut out);
+        self.trace_lanes(&[self.skipped_lane(source, d, d_len_mm)], &mut out);
         out[0]
     }
 
@@ -581,7 +628,7 @@ impl RayMarcher {
         out: &mut [f32],
     ) {
         for (c, out) in out.chunks_mut(LANES).enumerate() {
-            let lanes: [Lane; LANES] = std::array::from_fn(|l| {
+            let mut lanes: [Lane; LANES] = std::array::from_fn(|l| {
                 if l < out.len() {
                     let (u, v) = pixel(c * LANES + l);
                     let (d, len) = rays.direction(u as f64, v as f64);
@@ -590,6 +637,7 @@ impl RayMarcher {
                     Lane::default()
                 }
             });
+            self.skip_empty(&mut lanes[..out.len()]);
             self.trace_lanes(&lanes[..out.len()], out);
         }
     }
