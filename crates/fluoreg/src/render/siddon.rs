@@ -123,20 +123,22 @@ impl Siddon {
         let mut packet = WalkPacket::default();
         let dims = self.grid.dims;
         let stride = [1i64, dims[0] as i64, (dims[0] * dims[1]) as i64];
+        // Each ray clipped to the content box, then its far-empty ends dropped.
+        let mut clipped = [None; WALK_LANES];
         for (l, (source, d, _)) in rays.iter().enumerate() {
             let s = source + Vector3::repeat(0.5);
-            let Some((t0, t1)) = clip_to_box(&s, d, &self.content_lo, &self.content_hi, 0.0, 1.0)
-            else {
+            clipped[l] = clip_to_box(&s, d, &self.content_lo, &self.content_hi, 0.0, 1.0)
+                .map(|(t0, t1)| (s, *d, t0, t1));
+        }
+        let skipped = self.skip_far_blocks(&clipped);
+        for (l, (ray, (t0, t1))) in clipped.iter().zip(skipped).enumerate() {
+            let Some((s, d, _, _)) = ray else {
                 continue;
             };
-            let (t0, t1) = (
-                self.skip_far_blocks(&s, d, t0, t1, 1.0),
-                self.skip_far_blocks(&s, d, t1, t0, -1.0),
-            );
             if t0 >= t1 {
                 continue;
             }
-            let w = self.walk_start(&s, d, t0, t1);
+            let w = self.walk_start(s, d, t0, t1);
             packet.t[l] = t0;
             packet.t1[l] = t1;
             packet.n[l] = w.n as i64;
@@ -153,32 +155,55 @@ impl Siddon {
         }
     }
 
-    /// From parameter `t` towards `to` (`direction` +1 or -1), the first parameter within a
-    /// block of a non-empty block (`to` when there is none), jumping by the distance map: a
-    /// block at distance `D` has only empty blocks within `D - 1` blocks of it on every
-    /// axis. Face coordinates `s + t d`.
-    fn skip_far_blocks(
-        &self,
-        s: &Vector3<f64>,
-        d: &Vector3<f64>,
-        mut t: f64,
-        to: f64,
-        direction: f64,
-    ) -> f64 {
-        let fastest = d.abs().max();
+    /// For each clipped ray `(s, d, t0, t1)` (face coordinates `s + t d`), the part `(t0', t1')`
+    /// left when its ends far from any content are dropped: from each end, the first
+    /// parameter within a block of a non-empty block (the other end when there is none),
+    /// jumping by the distance map (a block at distance `D` has only empty blocks within
+    /// `D - 1` blocks of it on every axis). The rays' walks take a step each in turn: every
+    /// step waits for a load from the map, and the walks are independent, so the processor
+    /// overlaps them.
+    fn skip_far_blocks(&self, rays: &[Option<ClippedRay>; WALK_LANES]) -> [(f64, f64); WALK_LANES] {
         let [bx, by, _] = self.block_dims;
         let dims = self.grid.dims;
-        while (to - t) * direction > 0.0 {
-            let block: [usize; 3] = std::array::from_fn(|a| {
-                ((s[a] + d[a] * t).max(0.0) as usize).min(dims[a] - 1) >> BLOCK_SHIFT
-            });
-            let distance = self.block_distance[block[0] + bx * (block[1] + by * block[2])];
-            if distance <= 1 {
-                return t;
+        let mut ends = [(0.0, 0.0); WALK_LANES];
+        for (l, ray) in rays.iter().enumerate() {
+            if let Some((_, _, t0, t1)) = ray {
+                ends[l] = (*t0, *t1);
             }
-            t += direction * super::march::empty_reach(distance) / fastest;
         }
-        to
+        for direction in [1.0, -1.0] {
+            let mut walking = rays.map(|r| r.is_some());
+            while walking.contains(&true) {
+                for (l, ray) in rays.iter().enumerate() {
+                    let Some((s, d, t0, t1)) = ray else {
+                        continue;
+                    };
+                    if !walking[l] {
+                        continue;
+                    }
+                    let (t, to) = if direction > 0.0 {
+                        (&mut ends[l].0, *t1)
+                    } else {
+                        (&mut ends[l].1, *t0)
+                    };
+                    if (to - *t) * direction <= 0.0 {
+                        *t = to;
+                        walking[l] = false;
+                        continue;
+                    }
+                    let block: [usize; 3] = std::array::from_fn(|a| {
+                        ((s[a] + d[a] * *t).max(0.0) as usize).min(dims[a] - 1) >> BLOCK_SHIFT
+                    });
+                    let distance = self.block_distance[block[0] + bx * (block[1] + by * block[2])];
+                    if distance <= 1 {
+                        walking[l] = false;
+                    } else {
+                        *t += direction * super::march::empty_reach(distance) / d.abs().max();
+                    }
+                }
+            }
+        }
+        ends
     }
 
     /// Voxel visits per DRR (face crossings plus one per ray, within the content box):
@@ -435,6 +460,10 @@ impl Siddon {
         }
     }
 }
+
+/// A ray clipped to the content box: `(s, d, t0, t1)`, its points `s + t d` (face
+/// coordinates) for `t` in `t0 .. t1`.
+type ClippedRay = (Vector3<f64>, Vector3<f64>, f64, f64);
 
 #[cfg(test)]
 mod tests {
