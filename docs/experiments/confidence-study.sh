@@ -2,7 +2,7 @@
 # The confidence calibration (docs/confidence.md): experiments with starts large enough to fail,
 # DRR targets and realistic ones, two views and one, on the phantom and the chest CT.
 # Run from the repository root: FLUOREG_DATA=../shared/data bash docs/experiments/confidence-study.sh
-# A finished folder is skipped; an interrupted one resumes. About 25 minutes on 2 cores.
+# A finished folder is skipped; an interrupted one resumes. About 20 minutes on 2 cores (2026-12-16, the slab marcher).
 # FLUOREG overrides the binary (default: cargo run --release).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -21,6 +21,11 @@ run confidence-phantom-two-view two-view --runs 100 --optimizers simplex,mrf \
 run confidence-chest-two-view two-view --volume "$CHEST" --volume-downsample 1 --runs 100 \
     --optimizers simplex --max-translation-mm 120 --max-rotation-deg 45 --seed 7
 run confidence-phantom-one-view one-view --runs 60 --optimizers simplex,mrf
+# Noisier DRR targets (30 and 50 % uniform noise), the issue's other case for the sd's scale.
+run confidence-phantom-two-view-noise-30 two-view --runs 30 --optimizers simplex,mrf \
+    --noise 0.3 --seed 13
+run confidence-phantom-two-view-noise-50 two-view --runs 30 --optimizers simplex,mrf \
+    --noise 0.5 --seed 17
 # Realistic targets (docs/realistic-xrays.md): the default measure, the measure whose MRF
 # runs end in false minima (grad-ncc), and the one-view protocol.
 R=(--targets realistic --seed 11)
