@@ -7,6 +7,7 @@
 //! Renderers work in the volume's continuous index space: [`ViewRays`] transforms the camera's
 //! rays there once per pose, so the inner loop steps a ray with additions only.
 
+mod empty_space;
 mod lanes;
 pub mod march;
 pub mod siddon;

@@ -2,6 +2,7 @@
 
 use nalgebra::Vector3;
 
+use super::empty_space::{block_distances, empty_reach, BLOCK, BLOCK_SHIFT};
 use super::lanes::{walk_packet_on, Path, WalkPacket, WALK_LANES};
 use super::{Renderer, ViewRays};
 use crate::error::Result;
@@ -30,7 +31,7 @@ pub struct Siddon {
     /// Per block of `BLOCK^3` voxels: all zero, so the walk jumps over it.
     empty_blocks: Vec<bool>,
     /// Per block, the Chebyshev distance in blocks to the nearest non-empty one (see
-    /// [`super::march::block_distances`]): the packet walk starts and ends each ray within a
+    /// [`block_distances`]): the packet walk starts and ends each ray within a
     /// block of the content.
     block_distance: Vec<u8>,
     block_dims: [usize; 3],
@@ -48,10 +49,6 @@ struct WalkStart {
     n: isize,
     left: [isize; 3],
 }
-
-/// log2 of the block side of the empty-space map (8 voxels).
-const BLOCK_SHIFT: u32 = 3;
-const BLOCK: usize = 1 << BLOCK_SHIFT;
 
 impl Siddon {
     /// A Siddon renderer over `volume` (mu in 1/mm). Fails on non-finite voxels.
@@ -81,7 +78,7 @@ impl Siddon {
             data: crate::limits::try_copy(&volume.data, "Siddon's volume")?,
             content_lo,
             content_hi,
-            block_distance: super::march::block_distances(&empty, block_dims),
+            block_distance: block_distances(&empty, block_dims),
             empty_blocks: empty,
             block_dims,
             path: Path::Scalar,
@@ -198,7 +195,7 @@ impl Siddon {
                     if distance <= 1 {
                         walking[l] = false;
                     } else {
-                        *t += direction * super::march::empty_reach(distance) / d.abs().max();
+                        *t += direction * empty_reach(distance) / d.abs().max();
                     }
                 }
             }

@@ -1,0 +1,292 @@
+//! The trilinear marcher's tests: chords of known length, exact boxes, batches, empty-space
+//! skipping, negative values and pose changes.
+
+use super::*;
+use crate::geometry::{CArm, Pose};
+use crate::render::{render, render_batch, DrrValue};
+use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Vector3};
+
+const MU: f32 = 0.02;
+
+/// A ball of radius `r` mm, partial-volume edges, in a grid of 1 mm voxels.
+fn ball(n: usize, r: f64) -> Volume<f32> {
+    let g = Grid3::centred([n; 3], Vector3::repeat(1.0)).unwrap();
+    let mut data = vec![0.0; g.len()];
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let p = g.point_from_index(&Vector3::new(i as f64, j as f64, k as f64));
+                let w = (0.5 - (p.coords.norm() - r)).clamp(0.0, 1.0);
+                data[g.linear_index(i, j, k)] = MU * w as f32;
+            }
+        }
+    }
+    Volume::new(g, data).unwrap()
+}
+
+fn uniform_box(dims: [usize; 3], direction: Matrix3<f64>) -> Volume<f32> {
+    let mut g = Grid3::centred(dims, Vector3::repeat(1.0)).unwrap();
+    g.direction = direction;
+    g.origin_mm = -(direction
+        * Vector3::new(
+            (dims[0] - 1) as f64 * 0.5,
+            (dims[1] - 1) as f64 * 0.5,
+            (dims[2] - 1) as f64 * 0.5,
+        ));
+    Volume::new(g.clone(), vec![MU; g.len()]).unwrap()
+}
+
+#[test]
+fn ball_chords_central_and_oblique_within_one_percent() {
+    let r = 25.0;
+    let vol = ball(64, r);
+    let marcher = RayMarcher::new(&vol, None).unwrap();
+    // Magnification 1020 / 850 = 1.2: pixel offset k (1 mm pixels) is k / 1.2 mm at the
+    // isocentre; the ray passes the ball's centre at about that distance.
+    // Straight (AP) and tilted views: the tilted one crosses the voxel grid diagonally.
+    // Rays stay within 0.8 r of the centre: grazing rays within a voxel or two of the
+    // surface see the voxelised surface itself and differ by a few percent.
+    for (primary, secondary) in [(0.0, 0.0), (35.0, 20.0), (-60.0, -45.0)] {
+        let cam = CArm::new(850.0, 1020.0, 81, 81, 1.0)
+            .with_angles(primary, secondary)
+            .camera()
+            .unwrap();
+        let drr = render(
+            &marcher,
+            &cam,
+            &Isometry3::identity(),
+            DrrValue::LineIntegral,
+        );
+        for (u, v) in [(40, 40), (55, 40), (40, 62), (52, 52), (25, 30), (60, 47)] {
+            let (o, d) = cam.ray_through_pixel(u as f64, v as f64);
+            let dist = (Point3::origin() - o).cross(&d).norm() / d.norm();
+            assert!(dist < 0.8 * r, "test ray too close to the surface");
+            let expected = MU as f64 * 2.0 * (r * r - dist * dist).sqrt();
+            let got = drr.get(u, v) as f64;
+            assert!(
+                (got - expected).abs() <= 0.01 * expected,
+                "view ({primary}, {secondary}) pixel ({u}, {v}): {got} vs {expected}"
+            );
+        }
+    }
+    let cam = CArm::new(850.0, 1020.0, 81, 81, 1.0).camera().unwrap();
+    let drr = render(
+        &marcher,
+        &cam,
+        &Isometry3::identity(),
+        DrrValue::LineIntegral,
+    );
+    // A ray that misses the ball (but crosses the volume) gives 0; one outside the box too.
+    assert!(drr.get(0, 0) < 1e-6);
+    let wide = CArm::new(850.0, 1020.0, 400, 3, 1.0).camera().unwrap();
+    let drr = render(
+        &marcher,
+        &wide,
+        &Isometry3::identity(),
+        DrrValue::LineIntegral,
+    );
+    assert_eq!(drr.get(0, 1), 0.0);
+}
+
+#[test]
+fn box_chords_are_exact_for_oblique_rays_poses_and_directions() {
+    let vol = uniform_box([40, 30, 20], Matrix3::identity());
+    let marcher = RayMarcher::new(&vol, Some(0.7)).unwrap();
+    let cam = CArm::new(850.0, 1020.0, 41, 41, 0.5).camera().unwrap();
+    let drr = render(
+        &marcher,
+        &cam,
+        &Isometry3::identity(),
+        DrrValue::LineIntegral,
+    );
+    for (u, v) in [(20, 20), (0, 0), (40, 13), (33, 40)] {
+        // The ray crosses the two y faces (y = -15, 15) with x, z inside the box.
+        let (_, d) = cam.ray_through_pixel(u as f64, v as f64);
+        let expected = MU as f64 * 30.0 * d.norm() / d.y.abs();
+        let got = drr.get(u, v) as f64;
+        assert!(
+            (got - expected).abs() < 1e-5 * expected,
+            "{got} vs {expected}"
+        );
+    }
+    // Rotated 30 degrees about z: the central ray crosses the 40 x 30 rectangle obliquely,
+    // chord = min(40 / sin 30, 30 / cos 30) = 34.641 mm.
+    let pose = Pose::new([0.0, 0.0, 0.0, 0.0, 0.0, 30.0], Point3::origin());
+    let centre_px = |m: &RayMarcher, p: &Isometry3<f64>| {
+        render(m, &cam, p, DrrValue::LineIntegral).get(20, 20) as f64
+    };
+    let got = centre_px(&marcher, &pose.world_from_ct());
+    let expected = MU as f64 * 30.0 / 30f64.to_radians().cos();
+    assert!(
+        (got - expected).abs() < 1e-5 * expected,
+        "{got} vs {expected}"
+    );
+    // The same box written with a rotated direction matrix renders like the rotated pose.
+    let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), 30f64.to_radians());
+    let tilted = RayMarcher::new(&uniform_box([40, 30, 20], rot.into_inner()), Some(0.7)).unwrap();
+    let a = render(
+        &tilted,
+        &cam,
+        &Isometry3::identity(),
+        DrrValue::LineIntegral,
+    );
+    let b = render(
+        &marcher,
+        &cam,
+        &pose.world_from_ct(),
+        DrrValue::LineIntegral,
+    );
+    let max_diff = a
+        .data
+        .iter()
+        .zip(&b.data)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max);
+    assert!(max_diff < 1e-4, "{max_diff}");
+}
+
+#[test]
+fn batch_matches_single_renders_and_intensity_is_beer_lambert() {
+    let vol = ball(32, 12.0);
+    let marcher = RayMarcher::new(&vol, None).unwrap();
+    let cam = CArm::new(850.0, 1020.0, 24, 20, 2.0).camera().unwrap();
+    let poses: Vec<Isometry3<f64>> = (0..5)
+        .map(|i| {
+            Pose::new(
+                [i as f64, 0.0, -(i as f64), 0.0, 3.0 * i as f64, 0.0],
+                Point3::origin(),
+            )
+            .world_from_ct()
+        })
+        .collect();
+    let batch = render_batch(&marcher, &cam, &poses, DrrValue::LineIntegral);
+    for (p, img) in poses.iter().zip(&batch) {
+        assert_eq!(img, &render(&marcher, &cam, p, DrrValue::LineIntegral));
+    }
+    let intensity = render(
+        &marcher,
+        &cam,
+        &poses[0],
+        DrrValue::Intensity { i0: 1000.0 },
+    );
+    for (i, l) in intensity.data.iter().zip(&batch[0].data) {
+        assert!((i - 1000.0 * (-l).exp()).abs() < 1e-3);
+    }
+}
+
+#[test]
+fn empty_space_skipping_changes_no_pixel() {
+    let v = crate::render::testing::thresholded_phantom(1);
+    let fast = RayMarcher::new(&v, None).unwrap();
+    assert!(fast.empty_fraction() > 0.2, "{}", fast.empty_fraction());
+    let slow = fast.clone().without_empty_space_skipping();
+    crate::render::testing::assert_same_drrs(&fast, &slow, &v, 1e-6);
+}
+
+/// The samples are fixed to the volume, so a pose moved in tiny equal steps moves every
+/// pixel by nearly equal increments: no pixel jumps where its ray gains or loses a sample
+/// (equal steps along each ray, the marcher before slabs, shifted every sample of a ray
+/// whose sample count changed).
+#[test]
+fn a_tiny_pose_change_moves_pixels_without_jumps() {
+    let vol = ball(48, 18.0);
+    let marcher = RayMarcher::new(&vol, None).unwrap();
+    let cam = CArm::new(850.0, 1020.0, 64, 64, 1.0)
+        .with_angles(20.0, 10.0)
+        .camera()
+        .unwrap();
+    let drr = |k: usize| {
+        let pose = Pose::new(
+            [0.3, -0.2, k as f64 * 1e-3, 1.0, 2.0, 0.5],
+            Point3::origin(),
+        );
+        render(
+            &marcher,
+            &cam,
+            &pose.world_from_ct(),
+            DrrValue::LineIntegral,
+        )
+        .data
+    };
+    let frames: Vec<Vec<f32>> = (0..=20).map(drr).collect();
+    let (mut steady, mut jump) = (0.0f64, 0.0f64);
+    for p in 0..frames[0].len() {
+        let steps: Vec<f64> = frames
+            .windows(2)
+            .map(|w| w[1][p] as f64 - w[0][p] as f64)
+            .collect();
+        let mean = steps.iter().sum::<f64>() / steps.len() as f64;
+        steady = steady.max(mean.abs());
+        jump = steps.iter().fold(jump, |m, s| m.max((s - mean).abs()));
+    }
+    // Increments differ where samples cross voxel boundaries (trilinear interpolation's
+    // kinks): 0.1 of the largest increment here; the marcher before slabs jumped by 1.35.
+    assert!(steady > 0.0);
+    assert!(jump <= 0.25 * steady, "jump {jump} against steady {steady}");
+}
+
+/// The 16-bit volume with a zero offset: negative values (a library user's volume need
+/// not be mu >= 0) and a mix of signs render as their f32 values would, to the
+/// quantisation step.
+#[test]
+fn negative_and_mixed_values_render_through_the_zero_offset() {
+    let negative = {
+        let mut v = uniform_box([40, 30, 20], Matrix3::identity());
+        v.data.iter_mut().for_each(|x| *x = -*x);
+        v
+    };
+    let cam = CArm::new(850.0, 1020.0, 41, 41, 0.5).camera().unwrap();
+    let drr = render(
+        &RayMarcher::new(&negative, Some(0.7)).unwrap(),
+        &cam,
+        &Isometry3::identity(),
+        DrrValue::LineIntegral,
+    );
+    let (_, d) = cam.ray_through_pixel(20.0, 20.0);
+    let expected = -(MU as f64) * 30.0 * d.norm() / d.y.abs();
+    let got = drr.get(20, 20) as f64;
+    assert!(
+        (got - expected).abs() < 1e-5 * expected.abs(),
+        "{got} vs {expected}"
+    );
+    // Half the box negative, half positive: the two halves' chords cancel on rays through
+    // the middle of both, and each half alone gives its own sign.
+    let mut mixed = uniform_box([40, 30, 20], Matrix3::identity());
+    for k in 0..20 {
+        for j in 0..30 {
+            for i in 0..20 {
+                let n = mixed.grid.linear_index(i, j, k);
+                mixed.data[n] = -MU;
+            }
+        }
+    }
+    let marcher = RayMarcher::new(&mixed, Some(0.7)).unwrap();
+    let siddon = crate::render::Siddon::new(&mixed).unwrap();
+    let a = render(
+        &marcher,
+        &cam,
+        &Isometry3::identity(),
+        DrrValue::LineIntegral,
+    );
+    let b = render(
+        &siddon,
+        &cam,
+        &Isometry3::identity(),
+        DrrValue::LineIntegral,
+    );
+    for (u, v) in [(5, 20), (35, 20), (10, 3), (30, 38)] {
+        let (x, y) = (a.get(u, v), b.get(u, v));
+        assert!(
+            x.signum() == y.signum() && (x - y).abs() < 1e-4,
+            "({u}, {v}): {x} vs {y}"
+        );
+    }
+}
+
+#[test]
+fn bad_volumes_and_steps_are_refused() {
+    let mut vol = ball(8, 2.0);
+    assert!(RayMarcher::new(&vol, Some(0.0)).is_err());
+    vol.data[3] = f32::NAN;
+    assert!(RayMarcher::new(&vol, None).is_err());
+}
