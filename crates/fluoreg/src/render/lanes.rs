@@ -36,17 +36,56 @@ impl Voxels<'_> {
     }
 }
 
+/// A position on one axis in voxels, fixed point: `value / 2^32` (32 bits of fraction,
+/// a signed 32-bit whole part). Sample `s` of a ray is `start + s * inc`, exact in integers
+/// on every path, and its cell and weight come from the two halves of the number: fewer
+/// instructions per sample than in f64, and exact, unlike f32 (an f32 position a few hundred
+/// voxels in is off by up to 3e-5 voxel, which makes the DRR move in steps as the pose moves
+/// smoothly, enough to stall the simplex's last steps; here a step's rounding, 2^-32 voxel,
+/// moves sample 1000 by 2e-7 voxel).
+pub(crate) type Fixed = i64;
+
+/// `x` voxels as [`Fixed`], truncated; NaN gives 0, |x| >= 2^31 saturates (such a lane's
+/// samples are clamped into the volume by every path).
+#[inline]
+pub(crate) fn to_fixed(x: f64) -> Fixed {
+    (x * FIXED_ONE) as i64
+}
+
+/// A [`Fixed`] position in voxels (exact).
+#[inline]
+pub(crate) fn from_fixed(p: Fixed) -> f64 {
+    p as f64 / FIXED_ONE
+}
+
+/// Sample `s` of the axis `start + s * inc` (wrapping, as the SIMD paths' integer adds).
+#[inline]
+pub(crate) fn fixed_at(start: Fixed, inc: Fixed, s: i64) -> Fixed {
+    start.wrapping_add(s.wrapping_mul(inc))
+}
+
+/// One voxel in [`Fixed`] units.
+const FIXED_ONE: f64 = 4294967296.0;
+
+/// The interpolation weight of a [`Fixed`] position: its fraction truncated to 24 bits (every
+/// path converts the same 24-bit integer to f32 exactly, then scales it by `2^-24`).
+#[inline]
+fn fixed_weight(p: Fixed) -> f32 {
+    ((p as u32) >> 8) as f32 * WEIGHT_UNIT
+}
+
+/// `2^-24`: one unit of [`fixed_weight`]'s integer.
+const WEIGHT_UNIT: f32 = 1.0 / 16777216.0;
+
 /// The samples of [`LANES`] rays: lane `l`'s sample `s` (for `s` from `begin[l]` while
-/// `s < end[l]`, whole numbers held as f32) lies at `start + s * inc` (in f64) in the padded
-/// volume's index space. A lane with `begin == end` has no samples.
+/// `s < end[l]`, whole numbers held as f32) lies at `start + s * inc` in the padded volume's
+/// index space, in [`Fixed`] point. A lane with `begin == end` has no samples.
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct Packet {
-    /// Per axis, per lane: the position of sample 0 (f64: an f32 position of a voxel a few
-    /// hundred voxels in is off by up to 3e-5 voxel, which makes the DRR move in steps as
-    /// the pose moves smoothly, enough to stall the simplex's last steps).
-    pub start: [[f64; LANES]; 3],
+    /// Per axis, per lane: the position of sample 0.
+    pub start: [[Fixed; LANES]; 3],
     /// Per axis, per lane: the step between samples.
-    pub inc: [[f64; LANES]; 3],
+    pub inc: [[Fixed; LANES]; 3],
     /// Per lane: the first sample.
     pub begin: [f32; LANES],
     /// Per lane: one past the last sample.
@@ -184,7 +223,8 @@ pub(crate) fn sum_packet_scalar(voxels: &Voxels, packet: &Packet) -> [f32; LANES
     for (l, sum) in sums.iter_mut().enumerate() {
         let mut s = packet.begin[l];
         while s < packet.end[l] {
-            let p = std::array::from_fn(|a| packet.start[a][l] + s as f64 * packet.inc[a][l]);
+            let p =
+                std::array::from_fn(|a| fixed_at(packet.start[a][l], packet.inc[a][l], s as i64));
             *sum += trilinear_sample(voxels, p);
             s += 1.0;
         }
@@ -192,21 +232,17 @@ pub(crate) fn sum_packet_scalar(voxels: &Voxels, packet: &Packet) -> [f32; LANES
     sums
 }
 
-/// The trilinear interpolation of `voxels` at `p` (padded index space), in the voxels' units,
-/// with the packet loops' formula and order; a position outside reads some voxel inside.
-pub(crate) fn trilinear_sample(voxels: &Voxels, p: [f64; 3]) -> f32 {
+/// The trilinear interpolation of `voxels` at `p` (padded index space, [`Fixed`]), in the
+/// voxels' units, with the packet loops' formula and order; a position outside reads some
+/// voxel inside.
+pub(crate) fn trilinear_sample(voxels: &Voxels, p: [Fixed; 3]) -> f32 {
     let last = voxels.last_base() as i64;
     let (sy, sz) = (voxels.sy, voxels.sz);
     let data = voxels.data;
     let pair = |b: usize| (data[b] as f32, data[b + 1] as f32);
     let lerp = |(a, b): (f32, f32), w: f32| a + w * (b - a);
-    let mut cell = [0.0f64; 3];
-    let mut w = [0.0f32; 3];
-    for a in 0..3 {
-        cell[a] = p[a].floor();
-        w[a] = (p[a] - cell[a]) as f32;
-    }
-    let b = base_index(cell, sy, sz).clamp(0, last) as usize;
+    let w = p.map(fixed_weight);
+    let b = base_index(p.map(|x| x >> 32), sy, sz).clamp(0, last) as usize;
     let c00 = lerp(pair(b), w[0]);
     let c10 = lerp(pair(b + sy), w[0]);
     let c01 = lerp(pair(b + sz), w[0]);
@@ -216,12 +252,84 @@ pub(crate) fn trilinear_sample(voxels: &Voxels, p: [f64; 3]) -> f32 {
     lerp((c0, c1), w[2])
 }
 
-/// `i + j sy + k sz` for a sample's cell (whole coordinates), saturating; NaN counts as 0. For positions inside the volume it is the AVX2 path's index; outside it both paths
-/// clamp to some index inside the slice (not always the same one).
-fn base_index(cell: [f64; 3], sy: usize, sz: usize) -> i64 {
-    let [i, j, k] = cell.map(|c| c as i64);
+/// `i + j sy + k sz` for a sample's cell (whole coordinates), saturating. For positions
+/// inside the volume it is the SIMD paths' index; outside it every path clamps to some index
+/// inside the slice (not always the same one).
+fn base_index(cell: [i64; 3], sy: usize, sz: usize) -> i64 {
+    let [i, j, k] = cell;
     i.saturating_add(j.saturating_mul(sy as i64))
         .saturating_add(k.saturating_mul(sz as i64))
+}
+
+/// Per axis, per lane: the position of the lane's first sample, `start + begin * inc`.
+fn first_positions(packet: &Packet) -> [[Fixed; LANES]; 3] {
+    std::array::from_fn(|a| {
+        std::array::from_fn(|l| {
+            fixed_at(packet.start[a][l], packet.inc[a][l], packet.begin[l] as i64)
+        })
+    })
+}
+
+/// The packet loop's steps over `lanes`: the longest lane's sample count.
+fn step_count(packet: &Packet, lanes: std::ops::Range<usize>) -> usize {
+    lanes
+        .map(|l| (packet.end[l] - packet.begin[l]).max(0.0))
+        .fold(0.0f32, f32::max) as usize
+}
+
+/// Samples ahead that the packet loops prefetch. A packet's samples on consecutive planes
+/// are a row or a slice apart in memory, further than the hardware prefetchers look, so
+/// each sample waited for its cache lines (about 70 cycles per gather, most of the loop's
+/// time); fetching the lines of the sample this far ahead overlaps those waits. 8 was the
+/// fastest of 4 to 24 on the chest CT (BENCHMARKS.md, "Prefetching ahead").
+const PREFETCH_STEPS: isize = 8;
+
+/// Where a packet with a flat axis will read [`PREFETCH_STEPS`] samples on: the flat axis's
+/// stride times its step (lane 0's; the lanes of a packet go the same way in practice, and
+/// a wrong guess only costs a useless fetch), and the other corner row's offset.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy, Debug)]
+struct Prefetch {
+    ahead: isize,
+    across: isize,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Prefetch {
+    fn new<const FLAT: usize>(voxels: &Voxels, packet: &Packet) -> Self {
+        let (along, across) = match FLAT {
+            1 => (voxels.sy, voxels.sz),
+            2 => (voxels.sz, voxels.sy),
+            _ => {
+                return Self {
+                    ahead: 0,
+                    across: 0,
+                }
+            }
+        };
+        let step = (packet.inc[FLAT][0] >> 32) as isize;
+        Self {
+            ahead: PREFETCH_STEPS * step * along as isize,
+            across: across as isize,
+        }
+    }
+
+    /// Asks for the cache lines of the two corner rows that the sample based at `base` will
+    /// read [`PREFETCH_STEPS`] on.
+    #[inline]
+    fn fetch(self, voxels: &Voxels, base: i32) {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        // `wrapping_offset`: the address may lie outside the slice; it is never dereferenced.
+        let at = voxels
+            .data
+            .as_ptr()
+            .wrapping_offset(base as isize + self.ahead);
+        for p in [at, at.wrapping_offset(self.across)] {
+            // SAFETY: a prefetch is a hint that reads nothing into the program and cannot
+            // fault, whatever the address.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(p.cast()) };
+        }
+    }
 }
 
 /// Rays per Siddon packet: one AVX-512 register of f64.
@@ -304,7 +412,10 @@ pub(crate) fn walk_packet_scalar(data: &[f32], packet: &WalkPacket) -> [f64; WAL
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{Packet, Voxels, WalkPacket, WALK_LANES};
+    use super::{
+        first_positions, step_count, Fixed, Packet, Prefetch, Voxels, WalkPacket, WALK_LANES,
+        WEIGHT_UNIT,
+    };
     use std::arch::x86_64::*;
 
     /// [`super::sum_packet_on`] for lanes `half .. half + 8` with 8-lane AVX2 gathers. Each
@@ -324,31 +435,33 @@ mod avx2 {
             // SAFETY: `lanes` holds the 8 f32 an unaligned 256-bit load reads.
             unsafe { _mm256_loadu_ps(lanes.as_ptr()) }
         };
-        // Positions in two f64 registers of 4 lanes each.
-        let load_f64 = |a: &[f64], quarter: usize| {
-            let lanes: &[f64; 4] = a[half + 4 * quarter..][..4].try_into().expect("4 lanes");
-            // SAFETY: `lanes` holds the 4 f64 an unaligned 256-bit load reads.
-            unsafe { _mm256_loadu_pd(lanes.as_ptr()) }
+        // Positions in two registers of 4 lanes of i64 each, at each lane's first sample.
+        let load_i64 = |a: &[Fixed], quarter: usize| {
+            let lanes: &[Fixed; 4] = a[half + 4 * quarter..][..4].try_into().expect("4 lanes");
+            // SAFETY: `lanes` holds the 4 i64 an unaligned 256-bit load reads.
+            unsafe { _mm256_loadu_si256(lanes.as_ptr().cast()) }
         };
-        let start = packet
-            .start
-            .each_ref()
-            .map(|a| [0, 1].map(|q| load_f64(a, q)));
+        let first = first_positions(packet);
+        let mut p = first.each_ref().map(|a| [0, 1].map(|q| load_i64(a, q)));
         let inc = packet
             .inc
             .each_ref()
-            .map(|a| [0, 1].map(|q| load_f64(a, q)));
-        let mut s64 = [0, 1].map(|q| {
-            let lanes: [f64; 4] = std::array::from_fn(|l| packet.begin[half + 4 * q + l] as f64);
-            // SAFETY: `lanes` holds the 4 f64 an unaligned 256-bit load reads.
-            unsafe { _mm256_loadu_pd(lanes.as_ptr()) }
-        });
-        let one64 = _mm256_set1_pd(1.0);
+            .map(|a| [0, 1].map(|q| load_i64(a, q)));
+        // The high (whole part) or low (fraction) halves of 8 lanes' i64, in lane order: the
+        // shuffle takes them from both registers per 128-bit half, the permute orders them.
+        let halves = |[p0, p1]: [__m256i; 2], high: bool| {
+            let (p0, p1) = (_mm256_castsi256_ps(p0), _mm256_castsi256_ps(p1));
+            let picked = if high {
+                _mm256_shuffle_ps::<0b11_01_11_01>(p0, p1)
+            } else {
+                _mm256_shuffle_ps::<0b10_00_10_00>(p0, p1)
+            };
+            _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_castps_si256(picked))
+        };
+        let weight_unit = _mm256_set1_ps(WEIGHT_UNIT);
         let end = load(&packet.end);
         let mut s = load(&packet.begin);
-        let steps = (half..half + 8)
-            .map(|l| (packet.end[l] - packet.begin[l]).max(0.0))
-            .fold(0.0f32, f32::max) as usize;
+        let steps = step_count(packet, half..half + 8);
         let sy = _mm256_set1_epi32(voxels.sy as i32);
         let sz = _mm256_set1_epi32(voxels.sz as i32);
         let syz = _mm256_set1_epi32((voxels.sy + voxels.sz) as i32);
@@ -356,27 +469,25 @@ mod avx2 {
         let low16 = _mm256_set1_epi32(0xFFFF);
         let one = _mm256_set1_ps(1.0);
         let base_ptr = voxels.data.as_ptr() as *const i32;
+        let ahead = Prefetch::new::<FLAT>(voxels, packet);
         let mut sum = _mm256_setzero_ps();
         for _ in 0..steps {
             let active = _mm256_cmp_ps::<_CMP_LT_OQ>(s, end);
-            let mut i = [_mm256_setzero_si256(); 3];
-            let mut w = [_mm256_setzero_ps(); 3];
-            for a in 0..3 {
-                // Not fused: the position is the scalar path's, to the bit.
-                let [(c0, w0), (c1, w1)] = [0, 1].map(|q| {
-                    let p = _mm256_add_pd(start[a][q], _mm256_mul_pd(s64[q], inc[a][q]));
-                    let c = _mm256_floor_pd(p);
-                    (_mm256_cvttpd_epi32(c), _mm256_cvtpd_ps(_mm256_sub_pd(p, c)))
-                });
-                i[a] = _mm256_set_m128i(c1, c0);
-                w[a] = _mm256_set_m128(w1, w0);
-            }
+            let i = p.map(|p| halves(p, true));
+            let w = p.map(|p| {
+                let top = _mm256_srli_epi32::<8>(halves(p, false));
+                _mm256_mul_ps(_mm256_cvtepi32_ps(top), weight_unit)
+            });
             let b = _mm256_add_epi32(
                 i[0],
                 _mm256_add_epi32(_mm256_mullo_epi32(i[1], sy), _mm256_mullo_epi32(i[2], sz)),
             );
             // Clamped to 0 ..= last_base: every corner index below is then inside the slice.
             let b = _mm256_min_epi32(_mm256_max_epi32(b, _mm256_setzero_si256()), last);
+            if FLAT != 0 {
+                ahead.fetch(voxels, _mm256_cvtsi256_si32(b));
+                ahead.fetch(voxels, _mm256_extract_epi32::<7>(b));
+            }
             let mask = _mm256_castps_si256(active);
             // SAFETY: `b` lies in 0 ..= last_base, so `b + o` for o in {0, sy, sz, sy + sz}
             // is at most last_base + sy + sz < len - 1, and the 4 bytes read at element
@@ -412,7 +523,11 @@ mod avx2 {
             };
             sum = _mm256_add_ps(sum, _mm256_and_ps(value, active));
             s = _mm256_add_ps(s, one);
-            s64 = s64.map(|x| _mm256_add_pd(x, one64));
+            for a in 0..3 {
+                for q in 0..2 {
+                    p[a][q] = _mm256_add_epi64(p[a][q], inc[a][q]);
+                }
+            }
         }
         let mut out = [0.0f32; 8];
         // SAFETY: `out` holds 8 f32, the 32 bytes an unaligned 256-bit store writes.
@@ -502,7 +617,10 @@ mod avx2 {
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::{Packet, Voxels, WalkPacket, LANES, WALK_LANES};
+    use super::{
+        first_positions, step_count, Fixed, Packet, Prefetch, Voxels, WalkPacket, LANES,
+        WALK_LANES, WEIGHT_UNIT,
+    };
     use std::arch::x86_64::*;
 
     /// [`super::sum_packet_on`] with 16-lane AVX-512 gathers, the same scheme as the AVX2 path
@@ -514,25 +632,23 @@ mod avx512 {
     ) -> [f32; LANES] {
         // SAFETY: each array holds the 16 f32 an unaligned 512-bit load reads.
         let load = |a: &[f32; LANES]| unsafe { _mm512_loadu_ps(a.as_ptr()) };
-        // Positions in two f64 registers of 8 lanes each.
-        // SAFETY: lanes `8 h .. 8 h + 8` of a 16-lane array: the 8 f64 a 512-bit load reads.
-        let load_f64 = |a: &[f64; LANES], h: usize| unsafe { _mm512_loadu_pd(a[8 * h..].as_ptr()) };
-        let start = packet
-            .start
-            .each_ref()
-            .map(|a| [0, 1].map(|h| load_f64(a, h)));
+        // Positions in two registers of 8 lanes of i64 each, at each lane's first sample.
+        // SAFETY: lanes `8 h .. 8 h + 8` of a 16-lane array: the 8 i64 a 512-bit load reads.
+        let load_i64 =
+            |a: &[Fixed; LANES], h: usize| unsafe { _mm512_loadu_epi64(a[8 * h..].as_ptr()) };
+        let first = first_positions(packet);
+        let mut p = first.each_ref().map(|a| [0, 1].map(|h| load_i64(a, h)));
         let inc = packet
             .inc
             .each_ref()
-            .map(|a| [0, 1].map(|h| load_f64(a, h)));
-        let begin64: [f64; LANES] = packet.begin.map(f64::from);
-        let mut s64 = [0, 1].map(|h| load_f64(&begin64, h));
-        let one64 = _mm512_set1_pd(1.0);
+            .map(|a| [0, 1].map(|h| load_i64(a, h)));
+        // The whole parts (high halves) and fractions (low halves) of 16 lanes' i64.
+        let high = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
+        let low = _mm512_sub_epi32(high, _mm512_set1_epi32(1));
+        let weight_unit = _mm512_set1_ps(WEIGHT_UNIT);
         let end = load(&packet.end);
         let mut s = load(&packet.begin);
-        let steps = (0..LANES)
-            .map(|l| (packet.end[l] - packet.begin[l]).max(0.0))
-            .fold(0.0f32, f32::max) as usize;
+        let steps = step_count(packet, 0..LANES);
         let sy = _mm512_set1_epi32(voxels.sy as i32);
         let sz = _mm512_set1_epi32(voxels.sz as i32);
         let syz = _mm512_set1_epi32((voxels.sy + voxels.sz) as i32);
@@ -540,29 +656,30 @@ mod avx512 {
         let low16 = _mm512_set1_epi32(0xFFFF);
         let one = _mm512_set1_ps(1.0);
         let base_ptr = voxels.data.as_ptr() as *const i32;
+        let ahead = Prefetch::new::<FLAT>(voxels, packet);
         let mut sum = _mm512_setzero_ps();
         for _ in 0..steps {
             let active = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s, end);
-            let mut i = [_mm512_setzero_si512(); 3];
-            let mut w = [_mm512_setzero_ps(); 3];
-            for a in 0..3 {
-                let [(c0, w0), (c1, w1)] = [0, 1].map(|h| {
-                    let p = _mm512_add_pd(start[a][h], _mm512_mul_pd(s64[h], inc[a][h]));
-                    let c =
-                        _mm512_roundscale_pd::<{ _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC }>(p);
-                    (_mm512_cvttpd_epi32(c), _mm512_cvtpd_ps(_mm512_sub_pd(p, c)))
-                });
-                i[a] = _mm512_inserti64x4::<1>(_mm512_castsi256_si512(c0), c1);
-                w[a] = _mm512_castpd_ps(_mm512_insertf64x4::<1>(
-                    _mm512_castpd256_pd512(_mm256_castps_pd(w0)),
-                    _mm256_castps_pd(w1),
-                ));
-            }
+            let cell = p.map(|[p0, p1]| _mm512_permutex2var_epi32(p0, high, p1));
+            let w = p.map(|[p0, p1]| {
+                let fraction = _mm512_permutex2var_epi32(p0, low, p1);
+                let top = _mm512_srli_epi32::<8>(fraction);
+                _mm512_mul_ps(_mm512_cvtepi32_ps(top), weight_unit)
+            });
             let b = _mm512_add_epi32(
-                i[0],
-                _mm512_add_epi32(_mm512_mullo_epi32(i[1], sy), _mm512_mullo_epi32(i[2], sz)),
+                cell[0],
+                _mm512_add_epi32(
+                    _mm512_mullo_epi32(cell[1], sy),
+                    _mm512_mullo_epi32(cell[2], sz),
+                ),
             );
             let b = _mm512_min_epi32(_mm512_max_epi32(b, _mm512_setzero_si512()), last);
+            if FLAT != 0 {
+                let lane_0 = _mm512_cvtsi512_si32(b);
+                let lane_15 = _mm_extract_epi32::<3>(_mm512_extracti32x4_epi32::<3>(b));
+                ahead.fetch(voxels, lane_0);
+                ahead.fetch(voxels, lane_15);
+            }
             // SAFETY: as in the AVX2 path: `b + o` is at most last_base + sy + sz < len - 1,
             // the 4 bytes at element `b + o` are elements `b + o` and `b + o + 1` of `data`,
             // offsets fit in i32; inactive lanes load nothing.
@@ -595,7 +712,11 @@ mod avx512 {
             };
             sum = _mm512_mask_add_ps(sum, active, sum, value);
             s = _mm512_add_ps(s, one);
-            s64 = s64.map(|x| _mm512_add_pd(x, one64));
+            for a in 0..3 {
+                for h in 0..2 {
+                    p[a][h] = _mm512_add_epi64(p[a][h], inc[a][h]);
+                }
+            }
         }
         let mut out = [0.0f32; LANES];
         // SAFETY: `out` holds 16 f32, the 64 bytes an unaligned 512-bit store writes.
@@ -687,8 +808,9 @@ mod tests {
         let unit = |n: u32| n as f32 / u32::MAX as f32 * 2.0;
         for l in 0..LANES {
             for a in 0..3 {
-                p.start[a][l] = (1.0 + unit(next()) * (dims[a] as f32 - 3.0) * 0.5) as f64;
-                p.inc[a][l] = ((unit(next()) - 0.5) * 0.3) as f64;
+                p.start[a][l] =
+                    to_fixed((1.0 + unit(next()) * (dims[a] as f32 - 3.0) * 0.5) as f64);
+                p.inc[a][l] = to_fixed(((unit(next()) - 0.5) * 0.3) as f64);
             }
             p.begin[l] = (next() % 5) as f32;
             p.end[l] = p.begin[l] + (next() % 60) as f32;
@@ -705,8 +827,8 @@ mod tests {
             let (data, dims, mut packet) = random_case(seed);
             if let Some(axis) = [None, Some(1), Some(2)][seed as usize % 3] {
                 for l in 0..LANES {
-                    packet.start[axis][l] = packet.start[axis][l].floor();
-                    packet.inc[axis][l] = if l % 2 == 0 { 1.0 } else { -1.0 };
+                    packet.start[axis][l] = to_fixed(from_fixed(packet.start[axis][l]).floor());
+                    packet.inc[axis][l] = to_fixed(if l % 2 == 0 { 1.0 } else { -1.0 });
                     // Stay within the axis's voxels, through the clamp when not.
                     packet.end[l] = packet.end[l].min(packet.begin[l] + 8.0);
                 }
@@ -754,8 +876,9 @@ mod tests {
             let mut expected = 0.0;
             let mut s = packet.begin[l];
             while s < packet.end[l] {
-                let p: [f64; 3] =
-                    std::array::from_fn(|a| packet.start[a][l] + s as f64 * packet.inc[a][l]);
+                let p: [f64; 3] = std::array::from_fn(|a| {
+                    from_fixed(fixed_at(packet.start[a][l], packet.inc[a][l], s as i64))
+                });
                 let c = p.map(|x| x.floor() as usize);
                 let w = [0, 1, 2].map(|a| p[a] - c[a] as f64);
                 for (di, dj, dk) in (0..8).map(|n| (n & 1, (n >> 1) & 1, n >> 2)) {
@@ -784,23 +907,21 @@ mod tests {
             sz: 16,
         };
         let mut packet = Packet::default();
-        let far = [1e9, -1e9, f64::NAN];
+        // Far outside, saturated (1e12 voxels), NaN (0), and steps that wrap around.
+        let far = [1e9, -1e9, 1e12, f64::NAN].map(to_fixed);
         for l in 0..LANES {
             for a in 0..3 {
-                packet.start[a][l] = far[l % 3];
+                packet.start[a][l] = far[(l + a) % 4];
+                packet.inc[a][l] = [0, i64::MAX / 3, i64::MIN / 5][(l + 2 * a) % 3];
             }
             packet.end[l] = 2.0;
         }
-        // Every clamped read is a 7: two samples of 7 per lane on both paths, NaN for a NaN
-        // position (its weights are NaN), and no read outside the slice.
+        // Every clamped read is a 7: two samples of 7 per lane on every path (and no read
+        // outside the slice).
         let paths = Path::available(&voxels);
         for sums in paths.iter().map(|&p| sum_packet_on(p, &voxels, &packet)) {
             for (l, sum) in sums.iter().enumerate() {
-                if l % 3 == 2 {
-                    assert!(sum.is_nan());
-                } else {
-                    assert_eq!(*sum, 14.0, "lane {l}");
-                }
+                assert_eq!(*sum, 14.0, "lane {l}");
             }
         }
     }

@@ -3,7 +3,10 @@
 use nalgebra::Vector3;
 
 use super::empty_space::{block_distances, empty_reach, BLOCK, BLOCK_SHIFT};
-use super::lanes::{sum_packet_on, trilinear_sample, Packet, Path, Voxels, LANES};
+use super::lanes::{
+    fixed_at, from_fixed, sum_packet_on, to_fixed, trilinear_sample, Fixed, Packet, Path, Voxels,
+    LANES,
+};
 use super::{Renderer, ViewRays};
 use crate::error::{Error, Result};
 use crate::geometry::clip_to_box;
@@ -33,7 +36,8 @@ use crate::volume::Volume;
 ///
 /// Rays are traced 16 at a time (16-lane AVX-512 or 8-lane AVX2 gathers where the CPU has
 /// them, chosen at run time; a scalar loop elsewhere, see [`RayMarcher::inner_loops`]);
-/// sample `s` of a ray lies at `start + s * inc` in f64, the same on every path; packets
+/// sample `s` of a ray lies at `start + s * inc` in 32.32 fixed point, the same on every
+/// path; packets
 /// whose rays share the slabs' axis skip the corners across it.
 /// Two exact shortcuts: rays are first clipped to the box around the non-zero voxels (air
 /// outside it adds nothing), then each ray's leading and trailing samples in empty 8^3
@@ -83,8 +87,8 @@ const Q_MAX: f64 = 65535.0;
 /// add `mu * weight * fraction`.
 #[derive(Clone, Copy, Debug)]
 struct Lane {
-    start: [f64; 3],
-    inc: [f64; 3],
+    start: [Fixed; 3],
+    inc: [Fixed; 3],
     begin: u32,
     end: u32,
     weight: f64,
@@ -96,8 +100,8 @@ struct Lane {
 impl Default for Lane {
     fn default() -> Self {
         Self {
-            start: [0.0; 3],
-            inc: [0.0; 3],
+            start: [0; 3],
+            inc: [0; 3],
             begin: 0,
             end: 0,
             weight: 0.0,
@@ -342,8 +346,8 @@ impl RayMarcher {
             }
         }
         Lane {
-            start: [start.x, start.y, start.z],
-            inc: [inc.x, inc.y, inc.z],
+            start: [start.x, start.y, start.z].map(to_fixed),
+            inc: [inc.x, inc.y, inc.z].map(to_fixed),
             begin: 0,
             end: (last - first) as u32 + 1,
             weight: d_len_mm / speed,
@@ -403,14 +407,14 @@ impl RayMarcher {
 
     /// The position of sample `s` of `lane` on `axis`: the packet loop's formula.
     #[inline]
-    fn position(lane: &Lane, axis: usize, s: u32) -> f64 {
-        lane.start[axis] + s as f64 * lane.inc[axis]
+    fn position(lane: &Lane, axis: usize, s: u32) -> Fixed {
+        fixed_at(lane.start[axis], lane.inc[axis], s.into())
     }
 
     /// The empty-space block of sample `s` of `lane` (its base voxel's block).
     fn block_of(&self, lane: &Lane, s: u32) -> usize {
         let cell: [usize; 3] = std::array::from_fn(|a| {
-            (floor_index(Self::position(lane, a, s))).min(self.padded_dims[a] - 1)
+            ((Self::position(lane, a, s) >> 32).max(0) as usize).min(self.padded_dims[a] - 1)
         });
         let [bx, by, _] = self.block_dims;
         (cell[0] >> BLOCK_SHIFT) + bx * ((cell[1] >> BLOCK_SHIFT) + by * (cell[2] >> BLOCK_SHIFT))
@@ -432,7 +436,10 @@ impl RayMarcher {
         if distance <= 1 {
             return Err(s);
         }
-        let fastest = lane.inc.iter().fold(0.0f64, |m, &i| m.max(i.abs()));
+        let fastest = lane
+            .inc
+            .iter()
+            .fold(0.0f64, |m, &i| m.max(from_fixed(i).abs()));
         let left = if direction > 0 { to - s } else { s - to + 1 };
         let next = s + direction * ((empty_reach(distance) / fastest) as i64).clamp(1, left);
         if done(next) {
@@ -500,15 +507,6 @@ fn floor(x: f64) -> f64 {
 fn ceil(x: f64) -> f64 {
     let t = x as i64 as f64;
     t + f64::from(u8::from(t < x))
-}
-
-/// `floor(p)` as an index, 0 for negative or NaN `p`, without libm's `floor` (a call on
-/// baseline x86-64, which has no rounding instruction).
-#[inline]
-fn floor_index(p: f64) -> usize {
-    // Through i64: baseline x86-64 converts f64 to i64 in one instruction, to u64 in several.
-    let t = p as i64;
-    (t - i64::from(t as f64 > p)).max(0) as usize
 }
 
 /// The empty-space map of a padded volume: block `b` is empty when every voxel a sample based
