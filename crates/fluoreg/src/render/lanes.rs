@@ -270,6 +270,21 @@ fn first_positions(packet: &Packet) -> [[Fixed; LANES]; 3] {
     })
 }
 
+/// Per lane, the flat axis's part of the base index (`cell * stride`, wrapping as the SIMD
+/// paths' 32-bit multiplies) at the lane's first sample, and its change per sample: the flat
+/// axis steps by whole voxels, so the SIMD paths add the change instead of splitting and
+/// multiplying that axis's position each sample (the same index).
+fn flat_terms(
+    voxels: &Voxels,
+    packet: &Packet,
+    first: &[[Fixed; LANES]; 3],
+    axis: usize,
+) -> ([i32; LANES], [i32; LANES]) {
+    let stride = [1, voxels.sy, voxels.sz][axis] as i32;
+    let whole = |x: Fixed| ((x >> 32) as i32).wrapping_mul(stride);
+    (first[axis].map(whole), packet.inc[axis].map(whole))
+}
+
 /// The packet loop's steps over `lanes`: the longest lane's sample count.
 fn step_count(packet: &Packet, lanes: std::ops::Range<usize>) -> usize {
     lanes
@@ -413,8 +428,8 @@ pub(crate) fn walk_packet_scalar(data: &[f32], packet: &WalkPacket) -> [f64; WAL
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::{
-        first_positions, step_count, Fixed, Packet, Prefetch, Voxels, WalkPacket, WALK_LANES,
-        WEIGHT_UNIT,
+        first_positions, flat_terms, step_count, Fixed, Packet, Prefetch, Voxels, WalkPacket,
+        LANES, WALK_LANES, WEIGHT_UNIT,
     };
     use std::arch::x86_64::*;
 
@@ -470,6 +485,12 @@ mod avx2 {
         let one = _mm256_set1_ps(1.0);
         let base_ptr = voxels.data.as_ptr() as *const i32;
         let ahead = Prefetch::new::<FLAT>(voxels, packet);
+        let (flat_first, flat_step) = flat_terms(voxels, packet, &first, FLAT);
+        let load_i32 = |a: &[i32; LANES]| {
+            // SAFETY: lanes `half .. half + 8`: the 8 i32 an unaligned 256-bit load reads.
+            unsafe { _mm256_loadu_si256(a[half..half + 8].as_ptr().cast()) }
+        };
+        let (mut flat, flat_step) = (load_i32(&flat_first), load_i32(&flat_step));
         let mut sum = _mm256_setzero_ps();
         for _ in 0..steps {
             let active = _mm256_cmp_ps::<_CMP_LT_OQ>(s, end);
@@ -480,7 +501,13 @@ mod avx2 {
             });
             let b = _mm256_add_epi32(
                 i[0],
-                _mm256_add_epi32(_mm256_mullo_epi32(i[1], sy), _mm256_mullo_epi32(i[2], sz)),
+                match FLAT {
+                    1 => _mm256_add_epi32(flat, _mm256_mullo_epi32(i[2], sz)),
+                    2 => _mm256_add_epi32(_mm256_mullo_epi32(i[1], sy), flat),
+                    _ => {
+                        _mm256_add_epi32(_mm256_mullo_epi32(i[1], sy), _mm256_mullo_epi32(i[2], sz))
+                    }
+                },
             );
             // Clamped to 0 ..= last_base: every corner index below is then inside the slice.
             let b = _mm256_min_epi32(_mm256_max_epi32(b, _mm256_setzero_si256()), last);
@@ -523,7 +550,8 @@ mod avx2 {
             };
             sum = _mm256_add_ps(sum, _mm256_and_ps(value, active));
             s = _mm256_add_ps(s, one);
-            for a in 0..3 {
+            flat = _mm256_add_epi32(flat, flat_step);
+            for a in (0..3).filter(|&a| FLAT == 0 || a != FLAT) {
                 for q in 0..2 {
                     p[a][q] = _mm256_add_epi64(p[a][q], inc[a][q]);
                 }
@@ -618,8 +646,8 @@ mod avx2 {
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
     use super::{
-        first_positions, step_count, Fixed, Packet, Prefetch, Voxels, WalkPacket, LANES,
-        WALK_LANES, WEIGHT_UNIT,
+        first_positions, flat_terms, step_count, Fixed, Packet, Prefetch, Voxels, WalkPacket,
+        LANES, WALK_LANES, WEIGHT_UNIT,
     };
     use std::arch::x86_64::*;
 
@@ -657,6 +685,10 @@ mod avx512 {
         let one = _mm512_set1_ps(1.0);
         let base_ptr = voxels.data.as_ptr() as *const i32;
         let ahead = Prefetch::new::<FLAT>(voxels, packet);
+        let (flat_first, flat_step) = flat_terms(voxels, packet, &first, FLAT);
+        // SAFETY: each array holds the 16 i32 an unaligned 512-bit load reads.
+        let load_i32 = |a: &[i32; LANES]| unsafe { _mm512_loadu_epi32(a.as_ptr()) };
+        let (mut flat, flat_step) = (load_i32(&flat_first), load_i32(&flat_step));
         let mut sum = _mm512_setzero_ps();
         for _ in 0..steps {
             let active = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s, end);
@@ -668,10 +700,14 @@ mod avx512 {
             });
             let b = _mm512_add_epi32(
                 cell[0],
-                _mm512_add_epi32(
-                    _mm512_mullo_epi32(cell[1], sy),
-                    _mm512_mullo_epi32(cell[2], sz),
-                ),
+                match FLAT {
+                    1 => _mm512_add_epi32(flat, _mm512_mullo_epi32(cell[2], sz)),
+                    2 => _mm512_add_epi32(_mm512_mullo_epi32(cell[1], sy), flat),
+                    _ => _mm512_add_epi32(
+                        _mm512_mullo_epi32(cell[1], sy),
+                        _mm512_mullo_epi32(cell[2], sz),
+                    ),
+                },
             );
             let b = _mm512_min_epi32(_mm512_max_epi32(b, _mm512_setzero_si512()), last);
             if FLAT != 0 {
@@ -712,7 +748,8 @@ mod avx512 {
             };
             sum = _mm512_mask_add_ps(sum, active, sum, value);
             s = _mm512_add_ps(s, one);
-            for a in 0..3 {
+            flat = _mm512_add_epi32(flat, flat_step);
+            for a in (0..3).filter(|&a| FLAT == 0 || a != FLAT) {
                 for h in 0..2 {
                     p[a][h] = _mm512_add_epi64(p[a][h], inc[a][h]);
                 }
