@@ -53,7 +53,7 @@ pub(crate) fn to_fixed(x: f64) -> Fixed {
 }
 
 /// A [`Fixed`] position in voxels (exact).
-#[inline]
+#[cfg(test)]
 pub(crate) fn from_fixed(p: Fixed) -> f64 {
     p as f64 / FIXED_ONE
 }

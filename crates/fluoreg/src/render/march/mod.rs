@@ -4,8 +4,7 @@ use nalgebra::Vector3;
 
 use super::empty_space::{block_distances, empty_reach, BLOCK, BLOCK_SHIFT};
 use super::lanes::{
-    fixed_at, from_fixed, sum_packet_on, to_fixed, trilinear_sample, Fixed, Packet, Path, Voxels,
-    LANES,
+    fixed_at, sum_packet_on, to_fixed, trilinear_sample, Fixed, Packet, Path, Voxels, LANES,
 };
 use super::{Renderer, ViewRays};
 use crate::error::{Error, Result};
@@ -95,6 +94,9 @@ struct Lane {
     partial: [(u32, f64); 2],
     /// The axis the slabs cut.
     axis: usize,
+    /// Samples per voxel moved on the axis the ray moves fastest along: how many samples a
+    /// jump of the empty-space walk may skip per voxel of empty reach.
+    samples_per_voxel: f64,
 }
 
 impl Default for Lane {
@@ -107,6 +109,7 @@ impl Default for Lane {
             weight: 0.0,
             partial: [(u32::MAX, 0.0); 2],
             axis: 0,
+            samples_per_voxel: 0.0,
         }
     }
 }
@@ -353,6 +356,7 @@ impl RayMarcher {
             weight: d_len_mm / speed,
             partial,
             axis,
+            samples_per_voxel: 1.0 / inc.abs().max(),
         }
     }
 
@@ -436,12 +440,9 @@ impl RayMarcher {
         if distance <= 1 {
             return Err(s);
         }
-        let fastest = lane
-            .inc
-            .iter()
-            .fold(0.0f64, |m, &i| m.max(from_fixed(i).abs()));
         let left = if direction > 0 { to - s } else { s - to + 1 };
-        let next = s + direction * ((empty_reach(distance) / fastest) as i64).clamp(1, left);
+        let jump = (empty_reach(distance) * lane.samples_per_voxel) as i64;
+        let next = s + direction * jump.clamp(1, left);
         if done(next) {
             Err(to)
         } else {
