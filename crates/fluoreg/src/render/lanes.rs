@@ -1,6 +1,6 @@
 //! The renderers' inner loops over packets of rays: the trilinear marcher's [`LANES`] rays
-//! at once with 16-lane AVX-512 or 8-lane AVX2 gathers, Siddon's [`WALK_LANES`] walks with
-//! 8 lanes of AVX-512 or twice 4 of AVX2, where the CPU has them (chosen at run time, by
+//! at once with 16-lane AVX-512 or 8-lane AVX2 gathers, Siddon's [`WALK_LANES`] walks as
+//! two interleaved registers of 8 lanes of AVX-512 or four times 4 of AVX2, where the CPU has them (chosen at run time, by
 //! `is_x86_feature_detected!`); portable scalar loops everywhere else.
 //!
 //! This is the crate's only module with `unsafe` code: the SIMD intrinsics. Every load it
@@ -347,8 +347,8 @@ impl Prefetch {
     }
 }
 
-/// Rays per Siddon packet: one AVX-512 register of f64.
-pub(crate) const WALK_LANES: usize = 8;
+/// Rays per Siddon packet: two AVX-512 registers of f64.
+pub(crate) const WALK_LANES: usize = 16;
 
 /// [`WALK_LANES`] Siddon walks where they start ([`super::siddon`]'s `walk_start`), in the
 /// face coordinates of the volume: lane `l` is at parameter `t[l]` in voxel `n[l]` (linear
@@ -368,7 +368,7 @@ pub(crate) struct WalkPacket {
 /// Per lane, `sum over the voxels crossed of mu * (parameter length)` of `packet` in `data`
 /// (multiply by the ray's length in mm for the line integral): each step goes to the
 /// nearest face crossing (ties: x, then y, then z) until the exit or the volume's edge.
-/// By `path` (AVX-512: 8 lanes; AVX2: twice 4) when this CPU runs it, else the scalar path.
+/// By `path` (AVX-512: twice 8 lanes at once; AVX2: four times 4) when this CPU runs it, else the scalar path.
 pub(crate) fn walk_packet_on(path: Path, data: &[f32], packet: &WalkPacket) -> [f64; WALK_LANES] {
     #[cfg(target_arch = "x86_64")]
     {
@@ -379,10 +379,10 @@ pub(crate) fn walk_packet_on(path: Path, data: &[f32], packet: &WalkPacket) -> [
         }
         if path == Path::Avx2 && path.walks_here() {
             let mut out = [0.0f64; WALK_LANES];
-            for half in [0, WALK_LANES / 2] {
+            for half in (0..WALK_LANES).step_by(4) {
                 // SAFETY: the CPU has AVX2 (`walks_here`).
                 let sums = unsafe { avx2::walk_half(data, packet, half) };
-                out[half..half + WALK_LANES / 2].copy_from_slice(&sums);
+                out[half..half + 4].copy_from_slice(&sums);
             }
             return out;
         }
@@ -761,13 +761,19 @@ mod avx512 {
         out
     }
 
-    /// [`super::walk_packet_on`] with 8 lanes of f64: every lane takes its own nearest
-    /// crossing each step (masked blends), until every lane has left.
+    /// [`super::walk_packet_on`] with two registers of 8 lanes of f64, stepped in the same
+    /// loop: every lane takes its own nearest crossing each step (masked blends), until
+    /// every lane has left. A step waits on the last one's crossing (a chain of compares and
+    /// blends); the two halves' chains are independent, so the processor overlaps them.
     #[target_feature(enable = "avx512f")]
     pub(super) unsafe fn walk_packet(data: &[f32], packet: &WalkPacket) -> [f64; WALK_LANES] {
-        // SAFETY: each array holds the 8 f64 (or i64) a 512-bit load reads.
-        let load = |a: &[f64; WALK_LANES]| unsafe { _mm512_loadu_pd(a.as_ptr()) };
-        let load_i = |a: &[i64; WALK_LANES]| unsafe { _mm512_loadu_epi64(a.as_ptr()) };
+        // SAFETY: lanes `8 h .. 8 h + 8` of each array: the 8 f64 (or i64) a 512-bit load
+        // reads.
+        let load =
+            |a: &[f64; WALK_LANES]| [0, 1].map(|h| unsafe { _mm512_loadu_pd(a[8 * h..].as_ptr()) });
+        let load_i = |a: &[i64; WALK_LANES]| {
+            [0, 1].map(|h| unsafe { _mm512_loadu_epi64(a[8 * h..].as_ptr()) })
+        };
         let mut t = load(&packet.t);
         let t1 = load(&packet.t1);
         let [mut tx, mut ty, mut tz] = packet.t_next.each_ref().map(load);
@@ -778,46 +784,56 @@ mod avx512 {
         let last = _mm512_set1_epi64(data.len() as i64 - 1);
         let zero = _mm512_setzero_si512();
         let one = _mm512_set1_epi64(1);
-        let mut sum = _mm512_setzero_pd();
-        let mut active = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(t, t1);
-        while active != 0 {
-            let index = _mm512_min_epi64(_mm512_max_epi64(n, zero), last);
-            // SAFETY: `index` lies in 0 ..= len - 1 (clamped just above; an empty slice
-            // has no lane to walk: `Siddon` never builds one), so each 4-byte load is one
-            // element of `data`; inactive lanes load nothing.
-            let value = _mm512_cvtps_pd(unsafe {
-                _mm512_mask_i64gather_ps::<4>(_mm256_setzero_ps(), active, index, data.as_ptr())
-            });
-            let ax =
-                _mm512_cmp_pd_mask::<_CMP_LE_OQ>(tx, ty) & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(tx, tz);
-            let ay = !ax & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(ty, tz);
-            let az = !ax & !ay;
-            // blend(k, a, b): b where k is set.
-            let tm = _mm512_mask_blend_pd(ax, _mm512_mask_blend_pd(ay, tz, ty), tx);
-            let l = _mm512_mask_blend_epi64(ax, _mm512_mask_blend_epi64(ay, lz, ly), lx);
-            let finish =
-                _mm512_cmp_pd_mask::<_CMP_GE_OQ>(tm, t1) | _mm512_cmpeq_epi64_mask(l, zero);
-            let end = _mm512_mask_blend_pd(finish, tm, _mm512_min_pd(t1, tm));
-            // Not fused: the scalar path's rounding.
-            let add = _mm512_mul_pd(value, _mm512_sub_pd(end, t));
-            sum = _mm512_mask_add_pd(sum, active, sum, add);
-            let go = active & !finish;
-            t = _mm512_mask_mov_pd(t, go, tm);
-            let (gx, gy, gz) = (go & ax, go & ay, go & az);
-            tx = _mm512_mask_add_pd(tx, gx, tx, dx);
-            ty = _mm512_mask_add_pd(ty, gy, ty, dy);
-            tz = _mm512_mask_add_pd(tz, gz, tz, dz);
-            lx = _mm512_mask_sub_epi64(lx, gx, lx, one);
-            ly = _mm512_mask_sub_epi64(ly, gy, ly, one);
-            lz = _mm512_mask_sub_epi64(lz, gz, lz, one);
-            n = _mm512_mask_add_epi64(n, gx, n, sx);
-            n = _mm512_mask_add_epi64(n, gy, n, sy);
-            n = _mm512_mask_add_epi64(n, gz, n, sz);
-            active = go;
+        let mut sum = [_mm512_setzero_pd(); 2];
+        let mut active = [0, 1].map(|h| _mm512_cmp_pd_mask::<_CMP_LT_OQ>(t[h], t1[h]));
+        while active[0] | active[1] != 0 {
+            for h in 0..2 {
+                let index = _mm512_min_epi64(_mm512_max_epi64(n[h], zero), last);
+                // SAFETY: `index` lies in 0 ..= len - 1 (clamped just above; an empty slice
+                // has no lane to walk: `Siddon` never builds one), so each 4-byte load is
+                // one element of `data`; inactive lanes load nothing.
+                let value = _mm512_cvtps_pd(unsafe {
+                    _mm512_mask_i64gather_ps::<4>(
+                        _mm256_setzero_ps(),
+                        active[h],
+                        index,
+                        data.as_ptr(),
+                    )
+                });
+                let ax = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(tx[h], ty[h])
+                    & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(tx[h], tz[h]);
+                let ay = !ax & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(ty[h], tz[h]);
+                let az = !ax & !ay;
+                // blend(k, a, b): b where k is set.
+                let tm = _mm512_mask_blend_pd(ax, _mm512_mask_blend_pd(ay, tz[h], ty[h]), tx[h]);
+                let l =
+                    _mm512_mask_blend_epi64(ax, _mm512_mask_blend_epi64(ay, lz[h], ly[h]), lx[h]);
+                let finish =
+                    _mm512_cmp_pd_mask::<_CMP_GE_OQ>(tm, t1[h]) | _mm512_cmpeq_epi64_mask(l, zero);
+                let end = _mm512_mask_blend_pd(finish, tm, _mm512_min_pd(t1[h], tm));
+                // Not fused: the scalar path's rounding.
+                let add = _mm512_mul_pd(value, _mm512_sub_pd(end, t[h]));
+                sum[h] = _mm512_mask_add_pd(sum[h], active[h], sum[h], add);
+                let go = active[h] & !finish;
+                t[h] = _mm512_mask_mov_pd(t[h], go, tm);
+                let (gx, gy, gz) = (go & ax, go & ay, go & az);
+                tx[h] = _mm512_mask_add_pd(tx[h], gx, tx[h], dx[h]);
+                ty[h] = _mm512_mask_add_pd(ty[h], gy, ty[h], dy[h]);
+                tz[h] = _mm512_mask_add_pd(tz[h], gz, tz[h], dz[h]);
+                lx[h] = _mm512_mask_sub_epi64(lx[h], gx, lx[h], one);
+                ly[h] = _mm512_mask_sub_epi64(ly[h], gy, ly[h], one);
+                lz[h] = _mm512_mask_sub_epi64(lz[h], gz, lz[h], one);
+                n[h] = _mm512_mask_add_epi64(n[h], gx, n[h], sx[h]);
+                n[h] = _mm512_mask_add_epi64(n[h], gy, n[h], sy[h]);
+                n[h] = _mm512_mask_add_epi64(n[h], gz, n[h], sz[h]);
+                active[h] = go;
+            }
         }
         let mut out = [0.0f64; WALK_LANES];
-        // SAFETY: `out` holds 8 f64, the 64 bytes an unaligned 512-bit store writes.
-        unsafe { _mm512_storeu_pd(out.as_mut_ptr(), sum) };
+        for h in 0..2 {
+            // SAFETY: `out[8 h..]` holds 8 f64, the 64 bytes an unaligned 512-bit store writes.
+            unsafe { _mm512_storeu_pd(out[8 * h..].as_mut_ptr(), sum[h]) };
+        }
         out
     }
 }
