@@ -1,7 +1,8 @@
 //! The renderers' inner loops over packets of rays: the trilinear marcher's [`LANES`] rays
 //! at once with 16-lane AVX-512 or 8-lane AVX2 gathers, Siddon's [`WALK_LANES`] walks as
-//! two interleaved registers of 8 lanes of AVX-512 or four times 4 of AVX2, where the CPU has them (chosen at run time, by
-//! `is_x86_feature_detected!`); portable scalar loops everywhere else.
+//! two interleaved registers of 8 lanes of AVX-512 or four times 4 of AVX2, where the CPU
+//! has them (chosen at run time, by `is_x86_feature_detected!`); portable scalar loops
+//! everywhere else.
 //!
 //! This is the crate's only module with `unsafe` code: the SIMD intrinsics. Every load it
 //! makes is from an index clamped into the voxel slice first, so no input (a NaN position, a
@@ -295,8 +296,9 @@ fn step_count(packet: &Packet, lanes: std::ops::Range<usize>) -> usize {
 /// Samples ahead that the packet loops prefetch. A packet's samples on consecutive planes
 /// are a row or a slice apart in memory, further than the hardware prefetchers look, so
 /// each sample waited for its cache lines (about 70 cycles per gather, most of the loop's
-/// time); fetching the lines of the sample this far ahead overlaps those waits. 8 was the
-/// fastest of 4 to 24 on the chest CT (BENCHMARKS.md, "Prefetching ahead").
+/// time); fetching the lines of the sample this far ahead overlaps those waits. On the
+/// chest CT distances of 4 to 24 were within the noise of each other, all about 1.3 x
+/// faster than none (BENCHMARKS.md, "Fixed-point positions and prefetching").
 const PREFETCH_STEPS: isize = 8;
 
 /// Where a packet with a flat axis will read [`PREFETCH_STEPS`] samples on: the flat axis's
@@ -368,7 +370,8 @@ pub(crate) struct WalkPacket {
 /// Per lane, `sum over the voxels crossed of mu * (parameter length)` of `packet` in `data`
 /// (multiply by the ray's length in mm for the line integral): each step goes to the
 /// nearest face crossing (ties: x, then y, then z) until the exit or the volume's edge.
-/// By `path` (AVX-512: twice 8 lanes at once; AVX2: four times 4) when this CPU runs it, else the scalar path.
+/// By `path` (AVX-512: twice 8 lanes at once; AVX2: four times 4) when this CPU runs it,
+/// else the scalar path.
 pub(crate) fn walk_packet_on(path: Path, data: &[f32], packet: &WalkPacket) -> [f64; WALK_LANES] {
     #[cfg(target_arch = "x86_64")]
     {
