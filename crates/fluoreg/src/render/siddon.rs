@@ -95,8 +95,8 @@ impl Siddon {
         Path::walks_available()
     }
 
-    /// The walks this CPU runs, fastest first: `avx512` (8 rays at a time, x86-64 CPUs
-    /// with AVX-512F), `avx2` (twice 4 rays) and `scalar` (one ray at a time, with
+    /// The walks this CPU runs, fastest first: `avx512` (16 rays at a time as two registers
+    /// of 8, x86-64 CPUs with AVX-512F), `avx2` (four times 4 rays) and `scalar` (one ray at a time, with
     /// empty-space skipping; every CPU).
     pub fn inner_loops(&self) -> Vec<&'static str> {
         Self::paths().into_iter().map(Path::name).collect()
@@ -656,7 +656,7 @@ mod random_ray_tests {
         }
     }
 
-    /// Every walk this CPU runs, 8 rays at a time, gives the scalar walk's integrals (with
+    /// Every walk this CPU runs, 16 rays at a time, gives the scalar walk's integrals (with
     /// its empty-space skipping) to rounding, on rays from anywhere to anywhere.
     #[test]
     fn packet_walks_match_the_scalar_walk() {
