@@ -3,7 +3,7 @@
 use nalgebra::Vector3;
 
 use super::empty_space::{block_distances, empty_reach, BLOCK, BLOCK_SHIFT};
-use super::lanes::{walk_packet_on, Path, WalkPacket, WALK_LANES};
+use super::lanes::{walk_packet_on, Path, WalkPacket, WALK_LANES, WALK_UNITS};
 use super::{Renderer, ViewRays};
 use crate::error::Result;
 use crate::geometry::clip_to_box;
@@ -35,13 +35,15 @@ pub struct Siddon {
     /// block of the content.
     block_distance: Vec<u8>,
     block_dims: [usize; 3],
-    /// How rays are walked: 8 at a time with AVX-512 or AVX2 (far-empty ends trimmed, no
+    /// How rays are walked: 16 at a time with AVX-512 or AVX2 (far-empty ends trimmed, no
     /// skipping inside), or one at a time (the scalar walk, with skipping).
     path: Path,
 }
 
 /// A walk's state where it starts (see [`Siddon::walk_start`]).
 struct WalkStart {
+    /// The parameter the walk starts at.
+    t: f64,
     index: [isize; 3],
     step: [isize; 3],
     t_next: [f64; 3],
@@ -87,19 +89,19 @@ impl Siddon {
     }
 
     fn with_fastest_walk(mut self) -> Self {
-        self.path = *Self::paths().first().expect("the scalar walk");
+        self.path = *self.paths().first().expect("the scalar walk");
         self
     }
 
-    fn paths() -> Vec<Path> {
-        Path::walks_available()
+    fn paths(&self) -> Vec<Path> {
+        Path::walks_available(self.data.len())
     }
 
-    /// The walks this CPU runs, fastest first: `avx512` (16 rays at a time as two registers
-    /// of 8, x86-64 CPUs with AVX-512F), `avx2` (four times 4 rays) and `scalar` (one ray at a time, with
-    /// empty-space skipping; every CPU).
+    /// The walks this CPU runs, fastest first: `avx512` (16 rays at a time in fixed point,
+    /// x86-64 CPUs with AVX-512F), `avx2` (twice 8 rays) and `scalar` (one ray at a time in
+    /// f64, with empty-space skipping; every CPU).
     pub fn inner_loops(&self) -> Vec<&'static str> {
-        Self::paths().into_iter().map(Path::name).collect()
+        self.paths().into_iter().map(Path::name).collect()
     }
 
     /// The walk in use (the first of [`Self::inner_loops`] unless chosen).
@@ -110,16 +112,22 @@ impl Siddon {
     /// The same renderer with the walk `name`, one of [`Self::inner_loops`] (else `None`);
     /// they agree to rounding.
     pub fn with_inner_loop(mut self, name: &str) -> Option<Self> {
-        self.path = *Self::paths().iter().find(|p| p.name() == name)?;
+        self.path = *self.paths().iter().find(|p| p.name() == name)?;
         Some(self)
     }
 
     /// Line integrals of up to [`WALK_LANES`] rays `(source, d, |d| in mm)` by the packet
     /// walk, into `out`.
     fn walk_lanes(&self, rays: &[(Vector3<f64>, Vector3<f64>, f64)], out: &mut [f32]) {
+        if self.data.len() >= i32::MAX as usize {
+            // Too many voxels for the packets' 32-bit indices: one ray at a time.
+            for ((source, d, len), x) in rays.iter().zip(out.iter_mut()) {
+                *x = self.walk(source, d, *len);
+            }
+            return;
+        }
         let mut packet = WalkPacket::default();
-        let dims = self.grid.dims;
-        let stride = [1i64, dims[0] as i64, (dims[0] * dims[1]) as i64];
+        let mut mm_per_unit = [0.0; WALK_LANES];
         // Each ray clipped to the content box, then its far-empty ends dropped.
         let mut clipped = [None; WALK_LANES];
         for (l, (source, d, _)) in rays.iter().enumerate() {
@@ -135,21 +143,37 @@ impl Siddon {
             if t0 >= t1 {
                 continue;
             }
-            let w = self.walk_start(s, d, t0, t1);
-            packet.t[l] = t0;
-            packet.t1[l] = t1;
-            packet.n[l] = w.n as i64;
-            for (a, stride) in stride.iter().enumerate() {
-                packet.t_next[a][l] = w.t_next[a];
-                packet.t_delta[a][l] = w.t_delta[a];
-                packet.stride[a][l] = w.step[a] as i64 * stride;
-                packet.left[a][l] = w.left[a] as i64;
-            }
+            self.set_up_lane(&mut packet, l, &self.walk_start(s, d, t0, t1), t1 - t0);
+            mm_per_unit[l] = rays[l].2 * (t1 - t0) / f64::from(WALK_UNITS);
         }
         let sums = walk_packet_on(self.path, &self.data, &packet);
-        for ((x, (_, _, len)), sum) in out.iter_mut().zip(rays).zip(sums) {
-            *x = (sum * len) as f32;
+        for (l, x) in out.iter_mut().enumerate() {
+            *x = (f64::from(sums[l]) * mm_per_unit[l]) as f32;
         }
+    }
+
+    /// Lane `l` of `packet` set to the walk `w` over a parameter span of `span` (its start to
+    /// its end), in the packet's fixed point (see [`WalkPacket`]): `WALK_UNITS` units for the
+    /// span, the end lowered to the first crossing that would leave the volume.
+    fn set_up_lane(&self, packet: &mut WalkPacket, l: usize, w: &WalkStart, span: f64) {
+        let dims = self.grid.dims;
+        let stride = [1, dims[0], dims[0] * dims[1]].map(|s| s as i64);
+        let scale = f64::from(WALK_UNITS) / span;
+        // Rounded to the nearest unit within 0 ..= WALK_UNITS (+0.5, then truncated: the
+        // value is >= 0), without libm's round; infinity (no crossing) becomes WALK_UNITS.
+        let units = |x: f64| (x.clamp(0.0, f64::from(WALK_UNITS)) + 0.5) as i32;
+        let t_start = w.t;
+        let mut end = i64::from(WALK_UNITS);
+        for (a, stride) in stride.iter().enumerate() {
+            let next = units((w.t_next[a] - t_start) * scale);
+            let delta = units(w.t_delta[a] * scale).max(1);
+            packet.u_next[a][l] = next;
+            packet.u_delta[a][l] = delta;
+            packet.stride[a][l] = (w.step[a] as i64 * stride) as i32;
+            end = end.min(i64::from(next) + w.left[a] as i64 * i64::from(delta));
+        }
+        packet.end[l] = end as i32;
+        packet.n[l] = w.n as i32;
     }
 
     /// For each clipped ray `(s, d, t0, t1)` (face coordinates `s + t d`), the part `(t0', t1')`
@@ -296,6 +320,7 @@ impl Siddon {
             };
         }
         WalkStart {
+            t,
             index,
             step,
             t_next,
@@ -330,6 +355,7 @@ impl Siddon {
                 t_delta,
                 mut n,
                 left,
+                ..
             } = self.walk_start(&s, d, t, t1);
             // The hot loop keeps every per-axis quantity in its own variable (registers, not
             // an indexed array on the stack).
@@ -656,8 +682,9 @@ mod random_ray_tests {
         }
     }
 
-    /// Every walk this CPU runs, 16 rays at a time, gives the scalar walk's integrals (with
-    /// its empty-space skipping) to rounding, on rays from anywhere to anywhere.
+    /// Every walk this CPU runs, 16 rays at a time, gives the f64 scalar walk's integrals
+    /// (with its empty-space skipping) to rounding, and the scalar packet walk's to the bit,
+    /// on rays from anywhere to anywhere.
     #[test]
     fn packet_walks_match_the_scalar_walk() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
@@ -701,12 +728,16 @@ mod random_ray_tests {
                     .collect();
                 let mut out = vec![0.0f32; rays.len()];
                 packed.walk_lanes(&rays, &mut out);
-                for ((s, d, len), got) in rays.iter().zip(&out) {
+                let mut scalar_packet = vec![0.0f32; rays.len()];
+                reference.walk_lanes(&rays, &mut scalar_packet);
+                for (((s, d, len), got), same) in rays.iter().zip(&out).zip(&scalar_packet) {
                     let expected = reference.walk(s, d, *len);
                     assert!(
                         (got - expected).abs() <= 1e-5 * expected.abs().max(1.0),
                         "{name}, packet {k}: {got} vs {expected}"
                     );
+                    // The same integer walk and f32 sums on every path: the same bits.
+                    assert_eq!(got.to_bits(), same.to_bits(), "{name}, packet {k}");
                 }
             }
         }

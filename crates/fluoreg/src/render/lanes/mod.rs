@@ -1,6 +1,6 @@
 //! The renderers' inner loops over packets of rays: the trilinear marcher's [`LANES`] rays
-//! at once with 16-lane AVX-512 or 8-lane AVX2 gathers, Siddon's [`WALK_LANES`] walks as
-//! two interleaved registers of 8 lanes of AVX-512 or four times 4 of AVX2, where the CPU
+//! at once with 16-lane AVX-512 or 8-lane AVX2 gathers, Siddon's [`WALK_LANES`] walks in
+//! fixed point as one register of 16 lanes of AVX-512 or two of 8 of AVX2, where the CPU
 //! has them (chosen at run time, by `is_x86_feature_detected!`); portable scalar loops
 //! everywhere else.
 //!
@@ -12,8 +12,9 @@
 //!
 //! All paths compute each lane's sum with the same formula in the same order; the marcher's
 //! SIMD paths fuse each interpolation's multiply and add (FMA), so they agree with the scalar
-//! path to float rounding, not bit for bit (tests `simd_and_scalar_packets_agree`,
-//! `packet_walks_match_the_scalar_walk`).
+//! path to float rounding, not bit for bit (test `simd_and_scalar_packets_agree`); Siddon's
+//! fixed-point walks agree with each other to the bit and with the f64 walk to rounding
+//! (test `packet_walks_match_the_scalar_walk`).
 #![allow(unsafe_code)]
 
 mod trilinear;
@@ -22,7 +23,7 @@ mod walk;
 pub(crate) use trilinear::{
     fixed_at, sum_packet_on, to_fixed, trilinear_sample, Fixed, Packet, Voxels, LANES,
 };
-pub(crate) use walk::{walk_packet_on, WalkPacket, WALK_LANES};
+pub(crate) use walk::{walk_packet_on, WalkPacket, WALK_LANES, WALK_UNITS};
 
 /// The inner loops there are.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -73,23 +74,29 @@ impl Path {
         }
     }
 
-    /// The Siddon walks this CPU runs, fastest first, the scalar one last.
-    pub(crate) fn walks_available() -> Vec<Path> {
+    /// The Siddon walks this CPU runs for a volume of `voxels` values, fastest first, the
+    /// scalar one last.
+    pub(crate) fn walks_available(voxels: usize) -> Vec<Path> {
         #[cfg(target_arch = "x86_64")]
         let all = [Path::Avx512, Path::Avx2, Path::Scalar];
         #[cfg(not(target_arch = "x86_64"))]
         let all = [Path::Scalar];
-        all.into_iter().filter(|p| p.walks_here()).collect()
+        all.into_iter().filter(|p| p.walks_here(voxels)).collect()
     }
 
-    /// Whether this CPU runs the path's Siddon walk (AVX-512F; AVX2 without FMA: the walk
-    /// uses no fused operations; i64 offsets, so any volume length).
-    fn walks_here(self) -> bool {
+    /// Whether this CPU runs the path's Siddon walk for a volume of `voxels` values
+    /// (AVX-512F; AVX2 without FMA: the walk uses no fused operations; the SIMD walks
+    /// address voxels with i32 indices, so a volume of 2^31 values or more takes the scalar
+    /// one).
+    fn walks_here(self, voxels: usize) -> bool {
+        let _ = voxels;
         match self {
             #[cfg(target_arch = "x86_64")]
-            Path::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
+            Path::Avx512 => {
+                voxels < i32::MAX as usize && std::arch::is_x86_feature_detected!("avx512f")
+            }
             #[cfg(target_arch = "x86_64")]
-            Path::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            Path::Avx2 => voxels < i32::MAX as usize && std::arch::is_x86_feature_detected!("avx2"),
             Path::Scalar => true,
         }
     }

@@ -1,45 +1,61 @@
-//! Siddon's packets: [`WALK_LANES`] exact walks through the voxels, as two interleaved
-//! registers of 8 lanes of AVX-512, four times 4 of AVX2, or one lane at a time.
+//! Siddon's packets: [`WALK_LANES`] exact walks through the voxels with their crossing
+//! parameters in 32-bit fixed point, as one register of 16 lanes of AVX-512, two of 8 of
+//! AVX2, or one lane at a time.
 
 use super::Path;
 
-/// Rays per Siddon packet: two AVX-512 registers of f64.
+/// Rays per Siddon packet: one AVX-512 register of i32, two AVX2 registers.
 pub(crate) const WALK_LANES: usize = 16;
 
-/// [`WALK_LANES`] Siddon walks where they start ([`crate::render::siddon`]'s `walk_start`), in the
-/// face coordinates of the volume: lane `l` is at parameter `t[l]` in voxel `n[l]` (linear
-/// index) and ends at `t1[l]`; per axis the next crossing, the crossing step, the signed
-/// voxel stride and the voxels left. A lane with `t >= t1` is empty.
+/// The fixed-point length of every lane's walk: a lane's parameter runs from 0 where its
+/// walk starts to at most `WALK_UNITS` where it ends (2^30: the sum of two such values, a
+/// crossing below the end plus a step clamped to it, fits in an i32).
+pub(crate) const WALK_UNITS: i32 = 1 << 30;
+
+/// [`WALK_LANES`] Siddon walks where they start ([`crate::render::siddon`]'s `walk_start`),
+/// each lane's ray parameter `t` in its own fixed point: `u = (t - t_start) * scale`, a whole
+/// number, 0 at the walk's start and `end` at its end (at most [`WALK_UNITS`]). Lane `l` starts
+/// in voxel `n[l]` (linear index); per axis it keeps the next face crossing `u_next`, the
+/// crossing step `u_delta` and the signed voxel stride. A lane with `end == 0` is empty.
+///
+/// Integers make the walk exact: the `m`-th crossing on an axis is `u_next + m u_delta`
+/// to the unit, whatever path computes it, so the set-up can lower `end` to the crossing
+/// where the ray would leave the volume on any axis, and no step is ever taken past it
+/// (the f64 walk counts the voxels left per axis for that; here it costs nothing per step).
+/// A unit is `2^-30` of the walk (below 1e-6 mm for a 1 m ray), so a DRR moves smoothly as
+/// the pose moves.
 #[derive(Clone, Copy, Debug, Default)]
 pub(crate) struct WalkPacket {
-    pub t: [f64; WALK_LANES],
-    pub t1: [f64; WALK_LANES],
-    pub t_next: [[f64; WALK_LANES]; 3],
-    pub t_delta: [[f64; WALK_LANES]; 3],
-    pub n: [i64; WALK_LANES],
-    pub stride: [[i64; WALK_LANES]; 3],
-    pub left: [[i64; WALK_LANES]; 3],
+    pub end: [i32; WALK_LANES],
+    pub u_next: [[i32; WALK_LANES]; 3],
+    pub u_delta: [[i32; WALK_LANES]; 3],
+    pub n: [i32; WALK_LANES],
+    pub stride: [[i32; WALK_LANES]; 3],
 }
 
-/// Per lane, `sum over the voxels crossed of mu * (parameter length)` of `packet` in `data`
-/// (multiply by the ray's length in mm for the line integral): each step goes to the
-/// nearest face crossing (ties: x, then y, then z) until the exit or the volume's edge.
-/// By `path` (AVX-512: twice 8 lanes at once; AVX2: four times 4) when this CPU runs it,
-/// else the scalar path.
-pub(crate) fn walk_packet_on(path: Path, data: &[f32], packet: &WalkPacket) -> [f64; WALK_LANES] {
+/// Per lane, `sum over the voxels crossed of mu * (length in units)` of `packet` in `data`
+/// (multiply by the ray's length per unit for the line integral), summed in f32: each step
+/// goes to the nearest face crossing until the end, every axis crossing there stepping at
+/// once (where the f64 walk crosses an edge or a corner one axis at a time, with visits of
+/// zero length that add nothing). Per step: a gather, three mins for the nearest crossing,
+/// compares for the axes that step and the lanes that go on, masked adds; no blends. By `path`
+/// (AVX-512: 16 lanes at once; AVX2: twice 8) when this CPU runs it for `data`, else the
+/// scalar path; every path gives the same sums to the bit (the same integer walk, the same
+/// f32 products and sums in the same order).
+pub(crate) fn walk_packet_on(path: Path, data: &[f32], packet: &WalkPacket) -> [f32; WALK_LANES] {
     #[cfg(target_arch = "x86_64")]
     {
-        if path == Path::Avx512 && path.walks_here() {
+        if path == Path::Avx512 && path.walks_here(data.len()) {
             // SAFETY: the CPU has AVX-512F (`walks_here`), the requirement of the
             // `#[target_feature(enable = "avx512f")]` function beyond its own arguments.
             return unsafe { avx512::walk_packet(data, packet) };
         }
-        if path == Path::Avx2 && path.walks_here() {
-            let mut out = [0.0f64; WALK_LANES];
-            for half in (0..WALK_LANES).step_by(4) {
+        if path == Path::Avx2 && path.walks_here(data.len()) {
+            let mut out = [0.0f32; WALK_LANES];
+            for half in [0, WALK_LANES / 2] {
                 // SAFETY: the CPU has AVX2 (`walks_here`).
                 let sums = unsafe { avx2::walk_half(data, packet, half) };
-                out[half..half + 4].copy_from_slice(&sums);
+                out[half..half + WALK_LANES / 2].copy_from_slice(&sums);
             }
             return out;
         }
@@ -49,34 +65,27 @@ pub(crate) fn walk_packet_on(path: Path, data: &[f32], packet: &WalkPacket) -> [
 }
 
 /// [`walk_packet_on`] one lane at a time.
-fn walk_packet_scalar(data: &[f32], packet: &WalkPacket) -> [f64; WALK_LANES] {
-    let last = data.len() as i64 - 1;
-    let mut sums = [0.0f64; WALK_LANES];
+fn walk_packet_scalar(data: &[f32], packet: &WalkPacket) -> [f32; WALK_LANES] {
+    let last = data.len().saturating_sub(1);
+    let mut sums = [0.0f32; WALK_LANES];
     for (l, sum) in sums.iter_mut().enumerate() {
-        let (mut t, t1) = (packet.t[l], packet.t1[l]);
-        let mut t_next = [0, 1, 2].map(|a| packet.t_next[a][l]);
-        let mut left = [0, 1, 2].map(|a| packet.left[a][l]);
+        let (mut u, end) = (0i32, packet.end[l]);
+        let mut u_next = [0, 1, 2].map(|a| packet.u_next[a][l]);
         let mut n = packet.n[l];
-        while t < t1 {
-            let value = data[n.clamp(0, last.max(0)) as usize] as f64;
-            let [tx, ty, tz] = t_next;
-            let a = if tx <= ty && tx <= tz {
-                0
-            } else if ty <= tz {
-                1
-            } else {
-                2
-            };
-            let tm = t_next[a];
-            if tm >= t1 || left[a] == 0 {
-                *sum += value * (t1.min(tm) - t);
+        while u < end {
+            let value = data[(n.max(0) as usize).min(last)];
+            let um = u_next[0].min(u_next[1]).min(u_next[2]);
+            *sum += value * (um.min(end) - u) as f32;
+            if um >= end {
                 break;
             }
-            *sum += value * (tm - t);
-            t = tm;
-            left[a] -= 1;
-            n += packet.stride[a][l];
-            t_next[a] += packet.t_delta[a][l];
+            u = um;
+            for (a, next) in u_next.iter_mut().enumerate() {
+                if *next == um {
+                    n = n.wrapping_add(packet.stride[a][l]);
+                    *next += packet.u_delta[a][l];
+                }
+            }
         }
     }
     sums
@@ -87,82 +96,62 @@ mod avx2 {
     use super::{WalkPacket, WALK_LANES};
     use std::arch::x86_64::*;
 
-    /// [`super::walk_packet_on`] for lanes `half .. half + 4` with 4 lanes of f64: the
-    /// AVX-512 walk's steps with vector masks and blends in place of mask registers.
+    /// [`super::walk_packet_on`] for lanes `half .. half + 8` with 8 lanes of i32: the
+    /// AVX-512 walk's steps with vector masks in place of mask registers.
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn walk_half(data: &[f32], packet: &WalkPacket, half: usize) -> [f64; 4] {
-        let lanes =
-            |a: &[f64; WALK_LANES]| -> [f64; 4] { a[half..half + 4].try_into().expect("4") };
-        let lanes_i =
-            |a: &[i64; WALK_LANES]| -> [i64; 4] { a[half..half + 4].try_into().expect("4") };
-        // SAFETY: each array holds the 4 f64 (or i64) a 256-bit load reads.
-        let load = |a: &[f64; WALK_LANES]| unsafe { _mm256_loadu_pd(lanes(a).as_ptr()) };
-        let load_i =
-            |a: &[i64; WALK_LANES]| unsafe { _mm256_loadu_si256(lanes_i(a).as_ptr().cast()) };
-        let mut t = load(&packet.t);
-        let t1 = load(&packet.t1);
-        let [mut tx, mut ty, mut tz] = packet.t_next.each_ref().map(load);
-        let [dx, dy, dz] = packet.t_delta.each_ref().map(load);
-        let [sx, sy, sz] = packet.stride.each_ref().map(load_i);
-        let [mut lx, mut ly, mut lz] = packet.left.each_ref().map(load_i);
-        let mut n = load_i(&packet.n);
-        let last = _mm256_set1_epi64x(data.len() as i64 - 1);
+    pub(super) unsafe fn walk_half(data: &[f32], packet: &WalkPacket, half: usize) -> [f32; 8] {
+        // SAFETY: lanes `half .. half + 8` of a 16-lane array: the 32 bytes a 256-bit load
+        // reads (`half` is 0 or 8).
+        let load = |a: &[i32; WALK_LANES]| unsafe {
+            _mm256_loadu_si256(a[half..half + 8].as_ptr().cast())
+        };
+        let end = load(&packet.end);
+        let [mut ux, mut uy, mut uz] = packet.u_next.each_ref().map(load);
+        let [dx, dy, dz] = packet.u_delta.each_ref().map(load);
+        let [sx, sy, sz] = packet.stride.each_ref().map(load);
+        let mut n = load(&packet.n);
+        let mut u = _mm256_setzero_si256();
+        let last = _mm256_set1_epi32(data.len() as i32 - 1);
         let zero = _mm256_setzero_si256();
-        let one = _mm256_set1_epi64x(1);
-        let all = _mm256_castsi256_pd(_mm256_set1_epi64x(-1));
-        let as_pd = |x: __m256i| _mm256_castsi256_pd(x);
-        let as_si = |x: __m256d| _mm256_castpd_si256(x);
-        // Lane-wise `b` where `k`, else `a` (k all ones or all zeros per lane).
-        let pick = |k: __m256d, a: __m256d, b: __m256d| _mm256_blendv_pd(a, b, k);
-        let pick_i =
-            |k: __m256d, a: __m256i, b: __m256i| as_si(_mm256_blendv_pd(as_pd(a), as_pd(b), k));
-        let mut sum = _mm256_setzero_pd();
-        let mut active = _mm256_cmp_pd::<_CMP_LT_OQ>(t, t1);
-        while _mm256_movemask_pd(active) != 0 {
-            // Clamped into 0 ..= len - 1 (AVX2 has no 64-bit min and max: compare and blend).
-            let low = as_pd(_mm256_cmpgt_epi64(zero, n));
-            let high = as_pd(_mm256_cmpgt_epi64(n, last));
-            let index = pick_i(high, pick_i(low, n, zero), last);
-            // SAFETY: `index` lies in 0 ..= len - 1, so each 4-byte load is one element of
-            // `data` (inactive lanes load too, from a valid index; their values are dropped).
-            let value = _mm256_cvtps_pd(unsafe { _mm256_i64gather_ps::<4>(data.as_ptr(), index) });
-            let ax = _mm256_and_pd(
-                _mm256_cmp_pd::<_CMP_LE_OQ>(tx, ty),
-                _mm256_cmp_pd::<_CMP_LE_OQ>(tx, tz),
-            );
-            let ay = _mm256_andnot_pd(ax, _mm256_cmp_pd::<_CMP_LE_OQ>(ty, tz));
-            let az = _mm256_andnot_pd(_mm256_or_pd(ax, ay), all);
-            let tm = pick(ax, pick(ay, tz, ty), tx);
-            let l = pick_i(ax, pick_i(ay, lz, ly), lx);
-            let finish = _mm256_or_pd(
-                _mm256_cmp_pd::<_CMP_GE_OQ>(tm, t1),
-                as_pd(_mm256_cmpeq_epi64(l, zero)),
-            );
-            let end = pick(finish, tm, _mm256_min_pd(t1, tm));
+        let mut sum = _mm256_setzero_ps();
+        let mut active = _mm256_cmpgt_epi32(end, u);
+        while _mm256_movemask_epi8(active) != 0 {
+            let index = _mm256_min_epi32(_mm256_max_epi32(n, zero), last);
+            // SAFETY: `index` lies in 0 ..= len - 1 (clamped just above; `walks_here` keeps
+            // len - 1 within i32, and an empty slice has no lane to walk: `Siddon` never
+            // builds one), so each 4-byte load is one element of `data`; inactive lanes load
+            // nothing.
+            let value = unsafe {
+                _mm256_mask_i32gather_ps::<4>(
+                    _mm256_setzero_ps(),
+                    data.as_ptr(),
+                    index,
+                    _mm256_castsi256_ps(active),
+                )
+            };
+            let um = _mm256_min_epi32(_mm256_min_epi32(ux, uy), uz);
             // Not fused: the scalar path's rounding.
-            let add = _mm256_mul_pd(value, _mm256_sub_pd(end, t));
-            sum = _mm256_add_pd(sum, _mm256_and_pd(add, active));
-            let go = _mm256_andnot_pd(finish, active);
-            t = pick(go, t, tm);
+            let length = _mm256_cvtepi32_ps(_mm256_sub_epi32(_mm256_min_epi32(um, end), u));
+            let add = _mm256_mul_ps(value, length);
+            sum = _mm256_add_ps(sum, _mm256_and_ps(add, _mm256_castsi256_ps(active)));
+            let go = _mm256_and_si256(active, _mm256_cmpgt_epi32(end, um));
+            u = um;
             let (gx, gy, gz) = (
-                _mm256_and_pd(go, ax),
-                _mm256_and_pd(go, ay),
-                _mm256_and_pd(go, az),
+                _mm256_and_si256(go, _mm256_cmpeq_epi32(ux, um)),
+                _mm256_and_si256(go, _mm256_cmpeq_epi32(uy, um)),
+                _mm256_and_si256(go, _mm256_cmpeq_epi32(uz, um)),
             );
-            tx = _mm256_add_pd(tx, _mm256_and_pd(dx, gx));
-            ty = _mm256_add_pd(ty, _mm256_and_pd(dy, gy));
-            tz = _mm256_add_pd(tz, _mm256_and_pd(dz, gz));
-            lx = _mm256_sub_epi64(lx, _mm256_and_si256(one, as_si(gx)));
-            ly = _mm256_sub_epi64(ly, _mm256_and_si256(one, as_si(gy)));
-            lz = _mm256_sub_epi64(lz, _mm256_and_si256(one, as_si(gz)));
-            n = _mm256_add_epi64(n, _mm256_and_si256(sx, as_si(gx)));
-            n = _mm256_add_epi64(n, _mm256_and_si256(sy, as_si(gy)));
-            n = _mm256_add_epi64(n, _mm256_and_si256(sz, as_si(gz)));
+            ux = _mm256_add_epi32(ux, _mm256_and_si256(dx, gx));
+            uy = _mm256_add_epi32(uy, _mm256_and_si256(dy, gy));
+            uz = _mm256_add_epi32(uz, _mm256_and_si256(dz, gz));
+            n = _mm256_add_epi32(n, _mm256_and_si256(sx, gx));
+            n = _mm256_add_epi32(n, _mm256_and_si256(sy, gy));
+            n = _mm256_add_epi32(n, _mm256_and_si256(sz, gz));
             active = go;
         }
-        let mut out = [0.0f64; 4];
-        // SAFETY: `out` holds 4 f64, the 32 bytes an unaligned 256-bit store writes.
-        unsafe { _mm256_storeu_pd(out.as_mut_ptr(), sum) };
+        let mut out = [0.0f32; 8];
+        // SAFETY: `out` holds 8 f32, the 32 bytes an unaligned 256-bit store writes.
+        unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sum) };
         out
     }
 }
@@ -172,79 +161,58 @@ mod avx512 {
     use super::{WalkPacket, WALK_LANES};
     use std::arch::x86_64::*;
 
-    /// [`super::walk_packet_on`] with two registers of 8 lanes of f64, stepped in the same
-    /// loop: every lane takes its own nearest crossing each step (masked blends), until
-    /// every lane has left. A step waits on the last one's crossing (a chain of compares and
-    /// blends); the two halves' chains are independent, so the processor overlaps them.
+    /// [`super::walk_packet_on`] with one register of 16 lanes of i32: every lane takes its
+    /// own nearest crossing each step (mask registers and masked adds), until every lane has
+    /// reached its end. The chain from one step to the next is short (two mins, a compare,
+    /// a masked add); the time goes to the gather.
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn walk_packet(data: &[f32], packet: &WalkPacket) -> [f64; WALK_LANES] {
-        // SAFETY: lanes `8 h .. 8 h + 8` of each array: the 8 f64 (or i64) a 512-bit load
-        // reads.
-        let load =
-            |a: &[f64; WALK_LANES]| [0, 1].map(|h| unsafe { _mm512_loadu_pd(a[8 * h..].as_ptr()) });
-        let load_i = |a: &[i64; WALK_LANES]| {
-            [0, 1].map(|h| unsafe { _mm512_loadu_epi64(a[8 * h..].as_ptr()) })
-        };
-        let mut t = load(&packet.t);
-        let t1 = load(&packet.t1);
-        let [mut tx, mut ty, mut tz] = packet.t_next.each_ref().map(load);
-        let [dx, dy, dz] = packet.t_delta.each_ref().map(load);
-        let [sx, sy, sz] = packet.stride.each_ref().map(load_i);
-        let [mut lx, mut ly, mut lz] = packet.left.each_ref().map(load_i);
-        let mut n = load_i(&packet.n);
-        let last = _mm512_set1_epi64(data.len() as i64 - 1);
+    pub(super) unsafe fn walk_packet(data: &[f32], packet: &WalkPacket) -> [f32; WALK_LANES] {
+        // SAFETY: each array holds the 16 i32 a 512-bit load reads.
+        let load = |a: &[i32; WALK_LANES]| unsafe { _mm512_loadu_epi32(a.as_ptr()) };
+        let end = load(&packet.end);
+        let [mut ux, mut uy, mut uz] = packet.u_next.each_ref().map(load);
+        let [dx, dy, dz] = packet.u_delta.each_ref().map(load);
+        let [sx, sy, sz] = packet.stride.each_ref().map(load);
+        let mut n = load(&packet.n);
+        let mut u = _mm512_setzero_si512();
+        let last = _mm512_set1_epi32(data.len() as i32 - 1);
         let zero = _mm512_setzero_si512();
-        let one = _mm512_set1_epi64(1);
-        let mut sum = [_mm512_setzero_pd(); 2];
-        let mut active = [0, 1].map(|h| _mm512_cmp_pd_mask::<_CMP_LT_OQ>(t[h], t1[h]));
-        while active[0] | active[1] != 0 {
-            for h in 0..2 {
-                let index = _mm512_min_epi64(_mm512_max_epi64(n[h], zero), last);
-                // SAFETY: `index` lies in 0 ..= len - 1 (clamped just above; an empty slice
-                // has no lane to walk: `Siddon` never builds one), so each 4-byte load is
-                // one element of `data`; inactive lanes load nothing.
-                let value = _mm512_cvtps_pd(unsafe {
-                    _mm512_mask_i64gather_ps::<4>(
-                        _mm256_setzero_ps(),
-                        active[h],
-                        index,
-                        data.as_ptr(),
-                    )
-                });
-                let ax = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(tx[h], ty[h])
-                    & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(tx[h], tz[h]);
-                let ay = !ax & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(ty[h], tz[h]);
-                let az = !ax & !ay;
-                // blend(k, a, b): b where k is set.
-                let tm = _mm512_mask_blend_pd(ax, _mm512_mask_blend_pd(ay, tz[h], ty[h]), tx[h]);
-                let l =
-                    _mm512_mask_blend_epi64(ax, _mm512_mask_blend_epi64(ay, lz[h], ly[h]), lx[h]);
-                let finish =
-                    _mm512_cmp_pd_mask::<_CMP_GE_OQ>(tm, t1[h]) | _mm512_cmpeq_epi64_mask(l, zero);
-                let end = _mm512_mask_blend_pd(finish, tm, _mm512_min_pd(t1[h], tm));
-                // Not fused: the scalar path's rounding.
-                let add = _mm512_mul_pd(value, _mm512_sub_pd(end, t[h]));
-                sum[h] = _mm512_mask_add_pd(sum[h], active[h], sum[h], add);
-                let go = active[h] & !finish;
-                t[h] = _mm512_mask_mov_pd(t[h], go, tm);
-                let (gx, gy, gz) = (go & ax, go & ay, go & az);
-                tx[h] = _mm512_mask_add_pd(tx[h], gx, tx[h], dx[h]);
-                ty[h] = _mm512_mask_add_pd(ty[h], gy, ty[h], dy[h]);
-                tz[h] = _mm512_mask_add_pd(tz[h], gz, tz[h], dz[h]);
-                lx[h] = _mm512_mask_sub_epi64(lx[h], gx, lx[h], one);
-                ly[h] = _mm512_mask_sub_epi64(ly[h], gy, ly[h], one);
-                lz[h] = _mm512_mask_sub_epi64(lz[h], gz, lz[h], one);
-                n[h] = _mm512_mask_add_epi64(n[h], gx, n[h], sx[h]);
-                n[h] = _mm512_mask_add_epi64(n[h], gy, n[h], sy[h]);
-                n[h] = _mm512_mask_add_epi64(n[h], gz, n[h], sz[h]);
-                active[h] = go;
-            }
+        let mut sum = _mm512_setzero_ps();
+        let mut active = _mm512_cmplt_epi32_mask(u, end);
+        while active != 0 {
+            let index = _mm512_min_epi32(_mm512_max_epi32(n, zero), last);
+            // SAFETY: `index` lies in 0 ..= len - 1 (clamped just above; `walks_here` keeps
+            // len - 1 within i32, and an empty slice has no lane to walk: `Siddon` never
+            // builds one), so each 4-byte load is one element of `data`; inactive lanes load
+            // nothing.
+            let value = unsafe {
+                _mm512_mask_i32gather_ps::<4>(
+                    _mm512_setzero_ps(),
+                    active,
+                    index,
+                    data.as_ptr().cast(),
+                )
+            };
+            let um = _mm512_min_epi32(_mm512_min_epi32(ux, uy), uz);
+            // Not fused: the scalar path's rounding.
+            let length = _mm512_cvtepi32_ps(_mm512_sub_epi32(_mm512_min_epi32(um, end), u));
+            sum = _mm512_mask_add_ps(sum, active, sum, _mm512_mul_ps(value, length));
+            let go = _mm512_mask_cmplt_epi32_mask(active, um, end);
+            u = um;
+            let gx = _mm512_mask_cmpeq_epi32_mask(go, ux, um);
+            let gy = _mm512_mask_cmpeq_epi32_mask(go, uy, um);
+            let gz = _mm512_mask_cmpeq_epi32_mask(go, uz, um);
+            ux = _mm512_mask_add_epi32(ux, gx, ux, dx);
+            uy = _mm512_mask_add_epi32(uy, gy, uy, dy);
+            uz = _mm512_mask_add_epi32(uz, gz, uz, dz);
+            n = _mm512_mask_add_epi32(n, gx, n, sx);
+            n = _mm512_mask_add_epi32(n, gy, n, sy);
+            n = _mm512_mask_add_epi32(n, gz, n, sz);
+            active = go;
         }
-        let mut out = [0.0f64; WALK_LANES];
-        for h in 0..2 {
-            // SAFETY: `out[8 h..]` holds 8 f64, the 64 bytes an unaligned 512-bit store writes.
-            unsafe { _mm512_storeu_pd(out[8 * h..].as_mut_ptr(), sum[h]) };
-        }
+        let mut out = [0.0f32; WALK_LANES];
+        // SAFETY: `out` holds 16 f32, the 64 bytes an unaligned 512-bit store writes.
+        unsafe { _mm512_storeu_ps(out.as_mut_ptr(), sum) };
         out
     }
 }
