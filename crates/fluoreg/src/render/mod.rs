@@ -143,6 +143,21 @@ pub trait Renderer: Sync + Send {
     }
 }
 
+/// `floor(x)` for |x| < 2^52 without libm's `floor` (a call on baseline x86-64, which has no
+/// rounding instruction); the renderers' per-ray set-up uses it.
+#[inline]
+pub(crate) fn floor(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    t - f64::from(u8::from(t > x))
+}
+
+/// `ceil(x)` for |x| < 2^52, as [`floor`].
+#[inline]
+pub(crate) fn ceil(x: f64) -> f64 {
+    let t = x as i64 as f64;
+    t + f64::from(u8::from(t < x))
+}
+
 /// The smallest and largest voxel index, per axis, of the non-zero voxels; `None` when every
 /// voxel is 0. Renderers clip rays to this box: outside it they would add 0.
 pub(crate) fn nonzero_bounds(

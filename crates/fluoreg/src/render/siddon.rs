@@ -4,7 +4,7 @@ use nalgebra::Vector3;
 
 use super::empty_space::{block_distances, empty_reach, BLOCK, BLOCK_SHIFT};
 use super::lanes::{walk_packet_on, Path, WalkPacket, WALK_LANES, WALK_UNITS};
-use super::{Renderer, ViewRays};
+use super::{ceil, floor, Renderer, ViewRays};
 use crate::error::Result;
 use crate::geometry::clip_to_box;
 use crate::grid::Grid3;
@@ -187,9 +187,13 @@ impl Siddon {
         let [bx, by, _] = self.block_dims;
         let dims = self.grid.dims;
         let mut ends = [(0.0, 0.0); WALK_LANES];
+        // Per ray, the parameter per voxel moved on its fastest axis: a jump's length per
+        // voxel of empty reach (a multiply per jump, not a division).
+        let mut per_voxel = [0.0; WALK_LANES];
         for (l, ray) in rays.iter().enumerate() {
-            if let Some((_, _, t0, t1)) = ray {
+            if let Some((_, d, t0, t1)) = ray {
                 ends[l] = (*t0, *t1);
+                per_voxel[l] = 1.0 / d.abs().max();
             }
         }
         for direction in [1.0, -1.0] {
@@ -219,7 +223,7 @@ impl Siddon {
                     if distance <= 1 {
                         walking[l] = false;
                     } else {
-                        *t += direction * empty_reach(distance) / d.abs().max();
+                        *t += direction * empty_reach(distance) * per_voxel[l];
                     }
                 }
             }
@@ -287,25 +291,28 @@ impl Siddon {
         // next crossings are then derived from that voxel, so that rounding at a face can
         // only cost a zero-length visit, never put the walk a voxel off.
         let mut first = t1;
+        // One division per axis (and none for the far-empty walks): 1 / d, exactly where a
+        // component is 0 (infinite, never used).
+        let inv = d.map(|x| 1.0 / x);
         for a in 0..3 {
             let p = s[a] + d[a] * t;
             if d[a] > 0.0 {
-                first = first.min((p.floor() + 1.0 - s[a]) / d[a]);
+                first = first.min((floor(p) + 1.0 - s[a]) * inv[a]);
             } else if d[a] < 0.0 {
-                first = first.min((p.ceil() - 1.0 - s[a]) / d[a]);
+                first = first.min((ceil(p) - 1.0 - s[a]) * inv[a]);
             }
         }
         let mid = 0.5 * (t + first);
         for a in 0..3 {
-            index[a] = ((s[a] + d[a] * mid).floor() as isize).clamp(0, dims[a] as isize - 1);
+            index[a] = (floor(s[a] + d[a] * mid) as isize).clamp(0, dims[a] as isize - 1);
             if d[a] > 0.0 {
                 step[a] = 1;
-                t_delta[a] = 1.0 / d[a];
-                t_next[a] = ((index[a] + 1) as f64 - s[a]) / d[a];
+                t_delta[a] = inv[a];
+                t_next[a] = ((index[a] + 1) as f64 - s[a]) * inv[a];
             } else if d[a] < 0.0 {
                 step[a] = -1;
-                t_delta[a] = -1.0 / d[a];
-                t_next[a] = (index[a] as f64 - s[a]) / d[a];
+                t_delta[a] = -inv[a];
+                t_next[a] = (index[a] as f64 - s[a]) * inv[a];
             }
         }
         // The linear index and the voxels left along each axis step incrementally, so a

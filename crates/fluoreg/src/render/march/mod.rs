@@ -6,7 +6,7 @@ use super::empty_space::{block_distances, empty_reach, BLOCK, BLOCK_SHIFT};
 use super::lanes::{
     fixed_at, sum_packet_on, to_fixed, trilinear_sample, Fixed, Packet, Path, Voxels, LANES,
 };
-use super::{Renderer, ViewRays};
+use super::{ceil, floor, Renderer, ViewRays};
 use crate::error::{Error, Result};
 use crate::geometry::clip_to_box;
 use crate::grid::Grid3;
@@ -493,21 +493,6 @@ impl RayMarcher {
             *x = (lane.weight * self.scale * total) as f32;
         }
     }
-}
-
-/// `floor(x)` for |x| < 2^52 without libm's `floor` (a call on baseline x86-64, which has no
-/// rounding instruction); the per-ray set-up uses it.
-#[inline]
-fn floor(x: f64) -> f64 {
-    let t = x as i64 as f64;
-    t - f64::from(u8::from(t > x))
-}
-
-/// `ceil(x)` for |x| < 2^52, as [`floor`].
-#[inline]
-fn ceil(x: f64) -> f64 {
-    let t = x as i64 as f64;
-    t + f64::from(u8::from(t < x))
 }
 
 /// The empty-space map of a padded volume: block `b` is empty when every voxel a sample based
