@@ -143,8 +143,9 @@ impl Siddon {
             if t0 >= t1 {
                 continue;
             }
-            self.set_up_lane(&mut packet, l, &self.walk_start(s, d, t0, t1), t1 - t0);
-            mm_per_unit[l] = rays[l].2 * (t1 - t0) / f64::from(WALK_UNITS);
+            let per_unit =
+                self.set_up_lane(&mut packet, l, &self.walk_start(s, d, t0, t1), t1 - t0);
+            mm_per_unit[l] = rays[l].2 * per_unit;
         }
         let sums = walk_packet_on(self.path, &self.data, &packet);
         for (l, x) in out.iter_mut().enumerate() {
@@ -154,8 +155,9 @@ impl Siddon {
 
     /// Lane `l` of `packet` set to the walk `w` over a parameter span of `span` (its start to
     /// its end), in the packet's fixed point (see [`WalkPacket`]): `WALK_UNITS` units for the
-    /// span, the end lowered to the first crossing that would leave the volume.
-    fn set_up_lane(&self, packet: &mut WalkPacket, l: usize, w: &WalkStart, span: f64) {
+    /// span, the end lowered to the first crossing that would leave the volume. Returns the
+    /// ray parameter per unit.
+    fn set_up_lane(&self, packet: &mut WalkPacket, l: usize, w: &WalkStart, span: f64) -> f64 {
         let dims = self.grid.dims;
         let stride = [1, dims[0], dims[0] * dims[1]].map(|s| s as i64);
         let scale = f64::from(WALK_UNITS) / span;
@@ -174,6 +176,7 @@ impl Siddon {
         }
         packet.end[l] = end as i32;
         packet.n[l] = w.n as i32;
+        span / f64::from(WALK_UNITS)
     }
 
     /// For each clipped ray `(s, d, t0, t1)` (face coordinates `s + t d`), the part `(t0', t1')`
@@ -291,8 +294,8 @@ impl Siddon {
         // next crossings are then derived from that voxel, so that rounding at a face can
         // only cost a zero-length visit, never put the walk a voxel off.
         let mut first = t1;
-        // One division per axis (and none for the far-empty walks): 1 / d, exactly where a
-        // component is 0 (infinite, never used).
+        // One division per axis instead of three: 1 / d (infinite where a component is 0,
+        // and then never used).
         let inv = d.map(|x| 1.0 / x);
         for a in 0..3 {
             let p = s[a] + d[a] * t;
