@@ -692,6 +692,56 @@ mod random_ray_tests {
         }
     }
 
+    /// Rays through voxel edges and corners (crossings on two or three axes at the same
+    /// parameter, which the packet walks step at once and the f64 walk one axis at a time)
+    /// and rays along an axis or in a face plane: every packet walk gives the f64 walk's
+    /// integrals.
+    #[test]
+    fn packet_walks_cross_edges_and_corners_like_the_scalar_walk() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let g = Grid3::centred([12, 11, 10], Vector3::repeat(1.0)).unwrap();
+        let data: Vec<f32> = (0..g.len()).map(|_| rng.gen_range(0.1..1.0)).collect();
+        let v = Volume::new(g, data).unwrap();
+        let reference = Siddon::new(&v).unwrap().with_inner_loop("scalar").unwrap();
+        // Index space; a voxel's faces are at whole numbers + 0.5.
+        let rays = [
+            // Through the xy corners of a column of voxels (x and y crossings tie).
+            (
+                Vector3::new(-10.5, -10.5, 3.2),
+                Vector3::new(30.0, 30.0, 0.0),
+            ),
+            // Through 3D corners (all three tie).
+            (
+                Vector3::new(-10.5, -10.5, -10.5),
+                Vector3::new(30.0, 30.0, 30.0),
+            ),
+            // Backwards through corners.
+            (
+                Vector3::new(20.5, 20.5, 4.0),
+                Vector3::new(-30.0, -30.0, 0.0),
+            ),
+            // Along x through voxel centres, and along x in the y = -0.5 face plane.
+            (Vector3::new(-20.0, 5.0, 4.0), Vector3::new(40.0, 0.0, 0.0)),
+            (Vector3::new(-20.0, -0.5, 4.0), Vector3::new(40.0, 0.0, 0.0)),
+            // Along z on a voxel edge (x and y both on faces).
+            (Vector3::new(2.5, 3.5, -20.0), Vector3::new(0.0, 0.0, 40.0)),
+        ];
+        let rays: Vec<_> = rays.iter().map(|&(s, d)| (s, d, d.norm())).collect();
+        for name in reference.inner_loops() {
+            let packed = reference.clone().with_inner_loop(name).unwrap();
+            let mut out = vec![0.0f32; rays.len()];
+            packed.walk_lanes(&rays, &mut out);
+            for (k, ((s, d, len), got)) in rays.iter().zip(&out).enumerate() {
+                let expected = reference.walk(s, d, *len);
+                assert!(expected > 0.5, "ray {k} misses the volume: {expected}");
+                assert!(
+                    (got - expected).abs() <= 1e-5 * expected,
+                    "{name}, ray {k}: {got} vs {expected}"
+                );
+            }
+        }
+    }
+
     /// Every walk this CPU runs, 16 rays at a time, gives the f64 scalar walk's integrals
     /// (with its empty-space skipping) to rounding, and the scalar packet walk's to the bit,
     /// on rays from anywhere to anywhere.
