@@ -39,7 +39,8 @@ pub struct DrrBenchArgs {
     /// Thread counts to time.
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     pub threads: Vec<usize>,
-    /// Time only the renderers whose names (as in the table) contain this text.
+    /// Time only the renderers whose names (as in the tables) contain this text; the table of
+    /// batches and sparse rays (rows `trilinear`, `siddon`) is left out when neither matches.
     #[arg(long)]
     pub only: Option<String>,
     /// Time only each renderer as registration uses it (its fastest inner loop, with
@@ -303,6 +304,12 @@ fn batches_and_sparse_rays(
     marcher: &RayMarcher,
     siddon: &Siddon,
 ) -> Result<()> {
+    // `--only` picks these rows too (`trilinear`, `siddon`); a name matching neither (an
+    // inner loop's) leaves the table out.
+    let chosen = |name: &str| args.only.as_deref().is_none_or(|only| name.contains(only));
+    if !["trilinear", "siddon"].into_iter().any(chosen) {
+        return Ok(());
+    }
     let threads = *args.threads.iter().max().expect("a thread count");
     let centre = mu.grid.centre_in_ct();
     let poses: Vec<Isometry3<f64>> = (0..32)
@@ -324,7 +331,7 @@ fn batches_and_sparse_rays(
         let sample =
             fluoreg::register::PixelSample::stratified(size, size, size * size / 16, 0, None);
         let renderers: [(&str, &dyn Renderer); 2] = [("trilinear", marcher), ("siddon", siddon)];
-        for (name, renderer) in renderers {
+        for (name, renderer) in renderers.into_iter().filter(|(name, _)| chosen(name)) {
             let per_ray = |ms: f64, n: f64| ms * 1e3 / n;
             let full = median_ms(renderer, &camera, placement, threads, args.repeats)?;
             let mut out = vec![0.0f32; poses.len() * size * size];

@@ -43,3 +43,50 @@ fn bench_drr_refuses_bad_counts_and_steps_before_reading_anything() {
         );
     }
 }
+
+/// `--only` times the renderers whose names contain its text, in both tables: the sparse and
+/// batch table's rows too, and none of that table when no row's name matches.
+#[test]
+fn bench_drr_only_picks_rows_in_both_tables() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sim");
+    let o = fluoreg(&[
+        "simulate",
+        "--out",
+        out.to_str().unwrap(),
+        "--detector-px",
+        "32",
+        "--pixel-mm",
+        "8",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let volume = out.join("phantom.nii");
+    let bench = |only: &str| {
+        let o = fluoreg(&[
+            "bench",
+            "drr",
+            "--volume",
+            volume.to_str().unwrap(),
+            "--detector",
+            "16",
+            "--threads",
+            "1",
+            "--repeats",
+            "1",
+            "--only",
+            only,
+        ]);
+        assert!(o.status.success(), "{only}: {}", stderr(&o));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    let table = bench("siddon");
+    assert!(table.contains("| siddon scalar | 1 |"), "{table}");
+    assert!(table.contains("| 16^2 | siddon | 1 |"), "{table}");
+    assert!(
+        !table.contains("trilinear scalar") && !table.contains("| trilinear |"),
+        "{table}"
+    );
+    let table = bench("siddon scalar");
+    assert!(table.contains("| siddon scalar | 1 |"), "{table}");
+    assert!(!table.contains("1/16 sample"), "{table}");
+}
