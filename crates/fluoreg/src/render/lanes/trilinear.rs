@@ -100,22 +100,24 @@ pub(crate) fn sum_packet_on(path: Path, voxels: &Voxels, packet: &Packet) -> [f3
         // SAFETY: the CPU has AVX-512F (`Path::detect`), the only requirement of a
         // `#[target_feature(enable = "avx512f")]` function beyond its own arguments.
         Path::Avx512 => unsafe {
+            let start = LoopStart::new(voxels, packet, flat_axis(packet));
             match packet.flat_axis {
-                Some(1) => avx512::sum_packet::<1>(voxels, packet),
-                Some(2) => avx512::sum_packet::<2>(voxels, packet),
-                _ => avx512::sum_packet::<0>(voxels, packet),
+                Some(1) => avx512::sum_packet::<1>(voxels, packet, &start),
+                Some(2) => avx512::sum_packet::<2>(voxels, packet, &start),
+                _ => avx512::sum_packet::<0>(voxels, packet, &start),
             }
         },
         #[cfg(target_arch = "x86_64")]
         Path::Avx2 => {
+            let start = LoopStart::new(voxels, packet, flat_axis(packet));
             let mut out = [0.0f32; LANES];
             for half in [0, LANES / 2] {
                 // SAFETY: the CPU has AVX2 and FMA (`Path::detect`).
                 let sums = unsafe {
                     match packet.flat_axis {
-                        Some(1) => avx2::sum_half::<1>(voxels, packet, half),
-                        Some(2) => avx2::sum_half::<2>(voxels, packet, half),
-                        _ => avx2::sum_half::<0>(voxels, packet, half),
+                        Some(1) => avx2::sum_half::<1>(voxels, packet, &start, half),
+                        Some(2) => avx2::sum_half::<2>(voxels, packet, &start, half),
+                        _ => avx2::sum_half::<0>(voxels, packet, &start, half),
                     }
                 };
                 out[half..half + LANES / 2].copy_from_slice(&sums);
@@ -124,6 +126,12 @@ pub(crate) fn sum_packet_on(path: Path, voxels: &Voxels, packet: &Packet) -> [f3
         }
         Path::Scalar => sum_packet_scalar(voxels, packet),
     }
+}
+
+/// The flat axis the SIMD kernels are instantiated for: 1 or 2, 0 for none.
+#[cfg(target_arch = "x86_64")]
+fn flat_axis(packet: &Packet) -> usize {
+    packet.flat_axis.filter(|a| matches!(a, 1 | 2)).unwrap_or(0)
 }
 
 /// [`sum_packet_on`] one lane at a time, without SIMD (every architecture).
@@ -170,28 +178,40 @@ fn base_index(cell: [i64; 3], sy: usize, sz: usize) -> i64 {
         .saturating_add(k.saturating_mul(sz as i64))
 }
 
-/// Per axis, per lane: the position of the lane's first sample, `start + begin * inc`.
-fn first_positions(packet: &Packet) -> [[Fixed; LANES]; 3] {
-    std::array::from_fn(|a| {
-        std::array::from_fn(|l| {
-            fixed_at(packet.start[a][l], packet.inc[a][l], packet.begin[l] as i64)
-        })
-    })
+/// Where the SIMD loops start a packet, per lane: the first sample's position on each axis,
+/// and the flat axis's part of the base index there with its change per sample. Computed once
+/// per packet by [`sum_packet_on`] (the AVX2 path's two halves share it).
+#[cfg(target_arch = "x86_64")]
+struct LoopStart {
+    /// Per axis, per lane: `start + begin * inc`.
+    first: [[Fixed; LANES]; 3],
+    /// Per lane: the flat axis's cell times its stride at the first sample (wrapping, as the
+    /// SIMD paths' 32-bit multiplies).
+    flat: [i32; LANES],
+    /// Per lane: the change of `flat` per sample. The flat axis steps by whole voxels, so the
+    /// SIMD paths add it instead of splitting and multiplying that axis's position each
+    /// sample (the same index).
+    flat_step: [i32; LANES],
 }
 
-/// Per lane, the flat axis's part of the base index (`cell * stride`, wrapping as the SIMD
-/// paths' 32-bit multiplies) at the lane's first sample, and its change per sample: the flat
-/// axis steps by whole voxels, so the SIMD paths add the change instead of splitting and
-/// multiplying that axis's position each sample (the same index).
-fn flat_terms(
-    voxels: &Voxels,
-    packet: &Packet,
-    first: &[[Fixed; LANES]; 3],
-    axis: usize,
-) -> ([i32; LANES], [i32; LANES]) {
-    let stride = [1, voxels.sy, voxels.sz][axis] as i32;
-    let whole = |x: Fixed| ((x >> 32) as i32).wrapping_mul(stride);
-    (first[axis].map(whole), packet.inc[axis].map(whole))
+#[cfg(target_arch = "x86_64")]
+impl LoopStart {
+    /// The start of `packet`, whose flat axis is `flat_axis` (1 or 2; 0 for none: then
+    /// `flat` is unused).
+    fn new(voxels: &Voxels, packet: &Packet, flat_axis: usize) -> Self {
+        let first = std::array::from_fn(|a| {
+            std::array::from_fn(|l| {
+                fixed_at(packet.start[a][l], packet.inc[a][l], packet.begin[l] as i64)
+            })
+        });
+        let stride = [1, voxels.sy, voxels.sz][flat_axis] as i32;
+        let whole = |x: Fixed| ((x >> 32) as i32).wrapping_mul(stride);
+        Self {
+            flat: first[flat_axis].map(whole),
+            flat_step: packet.inc[flat_axis].map(whole),
+            first,
+        }
+    }
 }
 
 /// The packet loop's steps over `lanes`: the longest lane's sample count.
@@ -259,10 +279,7 @@ impl Prefetch {
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::{
-        first_positions, flat_terms, step_count, Fixed, Packet, Prefetch, Voxels, LANES,
-        WEIGHT_UNIT,
-    };
+    use super::{step_count, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES, WEIGHT_UNIT};
     use std::arch::x86_64::*;
 
     /// [`super::sum_packet_on`] for lanes `half .. half + 8` with 8-lane AVX2 gathers. Each
@@ -275,6 +292,7 @@ mod avx2 {
     pub(super) unsafe fn sum_half<const FLAT: usize>(
         voxels: &Voxels,
         packet: &Packet,
+        start: &LoopStart,
         half: usize,
     ) -> [f32; 8] {
         let load = |a: &[f32]| {
@@ -288,8 +306,10 @@ mod avx2 {
             // SAFETY: `lanes` holds the 4 i64 an unaligned 256-bit load reads.
             unsafe { _mm256_loadu_si256(lanes.as_ptr().cast()) }
         };
-        let first = first_positions(packet);
-        let mut p = first.each_ref().map(|a| [0, 1].map(|q| load_i64(a, q)));
+        let mut p = start
+            .first
+            .each_ref()
+            .map(|a| [0, 1].map(|q| load_i64(a, q)));
         let inc = packet
             .inc
             .each_ref()
@@ -317,12 +337,11 @@ mod avx2 {
         let one = _mm256_set1_ps(1.0);
         let base_ptr = voxels.data.as_ptr() as *const i32;
         let ahead = Prefetch::new::<FLAT>(voxels, packet);
-        let (flat_first, flat_step) = flat_terms(voxels, packet, &first, FLAT);
         let load_i32 = |a: &[i32; LANES]| {
             // SAFETY: lanes `half .. half + 8`: the 8 i32 an unaligned 256-bit load reads.
             unsafe { _mm256_loadu_si256(a[half..half + 8].as_ptr().cast()) }
         };
-        let (mut flat, flat_step) = (load_i32(&flat_first), load_i32(&flat_step));
+        let (mut flat, flat_step) = (load_i32(&start.flat), load_i32(&start.flat_step));
         let mut sum = _mm256_setzero_ps();
         for _ in 0..steps {
             let active = _mm256_cmp_ps::<_CMP_LT_OQ>(s, end);
@@ -398,10 +417,7 @@ mod avx2 {
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::{
-        first_positions, flat_terms, step_count, Fixed, Packet, Prefetch, Voxels, LANES,
-        WEIGHT_UNIT,
-    };
+    use super::{step_count, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES, WEIGHT_UNIT};
     use std::arch::x86_64::*;
 
     /// [`super::sum_packet_on`] with 16-lane AVX-512 gathers, the same scheme as the AVX2 path
@@ -410,6 +426,7 @@ mod avx512 {
     pub(super) unsafe fn sum_packet<const FLAT: usize>(
         voxels: &Voxels,
         packet: &Packet,
+        start: &LoopStart,
     ) -> [f32; LANES] {
         // SAFETY: each array holds the 16 f32 an unaligned 512-bit load reads.
         let load = |a: &[f32; LANES]| unsafe { _mm512_loadu_ps(a.as_ptr()) };
@@ -417,8 +434,10 @@ mod avx512 {
         // SAFETY: lanes `8 h .. 8 h + 8` of a 16-lane array: the 8 i64 a 512-bit load reads.
         let load_i64 =
             |a: &[Fixed; LANES], h: usize| unsafe { _mm512_loadu_epi64(a[8 * h..].as_ptr()) };
-        let first = first_positions(packet);
-        let mut p = first.each_ref().map(|a| [0, 1].map(|h| load_i64(a, h)));
+        let mut p = start
+            .first
+            .each_ref()
+            .map(|a| [0, 1].map(|h| load_i64(a, h)));
         let inc = packet
             .inc
             .each_ref()
@@ -438,10 +457,9 @@ mod avx512 {
         let one = _mm512_set1_ps(1.0);
         let base_ptr = voxels.data.as_ptr() as *const i32;
         let ahead = Prefetch::new::<FLAT>(voxels, packet);
-        let (flat_first, flat_step) = flat_terms(voxels, packet, &first, FLAT);
         // SAFETY: each array holds the 16 i32 an unaligned 512-bit load reads.
         let load_i32 = |a: &[i32; LANES]| unsafe { _mm512_loadu_epi32(a.as_ptr()) };
-        let (mut flat, flat_step) = (load_i32(&flat_first), load_i32(&flat_step));
+        let (mut flat, flat_step) = (load_i32(&start.flat), load_i32(&start.flat_step));
         let mut sum = _mm512_setzero_ps();
         for _ in 0..steps {
             let active = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s, end);

@@ -36,8 +36,7 @@ use crate::volume::Volume;
 /// Rays are traced 16 at a time (16-lane AVX-512 or 8-lane AVX2 gathers where the CPU has
 /// them, chosen at run time; a scalar loop elsewhere, see [`RayMarcher::inner_loops`]);
 /// sample `s` of a ray lies at `start + s * inc` in 32.32 fixed point, the same on every
-/// path; packets
-/// whose rays share the slabs' axis skip the corners across it.
+/// path; packets whose rays share the slabs' axis skip the corners across it.
 /// Two exact shortcuts: rays are first clipped to the box around the non-zero voxels (air
 /// outside it adds nothing), then each ray's leading and trailing samples in empty 8^3
 /// blocks more than a block away from the content are dropped (they read only zeros).
