@@ -20,7 +20,7 @@ pub enum BenchCommand {
     /// loop at 1 and 2 threads, with the relative RMS difference from plastimatch's exact
     /// DRRs in `$FLUOREG_DATA/reference` where the detector is 256 or 512 px. `--steps` adds
     /// the marcher's accuracy-against-time curve, `--scaling` the growth of the time with the
-    /// detector and the volume.
+    /// detector and the volume; `--primary 90` times a lateral view of the same C-arm.
     Drr(DrrBenchArgs),
 }
 
@@ -39,6 +39,10 @@ pub struct DrrBenchArgs {
     /// Thread counts to time.
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
     pub threads: Vec<usize>,
+    /// The C-arm's primary angle, degrees: 0 is the AP reference view, 90 a lateral one (the
+    /// source at the patient's left). plastimatch's reference DRRs are of the AP view only.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub primary: f64,
     /// Time only the renderers whose names (as in the tables) contain this text; the table of
     /// batches and sparse rays (rows `trilinear`, `siddon`) is left out when neither matches.
     #[arg(long)]
@@ -89,15 +93,18 @@ fn data_dir() -> Result<PathBuf> {
     )?))
 }
 
-/// The reference AP camera with a `size` px square detector of 384 mm.
-fn camera(size: usize) -> Result<Camera> {
-    Ok(CArm::new(850.0, 1020.0, size, size, 384.0 / size as f64).camera()?)
+/// The reference C-arm with a `size` px square detector of 384 mm, at `--primary` (0: the
+/// AP reference camera).
+fn camera(args: &DrrBenchArgs, size: usize) -> Result<Camera> {
+    Ok(CArm::new(850.0, 1020.0, size, size, 384.0 / size as f64)
+        .with_angles(args.primary, 0.0)
+        .camera()?)
 }
 
 /// plastimatch's exact DRR of the chest CT for a `size` detector, when the shared data has
 /// it and the CT timed is the shared chest CT.
 fn reference(args: &DrrBenchArgs, size: usize) -> Option<Image2<f32>> {
-    if args.volume.is_some() {
+    if args.volume.is_some() || args.primary != 0.0 {
         return None;
     }
     let dir = data_dir().ok()?;
@@ -149,6 +156,12 @@ pub fn run(command: &BenchCommand) -> Result<()> {
         .find(|s| !(s.is_finite() && **s > 0.0))
     {
         return Err(usage(format!("--steps: expected fractions > 0, got {s}")));
+    }
+    if !args.primary.is_finite() {
+        return Err(usage(format!(
+            "--primary: expected an angle in degrees, got {}",
+            args.primary
+        )));
     }
     let path = volume_path(args)?;
     let (mu, placement) = load(&path)?;
@@ -220,7 +233,8 @@ fn renderers_table(
     let voxels = mu.data.len() as f64;
     say!(
         "held: trilinear {:.1} MB ({:.2} bytes per voxel: 16-bit padded volume + distance map, \
-         {:.0} % of 8^3 blocks empty), siddon {:.1} MB ({:.2} bytes per voxel)",
+         {:.0} % of 8^3 blocks empty; a lateral view adds a copy of the padded volume, 2 bytes \
+         per voxel), siddon {:.1} MB ({:.2} bytes per voxel)",
         marcher.bytes_held() as f64 / 1e6,
         marcher.bytes_held() as f64 / voxels,
         100.0 * marcher.empty_fraction(),
@@ -233,7 +247,7 @@ fn renderers_table(
     );
     say!("| --- | --- | --- | --- | --- | --- | --- |");
     for &size in &args.detector {
-        let camera = camera(size)?;
+        let camera = camera(args, size)?;
         // The marcher's samples: along the clipped rays (the nominal work of one DRR) and
         // those it visits.
         let (samples, visited) = marcher.sample_counts(&camera, placement);
@@ -326,7 +340,7 @@ fn batches_and_sparse_rays(
     say!("| detector | renderer | threads | full image (us per ray) | batch of 32 (us per ray) | 1/16 sample (us per ray) | sample / full |");
     say!("| --- | --- | --- | --- | --- | --- | --- |");
     for &size in &args.detector {
-        let camera = camera(size)?;
+        let camera = camera(args, size)?;
         let rays = (size * size) as f64;
         let sample =
             fluoreg::register::PixelSample::stratified(size, size, size * size / 16, 0, None);
@@ -379,7 +393,7 @@ fn step_study(
     say!("| detector | slab (voxels) | slab (mm, smallest voxel) | samples visited | threads | ms per DRR | rel. RMS to plastimatch |");
     say!("| --- | --- | --- | --- | --- | --- | --- |");
     for &size in &args.detector {
-        let camera = camera(size)?;
+        let camera = camera(args, size)?;
         let reference = reference(args, size);
         for &fraction in steps {
             let marcher = RayMarcher::new(mu, Some(fraction))?;
@@ -427,7 +441,7 @@ fn scaling(args: &DrrBenchArgs, full: Volume<f32>, placement: &Isometry3<f64>) -
         ];
         let [nx, ny, nz] = volume.grid.dims;
         for (s, &size) in sizes.iter().enumerate() {
-            let camera = camera(size)?;
+            let camera = camera(args, size)?;
             for (name, renderer) in &renderers {
                 for &t in &args.threads {
                     let ms = median_ms(renderer.as_ref(), &camera, placement, t, args.repeats)?;

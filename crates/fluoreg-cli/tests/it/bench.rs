@@ -29,6 +29,8 @@ fn bench_drr_refuses_bad_counts_and_steps_before_reading_anything() {
         &["bench", "drr", "--threads", "0"],
         &["bench", "drr", "--steps", "0.5,-1"],
         &["bench", "drr", "--steps", "nan"],
+        &["bench", "drr", "--primary", "nan"],
+        &["bench", "drr", "--primary", "-inf"],
     ] {
         let o = Command::new(env!("CARGO_BIN_EXE_fluoreg"))
             .args(args)

@@ -36,7 +36,9 @@ use crate::volume::Volume;
 /// Rays are traced 16 at a time (16-lane AVX-512 or 8-lane AVX2 gathers where the CPU has
 /// them, chosen at run time; a scalar loop elsewhere, see [`RayMarcher::inner_loops`]);
 /// sample `s` of a ray lies at `start + s * inc` in 32.32 fixed point, the same on every
-/// path; packets whose rays share the slabs' axis skip the corners across it.
+/// path; packets whose rays share the slabs' axis skip the corners across it (those of a
+/// lateral view, whose slabs cut `i`, in a copy of the volume with `i` and `j` swapped, made
+/// on first use: 2 more bytes per voxel).
 /// Two exact shortcuts: rays are first clipped to the box around the non-zero voxels (air
 /// outside it adds nothing), then each ray's leading and trailing samples in empty 8^3
 /// blocks more than a block away from the content are dropped (they read only zeros).
@@ -66,6 +68,10 @@ pub struct RayMarcher {
     block_dims: [usize; 3],
     /// The inner loop (SIMD or scalar) that traces the packets.
     path: Path,
+    /// `padded` with its first two axes swapped (`j` fastest), made the first time a SIMD
+    /// loop traces a packet whose slabs cut the `i` axis (a lateral view): see
+    /// [`Self::trace_lanes`].
+    swapped: std::sync::OnceLock<Vec<u16>>,
 }
 
 /// The default slab thickness, voxels: one, so that every sample lies on a plane of voxel
@@ -75,6 +81,11 @@ pub struct RayMarcher {
 /// further at two (6.44e-3), but the demo's registrations less accurate at two (mean TRE
 /// 0.23 against 0.18 mm): two-voxel slabs skip every other plane.
 pub const DEFAULT_STEP_FRACTION: f64 = 1.0;
+
+/// The largest volume (padded values) whose copy with `i` and `j` swapped the marcher makes
+/// for lateral views: 2^28 values, 512 MiB. Larger volumes trace those views in the volume
+/// as it is (the same sums, about 1.5 x slower on the chest CT).
+const MAX_SWAPPED_VALUES: usize = 1 << 28;
 
 /// The largest 16-bit value.
 const Q_MAX: f64 = 65535.0;
@@ -184,6 +195,7 @@ impl RayMarcher {
             block_distance,
             block_dims,
             path: Path::Scalar,
+            swapped: std::sync::OnceLock::new(),
         }
         .with_fastest_loop())
     }
@@ -221,9 +233,11 @@ impl RayMarcher {
         self.plane_step[0]
     }
 
-    /// Bytes held: the padded 16-bit volume and the empty-space map.
+    /// Bytes held: the padded 16-bit volume, its copy with the first two axes swapped once a
+    /// lateral view has been traced by a SIMD loop, and the empty-space map.
     pub fn bytes_held(&self) -> usize {
-        self.padded.len() * std::mem::size_of::<u16>() + self.block_distance.len()
+        let swapped = self.swapped.get().map_or(0, Vec::len);
+        (self.padded.len() + swapped) * std::mem::size_of::<u16>() + self.block_distance.len()
     }
 
     /// The same marcher without empty-space skipping (every sample in the content box
@@ -459,25 +473,73 @@ impl RayMarcher {
         }
     }
 
+    /// The volume with its first two axes swapped, made on first use (by tiles of 64 rows,
+    /// so that both the reads and the writes stay within a few cache lines).
+    fn swapped_voxels(&self) -> Voxels<'_> {
+        let [px, py, pz] = self.padded_dims;
+        let data = self.swapped.get_or_init(|| {
+            let mut swapped = vec![0u16; self.padded.len()];
+            for k in 0..pz {
+                let from = &self.padded[k * px * py..][..px * py];
+                let to = &mut swapped[k * px * py..][..px * py];
+                for j0 in (0..py).step_by(64) {
+                    let rows = j0..(j0 + 64).min(py);
+                    for i in 0..px {
+                        for j in rows.clone() {
+                            to[i * py + j] = from[i + j * px];
+                        }
+                    }
+                }
+            }
+            swapped
+        });
+        Voxels {
+            data,
+            sy: py,
+            sz: px * py,
+        }
+    }
+
     /// Line integrals of up to [`LANES`] rays set up by [`Self::lane`], into `out`.
+    ///
+    /// Whole slab thicknesses put every sample on a whole plane of its axis: if the rays
+    /// share it, the packet loop skips the corners across it (the packet's flat axis). The
+    /// SIMD loops read a sample's corners as pairs of neighbours along `i` (one 32-bit read
+    /// per pair), so when the flat axis is `i` itself (a lateral view) they would read twice
+    /// the corners they use, each pair across a row: such a packet is traced in the copy of
+    /// the volume with `i` and `j` swapped, where its flat axis is the second and its pairs
+    /// run along `j`. The interpolation does the same operations on the same values either
+    /// way (the weight across the flat axis is 0), so the sums are the same.
     fn trace_lanes(&self, lanes: &[Lane], out: &mut [f32]) {
+        let mut axes = lanes.iter().filter(|l| l.begin < l.end).map(|l| l.axis);
+        let axis = axes.next();
+        let whole = self.plane_step[0].fract() == 0.0;
+        let flat_axis = axis.filter(|&a| whole && axes.all(|b| b == a));
+        let swap = flat_axis == Some(0)
+            && self.path != Path::Scalar
+            && self.padded.len() <= MAX_SWAPPED_VALUES;
         let mut packet = Packet::default();
         for (l, lane) in lanes.iter().enumerate() {
             for a in 0..3 {
-                packet.start[a][l] = lane.start[a];
-                packet.inc[a][l] = lane.inc[a];
+                let from = if swap && a < 2 { 1 - a } else { a };
+                packet.start[a][l] = lane.start[from];
+                packet.inc[a][l] = lane.inc[from];
             }
             packet.begin[l] = lane.begin as f32;
             packet.end[l] = lane.end as f32;
         }
-        // Whole slab thicknesses put every sample on a whole plane of its axis: if the rays
-        // share it, the packet loop skips the corners across it.
-        let mut axes = lanes.iter().filter(|l| l.begin < l.end).map(|l| l.axis);
-        let axis = axes.next();
-        let whole = self.plane_step[0].fract() == 0.0;
-        packet.flat_axis = axis.filter(|&a| whole && a > 0 && axes.all(|b| b == a));
-        let voxels = self.voxels();
+        packet.flat_axis = if swap {
+            Some(1)
+        } else {
+            flat_axis.filter(|&a| a > 0)
+        };
+        let voxels = if swap {
+            self.swapped_voxels()
+        } else {
+            self.voxels()
+        };
         let sums = sum_packet_on(self.path, &voxels, &packet);
+        let voxels = self.voxels();
         for ((x, lane), sum) in out.iter_mut().zip(lanes).zip(sums) {
             let mut total = sum as f64 - f64::from(lane.end - lane.begin) * self.q_zero as f64;
             // The cut slabs' samples counted once in full by the packet: take off the part of

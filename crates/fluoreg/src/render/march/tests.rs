@@ -183,6 +183,34 @@ fn empty_space_skipping_changes_no_pixel() {
     crate::render::testing::assert_same_drrs(&fast, &slow, &v, 1e-6);
 }
 
+/// A lateral view's packets (slabs across `i`) are traced by the SIMD loops in the copy of
+/// the volume with `i` and `j` swapped: the DRRs (AP, lateral, oblique) match the scalar
+/// loop's, which reads the volume as it is, and the copy is made only once a lateral view
+/// is traced.
+#[test]
+fn lateral_views_traced_in_the_swapped_copy_match_the_scalar_loop() {
+    let v = crate::render::testing::thresholded_phantom(1);
+    let fastest = RayMarcher::new(&v, None).unwrap();
+    let scalar = fastest.clone().with_inner_loop("scalar").unwrap();
+    let before = fastest.bytes_held();
+    let ap = CArm::new(850.0, 1020.0, 32, 32, 8.0).camera().unwrap();
+    let pose = Pose::new([0.0; 6], v.grid.centre_in_ct()).world_from_ct();
+    render(&fastest, &ap, &pose, DrrValue::LineIntegral);
+    assert_eq!(fastest.bytes_held(), before, "an AP view needs no copy");
+    crate::render::testing::assert_same_drrs(&fastest, &scalar, &v, 1e-6);
+    let copy = v.grid.dims.iter().map(|d| d + 2).product::<usize>() * 2;
+    if fastest.inner_loop() == "scalar" {
+        eprintln!("skipped: the swapped copy's check needs a SIMD inner loop, this CPU has none");
+    } else {
+        assert_eq!(fastest.bytes_held(), before + copy);
+    }
+    assert_eq!(
+        scalar.bytes_held(),
+        before,
+        "the scalar loop reads the volume as it is"
+    );
+}
+
 /// The samples are fixed to the volume, so a pose moved in tiny equal steps moves every
 /// pixel by nearly equal increments: no pixel jumps where its ray gains or loses a sample
 /// (equal steps along each ray, the marcher before slabs, shifted every sample of a ray
