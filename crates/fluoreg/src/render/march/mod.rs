@@ -83,8 +83,9 @@ pub struct RayMarcher {
 pub const DEFAULT_STEP_FRACTION: f64 = 1.0;
 
 /// The largest volume (padded values) whose copy with `i` and `j` swapped the marcher makes
-/// for lateral views: 2^28 values, 512 MiB. Larger volumes trace those views in the volume
-/// as it is (the same sums, about 1.5 x slower on the chest CT).
+/// for lateral views: 2^28 values, 512 MiB. Larger volumes (and any whose copy cannot be
+/// allocated) trace those views in the volume as it is: the same sums, about 1.3-1.4 x
+/// slower on the chest CT.
 const MAX_SWAPPED_VALUES: usize = 1 << 28;
 
 /// The largest 16-bit value.
@@ -225,6 +226,10 @@ impl RayMarcher {
         self.path = *Path::available(&self.voxels())
             .iter()
             .find(|p| p.name() == name)?;
+        if self.path == Path::Scalar {
+            // The scalar loop reads the volume as it is.
+            self.swapped = std::sync::OnceLock::new();
+        }
         Some(self)
     }
 
@@ -474,11 +479,18 @@ impl RayMarcher {
     }
 
     /// The volume with its first two axes swapped, made on first use (by tiles of 64 rows,
-    /// so that both the reads and the writes stay within a few cache lines).
-    fn swapped_voxels(&self) -> Voxels<'_> {
+    /// so that both the reads and the writes stay within a few cache lines); `None` when it
+    /// is too large ([`MAX_SWAPPED_VALUES`]) or the memory for it could not be had, and then
+    /// never tried again.
+    fn swapped_voxels(&self) -> Option<Voxels<'_>> {
         let [px, py, pz] = self.padded_dims;
         let data = self.swapped.get_or_init(|| {
-            let mut swapped = vec![0u16; self.padded.len()];
+            let n = self.padded.len();
+            let mut swapped = Vec::new();
+            if n > MAX_SWAPPED_VALUES || swapped.try_reserve_exact(n).is_err() {
+                return swapped;
+            }
+            swapped.resize(n, 0u16);
             for k in 0..pz {
                 let from = &self.padded[k * px * py..][..px * py];
                 let to = &mut swapped[k * px * py..][..px * py];
@@ -493,11 +505,11 @@ impl RayMarcher {
             }
             swapped
         });
-        Voxels {
+        (!data.is_empty()).then_some(Voxels {
             data,
             sy: py,
             sz: px * py,
-        }
+        })
     }
 
     /// Line integrals of up to [`LANES`] rays set up by [`Self::lane`], into `out`.
@@ -515,9 +527,12 @@ impl RayMarcher {
         let axis = axes.next();
         let whole = self.plane_step[0].fract() == 0.0;
         let flat_axis = axis.filter(|&a| whole && axes.all(|b| b == a));
-        let swap = flat_axis == Some(0)
-            && self.path != Path::Scalar
-            && self.padded.len() <= MAX_SWAPPED_VALUES;
+        let swapped = if flat_axis == Some(0) && self.path != Path::Scalar {
+            self.swapped_voxels()
+        } else {
+            None
+        };
+        let swap = swapped.is_some();
         let mut packet = Packet::default();
         for (l, lane) in lanes.iter().enumerate() {
             for a in 0..3 {
@@ -533,12 +548,7 @@ impl RayMarcher {
         } else {
             flat_axis.filter(|&a| a > 0)
         };
-        let voxels = if swap {
-            self.swapped_voxels()
-        } else {
-            self.voxels()
-        };
-        let sums = sum_packet_on(self.path, &voxels, &packet);
+        let sums = sum_packet_on(self.path, &swapped.unwrap_or(self.voxels()), &packet);
         let voxels = self.voxels();
         for ((x, lane), sum) in out.iter_mut().zip(lanes).zip(sums) {
             let mut total = sum as f64 - f64::from(lane.end - lane.begin) * self.q_zero as f64;
