@@ -132,6 +132,16 @@ pub trait Renderer: Sync + Send {
         }
     }
 
+    /// Line integrals for the tile of pixels `u0 .. u0 + columns` of rows `v0 ..` of a view
+    /// into `out` (row after row, `out.len() / columns` rows), each the same value as
+    /// [`Self::render_span`] gives it: the batch renderer's unit of work, which a renderer
+    /// tracing rays in packets traces together.
+    fn render_tile(&self, rays: &ViewRays, v0: usize, u0: usize, columns: usize, out: &mut [f32]) {
+        for (r, row) in out.chunks_mut(columns).enumerate() {
+            self.render_span(rays, v0 + r, u0, row);
+        }
+    }
+
     /// Line integrals for any pixels `(column, row)` of a view into `out` (one per pixel),
     /// each the same value as [`Self::render_span`] gives it: sparse rays, for pixel samples
     /// and masks.
@@ -255,9 +265,12 @@ pub fn render_batch_into(
         let rows = bands[0].len() / w;
         for u0 in (0..w).step_by(TILE_COLUMNS) {
             let span = TILE_COLUMNS.min(w - u0);
+            let mut tile = [0.0f32; TILE_ROWS * TILE_COLUMNS];
+            let tile = &mut tile[..rows * span];
             for (rays, band) in rays.iter().zip(bands.iter_mut()) {
-                for r in 0..rows {
-                    renderer.render_span(rays, v0 + r, u0, &mut band[r * w + u0..][..span]);
+                renderer.render_tile(rays, v0, u0, span, tile);
+                for (r, row) in tile.chunks(span).enumerate() {
+                    band[r * w + u0..][..span].copy_from_slice(row);
                 }
             }
         }

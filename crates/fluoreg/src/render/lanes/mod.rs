@@ -21,7 +21,7 @@ mod trilinear;
 mod walk;
 
 pub(crate) use trilinear::{
-    fixed_at, sum_packet_on, to_fixed, trilinear_sample, Fixed, Packet, Voxels, LANES,
+    fixed_at, sum_packets_on, to_fixed, trilinear_sample, Fixed, Packet, Voxels, LANES, MAX_GROUP,
 };
 pub(crate) use walk::{walk_packet_on, WalkPacket, WALK_LANES, WALK_UNITS};
 

@@ -87,9 +87,42 @@ pub(crate) struct Packet {
     pub flat_axis: Option<usize>,
 }
 
-/// Per lane, the sum of the trilinear samples of `packet` in `voxels` (in the voxels' 16-bit
-/// units), by `path` when this CPU runs it for `voxels`, else by the scalar path.
+/// The most packets [`sum_packets_on`] traces together: the rows of a tile of the batch
+/// renderer (8 rows of 16 pixels).
+pub(crate) const MAX_GROUP: usize = 8;
+
+/// Steps a packet takes in its turn when several are traced together. The packets of a
+/// tile's rows read much the same cache lines plane after plane (rows a voxel or less apart);
+/// taking turns of a few planes each, the lines one packet fetched are still in the L1 cache
+/// when the others read them, where one packet after another found them in L2 at best (a
+/// packet's whole walk, 64-128 KB, outgrows L1). On the chest CT's 256^2 DRR turns of 4 to 16
+/// steps were within the noise of each other, 1 step was slower (the turns' loads and stores
+/// of the loop state) and whole walks as slow as single packets (BENCHMARKS.md, "Packets of
+/// a tile in turns").
+const TURN_STEPS: usize = 8;
+
+/// [`sum_packets_on`] for one packet.
+#[cfg(test)]
 pub(crate) fn sum_packet_on(path: Path, voxels: &Voxels, packet: &Packet) -> [f32; LANES] {
+    let mut out = [[0.0f32; LANES]];
+    sum_packets_on(path, voxels, std::slice::from_ref(packet), &mut out);
+    out[0]
+}
+
+/// Per packet, per lane, the sum of the trilinear samples of `packets` (up to [`MAX_GROUP`],
+/// all of the same flat axis) in `voxels` (in the voxels' 16-bit units), into `out` (one per
+/// packet), by `path` when this CPU runs it for `voxels`, else by the scalar path. Each
+/// packet's sums are the same whichever packets it is traced with.
+pub(crate) fn sum_packets_on(
+    path: Path,
+    voxels: &Voxels,
+    packets: &[Packet],
+    out: &mut [[f32; LANES]],
+) {
+    assert!(packets.len() <= MAX_GROUP && out.len() == packets.len());
+    if packets.is_empty() {
+        return;
+    }
     let path = if path.runs_here(voxels) {
         path
     } else {
@@ -100,31 +133,40 @@ pub(crate) fn sum_packet_on(path: Path, voxels: &Voxels, packet: &Packet) -> [f3
         // SAFETY: the CPU has AVX-512F (`Path::detect`), the only requirement of a
         // `#[target_feature(enable = "avx512f")]` function beyond its own arguments.
         Path::Avx512 => unsafe {
-            let start = LoopStart::new(voxels, packet, flat_axis(packet));
-            match packet.flat_axis {
-                Some(1) => avx512::sum_packet::<1>(voxels, packet, &start),
-                Some(2) => avx512::sum_packet::<2>(voxels, packet, &start),
-                _ => avx512::sum_packet::<0>(voxels, packet, &start),
+            let axis = flat_axis(&packets[0]);
+            let mut starts = [LoopStart::default(); MAX_GROUP];
+            for (start, packet) in starts.iter_mut().zip(packets) {
+                *start = LoopStart::new(voxels, packet, axis);
+            }
+            let starts = &starts[..packets.len()];
+            match packets[0].flat_axis {
+                Some(1) => avx512::sum_packets::<1>(voxels, packets, starts, out),
+                Some(2) => avx512::sum_packets::<2>(voxels, packets, starts, out),
+                _ => avx512::sum_packets::<0>(voxels, packets, starts, out),
             }
         },
         #[cfg(target_arch = "x86_64")]
         Path::Avx2 => {
-            let start = LoopStart::new(voxels, packet, flat_axis(packet));
-            let mut out = [0.0f32; LANES];
-            for half in [0, LANES / 2] {
-                // SAFETY: the CPU has AVX2 and FMA (`Path::detect`).
-                let sums = unsafe {
-                    match packet.flat_axis {
-                        Some(1) => avx2::sum_half::<1>(voxels, packet, &start, half),
-                        Some(2) => avx2::sum_half::<2>(voxels, packet, &start, half),
-                        _ => avx2::sum_half::<0>(voxels, packet, &start, half),
-                    }
-                };
-                out[half..half + LANES / 2].copy_from_slice(&sums);
+            for (packet, out) in packets.iter().zip(out) {
+                let start = LoopStart::new(voxels, packet, flat_axis(packet));
+                for half in [0, LANES / 2] {
+                    // SAFETY: the CPU has AVX2 and FMA (`Path::detect`).
+                    let sums = unsafe {
+                        match packet.flat_axis {
+                            Some(1) => avx2::sum_half::<1>(voxels, packet, &start, half),
+                            Some(2) => avx2::sum_half::<2>(voxels, packet, &start, half),
+                            _ => avx2::sum_half::<0>(voxels, packet, &start, half),
+                        }
+                    };
+                    out[half..half + LANES / 2].copy_from_slice(&sums);
+                }
             }
-            out
         }
-        Path::Scalar => sum_packet_scalar(voxels, packet),
+        Path::Scalar => {
+            for (packet, out) in packets.iter().zip(out) {
+                *out = sum_packet_scalar(voxels, packet);
+            }
+        }
     }
 }
 
@@ -134,7 +176,7 @@ fn flat_axis(packet: &Packet) -> usize {
     packet.flat_axis.filter(|a| matches!(a, 1 | 2)).unwrap_or(0)
 }
 
-/// [`sum_packet_on`] one lane at a time, without SIMD (every architecture).
+/// [`sum_packets_on`] for one packet, one lane at a time, without SIMD (every architecture).
 pub(crate) fn sum_packet_scalar(voxels: &Voxels, packet: &Packet) -> [f32; LANES] {
     let mut sums = [0.0f32; LANES];
     for (l, sum) in sums.iter_mut().enumerate() {
@@ -180,8 +222,9 @@ fn base_index(cell: [i64; 3], sy: usize, sz: usize) -> i64 {
 
 /// Where the SIMD loops start a packet, per lane: the first sample's position on each axis,
 /// and the flat axis's part of the base index there with its change per sample. Computed once
-/// per packet by [`sum_packet_on`] (the AVX2 path's two halves share it).
+/// per packet by [`sum_packets_on`] (the AVX2 path's two halves share it).
 #[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy, Debug, Default)]
 struct LoopStart {
     /// Per axis, per lane: `start + begin * inc`.
     first: [[Fixed; LANES]; 3],
@@ -192,6 +235,14 @@ struct LoopStart {
     /// SIMD paths add it instead of splitting and multiplying that axis's position each
     /// sample (the same index).
     flat_step: [i32; LANES],
+    /// Per lane: the base index of the first sample, `i + j sy + k sz` of its cell (wrapping,
+    /// as the SIMD paths' 32-bit arithmetic).
+    base: [i32; LANES],
+    /// Per lane: the change of `base` per sample from the whole parts of the steps; each axis
+    /// whose fraction carries adds its stride once more. So the AVX-512 loop steps the index
+    /// of a packet with a flat axis instead of computing it from the positions each sample
+    /// (the same index: the same whole parts, added modulo 2^32).
+    base_step: [i32; LANES],
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -204,11 +255,20 @@ impl LoopStart {
                 fixed_at(packet.start[a][l], packet.inc[a][l], packet.begin[l] as i64)
             })
         });
-        let stride = [1, voxels.sy, voxels.sz][flat_axis] as i32;
+        let strides = [1, voxels.sy, voxels.sz].map(|s| s as i32);
+        let stride = strides[flat_axis];
         let whole = |x: Fixed| ((x >> 32) as i32).wrapping_mul(stride);
+        // `i + j sy + k sz` of the whole parts of `x`'s three axes, lane `l`.
+        let index = |x: &[[Fixed; LANES]; 3], l: usize| {
+            (0..3).fold(0i32, |sum, a| {
+                sum.wrapping_add(((x[a][l] >> 32) as i32).wrapping_mul(strides[a]))
+            })
+        };
         Self {
             flat: first[flat_axis].map(whole),
             flat_step: packet.inc[flat_axis].map(whole),
+            base: std::array::from_fn(|l| index(&first, l)),
+            base_step: std::array::from_fn(|l| index(&packet.inc, l)),
             first,
         }
     }
@@ -282,7 +342,7 @@ mod avx2 {
     use super::{step_count, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES, WEIGHT_UNIT};
     use std::arch::x86_64::*;
 
-    /// [`super::sum_packet_on`] for lanes `half .. half + 8` with 8-lane AVX2 gathers. Each
+    /// [`super::sum_packets_on`] for lanes `half .. half + 8` of one packet with 8-lane AVX2 gathers. Each
     /// trilinear sample reads its eight corners as four 32-bit gathers: a 32-bit load at a
     /// 16-bit element's address holds the element and its `+x` neighbour.
     ///
@@ -417,38 +477,101 @@ mod avx2 {
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::{step_count, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES, WEIGHT_UNIT};
+    use super::{
+        step_count, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES, MAX_GROUP, TURN_STEPS,
+        WEIGHT_UNIT,
+    };
     use std::arch::x86_64::*;
 
-    /// [`super::sum_packet_on`] with 16-lane AVX-512 gathers, the same scheme as the AVX2 path
-    /// (`FLAT` as there).
+    /// [`super::sum_packets_on`] with 16-lane AVX-512 gathers, the same scheme as the AVX2 path
+    /// (`FLAT` as there), for several packets at once (`starts` and `out` one per packet):
+    /// their loops take turns of [`TURN_STEPS`] steps each, so that packets of neighbouring
+    /// rays read the cache lines one of them has just fetched. Each packet's sums are those
+    /// it has traced alone (the same operations in the same order).
     #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn sum_packet<const FLAT: usize>(
+    pub(super) unsafe fn sum_packets<const FLAT: usize>(
         voxels: &Voxels,
-        packet: &Packet,
-        start: &LoopStart,
-    ) -> [f32; LANES] {
+        packets: &[Packet],
+        starts: &[LoopStart],
+        out: &mut [[f32; LANES]],
+    ) {
         // SAFETY: each array holds the 16 f32 an unaligned 512-bit load reads.
         let load = |a: &[f32; LANES]| unsafe { _mm512_loadu_ps(a.as_ptr()) };
         // Positions in two registers of 8 lanes of i64 each, at each lane's first sample.
         // SAFETY: lanes `8 h .. 8 h + 8` of a 16-lane array: the 8 i64 a 512-bit load reads.
         let load_i64 =
             |a: &[Fixed; LANES], h: usize| unsafe { _mm512_loadu_epi64(a[8 * h..].as_ptr()) };
-        let mut p = start
-            .first
-            .each_ref()
-            .map(|a| [0, 1].map(|h| load_i64(a, h)));
-        let inc = packet
-            .inc
-            .each_ref()
-            .map(|a| [0, 1].map(|h| load_i64(a, h)));
+        // SAFETY: each array holds the 16 i32 an unaligned 512-bit load reads.
+        let load_i32 = |a: &[i32; LANES]| unsafe { _mm512_loadu_epi32(a.as_ptr()) };
+        #[derive(Clone, Copy)]
+        struct State {
+            // Packets with a flat axis: the fractions of the two other axes, their steps, the
+            // base index and its step.
+            fraction: [__m512i; 2],
+            fraction_step: [__m512i; 2],
+            base: __m512i,
+            base_step: __m512i,
+            // Packets without: the positions.
+            p: [[__m512i; 2]; 3],
+            inc: [[__m512i; 2]; 3],
+            s: __m512,
+            end: __m512,
+            sum: __m512,
+            steps: usize,
+            ahead: Prefetch,
+        }
+        let mut states: [State; MAX_GROUP] = [State {
+            fraction: [_mm512_setzero_si512(); 2],
+            fraction_step: [_mm512_setzero_si512(); 2],
+            base: _mm512_setzero_si512(),
+            base_step: _mm512_setzero_si512(),
+            p: [[_mm512_setzero_si512(); 2]; 3],
+            inc: [[_mm512_setzero_si512(); 2]; 3],
+            s: _mm512_setzero_ps(),
+            end: _mm512_setzero_ps(),
+            sum: _mm512_setzero_ps(),
+            steps: 0,
+            ahead: Prefetch::new::<0>(voxels, &packets[0]),
+        }; MAX_GROUP];
+        // The two axes other than the flat one.
+        let across: [usize; 2] = match FLAT {
+            1 => [0, 2],
+            2 => [0, 1],
+            _ => [0, 0],
+        };
+        // The low (fraction) halves of 16 lanes' i64, in lane order.
+        let fractions = |a: &[Fixed; LANES]| {
+            let low: [i32; LANES] = std::array::from_fn(|l| a[l] as i32);
+            load_i32(&low)
+        };
+        // What a carry adds to the base index: the strides of those two axes.
+        let carry_stride = across.map(|a| _mm512_set1_epi32([1, voxels.sy, voxels.sz][a] as i32));
+        let n = packets.len().min(MAX_GROUP);
+        for ((state, packet), start) in states.iter_mut().zip(packets).zip(starts) {
+            *state = State {
+                fraction: across.map(|a| fractions(&start.first[a])),
+                fraction_step: across.map(|a| fractions(&packet.inc[a])),
+                base: load_i32(&start.base),
+                base_step: load_i32(&start.base_step),
+                p: start
+                    .first
+                    .each_ref()
+                    .map(|a| [0, 1].map(|h| load_i64(a, h))),
+                inc: packet
+                    .inc
+                    .each_ref()
+                    .map(|a| [0, 1].map(|h| load_i64(a, h))),
+                s: load(&packet.begin),
+                end: load(&packet.end),
+                sum: _mm512_setzero_ps(),
+                steps: step_count(packet, 0..LANES),
+                ahead: Prefetch::new::<FLAT>(voxels, packet),
+            };
+        }
         // The whole parts (high halves) and fractions (low halves) of 16 lanes' i64.
         let high = _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31);
         let low = _mm512_sub_epi32(high, _mm512_set1_epi32(1));
         let weight_unit = _mm512_set1_ps(WEIGHT_UNIT);
-        let end = load(&packet.end);
-        let mut s = load(&packet.begin);
-        let steps = step_count(packet, 0..LANES);
         let sy = _mm512_set1_epi32(voxels.sy as i32);
         let sz = _mm512_set1_epi32(voxels.sz as i32);
         let syz = _mm512_set1_epi32((voxels.sy + voxels.sz) as i32);
@@ -456,80 +579,124 @@ mod avx512 {
         let low16 = _mm512_set1_epi32(0xFFFF);
         let one = _mm512_set1_ps(1.0);
         let base_ptr = voxels.data.as_ptr() as *const i32;
-        let ahead = Prefetch::new::<FLAT>(voxels, packet);
-        // SAFETY: each array holds the 16 i32 an unaligned 512-bit load reads.
-        let load_i32 = |a: &[i32; LANES]| unsafe { _mm512_loadu_epi32(a.as_ptr()) };
-        let (mut flat, flat_step) = (load_i32(&start.flat), load_i32(&start.flat_step));
-        let mut sum = _mm512_setzero_ps();
-        for _ in 0..steps {
-            let active = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s, end);
-            let cell = p.map(|[p0, p1]| _mm512_permutex2var_epi32(p0, high, p1));
-            let w = p.map(|[p0, p1]| {
-                let fraction = _mm512_permutex2var_epi32(p0, low, p1);
-                let top = _mm512_srli_epi32::<8>(fraction);
-                _mm512_mul_ps(_mm512_cvtepi32_ps(top), weight_unit)
-            });
-            let b = _mm512_add_epi32(
-                cell[0],
-                match FLAT {
-                    1 => _mm512_add_epi32(flat, _mm512_mullo_epi32(cell[2], sz)),
-                    2 => _mm512_add_epi32(_mm512_mullo_epi32(cell[1], sy), flat),
-                    _ => _mm512_add_epi32(
-                        _mm512_mullo_epi32(cell[1], sy),
-                        _mm512_mullo_epi32(cell[2], sz),
-                    ),
-                },
-            );
-            let b = _mm512_min_epi32(_mm512_max_epi32(b, _mm512_setzero_si512()), last);
-            if FLAT != 0 {
-                let lane_0 = _mm512_cvtsi512_si32(b);
-                let lane_15 = _mm_extract_epi32::<3>(_mm512_extracti32x4_epi32::<3>(b));
-                ahead.fetch(voxels, lane_0);
-                ahead.fetch(voxels, lane_15);
+        loop {
+            let mut left = false;
+            for state in states[..n].iter_mut() {
+                let turn = state.steps.min(TURN_STEPS);
+                if turn == 0 {
+                    continue;
+                }
+                state.steps -= turn;
+                left |= state.steps > 0;
+                let State {
+                    mut fraction,
+                    fraction_step,
+                    mut base,
+                    base_step,
+                    mut p,
+                    inc,
+                    mut s,
+                    end,
+                    mut sum,
+                    ahead,
+                    ..
+                } = *state;
+                for _ in 0..turn {
+                    let active = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s, end);
+                    let weight = |fraction: __m512i| {
+                        let top = _mm512_srli_epi32::<8>(fraction);
+                        _mm512_mul_ps(_mm512_cvtepi32_ps(top), weight_unit)
+                    };
+                    let (b, w) = if FLAT != 0 {
+                        let mut w = [_mm512_setzero_ps(); 3];
+                        w[across[0]] = weight(fraction[0]);
+                        w[across[1]] = weight(fraction[1]);
+                        (base, w)
+                    } else {
+                        let cell = p.map(|[p0, p1]| _mm512_permutex2var_epi32(p0, high, p1));
+                        let w = p.map(|[p0, p1]| weight(_mm512_permutex2var_epi32(p0, low, p1)));
+                        let b = _mm512_add_epi32(
+                            cell[0],
+                            _mm512_add_epi32(
+                                _mm512_mullo_epi32(cell[1], sy),
+                                _mm512_mullo_epi32(cell[2], sz),
+                            ),
+                        );
+                        (b, w)
+                    };
+                    let b = _mm512_min_epi32(_mm512_max_epi32(b, _mm512_setzero_si512()), last);
+                    if FLAT != 0 {
+                        let lane_0 = _mm512_cvtsi512_si32(b);
+                        let lane_15 = _mm_extract_epi32::<3>(_mm512_extracti32x4_epi32::<3>(b));
+                        ahead.fetch(voxels, lane_0);
+                        ahead.fetch(voxels, lane_15);
+                    }
+                    // SAFETY: as in the AVX2 path: `b + o` is at most last_base + sy + sz <
+                    // len - 1, the 4 bytes at element `b + o` are elements `b + o` and
+                    // `b + o + 1` of `data`, offsets fit in i32; inactive lanes load nothing.
+                    let gather = |o: __m512i| unsafe {
+                        _mm512_mask_i32gather_epi32::<2>(
+                            _mm512_setzero_si512(),
+                            active,
+                            _mm512_add_epi32(b, o),
+                            base_ptr,
+                        )
+                    };
+                    let lerp_pair = |g: __m512i| {
+                        let a = _mm512_cvtepi32_ps(_mm512_and_si512(g, low16));
+                        let c = _mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(g));
+                        _mm512_fmadd_ps(w[0], _mm512_sub_ps(c, a), a)
+                    };
+                    let lerp = |a: __m512, c: __m512, w: __m512| {
+                        _mm512_fmadd_ps(w, _mm512_sub_ps(c, a), a)
+                    };
+                    let c00 = lerp_pair(gather(_mm512_setzero_si512()));
+                    let value = match FLAT {
+                        1 => lerp(c00, lerp_pair(gather(sz)), w[2]),
+                        2 => lerp(c00, lerp_pair(gather(sy)), w[1]),
+                        _ => {
+                            let c10 = lerp_pair(gather(sy));
+                            let c01 = lerp_pair(gather(sz));
+                            let c11 = lerp_pair(gather(syz));
+                            let c0 = lerp(c00, c10, w[1]);
+                            let c1 = lerp(c01, c11, w[1]);
+                            lerp(c0, c1, w[2])
+                        }
+                    };
+                    sum = _mm512_mask_add_ps(sum, active, sum, value);
+                    s = _mm512_add_ps(s, one);
+                    if FLAT != 0 {
+                        // A fraction that wraps around carries one voxel into its axis.
+                        let mut carry = [0; 2];
+                        for q in 0..2 {
+                            fraction[q] = _mm512_add_epi32(fraction[q], fraction_step[q]);
+                            carry[q] = _mm512_cmplt_epu32_mask(fraction[q], fraction_step[q]);
+                        }
+                        base = _mm512_add_epi32(base, base_step);
+                        base = _mm512_mask_add_epi32(base, carry[0], base, carry_stride[0]);
+                        base = _mm512_mask_add_epi32(base, carry[1], base, carry_stride[1]);
+                    } else {
+                        for a in 0..3 {
+                            for h in 0..2 {
+                                p[a][h] = _mm512_add_epi64(p[a][h], inc[a][h]);
+                            }
+                        }
+                    }
+                }
+                state.fraction = fraction;
+                state.base = base;
+                state.p = p;
+                state.s = s;
+                state.sum = sum;
             }
-            // SAFETY: as in the AVX2 path: `b + o` is at most last_base + sy + sz < len - 1,
-            // the 4 bytes at element `b + o` are elements `b + o` and `b + o + 1` of `data`,
-            // offsets fit in i32; inactive lanes load nothing.
-            let gather = |o: __m512i| unsafe {
-                _mm512_mask_i32gather_epi32::<2>(
-                    _mm512_setzero_si512(),
-                    active,
-                    _mm512_add_epi32(b, o),
-                    base_ptr,
-                )
-            };
-            let lerp_pair = |g: __m512i| {
-                let a = _mm512_cvtepi32_ps(_mm512_and_si512(g, low16));
-                let c = _mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(g));
-                _mm512_fmadd_ps(w[0], _mm512_sub_ps(c, a), a)
-            };
-            let lerp = |a: __m512, c: __m512, w: __m512| _mm512_fmadd_ps(w, _mm512_sub_ps(c, a), a);
-            let c00 = lerp_pair(gather(_mm512_setzero_si512()));
-            let value = match FLAT {
-                1 => lerp(c00, lerp_pair(gather(sz)), w[2]),
-                2 => lerp(c00, lerp_pair(gather(sy)), w[1]),
-                _ => {
-                    let c10 = lerp_pair(gather(sy));
-                    let c01 = lerp_pair(gather(sz));
-                    let c11 = lerp_pair(gather(syz));
-                    let c0 = lerp(c00, c10, w[1]);
-                    let c1 = lerp(c01, c11, w[1]);
-                    lerp(c0, c1, w[2])
-                }
-            };
-            sum = _mm512_mask_add_ps(sum, active, sum, value);
-            s = _mm512_add_ps(s, one);
-            flat = _mm512_add_epi32(flat, flat_step);
-            for a in (0..3).filter(|&a| FLAT == 0 || a != FLAT) {
-                for h in 0..2 {
-                    p[a][h] = _mm512_add_epi64(p[a][h], inc[a][h]);
-                }
+            if !left {
+                break;
             }
         }
-        let mut out = [0.0f32; LANES];
-        // SAFETY: `out` holds 16 f32, the 64 bytes an unaligned 512-bit store writes.
-        unsafe { _mm512_storeu_ps(out.as_mut_ptr(), sum) };
-        out
+        for (state, out) in states[..n].iter().zip(out) {
+            // SAFETY: `out` holds 16 f32, the 64 bytes an unaligned 512-bit store writes.
+            unsafe { _mm512_storeu_ps(out.as_mut_ptr(), state.sum) };
+        }
     }
 }
 
@@ -566,6 +733,70 @@ mod tests {
         (data, dims, p)
     }
 
+    /// Makes `axis` (if any) the packet's flat axis: whole positions on it, stepping by whole
+    /// voxels (the marcher's slabs of one voxel).
+    fn make_flat(packet: &mut Packet, axis: Option<usize>) {
+        let Some(axis) = axis else { return };
+        for l in 0..LANES {
+            packet.start[axis][l] = to_fixed(from_fixed(packet.start[axis][l]).floor());
+            packet.inc[axis][l] = to_fixed(if l % 2 == 0 { 1.0 } else { -1.0 });
+            // Stay within the axis's voxels, through the clamp when not.
+            packet.end[l] = packet.end[l].min(packet.begin[l] + 8.0);
+        }
+        packet.flat_axis = Some(axis);
+    }
+
+    /// Packets traced together (taking turns in one loop) get, on every path, each the sums
+    /// it gets alone, to the bit, and the scalar loop's to float rounding, whatever the
+    /// group's size and however their lengths differ (some lanes take many turns).
+    #[test]
+    fn packets_traced_together_get_their_own_sums() {
+        let (data, dims, _) = random_case(100);
+        let voxels = Voxels {
+            data: &data,
+            sy: dims[0],
+            sz: dims[0] * dims[1],
+        };
+        for (case, axis) in [None, Some(1), Some(2)].into_iter().enumerate() {
+            let packets: Vec<Packet> = (0..MAX_GROUP as u64)
+                .map(|c| {
+                    let mut packet = random_case(200 + 10 * case as u64 + c).2;
+                    make_flat(&mut packet, axis);
+                    packet
+                })
+                .collect();
+            for path in Path::available(&voxels) {
+                let alone: Vec<[f32; LANES]> = packets
+                    .iter()
+                    .map(|p| sum_packet_on(path, &voxels, p))
+                    .collect();
+                for n in 1..=MAX_GROUP {
+                    let mut together = vec![[0.0f32; LANES]; n];
+                    sum_packets_on(path, &voxels, &packets[..n], &mut together);
+                    for (c, (a, b)) in alone.iter().zip(&together).enumerate() {
+                        let plain = sum_packet_scalar(&voxels, &packets[c]);
+                        for l in 0..LANES {
+                            let tolerance = 1e-5 * plain[l].abs().max(1.0);
+                            assert!(
+                                (b[l] - plain[l]).abs() <= tolerance,
+                                "{} axis {axis:?}: packet {c} of {n}, lane {l}: {} vs {}",
+                                path.name(),
+                                b[l],
+                                plain[l]
+                            );
+                        }
+                        assert_eq!(
+                            a.map(f32::to_bits),
+                            b.map(f32::to_bits),
+                            "{} axis {axis:?}: packet {c} of {n}",
+                            path.name()
+                        );
+                    }
+                }
+            }
+        }
+    }
+
     /// Every path this CPU runs (on an AVX-512 machine: AVX-512, AVX2 and scalar) gives the
     /// scalar path's sums to float rounding, with and without a flat axis (positions whole
     /// on `j` or `k`, stepping by whole voxels: the marcher's slabs of one voxel).
@@ -573,15 +804,7 @@ mod tests {
     fn simd_and_scalar_packets_agree() {
         for seed in 0..150 {
             let (data, dims, mut packet) = random_case(seed);
-            if let Some(axis) = [None, Some(1), Some(2)][seed as usize % 3] {
-                for l in 0..LANES {
-                    packet.start[axis][l] = to_fixed(from_fixed(packet.start[axis][l]).floor());
-                    packet.inc[axis][l] = to_fixed(if l % 2 == 0 { 1.0 } else { -1.0 });
-                    // Stay within the axis's voxels, through the clamp when not.
-                    packet.end[l] = packet.end[l].min(packet.begin[l] + 8.0);
-                }
-                packet.flat_axis = Some(axis);
-            }
+            make_flat(&mut packet, [None, Some(1), Some(2)][seed as usize % 3]);
             let voxels = Voxels {
                 data: &data,
                 sy: dims[0],

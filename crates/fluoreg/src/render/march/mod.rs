@@ -4,7 +4,8 @@ use nalgebra::Vector3;
 
 use super::empty_space::{block_distances, empty_reach, BLOCK, BLOCK_SHIFT};
 use super::lanes::{
-    fixed_at, sum_packet_on, to_fixed, trilinear_sample, Fixed, Packet, Path, Voxels, LANES,
+    fixed_at, sum_packets_on, to_fixed, trilinear_sample, Fixed, Packet, Path, Voxels, LANES,
+    MAX_GROUP,
 };
 use super::{ceil, floor, Renderer, ViewRays};
 use crate::error::{Error, Result};
@@ -523,16 +524,53 @@ impl RayMarcher {
     /// run along `j`. The interpolation does the same operations on the same values either
     /// way (the weight across the flat axis is 0), so the sums are the same.
     fn trace_lanes(&self, lanes: &[Lane], out: &mut [f32]) {
+        self.trace_packets(&[lanes], out);
+    }
+
+    /// [`Self::trace_lanes`] for several packets (up to [`MAX_GROUP`]) whose lanes are
+    /// `packets[c]`, into `out` (the lanes one after another): runs of packets that are
+    /// traced in the same copy of the volume with the same flat axis go through the packet
+    /// loop together.
+    fn trace_packets(&self, packets: &[&[Lane]], out: &mut [f32]) {
+        let n = packets.len();
+        assert!(n <= MAX_GROUP, "at most MAX_GROUP packets");
+        let mut set_up = [Packet::default(); MAX_GROUP];
+        let mut swap = [false; MAX_GROUP];
+        for (c, lanes) in packets.iter().enumerate() {
+            (set_up[c], swap[c]) = self.packet_of(lanes);
+        }
+        let mut sums = [[0.0f32; LANES]; MAX_GROUP];
+        let mut c = 0;
+        while c < n {
+            let key = (set_up[c].flat_axis, swap[c]);
+            let run = (c..n)
+                .take_while(|&d| (set_up[d].flat_axis, swap[d]) == key)
+                .count();
+            let swapped = if swap[c] { self.swapped_voxels() } else { None };
+            let voxels = swapped.unwrap_or(self.voxels());
+            sum_packets_on(
+                self.path,
+                &voxels,
+                &set_up[c..c + run],
+                &mut sums[c..c + run],
+            );
+            c += run;
+        }
+        let mut at = 0;
+        for (lanes, sums) in packets.iter().zip(&sums) {
+            self.finish_lanes(lanes, sums, &mut out[at..at + lanes.len()]);
+            at += lanes.len();
+        }
+    }
+
+    /// The packet of `lanes`, and whether it is traced in the swapped copy.
+    fn packet_of(&self, lanes: &[Lane]) -> (Packet, bool) {
         let mut axes = lanes.iter().filter(|l| l.begin < l.end).map(|l| l.axis);
         let axis = axes.next();
         let whole = self.plane_step[0].fract() == 0.0;
         let flat_axis = axis.filter(|&a| whole && axes.all(|b| b == a));
-        let swapped = if flat_axis == Some(0) && self.path != Path::Scalar {
-            self.swapped_voxels()
-        } else {
-            None
-        };
-        let swap = swapped.is_some();
+        let swap =
+            flat_axis == Some(0) && self.path != Path::Scalar && self.swapped_voxels().is_some();
         let mut packet = Packet::default();
         for (l, lane) in lanes.iter().enumerate() {
             for a in 0..3 {
@@ -548,9 +586,13 @@ impl RayMarcher {
         } else {
             flat_axis.filter(|&a| a > 0)
         };
-        let sums = sum_packet_on(self.path, &swapped.unwrap_or(self.voxels()), &packet);
+        (packet, swap)
+    }
+
+    /// The line integrals of `lanes` from the packet loop's `sums`, into `out`.
+    fn finish_lanes(&self, lanes: &[Lane], sums: &[f32; LANES], out: &mut [f32]) {
         let voxels = self.voxels();
-        for ((x, lane), sum) in out.iter_mut().zip(lanes).zip(sums) {
+        for ((x, lane), &sum) in out.iter_mut().zip(lanes).zip(sums) {
             let mut total = sum as f64 - f64::from(lane.end - lane.begin) * self.q_zero as f64;
             // The cut slabs' samples counted once in full by the packet: take off the part of
             // the slab the ray does not cross.
@@ -634,6 +676,10 @@ impl Renderer for RayMarcher {
     fn render_span(&self, rays: &ViewRays, v: usize, u0: usize, out: &mut [f32]) {
         self.march_pixels(rays, |k| (u0 + k, v), out);
     }
+
+    fn render_tile(&self, rays: &ViewRays, v0: usize, u0: usize, columns: usize, out: &mut [f32]) {
+        self.march_pixels(rays, |k| (u0 + k % columns, v0 + k / columns), out);
+    }
 }
 
 impl RayMarcher {
@@ -645,18 +691,29 @@ impl RayMarcher {
         pixel: impl Fn(usize) -> (usize, usize),
         out: &mut [f32],
     ) {
-        for (c, out) in out.chunks_mut(LANES).enumerate() {
-            let mut lanes: [Lane; LANES] = std::array::from_fn(|l| {
-                if l < out.len() {
-                    let (u, v) = pixel(c * LANES + l);
-                    let (d, len) = rays.direction(u as f64, v as f64);
-                    self.lane(&rays.source, &d, len)
+        // Up to MAX_GROUP packets at a time (a tile's rows), traced together.
+        for (g, out) in out.chunks_mut(LANES * MAX_GROUP).enumerate() {
+            let len = out.len();
+            let count = len.div_ceil(LANES);
+            let size = |c: usize| {
+                if c < count {
+                    (len - c * LANES).min(LANES)
                 } else {
-                    Lane::default()
+                    0
                 }
-            });
-            self.skip_empty(&mut lanes[..out.len()]);
-            self.trace_lanes(&lanes[..out.len()], out);
+            };
+            let mut lanes = [[Lane::default(); LANES]; MAX_GROUP];
+            for (c, lanes) in lanes.iter_mut().enumerate() {
+                let lanes = &mut lanes[..size(c)];
+                for (l, lane) in lanes.iter_mut().enumerate() {
+                    let (u, v) = pixel((g * MAX_GROUP + c) * LANES + l);
+                    let (d, len) = rays.direction(u as f64, v as f64);
+                    *lane = self.lane(&rays.source, &d, len);
+                }
+                self.skip_empty(lanes);
+            }
+            let packets: [&[Lane]; MAX_GROUP] = std::array::from_fn(|c| &lanes[c][..size(c)]);
+            self.trace_packets(&packets[..count], out);
         }
     }
 }
