@@ -35,7 +35,8 @@ use crate::volume::Volume;
 /// / 65535` per voxel (a relative error below 1e-5 of the largest mu).
 ///
 /// Rays are traced 16 at a time (16-lane AVX-512 or 8-lane AVX2 gathers where the CPU has
-/// them, chosen at run time; a scalar loop elsewhere, see [`RayMarcher::inner_loops`]);
+/// them, chosen at run time; a scalar loop elsewhere, see [`RayMarcher::inner_loops`]), the
+/// packets of up to 8 rows of a tile together, taking turns (their rays share cache lines);
 /// sample `s` of a ray lies at `start + s * inc` in 32.32 fixed point, the same on every
 /// path; packets whose rays share the slabs' axis skip the corners across it (those of a
 /// lateral view, whose slabs cut `i`, in a copy of the volume with `i` and `j` swapped, made
