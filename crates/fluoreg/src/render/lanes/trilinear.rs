@@ -89,7 +89,7 @@ pub(crate) struct Packet {
 
 /// The most packets [`sum_packets_on`] traces together: the rows of a tile of the batch
 /// renderer (8 rows of 16 pixels).
-pub(crate) const MAX_GROUP: usize = 8;
+pub(crate) const MAX_GROUP: usize = crate::render::TILE_ROWS;
 
 /// Steps a packet takes in its turn when several are traced together. The packets of a
 /// tile's rows read much the same cache lines plane after plane (rows a voxel or less apart);
@@ -219,14 +219,14 @@ struct LoopStart {
     /// Per axis, per lane: `start + begin * inc`.
     first: [[Fixed; LANES]; 3],
     /// Per lane: the flat axis's cell times its stride at the first sample (wrapping, as the
-    /// SIMD paths' 32-bit multiplies).
+    /// SIMD paths' 32-bit multiplies); the AVX2 loop's.
     flat: [i32; LANES],
     /// Per lane: the change of `flat` per sample. The flat axis steps by whole voxels, so the
     /// SIMD paths add it instead of splitting and multiplying that axis's position each
     /// sample (the same index).
     flat_step: [i32; LANES],
     /// Per lane: the base index of the first sample, `i + j sy + k sz` of its cell (wrapping,
-    /// as the SIMD paths' 32-bit arithmetic).
+    /// as the SIMD paths' 32-bit arithmetic); the AVX-512 loop's, for packets with a flat axis.
     base: [i32; LANES],
     /// Per lane: the change of `base` per sample from the whole parts of the steps; each axis
     /// whose fraction carries adds its stride once more. So the AVX-512 loop steps the index
@@ -271,6 +271,26 @@ impl LoopStart {
             base: std::array::from_fn(|l| index(&first, l)),
             base_step: std::array::from_fn(|l| index(&packet.inc, l)),
             first,
+        }
+    }
+}
+
+/// Runs loops in turns of [`TURN_STEPS`] steps until each has taken its `steps`:
+/// `run(c, n)` takes `n` steps of loop `c`.
+#[inline(always)]
+fn take_turns(steps: &mut [usize], mut run: impl FnMut(usize, usize)) {
+    loop {
+        let mut left = false;
+        for (c, steps) in steps.iter_mut().enumerate() {
+            let turn = (*steps).min(TURN_STEPS);
+            if turn > 0 {
+                *steps -= turn;
+                left |= *steps > 0;
+                run(c, turn);
+            }
+        }
+        if !left {
+            break;
         }
     }
 }
@@ -341,7 +361,7 @@ impl Prefetch {
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::{
-        step_count, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES, MAX_GROUP, TURN_STEPS,
+        step_count, take_turns, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES, MAX_GROUP,
         WEIGHT_UNIT,
     };
     use std::arch::x86_64::*;
@@ -349,7 +369,7 @@ mod avx2 {
     /// [`super::sum_packets_on`] with 8-lane AVX2 gathers, each packet as two halves of 8
     /// lanes (`starts` and `out` one per packet). Each trilinear sample reads its eight
     /// corners as four 32-bit gathers: a 32-bit load at a 16-bit element's address holds the
-    /// element and its `+x` neighbour. The halves' loops take turns of [`TURN_STEPS`] steps,
+    /// element and its `+x` neighbour. The halves' loops take turns of [`super::TURN_STEPS`] steps,
     /// as in the AVX-512 path; each half's sums are those it gets alone.
     ///
     /// `FLAT` (1 or 2; 0 for none) is the packets' flat axis ([`Packet::flat_axis`]): its
@@ -440,105 +460,94 @@ mod avx2 {
         let low16 = _mm256_set1_epi32(0xFFFF);
         let one = _mm256_set1_ps(1.0);
         let base_ptr = voxels.data.as_ptr() as *const i32;
-        loop {
-            let mut left = false;
-            for state in states[..n].iter_mut() {
-                let turn = state.steps.min(TURN_STEPS);
-                if turn == 0 {
-                    continue;
+        let mut steps: [usize; 2 * MAX_GROUP] = std::array::from_fn(|c| states[c].steps);
+        take_turns(&mut steps[..n], |c, turn| {
+            let state = &mut states[c];
+            let State {
+                mut p,
+                inc,
+                mut flat,
+                flat_step,
+                mut s,
+                end,
+                mut sum,
+                ahead,
+                ..
+            } = *state;
+            for _ in 0..turn {
+                let active = _mm256_cmp_ps::<_CMP_LT_OQ>(s, end);
+                let i = p.map(|p| halves(p, true));
+                let w = p.map(|p| {
+                    let top = _mm256_srli_epi32::<8>(halves(p, false));
+                    _mm256_mul_ps(_mm256_cvtepi32_ps(top), weight_unit)
+                });
+                let b = _mm256_add_epi32(
+                    i[0],
+                    match FLAT {
+                        1 => _mm256_add_epi32(flat, _mm256_mullo_epi32(i[2], sz)),
+                        2 => _mm256_add_epi32(_mm256_mullo_epi32(i[1], sy), flat),
+                        _ => _mm256_add_epi32(
+                            _mm256_mullo_epi32(i[1], sy),
+                            _mm256_mullo_epi32(i[2], sz),
+                        ),
+                    },
+                );
+                // Clamped to 0 ..= last_base: every corner index below is then inside
+                // the slice.
+                let b = _mm256_min_epi32(_mm256_max_epi32(b, _mm256_setzero_si256()), last);
+                if FLAT != 0 {
+                    ahead.fetch(voxels, _mm256_cvtsi256_si32(b));
+                    ahead.fetch(voxels, _mm256_extract_epi32::<7>(b));
                 }
-                state.steps -= turn;
-                left |= state.steps > 0;
-                let State {
-                    mut p,
-                    inc,
-                    mut flat,
-                    flat_step,
-                    mut s,
-                    end,
-                    mut sum,
-                    ahead,
-                    ..
-                } = *state;
-                for _ in 0..turn {
-                    let active = _mm256_cmp_ps::<_CMP_LT_OQ>(s, end);
-                    let i = p.map(|p| halves(p, true));
-                    let w = p.map(|p| {
-                        let top = _mm256_srli_epi32::<8>(halves(p, false));
-                        _mm256_mul_ps(_mm256_cvtepi32_ps(top), weight_unit)
-                    });
-                    let b = _mm256_add_epi32(
-                        i[0],
-                        match FLAT {
-                            1 => _mm256_add_epi32(flat, _mm256_mullo_epi32(i[2], sz)),
-                            2 => _mm256_add_epi32(_mm256_mullo_epi32(i[1], sy), flat),
-                            _ => _mm256_add_epi32(
-                                _mm256_mullo_epi32(i[1], sy),
-                                _mm256_mullo_epi32(i[2], sz),
-                            ),
-                        },
-                    );
-                    // Clamped to 0 ..= last_base: every corner index below is then inside
-                    // the slice.
-                    let b = _mm256_min_epi32(_mm256_max_epi32(b, _mm256_setzero_si256()), last);
-                    if FLAT != 0 {
-                        ahead.fetch(voxels, _mm256_cvtsi256_si32(b));
-                        ahead.fetch(voxels, _mm256_extract_epi32::<7>(b));
+                let mask = _mm256_castps_si256(active);
+                // SAFETY: `b` lies in 0 ..= last_base, so `b + o` for o in {0, sy, sz,
+                // sy + sz} is at most last_base + sy + sz < len - 1, and the 4 bytes read
+                // at element `b + o` (scale 2: offsets in 16-bit elements) are elements
+                // `b + o` and `b + o + 1` of `data`; all offsets fit in i32
+                // (`Path::detect` checked the length). Inactive lanes load nothing
+                // (masked gather).
+                let gather = |o: __m256i| unsafe {
+                    _mm256_mask_i32gather_epi32::<2>(
+                        _mm256_setzero_si256(),
+                        base_ptr,
+                        _mm256_add_epi32(b, o),
+                        mask,
+                    )
+                };
+                let lerp_pair = |g: __m256i| {
+                    let a = _mm256_cvtepi32_ps(_mm256_and_si256(g, low16));
+                    let c = _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(g));
+                    _mm256_fmadd_ps(w[0], _mm256_sub_ps(c, a), a)
+                };
+                let lerp =
+                    |a: __m256, c: __m256, w: __m256| _mm256_fmadd_ps(w, _mm256_sub_ps(c, a), a);
+                let c00 = lerp_pair(gather(_mm256_setzero_si256()));
+                let value = match FLAT {
+                    1 => lerp(c00, lerp_pair(gather(sz)), w[2]),
+                    2 => lerp(c00, lerp_pair(gather(sy)), w[1]),
+                    _ => {
+                        let c10 = lerp_pair(gather(sy));
+                        let c01 = lerp_pair(gather(sz));
+                        let c11 = lerp_pair(gather(syz));
+                        let c0 = lerp(c00, c10, w[1]);
+                        let c1 = lerp(c01, c11, w[1]);
+                        lerp(c0, c1, w[2])
                     }
-                    let mask = _mm256_castps_si256(active);
-                    // SAFETY: `b` lies in 0 ..= last_base, so `b + o` for o in {0, sy, sz,
-                    // sy + sz} is at most last_base + sy + sz < len - 1, and the 4 bytes read
-                    // at element `b + o` (scale 2: offsets in 16-bit elements) are elements
-                    // `b + o` and `b + o + 1` of `data`; all offsets fit in i32
-                    // (`Path::detect` checked the length). Inactive lanes load nothing
-                    // (masked gather).
-                    let gather = |o: __m256i| unsafe {
-                        _mm256_mask_i32gather_epi32::<2>(
-                            _mm256_setzero_si256(),
-                            base_ptr,
-                            _mm256_add_epi32(b, o),
-                            mask,
-                        )
-                    };
-                    let lerp_pair = |g: __m256i| {
-                        let a = _mm256_cvtepi32_ps(_mm256_and_si256(g, low16));
-                        let c = _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(g));
-                        _mm256_fmadd_ps(w[0], _mm256_sub_ps(c, a), a)
-                    };
-                    let lerp = |a: __m256, c: __m256, w: __m256| {
-                        _mm256_fmadd_ps(w, _mm256_sub_ps(c, a), a)
-                    };
-                    let c00 = lerp_pair(gather(_mm256_setzero_si256()));
-                    let value = match FLAT {
-                        1 => lerp(c00, lerp_pair(gather(sz)), w[2]),
-                        2 => lerp(c00, lerp_pair(gather(sy)), w[1]),
-                        _ => {
-                            let c10 = lerp_pair(gather(sy));
-                            let c01 = lerp_pair(gather(sz));
-                            let c11 = lerp_pair(gather(syz));
-                            let c0 = lerp(c00, c10, w[1]);
-                            let c1 = lerp(c01, c11, w[1]);
-                            lerp(c0, c1, w[2])
-                        }
-                    };
-                    sum = _mm256_add_ps(sum, _mm256_and_ps(value, active));
-                    s = _mm256_add_ps(s, one);
-                    flat = _mm256_add_epi32(flat, flat_step);
-                    for a in (0..3).filter(|&a| FLAT == 0 || a != FLAT) {
-                        for q in 0..2 {
-                            p[a][q] = _mm256_add_epi64(p[a][q], inc[a][q]);
-                        }
+                };
+                sum = _mm256_add_ps(sum, _mm256_and_ps(value, active));
+                s = _mm256_add_ps(s, one);
+                flat = _mm256_add_epi32(flat, flat_step);
+                for a in (0..3).filter(|&a| FLAT == 0 || a != FLAT) {
+                    for q in 0..2 {
+                        p[a][q] = _mm256_add_epi64(p[a][q], inc[a][q]);
                     }
                 }
-                state.p = p;
-                state.flat = flat;
-                state.s = s;
-                state.sum = sum;
             }
-            if !left {
-                break;
-            }
-        }
+            state.p = p;
+            state.flat = flat;
+            state.s = s;
+            state.sum = sum;
+        });
         for (h, state) in states[..n].iter().enumerate() {
             let lanes: &mut [f32; 8] = (&mut out[h / 2][8 * (h % 2)..][..8])
                 .try_into()
@@ -552,14 +561,14 @@ mod avx2 {
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
     use super::{
-        step_count, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES, MAX_GROUP, TURN_STEPS,
+        step_count, take_turns, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES, MAX_GROUP,
         WEIGHT_UNIT,
     };
     use std::arch::x86_64::*;
 
     /// [`super::sum_packets_on`] with 16-lane AVX-512 gathers, the same scheme as the AVX2 path
     /// (`FLAT` as there), for several packets at once (`starts` and `out` one per packet):
-    /// their loops take turns of [`TURN_STEPS`] steps each, so that packets of neighbouring
+    /// their loops take turns of [`super::TURN_STEPS`] steps each, so that packets of neighbouring
     /// rays read the cache lines one of them has just fetched. Each packet's sums are those
     /// it has traced alone (the same operations in the same order).
     #[target_feature(enable = "avx512f")]
@@ -653,120 +662,109 @@ mod avx512 {
         let low16 = _mm512_set1_epi32(0xFFFF);
         let one = _mm512_set1_ps(1.0);
         let base_ptr = voxels.data.as_ptr() as *const i32;
-        loop {
-            let mut left = false;
-            for state in states[..n].iter_mut() {
-                let turn = state.steps.min(TURN_STEPS);
-                if turn == 0 {
-                    continue;
+        let mut steps: [usize; MAX_GROUP] = std::array::from_fn(|c| states[c].steps);
+        take_turns(&mut steps[..n], |c, turn| {
+            let state = &mut states[c];
+            let State {
+                mut fraction,
+                fraction_step,
+                mut base,
+                base_step,
+                mut p,
+                inc,
+                mut s,
+                end,
+                mut sum,
+                ahead,
+                ..
+            } = *state;
+            for _ in 0..turn {
+                let active = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s, end);
+                let weight = |fraction: __m512i| {
+                    let top = _mm512_srli_epi32::<8>(fraction);
+                    _mm512_mul_ps(_mm512_cvtepi32_ps(top), weight_unit)
+                };
+                let (b, w) = if FLAT != 0 {
+                    let mut w = [_mm512_setzero_ps(); 3];
+                    w[across[0]] = weight(fraction[0]);
+                    w[across[1]] = weight(fraction[1]);
+                    (base, w)
+                } else {
+                    let cell = p.map(|[p0, p1]| _mm512_permutex2var_epi32(p0, high, p1));
+                    let w = p.map(|[p0, p1]| weight(_mm512_permutex2var_epi32(p0, low, p1)));
+                    let b = _mm512_add_epi32(
+                        cell[0],
+                        _mm512_add_epi32(
+                            _mm512_mullo_epi32(cell[1], sy),
+                            _mm512_mullo_epi32(cell[2], sz),
+                        ),
+                    );
+                    (b, w)
+                };
+                let b = _mm512_min_epi32(_mm512_max_epi32(b, _mm512_setzero_si512()), last);
+                if FLAT != 0 {
+                    let lane_0 = _mm512_cvtsi512_si32(b);
+                    let lane_15 = _mm_extract_epi32::<3>(_mm512_extracti32x4_epi32::<3>(b));
+                    ahead.fetch(voxels, lane_0);
+                    ahead.fetch(voxels, lane_15);
                 }
-                state.steps -= turn;
-                left |= state.steps > 0;
-                let State {
-                    mut fraction,
-                    fraction_step,
-                    mut base,
-                    base_step,
-                    mut p,
-                    inc,
-                    mut s,
-                    end,
-                    mut sum,
-                    ahead,
-                    ..
-                } = *state;
-                for _ in 0..turn {
-                    let active = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(s, end);
-                    let weight = |fraction: __m512i| {
-                        let top = _mm512_srli_epi32::<8>(fraction);
-                        _mm512_mul_ps(_mm512_cvtepi32_ps(top), weight_unit)
-                    };
-                    let (b, w) = if FLAT != 0 {
-                        let mut w = [_mm512_setzero_ps(); 3];
-                        w[across[0]] = weight(fraction[0]);
-                        w[across[1]] = weight(fraction[1]);
-                        (base, w)
-                    } else {
-                        let cell = p.map(|[p0, p1]| _mm512_permutex2var_epi32(p0, high, p1));
-                        let w = p.map(|[p0, p1]| weight(_mm512_permutex2var_epi32(p0, low, p1)));
-                        let b = _mm512_add_epi32(
-                            cell[0],
-                            _mm512_add_epi32(
-                                _mm512_mullo_epi32(cell[1], sy),
-                                _mm512_mullo_epi32(cell[2], sz),
-                            ),
-                        );
-                        (b, w)
-                    };
-                    let b = _mm512_min_epi32(_mm512_max_epi32(b, _mm512_setzero_si512()), last);
-                    if FLAT != 0 {
-                        let lane_0 = _mm512_cvtsi512_si32(b);
-                        let lane_15 = _mm_extract_epi32::<3>(_mm512_extracti32x4_epi32::<3>(b));
-                        ahead.fetch(voxels, lane_0);
-                        ahead.fetch(voxels, lane_15);
+                // SAFETY: as in the AVX2 path: `b + o` is at most last_base + sy + sz <
+                // len - 1, the 4 bytes at element `b + o` are elements `b + o` and
+                // `b + o + 1` of `data`, offsets fit in i32; inactive lanes load nothing.
+                let gather = |o: __m512i| unsafe {
+                    _mm512_mask_i32gather_epi32::<2>(
+                        _mm512_setzero_si512(),
+                        active,
+                        _mm512_add_epi32(b, o),
+                        base_ptr,
+                    )
+                };
+                let lerp_pair = |g: __m512i| {
+                    let a = _mm512_cvtepi32_ps(_mm512_and_si512(g, low16));
+                    let c = _mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(g));
+                    _mm512_fmadd_ps(w[0], _mm512_sub_ps(c, a), a)
+                };
+                let lerp =
+                    |a: __m512, c: __m512, w: __m512| _mm512_fmadd_ps(w, _mm512_sub_ps(c, a), a);
+                let c00 = lerp_pair(gather(_mm512_setzero_si512()));
+                let value = match FLAT {
+                    1 => lerp(c00, lerp_pair(gather(sz)), w[2]),
+                    2 => lerp(c00, lerp_pair(gather(sy)), w[1]),
+                    _ => {
+                        let c10 = lerp_pair(gather(sy));
+                        let c01 = lerp_pair(gather(sz));
+                        let c11 = lerp_pair(gather(syz));
+                        let c0 = lerp(c00, c10, w[1]);
+                        let c1 = lerp(c01, c11, w[1]);
+                        lerp(c0, c1, w[2])
                     }
-                    // SAFETY: as in the AVX2 path: `b + o` is at most last_base + sy + sz <
-                    // len - 1, the 4 bytes at element `b + o` are elements `b + o` and
-                    // `b + o + 1` of `data`, offsets fit in i32; inactive lanes load nothing.
-                    let gather = |o: __m512i| unsafe {
-                        _mm512_mask_i32gather_epi32::<2>(
-                            _mm512_setzero_si512(),
-                            active,
-                            _mm512_add_epi32(b, o),
-                            base_ptr,
-                        )
-                    };
-                    let lerp_pair = |g: __m512i| {
-                        let a = _mm512_cvtepi32_ps(_mm512_and_si512(g, low16));
-                        let c = _mm512_cvtepi32_ps(_mm512_srli_epi32::<16>(g));
-                        _mm512_fmadd_ps(w[0], _mm512_sub_ps(c, a), a)
-                    };
-                    let lerp = |a: __m512, c: __m512, w: __m512| {
-                        _mm512_fmadd_ps(w, _mm512_sub_ps(c, a), a)
-                    };
-                    let c00 = lerp_pair(gather(_mm512_setzero_si512()));
-                    let value = match FLAT {
-                        1 => lerp(c00, lerp_pair(gather(sz)), w[2]),
-                        2 => lerp(c00, lerp_pair(gather(sy)), w[1]),
-                        _ => {
-                            let c10 = lerp_pair(gather(sy));
-                            let c01 = lerp_pair(gather(sz));
-                            let c11 = lerp_pair(gather(syz));
-                            let c0 = lerp(c00, c10, w[1]);
-                            let c1 = lerp(c01, c11, w[1]);
-                            lerp(c0, c1, w[2])
-                        }
-                    };
-                    sum = _mm512_mask_add_ps(sum, active, sum, value);
-                    s = _mm512_add_ps(s, one);
-                    if FLAT != 0 {
-                        // A fraction that wraps around carries one voxel into its axis.
-                        let mut carry = [0; 2];
-                        for q in 0..2 {
-                            fraction[q] = _mm512_add_epi32(fraction[q], fraction_step[q]);
-                            carry[q] = _mm512_cmplt_epu32_mask(fraction[q], fraction_step[q]);
-                        }
-                        base = _mm512_add_epi32(base, base_step);
-                        base = _mm512_mask_add_epi32(base, carry[0], base, carry_stride[0]);
-                        base = _mm512_mask_add_epi32(base, carry[1], base, carry_stride[1]);
-                    } else {
-                        for a in 0..3 {
-                            for h in 0..2 {
-                                p[a][h] = _mm512_add_epi64(p[a][h], inc[a][h]);
-                            }
+                };
+                sum = _mm512_mask_add_ps(sum, active, sum, value);
+                s = _mm512_add_ps(s, one);
+                if FLAT != 0 {
+                    // A fraction that wraps around carries one voxel into its axis.
+                    let mut carry = [0; 2];
+                    for q in 0..2 {
+                        fraction[q] = _mm512_add_epi32(fraction[q], fraction_step[q]);
+                        carry[q] = _mm512_cmplt_epu32_mask(fraction[q], fraction_step[q]);
+                    }
+                    base = _mm512_add_epi32(base, base_step);
+                    base = _mm512_mask_add_epi32(base, carry[0], base, carry_stride[0]);
+                    base = _mm512_mask_add_epi32(base, carry[1], base, carry_stride[1]);
+                } else {
+                    for a in 0..3 {
+                        for h in 0..2 {
+                            p[a][h] = _mm512_add_epi64(p[a][h], inc[a][h]);
                         }
                     }
                 }
-                state.fraction = fraction;
-                state.base = base;
-                state.p = p;
-                state.s = s;
-                state.sum = sum;
             }
-            if !left {
-                break;
-            }
-        }
+            state.fraction = fraction;
+            state.base = base;
+            state.p = p;
+            state.s = s;
+            state.sum = sum;
+        });
         for (state, out) in states[..n].iter().zip(out) {
             // SAFETY: `out` holds 16 f32, the 64 bytes an unaligned 512-bit store writes.
             unsafe { _mm512_storeu_ps(out.as_mut_ptr(), state.sum) };
