@@ -211,6 +211,38 @@ fn lateral_views_traced_in_the_swapped_copy_match_the_scalar_loop() {
     );
 }
 
+/// A DRR is traced by tiles, whose packets take turns in one loop; every pixel gets the value
+/// its ray gets traced alone, to the bit, on a detector whose sides are not multiples of the
+/// tile's (37 x 21: part tiles on the right and at the bottom), for an AP, a lateral and an
+/// oblique pose, on every inner loop this CPU runs.
+#[test]
+fn tiles_of_packets_give_each_ray_its_own_value() {
+    let v = crate::render::testing::thresholded_phantom(3);
+    let centre = v.grid.centre_in_ct();
+    let cam = CArm::new(850.0, 1020.0, 37, 21, 6.0).camera().unwrap();
+    let fastest = RayMarcher::new(&v, None).unwrap();
+    for name in fastest.inner_loops() {
+        let marcher = fastest.clone().with_inner_loop(name).unwrap();
+        for angles in [[0.0, 0.0, 0.0], [0.0, 0.0, 90.0], [20.0, -35.0, 50.0]] {
+            let [rx, ry, rz] = angles;
+            let pose = Pose::new([2.0, -3.0, 1.0, rx, ry, rz], centre).world_from_ct();
+            let drr = render(&marcher, &cam, &pose, DrrValue::LineIntegral);
+            let rays = ViewRays::new(&cam, &pose, &v.grid);
+            for r in 0..cam.height() {
+                for c in 0..cam.width() {
+                    let (d, len) = rays.direction(c as f64, r as f64);
+                    let alone = marcher.trace(&rays.source, &d, len);
+                    assert_eq!(
+                        drr.data[r * cam.width() + c].to_bits(),
+                        alone.to_bits(),
+                        "{name}, angles {angles:?}, pixel ({c}, {r})"
+                    );
+                }
+            }
+        }
+    }
+}
+
 /// The samples are fixed to the volume, so a pose moved in tiny equal steps moves every
 /// pixel by nearly equal increments: no pixel jumps where its ray gains or loses a sample
 /// (equal steps along each ray, the marcher before slabs, shifted every sample of a ray
