@@ -1,0 +1,196 @@
+//! The marcher's packet loop with 8-lane AVX2 gathers.
+
+use super::{
+    step_count, take_turns, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES, MAX_GROUP,
+    WEIGHT_UNIT,
+};
+use std::arch::x86_64::*;
+
+/// [`super::sum_packets_on`] with 8-lane AVX2 gathers, each packet as two halves of 8
+/// lanes (`starts` and `out` one per packet). Each trilinear sample reads its eight
+/// corners as four 32-bit gathers: a 32-bit load at a 16-bit element's address holds the
+/// element and its `+x` neighbour. The halves' loops take turns of [`super::TURN_STEPS`] steps,
+/// as in the AVX-512 path; each half's sums are those it gets alone.
+///
+/// `FLAT` (1 or 2; 0 for none) is the packets' flat axis ([`Packet::flat_axis`]): its
+/// corners are not read (their weight is 0, and `fma(0, c - a, a)` is `a` exactly).
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn sum_packets<const FLAT: usize>(
+    voxels: &Voxels,
+    packets: &[Packet],
+    starts: &[LoopStart],
+    out: &mut [[f32; LANES]],
+) {
+    #[derive(Clone, Copy)]
+    struct State {
+        p: [[__m256i; 2]; 3],
+        inc: [[__m256i; 2]; 3],
+        flat: __m256i,
+        flat_step: __m256i,
+        s: __m256,
+        end: __m256,
+        sum: __m256,
+        steps: usize,
+        ahead: Prefetch,
+    }
+    let zero = _mm256_setzero_si256();
+    let mut states = [State {
+        p: [[zero; 2]; 3],
+        inc: [[zero; 2]; 3],
+        flat: zero,
+        flat_step: zero,
+        s: _mm256_setzero_ps(),
+        end: _mm256_setzero_ps(),
+        sum: _mm256_setzero_ps(),
+        steps: 0,
+        ahead: Prefetch::new::<0>(voxels, &packets[0]),
+    }; 2 * MAX_GROUP];
+    let n = 2 * packets.len().min(MAX_GROUP);
+    for (h, state) in states[..n].iter_mut().enumerate() {
+        let (packet, start, half) = (&packets[h / 2], &starts[h / 2], 8 * (h % 2));
+        let load = |a: &[f32]| {
+            let lanes: &[f32; 8] = a[half..half + 8].try_into().expect("8 lanes");
+            // SAFETY: `lanes` holds the 8 f32 an unaligned 256-bit load reads.
+            unsafe { _mm256_loadu_ps(lanes.as_ptr()) }
+        };
+        // Positions in two registers of 4 lanes of i64 each, at each lane's first sample.
+        let load_i64 = |a: &[Fixed], quarter: usize| {
+            let lanes: &[Fixed; 4] = a[half + 4 * quarter..][..4].try_into().expect("4 lanes");
+            // SAFETY: `lanes` holds the 4 i64 an unaligned 256-bit load reads.
+            unsafe { _mm256_loadu_si256(lanes.as_ptr().cast()) }
+        };
+        let load_i32 = |a: &[i32; LANES]| {
+            // SAFETY: lanes `half .. half + 8`: the 8 i32 an unaligned 256-bit load reads.
+            unsafe { _mm256_loadu_si256(a[half..half + 8].as_ptr().cast()) }
+        };
+        *state = State {
+            p: start
+                .first
+                .each_ref()
+                .map(|a| [0, 1].map(|q| load_i64(a, q))),
+            inc: packet
+                .inc
+                .each_ref()
+                .map(|a| [0, 1].map(|q| load_i64(a, q))),
+            flat: load_i32(&start.flat),
+            flat_step: load_i32(&start.flat_step),
+            s: load(&packet.begin),
+            end: load(&packet.end),
+            sum: _mm256_setzero_ps(),
+            steps: step_count(packet, half..half + 8),
+            ahead: Prefetch::new::<FLAT>(voxels, packet),
+        };
+    }
+    // The high (whole part) or low (fraction) halves of 8 lanes' i64, in lane order: the
+    // shuffle takes them from both registers per 128-bit half, the permute orders them.
+    let halves = |[p0, p1]: [__m256i; 2], high: bool| {
+        let (p0, p1) = (_mm256_castsi256_ps(p0), _mm256_castsi256_ps(p1));
+        let picked = if high {
+            _mm256_shuffle_ps::<0b11_01_11_01>(p0, p1)
+        } else {
+            _mm256_shuffle_ps::<0b10_00_10_00>(p0, p1)
+        };
+        _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_castps_si256(picked))
+    };
+    let weight_unit = _mm256_set1_ps(WEIGHT_UNIT);
+    let sy = _mm256_set1_epi32(voxels.sy as i32);
+    let sz = _mm256_set1_epi32(voxels.sz as i32);
+    let syz = _mm256_set1_epi32((voxels.sy + voxels.sz) as i32);
+    let last = _mm256_set1_epi32(voxels.last_base() as i32);
+    let low16 = _mm256_set1_epi32(0xFFFF);
+    let one = _mm256_set1_ps(1.0);
+    let base_ptr = voxels.data.as_ptr() as *const i32;
+    let mut steps: [usize; 2 * MAX_GROUP] = std::array::from_fn(|c| states[c].steps);
+    take_turns(&mut steps[..n], |c, turn| {
+        let state = &mut states[c];
+        let State {
+            mut p,
+            inc,
+            mut flat,
+            flat_step,
+            mut s,
+            end,
+            mut sum,
+            ahead,
+            ..
+        } = *state;
+        for _ in 0..turn {
+            let active = _mm256_cmp_ps::<_CMP_LT_OQ>(s, end);
+            let i = p.map(|p| halves(p, true));
+            let w = p.map(|p| {
+                let top = _mm256_srli_epi32::<8>(halves(p, false));
+                _mm256_mul_ps(_mm256_cvtepi32_ps(top), weight_unit)
+            });
+            let b = _mm256_add_epi32(
+                i[0],
+                match FLAT {
+                    1 => _mm256_add_epi32(flat, _mm256_mullo_epi32(i[2], sz)),
+                    2 => _mm256_add_epi32(_mm256_mullo_epi32(i[1], sy), flat),
+                    _ => {
+                        _mm256_add_epi32(_mm256_mullo_epi32(i[1], sy), _mm256_mullo_epi32(i[2], sz))
+                    }
+                },
+            );
+            // Clamped to 0 ..= last_base: every corner index below is then inside
+            // the slice.
+            let b = _mm256_min_epi32(_mm256_max_epi32(b, _mm256_setzero_si256()), last);
+            if FLAT != 0 {
+                ahead.fetch(voxels, _mm256_cvtsi256_si32(b));
+                ahead.fetch(voxels, _mm256_extract_epi32::<7>(b));
+            }
+            let mask = _mm256_castps_si256(active);
+            // SAFETY: `b` lies in 0 ..= last_base, so `b + o` for o in {0, sy, sz,
+            // sy + sz} is at most last_base + sy + sz < len - 1, and the 4 bytes read
+            // at element `b + o` (scale 2: offsets in 16-bit elements) are elements
+            // `b + o` and `b + o + 1` of `data`; all offsets fit in i32
+            // (`Path::detect` checked the length). Inactive lanes load nothing
+            // (masked gather).
+            let gather = |o: __m256i| unsafe {
+                _mm256_mask_i32gather_epi32::<2>(
+                    _mm256_setzero_si256(),
+                    base_ptr,
+                    _mm256_add_epi32(b, o),
+                    mask,
+                )
+            };
+            let lerp_pair = |g: __m256i| {
+                let a = _mm256_cvtepi32_ps(_mm256_and_si256(g, low16));
+                let c = _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(g));
+                _mm256_fmadd_ps(w[0], _mm256_sub_ps(c, a), a)
+            };
+            let lerp = |a: __m256, c: __m256, w: __m256| _mm256_fmadd_ps(w, _mm256_sub_ps(c, a), a);
+            let c00 = lerp_pair(gather(_mm256_setzero_si256()));
+            let value = match FLAT {
+                1 => lerp(c00, lerp_pair(gather(sz)), w[2]),
+                2 => lerp(c00, lerp_pair(gather(sy)), w[1]),
+                _ => {
+                    let c10 = lerp_pair(gather(sy));
+                    let c01 = lerp_pair(gather(sz));
+                    let c11 = lerp_pair(gather(syz));
+                    let c0 = lerp(c00, c10, w[1]);
+                    let c1 = lerp(c01, c11, w[1]);
+                    lerp(c0, c1, w[2])
+                }
+            };
+            sum = _mm256_add_ps(sum, _mm256_and_ps(value, active));
+            s = _mm256_add_ps(s, one);
+            flat = _mm256_add_epi32(flat, flat_step);
+            for a in (0..3).filter(|&a| FLAT == 0 || a != FLAT) {
+                for q in 0..2 {
+                    p[a][q] = _mm256_add_epi64(p[a][q], inc[a][q]);
+                }
+            }
+        }
+        state.p = p;
+        state.flat = flat;
+        state.s = s;
+        state.sum = sum;
+    });
+    for (h, state) in states[..n].iter().enumerate() {
+        let lanes: &mut [f32; 8] = (&mut out[h / 2][8 * (h % 2)..][..8])
+            .try_into()
+            .expect("8 lanes");
+        // SAFETY: `lanes` holds 8 f32, the 32 bytes an unaligned 256-bit store writes.
+        unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), state.sum) };
+    }
+}
