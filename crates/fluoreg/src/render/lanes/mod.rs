@@ -31,9 +31,16 @@ pub(crate) enum Path {
     /// 16 lanes of AVX-512F.
     #[cfg(target_arch = "x86_64")]
     Avx512,
-    /// 8 lanes of AVX2 with FMA, twice per packet.
+    /// 8 lanes of AVX2 with FMA, twice per packet, reading the voxels of 8 lanes with one
+    /// gather instruction.
     #[cfg(target_arch = "x86_64")]
     Avx2,
+    /// [`Path::Avx2`] reading those voxels with 8 scalar loads instead ([`read_eight`]): the
+    /// same values, so the same sums to the bit. Faster where gathers are microcoded (AMD's
+    /// Zen 2: a 256-bit gather costs about 11 cycles from L1 there, 8 scalar loads about 6);
+    /// [`Path::available`] puts the faster of the two first, by measurement.
+    #[cfg(target_arch = "x86_64")]
+    Avx2Loads,
     /// One lane at a time.
     Scalar,
 }
@@ -46,11 +53,24 @@ impl Path {
 
     /// The paths this CPU runs for `voxels`, fastest first, the scalar one last.
     pub(crate) fn available(voxels: &Voxels) -> Vec<Path> {
+        Path::by_speed()
+            .into_iter()
+            .filter(|p| p.runs_here(voxels))
+            .collect()
+    }
+
+    /// Every path of this architecture, fastest first: AVX-512, then the two AVX2 paths in
+    /// the order [`loads_beat_gathers`] finds on this CPU, then the scalar one.
+    fn by_speed() -> Vec<Path> {
         #[cfg(target_arch = "x86_64")]
-        let all = [Path::Avx512, Path::Avx2, Path::Scalar];
+        let all = if loads_beat_gathers() {
+            vec![Path::Avx512, Path::Avx2Loads, Path::Avx2, Path::Scalar]
+        } else {
+            vec![Path::Avx512, Path::Avx2, Path::Avx2Loads, Path::Scalar]
+        };
         #[cfg(not(target_arch = "x86_64"))]
-        let all = [Path::Scalar];
-        all.into_iter().filter(|p| p.runs_here(voxels)).collect()
+        let all = vec![Path::Scalar];
+        all
     }
 
     /// Whether this CPU runs the path for `voxels` (the SIMD paths address voxels with i32
@@ -65,7 +85,7 @@ impl Path {
                     && std::arch::is_x86_feature_detected!("avx512f")
             }
             #[cfg(target_arch = "x86_64")]
-            Path::Avx2 => {
+            Path::Avx2 | Path::Avx2Loads => {
                 voxels.data.len() < i32::MAX as usize
                     && std::arch::is_x86_feature_detected!("avx2")
                     && std::arch::is_x86_feature_detected!("fma")
@@ -77,11 +97,10 @@ impl Path {
     /// The Siddon walks this CPU runs for a volume of `voxels` values, fastest first, the
     /// scalar one last.
     pub(crate) fn walks_available(voxels: usize) -> Vec<Path> {
-        #[cfg(target_arch = "x86_64")]
-        let all = [Path::Avx512, Path::Avx2, Path::Scalar];
-        #[cfg(not(target_arch = "x86_64"))]
-        let all = [Path::Scalar];
-        all.into_iter().filter(|p| p.walks_here(voxels)).collect()
+        Path::by_speed()
+            .into_iter()
+            .filter(|p| p.walks_here(voxels))
+            .collect()
     }
 
     /// Whether this CPU runs the path's Siddon walk for a volume of `voxels` values
@@ -96,7 +115,9 @@ impl Path {
                 voxels < i32::MAX as usize && std::arch::is_x86_feature_detected!("avx512f")
             }
             #[cfg(target_arch = "x86_64")]
-            Path::Avx2 => voxels < i32::MAX as usize && std::arch::is_x86_feature_detected!("avx2"),
+            Path::Avx2 | Path::Avx2Loads => {
+                voxels < i32::MAX as usize && std::arch::is_x86_feature_detected!("avx2")
+            }
             Path::Scalar => true,
         }
     }
@@ -108,7 +129,138 @@ impl Path {
             Path::Avx512 => "avx512",
             #[cfg(target_arch = "x86_64")]
             Path::Avx2 => "avx2",
+            #[cfg(target_arch = "x86_64")]
+            Path::Avx2Loads => "avx2 loads",
             Path::Scalar => "scalar",
+        }
+    }
+}
+
+/// Eight 32-bit values, lane `l` the 4 bytes at `base + SCALE * idx[l]` (`idx` as unsigned),
+/// read by eight scalar loads: what `_mm256_i32gather_epi32::<SCALE>` returns (for indices
+/// below 2^31), in about half its time on CPUs whose gathers are microcoded
+/// ([`Path::Avx2Loads`]). The indices go through memory to general registers (one store,
+/// eight loads) and pairs of values are joined there, so the vector unit does four inserts,
+/// not eight.
+///
+/// # Safety
+/// The CPU has AVX2, and for every lane the 4 bytes at `base + SCALE * idx[l]` lie in one
+/// allocation that `base` points into.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn read_eight<const SCALE: usize>(
+    base: *const u8,
+    idx: std::arch::x86_64::__m256i,
+) -> std::arch::x86_64::__m256i {
+    use std::arch::x86_64::*;
+    let mut at = [0u32; 8];
+    // SAFETY: `at` holds the 32 bytes an unaligned 256-bit store writes.
+    unsafe { _mm256_storeu_si256(at.as_mut_ptr().cast(), idx) };
+    // SAFETY: the caller's contract: these 4 bytes lie in `base`'s allocation.
+    let read = |l: usize| unsafe {
+        u64::from(
+            base.add(SCALE * at[l] as usize)
+                .cast::<u32>()
+                .read_unaligned(),
+        )
+    };
+    let pair = |l: usize| (read(l) | (read(l + 1) << 32)) as i64;
+    _mm256_setr_epi64x(pair(0), pair(2), pair(4), pair(6))
+}
+
+/// Whether eight scalar loads ([`read_eight`]) read eight scattered 32-bit values faster than
+/// one AVX2 gather on this CPU: timed once per process (about a millisecond) on a buffer in
+/// L1, five rounds of each in alternation, the faster's best round against the other's; the
+/// loads win only by 10 % or more. The two give the same values, so the answer changes the
+/// speed, never a result. `false` where the CPU lacks AVX2.
+#[cfg(target_arch = "x86_64")]
+fn loads_beat_gathers() -> bool {
+    static ANSWER: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ANSWER.get_or_init(|| {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return false;
+        }
+        let data: Vec<u32> = (0..4096).collect();
+        let mut best = [f64::INFINITY; 2];
+        for _ in 0..5 {
+            for (loads, best) in [false, true].into_iter().zip(&mut best) {
+                let start = std::time::Instant::now();
+                // SAFETY: the CPU has AVX2 (checked above).
+                std::hint::black_box(unsafe { time_reads(&data, loads) });
+                *best = best.min(start.elapsed().as_secs_f64());
+            }
+        }
+        best[1] * 1.1 <= best[0]
+    })
+}
+
+/// The sum of 4096 rounds of reading eight values of `data` (4096 values) at scattered
+/// indices, by gathers or by [`read_eight`]: the work [`loads_beat_gathers`] times.
+///
+/// # Safety
+/// The CPU has AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn time_reads(data: &[u32], loads: bool) -> i32 {
+    use std::arch::x86_64::*;
+    assert!(data.len() == 4096, "the indices below stay under 4096");
+    let mut idx = _mm256_setr_epi32(0, 517, 1034, 1551, 2068, 2585, 3102, 3619);
+    let (step, wrap) = (_mm256_set1_epi32(129), _mm256_set1_epi32(4095));
+    let mut sum = _mm256_setzero_si256();
+    for _ in 0..4096 {
+        let values = if loads {
+            // SAFETY: every index is below 4096 (masked with 4095), so each 4-byte read is
+            // one element of `data`.
+            unsafe { read_eight::<4>(data.as_ptr().cast(), idx) }
+        } else {
+            // SAFETY: as for the loads.
+            unsafe { _mm256_i32gather_epi32::<4>(data.as_ptr().cast(), idx) }
+        };
+        sum = _mm256_add_epi32(sum, values);
+        idx = _mm256_and_si256(_mm256_add_epi32(idx, step), wrap);
+    }
+    _mm256_extract_epi32::<0>(sum)
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+    use std::arch::x86_64::*;
+
+    /// Eight scalar loads read what the gather instruction reads, at 16-bit (pairs of
+    /// voxels, unaligned) and 32-bit element scales, at indices anywhere in the buffer.
+    #[test]
+    fn eight_loads_read_what_a_gather_reads() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            eprintln!("skipped: this CPU has no AVX2");
+            return;
+        }
+        let data: Vec<u32> = (0..1000u32)
+            .map(|i| i.wrapping_mul(2_654_435_761))
+            .collect();
+        let mut state = 1u64;
+        for _ in 0..200 {
+            let idx: [i32; 8] = std::array::from_fn(|_| {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
+                ((state >> 33) % 1998) as i32
+            });
+            // SAFETY: the CPU has AVX2; every index is below 1998, so the 4 bytes at
+            // `2 * idx` (scale 2) and, for indices below 999, at `4 * idx` (scale 4) lie in
+            // `data` (4000 bytes).
+            unsafe {
+                let v = _mm256_loadu_si256(idx.as_ptr().cast());
+                let base = data.as_ptr().cast::<u8>();
+                let got: [i32; 8] = std::mem::transmute(read_eight::<2>(base, v));
+                let want: [i32; 8] =
+                    std::mem::transmute(_mm256_i32gather_epi32::<2>(base.cast(), v));
+                assert_eq!(got, want, "scale 2 at {idx:?}");
+                let v = _mm256_srli_epi32::<1>(v);
+                let got: [i32; 8] = std::mem::transmute(read_eight::<4>(base, v));
+                let want: [i32; 8] =
+                    std::mem::transmute(_mm256_i32gather_epi32::<4>(base.cast(), v));
+                assert_eq!(got, want, "scale 4 at {idx:?}");
+            }
         }
     }
 }

@@ -50,11 +50,17 @@ pub(crate) fn walk_packet_on(path: Path, data: &[f32], packet: &WalkPacket) -> [
             // `#[target_feature(enable = "avx512f")]` function beyond its own arguments.
             return unsafe { avx512::walk_packet(data, packet) };
         }
-        if path == Path::Avx2 && path.walks_here(data.len()) {
+        if matches!(path, Path::Avx2 | Path::Avx2Loads) && path.walks_here(data.len()) {
             let mut out = [0.0f32; WALK_LANES];
             for half in [0, WALK_LANES / 2] {
                 // SAFETY: the CPU has AVX2 (`walks_here`).
-                let sums = unsafe { avx2::walk_half(data, packet, half) };
+                let sums = unsafe {
+                    if path == Path::Avx2Loads {
+                        avx2::walk_half::<true>(data, packet, half)
+                    } else {
+                        avx2::walk_half::<false>(data, packet, half)
+                    }
+                };
                 out[half..half + WALK_LANES / 2].copy_from_slice(&sums);
             }
             return out;
@@ -94,12 +100,18 @@ fn walk_packet_scalar(data: &[f32], packet: &WalkPacket) -> [f32; WALK_LANES] {
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::{WalkPacket, WALK_LANES};
+    use crate::render::lanes::read_eight;
     use std::arch::x86_64::*;
 
     /// [`super::walk_packet_on`] for lanes `half .. half + 8` with 8 lanes of i32: the
-    /// AVX-512 walk's steps with vector masks in place of mask registers.
+    /// AVX-512 walk's steps with vector masks in place of mask registers. `LOADS` reads
+    /// the voxels with scalar loads instead of a gather (`Path::Avx2Loads`; the same values).
     #[target_feature(enable = "avx2")]
-    pub(super) unsafe fn walk_half(data: &[f32], packet: &WalkPacket, half: usize) -> [f32; 8] {
+    pub(super) unsafe fn walk_half<const LOADS: bool>(
+        data: &[f32],
+        packet: &WalkPacket,
+        half: usize,
+    ) -> [f32; 8] {
         // SAFETY: lanes `half .. half + 8` of a 16-lane array: the 32 bytes a 256-bit load
         // reads (`half` is 0 or 8).
         let load = |a: &[i32; WALK_LANES]| unsafe {
@@ -120,14 +132,19 @@ mod avx2 {
             // SAFETY: `index` lies in 0 ..= len - 1 (clamped just above; `walks_here` keeps
             // len - 1 within i32, and an empty slice has no lane to walk: `Siddon` never
             // builds one), so each 4-byte load is one element of `data`; inactive lanes load
-            // nothing.
+            // nothing (masked gather) or an element of `data` (loads; masked out of the sum
+            // below).
             let value = unsafe {
-                _mm256_mask_i32gather_ps::<4>(
-                    _mm256_setzero_ps(),
-                    data.as_ptr(),
-                    index,
-                    _mm256_castsi256_ps(active),
-                )
+                if LOADS {
+                    _mm256_castsi256_ps(read_eight::<4>(data.as_ptr().cast(), index))
+                } else {
+                    _mm256_mask_i32gather_ps::<4>(
+                        _mm256_setzero_ps(),
+                        data.as_ptr(),
+                        index,
+                        _mm256_castsi256_ps(active),
+                    )
+                }
             };
             let um = _mm256_min_epi32(_mm256_min_epi32(ux, uy), uz);
             // Not fused: the scalar path's rounding.

@@ -4,6 +4,7 @@ use super::{
     step_count, take_turns, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES, MAX_GROUP,
     WEIGHT_UNIT,
 };
+use crate::render::lanes::read_eight;
 use std::arch::x86_64::*;
 
 /// [`super::sum_packets_on`] with 8-lane AVX2 gathers, each packet as two halves of 8
@@ -14,8 +15,12 @@ use std::arch::x86_64::*;
 ///
 /// `FLAT` (1 or 2; 0 for none) is the packets' flat axis ([`Packet::flat_axis`]): its
 /// corners are not read (their weight is 0, and `fma(0, c - a, a)` is `a` exactly).
+/// `LOADS` reads each gather's values with scalar loads instead ([`Path::Avx2Loads`]; the
+/// same values, so the same sums).
+///
+/// [`Path::Avx2Loads`]: crate::render::lanes::Path::Avx2Loads
 #[target_feature(enable = "avx2,fma")]
-pub(super) unsafe fn sum_packets<const FLAT: usize>(
+pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
     voxels: &Voxels,
     packets: &[Packet],
     starts: &[LoopStart],
@@ -144,14 +149,19 @@ pub(super) unsafe fn sum_packets<const FLAT: usize>(
             // at element `b + o` (scale 2: offsets in 16-bit elements) are elements
             // `b + o` and `b + o + 1` of `data`; all offsets fit in i32
             // (`Path::detect` checked the length). Inactive lanes load nothing
-            // (masked gather).
+            // (masked gather) or a voxel inside the slice (loads; their values are
+            // masked out of the sum below).
             let gather = |o: __m256i| unsafe {
-                _mm256_mask_i32gather_epi32::<2>(
-                    _mm256_setzero_si256(),
-                    base_ptr,
-                    _mm256_add_epi32(b, o),
-                    mask,
-                )
+                if LOADS {
+                    read_eight::<2>(base_ptr.cast(), _mm256_add_epi32(b, o))
+                } else {
+                    _mm256_mask_i32gather_epi32::<2>(
+                        _mm256_setzero_si256(),
+                        base_ptr,
+                        _mm256_add_epi32(b, o),
+                        mask,
+                    )
+                }
             };
             let lerp_pair = |g: __m256i| {
                 let a = _mm256_cvtepi32_ps(_mm256_and_si256(g, low16));

@@ -147,9 +147,20 @@ pub(crate) fn sum_packets_on(
             let starts = LoopStart::of(voxels, packets);
             let starts = &starts[..packets.len()];
             match packets[0].flat_axis {
-                Some(1) => avx2::sum_packets::<1>(voxels, packets, starts, out),
-                Some(2) => avx2::sum_packets::<2>(voxels, packets, starts, out),
-                _ => avx2::sum_packets::<0>(voxels, packets, starts, out),
+                Some(1) => avx2::sum_packets::<1, false>(voxels, packets, starts, out),
+                Some(2) => avx2::sum_packets::<2, false>(voxels, packets, starts, out),
+                _ => avx2::sum_packets::<0, false>(voxels, packets, starts, out),
+            }
+        },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as for `Path::Avx2`.
+        Path::Avx2Loads => unsafe {
+            let starts = LoopStart::of(voxels, packets);
+            let starts = &starts[..packets.len()];
+            match packets[0].flat_axis {
+                Some(1) => avx2::sum_packets::<1, true>(voxels, packets, starts, out),
+                Some(2) => avx2::sum_packets::<2, true>(voxels, packets, starts, out),
+                _ => avx2::sum_packets::<0, true>(voxels, packets, starts, out),
             }
         },
         Path::Scalar => {

@@ -192,3 +192,40 @@ fn positions_outside_the_volume_read_inside_it() {
         }
     }
 }
+
+/// The two AVX2 paths, gathers and scalar loads, give the same sums to the bit (they read
+/// the same values and do the same arithmetic), on random packets with and without a flat
+/// axis, some lanes ending outside the volume.
+#[test]
+#[cfg_attr(
+    not(target_arch = "x86_64"),
+    ignore = "the AVX2 paths exist on x86-64 only"
+)]
+fn avx2_loads_and_gathers_give_the_same_sums() {
+    let (data, dims, _) = random_case(0);
+    let voxels = Voxels {
+        data: &data,
+        sy: dims[0],
+        sz: dims[0] * dims[1],
+    };
+    let paths = Path::available(&voxels);
+    let avx2: Vec<Path> = paths
+        .into_iter()
+        .filter(|p| p.name().starts_with("avx2"))
+        .collect();
+    if avx2.len() < 2 {
+        eprintln!("skipped: this CPU has no AVX2");
+        return;
+    }
+    for seed in 0..60 {
+        let (data, dims, mut packet) = random_case(300 + seed);
+        make_flat(&mut packet, [None, Some(1), Some(2)][seed as usize % 3]);
+        let voxels = Voxels {
+            data: &data,
+            sy: dims[0],
+            sz: dims[0] * dims[1],
+        };
+        let [a, b] = [avx2[0], avx2[1]].map(|p| sum_packet_on(p, &voxels, &packet));
+        assert_eq!(a.map(f32::to_bits), b.map(f32::to_bits), "seed {seed}");
+    }
+}
