@@ -14,7 +14,11 @@ use std::arch::x86_64::*;
 /// as in the AVX-512 path; each half's sums are those it gets alone.
 ///
 /// `FLAT` (1 or 2; 0 for none) is the packets' flat axis ([`Packet::flat_axis`]): its
-/// corners are not read (their weight is 0, and `fma(0, c - a, a)` is `a` exactly).
+/// corners are not read (their weight is 0, and `fma(0, c - a, a)` is `a` exactly), and,
+/// as in the AVX-512 loop, such packets step their base index and the two other axes'
+/// 32-bit fractions (a carry out of a fraction adds its axis's stride) instead of splitting
+/// 64-bit positions and multiplying by strides each sample: the same index and weights,
+/// from a shorter chain of dependent operations (1.2 x faster on AMD's Zen 2).
 /// `LOADS` reads each gather's values with scalar loads instead ([`Path::Avx2Loads`]; the
 /// same values, so the same sums).
 ///
@@ -28,10 +32,17 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
 ) {
     #[derive(Clone, Copy)]
     struct State {
+        // Packets with a flat axis: the fractions of the two other axes offset by 2^31
+        // (so that a signed compare finds their carries), their steps, the steps offset
+        // likewise, the base index and its step (the AVX-512 loop's scheme).
+        fraction: [__m256i; 2],
+        fraction_step: [__m256i; 2],
+        carry_below: [__m256i; 2],
+        base: __m256i,
+        base_step: __m256i,
+        // Packets without: the positions.
         p: [[__m256i; 2]; 3],
         inc: [[__m256i; 2]; 3],
-        flat: __m256i,
-        flat_step: __m256i,
         s: __m256,
         end: __m256,
         sum: __m256,
@@ -40,16 +51,26 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
     }
     let zero = _mm256_setzero_si256();
     let mut states = [State {
+        fraction: [zero; 2],
+        fraction_step: [zero; 2],
+        carry_below: [zero; 2],
+        base: zero,
+        base_step: zero,
         p: [[zero; 2]; 3],
         inc: [[zero; 2]; 3],
-        flat: zero,
-        flat_step: zero,
         s: _mm256_setzero_ps(),
         end: _mm256_setzero_ps(),
         sum: _mm256_setzero_ps(),
         steps: 0,
         ahead: Prefetch::new::<0>(voxels, &packets[0]),
     }; 2 * MAX_GROUP];
+    // The two axes other than the flat one.
+    let across: [usize; 2] = match FLAT {
+        1 => [0, 2],
+        2 => [0, 1],
+        _ => [0, 0],
+    };
+    let offset = _mm256_set1_epi32(i32::MIN);
     let n = 2 * packets.len().min(MAX_GROUP);
     for (h, state) in states[..n].iter_mut().enumerate() {
         let (packet, start, half) = (&packets[h / 2], &starts[h / 2], 8 * (h % 2));
@@ -68,7 +89,18 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
             // SAFETY: lanes `half .. half + 8`: the 8 i32 an unaligned 256-bit load reads.
             unsafe { _mm256_loadu_si256(a[half..half + 8].as_ptr().cast()) }
         };
+        // The low (fraction) halves of lanes `half .. half + 8`' i64.
+        let fractions = |a: &[Fixed; LANES]| {
+            let low: [i32; LANES] = std::array::from_fn(|l| a[l] as i32);
+            load_i32(&low)
+        };
+        let fraction_step = across.map(|a| fractions(&packet.inc[a]));
         *state = State {
+            fraction: across.map(|a| _mm256_xor_si256(fractions(&start.first[a]), offset)),
+            fraction_step,
+            carry_below: fraction_step.map(|step| _mm256_xor_si256(step, offset)),
+            base: load_i32(&start.base),
+            base_step: load_i32(&start.base_step),
             p: start
                 .first
                 .each_ref()
@@ -77,8 +109,6 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
                 .inc
                 .each_ref()
                 .map(|a| [0, 1].map(|q| load_i64(a, q))),
-            flat: load_i32(&start.flat),
-            flat_step: load_i32(&start.flat_step),
             s: load(&packet.begin),
             end: load(&packet.end),
             sum: _mm256_setzero_ps(),
@@ -98,6 +128,9 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
         _mm256_permute4x64_epi64::<0b11_01_10_00>(_mm256_castps_si256(picked))
     };
     let weight_unit = _mm256_set1_ps(WEIGHT_UNIT);
+    let half_weight = _mm256_set1_ps(0.5);
+    // What a carry adds to the base index: the strides of the two axes across.
+    let carry_stride = across.map(|a| _mm256_set1_epi32([1, voxels.sy, voxels.sz][a] as i32));
     let sy = _mm256_set1_epi32(voxels.sy as i32);
     let sz = _mm256_set1_epi32(voxels.sz as i32);
     let syz = _mm256_set1_epi32((voxels.sy + voxels.sz) as i32);
@@ -109,10 +142,13 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
     take_turns(&mut steps[..n], |c, turn| {
         let state = &mut states[c];
         let State {
+            mut fraction,
+            fraction_step,
+            carry_below,
+            mut base,
+            base_step,
             mut p,
             inc,
-            mut flat,
-            flat_step,
             mut s,
             end,
             mut sum,
@@ -121,21 +157,29 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
         } = *state;
         for _ in 0..turn {
             let active = _mm256_cmp_ps::<_CMP_LT_OQ>(s, end);
-            let i = p.map(|p| halves(p, true));
-            let w = p.map(|p| {
-                let top = _mm256_srli_epi32::<8>(halves(p, false));
-                _mm256_mul_ps(_mm256_cvtepi32_ps(top), weight_unit)
-            });
-            let b = _mm256_add_epi32(
-                i[0],
-                match FLAT {
-                    1 => _mm256_add_epi32(flat, _mm256_mullo_epi32(i[2], sz)),
-                    2 => _mm256_add_epi32(_mm256_mullo_epi32(i[1], sy), flat),
-                    _ => {
-                        _mm256_add_epi32(_mm256_mullo_epi32(i[1], sy), _mm256_mullo_epi32(i[2], sz))
-                    }
-                },
-            );
+            let (b, w) = if FLAT != 0 {
+                // The weight of a fraction f offset by 2^31: ((f >> 8) - 2^23) 2^-24 + 0.5
+                // is (f >> 8) 2^-24 exactly, the other loops' weight.
+                let weight = |fraction: __m256i| {
+                    let top = _mm256_cvtepi32_ps(_mm256_srai_epi32::<8>(fraction));
+                    _mm256_fmadd_ps(top, weight_unit, half_weight)
+                };
+                let mut w = [_mm256_setzero_ps(); 3];
+                w[across[0]] = weight(fraction[0]);
+                w[across[1]] = weight(fraction[1]);
+                (base, w)
+            } else {
+                let i = p.map(|p| halves(p, true));
+                let w = p.map(|p| {
+                    let top = _mm256_srli_epi32::<8>(halves(p, false));
+                    _mm256_mul_ps(_mm256_cvtepi32_ps(top), weight_unit)
+                });
+                let b = _mm256_add_epi32(
+                    i[0],
+                    _mm256_add_epi32(_mm256_mullo_epi32(i[1], sy), _mm256_mullo_epi32(i[2], sz)),
+                );
+                (b, w)
+            };
             // Clamped to 0 ..= last_base: every corner index below is then inside
             // the slice.
             let b = _mm256_min_epi32(_mm256_max_epi32(b, _mm256_setzero_si256()), last);
@@ -184,15 +228,26 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
             };
             sum = _mm256_add_ps(sum, _mm256_and_ps(value, active));
             s = _mm256_add_ps(s, one);
-            flat = _mm256_add_epi32(flat, flat_step);
-            for a in (0..3).filter(|&a| FLAT == 0 || a != FLAT) {
+            if FLAT != 0 {
+                // A fraction that wraps around carries one voxel into its axis: offset by
+                // 2^31, the new fraction is below its offset step (signed).
+                base = _mm256_add_epi32(base, base_step);
                 for q in 0..2 {
-                    p[a][q] = _mm256_add_epi64(p[a][q], inc[a][q]);
+                    fraction[q] = _mm256_add_epi32(fraction[q], fraction_step[q]);
+                    let carry = _mm256_cmpgt_epi32(carry_below[q], fraction[q]);
+                    base = _mm256_add_epi32(base, _mm256_and_si256(carry, carry_stride[q]));
+                }
+            } else {
+                for a in 0..3 {
+                    for q in 0..2 {
+                        p[a][q] = _mm256_add_epi64(p[a][q], inc[a][q]);
+                    }
                 }
             }
         }
+        state.fraction = fraction;
+        state.base = base;
         state.p = p;
-        state.flat = flat;
         state.s = s;
         state.sum = sum;
     });

@@ -171,12 +171,6 @@ pub(crate) fn sum_packets_on(
     }
 }
 
-/// The flat axis the SIMD kernels are instantiated for: 1 or 2, 0 for none.
-#[cfg(target_arch = "x86_64")]
-fn flat_axis(packet: &Packet) -> usize {
-    packet.flat_axis.filter(|a| matches!(a, 1 | 2)).unwrap_or(0)
-}
-
 /// [`sum_packets_on`] for one packet, one lane at a time, without SIMD (every architecture).
 pub(crate) fn sum_packet_scalar(voxels: &Voxels, packet: &Packet) -> [f32; LANES] {
     let mut sums = [0.0f32; LANES];
@@ -222,25 +216,18 @@ fn base_index(cell: [i64; 3], sy: usize, sz: usize) -> i64 {
 }
 
 /// Where the SIMD loops start a packet, per lane: the first sample's position on each axis,
-/// and the flat axis's part of the base index there with its change per sample. Computed once
-/// per packet by [`sum_packets_on`] (the AVX2 path's two halves share it).
+/// and the base index there with its change per sample. Computed once per packet by
+/// [`sum_packets_on`] (the AVX2 path's two halves share it).
 #[cfg(target_arch = "x86_64")]
 #[derive(Clone, Copy, Debug, Default)]
 struct LoopStart {
     /// Per axis, per lane: `start + begin * inc`.
     first: [[Fixed; LANES]; 3],
-    /// Per lane: the flat axis's cell times its stride at the first sample (wrapping, as the
-    /// SIMD paths' 32-bit multiplies); the AVX2 loop's.
-    flat: [i32; LANES],
-    /// Per lane: the change of `flat` per sample. The flat axis steps by whole voxels, so the
-    /// SIMD paths add it instead of splitting and multiplying that axis's position each
-    /// sample (the same index).
-    flat_step: [i32; LANES],
     /// Per lane: the base index of the first sample, `i + j sy + k sz` of its cell (wrapping,
-    /// as the SIMD paths' 32-bit arithmetic); the AVX-512 loop's, for packets with a flat axis.
+    /// as the SIMD paths' 32-bit arithmetic); the SIMD loops', for packets with a flat axis.
     base: [i32; LANES],
     /// Per lane: the change of `base` per sample from the whole parts of the steps; each axis
-    /// whose fraction carries adds its stride once more. So the AVX-512 loop steps the index
+    /// whose fraction carries adds its stride once more. So the SIMD loops step the index
     /// of a packet with a flat axis instead of computing it from the positions each sample
     /// (the same index: the same whole parts, added modulo 2^32).
     base_step: [i32; LANES],
@@ -248,28 +235,23 @@ struct LoopStart {
 
 #[cfg(target_arch = "x86_64")]
 impl LoopStart {
-    /// The starts of `packets` (up to [`MAX_GROUP`], all of the first one's flat axis), the
-    /// rest of the array default.
+    /// The starts of `packets` (up to [`MAX_GROUP`]), the rest of the array default.
     fn of(voxels: &Voxels, packets: &[Packet]) -> [Self; MAX_GROUP] {
-        let axis = flat_axis(&packets[0]);
         let mut starts = [Self::default(); MAX_GROUP];
         for (start, packet) in starts.iter_mut().zip(packets) {
-            *start = Self::new(voxels, packet, axis);
+            *start = Self::new(voxels, packet);
         }
         starts
     }
 
-    /// The start of `packet`, whose flat axis is `flat_axis` (1 or 2; 0 for none: then
-    /// `flat` is unused).
-    fn new(voxels: &Voxels, packet: &Packet, flat_axis: usize) -> Self {
+    /// The start of `packet`.
+    fn new(voxels: &Voxels, packet: &Packet) -> Self {
         let first = std::array::from_fn(|a| {
             std::array::from_fn(|l| {
                 fixed_at(packet.start[a][l], packet.inc[a][l], packet.begin[l] as i64)
             })
         });
         let strides = [1, voxels.sy, voxels.sz].map(|s| s as i32);
-        let stride = strides[flat_axis];
-        let whole = |x: Fixed| ((x >> 32) as i32).wrapping_mul(stride);
         // `i + j sy + k sz` of the whole parts of `x`'s three axes, lane `l`.
         let index = |x: &[[Fixed; LANES]; 3], l: usize| {
             (0..3).fold(0i32, |sum, a| {
@@ -277,8 +259,6 @@ impl LoopStart {
             })
         };
         Self {
-            flat: first[flat_axis].map(whole),
-            flat_step: packet.inc[flat_axis].map(whole),
             base: std::array::from_fn(|l| index(&first, l)),
             base_step: std::array::from_fn(|l| index(&packet.inc, l)),
             first,
