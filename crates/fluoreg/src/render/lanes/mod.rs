@@ -136,27 +136,36 @@ impl Path {
     }
 }
 
-/// Eight 32-bit values, lane `l` the 4 bytes at `base + SCALE * idx[l]` (`idx` as unsigned),
-/// read by eight scalar loads: what `_mm256_i32gather_epi32::<SCALE>` returns (for indices
-/// below 2^31), in about half its time on CPUs whose gathers are microcoded
-/// ([`Path::Avx2Loads`]). The indices go through memory to general registers (one store,
-/// eight loads) and pairs of values are joined there, so the vector unit does four inserts,
+/// The 8 lanes of `idx` in an array, for [`read_eight`]: one store, after which the
+/// indices are read into general registers by plain loads.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn lane_indices(idx: std::arch::x86_64::__m256i) -> [u32; 8] {
+    let mut at = [0u32; 8];
+    // SAFETY: `at` holds the 32 bytes an unaligned 256-bit store writes.
+    unsafe { std::arch::x86_64::_mm256_storeu_si256(at.as_mut_ptr().cast(), idx) };
+    at
+}
+
+/// Eight 32-bit values, lane `l` the 4 bytes at `base + SCALE * at[l]`, read by eight
+/// scalar loads: what `_mm256_i32gather_epi32::<SCALE>` returns for indices `at` (below
+/// 2^31) from `base`, in about half its time on CPUs whose gathers are microcoded
+/// ([`Path::Avx2Loads`]). The indices come from [`lane_indices`] (so that several reads at
+/// fixed offsets from the same indices share one store, the offset going into `base`), and
+/// pairs of values are joined in general registers, so the vector unit does four inserts,
 /// not eight.
 ///
 /// # Safety
-/// The CPU has AVX2, and for every lane the 4 bytes at `base + SCALE * idx[l]` lie in one
+/// The CPU has AVX2, and for every lane the 4 bytes at `base + SCALE * at[l]` lie in one
 /// allocation that `base` points into.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 #[inline]
 unsafe fn read_eight<const SCALE: usize>(
     base: *const u8,
-    idx: std::arch::x86_64::__m256i,
+    at: &[u32; 8],
 ) -> std::arch::x86_64::__m256i {
-    use std::arch::x86_64::*;
-    let mut at = [0u32; 8];
-    // SAFETY: `at` holds the 32 bytes an unaligned 256-bit store writes.
-    unsafe { _mm256_storeu_si256(at.as_mut_ptr().cast(), idx) };
     // SAFETY: the caller's contract: these 4 bytes lie in `base`'s allocation.
     let read = |l: usize| unsafe {
         u64::from(
@@ -166,7 +175,7 @@ unsafe fn read_eight<const SCALE: usize>(
         )
     };
     let pair = |l: usize| (read(l) | (read(l + 1) << 32)) as i64;
-    _mm256_setr_epi64x(pair(0), pair(2), pair(4), pair(6))
+    std::arch::x86_64::_mm256_setr_epi64x(pair(0), pair(2), pair(4), pair(6))
 }
 
 /// Whether eight scalar loads ([`read_eight`]) read eight scattered 32-bit values faster than
@@ -212,7 +221,7 @@ unsafe fn time_reads(data: &[u32], loads: bool) -> i32 {
         let values = if loads {
             // SAFETY: every index is below 4096 (masked with 4095), so each 4-byte read is
             // one element of `data`.
-            unsafe { read_eight::<4>(data.as_ptr().cast(), idx) }
+            unsafe { read_eight::<4>(data.as_ptr().cast(), &lane_indices(idx)) }
         } else {
             // SAFETY: as for the loads.
             unsafe { _mm256_i32gather_epi32::<4>(data.as_ptr().cast(), idx) }
@@ -251,12 +260,12 @@ mod tests {
             unsafe {
                 let v = _mm256_loadu_si256(idx.as_ptr().cast());
                 let base = data.as_ptr().cast::<u8>();
-                let got: [i32; 8] = std::mem::transmute(read_eight::<2>(base, v));
+                let got: [i32; 8] = std::mem::transmute(read_eight::<2>(base, &lane_indices(v)));
                 let want: [i32; 8] =
                     std::mem::transmute(_mm256_i32gather_epi32::<2>(base.cast(), v));
                 assert_eq!(got, want, "scale 2 at {idx:?}");
                 let v = _mm256_srli_epi32::<1>(v);
-                let got: [i32; 8] = std::mem::transmute(read_eight::<4>(base, v));
+                let got: [i32; 8] = std::mem::transmute(read_eight::<4>(base, &lane_indices(v)));
                 let want: [i32; 8] =
                     std::mem::transmute(_mm256_i32gather_epi32::<4>(base.cast(), v));
                 assert_eq!(got, want, "scale 4 at {idx:?}");

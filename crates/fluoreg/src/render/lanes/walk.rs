@@ -100,7 +100,7 @@ fn walk_packet_scalar(data: &[f32], packet: &WalkPacket) -> [f32; WALK_LANES] {
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::{WalkPacket, WALK_LANES};
-    use crate::render::lanes::read_eight;
+    use crate::render::lanes::{lane_indices, read_eight};
     use std::arch::x86_64::*;
 
     /// [`super::walk_packet_on`] for lanes `half .. half + 8` with 8 lanes of i32: the
@@ -136,7 +136,7 @@ mod avx2 {
             // below).
             let value = unsafe {
                 if LOADS {
-                    _mm256_castsi256_ps(read_eight::<4>(data.as_ptr().cast(), index))
+                    _mm256_castsi256_ps(read_eight::<4>(data.as_ptr().cast(), &lane_indices(index)))
                 } else {
                     _mm256_mask_i32gather_ps::<4>(
                         _mm256_setzero_ps(),

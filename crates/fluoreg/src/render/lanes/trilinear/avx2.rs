@@ -4,7 +4,7 @@ use super::{
     step_count, take_turns, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES, MAX_GROUP,
     WEIGHT_UNIT,
 };
-use crate::render::lanes::read_eight;
+use crate::render::lanes::{lane_indices, read_eight};
 use std::arch::x86_64::*;
 
 /// [`super::sum_packets_on`] with 8-lane AVX2 gathers, each packet as two halves of 8
@@ -133,7 +133,6 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
     let carry_stride = across.map(|a| _mm256_set1_epi32([1, voxels.sy, voxels.sz][a] as i32));
     let sy = _mm256_set1_epi32(voxels.sy as i32);
     let sz = _mm256_set1_epi32(voxels.sz as i32);
-    let syz = _mm256_set1_epi32((voxels.sy + voxels.sz) as i32);
     let last = _mm256_set1_epi32(voxels.last_base() as i32);
     let low16 = _mm256_set1_epi32(0xFFFF);
     let one = _mm256_set1_ps(1.0);
@@ -192,17 +191,21 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
             // sy + sz} is at most last_base + sy + sz < len - 1, and the 4 bytes read
             // at element `b + o` (scale 2: offsets in 16-bit elements) are elements
             // `b + o` and `b + o + 1` of `data`; all offsets fit in i32
-            // (`Path::detect` checked the length). Inactive lanes load nothing
-            // (masked gather) or a voxel inside the slice (loads; their values are
-            // masked out of the sum below).
-            let gather = |o: __m256i| unsafe {
+            // (`Path::detect` checked the length); the loads' pointer to element `o`
+            // is then inside `data` too. Inactive lanes load nothing (masked gather)
+            // or a voxel inside the slice (loads; their values are masked out of the
+            // sum below).
+            // The loads share one store of the indices, each read's offset added to the
+            // pointer (`b + o` elements from the start either way).
+            let at = if LOADS { lane_indices(b) } else { [0; 8] };
+            let gather = |o: usize| unsafe {
                 if LOADS {
-                    read_eight::<2>(base_ptr.cast(), _mm256_add_epi32(b, o))
+                    read_eight::<2>(voxels.data.as_ptr().add(o).cast(), &at)
                 } else {
                     _mm256_mask_i32gather_epi32::<2>(
                         _mm256_setzero_si256(),
                         base_ptr,
-                        _mm256_add_epi32(b, o),
+                        _mm256_add_epi32(b, _mm256_set1_epi32(o as i32)),
                         mask,
                     )
                 }
@@ -213,14 +216,14 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
                 _mm256_fmadd_ps(w[0], _mm256_sub_ps(c, a), a)
             };
             let lerp = |a: __m256, c: __m256, w: __m256| _mm256_fmadd_ps(w, _mm256_sub_ps(c, a), a);
-            let c00 = lerp_pair(gather(_mm256_setzero_si256()));
+            let c00 = lerp_pair(gather(0));
             let value = match FLAT {
-                1 => lerp(c00, lerp_pair(gather(sz)), w[2]),
-                2 => lerp(c00, lerp_pair(gather(sy)), w[1]),
+                1 => lerp(c00, lerp_pair(gather(voxels.sz)), w[2]),
+                2 => lerp(c00, lerp_pair(gather(voxels.sy)), w[1]),
                 _ => {
-                    let c10 = lerp_pair(gather(sy));
-                    let c01 = lerp_pair(gather(sz));
-                    let c11 = lerp_pair(gather(syz));
+                    let c10 = lerp_pair(gather(voxels.sy));
+                    let c01 = lerp_pair(gather(voxels.sz));
+                    let c11 = lerp_pair(gather(voxels.sy + voxels.sz));
                     let c0 = lerp(c00, c10, w[1]);
                     let c1 = lerp(c01, c11, w[1]);
                     lerp(c0, c1, w[2])
