@@ -97,6 +97,22 @@ fn walk_packet_scalar(data: &[f32], packet: &WalkPacket) -> [f32; WALK_LANES] {
     sums
 }
 
+/// Voxels ahead that the SIMD walks prefetch: [`WALK_PREFETCH_STEPS`] voxels along the axis
+/// that lane `half` of `packet` crosses most often (its smallest crossing step), as a signed
+/// offset in voxels. A walk's voxels on consecutive planes are a row or a slice apart, further
+/// than the hardware prefetchers look, so each read waited for its cache line.
+#[cfg(target_arch = "x86_64")]
+fn prefetch_offset(packet: &WalkPacket, half: usize) -> isize {
+    let axis = (0..3)
+        .min_by_key(|&a| packet.u_delta[a][half].max(0) as u32)
+        .unwrap_or(0);
+    WALK_PREFETCH_STEPS * packet.stride[axis][half] as isize
+}
+
+/// See [`prefetch_offset`].
+#[cfg(target_arch = "x86_64")]
+const WALK_PREFETCH_STEPS: isize = 8;
+
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::{WalkPacket, WALK_LANES};
@@ -106,6 +122,9 @@ mod avx2 {
     /// [`super::walk_packet_on`] for lanes `half .. half + 8` with 8 lanes of i32: the
     /// AVX-512 walk's steps with vector masks in place of mask registers. `LOADS` reads
     /// the voxels with scalar loads instead of a gather (`Path::Avx2Loads`; the same values).
+    /// Each step prefetches the voxels of lanes 0 and 7 [`super::WALK_PREFETCH_STEPS`] voxels
+    /// on along their main axis ([`super::prefetch_offset`]; on Zen 2 1.4 x at 256^2, 1.1 x
+    /// at 512^2, chest CT; 4, 16 and 32 voxels ahead were slower).
     #[target_feature(enable = "avx2")]
     pub(super) unsafe fn walk_half<const LOADS: bool>(
         data: &[f32],
@@ -123,12 +142,23 @@ mod avx2 {
         let [sx, sy, sz] = packet.stride.each_ref().map(load);
         let mut n = load(&packet.n);
         let mut u = _mm256_setzero_si256();
+        let ahead = super::prefetch_offset(packet, half);
         let last = _mm256_set1_epi32(data.len() as i32 - 1);
         let zero = _mm256_setzero_si256();
         let mut sum = _mm256_setzero_ps();
         let mut active = _mm256_cmpgt_epi32(end, u);
         while _mm256_movemask_epi8(active) != 0 {
             let index = _mm256_min_epi32(_mm256_max_epi32(n, zero), last);
+            for lane in [
+                _mm256_cvtsi256_si32(index),
+                _mm256_extract_epi32::<7>(index),
+            ] {
+                // `wrapping_offset`: the address may lie outside the slice; it is never
+                // dereferenced.
+                let at = data.as_ptr().wrapping_offset(lane as isize + ahead);
+                // A hint: it reads nothing into the program and cannot fault.
+                _mm_prefetch::<_MM_HINT_T0>(at.cast());
+            }
             // SAFETY: `index` lies in 0 ..= len - 1 (clamped just above; `walks_here` keeps
             // len - 1 within i32, and an empty slice has no lane to walk: `Siddon` never
             // builds one), so each 4-byte load is one element of `data`; inactive lanes load
