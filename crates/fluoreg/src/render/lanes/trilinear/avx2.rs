@@ -210,10 +210,14 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
                     )
                 }
             };
+            // `c - a` as an integer difference, converted: the same value as the
+            // difference of the converted pair (both exact below 2^17), one operation
+            // fewer between the read and the multiply.
             let lerp_pair = |g: __m256i| {
-                let a = _mm256_cvtepi32_ps(_mm256_and_si256(g, low16));
-                let c = _mm256_cvtepi32_ps(_mm256_srli_epi32::<16>(g));
-                _mm256_fmadd_ps(w[0], _mm256_sub_ps(c, a), a)
+                let low = _mm256_and_si256(g, low16);
+                let a = _mm256_cvtepi32_ps(low);
+                let c_a = _mm256_cvtepi32_ps(_mm256_sub_epi32(_mm256_srli_epi32::<16>(g), low));
+                _mm256_fmadd_ps(w[0], c_a, a)
             };
             let lerp = |a: __m256, c: __m256, w: __m256| _mm256_fmadd_ps(w, _mm256_sub_ps(c, a), a);
             let c00 = lerp_pair(gather(0));
