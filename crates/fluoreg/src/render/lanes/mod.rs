@@ -37,7 +37,7 @@ pub(crate) enum Path {
     Avx2,
     /// [`Path::Avx2`] reading those voxels with 8 scalar loads instead ([`read_eight`]): the
     /// same values, so the same sums to the bit. Faster where gathers are microcoded (AMD's
-    /// Zen 2: a 256-bit gather costs about 11 cycles from L1 there, 8 scalar loads about 6);
+    /// Zen 2: a 256-bit gather costs about 11 cycles from L1 there, 8 scalar loads about 7);
     /// [`Path::available`] puts the faster of the two first, by measurement.
     #[cfg(target_arch = "x86_64")]
     Avx2Loads,
@@ -180,8 +180,8 @@ unsafe fn read_eight<const SCALE: usize>(
 
 /// Whether eight scalar loads ([`read_eight`]) read eight scattered 32-bit values faster than
 /// one AVX2 gather on this CPU: timed once per process (about a millisecond) on a buffer in
-/// L1, five rounds of each in alternation, the faster's best round against the other's; the
-/// loads win only by 10 % or more. The two give the same values, so the answer changes the
+/// L1, five rounds of each in alternation, the best round of each compared; the loads win
+/// only by 10 % or more. The two give the same values, so the answer changes the
 /// speed, never a result. `false` where the CPU lacks AVX2.
 #[cfg(target_arch = "x86_64")]
 fn loads_beat_gathers() -> bool {

@@ -143,30 +143,38 @@ pub(crate) fn sum_packets_on(
         },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX2 and FMA (`Path::detect`).
-        Path::Avx2 => unsafe {
-            let starts = LoopStart::of(voxels, packets);
-            let starts = &starts[..packets.len()];
-            match packets[0].flat_axis {
-                Some(1) => avx2::sum_packets::<1, false>(voxels, packets, starts, out),
-                Some(2) => avx2::sum_packets::<2, false>(voxels, packets, starts, out),
-                _ => avx2::sum_packets::<0, false>(voxels, packets, starts, out),
-            }
-        },
+        Path::Avx2 => unsafe { sum_packets_avx2::<false>(voxels, packets, out) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as for `Path::Avx2`.
-        Path::Avx2Loads => unsafe {
-            let starts = LoopStart::of(voxels, packets);
-            let starts = &starts[..packets.len()];
-            match packets[0].flat_axis {
-                Some(1) => avx2::sum_packets::<1, true>(voxels, packets, starts, out),
-                Some(2) => avx2::sum_packets::<2, true>(voxels, packets, starts, out),
-                _ => avx2::sum_packets::<0, true>(voxels, packets, starts, out),
-            }
-        },
+        Path::Avx2Loads => unsafe { sum_packets_avx2::<true>(voxels, packets, out) },
         Path::Scalar => {
             for (packet, out) in packets.iter().zip(out) {
                 *out = sum_packet_scalar(voxels, packet);
             }
+        }
+    }
+}
+
+/// [`sum_packets_on`] by the AVX2 loop for the packets' flat axis, reading by scalar loads
+/// (`LOADS`) or gathers.
+///
+/// # Safety
+/// The CPU has AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+unsafe fn sum_packets_avx2<const LOADS: bool>(
+    voxels: &Voxels,
+    packets: &[Packet],
+    out: &mut [[f32; LANES]],
+) {
+    let starts = LoopStart::of(voxels, packets);
+    let starts = &starts[..packets.len()];
+    // SAFETY: the caller's contract, the requirement of the `#[target_feature(enable =
+    // "avx2,fma")]` loop beyond its own arguments.
+    unsafe {
+        match packets[0].flat_axis {
+            Some(1) => avx2::sum_packets::<1, LOADS>(voxels, packets, starts, out),
+            Some(2) => avx2::sum_packets::<2, LOADS>(voxels, packets, starts, out),
+            _ => avx2::sum_packets::<0, LOADS>(voxels, packets, starts, out),
         }
     }
 }
