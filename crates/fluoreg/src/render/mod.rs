@@ -170,19 +170,26 @@ pub(crate) fn ceil(x: f64) -> f64 {
 
 /// The smallest and largest voxel index, per axis, of the non-zero voxels; `None` when every
 /// voxel is 0. Renderers clip rays to this box: outside it they would add 0.
+///
+/// Row by row: a row's first and last non-zero voxels bound it on `i`, and a row with any
+/// bounds `j` and `k`, so no voxel's index is divided out of its linear position (three
+/// integer divisions per non-zero voxel made this a large part of building a renderer for
+/// a CT, 0.4-0.8 s for the chest CT).
 pub(crate) fn nonzero_bounds(
     volume: &crate::volume::Volume<f32>,
 ) -> Option<([usize; 3], [usize; 3])> {
     let [nx, ny, _] = volume.grid.dims;
     let mut lo = [usize::MAX; 3];
     let mut hi = [0usize; 3];
-    for (n, &v) in volume.data.iter().enumerate() {
-        if v != 0.0 {
-            let idx = [n % nx, (n / nx) % ny, n / (nx * ny)];
-            for a in 0..3 {
-                lo[a] = lo[a].min(idx[a]);
-                hi[a] = hi[a].max(idx[a]);
-            }
+    for (r, row) in volume.data.chunks_exact(nx.max(1)).enumerate() {
+        let Some(first) = row.iter().position(|&v| v != 0.0) else {
+            continue;
+        };
+        let last = row.iter().rposition(|&v| v != 0.0).unwrap_or(first);
+        let (j, k) = (r % ny, r / ny);
+        for (a, (low, high)) in [(first, last), (j, j), (k, k)].into_iter().enumerate() {
+            lo[a] = lo[a].min(low);
+            hi[a] = hi[a].max(high);
         }
     }
     (lo[0] != usize::MAX).then_some((lo, hi))
@@ -391,6 +398,60 @@ pub(crate) mod testing {
                 .fold(0.0, f32::max);
             let peak = y.data.iter().cloned().fold(0.0, f32::max);
             assert!(peak > 1.0 && worst <= tolerance * peak, "{worst} of {peak}");
+        }
+    }
+}
+
+#[cfg(test)]
+mod bounds_tests {
+    use super::nonzero_bounds;
+    use crate::grid::Grid3;
+    use crate::volume::Volume;
+    use nalgebra::Vector3;
+    use rand::{Rng, SeedableRng};
+
+    /// The row-by-row bounds are those of the definition, voxel by voxel, on random volumes
+    /// of odd shapes from empty to dense (some with no non-zero voxel, some with one).
+    #[test]
+    fn nonzero_bounds_match_the_voxel_by_voxel_definition() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for case in 0..60 {
+            let dims = [
+                rng.gen_range(2..9),
+                rng.gen_range(2..9),
+                rng.gen_range(2..9),
+            ];
+            let grid = Grid3::centred(dims, Vector3::repeat(1.0)).unwrap();
+            let density = [0.0, 0.01, 0.05, 0.3][case % 4];
+            let data: Vec<f32> = (0..grid.len())
+                .map(|_| {
+                    if rng.gen_bool(density) {
+                        rng.gen_range(-1.0..1.0)
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            let mut expected: Option<([usize; 3], [usize; 3])> = None;
+            for k in 0..dims[2] {
+                for j in 0..dims[1] {
+                    for i in 0..dims[0] {
+                        if data[i + dims[0] * (j + dims[1] * k)] != 0.0 {
+                            let (lo, hi) = expected.get_or_insert(([i, j, k], [i, j, k]));
+                            for (a, x) in [i, j, k].into_iter().enumerate() {
+                                lo[a] = lo[a].min(x);
+                                hi[a] = hi[a].max(x);
+                            }
+                        }
+                    }
+                }
+            }
+            let volume = Volume { grid, data };
+            assert_eq!(
+                nonzero_bounds(&volume),
+                expected,
+                "case {case}, dims {dims:?}"
+            );
         }
     }
 }
