@@ -38,6 +38,39 @@ fn convolve_line(data: &[f32], n: usize, get: impl Fn(usize) -> usize, kernel: &
         .collect()
 }
 
+/// `src` (a volume of `dims`) convolved with `kernel` along `axis`, edges clamped, into `out`:
+/// each output voxel is [`convolve_line`]'s sum, the same products added in the same order.
+/// Along `i` a row is a line; along `j` and `k` each output row is the kernel-weighted sum of
+/// whole input rows (contiguous, so the loop runs over memory in order and vectorises),
+/// where walking each line through memory with the stride of a row or a slice missed the
+/// cache at every voxel (most of a chest-CT pyramid's time).
+fn blur_volume_axis(src: &[f32], dims: [usize; 3], axis: usize, kernel: &[f32], out: &mut [f32]) {
+    let [nx, ny, nz] = dims;
+    if axis == 0 {
+        out.par_chunks_mut(nx)
+            .zip(src.par_chunks(nx))
+            .for_each(|(line, row)| line.copy_from_slice(&convolve_line(row, nx, |i| i, kernel)));
+        return;
+    }
+    let r = kernel.len() as isize / 2;
+    let (n, along) = if axis == 1 { (ny, 1) } else { (nz, ny) };
+    // What `Sum` starts from (a sum of nothing), so that each voxel's sum is `convolve_line`'s.
+    let start: f32 = std::iter::empty::<f32>().sum();
+    out.par_chunks_mut(nx).enumerate().for_each(|(row, line)| {
+        let (j, k) = (row % ny, row / ny);
+        let m = if axis == 1 { j } else { k } as isize;
+        let first_row = row - (m as usize) * along;
+        line.fill(start);
+        for (t, &w) in kernel.iter().enumerate() {
+            let mm = (m + t as isize - r).clamp(0, n as isize - 1) as usize;
+            let from = &src[(first_row + mm * along) * nx..][..nx];
+            for (x, &v) in line.iter_mut().zip(from) {
+                *x += w * v;
+            }
+        }
+    });
+}
+
 /// Gaussian blur of an image (edges clamped), sigma in pixels.
 pub fn blur_image(image: &Image2<f32>, sigma: f64) -> Image2<f32> {
     let kernel = gaussian_kernel(sigma);
@@ -116,29 +149,10 @@ pub fn downsample_volume(volume: &Volume<f32>) -> Result<Volume<f32>> {
     let kernel = gaussian_kernel(1.0);
     // Volume-sized buffers are reserved fallibly: memory that is not there is an error.
     let mut data = crate::limits::try_copy(&volume.data, "a pyramid level's volume")?;
-    // Blur along each axis in turn; each line is independent.
+    // Blur along each axis in turn.
     for axis in 0..3 {
-        let (n, stride) = match axis {
-            0 => (nx, 1),
-            1 => (ny, nx),
-            _ => (nz, nx * ny),
-        };
         let src = crate::limits::try_copy(&data, "a pyramid level's volume")?;
-        let lines: Vec<usize> = (0..g.len()).filter(|&i| (i / stride) % n == 0).collect();
-        let blurred: Vec<(usize, Vec<f32>)> = lines
-            .par_iter()
-            .map(|&start| {
-                (
-                    start,
-                    convolve_line(&src, n, |j| start + j * stride, &kernel),
-                )
-            })
-            .collect();
-        for (start, line) in blurred {
-            for (j, v) in line.into_iter().enumerate() {
-                data[start + j * stride] = v;
-            }
-        }
+        blur_volume_axis(&src, g.dims, axis, &kernel, &mut data);
     }
     let at = |i: usize, j: usize, k: usize| data[i + nx * (j + ny * k)];
     let mut out =
@@ -187,6 +201,38 @@ mod tests {
         let b = blur_image(&spike, 1.0);
         assert!((b.data.iter().sum::<f32>() - 1.0).abs() < 1e-5);
         assert!((b.get(10, 10) - b.get(10, 9)).abs() > 0.0 && b.get(11, 10) == b.get(9, 10));
+    }
+
+    /// The row-wise blur of a volume along each axis is, to the bit, every line convolved
+    /// on its own with `convolve_line` (the definition, and the code before), on random
+    /// volumes of odd sizes, some shorter than the kernel along an axis.
+    #[test]
+    fn volume_blur_by_rows_is_the_blur_of_each_line() {
+        let kernel = gaussian_kernel(1.0);
+        let mut state = 7u64;
+        for dims in [[5, 3, 2], [9, 7, 11], [2, 13, 4], [17, 2, 9]] {
+            let len = dims.iter().product::<usize>();
+            let src: Vec<f32> = (0..len)
+                .map(|_| {
+                    state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
+                    (state >> 40) as f32 / 1000.0
+                })
+                .collect();
+            let [nx, ny, nz] = dims;
+            for (axis, (n, stride)) in [(nx, 1), (ny, nx), (nz, nx * ny)].into_iter().enumerate() {
+                let mut expected = src.clone();
+                for start in (0..len).filter(|&i| (i / stride) % n == 0) {
+                    let line = convolve_line(&src, n, |j| start + j * stride, &kernel);
+                    for (j, v) in line.into_iter().enumerate() {
+                        expected[start + j * stride] = v;
+                    }
+                }
+                let mut got = vec![f32::NAN; len];
+                blur_volume_axis(&src, dims, axis, &kernel, &mut got);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&got), bits(&expected), "dims {dims:?}, axis {axis}");
+            }
+        }
     }
 
     #[test]
