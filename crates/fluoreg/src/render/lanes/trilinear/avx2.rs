@@ -1,8 +1,8 @@
 //! The marcher's packet loop with 8-lane AVX2 gathers.
 
 use super::{
-    step_count, take_turns, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES, MAX_GROUP,
-    WEIGHT_UNIT,
+    axes_across, step_count, take_turns, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES,
+    MAX_GROUP, WEIGHT_UNIT,
 };
 use crate::render::lanes::{lane_indices, read_eight};
 use std::arch::x86_64::*;
@@ -64,12 +64,7 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
         steps: 0,
         ahead: Prefetch::new::<0>(voxels, &packets[0]),
     }; 2 * MAX_GROUP];
-    // The two axes other than the flat one.
-    let across: [usize; 2] = match FLAT {
-        1 => [0, 2],
-        2 => [0, 1],
-        _ => [0, 0],
-    };
+    let across = axes_across(FLAT);
     let offset = _mm256_set1_epi32(i32::MIN);
     let n = 2 * packets.len().min(MAX_GROUP);
     for (h, state) in states[..n].iter_mut().enumerate() {
@@ -89,14 +84,9 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
             // SAFETY: lanes `half .. half + 8`: the 8 i32 an unaligned 256-bit load reads.
             unsafe { _mm256_loadu_si256(a[half..half + 8].as_ptr().cast()) }
         };
-        // The low (fraction) halves of lanes `half .. half + 8`' i64.
-        let fractions = |a: &[Fixed; LANES]| {
-            let low: [i32; LANES] = std::array::from_fn(|l| a[l] as i32);
-            load_i32(&low)
-        };
-        let fraction_step = across.map(|a| fractions(&packet.inc[a]));
+        let fraction_step = across.map(|a| load_i32(&start.fraction_step[a]));
         *state = State {
-            fraction: across.map(|a| _mm256_xor_si256(fractions(&start.first[a]), offset)),
+            fraction: across.map(|a| _mm256_xor_si256(load_i32(&start.fraction[a]), offset)),
             fraction_step,
             carry_below: fraction_step.map(|step| _mm256_xor_si256(step, offset)),
             base: load_i32(&start.base),

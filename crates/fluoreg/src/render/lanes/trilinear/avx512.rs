@@ -1,8 +1,8 @@
 //! The marcher's packet loop with 16-lane AVX-512 gathers.
 
 use super::{
-    step_count, take_turns, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES, MAX_GROUP,
-    WEIGHT_UNIT,
+    axes_across, step_count, take_turns, Fixed, LoopStart, Packet, Prefetch, Voxels, LANES,
+    MAX_GROUP, WEIGHT_UNIT,
 };
 use std::arch::x86_64::*;
 
@@ -56,24 +56,14 @@ pub(super) unsafe fn sum_packets<const FLAT: usize>(
         steps: 0,
         ahead: Prefetch::new::<0>(voxels, &packets[0]),
     }; MAX_GROUP];
-    // The two axes other than the flat one.
-    let across: [usize; 2] = match FLAT {
-        1 => [0, 2],
-        2 => [0, 1],
-        _ => [0, 0],
-    };
-    // The low (fraction) halves of 16 lanes' i64, in lane order.
-    let fractions = |a: &[Fixed; LANES]| {
-        let low: [i32; LANES] = std::array::from_fn(|l| a[l] as i32);
-        load_i32(&low)
-    };
+    let across = axes_across(FLAT);
     // What a carry adds to the base index: the strides of those two axes.
     let carry_stride = across.map(|a| _mm512_set1_epi32([1, voxels.sy, voxels.sz][a] as i32));
     let n = packets.len().min(MAX_GROUP);
     for ((state, packet), start) in states.iter_mut().zip(packets).zip(starts) {
         *state = State {
-            fraction: across.map(|a| fractions(&start.first[a])),
-            fraction_step: across.map(|a| fractions(&packet.inc[a])),
+            fraction: across.map(|a| load_i32(&start.fraction[a])),
+            fraction_step: across.map(|a| load_i32(&start.fraction_step[a])),
             base: load_i32(&start.base),
             base_step: load_i32(&start.base_step),
             p: start

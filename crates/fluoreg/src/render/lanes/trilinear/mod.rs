@@ -231,6 +231,11 @@ fn base_index(cell: [i64; 3], sy: usize, sz: usize) -> i64 {
 struct LoopStart {
     /// Per axis, per lane: `start + begin * inc`.
     first: [[Fixed; LANES]; 3],
+    /// Per axis, per lane: the fraction (low 32 bits) of `first` and of the step `inc`, which
+    /// the SIMD loops step for packets with a flat axis (a carry out adds the axis's stride
+    /// to `base`).
+    fraction: [[i32; LANES]; 3],
+    fraction_step: [[i32; LANES]; 3],
     /// Per lane: the base index of the first sample, `i + j sy + k sz` of its cell (wrapping,
     /// as the SIMD paths' 32-bit arithmetic); the SIMD loops', for packets with a flat axis.
     base: [i32; LANES],
@@ -266,11 +271,25 @@ impl LoopStart {
                 sum.wrapping_add(((x[a][l] >> 32) as i32).wrapping_mul(strides[a]))
             })
         };
+        let low = |x: &[[Fixed; LANES]; 3]| x.map(|axis| axis.map(|v| v as i32));
         Self {
+            fraction: low(&first),
+            fraction_step: low(&packet.inc),
             base: std::array::from_fn(|l| index(&first, l)),
             base_step: std::array::from_fn(|l| index(&packet.inc, l)),
             first,
         }
+    }
+}
+
+/// The two axes other than `flat` (1 or 2), whose fractions a flat packet's loop steps;
+/// `[0, 0]` for no flat axis (0), where the loops step positions instead.
+#[cfg(target_arch = "x86_64")]
+const fn axes_across(flat: usize) -> [usize; 2] {
+    match flat {
+        1 => [0, 2],
+        2 => [0, 1],
+        _ => [0, 0],
     }
 }
 
