@@ -18,12 +18,20 @@ use crate::volume::Volume;
 /// reprojecting rays through pixel images", IEEE TMI 1982).
 ///
 /// For a ray `source + t d`, the axis `a` with the largest `|d_a|` (index space) cuts the
-/// volume box `[-0.5, n - 0.5]` into slabs `step_fraction` voxels thick, centred on the
-/// planes `x_a = c * step_fraction`. The ray's integral is the midpoint rule over the slabs:
+/// volume box `[-0.5, n - 0.5]` into slabs `step_fraction` voxels thick, tiled from its face
+/// (slab `c` is `[-0.5 + c s, -0.5 + (c + 1) s]` for `s = step_fraction`; slabs of one voxel
+/// are centred on the planes of voxel centres, slabs of two on the midway planes between
+/// voxels `2 c` and `2 c + 1`). The ray's integral is the midpoint rule over the slabs:
 /// `sum_c mu(p_c) * len_c`, `p_c` where the ray meets plane `c`, `len_c` the ray's length in
 /// slab `c` within the box (the same for every slab, `step_fraction * |d| / |d_a|` mm, but
 /// at the ray's two ends). With the default one-voxel slabs every sample lies on a plane of
-/// voxel centres, where trilinear interpolation is bilinear: half the voxel reads.
+/// voxel centres, where trilinear interpolation is bilinear: half the voxel reads. With
+/// two-voxel slabs a sample lies midway between its slab's two planes, where trilinear
+/// interpolation is the mean of the two planes' bilinear ones (no plane is skipped), and it
+/// is read as one bilinear sample of a copy of the volume with each slab's planes averaged
+/// (one copy per slab axis, made on first use: 1 more byte per voxel each; see
+/// `RayMarcher::trace_packets_paired`): half the samples of one-voxel slabs at the cost of
+/// one each.
 /// The samples are fixed to the volume, so they move smoothly as the pose moves (equal steps
 /// along each ray would add or drop a sample, and shift all of them, as its length changes).
 /// Values between the outermost voxel centres and the box face take the edge voxel's value
@@ -74,14 +82,20 @@ pub struct RayMarcher {
     /// loop traces a packet whose slabs cut the `i` axis (a lateral view): see
     /// [`Self::trace_lanes`].
     swapped: std::sync::OnceLock<Vec<u16>>,
+    /// With two-voxel slabs, per slab axis, the volume with each slab's two planes averaged
+    /// into one ([`pair_copy`]), made on first use; empty when it could not be made.
+    paired: [std::sync::OnceLock<Vec<u16>>; 3],
 }
 
 /// The default slab thickness, voxels: one, so that every sample lies on a plane of voxel
 /// centres (bilinear interpolation there, half the reads of a trilinear sample). The step
 /// study of BENCHMARKS.md ("One sample per voxel slab") found the chest CT's DRR as close to
-/// plastimatch's exact one at one voxel as at a quarter (6.35e-3 relative RMS) and a little
-/// further at two (6.44e-3), but the demo's registrations less accurate at two (mean TRE
-/// 0.23 against 0.18 mm): two-voxel slabs skip every other plane.
+/// plastimatch's exact one at one voxel as at a quarter (6.35e-3 relative RMS). Two-voxel
+/// slabs, since they are sampled midway between their planes from a copy of the volume with
+/// the planes averaged ("Two-voxel slabs from pair copies"), are as close on that AP view
+/// (6.35e-3) and 1.5 x faster, but on a ball's chords seen obliquely they are off by up to
+/// 1.4 % against 0.04 % (the two planes are read where the ray crosses their midway plane,
+/// not where it crosses each), so they stay a choice, not the default.
 pub const DEFAULT_STEP_FRACTION: f64 = 1.0;
 
 /// The largest volume (padded values) whose copy with `i` and `j` swapped the marcher makes
@@ -199,6 +213,7 @@ impl RayMarcher {
             block_dims,
             path: Path::Scalar,
             swapped: std::sync::OnceLock::new(),
+            paired: Default::default(),
         }
         .with_fastest_loop())
     }
@@ -241,10 +256,14 @@ impl RayMarcher {
     }
 
     /// Bytes held: the padded 16-bit volume, its copy with the first two axes swapped once a
-    /// lateral view has been traced by a SIMD loop, and the empty-space map.
+    /// lateral view has been traced by a SIMD loop, with two-voxel slabs the pair copies of
+    /// the slab axes traced so far (half the volume each), and the empty-space map.
     pub fn bytes_held(&self) -> usize {
-        let swapped = self.swapped.get().map_or(0, Vec::len);
-        (self.padded.len() + swapped) * std::mem::size_of::<u16>() + self.block_distance.len()
+        let copies = std::iter::once(&self.swapped)
+            .chain(&self.paired)
+            .map(|copy| copy.get().map_or(0, Vec::len))
+            .sum::<usize>();
+        (self.padded.len() + copies) * std::mem::size_of::<u16>() + self.block_distance.len()
     }
 
     /// The same marcher without empty-space skipping (every sample in the content box
@@ -311,7 +330,8 @@ impl RayMarcher {
             return None;
         }
         // The plane coordinate `w` (slab numbers, increasing along the ray) of a parameter t.
-        let w = |t: f64| sign * (source[axis] + t * d[axis]) / spacing;
+        let centre = slab_centre_offset(spacing);
+        let w = |t: f64| sign * (source[axis] + t * d[axis] - centre) / spacing;
         let (w0, w1) = (w(t0), w(t1));
         let (first, last) = (floor(w0 + 0.5), ceil(w1 - 0.5));
         (last >= first).then_some(Slabs {
@@ -351,9 +371,10 @@ impl RayMarcher {
         // coordinate is set exactly (a whole number of voxels for whole spacings), the others
         // follow the ray; +1: index space of the padded volume.
         let speed = d[axis].abs() / spacing;
-        let t_first = (sign * first * spacing - source[axis]) / d[axis];
+        let plane = sign * first * spacing + slab_centre_offset(spacing);
+        let t_first = (plane - source[axis]) / d[axis];
         let mut start = source + d * t_first + Vector3::repeat(1.0);
-        start[axis] = sign * first * spacing + 1.0;
+        start[axis] = plane + 1.0;
         let mut inc = d / speed;
         inc[axis] = sign * spacing;
         // A slab cut by the volume box counts the part of it the ray crosses.
@@ -535,6 +556,9 @@ impl RayMarcher {
     fn trace_packets(&self, packets: &[&[Lane]], out: &mut [f32]) {
         let n = packets.len();
         assert!(n <= MAX_GROUP, "at most MAX_GROUP packets");
+        if self.plane_step[0] == 2.0 {
+            return self.trace_packets_paired(packets, out);
+        }
         let mut set_up = [Packet::default(); MAX_GROUP];
         let mut swap = [false; MAX_GROUP];
         for (c, lanes) in packets.iter().enumerate() {
@@ -557,18 +581,132 @@ impl RayMarcher {
             );
             c += run;
         }
+        let voxels = self.voxels();
         let mut at = 0;
         for (lanes, sums) in packets.iter().zip(&sums) {
-            self.finish_lanes(lanes, sums, &mut out[at..at + lanes.len()]);
+            let sample = |lane: &Lane, s: u32| {
+                trilinear_sample(&voxels, std::array::from_fn(|a| Self::position(lane, a, s)))
+            };
+            self.finish_lanes(lanes, sums, sample, &mut out[at..at + lanes.len()]);
             at += lanes.len();
         }
+    }
+
+    /// [`Self::trace_packets`] with two-voxel slabs: every lane's samples lie midway between
+    /// the two planes of its slab (trilinear interpolation there is the mean of the planes'
+    /// bilinear ones), and each lane is traced in the copy of the volume with those pairs of
+    /// planes averaged ([`pair_copy`]), where its samples lie on whole planes: bilinear
+    /// interpolation, the corners of one plane read instead of two. Lanes are traced by slab
+    /// axis (a packet whose rays cut different axes goes once per axis, each pass with the
+    /// other lanes empty), so that a ray's value never depends on the rays beside it.
+    fn trace_packets_paired(&self, packets: &[&[Lane]], out: &mut [f32]) {
+        let n = packets.len();
+        let mut sums = [[0.0f32; LANES]; MAX_GROUP];
+        for axis in 0..3 {
+            let (voxels, flat_axis) = match self.paired_voxels(axis) {
+                Some(voxels) => (voxels, Some(if axis == 2 { 2 } else { 1 })),
+                None => (self.voxels(), None),
+            };
+            let mut set_up = [Packet::default(); MAX_GROUP];
+            let mut traced = [0usize; MAX_GROUP];
+            let mut count = 0;
+            for (c, lanes) in packets.iter().enumerate() {
+                let mine = |lane: &Lane| lane.axis == axis && lane.begin < lane.end;
+                if !lanes.iter().any(mine) {
+                    continue;
+                }
+                let packet = &mut set_up[count];
+                for (l, lane) in lanes.iter().enumerate().filter(|(_, lane)| mine(lane)) {
+                    let start = self.in_pair_copy(axis, lane.start, true);
+                    let inc = self.in_pair_copy(axis, lane.inc, false);
+                    for a in 0..3 {
+                        packet.start[a][l] = start[a];
+                        packet.inc[a][l] = inc[a];
+                    }
+                    packet.begin[l] = lane.begin as f32;
+                    packet.end[l] = lane.end as f32;
+                }
+                packet.flat_axis = flat_axis;
+                traced[count] = c;
+                count += 1;
+            }
+            if count == 0 {
+                continue;
+            }
+            let mut axis_sums = [[0.0f32; LANES]; MAX_GROUP];
+            sum_packets_on(
+                self.path,
+                &voxels,
+                &set_up[..count],
+                &mut axis_sums[..count],
+            );
+            for (&c, axis_sums) in traced[..count].iter().zip(&axis_sums) {
+                for (l, lane) in packets[c].iter().enumerate() {
+                    if lane.axis == axis {
+                        sums[c][l] += axis_sums[l];
+                    }
+                }
+            }
+        }
+        let mut at = 0;
+        for (lanes, sums) in packets[..n].iter().zip(&sums) {
+            let sample = |lane: &Lane, s: u32| {
+                let p = std::array::from_fn(|a| Self::position(lane, a, s));
+                match self.paired_voxels(lane.axis) {
+                    Some(voxels) => {
+                        trilinear_sample(&voxels, self.in_pair_copy(lane.axis, p, true))
+                    }
+                    None => trilinear_sample(&self.voxels(), p),
+                }
+            };
+            self.finish_lanes(lanes, sums, sample, &mut out[at..at + lanes.len()]);
+            at += lanes.len();
+        }
+    }
+
+    /// A position (`point`) or a step between positions of a lane whose two-voxel slabs cut
+    /// `axis`, in the padded volume's index space, in the index space of its [`pair_copy`]
+    /// (unchanged where there is none): on `axis`, `(x - 1.5) / 2` for a position (the
+    /// padded plane `2 c + 1.5`, midway in slab `c`, is the copy's plane `c`), `x / 2` for a
+    /// step; the copy of axis 0 has its first two axes swapped. Exact: a slab's mid-plane is
+    /// `2 c + 1.5` exactly and a step `2` exactly.
+    fn in_pair_copy(&self, axis: usize, x: [Fixed; 3], point: bool) -> [Fixed; 3] {
+        if self.paired[axis].get().is_none_or(Vec::is_empty) {
+            return x;
+        }
+        let mut x = x;
+        let offset = if point { 3 << 31 } else { 0 };
+        x[axis] = x[axis].wrapping_sub(offset) >> 1;
+        if axis == 0 {
+            x.swap(0, 1);
+        }
+        x
+    }
+
+    /// The [`pair_copy`] of the slab axis `axis`, made on first use; `None` when it is too
+    /// large ([`MAX_SWAPPED_VALUES`]) or its memory could not be had, and then never tried
+    /// again (such rays are traced in the volume as it is: the mean of the two planes
+    /// unrounded, at most half a 16-bit step apart per sample).
+    fn paired_voxels(&self, axis: usize) -> Option<Voxels<'_>> {
+        let data =
+            self.paired[axis].get_or_init(|| pair_copy(&self.padded, self.padded_dims, axis));
+        if data.is_empty() {
+            return None;
+        }
+        let [px, py, _] = self.padded_dims;
+        let (sy, sz) = match axis {
+            0 => (py, py * pair_planes(px)),
+            1 => (px, px * pair_planes(py)),
+            _ => (px, px * py),
+        };
+        Some(Voxels { data, sy, sz })
     }
 
     /// The packet of `lanes`, and whether it is traced in the swapped copy.
     fn packet_of(&self, lanes: &[Lane]) -> (Packet, bool) {
         let mut axes = lanes.iter().filter(|l| l.begin < l.end).map(|l| l.axis);
         let axis = axes.next();
-        let whole = self.plane_step[0].fract() == 0.0;
+        let whole = slab_centre_offset(self.plane_step[0]).fract() == 0.0;
         let flat_axis = axis.filter(|&a| whole && axes.all(|b| b == a));
         let swap =
             flat_axis == Some(0) && self.path != Path::Scalar && self.swapped_voxels().is_some();
@@ -590,23 +728,110 @@ impl RayMarcher {
         (packet, swap)
     }
 
-    /// The line integrals of `lanes` from the packet loop's `sums`, into `out`.
-    fn finish_lanes(&self, lanes: &[Lane], sums: &[f32; LANES], out: &mut [f32]) {
-        let voxels = self.voxels();
+    /// The line integrals of `lanes` from the packet loop's `sums`, into `out`; `sample(lane,
+    /// s)` is sample `s` of `lane` as the packet loop read it.
+    fn finish_lanes(
+        &self,
+        lanes: &[Lane],
+        sums: &[f32; LANES],
+        sample: impl Fn(&Lane, u32) -> f32,
+        out: &mut [f32],
+    ) {
         for ((x, lane), &sum) in out.iter_mut().zip(lanes).zip(sums) {
             let mut total = sum as f64 - f64::from(lane.end - lane.begin) * self.q_zero as f64;
             // The cut slabs' samples counted once in full by the packet: take off the part of
             // the slab the ray does not cross.
             for (s, fraction) in lane.partial {
                 if (lane.begin..lane.end).contains(&s) {
-                    let p = std::array::from_fn(|a| Self::position(lane, a, s));
-                    let q = trilinear_sample(&voxels, p) as f64 - self.q_zero as f64;
+                    let q = sample(lane, s) as f64 - self.q_zero as f64;
                     total -= (1.0 - fraction) * q;
                 }
             }
             *x = (lane.weight * self.scale * total) as f32;
         }
     }
+}
+
+/// Planes of the [`pair_copy`] along an axis of `padded` planes (the volume's `padded - 2`
+/// and one on either side): one per slab of two voxels, and one more, a copy of the last, so
+/// that every corner a sample based on a last plane may read lies in the copy.
+fn pair_planes(padded: usize) -> usize {
+    (padded - 2).div_ceil(2) + 1
+}
+
+/// The padded volume (`dims`) with the planes across `axis` averaged in pairs: plane `c` of
+/// the copy is the mean of padded planes `2 c + 1` and `2 c + 2` (voxels `2 c` and `2 c + 1`,
+/// both halves of two-voxel slab `c`; past the last voxel the padding repeats it), rounded
+/// half to even, so `1 / 131070` of the value range at most from the mean; the copy's last
+/// plane repeats the one before. For `axis` 0 the copy has its first two axes swapped, so
+/// that the corners a sample reads in pairs lie side by side along its fastest axis. Empty
+/// when the copy would exceed [`MAX_SWAPPED_VALUES`] or its memory cannot be had.
+fn pair_copy(padded: &[u16], dims: [usize; 3], axis: usize) -> Vec<u16> {
+    let [px, py, pz] = dims;
+    let planes = pair_planes(dims[axis]);
+    let len = padded.len() / dims[axis] * planes;
+    let mut copy = Vec::new();
+    if len > MAX_SWAPPED_VALUES || copy.try_reserve_exact(len).is_err() {
+        return copy;
+    }
+    let mean = |a: u16, b: u16| {
+        let sum = u32::from(a) + u32::from(b);
+        let half = sum >> 1;
+        (half + (sum & half & 1)) as u16
+    };
+    // The padded planes averaged into copy plane `c` (the last one repeats the one before).
+    let pair = |c: usize| {
+        let c = c.min(planes - 2);
+        (2 * c + 1, (2 * c + 2).min(dims[axis] - 1))
+    };
+    if axis == 0 {
+        // Element (j, c, k) of the copy, `j` fastest; by tiles of 64 rows, as the swapped copy.
+        copy.resize(len, 0);
+        for k in 0..pz {
+            let from = &padded[k * px * py..][..px * py];
+            let to = &mut copy[k * planes * py..][..planes * py];
+            for j0 in (0..py).step_by(64) {
+                let rows = j0..(j0 + 64).min(py);
+                for c in 0..planes {
+                    let (a, b) = pair(c);
+                    for j in rows.clone() {
+                        to[c * py + j] = mean(from[a + j * px], from[b + j * px]);
+                    }
+                }
+            }
+        }
+    } else {
+        let out_dims = if axis == 1 {
+            [px, planes, pz]
+        } else {
+            [px, py, planes]
+        };
+        let row = |j: usize, k: usize| &padded[(j + k * py) * px..][..px];
+        for k in 0..out_dims[2] {
+            for j in 0..out_dims[1] {
+                let ((ja, ka), (jb, kb)) = if axis == 1 {
+                    let (a, b) = pair(j);
+                    ((a, k), (b, k))
+                } else {
+                    let (a, b) = pair(k);
+                    ((j, a), (j, b))
+                };
+                copy.extend(
+                    row(ja, ka)
+                        .iter()
+                        .zip(row(jb, kb))
+                        .map(|(&a, &b)| mean(a, b)),
+                );
+            }
+        }
+    }
+    copy
+}
+
+/// Where slab 0's centre lies (index space) for slabs `spacing` voxels thick: the slabs tile
+/// the volume box from its face at -0.5, so slab 0 is `[-0.5, spacing - 0.5]`.
+fn slab_centre_offset(spacing: f64) -> f64 {
+    (spacing - 1.0) / 2.0
 }
 
 /// The empty-space map of a padded volume: block `b` is empty when every voxel a sample based

@@ -211,18 +211,31 @@ fn lateral_views_traced_in_the_swapped_copy_match_the_scalar_loop() {
     );
 }
 
+/// The marcher of `v` with each inner loop this CPU runs, with one-voxel slabs and with
+/// two-voxel ones (traced in the pair copies), named.
+fn every_loop_and_slab(v: &Volume<f32>) -> Vec<(String, RayMarcher)> {
+    let mut all = Vec::new();
+    for slab in [1.0, 2.0] {
+        let fastest = RayMarcher::new(v, Some(slab)).unwrap();
+        for name in fastest.inner_loops() {
+            let marcher = fastest.clone().with_inner_loop(name).unwrap();
+            all.push((format!("{name}, {slab}-voxel slabs"), marcher));
+        }
+    }
+    all
+}
+
 /// A DRR is traced by tiles, whose packets take turns in one loop; every pixel gets the value
 /// its ray gets traced alone, to the bit, on a detector whose sides are not multiples of the
 /// tile's (37 x 21: part tiles on the right and at the bottom), for an AP, a lateral and an
-/// oblique pose, on every inner loop this CPU runs.
+/// oblique pose, on every inner loop this CPU runs, with one- and two-voxel slabs (a packet
+/// whose rays cut different axes is traced once per axis).
 #[test]
 fn tiles_of_packets_give_each_ray_its_own_value() {
     let v = crate::render::testing::thresholded_phantom(3);
     let centre = v.grid.centre_in_ct();
     let cam = CArm::new(850.0, 1020.0, 37, 21, 6.0).camera().unwrap();
-    let fastest = RayMarcher::new(&v, None).unwrap();
-    for name in fastest.inner_loops() {
-        let marcher = fastest.clone().with_inner_loop(name).unwrap();
+    for (name, marcher) in every_loop_and_slab(&v) {
         for angles in [[0.0, 0.0, 0.0], [0.0, 0.0, 90.0], [20.0, -35.0, 50.0]] {
             let [rx, ry, rz] = angles;
             let pose = Pose::new([2.0, -3.0, 1.0, rx, ry, rz], centre).world_from_ct();
@@ -349,4 +362,110 @@ fn bad_volumes_and_steps_are_refused() {
     assert!(RayMarcher::new(&vol, Some(0.0)).is_err());
     vol.data[3] = f32::NAN;
     assert!(RayMarcher::new(&vol, None).is_err());
+}
+
+/// The pair copy against its definition, voxel by voxel: plane `c` across the axis is the
+/// mean of padded planes `2 c + 1` and `2 c + 2` (the last padded plane where `2 c + 2` is
+/// past it), rounded half to even, the copy's last plane repeating the one before, the
+/// copy of axis 0 with its first two axes swapped; odd and even sizes, random values.
+#[test]
+fn the_pair_copy_averages_each_slabs_two_planes() {
+    let mut state = 7u64;
+    for dims in [[5, 4, 3], [4, 7, 6], [3, 3, 3], [6, 5, 8]] {
+        let data: Vec<u16> = (0..dims.iter().product::<usize>())
+            .map(|_| {
+                state = state.wrapping_mul(6364136223846793005).wrapping_add(1);
+                (state >> 48) as u16
+            })
+            .collect();
+        let at = |x: [usize; 3]| data[x[0] + dims[0] * (x[1] + dims[1] * x[2])];
+        for axis in 0..3 {
+            let copy = pair_copy(&data, dims, axis);
+            let planes = pair_planes(dims[axis]);
+            let mut copy_dims = dims;
+            copy_dims[axis] = planes;
+            if axis == 0 {
+                copy_dims.swap(0, 1);
+            }
+            assert_eq!(
+                copy.len(),
+                copy_dims.iter().product::<usize>(),
+                "{dims:?} {axis}"
+            );
+            for (e, &got) in copy.iter().enumerate() {
+                let mut x = [
+                    e % copy_dims[0],
+                    e / copy_dims[0] % copy_dims[1],
+                    e / (copy_dims[0] * copy_dims[1]),
+                ];
+                if axis == 0 {
+                    x.swap(0, 1);
+                }
+                let c = x[axis].min(planes - 2);
+                let (mut a, mut b) = (x, x);
+                a[axis] = 2 * c + 1;
+                b[axis] = (2 * c + 2).min(dims[axis] - 1);
+                let mean = (at(a) as f64 + at(b) as f64) / 2.0;
+                assert_eq!(
+                    got as f64,
+                    mean.round_ties_even(),
+                    "{dims:?} axis {axis} element {x:?}"
+                );
+            }
+        }
+    }
+}
+
+/// With two-voxel slabs every ray is traced in the pair copy of its slab axis: its DRRs
+/// (AP, lateral, oblique) match those of the same slabs traced in the volume as it is
+/// (trilinear samples midway between each slab's planes, the planes' exact mean) to the
+/// copy's rounding, half a 16-bit step per sample, and the copies are made on first use.
+#[test]
+fn two_voxel_slabs_traced_in_the_pair_copies_match_the_midway_samples() {
+    let v = crate::render::testing::thresholded_phantom(2);
+    let fastest = RayMarcher::new(&v, Some(2.0)).unwrap();
+    for name in fastest.inner_loops() {
+        let paired = fastest.clone().with_inner_loop(name).unwrap();
+        let before = paired.bytes_held();
+        let as_is = paired.clone();
+        for copy in &as_is.paired {
+            copy.set(Vec::new()).expect("no copy made yet");
+        }
+        midway_samples_match(&v, &paired, &as_is, name);
+        let made = paired.paired.iter().filter(|c| c.get().is_some()).count();
+        assert!(made >= 2, "AP and lateral views' copies made ({made})");
+        assert!(paired.bytes_held() > before);
+    }
+}
+
+/// The DRRs of [`two_voxel_slabs_traced_in_the_pair_copies_match_the_midway_samples`].
+fn midway_samples_match(v: &Volume<f32>, paired: &RayMarcher, as_is: &RayMarcher, name: &str) {
+    let centre = v.grid.centre_in_ct();
+    for (primary, params) in [
+        (0.0, [0.0; 6]),
+        (90.0, [0.0; 6]),
+        (30.0, [7.0, -3.0, 11.0, 21.0, -33.0, 48.0]),
+        (0.0, [-20.0, 5.0, 0.0, 90.0, 0.0, 13.0]),
+    ] {
+        let cam = CArm::new(850.0, 1020.0, 40, 32, 6.0)
+            .with_angles(primary, 0.0)
+            .camera()
+            .unwrap();
+        let pose = Pose::new(params, centre).world_from_ct();
+        let a = render(paired, &cam, &pose, DrrValue::LineIntegral);
+        let b = render(as_is, &cam, &pose, DrrValue::LineIntegral);
+        let rays = ViewRays::new(&cam, &pose, &v.grid);
+        for (p, (x, y)) in a.data.iter().zip(&b.data).enumerate() {
+            let (d, len) = rays.direction((p % cam.width()) as f64, (p / cam.width()) as f64);
+            let lane = paired.lane(&rays.source, &d, len);
+            // Half a step per sample, and f32 rounding of the sums.
+            let bound = 0.5 * paired.scale * lane.weight * f64::from(lane.end - lane.begin)
+                + 1e-5 * f64::from(y.abs());
+            assert!(
+                (f64::from(*x) - f64::from(*y)).abs() <= bound,
+                "{name}, primary {primary}, {params:?}, pixel {p}: {x} against {y} (bound {bound})"
+            );
+        }
+        assert!(a.data.iter().any(|&x| x > 1.0), "the views see the phantom");
+    }
 }
