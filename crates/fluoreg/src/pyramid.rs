@@ -40,22 +40,42 @@ fn convolve_line(data: &[f32], n: usize, get: impl Fn(usize) -> usize, kernel: &
 
 /// `src` (a volume of `dims`) convolved with `kernel` along `axis`, edges clamped, into `out`:
 /// each output voxel is [`convolve_line`]'s sum, the same products added in the same order.
-/// Along `i` a row is a line; along `j` and `k` each output row is the kernel-weighted sum of
-/// whole input rows (contiguous, so the loop runs over memory in order and vectorises),
-/// where walking each line through memory with the stride of a row or a slice missed the
-/// cache at every voxel (most of a chest-CT pyramid's time).
+/// Along `i` a row is a line, summed tap by tap over the row with its edges repeated; along
+/// `j` and `k` each output row is the kernel-weighted sum of whole input rows (contiguous, so
+/// the loop runs over memory in order and vectorises), where walking each line through
+/// memory with the stride of a row or a slice missed the cache at every voxel (most of a
+/// chest-CT pyramid's time).
 fn blur_volume_axis(src: &[f32], dims: [usize; 3], axis: usize, kernel: &[f32], out: &mut [f32]) {
     let [nx, ny, nz] = dims;
-    if axis == 0 {
-        out.par_chunks_mut(nx)
-            .zip(src.par_chunks(nx))
-            .for_each(|(line, row)| line.copy_from_slice(&convolve_line(row, nx, |i| i, kernel)));
-        return;
-    }
     let r = kernel.len() as isize / 2;
-    let (n, along) = if axis == 1 { (ny, 1) } else { (nz, ny) };
     // What `Sum` starts from (a sum of nothing), so that each voxel's sum is `convolve_line`'s.
     let start: f32 = std::iter::empty::<f32>().sum();
+    if axis == 0 {
+        // The row with its edge voxels repeated `r` times on either side: output `i` is the
+        // sum over taps `t` of `kernel[t] * extended[i + t]`, taken for the whole row tap by
+        // tap (each voxel's products in convolve_line's order, the row's voxels side by side
+        // in vector registers, where a voxel's taps one after another wait on each add).
+        let r = r as usize;
+        out.par_chunks_mut(nx)
+            .zip(src.par_chunks(nx))
+            .for_each_init(
+                || Vec::with_capacity(nx + 2 * r),
+                |extended, (line, row)| {
+                    extended.clear();
+                    extended.extend(std::iter::repeat_n(row[0], r));
+                    extended.extend_from_slice(row);
+                    extended.extend(std::iter::repeat_n(row[nx - 1], r));
+                    line.fill(start);
+                    for (t, &w) in kernel.iter().enumerate() {
+                        for (x, &v) in line.iter_mut().zip(&extended[t..]) {
+                            *x += w * v;
+                        }
+                    }
+                },
+            );
+        return;
+    }
+    let (n, along) = if axis == 1 { (ny, 1) } else { (nz, ny) };
     out.par_chunks_mut(nx).enumerate().for_each(|(row, line)| {
         let (j, k) = (row % ny, row / ny);
         let m = if axis == 1 { j } else { k } as isize;

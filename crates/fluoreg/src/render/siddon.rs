@@ -2,7 +2,7 @@
 
 use nalgebra::Vector3;
 
-use super::empty_space::{block_distances, empty_reach, BLOCK, BLOCK_SHIFT};
+use super::empty_space::{block_distances, empty_reach, occupied_blocks, BLOCK, BLOCK_SHIFT};
 use super::lanes::{walk_packet_on, Path, WalkPacket, WALK_LANES, WALK_UNITS};
 use super::{ceil, floor, Renderer, ViewRays};
 use crate::error::Result;
@@ -40,25 +40,6 @@ pub struct Siddon {
     path: Path,
 }
 
-/// Per block of `BLOCK^3` voxels (`block_dims` of them, `i` fastest), whether any of its
-/// voxels is non-zero. Row by row, a block's part of a row at a time: no voxel's index is
-/// divided out of its linear position (three integer divisions per non-zero voxel made this
-/// most of building the renderer for a CT).
-fn nonzero_blocks(volume: &Volume<f32>, block_dims: [usize; 3]) -> Vec<bool> {
-    let [nx, ny, _] = volume.grid.dims;
-    let mut nonzero = vec![false; block_dims.iter().product()];
-    for (r, row) in volume.data.chunks_exact(nx.max(1)).enumerate() {
-        let (j, k) = (r % ny, r / ny);
-        let first = block_dims[0] * ((j >> BLOCK_SHIFT) + block_dims[1] * (k >> BLOCK_SHIFT));
-        for (b, part) in row.chunks(BLOCK).enumerate() {
-            if part.iter().any(|&v| v != 0.0) {
-                nonzero[first + b] = true;
-            }
-        }
-    }
-    nonzero
-}
-
 /// A walk's state where it starts (see [`Siddon::walk_start`]).
 struct WalkStart {
     /// The parameter the walk starts at.
@@ -83,7 +64,7 @@ impl Siddon {
             ),
         };
         let block_dims = volume.grid.dims.map(|d| d.div_ceil(BLOCK));
-        let empty: Vec<bool> = nonzero_blocks(volume, block_dims)
+        let empty: Vec<bool> = occupied_blocks(&volume.data, volume.grid.dims, 0.0, 0)
             .into_iter()
             .map(|n| !n)
             .collect();
@@ -644,35 +625,6 @@ mod tests {
 mod random_ray_tests {
     use super::*;
     use rand::{Rng, SeedableRng};
-
-    /// The block map row by row is the definition voxel by voxel, on random volumes of odd
-    /// shapes (partial blocks on every axis) from empty to dense.
-    #[test]
-    fn nonzero_blocks_match_the_voxel_by_voxel_definition() {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-        for case in 0..40 {
-            let dims = [2, 2, 2].map(|_| rng.gen_range(2..30));
-            let grid = Grid3::centred(dims, Vector3::repeat(1.0)).unwrap();
-            let density = [0.0, 0.001, 0.01, 0.2][case % 4];
-            let data: Vec<f32> = (0..grid.len())
-                .map(|_| if rng.gen_bool(density) { 1.0 } else { 0.0 })
-                .collect();
-            let block_dims = dims.map(|d| d.div_ceil(BLOCK));
-            let mut expected = vec![false; block_dims.iter().product()];
-            for k in 0..dims[2] {
-                for j in 0..dims[1] {
-                    for i in 0..dims[0] {
-                        if data[i + dims[0] * (j + dims[1] * k)] != 0.0 {
-                            let b = [i, j, k].map(|x| x / BLOCK);
-                            expected[b[0] + block_dims[0] * (b[1] + block_dims[1] * b[2])] = true;
-                        }
-                    }
-                }
-            }
-            let volume = Volume { grid, data };
-            assert_eq!(nonzero_blocks(&volume, block_dims), expected, "case {case}");
-        }
-    }
 
     /// The line integral by brute force: the nearest voxel's value at 20,000 midpoints.
     fn brute_force(v: &Volume<f32>, s: &Vector3<f64>, d: &Vector3<f64>) -> f64 {

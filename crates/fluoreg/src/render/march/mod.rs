@@ -2,7 +2,7 @@
 
 use nalgebra::Vector3;
 
-use super::empty_space::{block_distances, empty_reach, BLOCK, BLOCK_SHIFT};
+use super::empty_space::{block_distances, empty_reach, occupied_blocks, BLOCK, BLOCK_SHIFT};
 use super::lanes::{
     fixed_at, sum_packets_on, to_fixed, trilinear_sample, Fixed, Packet, Path, Voxels, LANES,
     MAX_GROUP,
@@ -837,34 +837,11 @@ fn slab_centre_offset(spacing: f64) -> f64 {
 /// The empty-space map of a padded volume: block `b` is empty when every voxel a sample based
 /// in it can read (the block grown by one voxel on its high sides) is `zero`.
 fn empty_blocks(padded: &[u16], dims: [usize; 3], zero: u16) -> (Vec<bool>, [usize; 3]) {
-    let block_dims = dims.map(|d| d.div_ceil(BLOCK));
-    let [bx, by, bz] = block_dims;
-    let mut nonzero = vec![false; bx * by * bz];
-    let [px, py, pz] = dims;
-    for k in 0..pz {
-        for j in 0..py {
-            let row = &padded[(k * py + j) * px..][..px];
-            for (i, &v) in row.iter().enumerate() {
-                if v != zero {
-                    // A non-zero voxel is read by samples based in its own block and, as the
-                    // "+1" corner, by those based in the blocks just below it on each axis.
-                    // Only a voxel on a block's low face is read from the block below too.
-                    let low = |c: usize| if c & (BLOCK - 1) == 0 && c > 0 { 2 } else { 1 };
-                    for dk in 0..low(k) {
-                        for dj in 0..low(j) {
-                            for di in 0..low(i) {
-                                let b = ((i - di) >> BLOCK_SHIFT)
-                                    + bx * (((j - dj) >> BLOCK_SHIFT)
-                                        + by * ((k - dk) >> BLOCK_SHIFT));
-                                nonzero[b] = true;
-                            }
-                        }
-                    }
-                }
-            }
-        }
-    }
-    (nonzero.into_iter().map(|n| !n).collect(), block_dims)
+    let occupied = occupied_blocks(padded, dims, zero, 1);
+    (
+        occupied.into_iter().map(|o| !o).collect(),
+        dims.map(|d| d.div_ceil(BLOCK)),
+    )
 }
 
 /// The index-space box outside which trilinear samples of `volume` are 0 (see

@@ -205,13 +205,22 @@ pub(crate) fn trilinear_sample(voxels: &Voxels, p: [Fixed; 3]) -> f32 {
     let lerp = |(a, b): (f32, f32), w: f32| a + w * (b - a);
     let w = p.map(fixed_weight);
     let b = base_index(p.map(|x| x >> 32), sy, sz).clamp(0, last) as usize;
-    let c00 = lerp(pair(b), w[0]);
-    let c10 = lerp(pair(b + sy), w[0]);
-    let c01 = lerp(pair(b + sz), w[0]);
-    let c11 = lerp(pair(b + sy + sz), w[0]);
-    let c0 = lerp((c00, c10), w[1]);
-    let c1 = lerp((c01, c11), w[1]);
-    lerp((c0, c1), w[2])
+    // A weight of 0 leaves the lower corner exactly (`a + 0 (b - a)` is `a`): the corners
+    // across a whole plane (a flat packet's, a slab's cut sample) need not be read.
+    let across_j = |b: usize| {
+        let c = lerp(pair(b), w[0]);
+        if w[1] == 0.0 {
+            c
+        } else {
+            lerp((c, lerp(pair(b + sy), w[0])), w[1])
+        }
+    };
+    let c0 = across_j(b);
+    if w[2] == 0.0 {
+        c0
+    } else {
+        lerp((c0, across_j(b + sz)), w[2])
+    }
 }
 
 /// `i + j sy + k sz` for a sample's cell (whole coordinates), saturating. For positions
