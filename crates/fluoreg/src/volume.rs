@@ -37,7 +37,19 @@ impl<T: Copy> Volume<T> {
 impl Volume<f32> {
     /// Fails with the first non-finite voxel's index, so that NaN never reaches a renderer.
     pub fn check_finite(&self) -> Result<()> {
-        match self.data.iter().position(|v| !v.is_finite()) {
+        // Blocks of voxels tested without an early exit (so the test vectorises: the scan
+        // with one was about a cycle per voxel, a few per cent of a CT registration), then the
+        // first bad block searched for its first bad voxel.
+        const BLOCK: usize = 4096;
+        let any_bad = |block: &[f32]| block.iter().fold(false, |bad, v| bad | !v.is_finite());
+        let first_bad = self.data.chunks(BLOCK).position(any_bad).and_then(|b| {
+            let block = &self.data[b * BLOCK..];
+            block
+                .iter()
+                .position(|v| !v.is_finite())
+                .map(|n| b * BLOCK + n)
+        });
+        match first_bad {
             None => Ok(()),
             Some(n) => {
                 let [nx, ny, _] = self.grid.dims;
@@ -261,6 +273,32 @@ mod tests {
         data[5] = f32::INFINITY;
         let e = Volume::new(g, data).unwrap().check_finite().unwrap_err();
         assert!(e.to_string().contains("voxel (1, 0, 1)"), "{e}");
+        // Over several blocks of the scan: the first bad voxel is named, wherever it lies.
+        let g = Grid3::centred([20, 20, 30], Vector3::new(1.0, 1.0, 1.0)).unwrap();
+        let n = g.len();
+        assert!(Volume::new(g.clone(), vec![1.0f32; n])
+            .unwrap()
+            .check_finite()
+            .is_ok());
+        for (bad, first) in [
+            (vec![9000, 10000], 9000),
+            (vec![4095, 4096], 4095),
+            (vec![11999], 11999),
+        ] {
+            let mut data = vec![1.0f32; n];
+            for &b in &bad {
+                data[b] = f32::NAN;
+            }
+            let e = Volume::new(g.clone(), data)
+                .unwrap()
+                .check_finite()
+                .unwrap_err();
+            let (i, j, k) = (first % 20, first / 20 % 20, first / 400);
+            assert!(
+                e.to_string().contains(&format!("voxel ({i}, {j}, {k})")),
+                "{e}"
+            );
+        }
     }
 
     #[test]

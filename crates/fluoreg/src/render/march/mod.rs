@@ -559,6 +559,7 @@ impl RayMarcher {
         if self.plane_step[0] == 2.0 {
             return self.trace_packets_paired(packets, out);
         }
+        let entry = self.entry_samples(packets);
         let mut set_up = [Packet::default(); MAX_GROUP];
         let mut swap = [false; MAX_GROUP];
         for (c, lanes) in packets.iter().enumerate() {
@@ -581,15 +582,53 @@ impl RayMarcher {
             );
             c += run;
         }
-        let voxels = self.voxels();
+        self.finish_packets(packets, &sums, &entry, out);
+    }
+
+    /// The line integrals of `packets` from the packet loop's `sums` and their `entry`
+    /// samples ([`Self::entry_samples`]), into `out` (the lanes one after another).
+    fn finish_packets(
+        &self,
+        packets: &[&[Lane]],
+        sums: &[[f32; LANES]; MAX_GROUP],
+        entry: &[[f32; LANES]; MAX_GROUP],
+        out: &mut [f32],
+    ) {
         let mut at = 0;
-        for (lanes, sums) in packets.iter().zip(&sums) {
-            let sample = |lane: &Lane, s: u32| {
-                trilinear_sample(&voxels, std::array::from_fn(|a| Self::position(lane, a, s)))
-            };
-            self.finish_lanes(lanes, sums, sample, &mut out[at..at + lanes.len()]);
+        for ((lanes, sums), entry) in packets.iter().zip(sums).zip(entry) {
+            self.finish_lanes(lanes, sums, entry, &mut out[at..at + lanes.len()]);
             at += lanes.len();
         }
+    }
+
+    /// Sample `s` of `lane` as the packet loop reads it: in the volume, or with two-voxel
+    /// slabs in the pair copy of the lane's axis.
+    fn sample_of(&self, lane: &Lane, s: u32) -> f32 {
+        let p = std::array::from_fn(|a| Self::position(lane, a, s));
+        if self.plane_step[0] == 2.0 {
+            if let Some(voxels) = self.paired_voxels(lane.axis) {
+                return trilinear_sample(&voxels, self.in_pair_copy(lane.axis, p, true));
+            }
+        }
+        trilinear_sample(&self.voxels(), p)
+    }
+
+    /// Per packet, per lane, its sample in the slab where it enters the volume box, where the
+    /// box cuts that slab (`partial[0]`) and the sample is traced; else 0. Read before the
+    /// packet loop, whose first steps then find its cache lines: read after the loop (with the
+    /// exit slab's, whose lines the loop has just read), it missed the cache, about 4 % of a
+    /// chest-CT registration.
+    fn entry_samples(&self, packets: &[&[Lane]]) -> [[f32; LANES]; MAX_GROUP] {
+        let mut entry = [[0.0f32; LANES]; MAX_GROUP];
+        for (lanes, entry) in packets.iter().zip(&mut entry) {
+            for (lane, q) in lanes.iter().zip(entry.iter_mut()) {
+                let (s, _) = lane.partial[0];
+                if (lane.begin..lane.end).contains(&s) {
+                    *q = self.sample_of(lane, s);
+                }
+            }
+        }
+        entry
     }
 
     /// [`Self::trace_packets`] with two-voxel slabs: every lane's samples lie midway between
@@ -600,7 +639,7 @@ impl RayMarcher {
     /// axis (a packet whose rays cut different axes goes once per axis, each pass with the
     /// other lanes empty), so that a ray's value never depends on the rays beside it.
     fn trace_packets_paired(&self, packets: &[&[Lane]], out: &mut [f32]) {
-        let n = packets.len();
+        let entry = self.entry_samples(packets);
         let mut sums = [[0.0f32; LANES]; MAX_GROUP];
         for axis in 0..3 {
             let (voxels, flat_axis) = match self.paired_voxels(axis) {
@@ -648,20 +687,7 @@ impl RayMarcher {
                 }
             }
         }
-        let mut at = 0;
-        for (lanes, sums) in packets[..n].iter().zip(&sums) {
-            let sample = |lane: &Lane, s: u32| {
-                let p = std::array::from_fn(|a| Self::position(lane, a, s));
-                match self.paired_voxels(lane.axis) {
-                    Some(voxels) => {
-                        trilinear_sample(&voxels, self.in_pair_copy(lane.axis, p, true))
-                    }
-                    None => trilinear_sample(&self.voxels(), p),
-                }
-            };
-            self.finish_lanes(lanes, sums, sample, &mut out[at..at + lanes.len()]);
-            at += lanes.len();
-        }
+        self.finish_packets(packets, &sums, &entry, out);
     }
 
     /// A position (`point`) or a step between positions of a lane whose two-voxel slabs cut
@@ -728,22 +754,27 @@ impl RayMarcher {
         (packet, swap)
     }
 
-    /// The line integrals of `lanes` from the packet loop's `sums`, into `out`; `sample(lane,
-    /// s)` is sample `s` of `lane` as the packet loop read it.
+    /// The line integrals of `lanes` from the packet loop's `sums` and their `entry` samples
+    /// ([`Self::entry_samples`]), into `out`.
     fn finish_lanes(
         &self,
         lanes: &[Lane],
         sums: &[f32; LANES],
-        sample: impl Fn(&Lane, u32) -> f32,
+        entry: &[f32; LANES],
         out: &mut [f32],
     ) {
-        for ((x, lane), &sum) in out.iter_mut().zip(lanes).zip(sums) {
+        for (((x, lane), &sum), &entry) in out.iter_mut().zip(lanes).zip(sums).zip(entry) {
             let mut total = sum as f64 - f64::from(lane.end - lane.begin) * self.q_zero as f64;
             // The cut slabs' samples counted once in full by the packet: take off the part of
             // the slab the ray does not cross.
-            for (s, fraction) in lane.partial {
+            for (cut, (s, fraction)) in lane.partial.into_iter().enumerate() {
                 if (lane.begin..lane.end).contains(&s) {
-                    let q = sample(lane, s) as f64 - self.q_zero as f64;
+                    let sample = if cut == 0 {
+                        entry
+                    } else {
+                        self.sample_of(lane, s)
+                    };
+                    let q = sample as f64 - self.q_zero as f64;
                     total -= (1.0 - fraction) * q;
                 }
             }
