@@ -353,9 +353,10 @@ pub fn render_batch(
 #[cfg(test)]
 pub(crate) mod testing {
     use super::{render, DrrValue, Renderer};
-    use crate::geometry::{CArm, Pose};
+    use crate::geometry::{CArm, Camera, Pose};
     use crate::phantom::{head_phantom, PhantomOptions};
     use crate::volume::Volume;
+    use nalgebra::Isometry3;
 
     /// The 48^3 phantom (4 mm voxels) with mu below 0.025 /mm set to 0, so that many 8^3
     /// blocks are exactly empty.
@@ -374,20 +375,39 @@ pub(crate) mod testing {
         v
     }
 
-    /// `a` and `b` render the same DRRs of `v` to `tolerance` of the peak, at axis-aligned
-    /// views (rays along voxel faces, restarts on faces) and at oblique poses.
-    pub fn assert_same_drrs(a: &dyn Renderer, b: &dyn Renderer, v: &Volume<f32>, tolerance: f32) {
-        for (primary, params) in [
+    /// Views of `v` that renderers are compared at: an AP and a lateral one (rays along voxel
+    /// faces, restarts on faces) and two oblique poses, on a `width x height` detector of
+    /// `pixel_mm` pixels.
+    pub fn comparison_views(
+        v: &Volume<f32>,
+        width: usize,
+        height: usize,
+        pixel_mm: f64,
+    ) -> Vec<(Camera, Isometry3<f64>)> {
+        [
             (0.0, [0.0; 6]),
             (90.0, [0.0; 6]),
             (30.0, [7.0, -3.0, 11.0, 21.0, -33.0, 48.0]),
             (0.0, [-20.0, 5.0, 0.0, 90.0, 0.0, 13.0]),
-        ] {
-            let camera = CArm::new(850.0, 1020.0, 64, 48, 4.0)
+        ]
+        .into_iter()
+        .map(|(primary, params)| {
+            let camera = CArm::new(850.0, 1020.0, width, height, pixel_mm)
                 .with_angles(primary, 0.0)
                 .camera()
                 .expect("a valid C-arm");
-            let pose = Pose::new(params, v.grid.centre_in_ct()).world_from_ct();
+            (
+                camera,
+                Pose::new(params, v.grid.centre_in_ct()).world_from_ct(),
+            )
+        })
+        .collect()
+    }
+
+    /// `a` and `b` render the same DRRs of `v` to `tolerance` of the peak, at the
+    /// [`comparison_views`].
+    pub fn assert_same_drrs(a: &dyn Renderer, b: &dyn Renderer, v: &Volume<f32>, tolerance: f32) {
+        for (camera, pose) in comparison_views(v, 64, 48, 4.0) {
             let x = render(a, &camera, &pose, DrrValue::LineIntegral);
             let y = render(b, &camera, &pose, DrrValue::LineIntegral);
             let worst = x

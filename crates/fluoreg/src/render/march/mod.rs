@@ -143,7 +143,7 @@ impl Default for Lane {
 
 /// The slabs a ray crosses: slab `c` (for `c` in `first..=last`, whole numbers) is the part
 /// of the volume whose coordinate on `axis` is within half a `spacing` of `sign * c *
-/// spacing`; `w0 .. w1` is the ray's clipped extent in slab numbers (`c` increases along the
+/// spacing` plus `slab_centre_offset(spacing)`; `w0 .. w1` is the ray's clipped extent in slab numbers (`c` increases along the
 /// ray).
 #[derive(Clone, Copy, Debug)]
 struct Slabs {
@@ -368,8 +368,9 @@ impl RayMarcher {
             return Lane::default();
         }
         // Sample s lies on the mid-plane of slab `first + s`: w = first + s. The plane's own
-        // coordinate is set exactly (a whole number of voxels for whole spacings), the others
-        // follow the ray; +1: index space of the padded volume.
+        // coordinate is set exactly (a whole number of voxels for odd whole spacings, a whole
+        // number and a half for even ones), the others follow the ray; +1: index space of the
+        // padded volume.
         let speed = d[axis].abs() / spacing;
         let plane = sign * first * spacing + slab_centre_offset(spacing);
         let t_first = (plane - source[axis]) / d[axis];
@@ -642,6 +643,11 @@ impl RayMarcher {
         let entry = self.entry_samples(packets);
         let mut sums = [[0.0f32; LANES]; MAX_GROUP];
         for axis in 0..3 {
+            let mine = |lane: &Lane| lane.axis == axis && lane.begin < lane.end;
+            if !packets.iter().any(|lanes| lanes.iter().any(mine)) {
+                // No copy is made for an axis no ray's slabs cut.
+                continue;
+            }
             let (voxels, flat_axis) = match self.paired_voxels(axis) {
                 Some(voxels) => (voxels, Some(if axis == 2 { 2 } else { 1 })),
                 None => (self.voxels(), None),
@@ -650,7 +656,6 @@ impl RayMarcher {
             let mut traced = [0usize; MAX_GROUP];
             let mut count = 0;
             for (c, lanes) in packets.iter().enumerate() {
-                let mine = |lane: &Lane| lane.axis == axis && lane.begin < lane.end;
                 if !lanes.iter().any(mine) {
                     continue;
                 }
@@ -668,9 +673,6 @@ impl RayMarcher {
                 packet.flat_axis = flat_axis;
                 traced[count] = c;
                 count += 1;
-            }
-            if count == 0 {
-                continue;
             }
             let mut axis_sums = [[0.0f32; LANES]; MAX_GROUP];
             sum_packets_on(

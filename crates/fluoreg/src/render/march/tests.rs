@@ -431,27 +431,30 @@ fn two_voxel_slabs_traced_in_the_pair_copies_match_the_midway_samples() {
         for copy in &as_is.paired {
             copy.set(Vec::new()).expect("no copy made yet");
         }
+        let made = |m: &RayMarcher| m.paired.each_ref().map(|c| c.get().is_some());
+        let (ap, pose) = crate::render::testing::comparison_views(&v, 8, 8, 6.0)[0].clone();
+        render(&paired, &ap, &pose, DrrValue::LineIntegral);
+        assert_eq!(
+            made(&paired),
+            [false, true, false],
+            "an AP view's copy only"
+        );
         midway_samples_match(&v, &paired, &as_is, name);
-        let made = paired.paired.iter().filter(|c| c.get().is_some()).count();
-        assert!(made >= 2, "AP and lateral views' copies made ({made})");
+        assert_eq!(
+            made(&paired),
+            [true, true, true],
+            "every axis's copy, once used"
+        );
         assert!(paired.bytes_held() > before);
     }
 }
 
 /// The DRRs of [`two_voxel_slabs_traced_in_the_pair_copies_match_the_midway_samples`].
 fn midway_samples_match(v: &Volume<f32>, paired: &RayMarcher, as_is: &RayMarcher, name: &str) {
-    let centre = v.grid.centre_in_ct();
-    for (primary, params) in [
-        (0.0, [0.0; 6]),
-        (90.0, [0.0; 6]),
-        (30.0, [7.0, -3.0, 11.0, 21.0, -33.0, 48.0]),
-        (0.0, [-20.0, 5.0, 0.0, 90.0, 0.0, 13.0]),
-    ] {
-        let cam = CArm::new(850.0, 1020.0, 40, 32, 6.0)
-            .with_angles(primary, 0.0)
-            .camera()
-            .unwrap();
-        let pose = Pose::new(params, centre).world_from_ct();
+    for (view, (cam, pose)) in crate::render::testing::comparison_views(v, 40, 32, 6.0)
+        .into_iter()
+        .enumerate()
+    {
         let a = render(paired, &cam, &pose, DrrValue::LineIntegral);
         let b = render(as_is, &cam, &pose, DrrValue::LineIntegral);
         let rays = ViewRays::new(&cam, &pose, &v.grid);
@@ -463,7 +466,7 @@ fn midway_samples_match(v: &Volume<f32>, paired: &RayMarcher, as_is: &RayMarcher
                 + 1e-5 * f64::from(y.abs());
             assert!(
                 (f64::from(*x) - f64::from(*y)).abs() <= bound,
-                "{name}, primary {primary}, {params:?}, pixel {p}: {x} against {y} (bound {bound})"
+                "{name}, view {view}, pixel {p}: {x} against {y} (bound {bound})"
             );
         }
         assert!(a.data.iter().any(|&x| x > 1.0), "the views see the phantom");
