@@ -4,7 +4,7 @@
     python examples/register_chest.py [--ct PATH] [--optimizer mrf|simplex|...] [--out DIR]
 
 The CT defaults to $FLUOREG_DATA/chest_ct.nii.gz (../shared/data without FLUOREG_DATA). The
-targets are DRRs of the CT at a known pose (AP and lateral, the reference C-arm of PEERS.md),
+targets are DRRs of the CT at a known pose (AP and lateral, the reference C-arm of docs/reference-geometry.md),
 with 10 % noise; the registration starts from the identity, and the result's TRE is against
 that known pose. Writes DIR/chest_registration.png, DIR/chest_cost.png and DIR/result.tfm (for 3D Slicer).
 """

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # plastimatch (exact Siddon) and fluoreg side by side on the same machine, at the reference
-# AP geometry of shared/PEERS.md: the chest CT centred on the isocentre, source 850 mm,
+# AP geometry of docs/reference-geometry.md: the chest CT centred on the isocentre, source 850 mm,
 # detector 1020 mm, 256 x 256 px of 1.5 mm and 512 x 512 px of 0.75 mm. Prints each tool's median time per DRR over
 # REPEATS runs (volume loading excluded: plastimatch's own "Total time" minus its "I/O time")
 # and fluoreg's / plastimatch's ratio; then the relative RMS difference of fluoreg's DRRs from

@@ -182,7 +182,10 @@ pub struct CArm {
 impl CArm {
     #[new]
     #[pyo3(signature = (sid_mm, sdd_mm, width, height, pixel_mm, primary_deg=0.0, secondary_deg=0.0, principal_point_px=None))]
-    #[allow(clippy::too_many_arguments)]
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the Python constructor takes the C-arm's keywords one by one"
+    )]
     fn new(
         sid_mm: f64,
         sdd_mm: f64,

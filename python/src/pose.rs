@@ -78,7 +78,10 @@ pub(crate) fn shared_view<'py>(
     // which is never mutated nor replaced after construction, so the memory stays valid and
     // unchanged for as long as `owner` lives; numpy keeps `owner` as the array's base object.
     // The array is made read-only below, so Python cannot write through it either.
-    #[allow(unsafe_code)]
+    #[allow(
+        unsafe_code,
+        reason = "a zero-copy, read-only numpy view of a frozen volume"
+    )]
     let array = unsafe { PyArray3::borrow_from_array(&view, owner.clone()) };
     let kwargs = PyDict::new(owner.py());
     kwargs.set_item("write", false)?;

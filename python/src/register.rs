@@ -315,7 +315,10 @@ fn event_dict<'py>(py: Python<'py>, e: &Progress<'_>) -> PyResult<Bound<'py, PyD
 }
 
 /// Register and score: the one path of `register` and `register_case`.
-#[allow(clippy::too_many_arguments)]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the one path behind both Python entry points, each argument one they parsed"
+)]
 pub(crate) fn run(
     py: Python<'_>,
     mu: Arc<fluoreg::Volume<f32>>,

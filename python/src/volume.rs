@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex, OnceLock};
 
-use fluoreg::{Grid3, HuToMu, Image2, RayMarcher, Renderer, RendererChoice, Siddon, VolumeValues};
+use fluoreg::{Grid3, HuToMu, Image2, Renderer, RendererChoice, VolumeValues};
 use nalgebra::{Matrix3, Vector3};
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::PyValueError;
@@ -67,10 +67,7 @@ impl Volume {
             return Ok(r.clone());
         }
         let mu = self.mu();
-        let r: SharedRenderer = match choice {
-            RendererChoice::Trilinear => Arc::new(RayMarcher::new(&mu, None)?),
-            RendererChoice::Siddon => Arc::new(Siddon::new(&mu)?),
-        };
+        let r: SharedRenderer = Arc::from(choice.build(&mu, None)?);
         cache.push((choice, r.clone()));
         Ok(r)
     }
@@ -95,7 +92,10 @@ impl Volume {
     /// `(x, y, z)` mm and its direction (3x3, columns the i, j, k axes in LPS).
     #[new]
     #[pyo3(signature = (array, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), direction=None, *, values="hu", mu_water=None, min_hu=None, centre_at_isocentre=true))]
-    #[allow(clippy::too_many_arguments)]
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "the Python constructor takes the volume's keywords one by one"
+    )]
     fn new(
         py: Python<'_>,
         array: &Bound<'_, PyAny>,

@@ -1,4 +1,6 @@
-//! `fluoreg bench drr`: DRR rendering speed on a real CT at the reference geometry of PEERS.md.
+//! `fluoreg bench drr`: DRR rendering speed at the reference geometry of
+//! docs/reference-geometry.md, on a CT (`--volume`, else the shared data's chest CT when
+//! `FLUOREG_DATA` is set) or on the built-in phantom.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -15,7 +17,7 @@ use crate::method::usage;
 /// Benchmarks.
 #[derive(Subcommand, Debug)]
 pub enum BenchCommand {
-    /// Time DRRs of a CT at PEERS.md's AP reference geometry (source 850 mm from the
+    /// Time DRRs of a CT at the AP reference geometry of docs/reference-geometry.md (source 850 mm from the
     /// isocentre, detector at 1020 mm, a 384 mm square detector): each renderer and inner
     /// loop at 1 and 2 threads, with the relative RMS difference from plastimatch's exact
     /// DRRs in `$FLUOREG_DATA/reference` where the detector is 256 or 512 px. `--steps` adds
@@ -27,7 +29,8 @@ pub enum BenchCommand {
 /// Arguments of `fluoreg bench drr`.
 #[derive(Args, Debug)]
 pub struct DrrBenchArgs {
-    /// The CT (NIfTI-1); default `$FLUOREG_DATA/chest_ct.nii.gz`.
+    /// The CT (any volume format fluoreg reads); default `$FLUOREG_DATA/chest_ct.nii.gz` when
+    /// `FLUOREG_DATA` is set, else the built-in phantom (256^3 voxels of 1 mm).
     #[arg(long)]
     pub volume: Option<PathBuf>,
     /// Timed DRRs per setting (after one untimed warm-up); the median is reported.
@@ -79,12 +82,27 @@ fn median_ms(
     })
 }
 
-/// The CT to time: `--volume`, else the shared data's chest CT.
-fn volume_path(args: &DrrBenchArgs) -> Result<PathBuf> {
-    Ok(match &args.volume {
-        Some(p) => p.clone(),
-        None => data_dir()?.join("chest_ct.nii.gz"),
-    })
+/// The volume to time: `--volume`, else the shared data's chest CT when `FLUOREG_DATA` is
+/// set, else `None` (the built-in phantom).
+fn volume_path(args: &DrrBenchArgs) -> Option<PathBuf> {
+    match &args.volume {
+        Some(p) => Some(p.clone()),
+        None => data_dir().ok().map(|d| d.join("chest_ct.nii.gz")),
+    }
+}
+
+/// The built-in phantom timed when no CT is at hand: 256^3 voxels of 1 mm (a 256 mm cube,
+/// the size class of a CT), centred on the isocentre.
+fn phantom() -> Result<(Volume<f32>, Isometry3<f64>)> {
+    let mu = fluoreg::head_phantom(&fluoreg::PhantomOptions {
+        seed: 0,
+        dims: [256; 3],
+        voxel_mm: 1.0,
+    })?;
+    let placement = Placement::isocentre(&mu.grid)
+        .pose([0.0; 6])
+        .world_from_ct();
+    Ok((mu, placement))
 }
 
 fn data_dir() -> Result<PathBuf> {
@@ -96,7 +114,7 @@ fn data_dir() -> Result<PathBuf> {
 /// The reference C-arm with a `size` px square detector of 384 mm, at `--primary` (0: the
 /// AP reference camera).
 fn camera(args: &DrrBenchArgs, size: usize) -> Result<Camera> {
-    Ok(CArm::new(850.0, 1020.0, size, size, 384.0 / size as f64)
+    Ok(CArm::reference(size, size, 384.0 / size as f64)
         .with_angles(args.primary, 0.0)
         .camera()?)
 }
@@ -104,7 +122,7 @@ fn camera(args: &DrrBenchArgs, size: usize) -> Result<Camera> {
 /// plastimatch's exact DRR of the chest CT for a `size` detector, when the shared data has
 /// it and the CT timed is the shared chest CT.
 fn reference(args: &DrrBenchArgs, size: usize) -> Option<Image2<f32>> {
-    if args.volume.is_some() || args.primary != 0.0 {
+    if args.volume.is_some() || args.primary != 0.0 || volume_path(args).is_none() {
         return None;
     }
     let dir = data_dir().ok()?;
@@ -163,12 +181,18 @@ pub fn run(command: &BenchCommand) -> Result<()> {
             args.primary
         )));
     }
-    let path = volume_path(args)?;
-    let (mu, placement) = load(&path)?;
+    let path = volume_path(args);
+    let (mu, placement) = match &path {
+        Some(path) => load(path)?,
+        None => phantom()?,
+    };
+    let name = path.map_or_else(
+        || "the built-in phantom".to_string(),
+        |p| p.display().to_string(),
+    );
     say!(
-        "volume {} ({} x {} x {}, {:.1} MB as f32), {} repeats, median ms per DRR (volume \
+        "volume {name} ({} x {} x {}, {:.1} MB as f32), {} repeats, median ms per DRR (volume \
          loading not timed)",
-        path.display(),
         mu.grid.dims[0],
         mu.grid.dims[1],
         mu.grid.dims[2],

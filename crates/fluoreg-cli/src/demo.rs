@@ -72,15 +72,17 @@ pub struct DemoArgs {
     /// (2D with spacing).
     #[arg(long, default_value_t = PictureFormat::Png, value_parser = parse_text::<PictureFormat>)]
     pub pictures: PictureFormat,
+    /// Print every iteration of every level (cost, search scale, evaluations), not only a
+    /// line per level.
+    #[arg(long)]
+    pub verbose: bool,
     /// The method settings.
     #[command(flatten)]
     pub method: MethodArgs,
 }
 
-/// The demo's C-arm: the reference geometry of PEERS.md (source 850 mm from the isocentre,
-/// detector 1020 mm from the source), 128 x 128 pixels of 2 mm.
-const SID_MM: f64 = 850.0;
-const SDD_MM: f64 = 1020.0;
+/// The demo's C-arm: the reference geometry of docs/reference-geometry.md (`CArm::reference`),
+/// 128 x 128 pixels of 2 mm.
 const DETECTOR_PX: usize = 128;
 const PIXEL_MM: f64 = 2.0;
 /// The unknown offset: up to 20 mm and 10 degrees.
@@ -135,8 +137,8 @@ fn demo_carms(views: usize) -> Vec<(String, CArm)> {
         .into_iter()
         .take(views)
         .map(|(name, primary)| {
-            let carm = CArm::new(SID_MM, SDD_MM, DETECTOR_PX, DETECTOR_PX, PIXEL_MM)
-                .with_angles(primary, 0.0);
+            let carm =
+                CArm::reference(DETECTOR_PX, DETECTOR_PX, PIXEL_MM).with_angles(primary, 0.0);
             (name.to_string(), carm)
         })
         .collect()
@@ -222,7 +224,7 @@ fn register_all(
     let initial_score = score(&problem.truth, &problem.initial, cameras(), &points);
     let mut runs = Vec::new();
     for &optimizer in &args.optimizer.0 {
-        let reporter = Reporter::new(optimizer.name());
+        let reporter = Reporter::new(optimizer.name(), args.verbose);
         let result = register(
             &problem.volume,
             &problem.views,

@@ -6,8 +6,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use fluoreg::{
-    render, CArm, Camera, DrrValue, HuToMu, Placement, RayMarcher, Renderer, RendererChoice,
-    Siddon, VolumeValues,
+    render, CArm, Camera, DrrValue, HuToMu, Image2, Placement, RendererChoice, VolumeValues,
 };
 use nalgebra::Matrix3x4;
 
@@ -32,10 +31,10 @@ pub struct DrrArgs {
     #[arg(long, allow_hyphen_values = true)]
     pub min_hu: Option<f64>,
     /// C-arm: source to isocentre, mm (ignored with --projection).
-    #[arg(long, default_value_t = 850.0)]
+    #[arg(long, default_value_t = fluoreg::REFERENCE_SID_MM)]
     pub sid_mm: f64,
     /// C-arm: source to detector, mm.
-    #[arg(long, default_value_t = 1020.0)]
+    #[arg(long, default_value_t = fluoreg::REFERENCE_SDD_MM)]
     pub sdd_mm: f64,
     /// C-arm: primary angle, degrees (0 = AP, 90 = source at the patient's left).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
@@ -180,20 +179,19 @@ fn camera(args: &DrrArgs) -> Result<Camera> {
     })
 }
 
-/// Run `fluoreg drr`.
-pub fn run(args: &DrrArgs) -> Result<()> {
-    let user_pose = crate::method::pose_flag("--pose", &args.pose)?;
-    // Every value is checked before the volume is read.
-    let hu_to_mu = HuToMu::new(args.mu_water, args.min_hu).map_err(|e| usage(e.to_string()))?;
-    let value = match args.intensity_i0 {
-        Some(i0) if i0.is_finite() && i0 > 0.0 => DrrValue::Intensity { i0 },
-        Some(i0) => {
-            return Err(usage(format!(
-                "--intensity-i0: expected a finite intensity > 0, got {i0}"
-            )))
-        }
-        None => DrrValue::LineIntegral,
-    };
+/// `--intensity-i0` as what the DRR's pixels hold.
+fn drr_value(args: &DrrArgs) -> Result<DrrValue> {
+    match args.intensity_i0 {
+        Some(i0) if i0.is_finite() && i0 > 0.0 => Ok(DrrValue::Intensity { i0 }),
+        Some(i0) => Err(usage(format!(
+            "--intensity-i0: expected a finite intensity > 0, got {i0}"
+        ))),
+        None => Ok(DrrValue::LineIntegral),
+    }
+}
+
+/// The output's format: its extension, lower case, one of those `drr` writes.
+fn output_extension(args: &DrrArgs) -> Result<String> {
     let ext = args
         .out
         .extension()
@@ -208,8 +206,13 @@ pub fn run(args: &DrrArgs) -> Result<()> {
             args.out.display()
         )));
     }
-    let shutter = match args.shutter[..] {
-        [] => None,
+    Ok(ext)
+}
+
+/// `--shutter`, for a DICOM output only.
+fn shutter(args: &DrrArgs, ext: &str) -> Result<Option<fluoreg::xray_mask::Shutter>> {
+    match args.shutter[..] {
+        [] => Ok(None),
         [left, right, upper, lower] if ext == "dcm" => {
             let s = fluoreg::xray_mask::Shutter::Rectangle {
                 left,
@@ -218,11 +221,35 @@ pub fn run(args: &DrrArgs) -> Result<()> {
                 lower,
             };
             s.validate().map_err(|e| usage(format!("--shutter: {e}")))?;
-            Some(s)
+            Ok(Some(s))
         }
-        [_, _, _, _] => return Err(usage("--shutter: only for a .dcm output")),
-        _ => return Err(usage("--shutter: expected LEFT,RIGHT,UPPER,LOWER")),
-    };
+        [_, _, _, _] => Err(usage("--shutter: only for a .dcm output")),
+        _ => Err(usage("--shutter: expected LEFT,RIGHT,UPPER,LOWER")),
+    }
+}
+
+/// The smallest and largest pixel values.
+fn value_range(drr: &Image2<f32>) -> (f32, f32) {
+    drr.data
+        .iter()
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
+            (a.min(v), b.max(v))
+        })
+}
+
+/// Everything `drr` writes besides the image: made and checked before the volume is read.
+struct OutputPlan {
+    ext: String,
+    camera: Camera,
+    /// The geometry as a DICOM positioner, for a .dcm output.
+    positioner: Option<fluoreg::Positioner>,
+    shutter: Option<fluoreg::xray_mask::Shutter>,
+}
+
+/// Check every output setting and make the camera, before anything is read.
+fn output_plan(args: &DrrArgs) -> Result<OutputPlan> {
+    let ext = output_extension(args)?;
+    let shutter = shutter(args, &ext)?;
     if args
         .preview
         .as_ref()
@@ -247,16 +274,63 @@ pub fn run(args: &DrrArgs) -> Result<()> {
     } else {
         None
     };
+    Ok(OutputPlan {
+        ext,
+        camera,
+        positioner,
+        shutter,
+    })
+}
+
+/// Write the DRR in the format its extension names, and the preview if asked for.
+fn write_drr(args: &DrrArgs, plan: &OutputPlan, drr: &Image2<f32>) -> Result<()> {
+    let camera = &plan.camera;
+    match plan.ext.as_str() {
+        "mha" => fluoreg_io::write_mha_image(&args.out, drr, camera.pixel_spacing_mm())?,
+        "nrrd" => fluoreg_io::write_nrrd_detector_image(
+            &args.out,
+            drr,
+            &fluoreg_io::DetectorPlacement::of(camera),
+        )?,
+        "png" => {
+            let (lo, hi) = value_range(drr);
+            fluoreg_io::write_png16(&args.out, drr, lo, hi)?
+        }
+        "dcm" => fluoreg_io::write_xray_dicom(
+            &args.out,
+            drr,
+            plan.positioner.as_ref().expect("made for .dcm"),
+            args.dicom_modality,
+            plan.shutter.as_ref(),
+            fluoreg::register::IntensityModel::LineIntegral,
+        )?,
+        _ => fluoreg_io::write_tiff_f32(&args.out, drr)?,
+    }
+    if let Some(p) = &args.preview {
+        fluoreg_io::write_preview_png(p, drr)?;
+    }
+    Ok(())
+}
+
+/// Run `fluoreg drr`.
+pub fn run(args: &DrrArgs) -> Result<()> {
+    let user_pose = crate::method::pose_flag("--pose", &args.pose)?;
+    // Every value is checked before the volume is read.
+    let hu_to_mu = HuToMu::new(args.mu_water, args.min_hu).map_err(|e| usage(e.to_string()))?;
+    let value = drr_value(args)?;
+    let plan = output_plan(args)?;
     let hu = fluoreg_io::read_volume(&args.volume, args.series_uid.as_deref())?;
     let mu = args.values.to_mu(hu, &hu_to_mu);
     let pose = Placement::new(&mu.grid, !args.ct_frame).pose(user_pose);
-    let renderer: Box<dyn Renderer> = match args.renderer {
-        RendererChoice::Trilinear => Box::new(RayMarcher::new(&mu, None)?),
-        RendererChoice::Siddon => Box::new(Siddon::new(&mu)?),
-    };
+    let renderer = args.renderer.build(&mu, None)?;
     drop(mu);
     let started = std::time::Instant::now();
-    let drr = render(renderer.as_ref(), &camera, &pose.world_from_ct(), value);
+    let drr = render(
+        renderer.as_ref(),
+        &plan.camera,
+        &pose.world_from_ct(),
+        value,
+    );
     let ms = started.elapsed().as_secs_f64() * 1e3;
     if let Some(i) = drr.data.iter().position(|v| !v.is_finite()) {
         bail!(
@@ -268,41 +342,8 @@ pub fn run(args: &DrrArgs) -> Result<()> {
             drr.data[i]
         );
     }
-    match ext.as_str() {
-        "mha" => fluoreg_io::write_mha_image(&args.out, &drr, camera.pixel_spacing_mm())?,
-        "nrrd" => fluoreg_io::write_nrrd_detector_image(
-            &args.out,
-            &drr,
-            &fluoreg_io::DetectorPlacement::of(&camera),
-        )?,
-        "png" => {
-            let (lo, hi) = drr
-                .data
-                .iter()
-                .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
-                    (a.min(v), b.max(v))
-                });
-            fluoreg_io::write_png16(&args.out, &drr, lo, hi)?
-        }
-        "dcm" => fluoreg_io::write_xray_dicom(
-            &args.out,
-            &drr,
-            positioner.as_ref().expect("made for .dcm"),
-            args.dicom_modality,
-            shutter.as_ref(),
-            fluoreg::register::IntensityModel::LineIntegral,
-        )?,
-        _ => fluoreg_io::write_tiff_f32(&args.out, &drr)?,
-    }
-    if let Some(p) = &args.preview {
-        fluoreg_io::write_preview_png(p, &drr)?;
-    }
-    let (lo, hi) = drr
-        .data
-        .iter()
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
-            (a.min(v), b.max(v))
-        });
+    write_drr(args, &plan, &drr)?;
+    let (lo, hi) = value_range(&drr);
     say!(
         "wrote {} ({} x {} px of {} mm, values {lo:.4} .. {hi:.4}, rendered in {ms:.1} ms)",
         args.out.display(),

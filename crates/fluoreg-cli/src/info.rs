@@ -7,6 +7,7 @@ use clap::Args;
 use fluoreg::{Image2, Volume};
 
 use fluoreg_io::case::load_case;
+use fluoreg_io::xray_header::XrayHeader;
 
 /// Arguments of `fluoreg info`.
 #[derive(Args, Debug)]
@@ -148,11 +149,9 @@ fn with_unit(text: String, unit: &str) -> String {
     }
 }
 
-/// A DICOM X-ray's geometry attributes, found and missing, the positioner they make, and
-/// what its mask leaves out (shutters, collimator, collimated borders, burned-in markers).
-fn xray_header_info(path: &Path, image: &Image2<f32>, overlay: Option<&Path>) -> Result<()> {
+/// The geometry attributes of a DICOM X-ray header, found and missing.
+fn print_geometry_attributes(h: &XrayHeader) {
     use fluoreg_io::xray_header::describe;
-    let h = fluoreg_io::xray_header::read_xray_header(path)?;
     say!("geometry attributes:");
     for (name, value) in [
         (
@@ -197,9 +196,10 @@ fn xray_header_info(path: &Path, image: &Image2<f32>, overlay: Option<&Path>) ->
         "  CollimatorShape (0018,1700): {:?} (1-based columns and rows)",
         h.collimator
     );
-    for p in &h.problems {
-        tell!("warning: {}: {p}", path.display());
-    }
+}
+
+/// The positioner a header's geometry makes, or why it cannot be made.
+fn print_positioner(h: &XrayHeader) {
     match h.positioner(0, &Default::default()) {
         Ok((p, notes)) => {
             say!(
@@ -220,6 +220,38 @@ fn xray_header_info(path: &Path, image: &Image2<f32>, overlay: Option<&Path>) ->
         }
         Err(e) => say!("positioner: cannot be made: {e}"),
     }
+}
+
+/// An overlay of the image in grey with its masked pixels red.
+fn write_mask_overlay(out: &Path, image: &Image2<f32>, mask: &fluoreg::metric::Mask) -> Result<()> {
+    let (lo, hi) = fluoreg::viz::quantile_window(image, 0.01, 0.99);
+    let grey = fluoreg::viz::window_to_u8(image, lo, hi);
+    let data = grey
+        .data
+        .iter()
+        .zip(&mask.data)
+        .map(|(&g, &used)| {
+            if used {
+                [g, g, g]
+            } else {
+                [g / 2 + 127, g / 3, g / 3]
+            }
+        })
+        .collect();
+    fluoreg_io::write_png_rgb(out, &Image2::new(image.width, image.height, data)?)?;
+    say!("wrote {} (masked pixels red)", out.display());
+    Ok(())
+}
+
+/// A DICOM X-ray's geometry attributes, found and missing, the positioner they make, and
+/// what its mask leaves out (shutters, collimator, collimated borders, burned-in markers).
+fn xray_header_info(path: &Path, image: &Image2<f32>, overlay: Option<&Path>) -> Result<()> {
+    let h = fluoreg_io::xray_header::read_xray_header(path)?;
+    print_geometry_attributes(&h);
+    for p in &h.problems {
+        tell!("warning: {}: {p}", path.display());
+    }
+    print_positioner(&h);
     let (intensity, why) = h.intensity_model();
     say!("intensity model: {intensity} ({why})");
     if h.modality_lut_sequence {
@@ -245,22 +277,7 @@ fn xray_header_info(path: &Path, image: &Image2<f32>, overlay: Option<&Path>) ->
         e.marker_pixels
     );
     if let Some(out) = overlay {
-        let (lo, hi) = fluoreg::viz::quantile_window(image, 0.01, 0.99);
-        let grey = fluoreg::viz::window_to_u8(image, lo, hi);
-        let data = grey
-            .data
-            .iter()
-            .zip(&m.mask.data)
-            .map(|(&g, &used)| {
-                if used {
-                    [g, g, g]
-                } else {
-                    [g / 2 + 127, g / 3, g / 3]
-                }
-            })
-            .collect();
-        fluoreg_io::write_png_rgb(out, &Image2::new(image.width, image.height, data)?)?;
-        say!("wrote {} (masked pixels red)", out.display());
+        write_mask_overlay(out, image, &m.mask)?;
     }
     Ok(())
 }

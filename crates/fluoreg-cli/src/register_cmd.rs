@@ -29,6 +29,10 @@ pub struct RegisterArgs {
     /// detector in the world frame, for 3D Slicer with result.tfm) or mha (2D with spacing).
     #[arg(long, default_value_t = PictureFormat::Png, value_parser = parse_text::<PictureFormat>)]
     pub pictures: PictureFormat,
+    /// Print every iteration of every level (cost, search scale, evaluations), not only a
+    /// line per level.
+    #[arg(long)]
+    pub verbose: bool,
 }
 
 /// `register`'s `result.json`.
@@ -102,7 +106,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create the output folder {}", out.display()))?;
     describe(&case);
-    let reporter = Reporter::new(case.options.optimizer.name());
+    let reporter = Reporter::new(case.options.optimizer.name(), args.verbose);
     let result = register(
         &case.volume,
         &case.views,

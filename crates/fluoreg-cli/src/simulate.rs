@@ -102,10 +102,10 @@ pub struct SimulateArgs {
     #[arg(long, value_delimiter = ',', default_value = "ap:0:0,lateral:90:0")]
     pub views: Vec<String>,
     /// Source to isocentre, mm.
-    #[arg(long, default_value_t = 850.0)]
+    #[arg(long, default_value_t = fluoreg::REFERENCE_SID_MM)]
     pub sid_mm: f64,
     /// Source to detector, mm.
-    #[arg(long, default_value_t = 1020.0)]
+    #[arg(long, default_value_t = fluoreg::REFERENCE_SDD_MM)]
     pub sdd_mm: f64,
     /// Detector pixels per side.
     #[arg(long, default_value_t = 256)]
@@ -146,8 +146,22 @@ pub struct SimulateArgs {
     pub xray: XrayArgs,
 }
 
+/// One view of `--views`: its name and the C-arm's angles, degrees.
+struct ViewAngles {
+    name: String,
+    primary_deg: f64,
+    secondary_deg: f64,
+}
+
+/// A view written: its angles and the files of its image and mask.
+struct WrittenView {
+    angles: ViewAngles,
+    image: PathBuf,
+    mask: PathBuf,
+}
+
 /// One `NAME:PRIMARY:SECONDARY`.
-fn parse_view(text: &str) -> Result<(String, f64, f64)> {
+fn parse_view(text: &str) -> Result<ViewAngles> {
     let parts: Vec<&str> = text.split(':').collect();
     let bad = || usage(format!("--views {text:?}: expected NAME:PRIMARY:SECONDARY"));
     let [name, p, s] = parts.as_slice() else {
@@ -161,24 +175,16 @@ fn parse_view(text: &str) -> Result<(String, f64, f64)> {
     if !plain || !p.is_finite() || !s.is_finite() {
         return Err(bad());
     }
-    Ok((name.to_string(), p, s))
+    Ok(ViewAngles {
+        name: name.to_string(),
+        primary_deg: p,
+        secondary_deg: s,
+    })
 }
 
-/// Run `fluoreg simulate`.
-pub fn run(args: &SimulateArgs) -> Result<()> {
-    let settings = args.xray.settings()?;
-    let truth = pose_flag("--pose", &args.pose)?;
-    let start = pose_flag("--start", &args.start)?;
-    let views: Vec<(String, f64, f64)> = args
-        .views
-        .iter()
-        .map(|v| parse_view(v))
-        .collect::<Result<_>>()?;
-    if views.is_empty() {
-        return Err(usage("--views: expected at least one"));
-    }
-    fluoreg::limits::check_spacing("--pixel-mm", args.pixel_mm)?;
-    fluoreg::Limits::current().image("--detector-px", &[args.detector_px; 2], 4)?;
+/// The CT to simulate: `--volume` (HU, converted with `--mu-water`), else the built-in
+/// phantom, which is also written into the output folder for the case file to name.
+fn simulated_volume(args: &SimulateArgs) -> Result<fluoreg::Volume<f32>> {
     let volume = match &args.volume {
         None => fluoreg::head_phantom(&fluoreg::PhantomOptions {
             seed: 0,
@@ -197,61 +203,107 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         fluoreg_io::write_nifti(&path, &volume)?;
         say!("wrote the built-in phantom as {}", path.display());
     }
-    let simulator = XraySimulator::new(&volume, args.mu_water, &settings)?;
-    let placement = Placement::new(&volume.grid, true);
-    let pose = placement.pose(truth);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
-    let mut written = Vec::new();
-    for (name, primary, secondary) in &views {
-        let camera = CArm::new(
-            args.sid_mm,
-            args.sdd_mm,
-            args.detector_px,
-            args.detector_px,
-            args.pixel_mm,
-        )
-        .with_angles(*primary, *secondary)
-        .camera()?;
-        let started = std::time::Instant::now();
-        let x = simulator.simulate(&camera, &pose.world_from_ct(), &mut rng);
-        let simulated_s = started.elapsed().as_secs_f64();
-        let image = write_image(&args.out, name, &x.image, settings.output)?;
-        if args.dicom {
-            let dcm = args.out.join(format!("{name}.dcm"));
-            let positioner = fluoreg::Positioner::from_camera(&camera)?;
-            fluoreg_io::write_xray_dicom(
-                &dcm,
-                &x.image,
-                &positioner,
-                fluoreg_io::XrayModality::Xa,
-                collimation_shutter(&x.field).as_ref(),
-                settings.output,
-            )?;
-            say!("view {name}: {}", dcm.display());
-        }
-        let found = find_exclusions(&x.image);
-        let mask = args.out.join(format!("{name}_mask.png"));
-        let pixels = found
-            .mask
-            .data
-            .iter()
-            .map(|&b| if b { 255 } else { 0 })
-            .collect();
-        fluoreg_io::write_png_gray(
-            &mask,
-            &Image2::new(found.mask.width, found.mask.height, pixels)?,
-        )?;
-        say!(
-            "view {name}: {} ({}, simulated in {simulated_s:.2} s), mask {} ({} border lines, \
-             {} marker(s) found)",
-            image.display(),
+    Ok(volume)
+}
+
+/// Simulate one view and write its image (and DICOM file, with `--dicom`) and the mask of
+/// what its pixels show to exclude.
+fn simulate_view(
+    args: &SimulateArgs,
+    settings: &XraySettings,
+    simulator: &XraySimulator,
+    world_from_ct: &nalgebra::Isometry3<f64>,
+    angles: ViewAngles,
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> Result<WrittenView> {
+    let name = &angles.name;
+    let camera = CArm::new(
+        args.sid_mm,
+        args.sdd_mm,
+        args.detector_px,
+        args.detector_px,
+        args.pixel_mm,
+    )
+    .with_angles(angles.primary_deg, angles.secondary_deg)
+    .camera()?;
+    let started = std::time::Instant::now();
+    let x = simulator.simulate(&camera, world_from_ct, rng);
+    let simulated_s = started.elapsed().as_secs_f64();
+    let image = write_image(&args.out, name, &x.image, settings.output)?;
+    if args.dicom {
+        let dcm = args.out.join(format!("{name}.dcm"));
+        let positioner = fluoreg::Positioner::from_camera(&camera)?;
+        fluoreg_io::write_xray_dicom(
+            &dcm,
+            &x.image,
+            &positioner,
+            fluoreg_io::XrayModality::Xa,
+            collimation_shutter(&x.field).as_ref(),
             settings.output,
-            mask.display(),
-            found.border_lines.iter().sum::<usize>(),
-            found.markers
-        );
-        written.push((name.clone(), *primary, *secondary, image, mask));
+        )?;
+        say!("view {name}: {}", dcm.display());
     }
+    let found = find_exclusions(&x.image);
+    let mask = args.out.join(format!("{name}_mask.png"));
+    let pixels = found
+        .mask
+        .data
+        .iter()
+        .map(|&b| if b { 255 } else { 0 })
+        .collect();
+    fluoreg_io::write_png_gray(
+        &mask,
+        &Image2::new(found.mask.width, found.mask.height, pixels)?,
+    )?;
+    say!(
+        "view {name}: {} ({}, simulated in {simulated_s:.2} s), mask {} ({} border lines, \
+         {} marker(s) found)",
+        image.display(),
+        settings.output,
+        mask.display(),
+        found.border_lines.iter().sum::<usize>(),
+        found.markers
+    );
+    Ok(WrittenView {
+        angles,
+        image,
+        mask,
+    })
+}
+
+/// Run `fluoreg simulate`.
+pub fn run(args: &SimulateArgs) -> Result<()> {
+    let settings = args.xray.settings()?;
+    let truth = pose_flag("--pose", &args.pose)?;
+    let start = pose_flag("--start", &args.start)?;
+    let views: Vec<ViewAngles> = args
+        .views
+        .iter()
+        .map(|v| parse_view(v))
+        .collect::<Result<_>>()?;
+    if views.is_empty() {
+        return Err(usage("--views: expected at least one"));
+    }
+    fluoreg::limits::check_spacing("--pixel-mm", args.pixel_mm)?;
+    fluoreg::Limits::current().image("--detector-px", &[args.detector_px; 2], 4)?;
+    let volume = simulated_volume(args)?;
+    let simulator = XraySimulator::new(&volume, args.mu_water, &settings)?;
+    let pose = Placement::new(&volume.grid, true).pose(truth);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
+    let written = views
+        .into_iter()
+        .map(|angles| {
+            let world_from_ct = pose.world_from_ct();
+            simulate_view(
+                args,
+                &settings,
+                &simulator,
+                &world_from_ct,
+                angles,
+                &mut rng,
+            )
+        })
+        .collect::<Result<Vec<_>>>()?;
     let case = args.out.join("case.toml");
     let text = case_text(args, &settings, &written, truth, start);
     fluoreg_io::atomic_write(&case, |w| std::io::Write::write_all(w, text.as_bytes()))?;
@@ -317,7 +369,7 @@ fn write_image(
 fn case_text(
     args: &SimulateArgs,
     settings: &XraySettings,
-    views: &[(String, f64, f64, PathBuf, PathBuf)],
+    views: &[WrittenView],
     truth: [f64; 6],
     start: [f64; 6],
 ) -> String {
@@ -348,7 +400,9 @@ fn case_text(
             "path = \"phantom.nii\"          # the built-in phantom, mu in 1/mm\nvalues = \"mu\"\n",
         ),
     }
-    for (name, primary, secondary, image, mask) in views {
+    for view in views {
+        let (name, image, mask) = (&view.angles.name, &view.image, &view.mask);
+        let (primary, secondary) = (view.angles.primary_deg, view.angles.secondary_deg);
         t.push_str(&format!(
             "\n[[view]]\nname = {}\nimage = {}\nmask = {}\nintensity = \"{}\"\npixel_spacing_mm = [{:?}, {:?}]\n\
              carm = {{ sid_mm = {:?}, sdd_mm = {:?}, primary_deg = {:?}, secondary_deg = {:?} }}\n",

@@ -87,54 +87,19 @@ fn quantise(image: &Image2<f32>) -> (Vec<u16>, f64, f64) {
     (stored, slope, lo)
 }
 
-/// Write `image` as a DICOM X-ray of `modality` with `positioner`'s geometry and, when given,
-/// a display shutter, atomically. The image must have the positioner's size. `intensity` says
-/// what its values are, as PixelIntensityRelationship (0028,1040) and its sign (0028,1041):
-/// line integrals `LOG` -1, detector counts `LIN` +1, a display image `DISP` -1 (bone white:
-/// higher values where less of the beam arrives), which `XrayHeader::intensity_model` reads
-/// back.
-pub fn write_xray_dicom(
-    path: &Path,
-    image: &Image2<f32>,
-    positioner: &Positioner,
+/// The elements that say what the file is: its SOP class and instance, new study and
+/// series UIDs, the modality and the placeholder patient.
+fn identity_elements(
     modality: XrayModality,
-    shutter: Option<&Shutter>,
-    intensity: IntensityModel,
-) -> Result<(), IoError> {
-    if (image.width, image.height) != (positioner.width, positioner.height) {
-        return Err(IoError::format(
-            path,
-            format!(
-                "image size {} x {}: expected the geometry's {} x {}",
-                image.width, image.height, positioner.width, positioner.height
-            ),
-        ));
-    }
-    if let Some(i) = image.data.iter().position(|v| !v.is_finite()) {
-        return Err(IoError::format(
-            path,
-            format!("pixel {i}: expected finite values to write"),
-        ));
-    }
-    let orientation = positioner.orientation.clone().unwrap_or_else(|| {
-        let (u, v) = positioner.default_axes();
-        fluoreg::PatientOrientation::of_directions(&u, &v)
-    });
-    let (stored, slope, intercept) = quantise(image);
-    let (relationship, sign): (&str, i16) = match intensity {
-        IntensityModel::LineIntegral => ("LOG", -1),
-        IntensityModel::Raw => ("LIN", 1),
-        IntensityModel::Processed => ("DISP", -1),
-    };
+    sop_instance: &str,
+) -> Vec<DataElement<InMemDicomObject>> {
     let (sop_class, modality_text) = match modality {
         XrayModality::Xa => (uids::X_RAY_ANGIOGRAPHIC_IMAGE_STORAGE, "XA"),
         XrayModality::Dx => (uids::DIGITAL_X_RAY_IMAGE_STORAGE_FOR_PRESENTATION, "DX"),
     };
-    let [su, sv] = positioner.pixel_spacing_mm;
-    let sop_instance = new_uid();
-    let mut elements = vec![
+    vec![
         text_element(tags::SOP_CLASS_UID, VR::UI, sop_class),
-        text_element(tags::SOP_INSTANCE_UID, VR::UI, &sop_instance),
+        text_element(tags::SOP_INSTANCE_UID, VR::UI, sop_instance),
         text_element(tags::STUDY_INSTANCE_UID, VR::UI, &new_uid()),
         text_element(tags::SERIES_INSTANCE_UID, VR::UI, &new_uid()),
         text_element(tags::MODALITY, VR::CS, modality_text),
@@ -142,6 +107,18 @@ pub fn write_xray_dicom(
         text_element(tags::PATIENT_NAME, VR::PN, "fluoreg^DRR"),
         text_element(tags::PATIENT_ID, VR::LO, "fluoreg"),
         text_element(tags::MANUFACTURER, VR::LO, "fluoreg"),
+    ]
+}
+
+/// The geometry elements of `positioner`: orientation, distances, magnification, pixel
+/// spacing and the two angles.
+fn geometry_elements(positioner: &Positioner) -> Vec<DataElement<InMemDicomObject>> {
+    let orientation = positioner.orientation.clone().unwrap_or_else(|| {
+        let (u, v) = positioner.default_axes();
+        fluoreg::PatientOrientation::of_directions(&u, &v)
+    });
+    let [su, sv] = positioner.pixel_spacing_mm;
+    vec![
         text_element(
             tags::PATIENT_ORIENTATION,
             VR::CS,
@@ -178,6 +155,23 @@ pub fn write_xray_dicom(
             VR::DS,
             &ds(positioner.secondary_deg),
         ),
+    ]
+}
+
+/// The pixel module's elements for `image` stored as 16-bit values with `slope` and
+/// `intercept`, and what the values are (PixelIntensityRelationship and its sign).
+fn pixel_elements(
+    image: &Image2<f32>,
+    slope: f64,
+    intercept: f64,
+    intensity: IntensityModel,
+) -> Vec<DataElement<InMemDicomObject>> {
+    let (relationship, sign): (&str, i16) = match intensity {
+        IntensityModel::LineIntegral => ("LOG", -1),
+        IntensityModel::Raw => ("LIN", 1),
+        IntensityModel::Processed => ("DISP", -1),
+    };
+    vec![
         DataElement::new(tags::SAMPLES_PER_PIXEL, VR::US, PrimitiveValue::from(1u16)),
         text_element(tags::PHOTOMETRIC_INTERPRETATION, VR::CS, "MONOCHROME2"),
         DataElement::new(
@@ -207,27 +201,73 @@ pub fn write_xray_dicom(
             VR::SS,
             PrimitiveValue::from(sign),
         ),
-    ];
-    if let Some(Shutter::Rectangle {
+    ]
+}
+
+/// A rectangular display shutter's elements (its edges as integers); the writer states no
+/// other shape (none).
+fn shutter_elements(shutter: &Shutter) -> Vec<DataElement<InMemDicomObject>> {
+    let Shutter::Rectangle {
         left,
         right,
         upper,
         lower,
-    }) = shutter
-    {
-        elements.push(text_element(tags::SHUTTER_SHAPE, VR::CS, "RECTANGULAR"));
-        for (tag, value) in [
-            (tags::SHUTTER_LEFT_VERTICAL_EDGE, left),
-            (tags::SHUTTER_RIGHT_VERTICAL_EDGE, right),
-            (tags::SHUTTER_UPPER_HORIZONTAL_EDGE, upper),
-            (tags::SHUTTER_LOWER_HORIZONTAL_EDGE, lower),
-        ] {
-            elements.push(text_element(
-                tag,
-                VR::IS,
-                &format!("{}", value.round() as i64),
-            ));
-        }
+    } = shutter
+    else {
+        return Vec::new();
+    };
+    let mut elements = vec![text_element(tags::SHUTTER_SHAPE, VR::CS, "RECTANGULAR")];
+    for (tag, value) in [
+        (tags::SHUTTER_LEFT_VERTICAL_EDGE, left),
+        (tags::SHUTTER_RIGHT_VERTICAL_EDGE, right),
+        (tags::SHUTTER_UPPER_HORIZONTAL_EDGE, upper),
+        (tags::SHUTTER_LOWER_HORIZONTAL_EDGE, lower),
+    ] {
+        elements.push(text_element(
+            tag,
+            VR::IS,
+            &format!("{}", value.round() as i64),
+        ));
+    }
+    elements
+}
+
+/// Write `image` as a DICOM X-ray of `modality` with `positioner`'s geometry and, when given,
+/// a display shutter, atomically. The image must have the positioner's size. `intensity` says
+/// what its values are, as PixelIntensityRelationship (0028,1040) and its sign (0028,1041):
+/// line integrals `LOG` -1, detector counts `LIN` +1, a display image `DISP` -1 (bone white:
+/// higher values where less of the beam arrives), which `XrayHeader::intensity_model` reads
+/// back.
+pub fn write_xray_dicom(
+    path: &Path,
+    image: &Image2<f32>,
+    positioner: &Positioner,
+    modality: XrayModality,
+    shutter: Option<&Shutter>,
+    intensity: IntensityModel,
+) -> Result<(), IoError> {
+    if (image.width, image.height) != (positioner.width, positioner.height) {
+        return Err(IoError::format(
+            path,
+            format!(
+                "image size {} x {}: expected the geometry's {} x {}",
+                image.width, image.height, positioner.width, positioner.height
+            ),
+        ));
+    }
+    if let Some(i) = image.data.iter().position(|v| !v.is_finite()) {
+        return Err(IoError::format(
+            path,
+            format!("pixel {i}: expected finite values to write"),
+        ));
+    }
+    let (stored, slope, intercept) = quantise(image);
+    let sop_instance = new_uid();
+    let mut elements = identity_elements(modality, &sop_instance);
+    elements.extend(geometry_elements(positioner));
+    elements.extend(pixel_elements(image, slope, intercept, intensity));
+    if let Some(shutter) = shutter {
+        elements.extend(shutter_elements(shutter));
     }
     elements.push(DataElement::new(
         tags::PIXEL_DATA,

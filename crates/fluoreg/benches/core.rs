@@ -2,8 +2,10 @@
 //!
 //! Run with `cargo bench -p fluoreg`; results are in `BENCHMARKS.md`.
 
-// criterion_group! generates an undocumented function.
-#![allow(missing_docs)]
+#![allow(
+    missing_docs,
+    reason = "criterion_group! generates an undocumented function"
+)]
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use fluoreg::metric::{LocalNcc, MetricChoice};
@@ -17,9 +19,7 @@ use nalgebra::Isometry3;
 fn phantom_drr(c: &mut Criterion) {
     let volume = head_phantom(&PhantomOptions::default()).expect("phantom");
     let marcher = RayMarcher::new(&volume, None).expect("renderer");
-    let camera = CArm::new(850.0, 1020.0, 256, 256, 1.0)
-        .camera()
-        .expect("camera");
+    let camera = CArm::reference(256, 256, 1.0).camera().expect("camera");
     let pose = Pose::new([2.0, -3.0, 1.0, 2.0, 1.0, -3.0], volume.grid.centre_in_ct());
     let iso = pose.world_from_ct();
     let mut group = c.benchmark_group("drr");
@@ -27,9 +27,7 @@ fn phantom_drr(c: &mut Criterion) {
     group.bench_function("phantom_128^3_256x256_trilinear", |b| {
         b.iter(|| render(&marcher, &camera, &iso, DrrValue::LineIntegral))
     });
-    let small = CArm::new(850.0, 1020.0, 64, 64, 4.0)
-        .camera()
-        .expect("camera");
+    let small = CArm::reference(64, 64, 4.0).camera().expect("camera");
     let poses: Vec<Isometry3<f64>> = (0..64)
         .map(|i| {
             Pose::new(
@@ -49,9 +47,7 @@ fn phantom_drr(c: &mut Criterion) {
 fn metrics(c: &mut Criterion) {
     let volume = head_phantom(&PhantomOptions::default()).expect("phantom");
     let marcher = RayMarcher::new(&volume, None).expect("renderer");
-    let camera = CArm::new(850.0, 1020.0, 256, 256, 1.0)
-        .camera()
-        .expect("camera");
+    let camera = CArm::reference(256, 256, 1.0).camera().expect("camera");
     let fixed = render(
         &marcher,
         &camera,
@@ -90,7 +86,7 @@ fn mrf_iteration(c: &mut Criterion) {
     let targets: Vec<_> = [0.0, 90.0]
         .iter()
         .map(|&primary| {
-            let cam = CArm::new(850.0, 1020.0, 80, 80, 3.2)
+            let cam = CArm::reference(80, 80, 3.2)
                 .with_angles(primary, 0.0)
                 .camera()
                 .expect("camera");

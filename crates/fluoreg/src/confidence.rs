@@ -31,7 +31,12 @@
 //! - *one real radiograph*: its depth is never trusted (the imaging chain biases the
 //!   magnification cue by millimetres, far beyond the noise deviation).
 //!
-//! A view given as a real radiograph (`IntensityModel::Raw` or `Processed`, `linear` false)
+//! The module judges images, masks and numbers only: the registration renders the 15 poses
+//! and hands over one [`ViewEvidence`] per view ([`Evidence`]); [`assess`] is the one place
+//! that decides the verdict, the search's stop at its bound included.
+//!
+//! A view given as a real radiograph (`IntensityModel::Raw` or `Processed`: not a line
+//! integral)
 //! is first mapped onto the DRR's values by histogram matching (the monotone map between
 //! them), so that the covariance is in the DRR's units; its residual and agreement tests are
 //! not applied: a real radiograph differs from any DRR by more than noise (scatter, beam
@@ -42,8 +47,6 @@
 use nalgebra::{Matrix3, Matrix6, SymmetricEigen, Vector3, Vector6};
 
 use crate::metric::Mask;
-use crate::register::RegistrationObjective;
-use crate::render::Renderer;
 use crate::volume::Image2;
 
 crate::closed_choice! {
@@ -334,25 +337,24 @@ struct ViewAssessment {
     flags: Vec<(Verdict, String)>,
 }
 
-/// Assess view `k` from its DRRs at the 15 poses of [`stencil`]; `model_holds` is false for a
-/// real radiograph (histogram-matched first; residual and agreement tests not applied).
+/// Assess view `k` from its DRRs at the 15 poses of [`stencil`]; a real radiograph (not a
+/// line integral) is histogram-matched first, and the residual and agreement tests are not
+/// applied to it.
 fn assess_view(
     k: usize,
-    target: &Image2<f32>,
-    model_holds: bool,
-    used: Option<&Mask>,
-    drrs: &[Vec<f32>],
+    view: &ViewEvidence,
     step: &[f64; 6],
     thresholds: &ConfidenceThresholds,
 ) -> ViewAssessment {
-    let idx: Vec<usize> = match used {
+    let (target, line_integral, drrs) = (&view.target, view.line_integral, &view.drrs);
+    let idx: Vec<usize> = match &view.used {
         Some(m) => (0..m.data.len()).filter(|&i| m.data[i]).collect(),
         None => (0..target.data.len()).collect(),
     };
     // A real radiograph is first mapped onto the DRR's values by matching their histograms,
     // so that the fit's linear model holds as well as it can; its pixels' rank order is the
     // same for every DRR it is matched to.
-    let order = (!model_holds).then(|| rank_order(target, &idx));
+    let order = (!line_integral).then(|| rank_order(target, &idx));
     let matched = |drr: &[f32]| match &order {
         None => std::borrow::Cow::Borrowed(target),
         Some(order) => std::borrow::Cow::Owned(rank_matched(target, order, drr, &idx)),
@@ -389,7 +391,7 @@ fn assess_view(
         // A real radiograph has no noise reference for its residual (the residual test), but
         // poses 5 h away are one: at a right pose the DRR explains the image clearly better
         // than there, at a false minimum of the measure hardly at all.
-        if !model_holds && depth < thresholds.residual_depth_doubtful {
+        if !line_integral && depth < thresholds.residual_depth_doubtful {
             out.flags.push((
                 Verdict::Doubtful,
                 format!(
@@ -409,15 +411,15 @@ fn assess_view(
         "view {k}: the DRR leaves {:.1} x the image noise unexplained",
         fit.residual_to_noise
     );
-    if model_holds && fit.residual_to_noise > thresholds.residual_failed {
+    if line_integral && fit.residual_to_noise > thresholds.residual_failed {
         out.flags.push((Verdict::Failed, residual));
-    } else if model_holds && fit.residual_to_noise > thresholds.residual_doubtful {
+    } else if line_integral && fit.residual_to_noise > thresholds.residual_doubtful {
         out.flags.push((Verdict::Doubtful, residual));
     }
     let resolved = step_len[0]
         > thresholds.disagreement_min_step * step[0].max(step[1]).max(step[2])
         || step_len[1] > thresholds.disagreement_min_step * step[3].max(step[4]).max(step[5]);
-    if model_holds && chi > thresholds.disagreement_sd && resolved {
+    if line_integral && chi > thresholds.disagreement_sd && resolved {
         out.flags.push((
             Verdict::Doubtful,
             format!(
@@ -480,8 +482,8 @@ fn inverse_floored(m: &Matrix6<f64>) -> Matrix6<f64> {
 }
 
 /// The 15 poses of the assessment: the found pose, `+-h_i`, then the two distant poses
-/// `p +- 5 h` (every parameter moved at once).
-fn stencil(params: &[f64], h: &[f64; 6]) -> Vec<Vec<f64>> {
+/// `p +- 5 h` (every parameter moved at once). The order [`ViewEvidence`] follows.
+pub fn stencil(params: &[f64], h: &[f64; 6]) -> Vec<Vec<f64>> {
     let mut points = vec![params.to_vec()];
     for i in 0..6 {
         for sign in [1.0, -1.0] {
@@ -502,94 +504,127 @@ fn stencil(params: &[f64], h: &[f64; 6]) -> Vec<Vec<f64>> {
     points
 }
 
-/// Assess a result `params` at the finest level's `objective`, whose views' targets are
-/// `targets` and whose used pixels are `used` (`None`: all); `linear[k]` says whether view
-/// `k` is DRR-like (given as line integrals) or a real radiograph (see the module
-/// documentation). `step` is `h` (mm, degrees).
-pub fn assess<R: Renderer>(
-    objective: &RegistrationObjective<R>,
-    targets: &[Image2<f32>],
-    linear: &[bool],
-    used: &[Option<Mask>],
-    params: &[f64],
-    step: &[f64; 6],
-    thresholds: &ConfidenceThresholds,
-) -> Confidence {
-    let started = std::time::Instant::now();
-    let drrs_before = objective.drr_count();
-    let points = stencil(params, step);
-    let (drrs, view_costs) = objective.view_drrs_and_costs(&points);
-    let costs = objective.combine(&view_costs);
-    let mut reasons = Vec::new();
-    let mut verdict = Verdict::Ok;
-    let mut flag = |v: Verdict, reason: String, reasons: &mut Vec<String>| {
-        if v == Verdict::Failed || verdict == Verdict::Ok {
-            verdict = v;
+/// One view's evidence: its target, the pixels its cost uses, whether the target is a line
+/// integral (a DRR-like image; `false` for a real radiograph, see the module documentation),
+/// and its DRRs at the 15 poses of [`stencil`] (each the detector's size).
+#[derive(Clone, Debug)]
+pub struct ViewEvidence {
+    /// The target image the cost compares with.
+    pub target: Image2<f32>,
+    /// The pixels the cost uses; `None`: all.
+    pub used: Option<Mask>,
+    /// Whether the target is a line integral (the linear-model tests apply).
+    pub line_integral: bool,
+    /// The view's DRRs at the stencil's poses, in its order.
+    pub drrs: Vec<Vec<f32>>,
+}
+
+/// Everything the assessment judges, made by the registration at its finest level: one
+/// record per view, the registration's cost at each stencil pose, the step `h`, and whether
+/// the search ended at its bound.
+#[derive(Clone, Debug)]
+pub struct Evidence {
+    /// One record per view.
+    pub views: Vec<ViewEvidence>,
+    /// The registration's cost (all views) at each of the 15 stencil poses.
+    pub costs: Vec<f64>,
+    /// The stencil's step `h` (mm, degrees).
+    pub step: [f64; 6],
+    /// Whether the search stopped at its bound (`search_bound`) rather than at a minimum.
+    pub at_bound: bool,
+    /// DRRs rendered to make the evidence (all views).
+    pub drr_count: usize,
+    /// Wall time spent making the evidence, seconds.
+    pub render_s: f64,
+}
+
+/// The verdict and its reasons, as the tests raise them: a failure overrides everything, a
+/// doubt overrides `ok`.
+#[derive(Default)]
+struct Findings {
+    verdict: Verdict,
+    reasons: Vec<String>,
+}
+
+impl Findings {
+    fn flag(&mut self, verdict: Verdict, reason: String) {
+        if verdict == Verdict::Failed || self.verdict == Verdict::Ok {
+            self.verdict = verdict;
         }
-        reasons.push(reason);
-    };
-    let mut information = Matrix6::zeros();
-    let mut views = Vec::new();
-    for (k, target) in targets.iter().enumerate() {
-        let model_holds = linear.get(k).copied().unwrap_or(true);
-        let view = assess_view(
-            k,
-            target,
-            model_holds,
-            used[k].as_ref(),
-            &drrs[k],
-            step,
-            thresholds,
-        );
-        information += view.information;
-        for (v, reason) in &view.flags {
-            flag(*v, reason.clone(), &mut reasons);
-        }
-        views.push(view);
+        self.reasons.push(reason);
     }
-    let (depth, shape_flags) = cost_shape(&costs, step, thresholds);
-    for (v, reason) in shape_flags {
-        flag(v, reason, &mut reasons);
-    }
-    let cov = inverse_floored(&information);
-    let sd: [f64; 6] = std::array::from_fn(|i| cov[(i, i)].max(0.0).sqrt());
+}
+
+/// The worst-constrained translation of a covariance: its unit direction (the largest
+/// component positive, a sign that reads well) and its standard deviation, mm.
+fn worst_translation(cov: &Matrix6<f64>) -> (Vector3<f64>, f64) {
     let translation: Matrix3<f64> = cov.fixed_view::<3, 3>(0, 0).into_owned();
     let e = SymmetricEigen::new(translation);
     let worst = e.eigenvalues.imax();
     let dir = e.eigenvectors.column(worst).into_owned();
-    // A sign that reads well: the largest component positive.
     let dir = if dir[dir.iamax()] < 0.0 { -dir } else { dir };
-    let worst_sd_mm = e.eigenvalues[worst].max(0.0).sqrt();
+    (dir, e.eigenvalues[worst].max(0.0).sqrt())
+}
+
+/// Assess a result from its [`Evidence`]: the one place that decides the verdict (see the
+/// module documentation for each test).
+pub fn assess(evidence: &Evidence, thresholds: &ConfidenceThresholds) -> Confidence {
+    let started = std::time::Instant::now();
+    let step = &evidence.step;
+    let mut findings = Findings::default();
+    let mut information = Matrix6::zeros();
+    let mut views = Vec::new();
+    for (k, view) in evidence.views.iter().enumerate() {
+        let assessed = assess_view(k, view, step, thresholds);
+        information += assessed.information;
+        for (v, reason) in &assessed.flags {
+            findings.flag(*v, reason.clone());
+        }
+        views.push(assessed);
+    }
+    let (depth, shape_flags) = cost_shape(&evidence.costs, step, thresholds);
+    for (v, reason) in shape_flags {
+        findings.flag(v, reason);
+    }
+    let cov = inverse_floored(&information);
+    let sd: [f64; 6] = std::array::from_fn(|i| cov[(i, i)].max(0.0).sqrt());
+    let (dir, worst_sd_mm) = worst_translation(&cov);
     if sd[..3].iter().any(|s| *s > thresholds.sd_mm)
         || sd[3..].iter().any(|s| *s > thresholds.sd_deg)
     {
-        flag(
+        findings.flag(
             Verdict::Doubtful,
             format!(
                 "poorly constrained: sd {:.2} mm along ({:.2}, {:.2}, {:.2}); rotations sd {:.2}, {:.2}, {:.2} degrees",
                 worst_sd_mm, dir[0], dir[1], dir[2], sd[3], sd[4], sd[5]
             ),
-            &mut reasons,
         );
     }
     // One real radiograph fixes the depth along its beam by magnification alone, and the
     // imaging chain (scatter, blur, processing) biases that cue: 4-13 mm off in every one of
     // the realistic one-view runs (docs/confidence.md), far beyond the noise deviation above.
-    if targets.len() == 1 && !linear.first().copied().unwrap_or(true) {
-        flag(
-            Verdict::Doubtful,
-            format!(
-                "one real radiograph: the depth along ({:.2}, {:.2}, {:.2}) rests on \
-                 magnification, which scatter, blur and processing bias by millimetres; add a \
-                 second view",
-                dir[0], dir[1], dir[2]
-            ),
-            &mut reasons,
+    if let [only] = &evidence.views[..] {
+        if !only.line_integral {
+            findings.flag(
+                Verdict::Doubtful,
+                format!(
+                    "one real radiograph: the depth along ({:.2}, {:.2}, {:.2}) rests on \
+                     magnification, which scatter, blur and processing bias by millimetres; \
+                     add a second view",
+                    dir[0], dir[1], dir[2]
+                ),
+            );
+        }
+    }
+    if evidence.at_bound {
+        findings.flag(
+            Verdict::Failed,
+            "the search stopped at its bound (search_bound), not at a minimum of the cost".into(),
         );
     }
     Confidence {
-        verdict,
-        reasons,
+        verdict: findings.verdict,
+        reasons: findings.reasons,
         sd,
         worst_direction: [dir[0], dir[1], dir[2]],
         worst_sd_mm,
@@ -598,8 +633,8 @@ pub fn assess<R: Renderer>(
         view_step_sd: views.iter().map(|v| v.step_sd).collect(),
         residual_depth: views.iter().map(|v| v.residual_depth).collect(),
         depth,
-        drr_count: objective.drr_count() - drrs_before,
-        wall_s: started.elapsed().as_secs_f64(),
+        drr_count: evidence.drr_count,
+        wall_s: evidence.render_s + started.elapsed().as_secs_f64(),
     }
 }
 
@@ -634,197 +669,5 @@ mod tests {
         let inv = inverse_floored(&m);
         assert!((inv[(0, 0)] - 0.25).abs() < 1e-12 && (inv[(4, 4)] - 2.0).abs() < 1e-12);
         assert!(inv[(5, 5)].is_finite() && inv[(5, 5)] > 1e9);
-    }
-}
-
-#[cfg(test)]
-mod assessment_tests {
-    use super::*;
-    use crate::eval::protocol::TwoViewSetup;
-    use crate::geometry::Pose;
-    use crate::render::{DrrValue, RayMarcher};
-    use crate::View;
-    use rand::SeedableRng;
-
-    /// The 64^3 phantom of 3 mm voxels, AP and lateral 64^2 targets with 20 % noise at `truth`.
-    fn setup(truth: [f64; 6]) -> (TwoViewSetup, Vec<View>, Pose) {
-        let setup = TwoViewSetup::new(64, 3.0, 64, 4.0).unwrap();
-        let truth = Pose::new(truth, setup.volume.grid.centre_in_ct());
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        let views = setup.views_at(&truth, 0.2, &mut rng);
-        (setup, views, truth)
-    }
-
-    fn assess_at(setup: &TwoViewSetup, views: &[View], params: [f64; 6]) -> Confidence {
-        let metric = crate::RegistrationOptions::default().metric.build();
-        let objective = RegistrationObjective::new(
-            RayMarcher::new(&setup.volume, None).unwrap(),
-            views,
-            metric.as_ref(),
-            setup.volume.grid.centre_in_ct(),
-            DrrValue::LineIntegral,
-        )
-        .unwrap();
-        let targets: Vec<Image2<f32>> = views.iter().map(|v| v.image.clone()).collect();
-        let used: Vec<Option<Mask>> = views.iter().map(|v| v.mask.clone()).collect();
-        let linear: Vec<bool> = views
-            .iter()
-            .map(|v| v.intensity == crate::register::IntensityModel::LineIntegral)
-            .collect();
-        assess(
-            &objective,
-            &targets,
-            &linear,
-            &used,
-            &params,
-            &[1.0, 1.0, 1.0, 0.6, 0.6, 0.6],
-            &ConfidenceThresholds::default(),
-        )
-    }
-
-    #[test]
-    fn processed_radiographs_are_judged_without_the_linear_model_tests() {
-        let truth = [3.0, -2.0, 4.0, 2.0, -1.0, 1.5];
-        let setup = TwoViewSetup::new(64, 3.0, 64, 4.0)
-            .unwrap()
-            .realistic(0.02, &crate::simulate::XraySettings::default())
-            .unwrap();
-        let pose = Pose::new(truth, setup.volume.grid.centre_in_ct());
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        let views: Vec<View> = setup
-            .views_at(&pose, 0.0, &mut rng)
-            .iter()
-            .map(View::as_registration_target)
-            .collect();
-        let at_truth = assess_at(&setup, &views, truth);
-        assert_eq!(at_truth.verdict, Verdict::Ok, "{:?}", at_truth.reasons);
-        // The residual is far above the noise (the processing), and would fail the view as a
-        // line integral.
-        assert!(at_truth.residual_to_noise.iter().all(|r| r.unwrap() > 4.0));
-        let as_drr: Vec<View> = views
-            .iter()
-            .map(|v| {
-                v.clone()
-                    .with_intensity(crate::register::IntensityModel::LineIntegral)
-            })
-            .collect();
-        assert_eq!(assess_at(&setup, &as_drr, truth).verdict, Verdict::Failed);
-        // A pose 6 mm off is still caught (not at a minimum).
-        let mut off = truth;
-        off[0] += 6.0;
-        let wrong = assess_at(&setup, &views, off);
-        assert_ne!(wrong.verdict, Verdict::Ok, "{:?}", wrong.reasons);
-        // The residual depth: at the truth the DRR explains the radiograph far better than
-        // poses 5 mm / 3 degrees away; at a pose far off, hardly better, which is flagged.
-        assert!(
-            at_truth.residual_depth.iter().all(|d| d.unwrap() > 0.3),
-            "{:?}",
-            at_truth.residual_depth
-        );
-        let mut far = truth;
-        far[0] += 40.0;
-        far[2] -= 30.0;
-        // One real radiograph alone: its depth is not trusted, even at the truth.
-        let alone = assess_at(&setup, &views[..1], truth);
-        assert_eq!(alone.verdict, Verdict::Doubtful, "{:?}", alone.reasons);
-        assert!(alone
-            .reasons
-            .iter()
-            .any(|r| r.starts_with("one real radiograph")));
-        let lost = assess_at(&setup, &views, far);
-        assert!(
-            lost.reasons
-                .iter()
-                .any(|r| r.contains("better than at poses")),
-            "{:?} {:?}",
-            lost.residual_depth,
-            lost.reasons
-        );
-    }
-
-    #[test]
-    fn the_true_pose_is_trusted_and_a_wrong_one_is_flagged() {
-        let truth = [3.0, -2.0, 4.0, 2.0, -1.0, 1.5];
-        let (setup, views, _) = setup(truth);
-        let at_truth = assess_at(&setup, &views, truth);
-        assert_eq!(at_truth.verdict, Verdict::Ok, "{:?}", at_truth.reasons);
-        // The residual is the noise: near 1 in both views.
-        assert!(
-            at_truth
-                .residual_to_noise
-                .iter()
-                .all(|r| r.is_some_and(|r| (0.7..1.3).contains(&r))),
-            "{at_truth:?}"
-        );
-        assert!(at_truth.sd.iter().all(|s| *s < 0.5), "{:?}", at_truth.sd);
-        assert_eq!(at_truth.drr_count, 15 * 2);
-        let mut wrong = truth;
-        wrong[0] += 12.0;
-        wrong[4] += 6.0;
-        let off = assess_at(&setup, &views, wrong);
-        assert_ne!(off.verdict, Verdict::Ok, "{off:?}");
-    }
-
-    #[test]
-    fn noise_free_targets_do_not_make_a_converged_result_doubtful() {
-        // Without noise the standard deviations are tiny, so a result one stop tolerance off
-        // the truth (what a converged registration returns) is many of them away; the
-        // agreement test must not call that a disagreement, while a clearly wrong pose is
-        // still flagged.
-        let truth = [3.0, -2.0, 4.0, 2.0, -1.0, 1.5];
-        let setup = TwoViewSetup::new(64, 3.0, 64, 4.0).unwrap();
-        let pose = Pose::new(truth, setup.volume.grid.centre_in_ct());
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
-        let views = setup.views_at(&pose, 0.0, &mut rng);
-        let mut near = truth;
-        near[0] += 0.1;
-        near[4] += 0.06;
-        let c = assess_at(&setup, &views, near);
-        let chi = c
-            .view_step_sd
-            .iter()
-            .flatten()
-            .fold(0.0f64, |a, &b| a.max(b));
-        assert!(
-            chi > ConfidenceThresholds::default().disagreement_sd,
-            "{c:?}"
-        );
-        assert_eq!(c.verdict, Verdict::Ok, "{:?}", c.reasons);
-        let mut wrong = truth;
-        wrong[0] += 4.0;
-        wrong[4] += 2.0;
-        assert_ne!(assess_at(&setup, &views, wrong).verdict, Verdict::Ok);
-    }
-
-    #[test]
-    fn a_view_the_ct_misses_is_a_failure_and_the_record_reads_back() {
-        let truth = [0.0; 6];
-        let (setup, views, _) = setup(truth);
-        let mut away = truth;
-        away[0] = 900.0;
-        let c = assess_at(&setup, &views, away);
-        assert_eq!(c.verdict, Verdict::Failed, "{c:?}");
-        assert!(c.residual_to_noise.iter().any(Option::is_none));
-        assert!(
-            c.reasons.iter().any(|r| r.contains("blank")),
-            "{:?}",
-            c.reasons
-        );
-        let json = serde_json::to_string(&c).unwrap();
-        let back: Confidence = serde_json::from_str(&json).unwrap();
-        assert_eq!(back.verdict, c.verdict);
-        assert_eq!(back.residual_to_noise, c.residual_to_noise);
-    }
-
-    #[test]
-    fn one_view_leaves_the_depth_along_its_beam_worst_constrained() {
-        let truth = [0.0; 6];
-        let (setup, views, _) = setup(truth);
-        // The AP view alone: its beam runs along the world y axis.
-        let c = assess_at(&setup, &views[..1], truth);
-        let along_y = c.worst_direction[1].abs();
-        assert!(along_y > 0.95, "{c:?}");
-        assert!(c.worst_sd_mm > 5.0 * c.sd[0].max(c.sd[2]), "{c:?}");
-        assert!(c.sd[1] > 3.0 * c.sd[0], "{:?}", c.sd);
     }
 }

@@ -18,7 +18,7 @@
 //!
 //! // A small phantom (32^3 voxels of 6 mm) and an AP view of it.
 //! let volume = head_phantom(&PhantomOptions { seed: 1, dims: [32; 3], voxel_mm: 6.0 })?;
-//! let camera = CArm::new(850.0, 1020.0, 32, 32, 8.0).camera()?;
+//! let camera = CArm::reference(32, 32, 8.0).camera()?;
 //! let pose = Pose::new([0.0; 6], volume.grid.centre_in_ct());
 //! let renderer = RayMarcher::new(&volume, None)?;
 //! let drr = render(&renderer, &camera, &pose.world_from_ct(), DrrValue::LineIntegral);
@@ -46,7 +46,10 @@ pub mod volume;
 pub mod xray_mask;
 
 pub use error::{Error, Result};
-pub use geometry::{CArm, Camera, PatientOrientation, Placement, Pose, PoseParams, Positioner};
+pub use geometry::{
+    CArm, Camera, PatientOrientation, Placement, Pose, PoseParams, Positioner, REFERENCE_SDD_MM,
+    REFERENCE_SID_MM,
+};
 pub use grid::Grid3;
 pub use limits::{Limits, DEFAULT_LIMITS};
 pub use metric::MetricChoice;

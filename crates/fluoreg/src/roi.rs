@@ -135,7 +135,7 @@ mod tests {
             assert_eq!(boxed.data[n], if inside { volume.data[n] } else { 0.0 });
         }
         // The DRR through the box's projection keeps the centre and loses the skull's edge.
-        let cam = CArm::new(850.0, 1020.0, 40, 40, 6.0).camera().unwrap();
+        let cam = CArm::reference(40, 40, 6.0).camera().unwrap();
         let pose = Pose::new([0.0; 6], c).world_from_ct();
         let full = render(
             &RayMarcher::new(&volume, None).unwrap(),

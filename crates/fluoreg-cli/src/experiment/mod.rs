@@ -93,10 +93,10 @@ pub struct ExperimentArgs {
     #[arg(long, default_value_t = 2.0)]
     pub pixel_mm: f64,
     /// Source to isocentre, mm.
-    #[arg(long, default_value_t = 850.0)]
+    #[arg(long, default_value_t = fluoreg::REFERENCE_SID_MM)]
     pub sid_mm: f64,
     /// Source to detector, mm.
-    #[arg(long, default_value_t = 1020.0)]
+    #[arg(long, default_value_t = fluoreg::REFERENCE_SDD_MM)]
     pub sdd_mm: f64,
     /// Targets: drr (DRRs with --noise uniform noise, the paper's) or realistic (radiographs
     /// from `fluoreg simulate`'s simulator with the --kvp ... --xray-output settings, masked

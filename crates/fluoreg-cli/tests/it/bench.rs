@@ -4,15 +4,32 @@ use std::process::Command;
 
 use crate::common::{fluoreg, stderr};
 
+/// Without `--volume` and `FLUOREG_DATA` the bench times the built-in phantom, and says so;
+/// a file that is not a volume is named in the error.
 #[test]
-fn bench_drr_without_a_volume_says_what_is_missing() {
+fn bench_drr_without_data_times_the_phantom_and_names_a_bad_volume() {
     let o = Command::new(env!("CARGO_BIN_EXE_fluoreg"))
-        .args(["bench", "drr"])
+        .args([
+            "bench",
+            "drr",
+            "--detector",
+            "32",
+            "--repeats",
+            "1",
+            "--threads",
+            "1",
+            "--defaults",
+        ])
         .env_remove("FLUOREG_DATA")
         .output()
         .unwrap();
-    assert_eq!(o.status.code(), Some(1));
-    assert!(stderr(&o).contains("FLUOREG_DATA"), "{}", stderr(&o));
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("the built-in phantom (256 x 256 x 256"),
+        "{out}"
+    );
+    assert!(out.contains("trilinear") && out.contains("siddon"), "{out}");
     let dir = tempfile::tempdir().unwrap();
     let bogus = dir.path().join("not-a-ct.nii");
     std::fs::write(&bogus, b"hello").unwrap();

@@ -126,6 +126,61 @@ pub struct GeometryOverrides {
     pub patient_orientation: Option<PatientOrientation>,
 }
 
+/// The header's shutters and collimator outlines; what cannot be read goes to `problems`.
+fn shutters_and_collimator(
+    obj: &InMemDicomObject,
+    problems: &mut Vec<String>,
+) -> (Vec<Shutter>, Vec<Shutter>) {
+    let shutters = outlines(
+        obj,
+        tags::SHUTTER_SHAPE,
+        [
+            tags::SHUTTER_LEFT_VERTICAL_EDGE,
+            tags::SHUTTER_RIGHT_VERTICAL_EDGE,
+            tags::SHUTTER_UPPER_HORIZONTAL_EDGE,
+            tags::SHUTTER_LOWER_HORIZONTAL_EDGE,
+        ],
+        [
+            tags::CENTER_OF_CIRCULAR_SHUTTER,
+            tags::RADIUS_OF_CIRCULAR_SHUTTER,
+        ],
+        tags::VERTICES_OF_THE_POLYGONAL_SHUTTER,
+        "ShutterShape (0018,1600)",
+        problems,
+    );
+    let collimator = outlines(
+        obj,
+        tags::COLLIMATOR_SHAPE,
+        [
+            tags::COLLIMATOR_LEFT_VERTICAL_EDGE,
+            tags::COLLIMATOR_RIGHT_VERTICAL_EDGE,
+            tags::COLLIMATOR_UPPER_HORIZONTAL_EDGE,
+            tags::COLLIMATOR_LOWER_HORIZONTAL_EDGE,
+        ],
+        [
+            tags::CENTER_OF_CIRCULAR_COLLIMATOR,
+            tags::RADIUS_OF_CIRCULAR_COLLIMATOR,
+        ],
+        tags::VERTICES_OF_THE_POLYGONAL_COLLIMATOR,
+        "CollimatorShape (0018,1700)",
+        problems,
+    );
+    (shutters, collimator)
+}
+
+/// PatientOrientation (0020,0020): two values ROW\\COLUMN, each checked.
+fn patient_orientation(obj: &InMemDicomObject) -> Found<PatientOrientation> {
+    match text(obj, tags::PATIENT_ORIENTATION).filter(|s| !s.is_empty()) {
+        None => Found::Missing,
+        Some(s) => match s.split_once('\\') {
+            Some((r, c)) => PatientOrientation::new(r, c)
+                .map(Found::Value)
+                .unwrap_or_else(|e| Found::Implausible(format!("{s:?}: {e}"))),
+            None => Found::Implausible(format!("{s:?}, expected two values ROW\\COLUMN")),
+        },
+    }
+}
+
 /// Read the geometry and shutter attributes of a DICOM X-ray. Errors only for a file that is
 /// not a readable DICOM image; every attribute's absence or implausibility is in the result.
 pub fn read_xray_header(path: &Path) -> Result<XrayHeader, IoError> {
@@ -144,49 +199,8 @@ pub fn read_xray_header(path: &Path) -> Result<XrayHeader, IoError> {
         .max(1);
     let distance = |tag| number_in(obj, tag, 10.0..=10_000.0, "mm");
     let mut problems = Vec::new();
-    let shutters = outlines(
-        obj,
-        tags::SHUTTER_SHAPE,
-        [
-            tags::SHUTTER_LEFT_VERTICAL_EDGE,
-            tags::SHUTTER_RIGHT_VERTICAL_EDGE,
-            tags::SHUTTER_UPPER_HORIZONTAL_EDGE,
-            tags::SHUTTER_LOWER_HORIZONTAL_EDGE,
-        ],
-        [
-            tags::CENTER_OF_CIRCULAR_SHUTTER,
-            tags::RADIUS_OF_CIRCULAR_SHUTTER,
-        ],
-        tags::VERTICES_OF_THE_POLYGONAL_SHUTTER,
-        "ShutterShape (0018,1600)",
-        &mut problems,
-    );
-    let collimator = outlines(
-        obj,
-        tags::COLLIMATOR_SHAPE,
-        [
-            tags::COLLIMATOR_LEFT_VERTICAL_EDGE,
-            tags::COLLIMATOR_RIGHT_VERTICAL_EDGE,
-            tags::COLLIMATOR_UPPER_HORIZONTAL_EDGE,
-            tags::COLLIMATOR_LOWER_HORIZONTAL_EDGE,
-        ],
-        [
-            tags::CENTER_OF_CIRCULAR_COLLIMATOR,
-            tags::RADIUS_OF_CIRCULAR_COLLIMATOR,
-        ],
-        tags::VERTICES_OF_THE_POLYGONAL_COLLIMATOR,
-        "CollimatorShape (0018,1700)",
-        &mut problems,
-    );
-    let orientation = match text(obj, tags::PATIENT_ORIENTATION).filter(|s| !s.is_empty()) {
-        None => Found::Missing,
-        Some(s) => match s.split_once('\\') {
-            Some((r, c)) => PatientOrientation::new(r, c)
-                .map(Found::Value)
-                .unwrap_or_else(|e| Found::Implausible(format!("{s:?}: {e}"))),
-            None => Found::Implausible(format!("{s:?}, expected two values ROW\\COLUMN")),
-        },
-    };
+    let (shutters, collimator) = shutters_and_collimator(obj, &mut problems);
+    let orientation = patient_orientation(obj);
     let present = |tag| obj.element_opt(tag).ok().flatten().is_some();
     Ok(XrayHeader {
         path: path.to_path_buf(),

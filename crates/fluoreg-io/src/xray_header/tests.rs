@@ -144,8 +144,8 @@ fn frame_angles_follow_the_increments_and_the_per_frame_groups() {
     ));
 }
 
-#[test]
-fn missing_geometry_is_named_tag_by_tag_and_overrides_fill_it() {
+/// The header of a DX file of detector counts written by `write_xray_dicom` (AP, no shutter).
+fn counts_header() -> XrayHeader {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("x.dcm");
     write_xray_dicom(
@@ -157,12 +157,12 @@ fn missing_geometry_is_named_tag_by_tag_and_overrides_fill_it() {
         fluoreg::register::IntensityModel::Raw,
     )
     .unwrap();
-    // Counts are written as LIN, +1: read back as raw.
-    assert_eq!(
-        read_xray_header(&path).unwrap().intensity_model().0,
-        fluoreg::register::IntensityModel::Raw
-    );
-    let mut header = read_xray_header(&path).unwrap();
+    read_xray_header(&path).unwrap()
+}
+
+#[test]
+fn missing_geometry_is_named_tag_by_tag_and_overrides_fill_it() {
+    let mut header = counts_header();
     header.source_to_patient_mm = Found::Missing;
     header.magnification = Found::Missing;
     header.primary_deg = Found::Implausible("NaN".into());
@@ -215,6 +215,16 @@ fn missing_geometry_is_named_tag_by_tag_and_overrides_fill_it() {
     assert!(
         notes.iter().any(|n| n.contains("ViewPosition AP")),
         "{notes:?}"
+    );
+}
+
+#[test]
+fn the_intensity_model_is_read_from_the_pixel_intensity_relationship() {
+    let mut header = counts_header();
+    // Counts are written as LIN, +1: read back as raw.
+    assert_eq!(
+        header.intensity_model().0,
+        fluoreg::register::IntensityModel::Raw
     );
     // The intensity model from PixelIntensityRelationship, its sign and MONOCHROME1.
     use fluoreg::register::IntensityModel as M;

@@ -64,7 +64,7 @@ mod real_data {
         let hu = fluoreg_io::read_nifti(&dir.join("chest_ct.nii.gz")).unwrap();
         let mu = HuToMu::plastimatch().apply(&hu);
         drop(hu);
-        // PEERS.md's reference geometry: the grid centre on the isocentre, source 850 mm anterior,
+        // The reference geometry (docs/reference-geometry.md): the grid centre on the isocentre, source 850 mm anterior,
         // detector 1020 mm from it, row 0 superior, column 0 patient right.
         let centre = mu.grid.centre_in_ct();
         let placement = Pose::new([-centre.x, -centre.y, -centre.z, 0.0, 0.0, 0.0], centre);
@@ -74,9 +74,7 @@ mod real_data {
         ];
         let mut drrs = Vec::new();
         for (size, pixel_mm) in [(256usize, 1.5), (512, 0.75)] {
-            let camera = CArm::new(850.0, 1020.0, size, size, pixel_mm)
-                .camera()
-                .unwrap();
+            let camera = CArm::reference(size, size, pixel_mm).camera().unwrap();
             let name = format!("reference/chest_ap_{size}_plastimatch_exact.mha");
             let reference = fluoreg_io::read_mha_image(&dir.join(name)).unwrap();
             assert_eq!((reference.width, reference.height), (size, size));
@@ -94,7 +92,7 @@ mod real_data {
                     "the volume covers most of the detector"
                 );
                 // Measured 2026-12-12 (BENCHMARKS.md): trilinear 0.635 % at 256 (interpolation is
-                // not the exact path; PEERS.md expects about 0.5 %); Siddon is the reference's own
+                // not the exact path; docs/reference-geometry.md expects about 0.5 %); Siddon is the reference's own
                 // algorithm. Issue 4 asks for 1 %.
                 assert!(rel < 0.01, "{label} {size}: relative RMS {rel}");
                 if size == 256 {

@@ -211,7 +211,7 @@ mod tests {
     fn projection_error_on_a_hand_computed_case() {
         // AP reference view, magnification 1.2 at the isocentre, 1.5 mm pixels: a 10 mm shift
         // along x of a point at the isocentre moves its projection 8 pixels.
-        let cam = CArm::new(850.0, 1020.0, 64, 64, 1.5).camera().unwrap();
+        let cam = CArm::reference(64, 64, 1.5).camera().unwrap();
         let a = Isometry3::identity();
         let b = Isometry3::translation(10.0, 0.0, 0.0);
         let pe = mean_projection_error(&cam, &a, &b, &[Point3::origin()]);

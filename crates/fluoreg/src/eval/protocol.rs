@@ -5,7 +5,7 @@ use rand::Rng;
 
 use crate::error::Result;
 use crate::eval::{random_offset, simulate_views};
-use crate::geometry::{CArm, Camera, Pose};
+use crate::geometry::{CArm, Camera, Pose, REFERENCE_SDD_MM, REFERENCE_SID_MM};
 use crate::phantom::{head_phantom, PhantomOptions};
 use crate::register::View;
 use crate::render::{DrrValue, RayMarcher};
@@ -13,7 +13,7 @@ use crate::simulate::{XraySettings, XraySimulator};
 use crate::volume::Volume;
 use crate::xray_mask::find_exclusions;
 
-/// A phantom and a pair of orthogonal views (AP and lateral, the PEERS reference C-arm).
+/// A phantom and a pair of orthogonal views (AP and lateral, the reference C-arm, `CArm::reference`).
 pub struct TwoViewSetup {
     /// The volume (mu, 1/mm), centred on the CT origin.
     pub volume: Volume<f32>,
@@ -46,7 +46,13 @@ impl TwoViewSetup {
             dims: [dims; 3],
             voxel_mm,
         })?;
-        Self::from_volume(volume, 850.0, 1020.0, detector_px, pixel_mm)
+        Self::from_volume(
+            volume,
+            REFERENCE_SID_MM,
+            REFERENCE_SDD_MM,
+            detector_px,
+            pixel_mm,
+        )
     }
 
     /// Any volume (mu, 1/mm) and an AP + lateral pair of C-arm views with the source

@@ -81,7 +81,7 @@ mod tests {
         assert_eq!(points.len(), 21 * 21 * 21);
         let c = grid.centre_in_ct();
         let truth = Pose::new([0.0; 6], c);
-        let camera = CArm::new(850.0, 1020.0, 64, 64, 4.0).camera().unwrap();
+        let camera = CArm::reference(64, 64, 4.0).camera().unwrap();
         let same = score(&truth, &truth, [&camera], &points);
         assert_eq!((same.tre_mm, same.rotation_error_deg), (0.0, 0.0));
         assert_eq!(same.pe_px, vec![0.0]);

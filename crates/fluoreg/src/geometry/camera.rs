@@ -367,7 +367,7 @@ fn rq3(m: &Matrix3<f64>) -> (Matrix3<f64>, Matrix3<f64>) {
 
 /// A C-arm with its isocentre at the world origin, described as a radiographer would.
 ///
-/// At `primary_deg = secondary_deg = 0` it is the reference AP geometry of PEERS.md (world =
+/// At `primary_deg = secondary_deg = 0` it is the reference AP geometry of docs/reference-geometry.md (world =
 /// patient LPS): the source at `(0, -sid, 0)` (anterior), the detector centred at
 /// `(0, sdd - sid, 0)` with normal +y, columns along +x (towards the patient's left) and rows
 /// along -z (row 0 most superior).
@@ -398,7 +398,19 @@ pub struct CArm {
     pub secondary_deg: f64,
 }
 
+/// Source-to-isocentre distance of the reference geometry (docs/reference-geometry.md), mm.
+pub const REFERENCE_SID_MM: f64 = 850.0;
+/// Source-to-detector distance of the reference geometry (docs/reference-geometry.md), mm.
+pub const REFERENCE_SDD_MM: f64 = 1020.0;
+
 impl CArm {
+    /// The reference C-arm of docs/reference-geometry.md (source 850 mm from the isocentre,
+    /// detector 1020 mm from the source) at the AP position, with a `width` x `height` detector
+    /// of square `pixel_mm` pixels.
+    pub fn reference(width: usize, height: usize, pixel_mm: f64) -> Self {
+        Self::new(REFERENCE_SID_MM, REFERENCE_SDD_MM, width, height, pixel_mm)
+    }
+
     /// A C-arm at the AP position (both angles 0) with a centred principal point.
     pub fn new(sid_mm: f64, sdd_mm: f64, width: usize, height: usize, pixel_mm: f64) -> Self {
         Self {
@@ -486,7 +498,7 @@ mod tests {
     use super::*;
 
     fn reference_ap() -> Camera {
-        CArm::new(850.0, 1020.0, 256, 256, 1.5).camera().unwrap()
+        CArm::reference(256, 256, 1.5).camera().unwrap()
     }
 
     #[test]
@@ -532,7 +544,7 @@ mod tests {
     #[test]
     fn ap_and_lateral_views_see_a_marker_where_expected() {
         let ap = reference_ap();
-        let lat = CArm::new(850.0, 1020.0, 256, 256, 1.5)
+        let lat = CArm::reference(256, 256, 1.5)
             .with_angles(90.0, 0.0)
             .camera()
             .unwrap();
@@ -561,7 +573,7 @@ mod tests {
         let posterior = lat.project(&Point3::new(0.0, 15.0, 0.0)).unwrap();
         assert!((posterior.x - (127.5 + 15.0 * 1.2 / 1.5)).abs() < 1e-9);
         // Secondary angle: the source moves towards the head.
-        let cra = CArm::new(850.0, 1020.0, 64, 64, 1.0)
+        let cra = CArm::reference(64, 64, 1.0)
             .with_angles(0.0, 30.0)
             .camera()
             .unwrap();

@@ -8,7 +8,7 @@ pub mod pose;
 pub mod positioner;
 pub mod ray;
 
-pub use camera::{CArm, Camera};
+pub use camera::{CArm, Camera, REFERENCE_SDD_MM, REFERENCE_SID_MM};
 pub use placement::{centred_on_origin, Placement};
 pub use pose::{angles_deg_from_rotation, rotation_from_angles_deg, Pose, PoseParams};
 pub use positioner::{PatientOrientation, Positioner};

@@ -6,6 +6,7 @@
 //! (Zikic et al. 2010, eq. 1, with optional view weights), starting where the previous level
 //! ended.
 
+mod assessment;
 mod intensity;
 mod levels;
 mod objective;
@@ -22,12 +23,14 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::confidence::{assess, Confidence, ConfidenceThresholds};
+use assessment::{render_evidence, AssessedView};
+
+use crate::confidence::{assess, Confidence, ConfidenceThresholds, Evidence};
 use crate::error::{Error, Result};
 use crate::geometry::{Camera, Pose, PoseParams};
 use crate::metric::{Mask, Metric};
 use crate::optim::{IterationRecord, LevelOptimizer, LevelPlan, Objective, Termination};
-use crate::render::{RayMarcher, Renderer, RendererChoice, Siddon};
+use crate::render::Renderer;
 use crate::volume::{Image2, Volume};
 
 /// One X-ray view: its calibrated camera, the target image (same size as the detector), an
@@ -197,7 +200,7 @@ pub fn register(
         .min()
         .unwrap_or(0);
     let depth = options.pyramid_depth(smallest_side);
-    let drr_like: Vec<bool> = views
+    let line_integral: Vec<bool> = views
         .iter()
         .map(|v| v.intensity == IntensityModel::LineIntegral)
         .collect();
@@ -207,16 +210,7 @@ pub fn register(
     let levels = build_levels(volume, &targets, options, depth)?;
     let metric = options.metric.build();
     let mut optimizer = options.level_optimizer();
-    let mut run = Run {
-        params: initial.params.to_vec(),
-        history: Vec::new(),
-        levels: Vec::new(),
-        evaluations: 0,
-        drrs: 0,
-        final_cost: f64::NAN,
-        confidence: None,
-        guard: GuardCounts::default(),
-    };
+    let mut run = Run::from(initial);
     for level in &levels {
         progress(Progress::Level {
             level: level.index,
@@ -229,65 +223,15 @@ pub fn register(
             metric: metric.as_ref(),
             centre_in_ct: initial.centre_in_ct,
             start: &initial.params,
-            drr_like: &drr_like,
+            line_integral: &line_integral,
             options,
         };
-        match options.renderer {
-            RendererChoice::Trilinear => {
-                let renderer = RayMarcher::new(&level.volume, Some(level.step_fraction))?;
-                run.level(&context, renderer, optimizer.as_mut(), progress)?;
-            }
-            RendererChoice::Siddon => {
-                let renderer = Siddon::new(&level.volume)?;
-                run.level(&context, renderer, optimizer.as_mut(), progress)?;
-            }
-        }
+        let renderer = options
+            .renderer
+            .build(&level.volume, Some(level.step_fraction))?;
+        run.level(&context, renderer, optimizer.as_mut(), progress)?;
     }
-    let params: PoseParams = run
-        .params
-        .as_slice()
-        .try_into()
-        .expect("six pose parameters");
-    // A cost that overflowed (images of values near f32's range under `ssd`, a volume whose
-    // line integrals overflow) is an error, never a result.
-    if !run.final_cost.is_finite() || params.iter().any(|p| !p.is_finite()) {
-        return Err(Error::invalid(
-            "cost",
-            format!(
-                "a finite cost and pose ({}): the images' or the volume's values are too large \
-                 for it; rescale them",
-                metric.name()
-            ),
-            run.final_cost,
-        ));
-    }
-    let search = SearchReport {
-        poses_outside_bound: run.guard.outside_bound,
-        drrs_without_ct: run.guard.without_ct,
-        at_bound: params
-            .iter()
-            .zip(&initial.params)
-            .zip(&options.search_bound)
-            .any(|((p, s), b)| (p - s).abs() >= 0.98 * b),
-    };
-    let mut confidence = run.confidence.expect("the finest level ran");
-    if search.at_bound {
-        confidence.verdict = crate::confidence::Verdict::Failed;
-        confidence.reasons.push(
-            "the search stopped at its bound (search_bound), not at a minimum of the cost".into(),
-        );
-    }
-    Ok(RegistrationResult {
-        pose: Pose::new(params, initial.centre_in_ct),
-        final_cost: run.final_cost,
-        cost_evaluations: run.evaluations,
-        drr_count: run.drrs,
-        wall_s: started.elapsed().as_secs_f64() - confidence.wall_s,
-        history: run.history,
-        levels: run.levels,
-        confidence,
-        search,
-    })
+    run.finish(initial, options, &metric.name(), started)
 }
 
 /// Every check [`register`] makes of its inputs before it renders anything, for callers that
@@ -324,7 +268,7 @@ struct LevelContext<'a> {
     /// Per view, whether its target was given as line integrals (a DRR-like image, on which
     /// the confidence's linear-model tests apply; `raw` and `processed` images are real
     /// radiographs, which no DRR explains up to noise).
-    drr_like: &'a [bool],
+    line_integral: &'a [bool],
     options: &'a RegistrationOptions,
 }
 
@@ -336,8 +280,69 @@ struct Run {
     evaluations: usize,
     drrs: usize,
     final_cost: f64,
-    confidence: Option<Confidence>,
+    /// What the finest level rendered for the confidence assessment.
+    evidence: Option<Evidence>,
     guard: GuardCounts,
+}
+
+impl From<&Pose> for Run {
+    /// A run about to start at `initial`.
+    fn from(initial: &Pose) -> Self {
+        Self {
+            params: initial.params.to_vec(),
+            history: Vec::new(),
+            levels: Vec::new(),
+            evaluations: 0,
+            drrs: 0,
+            final_cost: f64::NAN,
+            evidence: None,
+            guard: GuardCounts::default(),
+        }
+    }
+}
+
+/// The pixels each view traces and scores at one level: a sample of them
+/// (`sample_rays`), or with masks each mask (and the support the measure reads around it);
+/// `None`: every pixel of every view.
+fn level_samples(context: &LevelContext<'_>) -> Option<Vec<PixelSample>> {
+    let views = &context.level.views;
+    let metric = &context.options.metric;
+    if let Some(rays) = context.options.sample_rays {
+        return Some(PixelSample::for_views(views, rays, metric));
+    }
+    if views.iter().all(|v| v.mask.is_none()) {
+        return None;
+    }
+    let support = support_radius(metric);
+    Some(
+        views
+            .iter()
+            .map(|v| match &v.mask {
+                Some(mask) => PixelSample::within_mask(mask, support),
+                None => {
+                    let (w, h) = (v.camera.width(), v.camera.height());
+                    PixelSample::stratified(w, h, w * h, support, None)
+                }
+            })
+            .collect(),
+    )
+}
+
+/// The guarded objective of one level over its views (or their samples).
+fn level_objective<R: Renderer>(
+    context: &LevelContext<'_>,
+    renderer: R,
+    samples: Option<&[PixelSample]>,
+) -> Result<RegistrationObjective<R>> {
+    let (views, metric) = (&context.level.views, context.metric);
+    let (centre, value) = (context.centre_in_ct, context.options.drr_value);
+    let objective = match samples {
+        None => RegistrationObjective::new(renderer, views, metric, centre, value)?,
+        Some(samples) => {
+            RegistrationObjective::sampled(renderer, views, samples, metric, centre, value)?
+        }
+    };
+    Ok(objective.guarded(context.start, context.options.search_guard()))
 }
 
 impl Run {
@@ -351,52 +356,8 @@ impl Run {
     ) -> Result<()> {
         let level = context.level;
         let started = Instant::now();
-        let support = support_radius(&context.options.metric);
-        let samples = match context.options.sample_rays {
-            Some(rays) => Some(PixelSample::for_views(
-                &level.views,
-                rays,
-                &context.options.metric,
-            )),
-            // Masked views trace only their mask (and the support the measure reads around
-            // it); views without a mask trace every pixel.
-            None if level.views.iter().any(|v| v.mask.is_some()) => Some(
-                level
-                    .views
-                    .iter()
-                    .map(|v| match &v.mask {
-                        Some(mask) => PixelSample::within_mask(mask, support),
-                        None => {
-                            let (w, h) = (v.camera.width(), v.camera.height());
-                            PixelSample::stratified(w, h, w * h, support, None)
-                        }
-                    })
-                    .collect(),
-            ),
-            None => None,
-        };
-        let used: Vec<Option<Mask>> = match &samples {
-            Some(samples) => samples.iter().map(|s| Some(s.mask.clone())).collect(),
-            None => level.views.iter().map(|v| v.mask.clone()).collect(),
-        };
-        let objective = match samples {
-            None => RegistrationObjective::new(
-                renderer,
-                &level.views,
-                context.metric,
-                context.centre_in_ct,
-                context.options.drr_value,
-            )?,
-            Some(samples) => RegistrationObjective::sampled(
-                renderer,
-                &level.views,
-                &samples,
-                context.metric,
-                context.centre_in_ct,
-                context.options.drr_value,
-            )?,
-        };
-        let objective = objective.guarded(context.start, context.options.search_guard());
+        let samples = level_samples(context);
+        let objective = level_objective(context, renderer, samples.as_deref())?;
         let plan = LevelPlan {
             index: level.index,
             stop: &level.stop,
@@ -426,17 +387,7 @@ impl Run {
         let level_drrs = objective.drr_count();
         let level_wall_s = started.elapsed().as_secs_f64();
         if level.index == 0 {
-            let targets: Vec<Image2<f32>> = level.views.iter().map(|v| v.image.clone()).collect();
-            let step: [f64; 6] = std::array::from_fn(|i| 10.0 * context.options.tolerance[i]);
-            self.confidence = Some(assess(
-                &objective,
-                &targets,
-                context.drr_like,
-                &used,
-                &self.params,
-                &step,
-                &ConfidenceThresholds::default(),
-            ));
+            self.evidence = Some(self.render_evidence(context, &objective, samples.as_deref()));
         }
         self.levels.push(LevelSummary {
             level: level.index,
@@ -448,6 +399,84 @@ impl Run {
             wall_s: level_wall_s,
         });
         Ok(())
+    }
+
+    /// The finest level's evidence about the current pose, for the confidence assessment:
+    /// each view's target, the pixels its cost used (its sample or its mask) and the DRRs
+    /// about the pose, with a derivative step of 10 stop tolerances.
+    fn render_evidence<R: Renderer>(
+        &self,
+        context: &LevelContext<'_>,
+        objective: &RegistrationObjective<R>,
+        samples: Option<&[PixelSample]>,
+    ) -> Evidence {
+        let views: Vec<AssessedView> = context
+            .level
+            .views
+            .iter()
+            .enumerate()
+            .map(|(k, v)| AssessedView {
+                target: &v.image,
+                used: match samples {
+                    Some(samples) => Some(&samples[k].mask),
+                    None => v.mask.as_ref(),
+                },
+                line_integral: context.line_integral[k],
+            })
+            .collect();
+        let step: [f64; 6] = std::array::from_fn(|i| 10.0 * context.options.tolerance[i]);
+        render_evidence(objective, &views, &self.params, step)
+    }
+
+    /// The result once every level has run: a finite cost and pose (else an error), what the
+    /// search guard did, and the confidence assessment of the finest level's evidence.
+    fn finish(
+        self,
+        initial: &Pose,
+        options: &RegistrationOptions,
+        metric_name: &str,
+        started: Instant,
+    ) -> Result<RegistrationResult> {
+        let params: PoseParams = self
+            .params
+            .as_slice()
+            .try_into()
+            .expect("six pose parameters");
+        // A cost that overflowed (images of values near f32's range under `ssd`, a volume
+        // whose line integrals overflow) is an error, never a result.
+        if !self.final_cost.is_finite() || params.iter().any(|p| !p.is_finite()) {
+            return Err(Error::invalid(
+                "cost",
+                format!(
+                    "a finite cost and pose ({metric_name}): the images' or the volume's values \
+                     are too large for it; rescale them"
+                ),
+                self.final_cost,
+            ));
+        }
+        let search = SearchReport {
+            poses_outside_bound: self.guard.outside_bound,
+            drrs_without_ct: self.guard.without_ct,
+            at_bound: params
+                .iter()
+                .zip(&initial.params)
+                .zip(&options.search_bound)
+                .any(|((p, s), b)| (p - s).abs() >= 0.98 * b),
+        };
+        let mut evidence = self.evidence.expect("the finest level ran");
+        evidence.at_bound = search.at_bound;
+        let confidence = assess(&evidence, &ConfidenceThresholds::default());
+        Ok(RegistrationResult {
+            pose: Pose::new(params, initial.centre_in_ct),
+            final_cost: self.final_cost,
+            cost_evaluations: self.evaluations,
+            drr_count: self.drrs,
+            wall_s: started.elapsed().as_secs_f64() - confidence.wall_s,
+            history: self.history,
+            levels: self.levels,
+            confidence,
+            search,
+        })
     }
 }
 
@@ -602,6 +631,7 @@ fn check_start_in_view(volume: &Volume<f32>, views: &[View], start: &Pose) -> Re
 mod tests {
     use super::*;
     use crate::eval::protocol::TwoViewSetup;
+    use crate::render::{DrrValue, RayMarcher, RendererChoice, Siddon};
     use rand::SeedableRng;
 
     /// A 32^3 phantom and noiseless AP and lateral targets at a known pose.
@@ -643,23 +673,40 @@ mod tests {
         assert_eq!((combined.evaluations(), combined.drr_count()), (1, 2));
     }
 
-    #[test]
-    fn a_sample_of_every_pixel_is_exactly_the_full_cost_for_every_measure() {
-        let (volume, views) = small_case();
-        let centre = volume.grid.centre_in_ct();
-        let points = vec![
+    /// Three poses of [`small_case`]: the identity, a small offset, and the truth (last).
+    fn sample_points() -> Vec<Vec<f64>> {
+        vec![
             vec![0.0; 6],
             vec![1.0, 0.5, -1.0, 2.0, 0.0, 1.0],
             vec![3.0, -2.0, 1.0, 0.0, 0.0, 0.0],
-        ];
+        ]
+    }
+
+    /// The objective of `views` under `choice`, on every pixel or on `samples`.
+    fn objective_on(
+        volume: &Volume<f32>,
+        views: &[View],
+        choice: &crate::metric::MetricChoice,
+        samples: Option<&[PixelSample]>,
+    ) -> RegistrationObjective<RayMarcher> {
+        let metric = choice.build();
+        let renderer = RayMarcher::new(volume, None).unwrap();
+        let (centre, value) = (volume.grid.centre_in_ct(), DrrValue::LineIntegral);
+        match samples {
+            None => RegistrationObjective::new(renderer, views, metric.as_ref(), centre, value),
+            Some(s) => {
+                RegistrationObjective::sampled(renderer, views, s, metric.as_ref(), centre, value)
+            }
+        }
+        .unwrap()
+    }
+
+    #[test]
+    fn a_sample_of_every_pixel_is_exactly_the_full_cost_for_every_measure() {
+        let (volume, views) = small_case();
+        let points = sample_points();
         for choice in crate::metric::MetricChoice::all_defaults() {
-            let metric = choice.build();
             let support = support_radius(&choice);
-            let renderer = || RayMarcher::new(&volume, None).unwrap();
-            let value = crate::render::DrrValue::LineIntegral;
-            let full =
-                RegistrationObjective::new(renderer(), &views, metric.as_ref(), centre, value)
-                    .unwrap();
             let every_pixel: Vec<PixelSample> = views
                 .iter()
                 .map(|v| {
@@ -667,64 +714,57 @@ mod tests {
                     PixelSample::stratified(w, h, w * h, support, None)
                 })
                 .collect();
-            let sampled = RegistrationObjective::sampled(
-                renderer(),
-                &views,
-                &every_pixel,
-                metric.as_ref(),
-                centre,
-                value,
-            )
-            .unwrap();
             assert_eq!(
-                full.cost_batch(&points),
-                sampled.cost_batch(&points),
+                objective_on(&volume, &views, &choice, None).cost_batch(&points),
+                objective_on(&volume, &views, &choice, Some(&every_pixel)).cost_batch(&points),
                 "{choice}"
             );
-            // A mask traced alone (with the support around it) costs exactly what the full
-            // DRR under that mask costs, and traces fewer rays.
-            let masked_views: Vec<View> = views
-                .iter()
-                .map(|v| {
-                    let (w, h) = (v.camera.width(), v.camera.height());
-                    let data = (0..w * h)
-                        .map(|n| (n % w) * 3 > w && n / w < h - 5)
-                        .collect();
-                    v.clone().with_mask(Image2 {
-                        width: w,
-                        height: h,
-                        data,
-                    })
+        }
+    }
+
+    #[test]
+    fn a_mask_traced_alone_costs_exactly_the_full_drr_under_it_for_every_measure() {
+        let (volume, views) = small_case();
+        let points = sample_points();
+        let masked_views: Vec<View> = views
+            .iter()
+            .map(|v| {
+                let (w, h) = (v.camera.width(), v.camera.height());
+                let data = (0..w * h)
+                    .map(|n| (n % w) * 3 > w && n / w < h - 5)
+                    .collect();
+                v.clone().with_mask(Image2 {
+                    width: w,
+                    height: h,
+                    data,
                 })
-                .collect();
+            })
+            .collect();
+        for choice in crate::metric::MetricChoice::all_defaults() {
+            // Traced with the support the measure reads around the mask: fewer rays.
+            let support = support_radius(&choice);
             let within: Vec<PixelSample> = masked_views
                 .iter()
                 .map(|v| PixelSample::within_mask(v.mask.as_ref().unwrap(), support))
                 .collect();
             assert!(within.iter().all(|s| s.rendered() < s.mask.data.len()));
-            let masked_full = RegistrationObjective::new(
-                renderer(),
-                &masked_views,
-                metric.as_ref(),
-                centre,
-                value,
-            )
-            .unwrap();
-            let masked_traced = RegistrationObjective::sampled(
-                renderer(),
-                &masked_views,
-                &within,
-                metric.as_ref(),
-                centre,
-                value,
-            )
-            .unwrap();
             assert_eq!(
-                masked_full.cost_batch(&points),
-                masked_traced.cost_batch(&points),
+                objective_on(&volume, &masked_views, &choice, None).cost_batch(&points),
+                objective_on(&volume, &masked_views, &choice, Some(&within)).cost_batch(&points),
                 "{choice} masked"
             );
-            // A real sample renders fewer rays and still ranks the truth first.
+        }
+    }
+
+    #[test]
+    fn a_real_sample_renders_fewer_rays_and_still_ranks_the_truth_first() {
+        let (volume, views) = small_case();
+        let points = sample_points();
+        for choice in crate::metric::MetricChoice::all_defaults() {
+            let support = support_radius(&choice);
+            if support != 0 {
+                continue;
+            }
             let few: Vec<PixelSample> = views
                 .iter()
                 .map(|v| {
@@ -732,25 +772,14 @@ mod tests {
                     PixelSample::stratified(w, h, 256, support, None)
                 })
                 .collect();
-            if support == 0 {
-                assert!(few
-                    .iter()
-                    .all(|s| s.rendered() == s.picks && s.picks < 32 * 32 / 3));
-                let sparse = RegistrationObjective::sampled(
-                    renderer(),
-                    &views,
-                    &few,
-                    metric.as_ref(),
-                    centre,
-                    value,
-                )
-                .unwrap();
-                let costs = sparse.cost_batch(&points);
-                assert!(
-                    costs[2] < costs[0] && costs[2] < costs[1],
-                    "{choice}: {costs:?}"
-                );
-            }
+            assert!(few
+                .iter()
+                .all(|s| s.rendered() == s.picks && s.picks < 32 * 32 / 3));
+            let costs = objective_on(&volume, &views, &choice, Some(&few)).cost_batch(&points);
+            assert!(
+                costs[2] < costs[0] && costs[2] < costs[1],
+                "{choice}: {costs:?}"
+            );
         }
     }
 

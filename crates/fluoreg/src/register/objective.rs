@@ -11,7 +11,7 @@ use crate::geometry::Camera;
 use crate::geometry::{Pose, PoseParams};
 use crate::metric::{Metric, PreparedMetric};
 use crate::optim::Objective;
-use crate::render::{render_batch_into, render_spans_into, DrrValue, Renderer};
+use crate::render::{render_batch_into, render_spans_into, DrrValue, Renderer, RowSpan};
 
 /// The registration cost at one resolution:
 /// `C(p) = sum_k w_k cost_k(DRR_k(p), J_k) / sum_k w_k`, the weighted mean over views of the
@@ -27,16 +27,24 @@ use crate::render::{render_batch_into, render_spans_into, DrrValue, Renderer};
 /// on too few of its used pixels costs that view's worst value.
 pub struct RegistrationObjective<R: Renderer> {
     renderer: R,
-    views: Vec<(Camera, Box<dyn PreparedMetric>, f64)>,
-    /// Per view, the pixels that count (mask or sample); `None`: every pixel.
-    used: Vec<Option<Vec<bool>>>,
+    views: Vec<PreparedView>,
     guard: Option<Guard>,
-    /// Per view, the row spans to render; `None`: every pixel.
-    spans: Vec<Option<Vec<(usize, usize, usize)>>>,
     centre_in_ct: Point3<f64>,
     value: DrrValue,
     evaluations: AtomicUsize,
     drrs: AtomicUsize,
+}
+
+/// One view made ready for scoring: its camera, its target prepared by the measure, its weight
+/// in the mean, and which of its pixels are scored and rendered.
+struct PreparedView {
+    camera: Camera,
+    metric: Box<dyn PreparedMetric>,
+    weight: f64,
+    /// The pixels that count (mask or sample); `None`: every pixel.
+    used: Option<Vec<bool>>,
+    /// The row spans to render; `None`: every pixel.
+    spans: Option<Vec<RowSpan>>,
 }
 
 /// Upper bound on the pixels rendered in one batch (all poses of a chunk): 64 MiB of f32.
@@ -90,18 +98,17 @@ impl<R: Renderer> RegistrationObjective<R> {
         let prepared = views
             .iter()
             .map(|v| {
-                let prepared = metric.prepare(&v.image, v.mask.as_ref())?;
-                Ok((v.camera.clone(), prepared, v.weight))
+                Ok(PreparedView {
+                    camera: v.camera.clone(),
+                    metric: metric.prepare(&v.image, v.mask.as_ref())?,
+                    weight: v.weight,
+                    used: v.mask.as_ref().map(|m| m.data.clone()),
+                    spans: None,
+                })
             })
             .collect::<Result<Vec<_>>>()?;
-        let used = views
-            .iter()
-            .map(|v| v.mask.as_ref().map(|m| m.data.clone()))
-            .collect();
         Ok(Self {
             renderer,
-            spans: vec![None; prepared.len()],
-            used,
             guard: None,
             views: prepared,
             centre_in_ct,
@@ -136,7 +143,9 @@ impl<R: Renderer> RegistrationObjective<R> {
             .map(|(v, s)| v.clone().with_mask(s.mask.clone()))
             .collect();
         let mut objective = Self::new(renderer, &sampled_views, metric, centre_in_ct, value)?;
-        objective.spans = samples.iter().map(|s| Some(s.spans.clone())).collect();
+        for (view, sample) in objective.views.iter_mut().zip(samples) {
+            view.spans = Some(sample.spans.clone());
+        }
         Ok(objective)
     }
 
@@ -149,7 +158,7 @@ impl<R: Renderer> RegistrationObjective<R> {
         let coverage = (0..self.views.len())
             .map(|k| {
                 self.render_view(k, &poses, &mut buffer);
-                let used = |n: usize| self.used[k].as_ref().is_none_or(|u| u[n]);
+                let used = |n: usize| self.views[k].used.as_ref().is_none_or(|u| u[n]);
                 let largest = buffer
                     .iter()
                     .enumerate()
@@ -194,7 +203,7 @@ impl<R: Renderer> RegistrationObjective<R> {
     /// Used pixels of view `k`'s DRR `image` whose attenuation is above `level`.
     fn pixels_showing_ct(&self, k: usize, image: &[f32], level: f32) -> usize {
         let shows = |v: f32| self.attenuation(v) > level;
-        match &self.used[k] {
+        match &self.views[k].used {
             None => image.iter().filter(|&&v| shows(v)).count(),
             Some(used) => image
                 .iter()
@@ -207,7 +216,7 @@ impl<R: Renderer> RegistrationObjective<R> {
     /// View `k`'s cost of its DRR `image`: the measure's, or its worst when the guard finds
     /// too little of the CT in it.
     fn view_cost(&self, k: usize, image: &[f32]) -> f64 {
-        let metric = &self.views[k].1;
+        let metric = &self.views[k].metric;
         if let Some(g) = &self.guard {
             let (level, fewest) = g.coverage[k];
             if fewest > 0 && self.pixels_showing_ct(k, image, level) < fewest {
@@ -241,7 +250,7 @@ impl<R: Renderer> RegistrationObjective<R> {
 
     /// The views' cameras, in order.
     pub fn cameras(&self) -> impl Iterator<Item = &Camera> {
-        self.views.iter().map(|(camera, _, _)| camera)
+        self.views.iter().map(|v| &v.camera)
     }
 
     fn world_from_ct(&self, points: &[Vec<f64>]) -> Vec<Isometry3<f64>> {
@@ -257,9 +266,9 @@ impl<R: Renderer> RegistrationObjective<R> {
     /// Render view `k` at every pose of `poses` into `buffer` (pose after pose, each the
     /// detector's size): every pixel, or only the view's sample, the rest zero.
     fn render_view(&self, k: usize, poses: &[Isometry3<f64>], buffer: &mut Vec<f32>) {
-        let camera = &self.views[k].0;
+        let camera = &self.views[k].camera;
         let pixels = camera.width() * camera.height();
-        match &self.spans[k] {
+        match &self.views[k].spans {
             // Every pixel is written: no need to clear.
             None => {
                 buffer.resize(poses.len() * pixels, 0.0f32);
@@ -282,8 +291,8 @@ impl<R: Renderer> RegistrationObjective<R> {
         let mut drrs = Vec::with_capacity(self.views.len());
         let mut costs = Vec::with_capacity(self.views.len());
         let mut buffer = Vec::new();
-        for (k, (camera, _, _)) in self.views.iter().enumerate() {
-            let pixels = camera.width() * camera.height();
+        for (k, view) in self.views.iter().enumerate() {
+            let pixels = view.camera.width() * view.camera.height();
             self.render_view(k, &poses, &mut buffer);
             costs.push(
                 buffer
@@ -301,14 +310,14 @@ impl<R: Renderer> RegistrationObjective<R> {
 
     /// The weighted mean over views of per-view costs (`[view][pose]`), per pose.
     pub fn combine(&self, view_costs: &[Vec<f64>]) -> Vec<f64> {
-        let total_weight: f64 = self.views.iter().map(|(_, _, w)| w).sum();
+        let total_weight: f64 = self.views.iter().map(|v| v.weight).sum();
         let n = view_costs.first().map_or(0, Vec::len);
         (0..n)
             .map(|i| {
                 self.views
                     .iter()
                     .zip(view_costs)
-                    .map(|((_, _, w), c)| w * c[i])
+                    .map(|(v, c)| v.weight * c[i])
                     .sum::<f64>()
                     / total_weight
             })
@@ -322,7 +331,7 @@ impl<R: Renderer> Objective for RegistrationObjective<R> {
     }
 
     fn cost_batch(&self, points: &[Vec<f64>]) -> Vec<f64> {
-        let total_weight: f64 = self.views.iter().map(|(_, _, w)| w).sum();
+        let total_weight: f64 = self.views.iter().map(|v| v.weight).sum();
         // Poses outside the bound are charged every view's worst cost and not rendered.
         let inside: Vec<usize> = (0..points.len())
             .filter(|&i| self.within_bound(&points[i]))
@@ -330,7 +339,7 @@ impl<R: Renderer> Objective for RegistrationObjective<R> {
         let worst: f64 = self
             .views
             .iter()
-            .map(|(_, m, w)| w * m.worst())
+            .map(|v| v.weight * v.metric.worst())
             .sum::<f64>()
             / total_weight;
         if let Some(g) = &self.guard {
@@ -341,8 +350,8 @@ impl<R: Renderer> Objective for RegistrationObjective<R> {
         let poses = self.world_from_ct(&rendered);
         let mut total = vec![0.0f64; poses.len()];
         let mut buffer = Vec::new();
-        for (k, (camera, _, weight)) in self.views.iter().enumerate() {
-            let pixels = camera.width() * camera.height();
+        for (k, view) in self.views.iter().enumerate() {
+            let pixels = view.camera.width() * view.camera.height();
             let chunk = (BATCH_PIXELS / pixels).max(1);
             for (c, poses_chunk) in poses.chunks(chunk).enumerate() {
                 // Outside a sample the pixels stay zero, so that no measure ever sees a
@@ -353,7 +362,7 @@ impl<R: Renderer> Objective for RegistrationObjective<R> {
                     .map(|img| self.view_cost(k, img))
                     .collect();
                 for (t, cost) in total[c * chunk..].iter_mut().zip(costs) {
-                    *t += weight * cost;
+                    *t += view.weight * cost;
                 }
             }
         }
@@ -385,7 +394,7 @@ mod tests {
         .unwrap();
         let centre = volume.grid.centre_in_ct();
         let renderer = RayMarcher::new(&volume, None).unwrap();
-        let camera = CArm::new(850.0, 1020.0, 32, 32, 8.0).camera().unwrap();
+        let camera = CArm::reference(32, 32, 8.0).camera().unwrap();
         let target = render(
             &renderer,
             &camera,
@@ -458,7 +467,7 @@ mod tests {
         let views: Vec<View> = [0.0, 90.0]
             .iter()
             .map(|&a| {
-                let camera = CArm::new(850.0, 1020.0, 48, 48, 5.0)
+                let camera = CArm::reference(48, 48, 5.0)
                     .with_angles(a, 0.0)
                     .camera()
                     .unwrap();

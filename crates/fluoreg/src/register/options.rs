@@ -194,6 +194,19 @@ impl RegistrationOptions {
                 self.levels,
             ));
         }
+        self.validate_search()?;
+        self.validate_method()?;
+        // The MRF's settings are checked whatever the optimiser, so that a bad value is
+        // refused the same way on every command.
+        self.mrf_options().validate()?;
+        // One policy for every measure: the parser's, applied to the value itself.
+        self.metric.to_string().parse::<MetricChoice>()?;
+        Ok(())
+    }
+
+    /// The search's settings: the MRF's ranges and the stop tolerances (finite, > 0, ranges at
+    /// most a metre or half a turn) and the search bound.
+    fn validate_search(&self) -> Result<()> {
         for (name, values) in [("ranges", &self.ranges), ("tolerance", &self.tolerance)] {
             if let Some(i) = values.iter().position(|v| !(v.is_finite() && *v > 0.0)) {
                 return Err(Error::invalid(
@@ -233,6 +246,12 @@ impl RegistrationOptions {
                 ));
             }
         }
+        Ok(())
+    }
+
+    /// The method's other settings: the guard's coverage, the coarse levels' tolerance, the
+    /// marcher's slabs, pixel samples, iteration caps and CMA-ES's population.
+    fn validate_method(&self) -> Result<()> {
         if !(self.min_coverage.is_finite() && (0.0..=1.0).contains(&self.min_coverage)) {
             return Err(Error::invalid(
                 "min_coverage",
@@ -278,11 +297,6 @@ impl RegistrationOptions {
                 self.cmaes_population,
             ));
         }
-        // The MRF's settings are checked whatever the optimiser, so that a bad value is
-        // refused the same way on every command.
-        self.mrf_options().validate()?;
-        // One policy for every measure: the parser's, applied to the value itself.
-        self.metric.to_string().parse::<MetricChoice>()?;
         Ok(())
     }
 

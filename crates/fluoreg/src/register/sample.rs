@@ -15,6 +15,7 @@
 //!   window's area and a sample saves little unless it is sparser than one pick per window.
 
 use crate::metric::{Mask, MetricChoice};
+use crate::render::RowSpan;
 use crate::volume::Image2;
 
 /// The pixels a measure reads around each pixel it scores (Chebyshev radius).
@@ -42,9 +43,9 @@ pub struct PixelSample {
     pub mask: Mask,
     /// The picked pixels (before the support was added).
     pub picks: usize,
-    /// Runs of rendered pixels, `(row, first column, length)`: the scored pixels and the
-    /// neighbours the measure reads around them.
-    pub spans: Vec<(usize, usize, usize)>,
+    /// Runs of rendered pixels, in row order: the scored pixels and the neighbours the
+    /// measure reads around them.
+    pub spans: Vec<RowSpan>,
 }
 
 /// SplitMix64 (Steele et al., OOPSLA 2014): a fixed hash of a cell index, so that the sample
@@ -133,7 +134,7 @@ impl PixelSample {
 
     /// Pixels rendered per DRR.
     pub fn rendered(&self) -> usize {
-        self.spans.iter().map(|s| s.2).sum()
+        self.spans.iter().map(|s| s.len).sum()
     }
 }
 
@@ -157,7 +158,7 @@ fn dilate(set: &[bool], width: usize, height: usize, r: usize) -> Vec<bool> {
 }
 
 /// The runs of `true` pixels, row by row.
-fn row_spans(set: &[bool], width: usize) -> Vec<(usize, usize, usize)> {
+fn row_spans(set: &[bool], width: usize) -> Vec<RowSpan> {
     let mut spans = Vec::new();
     for (v, row) in set.chunks(width).enumerate() {
         let mut u = 0;
@@ -167,7 +168,11 @@ fn row_spans(set: &[bool], width: usize) -> Vec<(usize, usize, usize)> {
                 while u < width && row[u] {
                     u += 1;
                 }
-                spans.push((v, start, u - start));
+                spans.push(RowSpan {
+                    row: v,
+                    first_column: start,
+                    len: u - start,
+                });
             } else {
                 u += 1;
             }
@@ -199,7 +204,16 @@ mod tests {
         }
         let all = PixelSample::stratified(100, 60, 6000, 2, None);
         assert!(all.mask.data.iter().all(|&b| b));
-        assert_eq!(all.spans, (0..60).map(|v| (v, 0, 100)).collect::<Vec<_>>());
+        assert_eq!(
+            all.spans,
+            (0..60)
+                .map(|row| RowSpan {
+                    row,
+                    first_column: 0,
+                    len: 100
+                })
+                .collect::<Vec<_>>()
+        );
     }
 
     #[test]

@@ -15,9 +15,10 @@ pub mod siddon;
 use nalgebra::{Isometry3, Vector3};
 use rayon::prelude::*;
 
+use crate::error::Result;
 use crate::geometry::Camera;
 use crate::grid::Grid3;
-use crate::volume::Image2;
+use crate::volume::{Image2, Volume};
 
 pub use march::RayMarcher;
 pub use siddon::Siddon;
@@ -31,6 +32,45 @@ crate::closed_choice! {
         Trilinear = "trilinear",
         /// [`Siddon`]: the exact radiological path through the voxels.
         Siddon = "siddon",
+    }
+}
+
+impl RendererChoice {
+    /// The chosen renderer of `volume`: the marcher with slabs of `slab_voxels` voxels
+    /// (`None`: its default, one voxel) or Siddon (which has no slabs).
+    pub fn build(
+        self,
+        volume: &Volume<f32>,
+        slab_voxels: Option<f64>,
+    ) -> Result<Box<dyn Renderer>> {
+        Ok(match self {
+            RendererChoice::Trilinear => Box::new(RayMarcher::new(volume, slab_voxels)?),
+            RendererChoice::Siddon => Box::new(Siddon::new(volume)?),
+        })
+    }
+}
+
+/// A boxed renderer renders as the renderer in the box (each method forwarded, so that a
+/// packet renderer keeps its packets).
+impl Renderer for Box<dyn Renderer> {
+    fn grid(&self) -> &Grid3 {
+        self.as_ref().grid()
+    }
+
+    fn trace(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32 {
+        self.as_ref().trace(source, d, d_len_mm)
+    }
+
+    fn render_span(&self, rays: &ViewRays, v: usize, u0: usize, out: &mut [f32]) {
+        self.as_ref().render_span(rays, v, u0, out);
+    }
+
+    fn render_tile(&self, rays: &ViewRays, v0: usize, u0: usize, columns: usize, out: &mut [f32]) {
+        self.as_ref().render_tile(rays, v0, u0, columns, out);
+    }
+
+    fn render_pixels(&self, rays: &ViewRays, pixels: &[(usize, usize)], out: &mut [f32]) {
+        self.as_ref().render_pixels(rays, pixels, out);
     }
 }
 
@@ -291,8 +331,26 @@ pub fn render_batch_into(
     });
 }
 
-/// DRRs of only some pixels, for many poses in one view: the runs `spans` (`(row, first
-/// column, length)`, in row order as [`crate::register::PixelSample`] gives them) of each
+/// A run of pixels in one detector row: `len` pixels from column `first_column` of row `row`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RowSpan {
+    /// The detector row (v).
+    pub row: usize,
+    /// The first column (u) of the run.
+    pub first_column: usize,
+    /// The run's length, pixels.
+    pub len: usize,
+}
+
+impl RowSpan {
+    /// The run's columns.
+    pub fn columns(&self) -> std::ops::Range<usize> {
+        self.first_column..self.first_column + self.len
+    }
+}
+
+/// DRRs of only some pixels, for many poses in one view: the runs `spans` (in row order as
+/// [`crate::register::PixelSample`] gives them) of each
 /// image are rendered into `out` (`poses.len() * width * height` values), the other pixels
 /// are left as they are. A pixel's value is the same as [`render_batch_into`]'s (each ray is
 /// traced alone), and the work is split the same way.
@@ -301,24 +359,24 @@ pub fn render_spans_into(
     camera: &Camera,
     poses: &[Isometry3<f64>],
     value: DrrValue,
-    spans: &[(usize, usize, usize)],
+    spans: &[RowSpan],
     out: &mut [f32],
 ) {
     let (w, h) = (camera.width(), camera.height());
     assert_eq!(out.len(), poses.len() * w * h, "output buffer size");
     debug_assert!(
-        spans.windows(2).all(|s| s[0].0 <= s[1].0),
+        spans.windows(2).all(|s| s[0].row <= s[1].row),
         "spans in row order"
     );
     for_each_band(renderer, camera, poses, out, |rays, v0, bands| {
         let v1 = v0 + bands[0].len() / w;
-        let first = spans.partition_point(|s| s.0 < v0);
-        let last = spans.partition_point(|s| s.0 < v1);
+        let first = spans.partition_point(|s| s.row < v0);
+        let last = spans.partition_point(|s| s.row < v1);
         // The band's pixels as one list, so that a renderer tracing rays in packets fills
         // them however short the runs are.
         let pixels: Vec<(usize, usize)> = spans[first..last]
             .iter()
-            .flat_map(|&(v, u0, len)| (u0..u0 + len).map(move |u| (u, v)))
+            .flat_map(|s| s.columns().map(move |u| (u, s.row)))
             .collect();
         let mut values = vec![0.0f32; pixels.len()];
         for (rays, band) in rays.iter().zip(bands.iter_mut()) {
@@ -392,7 +450,7 @@ pub(crate) mod testing {
         ]
         .into_iter()
         .map(|(primary, params)| {
-            let camera = CArm::new(850.0, 1020.0, width, height, pixel_mm)
+            let camera = CArm::reference(width, height, pixel_mm)
                 .with_angles(primary, 0.0)
                 .camera()
                 .expect("a valid C-arm");

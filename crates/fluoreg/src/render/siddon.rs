@@ -125,19 +125,26 @@ impl Siddon {
         let mut clipped = [None; WALK_LANES];
         for (l, (source, d, _)) in rays.iter().enumerate() {
             let s = source + Vector3::repeat(0.5);
-            clipped[l] = clip_to_box(&s, d, &self.content_lo, &self.content_hi, 0.0, 1.0)
-                .map(|(t0, t1)| (s, *d, t0, t1));
+            clipped[l] =
+                clip_to_box(&s, d, &self.content_lo, &self.content_hi, 0.0, 1.0).map(|(t0, t1)| {
+                    ClippedRay {
+                        start: s,
+                        direction: *d,
+                        t0,
+                        t1,
+                    }
+                });
         }
         let skipped = self.skip_far_blocks(&clipped);
         for (l, (ray, (t0, t1))) in clipped.iter().zip(skipped).enumerate() {
-            let Some((s, d, _, _)) = ray else {
+            let Some(ray) = ray else {
                 continue;
             };
             if t0 >= t1 {
                 continue;
             }
-            let per_unit =
-                self.set_up_lane(&mut packet, l, &self.walk_start(s, d, t0, t1), t1 - t0);
+            let start = self.walk_start(&ray.start, &ray.direction, t0, t1);
+            let per_unit = self.set_up_lane(&mut packet, l, &start, t1 - t0);
             mm_per_unit[l] = rays[l].2 * per_unit;
         }
         let sums = walk_packet_on(self.path, &self.data, &packet);
@@ -172,7 +179,7 @@ impl Siddon {
         span / f64::from(WALK_UNITS)
     }
 
-    /// For each clipped ray `(s, d, t0, t1)` (face coordinates `s + t d`), the part `(t0', t1')`
+    /// For each clipped ray, the part `(t0', t1')`
     /// left when its ends far from any content are dropped: from each end, the first
     /// parameter within a block of a non-empty block (the other end when there is none),
     /// jumping by the distance map (a block at distance `D` has only empty blocks within
@@ -187,16 +194,22 @@ impl Siddon {
         // voxel of empty reach (a multiply per jump, not a division).
         let mut per_voxel = [0.0; WALK_LANES];
         for (l, ray) in rays.iter().enumerate() {
-            if let Some((_, d, t0, t1)) = ray {
-                ends[l] = (*t0, *t1);
-                per_voxel[l] = 1.0 / d.abs().max();
+            if let Some(ray) = ray {
+                ends[l] = (ray.t0, ray.t1);
+                per_voxel[l] = 1.0 / ray.direction.abs().max();
             }
         }
         for direction in [1.0, -1.0] {
             let mut walking = rays.map(|r| r.is_some());
             while walking.contains(&true) {
                 for (l, ray) in rays.iter().enumerate() {
-                    let Some((s, d, t0, t1)) = ray else {
+                    let Some(ClippedRay {
+                        start: s,
+                        direction: d,
+                        t0,
+                        t1,
+                    }) = ray
+                    else {
                         continue;
                     };
                     if !walking[l] {
@@ -334,6 +347,10 @@ impl Siddon {
     }
 
     /// The exact line integral along `source + t d`, `t` in `[0, 1]`; `d_len_mm = |d|` in mm.
+    #[allow(
+        clippy::too_many_lines,
+        reason = "the scalar Siddon kernel: one walk whose state stays in registers (ARCHITECTURE.md)"
+    )]
     fn walk(&self, source: &Vector3<f64>, d: &Vector3<f64>, d_len_mm: f64) -> f32 {
         // Face coordinates: voxel i spans [i, i + 1].
         let s = source + Vector3::repeat(0.5);
@@ -487,9 +504,15 @@ impl Siddon {
     }
 }
 
-/// A ray clipped to the content box: `(s, d, t0, t1)`, its points `s + t d` (face
-/// coordinates) for `t` in `t0 .. t1`.
-type ClippedRay = (Vector3<f64>, Vector3<f64>, f64, f64);
+/// A ray clipped to the content box: its points `start + t direction` (face coordinates) for
+/// `t` in `t0 .. t1`.
+#[derive(Clone, Copy, Debug)]
+struct ClippedRay {
+    start: Vector3<f64>,
+    direction: Vector3<f64>,
+    t0: f64,
+    t1: f64,
+}
 
 #[cfg(test)]
 mod tests {
@@ -504,7 +527,7 @@ mod tests {
         let g = Grid3::centred([40, 30, 20], Vector3::repeat(1.0)).unwrap();
         let vol = Volume::new(g.clone(), vec![0.02; g.len()]).unwrap();
         let siddon = Siddon::new(&vol).unwrap();
-        let cam = CArm::new(850.0, 1020.0, 41, 41, 0.5).camera().unwrap();
+        let cam = CArm::reference(41, 41, 0.5).camera().unwrap();
         let drr = render(
             &siddon,
             &cam,
@@ -525,7 +548,7 @@ mod tests {
             "{c} vs {expected}"
         );
         // Outside the volume: 0.
-        let wide = CArm::new(850.0, 1020.0, 400, 3, 1.0).camera().unwrap();
+        let wide = CArm::reference(400, 3, 1.0).camera().unwrap();
         assert_eq!(
             render(
                 &siddon,
@@ -585,7 +608,7 @@ mod tests {
                 voxel_mm,
             })
             .unwrap();
-            let cam = CArm::new(850.0, 1020.0, 64, 64, 4.0)
+            let cam = CArm::reference(64, 64, 4.0)
                 .with_angles(30.0, 10.0)
                 .camera()
                 .unwrap();

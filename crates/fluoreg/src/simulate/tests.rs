@@ -19,7 +19,7 @@ fn cube(mu: f32) -> Volume<f32> {
 }
 
 fn camera() -> Camera {
-    CArm::new(850.0, 1020.0, 48, 48, 4.0).camera().unwrap()
+    CArm::reference(48, 48, 4.0).camera().unwrap()
 }
 
 /// Noise-free, scatter-free, unprocessed settings.
@@ -126,7 +126,7 @@ fn processed_images_are_16_bit_with_a_border_and_a_marker_that_are_found() {
     .unwrap();
     let sim = XraySimulator::new(&volume, 0.02, &XraySettings::default()).unwrap();
     let pose = Pose::new([0.0; 6], volume.grid.centre_in_ct());
-    let cam = CArm::new(850.0, 1020.0, 96, 96, 2.5).camera().unwrap();
+    let cam = CArm::reference(96, 96, 2.5).camera().unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let x = sim.simulate(&cam, &pose.world_from_ct(), &mut rng);
     assert_eq!(x.model, IntensityModel::Processed);

@@ -64,7 +64,7 @@ proptest! {
             .map(|n| mu * (((n as u64 * 7919 + seed) % 13) as f32 - 4.0))
             .collect();
         let volume = Volume::new(grid, data).unwrap();
-        let camera = CArm::new(850.0, 1020.0, 12, 10, 2.0).camera().unwrap();
+        let camera = CArm::reference(12, 10, 2.0).camera().unwrap();
         let pose = Pose::new([t[0], t[1], t[2], r[0], r[1], r[2]], volume.grid.centre_in_ct());
         let renderers: Vec<Box<dyn Renderer>> = vec![
             Box::new(RayMarcher::new(&volume, None).unwrap()),
@@ -104,7 +104,7 @@ proptest! {
             .map(|n| (((n as u64 * 7919 + seed) % 17) as f32) * 0.003)
             .collect();
         let volume = Volume::new(grid, data).unwrap();
-        let camera = CArm::new(850.0, 1020.0, 16, 16, 8.0).camera().unwrap();
+        let camera = CArm::reference(16, 16, 8.0).camera().unwrap();
         let scale = 10f32.powi(log_scale);
         let target = image(16, 16, seed, scale, 0.0, 0);
         let views = [View::new("ap", camera, target)];

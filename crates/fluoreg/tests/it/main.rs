@@ -3,7 +3,7 @@
 mod finite;
 mod metrics;
 
-use fluoreg::eval::{mean_projection_error, mean_tre, target_points};
+use fluoreg::eval::{default_target_points, score};
 use fluoreg::{
     head_phantom, register, render, CArm, DrrValue, OptimizerChoice, PhantomOptions, Pose,
     RayMarcher, RegistrationOptions, RegistrationResult, View, Volume,
@@ -41,7 +41,7 @@ fn case(true_params: [f64; 6]) -> Case {
     let views = [("ap", 0.0), ("lateral", 90.0)]
         .into_iter()
         .map(|(name, primary)| {
-            let camera = CArm::new(850.0, 1020.0, 80, 80, 3.2)
+            let camera = CArm::reference(80, 80, 3.2)
                 .with_angles(primary, 0.0)
                 .camera()
                 .unwrap();
@@ -73,19 +73,13 @@ struct Outcome {
 /// Register the case with two pyramid levels and evaluate it.
 fn evaluate(case: &Case, options: &RegistrationOptions) -> Outcome {
     let result = register(&case.volume, &case.views, &case.start, options, &mut |_| {}).unwrap();
-    let points = target_points(&case.volume.grid.centre_in_ct(), 200.0, 10.0);
-    let truth = case.truth.world_from_ct();
-    let found = result.pose.world_from_ct();
-    let pe = case
-        .views
-        .iter()
-        .map(|v| mean_projection_error(&v.camera, &truth, &found, &points))
-        .sum::<f64>()
-        / case.views.len() as f64;
+    let points = default_target_points(&case.volume.grid);
+    let cameras = || case.views.iter().map(|v| &v.camera);
+    let found = score(&case.truth, &result.pose, cameras(), &points);
     Outcome {
-        initial_tre: mean_tre(&truth, &case.start.world_from_ct(), &points),
-        tre: mean_tre(&truth, &found, &points),
-        pe,
+        initial_tre: score(&case.truth, &case.start, cameras(), &points).tre_mm,
+        tre: found.tre_mm,
+        pe: found.mean_pe_px(),
         result,
     }
 }

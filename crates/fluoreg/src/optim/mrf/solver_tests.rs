@@ -9,7 +9,9 @@ use crate::metric::MetricChoice;
 use crate::register::RegistrationObjective;
 use crate::render::DrrValue;
 
-/// Checks one solution against the exact minimum and returns its energy gap.
+/// Checks one solution against the exact minimum and returns its energy gap. A solver with
+/// a lower bound (TRW-S) is held to it: the bound lies below the minimum, so the gap is at
+/// most the solution's energy minus its bound (its own certificate).
 fn gap(solver: &dyn MrfSolver, mrf: &PairwiseMrf, exact: f64) -> f64 {
     let s = solver.solve(mrf);
     assert_eq!(s.labels.len(), mrf.node_count());
@@ -29,14 +31,31 @@ fn gap(solver: &dyn MrfSolver, mrf: &PairwiseMrf, exact: f64) -> f64 {
             "{}: bound {lb} above the minimum {exact}",
             solver.name()
         );
+        assert!(s.energy - exact <= s.energy - lb + 1e-9);
     }
     s.energy - exact
 }
 
+/// The largest mean energy gap each solver may show over the 30 seeded random models of
+/// `every_solver_meets_its_gap_bound_on_random_tables`: exact is exact (0); the others have
+/// no guarantee on loopy models, so the bound is the mean measured on these models when the
+/// test was written (expansion 0.512, TRW-S 0.488, BP 0.034, ICM 0.521) with a margin of
+/// about 1.5 x, so that a change that makes a solver worse fails it.
+fn random_tables_bound(choice: SolverChoice) -> f64 {
+    match choice {
+        SolverChoice::Exact => 1e-9,
+        SolverChoice::Expansion => 0.75,
+        SolverChoice::TrwS => 0.75,
+        SolverChoice::Bp => 0.05,
+        SolverChoice::Icm => 0.75,
+    }
+}
+
 #[test]
-fn every_solver_is_at_or_above_the_minimum_and_bounds_are_below_it() {
+fn every_solver_meets_its_gap_bound_on_random_tables() {
+    let runs = 30;
     let mut gaps = vec![0.0; SolverChoice::ALL.len()];
-    let (mut exact_hits, runs) = (vec![0usize; SolverChoice::ALL.len()], 30);
+    let mut exact_hits = vec![0usize; SolverChoice::ALL.len()];
     for seed in 0..runs as u64 {
         let counts = if seed % 2 == 0 {
             vec![7; 6]
@@ -47,15 +66,24 @@ fn every_solver_is_at_or_above_the_minimum_and_bounds_are_below_it() {
         let (_, exact) = brute_force(&mrf);
         for (k, choice) in SolverChoice::ALL.iter().enumerate() {
             let g = gap(choice.build().as_ref(), &mrf, exact);
+            if *choice == SolverChoice::Exact {
+                assert!(g.abs() < 1e-9, "exact solver off by {g} (seed {seed})");
+            }
             gaps[k] += g / runs as f64;
             exact_hits[k] += (g < 1e-9) as usize;
         }
     }
     println!("random tables (uniform in [-1, 1]), {runs} models:");
-    for (k, choice) in SolverChoice::ALL.iter().enumerate() {
+    for (k, &choice) in SolverChoice::ALL.iter().enumerate() {
         println!(
-            "  {:?}: mean gap {:.4}, exact in {}/{runs}",
-            choice, gaps[k], exact_hits[k]
+            "  {choice:?}: mean gap {:.4}, exact in {}/{runs}",
+            gaps[k], exact_hits[k]
+        );
+        let bound = random_tables_bound(choice);
+        assert!(
+            gaps[k] <= bound,
+            "{choice:?}: mean gap {:.4} over {runs} models, bound {bound}",
+            gaps[k]
         );
     }
 }
@@ -119,6 +147,17 @@ fn recorded_tables() -> Vec<PairwiseMrf> {
     tables
 }
 
+/// The worst energy gap each solver may show on the tables recorded from a registration:
+/// expansion, TRW-S and BP found the exact minimum of every one (worst gap 4.4e-16, rounding)
+/// when the test was written, ICM came within 1.43e-3; the bounds keep a margin of 2 x over
+/// that (and rounding for the exact ones).
+fn recorded_tables_bound(choice: SolverChoice) -> f64 {
+    match choice {
+        SolverChoice::Icm => 3e-3,
+        _ => 1e-9,
+    }
+}
+
 #[test]
 fn solvers_on_tables_recorded_from_a_registration() {
     let tables = recorded_tables();
@@ -133,5 +172,11 @@ fn solvers_on_tables_recorded_from_a_registration() {
         let mean = gaps.iter().sum::<f64>() / gaps.len() as f64;
         let worst = gaps.iter().cloned().fold(0.0, f64::max);
         println!("| {} | {mean:.2e} | {worst:.2e} |", solver.name());
+        let bound = recorded_tables_bound(*choice);
+        assert!(
+            worst <= bound,
+            "{}: worst gap {worst:.2e} on the recorded tables, bound {bound:.0e}",
+            solver.name()
+        );
     }
 }

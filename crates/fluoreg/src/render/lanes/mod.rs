@@ -15,7 +15,10 @@
 //! path to float rounding, not bit for bit (test `simd_and_scalar_packets_agree`); Siddon's
 //! fixed-point walks agree with each other to the bit and with the f64 walk to rounding
 //! (test `packet_walks_match_the_scalar_walk`).
-#![allow(unsafe_code)]
+#![allow(
+    unsafe_code,
+    reason = "the SIMD kernels: the one module where unsafe is allowed, each block with its SAFETY note"
+)]
 
 mod trilinear;
 mod walk;
@@ -240,11 +243,8 @@ mod tests {
     /// Eight scalar loads read what the gather instruction reads, at 16-bit (pairs of
     /// voxels, unaligned) and 32-bit element scales, at indices anywhere in the buffer.
     #[test]
+    #[cfg_attr(not(fluoreg_host_avx2), ignore = "this CPU has no AVX2")]
     fn eight_loads_read_what_a_gather_reads() {
-        if !std::arch::is_x86_feature_detected!("avx2") {
-            eprintln!("skipped: this CPU has no AVX2");
-            return;
-        }
         let data: Vec<u32> = (0..1000u32)
             .map(|i| i.wrapping_mul(2_654_435_761))
             .collect();

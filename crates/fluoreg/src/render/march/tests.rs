@@ -47,7 +47,7 @@ fn ball_chords_central_and_oblique_within_one_percent() {
     // Rays stay within 0.8 r of the centre: grazing rays within a voxel or two of the
     // surface see the voxelised surface itself and differ by a few percent.
     for (primary, secondary) in [(0.0, 0.0), (35.0, 20.0), (-60.0, -45.0)] {
-        let cam = CArm::new(850.0, 1020.0, 81, 81, 1.0)
+        let cam = CArm::reference(81, 81, 1.0)
             .with_angles(primary, secondary)
             .camera()
             .unwrap();
@@ -69,7 +69,7 @@ fn ball_chords_central_and_oblique_within_one_percent() {
             );
         }
     }
-    let cam = CArm::new(850.0, 1020.0, 81, 81, 1.0).camera().unwrap();
+    let cam = CArm::reference(81, 81, 1.0).camera().unwrap();
     let drr = render(
         &marcher,
         &cam,
@@ -78,7 +78,7 @@ fn ball_chords_central_and_oblique_within_one_percent() {
     );
     // A ray that misses the ball (but crosses the volume) gives 0; one outside the box too.
     assert!(drr.get(0, 0) < 1e-6);
-    let wide = CArm::new(850.0, 1020.0, 400, 3, 1.0).camera().unwrap();
+    let wide = CArm::reference(400, 3, 1.0).camera().unwrap();
     let drr = render(
         &marcher,
         &wide,
@@ -92,7 +92,7 @@ fn ball_chords_central_and_oblique_within_one_percent() {
 fn box_chords_are_exact_for_oblique_rays_poses_and_directions() {
     let vol = uniform_box([40, 30, 20], Matrix3::identity());
     let marcher = RayMarcher::new(&vol, Some(0.7)).unwrap();
-    let cam = CArm::new(850.0, 1020.0, 41, 41, 0.5).camera().unwrap();
+    let cam = CArm::reference(41, 41, 0.5).camera().unwrap();
     let drr = render(
         &marcher,
         &cam,
@@ -149,7 +149,7 @@ fn box_chords_are_exact_for_oblique_rays_poses_and_directions() {
 fn batch_matches_single_renders_and_intensity_is_beer_lambert() {
     let vol = ball(32, 12.0);
     let marcher = RayMarcher::new(&vol, None).unwrap();
-    let cam = CArm::new(850.0, 1020.0, 24, 20, 2.0).camera().unwrap();
+    let cam = CArm::reference(24, 20, 2.0).camera().unwrap();
     let poses: Vec<Isometry3<f64>> = (0..5)
         .map(|i| {
             Pose::new(
@@ -188,22 +188,27 @@ fn empty_space_skipping_changes_no_pixel() {
 /// loop's, which reads the volume as it is, and the copy is made only once a lateral view
 /// is traced.
 #[test]
+#[cfg_attr(
+    not(fluoreg_host_avx2),
+    ignore = "the swapped copy is read by the SIMD inner loops, and this CPU has no AVX2"
+)]
 fn lateral_views_traced_in_the_swapped_copy_match_the_scalar_loop() {
     let v = crate::render::testing::thresholded_phantom(1);
     let fastest = RayMarcher::new(&v, None).unwrap();
     let scalar = fastest.clone().with_inner_loop("scalar").unwrap();
     let before = fastest.bytes_held();
-    let ap = CArm::new(850.0, 1020.0, 32, 32, 8.0).camera().unwrap();
+    let ap = CArm::reference(32, 32, 8.0).camera().unwrap();
     let pose = Pose::new([0.0; 6], v.grid.centre_in_ct()).world_from_ct();
     render(&fastest, &ap, &pose, DrrValue::LineIntegral);
     assert_eq!(fastest.bytes_held(), before, "an AP view needs no copy");
     crate::render::testing::assert_same_drrs(&fastest, &scalar, &v, 1e-6);
     let copy = v.grid.dims.iter().map(|d| d + 2).product::<usize>() * 2;
-    if fastest.inner_loop() == "scalar" {
-        eprintln!("skipped: the swapped copy's check needs a SIMD inner loop, this CPU has none");
-    } else {
-        assert_eq!(fastest.bytes_held(), before + copy);
-    }
+    assert_ne!(
+        fastest.inner_loop(),
+        "scalar",
+        "an AVX2 CPU runs a SIMD loop"
+    );
+    assert_eq!(fastest.bytes_held(), before + copy);
     assert_eq!(
         scalar.bytes_held(),
         before,
@@ -234,7 +239,7 @@ fn every_loop_and_slab(v: &Volume<f32>) -> Vec<(String, RayMarcher)> {
 fn tiles_of_packets_give_each_ray_its_own_value() {
     let v = crate::render::testing::thresholded_phantom(3);
     let centre = v.grid.centre_in_ct();
-    let cam = CArm::new(850.0, 1020.0, 37, 21, 6.0).camera().unwrap();
+    let cam = CArm::reference(37, 21, 6.0).camera().unwrap();
     for (name, marcher) in every_loop_and_slab(&v) {
         for angles in [[0.0, 0.0, 0.0], [0.0, 0.0, 90.0], [20.0, -35.0, 50.0]] {
             let [rx, ry, rz] = angles;
@@ -264,7 +269,7 @@ fn tiles_of_packets_give_each_ray_its_own_value() {
 fn a_tiny_pose_change_moves_pixels_without_jumps() {
     let vol = ball(48, 18.0);
     let marcher = RayMarcher::new(&vol, None).unwrap();
-    let cam = CArm::new(850.0, 1020.0, 64, 64, 1.0)
+    let cam = CArm::reference(64, 64, 1.0)
         .with_angles(20.0, 10.0)
         .camera()
         .unwrap();
@@ -308,7 +313,7 @@ fn negative_and_mixed_values_render_through_the_zero_offset() {
         v.data.iter_mut().for_each(|x| *x = -*x);
         v
     };
-    let cam = CArm::new(850.0, 1020.0, 41, 41, 0.5).camera().unwrap();
+    let cam = CArm::reference(41, 41, 0.5).camera().unwrap();
     let drr = render(
         &RayMarcher::new(&negative, Some(0.7)).unwrap(),
         &cam,

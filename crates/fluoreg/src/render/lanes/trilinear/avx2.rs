@@ -24,6 +24,10 @@ use std::arch::x86_64::*;
 ///
 /// [`Path::Avx2Loads`]: crate::render::lanes::Path::Avx2Loads
 #[target_feature(enable = "avx2,fma")]
+#[allow(
+    clippy::too_many_lines,
+    reason = "a SIMD kernel: one loop whose registers stay live across it (ARCHITECTURE.md)"
+)]
 pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
     voxels: &Voxels,
     packets: &[Packet],

@@ -12,6 +12,10 @@ use std::arch::x86_64::*;
 /// rays read the cache lines one of them has just fetched. Each packet's sums are those
 /// it has traced alone (the same operations in the same order).
 #[target_feature(enable = "avx512f")]
+#[allow(
+    clippy::too_many_lines,
+    reason = "a SIMD kernel: one loop whose registers stay live across it (ARCHITECTURE.md)"
+)]
 pub(super) unsafe fn sum_packets<const FLAT: usize>(
     voxels: &Voxels,
     packets: &[Packet],

@@ -392,6 +392,8 @@ mod avx2;
 mod avx512;
 
 #[cfg(test)]
-// Lanes and axes are indices into several arrays at once.
-#[allow(clippy::needless_range_loop)]
+#[allow(
+    clippy::needless_range_loop,
+    reason = "the tests index lanes and axes into several arrays at once"
+)]
 mod tests;

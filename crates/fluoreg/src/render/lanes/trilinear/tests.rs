@@ -197,10 +197,7 @@ fn positions_outside_the_volume_read_inside_it() {
 /// the same values and do the same arithmetic), on random packets with and without a flat
 /// axis, some lanes ending outside the volume.
 #[test]
-#[cfg_attr(
-    not(target_arch = "x86_64"),
-    ignore = "the AVX2 paths exist on x86-64 only"
-)]
+#[cfg_attr(not(fluoreg_host_avx2), ignore = "this CPU has no AVX2")]
 fn avx2_loads_and_gathers_give_the_same_sums() {
     let (data, dims, _) = random_case(0);
     let voxels = Voxels {
@@ -213,10 +210,7 @@ fn avx2_loads_and_gathers_give_the_same_sums() {
         .into_iter()
         .filter(|p| p.name().starts_with("avx2"))
         .collect();
-    if avx2.len() < 2 {
-        eprintln!("skipped: this CPU has no AVX2");
-        return;
-    }
+    assert_eq!(avx2.len(), 2, "both AVX2 paths run on an AVX2 CPU");
     for seed in 0..60 {
         let (data, dims, mut packet) = random_case(300 + seed);
         make_flat(&mut packet, [None, Some(1), Some(2)][seed as usize % 3]);
