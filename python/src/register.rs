@@ -4,8 +4,8 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use fluoreg::eval::{default_target_points, score};
-use fluoreg::register::{IntensityModel, Progress};
 use fluoreg::{Image2, Placement, Pose, RegistrationOptions};
+use fluoreg::{IntensityModel, Progress};
 use fluoreg_io::report::{RunRecord, TruthScore};
 use nalgebra::Matrix4;
 use numpy::{PyArray2, PyArrayMethods, PyUntypedArrayMethods};
@@ -309,6 +309,12 @@ fn event_dict<'py>(py: Python<'py>, e: &Progress<'_>) -> PyResult<Bound<'py, PyD
                 .call_method1("loads", (text,))?
                 .cast_into::<PyDict>()?;
             d.set_item("event", "iteration")?;
+            Ok(d)
+        }
+        // An event added to the library after this binding: named, without its fields.
+        _ => {
+            let d = PyDict::new(py);
+            d.set_item("event", "other")?;
             Ok(d)
         }
     }

@@ -52,10 +52,9 @@ impl Volume {
     pub(crate) fn mu(&self) -> Arc<fluoreg::Volume<f32>> {
         self.mu
             .get_or_init(|| match self.values {
+                // Attenuation already: shared, not copied.
                 VolumeValues::Mu => self.data.clone(),
-                VolumeValues::Hu => {
-                    Arc::new(self.values.to_mu((*self.data).clone(), &self.conversion))
-                }
+                _ => Arc::new(self.values.to_mu((*self.data).clone(), &self.conversion)),
             })
             .clone()
     }

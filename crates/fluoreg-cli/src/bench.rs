@@ -225,7 +225,7 @@ fn renderers_to_time(
             let m = marcher
                 .clone()
                 .with_inner_loop(inner)
-                .expect("a loop this CPU runs");
+                .expect("an inner loop this CPU runs");
             renderers.push((format!("trilinear {inner}"), Box::new(m.clone())));
             renderers.push((
                 format!("trilinear {inner}, no skipping"),
@@ -236,7 +236,7 @@ fn renderers_to_time(
             let s = siddon
                 .clone()
                 .with_inner_loop(inner)
-                .expect("a walk this CPU runs");
+                .expect("an inner loop this CPU runs");
             renderers.push((format!("siddon {inner}"), Box::new(s)));
         }
     }
@@ -366,15 +366,14 @@ fn batches_and_sparse_rays(
     for &size in &args.detector {
         let camera = camera(args, size)?;
         let rays = (size * size) as f64;
-        let sample =
-            fluoreg::register::PixelSample::stratified(size, size, size * size / 16, 0, None);
+        let sample = fluoreg::PixelSample::stratified(size, size, size * size / 16, 0, None);
         let renderers: [(&str, &dyn Renderer); 2] = [("trilinear", marcher), ("siddon", siddon)];
         for (name, renderer) in renderers.into_iter().filter(|(name, _)| chosen(name)) {
             let per_ray = |ms: f64, n: f64| ms * 1e3 / n;
             let full = median_ms(renderer, &camera, placement, threads, args.repeats)?;
             let mut out = vec![0.0f32; poses.len() * size * size];
             let batch = median_ms_of(threads, args.repeats, || {
-                fluoreg::render::render_batch_into(
+                fluoreg::render_batch_into(
                     renderer,
                     &camera,
                     &poses,
@@ -384,7 +383,7 @@ fn batches_and_sparse_rays(
             })?;
             let mut image = vec![0.0f32; size * size];
             let sparse = median_ms_of(threads, args.repeats, || {
-                fluoreg::render::render_spans_into(
+                fluoreg::render_spans_into(
                     renderer,
                     &camera,
                     std::slice::from_ref(placement),
@@ -449,8 +448,8 @@ fn step_study(
 /// voxels^b` (per detector), at the largest thread count.
 fn scaling(args: &DrrBenchArgs, full: Volume<f32>, placement: &Isometry3<f64>) -> Result<()> {
     let sizes = [64usize, 128, 256, 512, 1024];
-    let half = fluoreg::pyramid::downsample_volume(&full)?;
-    let quarter = fluoreg::pyramid::downsample_volume(&half)?;
+    let half = fluoreg::downsample_volume(&full)?;
+    let quarter = fluoreg::downsample_volume(&half)?;
     let volumes = [("full", full), ("1/2", half), ("1/4", quarter)];
     let threads = *args.threads.iter().max().expect("a thread count");
     say!("| volume | voxels | detector | renderer | threads | ms per DRR |");

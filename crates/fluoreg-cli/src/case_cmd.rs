@@ -92,7 +92,7 @@ fn overrides(args: &CaseNewArgs) -> Result<GeometryOverrides> {
     };
     if let Some(s) = pixel_spacing_mm {
         for v in s {
-            fluoreg::limits::check_spacing("--pixel-mm", v).map_err(|e| usage(e.to_string()))?;
+            fluoreg::check_spacing("--pixel-mm", v).map_err(|e| usage(e.to_string()))?;
         }
     }
     let patient_orientation = match &args.patient_orientation {
@@ -407,7 +407,7 @@ fn new_case(args: &CaseNewArgs) -> Result<()> {
     }
     let pose = Placement::new(&mu.grid, true).pose(start);
     let library_views: Vec<View> = views.iter().map(|v| v.view.clone()).collect();
-    fluoreg::register::check_inputs(&mu, &library_views, &pose, &RegistrationOptions::default())
+    fluoreg::check_inputs(&mu, &library_views, &pose, &RegistrationOptions::default())
         .context("the case would not register")?;
     write_case(args, &case_dir, &views)
 }

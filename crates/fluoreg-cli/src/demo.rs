@@ -15,11 +15,11 @@ use rand::SeedableRng;
 use serde::Serialize;
 
 use crate::method::{parse_text, usage, MethodArgs};
-use crate::progress::Reporter;
 use crate::report::{
     matrix4, Conventions, Matrix4Rows, PictureFormat, RunRecord, TruthScore, ViewRecord,
     CONVENTIONS,
 };
+use crate::reporter::Reporter;
 
 /// Which optimisers the demo runs: one of the library's, `both` (the paper's MRF-versus-simplex
 /// comparison) or `all`.
@@ -361,6 +361,8 @@ fn write_pictures(
                 OptimizerChoice::Simplex => SIMPLEX_COLOUR,
                 OptimizerChoice::Powell => POWELL_COLOUR,
                 OptimizerChoice::Cmaes => CMAES_COLOUR,
+                // An optimiser added to the library after this colour table: white.
+                _ => [255, 255, 255],
             };
             poses.push((r.optimizer.name(), r.result.pose, colour));
         }

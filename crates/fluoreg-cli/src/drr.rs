@@ -210,11 +210,11 @@ fn output_extension(args: &DrrArgs) -> Result<String> {
 }
 
 /// `--shutter`, for a DICOM output only.
-fn shutter(args: &DrrArgs, ext: &str) -> Result<Option<fluoreg::xray_mask::Shutter>> {
+fn shutter(args: &DrrArgs, ext: &str) -> Result<Option<fluoreg::Shutter>> {
     match args.shutter[..] {
         [] => Ok(None),
         [left, right, upper, lower] if ext == "dcm" => {
-            let s = fluoreg::xray_mask::Shutter::Rectangle {
+            let s = fluoreg::Shutter::Rectangle {
                 left,
                 right,
                 upper,
@@ -243,7 +243,7 @@ struct OutputPlan {
     camera: Camera,
     /// The geometry as a DICOM positioner, for a .dcm output.
     positioner: Option<fluoreg::Positioner>,
-    shutter: Option<fluoreg::xray_mask::Shutter>,
+    shutter: Option<fluoreg::Shutter>,
 }
 
 /// Check every output setting and make the camera, before anything is read.
@@ -260,8 +260,7 @@ fn output_plan(args: &DrrArgs) -> Result<OutputPlan> {
             args.out.display()
         )));
     }
-    fluoreg::limits::check_spacing("--pixel-mm", args.pixel_mm)
-        .map_err(|e| usage(e.to_string()))?;
+    fluoreg::check_spacing("--pixel-mm", args.pixel_mm).map_err(|e| usage(e.to_string()))?;
     let camera = camera(args)?;
     // A DICOM output states the geometry as a positioner: checked before any rendering.
     let positioner = if ext == "dcm" {
@@ -302,7 +301,7 @@ fn write_drr(args: &DrrArgs, plan: &OutputPlan, drr: &Image2<f32>) -> Result<()>
             plan.positioner.as_ref().expect("made for .dcm"),
             args.dicom_modality,
             plan.shutter.as_ref(),
-            fluoreg::register::IntensityModel::LineIntegral,
+            fluoreg::IntensityModel::LineIntegral,
         )?,
         _ => fluoreg_io::write_tiff_f32(&args.out, drr)?,
     }

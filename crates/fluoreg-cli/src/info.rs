@@ -223,9 +223,9 @@ fn print_positioner(h: &XrayHeader) {
 }
 
 /// An overlay of the image in grey with its masked pixels red.
-fn write_mask_overlay(out: &Path, image: &Image2<f32>, mask: &fluoreg::metric::Mask) -> Result<()> {
-    let (lo, hi) = fluoreg::viz::quantile_window(image, 0.01, 0.99);
-    let grey = fluoreg::viz::window_to_u8(image, lo, hi);
+fn write_mask_overlay(out: &Path, image: &Image2<f32>, mask: &fluoreg::Mask) -> Result<()> {
+    let (lo, hi) = fluoreg::quantile_window(image, 0.01, 0.99);
+    let grey = fluoreg::window_to_u8(image, lo, hi);
     let data = grey
         .data
         .iter()

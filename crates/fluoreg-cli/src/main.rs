@@ -36,9 +36,9 @@ mod experiment;
 mod info;
 mod method;
 mod plot;
-mod progress;
 mod register_cmd;
 mod report;
+mod reporter;
 mod simulate;
 
 use std::process::ExitCode;
@@ -84,7 +84,7 @@ fn limits_from(options: &[String]) -> anyhow::Result<fluoreg::Limits> {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Register a built-in phantom to simulated X-rays with the MRF method and the simplex,
-    /// and report how well each did (no input files needed; about 40 s on 2 cores).
+    /// and report how well each did (no input files needed; a few seconds on 2 cores).
     Demo(demo::DemoArgs),
     /// Register a CT to X-ray images as a case file (TOML) describes them.
     Register(register_cmd::RegisterArgs),

@@ -2,8 +2,8 @@
 //! with its defaults and its parsers, and the usage error that exits with 2.
 
 use clap::Args;
-use fluoreg::optim::mrf::{MrfSchedule, SolverChoice, UpdateRule};
 use fluoreg::{MetricChoice, RegistrationOptions, RendererChoice};
+use fluoreg::{MrfSchedule, MrfSolverChoice, MrfUpdateRule};
 
 /// A bad command-line value found after clap parsed the line (a range the library checks):
 /// reported like clap's own errors, with exit code 2.
@@ -58,11 +58,11 @@ pub struct MethodArgs {
     #[arg(long, default_value_t = defaults().alpha)]
     pub alpha: f64,
     /// MRF inference method: exact, expansion, trw-s, bp or icm.
-    #[arg(long, default_value_t = defaults().mrf_solver, value_parser = parse_text::<SolverChoice>)]
-    pub mrf_solver: SolverChoice,
+    #[arg(long, default_value_t = defaults().mrf_solver, value_parser = parse_text::<MrfSolverChoice>)]
+    pub mrf_solver: MrfSolverChoice,
     /// MRF update rule: paper or verified.
-    #[arg(long, default_value_t = defaults().mrf_rule, value_parser = parse_text::<UpdateRule>)]
-    pub mrf_rule: UpdateRule,
+    #[arg(long, default_value_t = defaults().mrf_rule, value_parser = parse_text::<MrfUpdateRule>)]
+    pub mrf_rule: MrfUpdateRule,
     /// MRF schedule: staged (adaptive ranges on a deeper pyramid's coarse levels, then a
     /// simplex finish), adaptive (ranges at an edge grow, at the centre shrink faster, every
     /// level) or paper (every range shrinks by alpha, every level).

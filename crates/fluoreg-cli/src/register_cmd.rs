@@ -10,11 +10,11 @@ use fluoreg::{register, PoseParams, RayMarcher, RegistrationOptions, Registratio
 use serde::Serialize;
 
 use crate::method::parse_text;
-use crate::progress::Reporter;
 use crate::report::{
     matrix4, Conventions, Matrix4Rows, PictureFormat, PoseRecord, RunRecord, TruthScore,
     ViewRecord, CONVENTIONS,
 };
+use crate::reporter::Reporter;
 use fluoreg_io::case::{load_case, Case};
 
 /// Arguments of `fluoreg register`.

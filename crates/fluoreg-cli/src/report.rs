@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use fluoreg::viz::edge_overlay;
+use fluoreg::edge_overlay;
 use fluoreg::{render, Camera, DrrValue, Image2, Pose, Renderer, View};
 pub use fluoreg_io::report::{
     matrix4, Conventions, Matrix4Rows, PoseRecord, RunRecord, TruthScore, ViewRecord, CONVENTIONS,
@@ -134,7 +134,7 @@ pub fn report_stale_outputs(out: &Path, written: &[PathBuf]) {
 
 /// The confidence verdict and its reasons, and a warning for each poorly constrained direction,
 /// for the terminal (`label` names the run).
-pub fn say_confidence(label: &str, c: &fluoreg::confidence::Confidence) {
+pub fn say_confidence(label: &str, c: &fluoreg::Confidence) {
     let [tx, ty, tz, rx, ry, rz] = c.sd;
     say!(
         "{label}confidence {}: sd {tx:.2}, {ty:.2}, {tz:.2} mm, {rx:.2}, {ry:.2}, {rz:.2} deg; worst \
@@ -162,7 +162,7 @@ pub fn say_confidence(label: &str, c: &fluoreg::confidence::Confidence) {
 
 /// A warning when the search guard charged poses (beyond the bound, or showing too little of
 /// the CT), for the terminal.
-pub fn say_search(label: &str, s: &fluoreg::register::SearchReport) {
+pub fn say_search(label: &str, s: &fluoreg::SearchReport) {
     if s.at_bound {
         tell!(
             "warning: {label}the result lies at the search bound (--search-bound): the search              was stopped by the bound, not by the images; check the start and the views"

@@ -6,10 +6,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use fluoreg::register::IntensityModel;
-use fluoreg::simulate::{DisplayLut, XraySettings, XraySimulator};
-use fluoreg::xray_mask::find_exclusions;
+use fluoreg::find_exclusions;
+use fluoreg::IntensityModel;
 use fluoreg::{CArm, HuToMu, Image2, Placement};
+use fluoreg::{DisplayLut, XraySettings, XraySimulator};
 use rand::SeedableRng;
 
 use crate::method::{parse_text, pose_flag, usage};
@@ -18,7 +18,7 @@ fn defaults() -> XraySettings {
     XraySettings::default()
 }
 
-/// The simulator's settings as flags (defaults: `fluoreg::simulate::XraySettings`).
+/// The simulator's settings as flags (defaults: `fluoreg::XraySettings`).
 #[derive(Args, Debug, Clone)]
 pub struct XrayArgs {
     /// Tube peak voltage, kV (40..150).
@@ -284,7 +284,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     if views.is_empty() {
         return Err(usage("--views: expected at least one"));
     }
-    fluoreg::limits::check_spacing("--pixel-mm", args.pixel_mm)?;
+    fluoreg::check_spacing("--pixel-mm", args.pixel_mm)?;
     fluoreg::Limits::current().image("--detector-px", &[args.detector_px; 2], 4)?;
     let volume = simulated_volume(args)?;
     let simulator = XraySimulator::new(&volume, args.mu_water, &settings)?;
@@ -317,7 +317,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
 
 /// The rectangle of pixels a field mask keeps, as a DICOM shutter (1-based), when it keeps
 /// any.
-fn collimation_shutter(field: &Image2<bool>) -> Option<fluoreg::xray_mask::Shutter> {
+fn collimation_shutter(field: &Image2<bool>) -> Option<fluoreg::Shutter> {
     let (w, h) = (field.width, field.height);
     let kept: Vec<(usize, usize)> = (0..w * h)
         .filter(|&n| field.data[n])
@@ -331,7 +331,7 @@ fn collimation_shutter(field: &Image2<bool>) -> Option<fluoreg::xray_mask::Shutt
         kept.iter().map(|p| p.1).min()?,
         kept.iter().map(|p| p.1).max()?,
     );
-    Some(fluoreg::xray_mask::Shutter::Rectangle {
+    Some(fluoreg::Shutter::Rectangle {
         left: (x0 + 1) as f64,
         right: (x1 + 1) as f64,
         upper: (y0 + 1) as f64,

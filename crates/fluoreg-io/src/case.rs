@@ -9,7 +9,7 @@
 
 use std::path::{Path, PathBuf};
 
-use fluoreg::roi::RegionOfInterest;
+use fluoreg::RegionOfInterest;
 use fluoreg::{
     CArm, Camera, HuToMu, Image2, PatientOrientation, Placement, Pose, PoseParams, Positioner,
     RegistrationOptions, View, Volume, VolumeValues,
@@ -96,9 +96,9 @@ pub struct ViewSpec {
     pub positioner: Option<PositionerSpec>,
     /// What the image's values are: `"line-integral"` (a DRR or a log image; the default),
     /// `"raw"` (detector counts, bone dark: the log is taken) or `"processed"` (a
-    /// display-ready radiograph); see `fluoreg::register::IntensityModel`.
+    /// display-ready radiograph); see `fluoreg::IntensityModel`.
     #[serde(default)]
-    pub intensity: fluoreg::register::IntensityModel,
+    pub intensity: fluoreg::IntensityModel,
 }
 
 /// `positioner = { ... }`: DICOM's patient-based C-arm geometry (PS3.3 C.8.7.5.1.2; see
@@ -277,7 +277,7 @@ fn check_values(path: &Path, file: &CaseFile) -> Result<Checked, IoError> {
         check_view_spec(spec).map_err(|e| bad(path, &format!("[[view]] {}", k + 1), e))?;
     }
     let names: Vec<String> = (0..file.views.len()).map(|k| view_name(file, k)).collect();
-    fluoreg::register::check_view_names(names.iter().map(String::as_str))
+    fluoreg::check_view_names(names.iter().map(String::as_str))
         .map_err(|e| bad(path, "[[view]] name", e))?;
     let start = user_pose(&file.start).map_err(|e| bad(path, "[start]", e))?;
     let truth = match &file.truth {
@@ -390,7 +390,7 @@ fn load_view(case: &Path, k: usize, spec: &ViewSpec) -> Result<View, IoError> {
             bad(case, &section, message)
         })?;
     for (axis, &mm) in spacing.iter().enumerate() {
-        fluoreg::limits::check_spacing(&format!("pixel_spacing_mm[{axis}]"), mm)
+        fluoreg::check_spacing(&format!("pixel_spacing_mm[{axis}]"), mm)
             .map_err(|e| bad(case, &section, e))?;
     }
     let camera =
@@ -491,7 +491,7 @@ pub fn load_case(path: &Path) -> Result<Case, IoError> {
         .collect::<Result<Vec<_>, _>>()?;
     let start = placement.pose(checked.start);
     // What `register` would refuse is refused here, so that `info` says so too.
-    fluoreg::register::check_inputs(&volume, &views, &start, &checked.options)
+    fluoreg::check_inputs(&volume, &views, &start, &checked.options)
         .map_err(|e| bad(path, "case", e))?;
     Ok(Case {
         path: path.to_path_buf(),
@@ -598,7 +598,7 @@ mod tests {
     #[test]
     fn the_examples_commented_projection_matrix_is_its_lateral_carm() {
         // The lateral view's C-arm (256 px of 1.5 mm, as the example's images) and the matrix
-        // the example offers instead, uncommented: one camera (issue 18: it was singular).
+        // the example offers instead, uncommented: one camera (it was once singular).
         let lateral = EXAMPLE.split("name = \"lateral\"").nth(1).unwrap();
         let line = lateral
             .lines()

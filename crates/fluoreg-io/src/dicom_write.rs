@@ -14,8 +14,8 @@ use std::path::Path;
 use dicom_core::{DataElement, PrimitiveValue, VR};
 use dicom_dictionary_std::{tags, uids};
 use dicom_object::{meta::FileMetaTableBuilder, InMemDicomObject};
-use fluoreg::register::IntensityModel;
-use fluoreg::xray_mask::Shutter;
+use fluoreg::IntensityModel;
+use fluoreg::Shutter;
 use fluoreg::{Image2, Positioner};
 
 use crate::{atomic_write, IoError};
@@ -166,11 +166,7 @@ fn pixel_elements(
     intercept: f64,
     intensity: IntensityModel,
 ) -> Vec<DataElement<InMemDicomObject>> {
-    let (relationship, sign): (&str, i16) = match intensity {
-        IntensityModel::LineIntegral => ("LOG", -1),
-        IntensityModel::Raw => ("LIN", 1),
-        IntensityModel::Processed => ("DISP", -1),
-    };
+    let (relationship, sign) = intensity.dicom_pixel_intensity_relationship();
     vec![
         DataElement::new(tags::SAMPLES_PER_PIXEL, VR::US, PrimitiveValue::from(1u16)),
         text_element(tags::PHOTOMETRIC_INTERPRETATION, VR::CS, "MONOCHROME2"),

@@ -8,7 +8,7 @@ use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
 
 use fluoreg::eval::experiment::{CasePlan, Protocol, RunOutcome};
-use fluoreg::optim::mrf::{MrfSchedule, SolverChoice, UpdateRule};
+use fluoreg::{MrfSchedule, MrfSolverChoice, MrfUpdateRule};
 use fluoreg::{OptimizerChoice, RendererChoice};
 use serde::{Deserialize, Serialize};
 
@@ -118,9 +118,9 @@ pub struct Config {
     /// MRF shrink factor.
     pub alpha: f64,
     /// MRF inference.
-    pub mrf_solver: SolverChoice,
+    pub mrf_solver: MrfSolverChoice,
     /// MRF update rule.
-    pub mrf_rule: UpdateRule,
+    pub mrf_rule: MrfUpdateRule,
     /// Absent in experiments made before the renderer was a choice: trilinear.
     #[serde(default)]
     pub renderer: RendererChoice,
@@ -139,7 +139,7 @@ pub struct Config {
     pub min_coverage: f64,
     /// Realistic targets' simulator settings; absent: DRR targets with uniform noise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub xray: Option<fluoreg::simulate::XraySettings>,
+    pub xray: Option<fluoreg::XraySettings>,
     /// The MRF's (labels, alpha) grid (the paper's robustness study): when given, the MRF
     /// runs once per pair; empty otherwise.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -211,7 +211,7 @@ pub struct RunRecord {
     pub wall_s: f64,
     /// How sure the result is (absent in records written before it existed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub confidence: Option<fluoreg::confidence::Confidence>,
+    pub confidence: Option<fluoreg::Confidence>,
 }
 
 fn mean(v: &[f64]) -> f64 {

@@ -68,7 +68,7 @@ pub fn read_volume(path: &Path, series_uid: Option<&str>) -> Result<Volume<f32>,
         .check_finite()
         .map_err(|e| IoError::format(path, e.to_string()))?;
     for (axis, &mm) in volume.grid.spacing_mm.iter().enumerate() {
-        fluoreg::limits::check_spacing(&format!("voxel spacing[{axis}]"), mm)
+        fluoreg::check_spacing(&format!("voxel spacing[{axis}]"), mm)
             .map_err(|e| IoError::format(path, e.to_string()))?;
     }
     Ok(volume)

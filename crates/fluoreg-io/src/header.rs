@@ -8,7 +8,7 @@ use std::str::FromStr;
 use crate::bytes::Fields;
 use crate::limits::read_at_most;
 use crate::IoError;
-use fluoreg::limits::Checked;
+use fluoreg::Checked;
 
 /// Decodes one element from its bytes, given the byte order (`true`: big endian).
 pub(crate) type Decoder = fn(&[u8], bool) -> f32;

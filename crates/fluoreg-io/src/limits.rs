@@ -5,7 +5,7 @@
 use std::io::Read;
 use std::path::Path;
 
-use fluoreg::limits::{Checked, Limits};
+use fluoreg::{Checked, Limits};
 
 use crate::IoError;
 
@@ -50,7 +50,7 @@ pub(crate) fn reserve<T>(
     additional: usize,
     what: &str,
 ) -> Result<(), IoError> {
-    fluoreg::limits::reserve(v, additional, what).map_err(|e| in_file(path, e))
+    fluoreg::reserve(v, additional, what).map_err(|e| in_file(path, e))
 }
 
 /// The metadata of `path` when it is a regular file; an error naming what it is otherwise (a

@@ -2,8 +2,8 @@
 
 use std::path::Path;
 
-use fluoreg::viz::{quantile_window, window_to_u8};
 use fluoreg::Image2;
+use fluoreg::{quantile_window, window_to_u8};
 use image::{ExtendedColorType, ImageEncoder};
 
 use crate::{atomic_write, IoError};

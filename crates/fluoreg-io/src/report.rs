@@ -3,8 +3,8 @@
 //! record and the truth scores. docs/result-json.md documents every field.
 
 use fluoreg::eval::Score;
-use fluoreg::optim::IterationRecord;
-use fluoreg::register::LevelSummary;
+use fluoreg::IterationRecord;
+use fluoreg::LevelSummary;
 use fluoreg::{CArm, OptimizerChoice, Pose, PoseParams, RegistrationResult, View};
 use nalgebra::{Matrix3x4, Matrix4};
 use serde::Serialize;
@@ -117,8 +117,8 @@ pub struct RunRecord<'a> {
     wall_s: f64,
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     score: Option<TruthScore>,
-    confidence: &'a fluoreg::confidence::Confidence,
-    search: &'a fluoreg::register::SearchReport,
+    confidence: &'a fluoreg::Confidence,
+    search: &'a fluoreg::SearchReport,
     levels: &'a [LevelSummary],
     history: &'a [IterationRecord],
 }

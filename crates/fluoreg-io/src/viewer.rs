@@ -203,7 +203,7 @@ mod tests {
 
     #[test]
     fn a_written_volume_reads_back_with_its_grid_and_values() {
-        let direction = fluoreg::geometry::rotation_from_angles_deg([10.0, -20.0, 30.0]);
+        let direction = fluoreg::rotation_from_angles_deg([10.0, -20.0, 30.0]);
         let grid = Grid3::new(
             [3, 4, 5],
             Vector3::new(0.5, 0.75, 2.0),

@@ -8,8 +8,8 @@
 )]
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use fluoreg::metric::{LocalNcc, MetricChoice};
-use fluoreg::optim::mrf::{mrf_step, ExactSolver};
+use fluoreg::mrf::{mrf_step, ExactSolver};
+use fluoreg::MetricChoice;
 use fluoreg::{
     head_phantom, render, render_batch, CArm, DrrValue, PhantomOptions, Pose, RayMarcher,
     RegistrationObjective, View,
@@ -97,7 +97,7 @@ fn mrf_iteration(c: &mut Criterion) {
     let objective = RegistrationObjective::new(
         marcher,
         &targets,
-        &LocalNcc::new(11),
+        MetricChoice::LocalNcc { patch: 11 }.build().as_ref(),
         centre,
         DrrValue::LineIntegral,
     )
@@ -121,7 +121,7 @@ fn mrf_iteration(c: &mut Criterion) {
 
 /// Every MRF solver on one 6-node, 7-label, fully connected model with random tables.
 fn mrf_solvers(c: &mut Criterion) {
-    use fluoreg::optim::mrf::{PairwiseMrf, SolverChoice};
+    use fluoreg::{mrf::PairwiseMrf, MrfSolverChoice};
     use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut mrf = PairwiseMrf::new(vec![7; 6]).expect("model");
@@ -132,7 +132,7 @@ fn mrf_solvers(c: &mut Criterion) {
         }
     }
     let mut group = c.benchmark_group("mrf_solver_6x7");
-    for choice in SolverChoice::ALL {
+    for choice in MrfSolverChoice::ALL {
         let solver = choice.build();
         group.bench_function(solver.name(), |b| b.iter(|| solver.solve(&mrf)));
     }

@@ -63,7 +63,7 @@ macro_rules! closed_choice {
                     .copied()
                     .find(|c| c.name() == text.trim())
                     .ok_or_else(|| {
-                        $crate::Error::invalid($field, $crate::choice::one_of(&Self::names()), text)
+                        $crate::Error::invalid($field, $crate::__one_of(&Self::names()), text)
                     })
             }
         }

@@ -52,6 +52,7 @@ use crate::volume::Image2;
 crate::closed_choice! {
     /// How far a registration result can be trusted (a closed choice).
     #[derive(Default)]
+    #[non_exhaustive]
     pub enum Verdict as "confidence verdict" {
         /// Every test passed.
         #[default]
@@ -105,6 +106,7 @@ impl Default for ConfidenceThresholds {
 
 /// What a result's confidence assessment found.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[non_exhaustive]
 pub struct Confidence {
     /// `ok`, `doubtful` or `failed`.
     pub verdict: Verdict,

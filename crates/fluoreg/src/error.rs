@@ -7,6 +7,7 @@ use thiserror::Error;
 /// Each variant names the offending field and what was expected, so that the CLI can report
 /// bad input precisely (the file name is added by the I/O layer, which knows it).
 #[derive(Debug, Error, Clone, PartialEq)]
+#[non_exhaustive]
 pub enum Error {
     /// A value given by the caller is out of its valid range.
     #[error("invalid {field}: expected {expected}, got {got}")]

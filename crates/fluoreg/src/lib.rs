@@ -26,37 +26,106 @@
 //! # Ok::<(), fluoreg::Error>(())
 //! ```
 
-pub mod choice;
-pub mod confidence;
-pub mod error;
-pub mod eval;
-pub mod geometry;
-pub mod grid;
-pub mod limits;
-pub mod metric;
-pub mod optim;
-pub mod phantom;
-pub mod pyramid;
-pub mod register;
-pub mod render;
-pub mod roi;
-pub mod simulate;
-pub mod viz;
-pub mod volume;
-pub mod xray_mask;
+//! ## The API, by group
+//!
+//! Every module is private; what a user needs is re-exported here (and the evaluation and
+//! experiment tools live in [`eval`]).
+//!
+//! - **Registration**: [`register()`], [`check_inputs`], [`check_view_names`], [`View`],
+//!   [`IntensityModel`], [`RegistrationOptions`] and its closed choices ([`OptimizerChoice`],
+//!   [`MetricChoice`], [`RendererChoice`], [`MrfSolverChoice`], [`MrfUpdateRule`],
+//!   [`MrfSchedule`]), [`Progress`] with [`IterationRecord`], and the result
+//!   [`RegistrationResult`] with [`LevelSummary`], [`Termination`], [`SearchReport`],
+//!   [`Confidence`] and [`Verdict`]. The cost itself: [`RegistrationObjective`] (an
+//!   [`Objective`]), [`SearchGuard`], [`PixelSample`], [`Metric`] and [`PreparedMetric`].
+//! - **Volumes and images**: [`Volume`], [`Grid3`], [`Image2`], [`Mask`], [`VolumeValues`],
+//!   [`HuToMu`], [`hu_to_mu`], [`downsample_volume`], the built-in [`head_phantom`].
+//! - **Geometry**: [`CArm`] (and the reference C-arm, [`CArm::reference`]), [`Camera`],
+//!   [`Pose`], [`PoseParams`], [`Placement`], [`Positioner`], [`PatientOrientation`],
+//!   [`rotation_from_angles_deg`], [`angles_deg_from_rotation`], [`centred_on_origin`].
+//! - **Rendering**: [`render`], [`render_batch`], [`render_batch_into`],
+//!   [`render_spans_into`], the [`Renderer`] trait with [`RayMarcher`] and [`Siddon`],
+//!   [`ViewRays`], [`RowSpan`], [`DrrValue`], [`DEFAULT_STEP_FRACTION`].
+//! - **Masks and regions**: [`Shutter`], [`shutter_mask`], [`find_exclusions`] with
+//!   [`Exclusions`], [`RegionOfInterest`].
+//! - **Realistic X-rays**: [`XraySimulator`], [`XraySettings`], [`SimulatedXray`],
+//!   [`DisplayLut`].
+//! - **Pictures**: [`edge_overlay`], [`quantile_window`], [`window_to_u8`].
+//! - **Errors and limits**: [`Error`], [`Result`], [`Limits`], [`DEFAULT_LIMITS`],
+//!   [`Checked`], [`check_spacing`], [`PLAUSIBLE_SPACING_MM`], [`reserve`].
+//! - **The measures one by one**: [`metrics`] (each with its formula and source).
+//! - **The MRF on its own**: [`mrf`] (models, solvers, one iteration, the staged schedule).
+//! - [`closed_choice!`]: the declaration of a closed choice with one text form per variant,
+//!   which fluoreg-io and the command line use for their own choices.
 
+mod choice;
+mod confidence;
+mod error;
+pub mod eval;
+mod geometry;
+mod grid;
+mod limits;
+mod metric;
+mod optim;
+mod phantom;
+mod pyramid;
+mod register;
+mod render;
+mod roi;
+mod simulate;
+mod viz;
+mod volume;
+mod xray_mask;
+
+/// The similarity measures one by one, each with its formula and source; [`MetricChoice`]
+/// names and builds them.
+pub mod metrics {
+    pub use crate::metric::{
+        GradientDifference, GradientNcc, LocalNcc, MultiscaleNcc, MutualInformation, Ncc,
+        PatternIntensity, Ssd,
+    };
+}
+
+/// The MRF of Zikic et al. on its own: a pairwise model over the six parameters' labels, its
+/// solvers (exact branch and bound, expansion moves, TRW-S, loopy BP, ICM) and one MRF
+/// iteration of a registration ([`mrf::mrf_step`]), for studies of the method beside
+/// [`register()`], which runs it level by level.
+pub mod mrf {
+    pub use crate::optim::mrf::{
+        mrf_step, BeliefPropagation, ExactSolver, Expansion, Icm, MrfSolver, MrfStep, PairwiseMrf,
+        Solution, StagedMrf, TrwS,
+    };
+}
+
+#[doc(hidden)]
+pub use choice::one_of as __one_of;
+pub use confidence::{Confidence, Verdict};
 pub use error::{Error, Result};
 pub use geometry::{
-    CArm, Camera, PatientOrientation, Placement, Pose, PoseParams, Positioner, REFERENCE_SDD_MM,
+    angles_deg_from_rotation, centred_on_origin, rotation_from_angles_deg, CArm, Camera,
+    PatientOrientation, Placement, Pose, PoseParams, Positioner, REFERENCE_SDD_MM,
     REFERENCE_SID_MM,
 };
 pub use grid::Grid3;
-pub use limits::{Limits, DEFAULT_LIMITS};
-pub use metric::MetricChoice;
-pub use phantom::{head_phantom, PhantomOptions};
-pub use register::{
-    register, OptimizerChoice, Progress, RegistrationObjective, RegistrationOptions,
-    RegistrationResult, View,
+pub use limits::{
+    check_spacing, reserve, Checked, Limits, DEFAULT_LIMITS, LIMIT_NAMES, PLAUSIBLE_SPACING_MM,
 };
-pub use render::{render, render_batch, DrrValue, RayMarcher, Renderer, RendererChoice, Siddon};
+pub use metric::{Binning, Mask, Metric, MetricChoice, PreparedMetric};
+pub use optim::mrf::{MrfOptions, MrfSchedule, MrfSolverChoice, MrfUpdateRule};
+pub use optim::{IterationRecord, Objective, Termination};
+pub use phantom::{head_phantom, PhantomOptions};
+pub use pyramid::downsample_volume;
+pub use register::{
+    check_inputs, check_view_names, register, IntensityModel, LevelSummary, OptimizerChoice,
+    PixelSample, Progress, RegistrationObjective, RegistrationOptions, RegistrationResult,
+    SearchGuard, SearchReport, View,
+};
+pub use render::{
+    render, render_batch, render_batch_into, render_spans_into, DrrValue, RayMarcher, Renderer,
+    RendererChoice, RowSpan, Siddon, ViewRays, DEFAULT_STEP_FRACTION,
+};
+pub use roi::RegionOfInterest;
+pub use simulate::{DisplayLut, SimulatedXray, XraySettings, XraySimulator};
+pub use viz::{edge_overlay, quantile_window, window_to_u8};
 pub use volume::{hu_to_mu, HuToMu, Image2, Volume, VolumeValues};
+pub use xray_mask::{find_exclusions, shutter_mask, Exclusions, Shutter};

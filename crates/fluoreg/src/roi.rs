@@ -9,6 +9,7 @@ use crate::volume::Volume;
 
 /// Which voxels of a CT project.
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub enum RegionOfInterest {
     /// Voxels whose centres lie in an axis-aligned box of the CT frame (the CT file's LPS
     /// coordinates, mm), corners included.

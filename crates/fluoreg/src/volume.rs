@@ -177,6 +177,7 @@ impl Default for HuToMu {
 crate::closed_choice! {
     /// What a volume file's values are (a closed choice).
     #[derive(Default)]
+    #[non_exhaustive]
     pub enum VolumeValues as "values" {
         /// Hounsfield units, converted to mu with a [`HuToMu`]. The default.
         #[default]

@@ -10,6 +10,7 @@ use crate::volume::Image2;
 /// "with respect to pixels in the image given as row / column"). Inside is what the shutter
 /// leaves visible.
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub enum Shutter {
     /// Visible columns `left..=right` and rows `upper..=lower` (ShutterLeftVerticalEdge
     /// (0018,1602) ... ShutterLowerHorizontalEdge (0018,1608); the collimator's (0018,1702) ...
@@ -167,6 +168,7 @@ pub fn shutter_mask(shutters: &[Shutter], width: usize, height: usize) -> Result
 
 /// What [`find_exclusions`] found.
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub struct Exclusions {
     /// `true` where a pixel is used.
     pub mask: Image2<bool>,

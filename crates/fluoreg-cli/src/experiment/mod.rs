@@ -231,7 +231,7 @@ fn check_values(args: &ExperimentArgs) -> Result<()> {
         ("--phantom-voxel-mm", args.phantom_voxel_mm),
         ("--pixel-mm", args.pixel_mm),
     ] {
-        fluoreg::limits::check_spacing(name, mm)?;
+        fluoreg::check_spacing(name, mm)?;
     }
     let limits = fluoreg::Limits::current();
     limits.volume("--phantom-dims", &[args.phantom_dims; 3], 4)?;

@@ -10,11 +10,11 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::{anyhow, bail, Context, Result};
+use fluoreg::centred_on_origin;
+use fluoreg::downsample_volume;
 use fluoreg::eval::experiment::{experiment_case, experiment_points, CasePlan, Protocol};
-use fluoreg::eval::protocol::TwoViewSetup;
 use fluoreg::eval::score;
-use fluoreg::geometry::centred_on_origin;
-use fluoreg::pyramid::downsample_volume;
+use fluoreg::eval::setup::TwoViewSetup;
 use fluoreg::{head_phantom, register, HuToMu, PhantomOptions, RegistrationOptions};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;

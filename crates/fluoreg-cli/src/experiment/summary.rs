@@ -292,7 +292,7 @@ struct DetectorCounts {
 
 impl DetectorCounts {
     fn of(runs: &[&RunRecord], success_mm: f64) -> Self {
-        use fluoreg::confidence::Verdict;
+        use fluoreg::Verdict;
         let mut c = Self::default();
         for r in runs {
             let Some(conf) = &r.confidence else { continue };
@@ -302,6 +302,8 @@ impl DetectorCounts {
                 Verdict::Ok => c.ok += 1,
                 Verdict::Doubtful => c.doubtful += 1,
                 Verdict::Failed => c.failed += 1,
+                // A verdict added to the library after this table is counted as a doubt.
+                _ => c.doubtful += 1,
             }
             if r.final_tre_mm < success_mm {
                 c.successes += 1;
@@ -357,7 +359,7 @@ fn confidence_table(config: &Config, detector: &[(Method, DetectorCounts)]) -> S
 fn calibration_table(config: &Config, by_method: &BTreeMap<Method, Vec<&RunRecord>>) -> String {
     let mut rows = String::new();
     for (m, rs) in by_method {
-        let ok: Vec<(&RunRecord, &fluoreg::confidence::Confidence)> = rs
+        let ok: Vec<(&RunRecord, &fluoreg::Confidence)> = rs
             .iter()
             .filter(|r| r.final_tre_mm < config.success_mm)
             .filter_map(|r| r.confidence.as_ref().map(|c| (*r, c)))
@@ -365,7 +367,7 @@ fn calibration_table(config: &Config, by_method: &BTreeMap<Method, Vec<&RunRecor
         if ok.is_empty() {
             continue;
         }
-        let rms = |f: &dyn Fn(&RunRecord, &fluoreg::confidence::Confidence) -> f64| {
+        let rms = |f: &dyn Fn(&RunRecord, &fluoreg::Confidence) -> f64| {
             (ok.iter().map(|(r, c)| f(r, c).powi(2)).sum::<f64>() / ok.len() as f64).sqrt()
         };
         let cells: Vec<String> = (0..6)

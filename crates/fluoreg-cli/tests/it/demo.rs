@@ -228,15 +228,8 @@ fn a_bad_method_value_reads_the_same_from_the_command_line_and_a_case_file() {
 
 /// `fluoreg demo --seed 1` with the paper's MRF schedule: the paper's schedule is the
 /// reference of every study and must not drift. A change of the renderer may move it; then
-/// the new poses must stay within 0.05 mm TRE of these before they replace them. Found by
-/// the binary before the staged schedule existed (commit ed9c62f) until the 16-bit SIMD
-/// marcher (issue 13) moved them by 0.040 mm TRE (final TRE to the truth 0.284 -> 0.259 mm,
-/// the same 15,004 DRRs). The search guard (issue 15) renders each level's start once per
-/// view for its coverage rule (6 more DRRs) and, never firing here, leaves the poses as they
-/// were. The marcher's slabs (one sample per voxel plane instead of equal steps along each
-/// ray, issue 13: a different quadrature, not a rounding) moved them by 0.051 mm TRE (the
-/// 200 mm cube of target points), 0.001 mm over this rule, with the final TRE to the truth
-/// 0.259 -> 0.256 mm and the same 15,010 DRRs.
+/// the new poses must stay within 0.05 mm TRE of these before they replace them (the history
+/// of these numbers is in BENCHMARKS.md, "The paper's demo pose").
 const PAPER_DEMO_SEED_1: [f64; 6] = [
     -1.0653735059875395,
     -4.252981818093048,

@@ -304,7 +304,7 @@ fn a_bad_volume_is_refused_before_the_experiment_folder_is_made() {
 #[test]
 fn a_failed_start_leaves_no_experiment_behind() {
     // Twelve levels need a detector of 16384 px: the first registration refuses, after the
-    // folder and its manifest were made (issue 18: every rerun was then refused).
+    // folder and its manifest were made (every rerun was once refused then).
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("exp");
     let twelve_levels = |out: &Path| {

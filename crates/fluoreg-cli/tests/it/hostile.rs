@@ -1,4 +1,4 @@
-//! Hostile and nonsensical input (issue 18): every probe ends in exit 1 or 2 with a message
+//! Hostile and nonsensical input: every probe ends in exit 1 or 2 with a message
 //! naming the file and the field; no panic, no abort, no hang, nothing half-written.
 
 use std::path::{Path, PathBuf};
@@ -128,7 +128,7 @@ fn overflowing_sizes_are_refused_by_every_command() {
 #[test]
 fn a_volume_larger_than_the_memory_is_an_error_not_an_abort() {
     // 1024^3 int16 in a sparse file: within the voxel limit, but its 4 GiB of floats do not
-    // fit under a 3 GiB address-space limit (issue 18: exit 134, "memory allocation failed").
+    // fit under a 3 GiB address-space limit (before the check: exit 134, "memory allocation failed").
     let dir = tempfile::tempdir().unwrap();
     let raw = dir.path().join("v.raw");
     std::fs::File::create(&raw)
@@ -153,7 +153,7 @@ fn a_volume_larger_than_the_memory_is_an_error_not_an_abort() {
 #[test]
 fn a_fifo_named_like_a_volume_is_refused_at_once() {
     let dir = tempfile::tempdir().unwrap();
-    // Each reader would block on a FIFO with no writer (issue 18: `.mha` hung; so did
+    // Each reader would block on a FIFO with no writer (before the check `.mha` hung; so did
     // `.nii`): refused at once, whatever the name says.
     for name in [
         "v.mha", "v.nii", "v.nii.gz", "v.nrrd", "x.png", "x.tif", "x.dcm", "c.toml",
@@ -289,7 +289,7 @@ fn overflowing_values_are_errors_and_nothing_is_written() {
     assert_eq!(code, Some(1), "{e}");
     assert!(e.contains("huge.mha") && e.contains("too large"), "{e}");
     assert!(!out.exists());
-    // Targets near f32's largest value under ssd (issue 18: `"cost": null`): either a
+    // Targets near f32's largest value under ssd (once reported as `"cost": null`): either a
     // finite cost in result.json or an error naming the cost, and then no result.
     let c = case(d, |t| {
         t.replace("levels = 1", "levels = 2\nmetric = \"ssd\"")
@@ -354,7 +354,7 @@ fn messages_are_clear_and_outputs_are_not_clobbered() {
 #[test]
 fn a_closed_stdout_ends_the_report_not_the_process() {
     // `fluoreg info F | head -0`, without the race: the pipe's reading end is closed before
-    // the process starts (issue 18: a panic, "failed printing to stdout: Broken pipe").
+    // the process starts (once a panic, "failed printing to stdout: Broken pipe").
     let dir = tempfile::tempdir().unwrap();
     let vol = volume(dir.path());
     let (reader, writer) = std::io::pipe().unwrap();

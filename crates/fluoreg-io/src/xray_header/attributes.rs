@@ -5,7 +5,7 @@ use dicom_core::header::HasLength;
 use dicom_core::Tag;
 use dicom_dictionary_std::tags;
 use dicom_object::InMemDicomObject;
-use fluoreg::xray_mask::Shutter;
+use fluoreg::Shutter;
 
 use super::Found;
 use crate::dicom::{float_opt, text};
@@ -57,7 +57,7 @@ pub(super) fn spacing(obj: &InMemDicomObject, tag: Tag) -> Found<[f64; 2]> {
         Found::Value(v)
             if v.len() == 2
                 && v.iter()
-                    .all(|&x| fluoreg::limits::check_spacing("spacing", x).is_ok()) =>
+                    .all(|&x| fluoreg::check_spacing("spacing", x).is_ok()) =>
         {
             Found::Value([v[1], v[0]])
         }
@@ -67,8 +67,8 @@ pub(super) fn spacing(obj: &InMemDicomObject, tag: Tag) -> Found<[f64; 2]> {
                 .map(|x| x.to_string())
                 .collect::<Vec<_>>()
                 .join("\\"),
-            fluoreg::limits::PLAUSIBLE_SPACING_MM.start(),
-            fluoreg::limits::PLAUSIBLE_SPACING_MM.end()
+            fluoreg::PLAUSIBLE_SPACING_MM.start(),
+            fluoreg::PLAUSIBLE_SPACING_MM.end()
         )),
         Found::Missing => Found::Missing,
         Found::Implausible(s) => Found::Implausible(s),

@@ -1,6 +1,6 @@
 //! The mask of a header's outlines and of what the image's pixels show.
 
-use fluoreg::xray_mask::Shutter;
+use fluoreg::Shutter;
 
 use super::XrayHeader;
 use crate::IoError;
@@ -18,7 +18,7 @@ impl XrayHeader {
     /// The pixels of `image` (this file's) to register: inside every shutter and collimator
     /// outline (an outline past the image is clipped, with a warning), and, with `find`,
     /// without the collimated borders and burned-in markers found in the pixels
-    /// ([`fluoreg::xray_mask::find_exclusions`]). An outline that leaves nothing is an error.
+    /// ([`fluoreg::find_exclusions`]). An outline that leaves nothing is an error.
     pub fn mask(&self, image: &fluoreg::Image2<f32>, find: bool) -> Result<HeaderMask, IoError> {
         let (w, h) = (image.width, image.height);
         let outlines = self.outlines();
@@ -27,7 +27,7 @@ impl XrayHeader {
             .filter(|o| o.exceeds(w, h))
             .map(|o| format!("{o:?} reaches outside the {w} x {h} image: clipped to it"))
             .collect();
-        let mut mask = fluoreg::xray_mask::shutter_mask(&outlines, w, h)
+        let mut mask = fluoreg::shutter_mask(&outlines, w, h)
             .map_err(|e| IoError::format(&self.path, e.to_string()))?;
         let outside_shutters = mask.data.iter().filter(|v| !**v).count();
         let mut warnings: Vec<String> = warnings;
@@ -39,7 +39,7 @@ impl XrayHeader {
                 100.0 * visible
             ));
         }
-        let exclusions = find.then(|| fluoreg::xray_mask::find_exclusions(image));
+        let exclusions = find.then(|| fluoreg::find_exclusions(image));
         if let Some(e) = &exclusions {
             for (m, keep) in mask.data.iter_mut().zip(&e.mask.data) {
                 *m &= *keep;
@@ -68,7 +68,7 @@ pub struct HeaderMask {
     /// Pixels outside the shutters and the collimator.
     pub outside_shutters: usize,
     /// The borders and markers found in the pixels, when looked for.
-    pub exclusions: Option<fluoreg::xray_mask::Exclusions>,
+    pub exclusions: Option<fluoreg::Exclusions>,
     /// Outlines clipped to the image.
     pub warnings: Vec<String>,
 }

@@ -27,8 +27,8 @@ use std::path::{Path, PathBuf};
 
 use dicom_dictionary_std::tags;
 use dicom_object::InMemDicomObject;
-use fluoreg::xray_mask::Shutter;
 use fluoreg::PatientOrientation;
+use fluoreg::Shutter;
 
 use crate::dicom::{int, open_checked, text};
 use crate::IoError;
@@ -259,8 +259,8 @@ impl XrayHeader {
     /// `line-integral`; everything else (`DISP`, or no such attribute: a clinical image is
     /// display-ready) is `processed`. PresentationIntentType is reported, not used: "FOR
     /// PROCESSING" images may be linear or logarithmic.
-    pub fn intensity_model(&self) -> (fluoreg::register::IntensityModel, String) {
-        use fluoreg::register::IntensityModel;
+    pub fn intensity_model(&self) -> (fluoreg::IntensityModel, String) {
+        use fluoreg::IntensityModel;
         let relationship = self.pixel_intensity_relationship.as_deref().map(str::trim);
         // The sign of the pixels as read: the reader inverts MONOCHROME1.
         let sign = self

@@ -55,14 +55,14 @@ fn written_geometry_reads_back_as_the_same_camera() {
             &p,
             modality,
             Some(&shutter),
-            fluoreg::register::IntensityModel::LineIntegral,
+            fluoreg::IntensityModel::LineIntegral,
         )
         .unwrap();
         let header = read_xray_header(&path).unwrap();
         // A DRR is written as LOG, sign -1: read back as line integrals.
         assert_eq!(
             header.intensity_model().0,
-            fluoreg::register::IntensityModel::LineIntegral
+            fluoreg::IntensityModel::LineIntegral
         );
         assert_eq!(header.shutters, vec![shutter]);
         assert!(header.problems.is_empty(), "{:?}", header.problems);
@@ -154,7 +154,7 @@ fn counts_header() -> XrayHeader {
         &positioner(0.0, 0.0, None),
         XrayModality::Dx,
         None,
-        fluoreg::register::IntensityModel::Raw,
+        fluoreg::IntensityModel::Raw,
     )
     .unwrap();
     read_xray_header(&path).unwrap()
@@ -222,12 +222,9 @@ fn missing_geometry_is_named_tag_by_tag_and_overrides_fill_it() {
 fn the_intensity_model_is_read_from_the_pixel_intensity_relationship() {
     let mut header = counts_header();
     // Counts are written as LIN, +1: read back as raw.
-    assert_eq!(
-        header.intensity_model().0,
-        fluoreg::register::IntensityModel::Raw
-    );
+    assert_eq!(header.intensity_model().0, fluoreg::IntensityModel::Raw);
     // The intensity model from PixelIntensityRelationship, its sign and MONOCHROME1.
-    use fluoreg::register::IntensityModel as M;
+    use fluoreg::IntensityModel as M;
     for (relationship, sign, monochrome1, expected) in [
         (None, None, false, M::Processed),
         (Some("LIN"), Some(1), false, M::Raw),

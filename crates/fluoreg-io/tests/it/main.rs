@@ -93,7 +93,7 @@ mod real_data {
                 );
                 // Measured 2026-12-12 (BENCHMARKS.md): trilinear 0.635 % at 256 (interpolation is
                 // not the exact path; docs/reference-geometry.md expects about 0.5 %); Siddon is the reference's own
-                // algorithm. Issue 4 asks for 1 %.
+                // algorithm; the bound asked for is 1 %.
                 assert!(rel < 0.01, "{label} {size}: relative RMS {rel}");
                 if size == 256 {
                     drrs.push(drr);
@@ -152,7 +152,7 @@ mod real_data {
     #[test]
     #[ignore = "needs FLUOREG_DATA"]
     fn the_chest_radiographs_header_geometry_is_read_as_written() {
-        use fluoreg::xray_mask::Shutter;
+        use fluoreg::Shutter;
         use fluoreg_io::xray_header::{read_xray_header, Found, GeometryOverrides};
         for name in ["chest_xray_cr.dcm", "chest_xray_cr_j2k.dcm"] {
             let h = read_xray_header(&data().join(name)).unwrap();
@@ -311,7 +311,7 @@ mod real_data {
             let name = files[k].file_name().unwrap().to_string_lossy().into_owned();
             assert!(e.contains(&name), "slice {k} cut at {keep}: {e}");
         }
-        // Columns = 0 in every slice (issue 18: a panic inside the JPEG 2000 adapter).
+        // Columns = 0 in every slice (once a panic inside the JPEG 2000 adapter).
         let (dir, files) = copy_series(&series, &[]);
         for f in &files {
             let mut obj = dicom_object::open_file(f).unwrap();

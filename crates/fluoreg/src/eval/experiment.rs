@@ -11,12 +11,13 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::error::{Error, Result};
-use crate::eval::protocol::{TwoViewCase, TwoViewSetup};
+use crate::eval::setup::{TwoViewCase, TwoViewSetup};
 use crate::eval::{mean_tre, random_offset, random_unit};
 use crate::geometry::{angles_deg_from_rotation, Pose, PoseParams};
 
 crate::closed_choice! {
     /// An evaluation protocol (a closed choice).
+    #[non_exhaustive]
     pub enum Protocol as "protocol" {
         /// Orthogonal AP and lateral targets; offsets up to 30 mm and 18 degrees (the paper's
         /// two-view experiment, Figure 4).

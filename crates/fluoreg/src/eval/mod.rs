@@ -1,8 +1,8 @@
 //! Evaluation: target registration error, projection error, seeded random poses and noise.
 
 pub mod experiment;
-pub mod protocol;
 pub mod score;
+pub mod setup;
 
 pub use score::{default_target_points, score, Score};
 

@@ -25,6 +25,7 @@ use crate::error::Error;
 /// | `ssd` | [`Ssd`] |
 /// | `pattern-intensity[:RADIUS[:SIGMA]]` | [`PatternIntensity`], default 3 px, 0.3 |
 #[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
 pub enum MetricChoice {
     /// Global NCC.
     Ncc,
@@ -270,7 +271,7 @@ mod tests {
             ("ncc:3", "ncc"),
             ("multiscale-ncc:global", "SCALE*WEIGHT"),
             ("grad-ncc:-1", "SIGMA"),
-            // Sizes that would allocate gigabytes are refused by the parser (issue 18).
+            // Sizes that would allocate gigabytes are refused by the parser.
             ("grad-ncc:1e9", "from 0 to 64 pixels"),
             ("local-ncc:1000001", "from 3 to 255"),
             ("multiscale-ncc:100001*1", "from 3 to 255"),

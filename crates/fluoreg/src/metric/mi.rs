@@ -6,6 +6,7 @@ use crate::volume::Image2;
 
 /// How a pixel's value is spread over histogram bins.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[non_exhaustive]
 pub enum Binning {
     /// Linear interpolation between the two nearest bins (partial-volume binning; Maes et al.,
     /// IEEE TMI 16(2), 1997).

@@ -12,7 +12,6 @@ pub mod powell;
 mod test_functions;
 
 pub use cmaes::{CmaEs, CmaEsOptions};
-pub use mrf::{MrfLevels, MrfOptions, MrfState};
 pub use nelder_mead::{NelderMead, NelderMeadOptions};
 pub use powell::Powell;
 
@@ -31,11 +30,13 @@ pub trait Objective: Sync {
 }
 
 /// An [`Objective`] from a plain function, for analytic test problems.
-pub struct FnObjective<F: Fn(&[f64]) -> f64 + Sync> {
+#[cfg(test)]
+pub(crate) struct FnObjective<F: Fn(&[f64]) -> f64 + Sync> {
     dim: usize,
     f: F,
 }
 
+#[cfg(test)]
 impl<F: Fn(&[f64]) -> f64 + Sync> FnObjective<F> {
     /// Wrap `f` over `dim` parameters.
     pub fn new(dim: usize, f: F) -> Self {
@@ -43,6 +44,7 @@ impl<F: Fn(&[f64]) -> f64 + Sync> FnObjective<F> {
     }
 }
 
+#[cfg(test)]
 impl<F: Fn(&[f64]) -> f64 + Sync> Objective for FnObjective<F> {
     fn dim(&self) -> usize {
         self.dim
@@ -70,6 +72,7 @@ pub struct ContinuousOutcome {
 
 crate::closed_choice! {
     /// Why an optimiser stopped on one pyramid level (recorded per level in the result).
+    #[non_exhaustive]
     pub enum Termination as "termination" {
         /// Every parameter's search scale (MRF range, simplex extent, ...) reached the stop
         /// rule's tolerance.
@@ -180,6 +183,7 @@ pub struct StopRule {
 
 /// One optimiser iteration, for traces and progress display.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[non_exhaustive]
 pub struct IterationRecord {
     /// Pyramid level (0 = finest).
     pub level: usize,

@@ -57,7 +57,7 @@ pub(crate) fn render_evidence<R: Renderer>(
 mod tests {
     use super::*;
     use crate::confidence::{assess, Confidence, ConfidenceThresholds, Verdict};
-    use crate::eval::protocol::TwoViewSetup;
+    use crate::eval::setup::TwoViewSetup;
     use crate::geometry::Pose;
     use crate::register::IntensityModel;
     use crate::render::{DrrValue, RayMarcher};

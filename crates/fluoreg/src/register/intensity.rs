@@ -7,6 +7,7 @@ use crate::xray_mask::find_exclusions;
 crate::closed_choice! {
     /// What a target image's values are (a closed choice, per view).
     #[derive(Default)]
+    #[non_exhaustive]
     pub enum IntensityModel as "intensity model" {
         /// Line integrals of attenuation, or any increasing affine map of them: a DRR, a
         /// flat-field corrected log image. Used as it is. The default.
@@ -67,6 +68,17 @@ fn without_clipped(image: &Image2<f32>, mask: Option<&Mask>) -> Option<Mask> {
 }
 
 impl IntensityModel {
+    /// DICOM's PixelIntensityRelationship (0028,1040) and its sign (0028,1041) for images of
+    /// this model: line integrals `LOG` -1, detector counts `LIN` +1, a display image `DISP`
+    /// -1 (bone white: higher values where less of the beam arrives).
+    pub fn dicom_pixel_intensity_relationship(self) -> (&'static str, i16) {
+        match self {
+            IntensityModel::LineIntegral => ("LOG", -1),
+            IntensityModel::Raw => ("LIN", 1),
+            IntensityModel::Processed => ("DISP", -1),
+        }
+    }
+
     /// The pixels of `image` to use: `mask`; for a processed image also without what its
     /// pixels show to carry no anatomy: collimated borders and burned-in marks
     /// ([`find_exclusions`]) and the tone curve's clipped pixels.

@@ -109,6 +109,7 @@ impl View {
 
 /// What a registration reports while it runs.
 #[derive(Clone, Debug)]
+#[non_exhaustive]
 pub enum Progress<'a> {
     /// A pyramid level starts.
     Level {
@@ -127,6 +128,7 @@ pub enum Progress<'a> {
 
 /// Per-level figures.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
+#[non_exhaustive]
 pub struct LevelSummary {
     /// The level (0 = finest).
     pub level: usize,
@@ -147,6 +149,7 @@ pub struct LevelSummary {
 
 /// The outcome of a registration.
 #[derive(Clone, Debug)]
+#[non_exhaustive]
 pub struct RegistrationResult {
     /// The pose found.
     pub pose: Pose,
@@ -163,7 +166,7 @@ pub struct RegistrationResult {
     pub history: Vec<IterationRecord>,
     /// One entry per level, in run order (coarse to fine).
     pub levels: Vec<LevelSummary>,
-    /// How sure the result is ([`crate::confidence`]); its DRRs and time are its own, not in
+    /// How sure the result is ([`Confidence`], docs/confidence.md); its DRRs and time are its own, not in
     /// `drr_count` and `wall_s`.
     pub confidence: Confidence,
     /// What the search guard did ([`RegistrationOptions::search_bound`],
@@ -173,6 +176,7 @@ pub struct RegistrationResult {
 
 /// What the search guard did over a registration.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[non_exhaustive]
 pub struct SearchReport {
     /// Poses the optimiser asked for beyond the search bound (charged the worst cost).
     pub poses_outside_bound: usize,
@@ -630,7 +634,7 @@ fn check_start_in_view(volume: &Volume<f32>, views: &[View], start: &Pose) -> Re
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::eval::protocol::TwoViewSetup;
+    use crate::eval::setup::TwoViewSetup;
     use crate::render::{DrrValue, RayMarcher, RendererChoice, Siddon};
     use rand::SeedableRng;
 

@@ -6,7 +6,9 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::geometry::PoseParams;
 use crate::metric::MetricChoice;
-use crate::optim::mrf::{MrfLevels, MrfOptions, MrfSchedule, SolverChoice, StagedMrf, UpdateRule};
+use crate::optim::mrf::{
+    MrfLevels, MrfOptions, MrfSchedule, MrfSolverChoice, MrfUpdateRule, StagedMrf,
+};
 use crate::optim::{
     CmaEs, CmaEsOptions, ContinuousOptimizer, EachLevel, LevelOptimizer, NelderMead,
     NelderMeadOptions, Powell,
@@ -16,6 +18,7 @@ use crate::render::{DrrValue, RendererChoice};
 crate::closed_choice! {
     /// The optimiser of a registration (a closed choice).
     #[derive(Default)]
+    #[non_exhaustive]
     pub enum OptimizerChoice as "optimizer" {
         /// The MRF method of Zikic et al. (2010), with the range schedule of the settings'
         /// `mrf_schedule`. The default.
@@ -88,9 +91,9 @@ pub struct RegistrationOptions {
     /// MRF range shrink factor per iteration, in (0, 1). Default 0.66.
     pub alpha: f64,
     /// MRF inference method. Default exact.
-    pub mrf_solver: SolverChoice,
+    pub mrf_solver: MrfSolverChoice,
     /// MRF update rule. Default the paper's.
-    pub mrf_rule: UpdateRule,
+    pub mrf_rule: MrfUpdateRule,
     /// MRF schedule (ranges and levels). Default staged.
     pub mrf_schedule: MrfSchedule,
     /// CMA-ES offspring per generation; `None`: `4 + floor(3 ln 6)` = 9.
@@ -109,7 +112,7 @@ pub struct RegistrationOptions {
     pub max_iterations_per_level: Option<usize>,
     /// The trilinear marcher's slab thickness, in voxels of the axis the slabs cut (one
     /// sample per slab, see [`crate::render::RayMarcher`]). Default
-    /// [`crate::render::march::DEFAULT_STEP_FRACTION`] (one voxel).
+    /// [`crate::DEFAULT_STEP_FRACTION`] (one voxel).
     pub step_fraction: f64,
     /// Rays per view and level on which the cost is computed: a fixed, stratified sample of
     /// about this many detector pixels, each with the pixels its measure reads around it
@@ -141,8 +144,8 @@ impl Default for RegistrationOptions {
             renderer: RendererChoice::Trilinear,
             labels: 7,
             alpha: 0.66,
-            mrf_solver: SolverChoice::Exact,
-            mrf_rule: UpdateRule::Paper,
+            mrf_solver: MrfSolverChoice::Exact,
+            mrf_rule: MrfUpdateRule::Paper,
             mrf_schedule: MrfSchedule::Staged,
             cmaes_population: None,
             cmaes_seed: 0,
@@ -411,7 +414,7 @@ mod tests {
         "#;
         let o: RegistrationOptions = toml::from_str(text).unwrap();
         assert_eq!(o.optimizer, OptimizerChoice::Cmaes);
-        assert_eq!(o.mrf_solver, SolverChoice::TrwS);
+        assert_eq!(o.mrf_solver, MrfSolverChoice::TrwS);
         assert_eq!(o.renderer, RendererChoice::Siddon);
         assert_eq!(o.metric.to_string(), "mi:32:linear");
         let json = serde_json::to_value(&o).unwrap();
@@ -443,7 +446,7 @@ mod tests {
         let e = toml::from_str::<RegistrationOptions>("mrf_solver = \"trws\"")
             .unwrap_err()
             .to_string();
-        let parsed = "trws".parse::<SolverChoice>().unwrap_err().to_string();
+        let parsed = "trws".parse::<MrfSolverChoice>().unwrap_err().to_string();
         assert!(e.contains(&parsed), "{e}");
         let e = toml::from_str::<RegistrationOptions>("labelz = 3").unwrap_err();
         assert!(e.to_string().contains("labelz"), "{e}");
@@ -460,7 +463,7 @@ mod tests {
 
     #[test]
     fn settings_that_would_abort_or_never_end_are_refused() {
-        // Issue 18's probes: each ran (or aborted allocating 4 GB) before.
+        // Hostile values: each ran (or aborted allocating 4 GB) before its check.
         let d = RegistrationOptions::default;
         for (o, field) in [
             (

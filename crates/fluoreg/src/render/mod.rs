@@ -20,12 +20,13 @@ use crate::geometry::Camera;
 use crate::grid::Grid3;
 use crate::volume::{Image2, Volume};
 
-pub use march::RayMarcher;
+pub use march::{RayMarcher, DEFAULT_STEP_FRACTION};
 pub use siddon::Siddon;
 
 crate::closed_choice! {
     /// Which renderer makes the DRRs (a closed choice).
     #[derive(Default)]
+    #[non_exhaustive]
     pub enum RendererChoice as "renderer" {
         /// [`RayMarcher`]: trilinear samples, one per voxel slab along the ray (Joseph). The default.
         #[default]
@@ -76,6 +77,7 @@ impl Renderer for Box<dyn Renderer> {
 
 /// What a DRR pixel holds.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
+#[non_exhaustive]
 pub enum DrrValue {
     /// The line integral of mu along the ray (dimensionless). The default.
     #[default]

@@ -3,7 +3,7 @@
 use nalgebra::Vector3;
 
 use super::empty_space::{block_distances, empty_reach, occupied_blocks, BLOCK, BLOCK_SHIFT};
-use super::lanes::{walk_packet_on, Path, WalkPacket, WALK_LANES, WALK_UNITS};
+use super::lanes::{walk_packet_on, InnerLoop, WalkPacket, WALK_LANES, WALK_UNITS};
 use super::{ceil, floor, Renderer, ViewRays};
 use crate::error::Result;
 use crate::geometry::clip_to_box;
@@ -37,7 +37,7 @@ pub struct Siddon {
     block_dims: [usize; 3],
     /// How rays are walked: 16 at a time with AVX-512 or AVX2 (far-empty ends trimmed, no
     /// skipping inside), or one at a time (the scalar walk, with skipping).
-    path: Path,
+    path: InnerLoop,
 }
 
 /// A walk's state where it starts (see [`Siddon::walk_start`]).
@@ -76,25 +76,25 @@ impl Siddon {
             block_distance: block_distances(&empty, block_dims),
             empty_blocks: empty,
             block_dims,
-            path: Path::Scalar,
+            path: InnerLoop::Scalar,
         }
-        .with_fastest_walk())
+        .with_fastest_inner_loop())
     }
 
-    fn with_fastest_walk(mut self) -> Self {
+    fn with_fastest_inner_loop(mut self) -> Self {
         self.path = *self.paths().first().expect("the scalar walk");
         self
     }
 
-    fn paths(&self) -> Vec<Path> {
-        Path::walks_available(self.data.len())
+    fn paths(&self) -> Vec<InnerLoop> {
+        InnerLoop::walks_available(self.data.len())
     }
 
     /// The walks this CPU runs, fastest first: `avx512` (16 rays at a time in fixed point,
     /// x86-64 CPUs with AVX-512F), `avx2` (twice 8 rays) and `scalar` (one ray at a time in
     /// f64, with empty-space skipping; every CPU).
     pub fn inner_loops(&self) -> Vec<&'static str> {
-        self.paths().into_iter().map(Path::name).collect()
+        self.paths().into_iter().map(InnerLoop::name).collect()
     }
 
     /// The walk in use (the first of [`Self::inner_loops`] unless chosen).
@@ -488,7 +488,7 @@ impl Siddon {
             let (d, len) = rays.direction(u as f64, v as f64);
             (rays.source, d, len)
         };
-        if self.path == Path::Scalar {
+        if self.path == InnerLoop::Scalar {
             for (k, px) in out.iter_mut().enumerate() {
                 let (source, d, len) = ray(k);
                 *px = self.walk(&source, &d, len);

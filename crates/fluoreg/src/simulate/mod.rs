@@ -54,6 +54,7 @@ crate::closed_choice! {
     /// A display look-up table of the simulator's processing (a closed choice). Each maps the
     /// field's 1st..99th percentiles of the unsharp-masked log image `x` to `t` in `[0, 1]`,
     /// clamped, then:
+    #[non_exhaustive]
     pub enum DisplayLut as "display LUT" {
         /// `t`: a linear window.
         Linear = "linear",
@@ -159,6 +160,7 @@ impl XraySettings {
 
 /// One simulated radiograph.
 #[derive(Clone, Debug)]
+#[non_exhaustive]
 pub struct SimulatedXray {
     /// The image, as [`XraySettings::output`] says (counts, the log, or 0..65535 display
     /// values).

@@ -20,7 +20,8 @@ const ENERGIES_KEV: [f64; 10] = [10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 60.0, 80.0,
 /// A material of the simulator.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Material {
-    /// Liquid water.
+    /// Liquid water (the tests' reference material).
+    #[cfg(test)]
     Water,
     /// Soft tissue (ICRU-44), density 1.06 g/cm^3.
     SoftTissue,
@@ -35,6 +36,7 @@ impl Material {
     /// Table 3).
     fn table(self) -> [f64; 10] {
         match self {
+            #[cfg(test)]
             Material::Water => [
                 5.329, 1.673, 0.8096, 0.3756, 0.2683, 0.2269, 0.2059, 0.1837, 0.1707, 0.1505,
             ],
@@ -53,6 +55,7 @@ impl Material {
     /// Density, g/cm^3.
     pub fn density(self) -> f64 {
         match self {
+            #[cfg(test)]
             Material::Water => 1.0,
             Material::SoftTissue => 1.06,
             Material::CorticalBone => 1.92,
@@ -122,6 +125,7 @@ impl Spectrum {
     }
 
     /// The mean energy of the detected signal, keV.
+    #[cfg(test)]
     pub fn mean_detected_kev(&self) -> f64 {
         self.weights
             .iter()

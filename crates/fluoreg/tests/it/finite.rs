@@ -1,4 +1,4 @@
-//! Finite in, finite out (issue 18): for any finite input every measure and renderer returns
+//! Finite in, finite out: for any finite input every measure and renderer returns
 //! finite values, and a registration returns a finite pose and cost or an error; a NaN or an
 //! infinity is never an output.
 
@@ -74,7 +74,7 @@ proptest! {
             let drr = render(renderer.as_ref(), &camera, &pose.world_from_ct(), DrrValue::LineIntegral);
             prop_assert!(drr.data.iter().all(|v| v.is_finite()), "mu {mu}, spacing {spacing}");
         }
-        // A volume of non-negative values never gives a negative line integral (issue 18:
+        // A volume of non-negative values never gives a negative line integral (once
         // Siddon did, at spacings of 1e20 mm).
         let positive = Volume::new(volume.grid.clone(), volume.data.iter().map(|v| v.abs()).collect()).unwrap();
         let renderers: Vec<Box<dyn Renderer>> = vec![

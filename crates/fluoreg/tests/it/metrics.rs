@@ -1,7 +1,7 @@
 //! The similarity-measure study on the phantom (slow: ignored by default).
 //!
 //! `cargo test --release -p fluoreg --test it metric_study -- --ignored --nocapture`
-//! prints the table of the closing note of issue 5.
+//! prints the table that BENCHMARKS.md records.
 
 use fluoreg::eval::{add_uniform_noise, detected_intensity, line_integral_from_intensity};
 use fluoreg::{MetricChoice, RegistrationOptions};

@@ -40,7 +40,8 @@ use crate::error::{Error, Result};
 crate::closed_choice! {
     /// The MRF inference method of each iteration (a closed choice).
     #[derive(Default)]
-    pub enum SolverChoice as "mrf_solver" {
+    #[non_exhaustive]
+    pub enum MrfSolverChoice as "mrf_solver" {
         /// [`ExactSolver`]: branch and bound, the global minimum. The default.
         #[default]
         Exact = "exact",
@@ -55,15 +56,15 @@ crate::closed_choice! {
     }
 }
 
-impl SolverChoice {
+impl MrfSolverChoice {
     /// The solver with its default settings.
     pub fn build(&self) -> Box<dyn MrfSolver> {
         match self {
-            SolverChoice::Exact => Box::new(ExactSolver),
-            SolverChoice::Expansion => Box::new(Expansion::default()),
-            SolverChoice::TrwS => Box::new(TrwS::default()),
-            SolverChoice::Bp => Box::new(BeliefPropagation::default()),
-            SolverChoice::Icm => Box::new(Icm::default()),
+            MrfSolverChoice::Exact => Box::new(ExactSolver),
+            MrfSolverChoice::Expansion => Box::new(Expansion::default()),
+            MrfSolverChoice::TrwS => Box::new(TrwS::default()),
+            MrfSolverChoice::Bp => Box::new(BeliefPropagation::default()),
+            MrfSolverChoice::Icm => Box::new(Icm::default()),
         }
     }
 }
@@ -71,7 +72,8 @@ impl SolverChoice {
 crate::closed_choice! {
     /// How an iteration's update is applied (a closed choice).
     #[derive(Default)]
-    pub enum UpdateRule as "mrf_rule" {
+    #[non_exhaustive]
+    pub enum MrfUpdateRule as "mrf_rule" {
         /// The paper's: always `p += dp`, then shrink the ranges. The default.
         #[default]
         Paper = "paper",
@@ -85,6 +87,7 @@ crate::closed_choice! {
     /// How the MRF's work is planned: how the label ranges change after each iteration,
     /// and for `staged` which pyramid levels the MRF runs on (a closed choice).
     #[derive(Default)]
+    #[non_exhaustive]
     pub enum MrfSchedule as "mrf_schedule" {
         /// The paper's label space refinement: every range shrinks, `r_i *= alpha`, whatever
         /// was chosen, on every pyramid level. A parameter can then travel at most
@@ -187,9 +190,9 @@ pub struct MrfOptions {
     /// Initial half-ranges `r_i` of the updates (mm, degrees for poses).
     pub initial_ranges: Vec<f64>,
     /// Inference method.
-    pub solver: SolverChoice,
+    pub solver: MrfSolverChoice,
     /// Update rule.
-    pub rule: UpdateRule,
+    pub rule: MrfUpdateRule,
     /// How the ranges change per iteration.
     pub schedule: MrfSchedule,
 }
@@ -200,8 +203,8 @@ impl Default for MrfOptions {
             labels: 7,
             alpha: 0.66,
             initial_ranges: vec![15.0, 15.0, 15.0, 9.0, 9.0, 9.0],
-            solver: SolverChoice::Exact,
-            rule: UpdateRule::Paper,
+            solver: MrfSolverChoice::Exact,
+            rule: MrfUpdateRule::Paper,
             schedule: MrfSchedule::Paper,
         }
     }
@@ -421,8 +424,8 @@ pub fn run_level(
         evaluations += per_iteration;
         let mut cost = step.cost_at_start;
         match options.rule {
-            UpdateRule::Paper => params = candidate,
-            UpdateRule::Verified => {
+            MrfUpdateRule::Paper => params = candidate,
+            MrfUpdateRule::Verified => {
                 let c = objective.cost(&candidate);
                 evaluations += 1;
                 if c < step.cost_at_start {

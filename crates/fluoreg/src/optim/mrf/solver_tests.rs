@@ -2,8 +2,8 @@
 //! registration of the phantom.
 
 use super::testing::{brute_force, random_mrf};
-use super::{mrf_step, ExactSolver, MrfSolver, PairwiseMrf, SolverChoice};
-use crate::eval::protocol::TwoViewSetup;
+use super::{mrf_step, ExactSolver, MrfSolver, MrfSolverChoice, PairwiseMrf};
+use crate::eval::setup::TwoViewSetup;
 use crate::geometry::Pose;
 use crate::metric::MetricChoice;
 use crate::register::RegistrationObjective;
@@ -41,21 +41,21 @@ fn gap(solver: &dyn MrfSolver, mrf: &PairwiseMrf, exact: f64) -> f64 {
 /// no guarantee on loopy models, so the bound is the mean measured on these models when the
 /// test was written (expansion 0.512, TRW-S 0.488, BP 0.034, ICM 0.521) with a margin of
 /// about 1.5 x, so that a change that makes a solver worse fails it.
-fn random_tables_bound(choice: SolverChoice) -> f64 {
+fn random_tables_bound(choice: MrfSolverChoice) -> f64 {
     match choice {
-        SolverChoice::Exact => 1e-9,
-        SolverChoice::Expansion => 0.75,
-        SolverChoice::TrwS => 0.75,
-        SolverChoice::Bp => 0.05,
-        SolverChoice::Icm => 0.75,
+        MrfSolverChoice::Exact => 1e-9,
+        MrfSolverChoice::Expansion => 0.75,
+        MrfSolverChoice::TrwS => 0.75,
+        MrfSolverChoice::Bp => 0.05,
+        MrfSolverChoice::Icm => 0.75,
     }
 }
 
 #[test]
 fn every_solver_meets_its_gap_bound_on_random_tables() {
     let runs = 30;
-    let mut gaps = vec![0.0; SolverChoice::ALL.len()];
-    let mut exact_hits = vec![0usize; SolverChoice::ALL.len()];
+    let mut gaps = vec![0.0; MrfSolverChoice::ALL.len()];
+    let mut exact_hits = vec![0usize; MrfSolverChoice::ALL.len()];
     for seed in 0..runs as u64 {
         let counts = if seed % 2 == 0 {
             vec![7; 6]
@@ -64,9 +64,9 @@ fn every_solver_meets_its_gap_bound_on_random_tables() {
         };
         let mrf = random_mrf(seed, counts, seed % 3 != 0);
         let (_, exact) = brute_force(&mrf);
-        for (k, choice) in SolverChoice::ALL.iter().enumerate() {
+        for (k, choice) in MrfSolverChoice::ALL.iter().enumerate() {
             let g = gap(choice.build().as_ref(), &mrf, exact);
-            if *choice == SolverChoice::Exact {
+            if *choice == MrfSolverChoice::Exact {
                 assert!(g.abs() < 1e-9, "exact solver off by {g} (seed {seed})");
             }
             gaps[k] += g / runs as f64;
@@ -74,7 +74,7 @@ fn every_solver_meets_its_gap_bound_on_random_tables() {
         }
     }
     println!("random tables (uniform in [-1, 1]), {runs} models:");
-    for (k, &choice) in SolverChoice::ALL.iter().enumerate() {
+    for (k, &choice) in MrfSolverChoice::ALL.iter().enumerate() {
         println!(
             "  {choice:?}: mean gap {:.4}, exact in {}/{runs}",
             gaps[k], exact_hits[k]
@@ -103,7 +103,7 @@ fn message_passing_is_exact_on_a_chain() {
         mrf.set_unary(2, (0..5).map(|_| rng.gen_range(0.0..1.0)).collect())
             .unwrap();
         let exact = ExactSolver.solve(&mrf).energy;
-        for choice in [SolverChoice::Bp, SolverChoice::TrwS] {
+        for choice in [MrfSolverChoice::Bp, MrfSolverChoice::TrwS] {
             let s = choice.build().solve(&mrf);
             assert!(
                 (s.energy - exact).abs() < 1e-9,
@@ -112,7 +112,11 @@ fn message_passing_is_exact_on_a_chain() {
                 s.energy
             );
         }
-        let lb = SolverChoice::TrwS.build().solve(&mrf).lower_bound.unwrap();
+        let lb = MrfSolverChoice::TrwS
+            .build()
+            .solve(&mrf)
+            .lower_bound
+            .unwrap();
         assert!((lb - exact).abs() < 1e-6, "bound {lb} vs {exact}");
     }
 }
@@ -151,9 +155,9 @@ fn recorded_tables() -> Vec<PairwiseMrf> {
 /// expansion, TRW-S and BP found the exact minimum of every one (worst gap 4.4e-16, rounding)
 /// when the test was written, ICM came within 1.43e-3; the bounds keep a margin of 2 x over
 /// that (and rounding for the exact ones).
-fn recorded_tables_bound(choice: SolverChoice) -> f64 {
+fn recorded_tables_bound(choice: MrfSolverChoice) -> f64 {
     match choice {
-        SolverChoice::Icm => 3e-3,
+        MrfSolverChoice::Icm => 3e-3,
         _ => 1e-9,
     }
 }
@@ -163,7 +167,7 @@ fn solvers_on_tables_recorded_from_a_registration() {
     let tables = recorded_tables();
     println!("| solver | mean energy gap to the exact minimum | worst gap |");
     println!("| --- | --- | --- |");
-    for choice in SolverChoice::ALL {
+    for choice in MrfSolverChoice::ALL {
         let solver = choice.build();
         let gaps: Vec<f64> = tables
             .iter()

@@ -30,7 +30,7 @@ pub(crate) use walk::{walk_packet_on, WalkPacket, WALK_LANES, WALK_UNITS};
 
 /// The inner loops there are.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) enum Path {
+pub(crate) enum InnerLoop {
     /// 16 lanes of AVX-512F.
     #[cfg(target_arch = "x86_64")]
     Avx512,
@@ -38,25 +38,25 @@ pub(crate) enum Path {
     /// gather instruction.
     #[cfg(target_arch = "x86_64")]
     Avx2,
-    /// [`Path::Avx2`] reading those voxels with 8 scalar loads instead ([`read_eight`]): the
+    /// [`InnerLoop::Avx2`] reading those voxels with 8 scalar loads instead ([`read_eight`]): the
     /// same values, so the same sums to the bit. Faster where gathers are microcoded (AMD's
     /// Zen 2: a 256-bit gather costs about 11 cycles from L1 there, 8 scalar loads about 7);
-    /// [`Path::available`] puts the faster of the two first, by measurement.
+    /// [`InnerLoop::available`] puts the faster of the two first, by measurement.
     #[cfg(target_arch = "x86_64")]
     Avx2Loads,
     /// One lane at a time.
     Scalar,
 }
 
-impl Path {
+impl InnerLoop {
     /// The fastest path this CPU runs for `voxels`.
-    pub(crate) fn detect(voxels: &Voxels) -> Path {
-        Path::available(voxels)[0]
+    pub(crate) fn detect(voxels: &Voxels) -> InnerLoop {
+        InnerLoop::available(voxels)[0]
     }
 
     /// The paths this CPU runs for `voxels`, fastest first, the scalar one last.
-    pub(crate) fn available(voxels: &Voxels) -> Vec<Path> {
-        Path::by_speed()
+    pub(crate) fn available(voxels: &Voxels) -> Vec<InnerLoop> {
+        InnerLoop::by_speed()
             .into_iter()
             .filter(|p| p.runs_here(voxels))
             .collect()
@@ -64,15 +64,25 @@ impl Path {
 
     /// Every path of this architecture, fastest first: AVX-512, then the two AVX2 paths in
     /// the order [`loads_beat_gathers`] finds on this CPU, then the scalar one.
-    fn by_speed() -> Vec<Path> {
+    fn by_speed() -> Vec<InnerLoop> {
         #[cfg(target_arch = "x86_64")]
         let all = if loads_beat_gathers() {
-            vec![Path::Avx512, Path::Avx2Loads, Path::Avx2, Path::Scalar]
+            vec![
+                InnerLoop::Avx512,
+                InnerLoop::Avx2Loads,
+                InnerLoop::Avx2,
+                InnerLoop::Scalar,
+            ]
         } else {
-            vec![Path::Avx512, Path::Avx2, Path::Avx2Loads, Path::Scalar]
+            vec![
+                InnerLoop::Avx512,
+                InnerLoop::Avx2,
+                InnerLoop::Avx2Loads,
+                InnerLoop::Scalar,
+            ]
         };
         #[cfg(not(target_arch = "x86_64"))]
-        let all = vec![Path::Scalar];
+        let all = vec![InnerLoop::Scalar];
         all
     }
 
@@ -83,24 +93,24 @@ impl Path {
         let _ = voxels;
         match self {
             #[cfg(target_arch = "x86_64")]
-            Path::Avx512 => {
+            InnerLoop::Avx512 => {
                 voxels.data.len() < i32::MAX as usize
                     && std::arch::is_x86_feature_detected!("avx512f")
             }
             #[cfg(target_arch = "x86_64")]
-            Path::Avx2 | Path::Avx2Loads => {
+            InnerLoop::Avx2 | InnerLoop::Avx2Loads => {
                 voxels.data.len() < i32::MAX as usize
                     && std::arch::is_x86_feature_detected!("avx2")
                     && std::arch::is_x86_feature_detected!("fma")
             }
-            Path::Scalar => true,
+            InnerLoop::Scalar => true,
         }
     }
 
     /// The Siddon walks this CPU runs for a volume of `voxels` values, fastest first, the
     /// scalar one last.
-    pub(crate) fn walks_available(voxels: usize) -> Vec<Path> {
-        Path::by_speed()
+    pub(crate) fn walks_available(voxels: usize) -> Vec<InnerLoop> {
+        InnerLoop::by_speed()
             .into_iter()
             .filter(|p| p.walks_here(voxels))
             .collect()
@@ -114,14 +124,14 @@ impl Path {
         let _ = voxels;
         match self {
             #[cfg(target_arch = "x86_64")]
-            Path::Avx512 => {
+            InnerLoop::Avx512 => {
                 voxels < i32::MAX as usize && std::arch::is_x86_feature_detected!("avx512f")
             }
             #[cfg(target_arch = "x86_64")]
-            Path::Avx2 | Path::Avx2Loads => {
+            InnerLoop::Avx2 | InnerLoop::Avx2Loads => {
                 voxels < i32::MAX as usize && std::arch::is_x86_feature_detected!("avx2")
             }
-            Path::Scalar => true,
+            InnerLoop::Scalar => true,
         }
     }
 
@@ -129,12 +139,12 @@ impl Path {
     pub(crate) fn name(self) -> &'static str {
         match self {
             #[cfg(target_arch = "x86_64")]
-            Path::Avx512 => "avx512",
+            InnerLoop::Avx512 => "avx512",
             #[cfg(target_arch = "x86_64")]
-            Path::Avx2 => "avx2",
+            InnerLoop::Avx2 => "avx2",
             #[cfg(target_arch = "x86_64")]
-            Path::Avx2Loads => "avx2 loads",
-            Path::Scalar => "scalar",
+            InnerLoop::Avx2Loads => "avx2 loads",
+            InnerLoop::Scalar => "scalar",
         }
     }
 }
@@ -154,7 +164,7 @@ fn lane_indices(idx: std::arch::x86_64::__m256i) -> [u32; 8] {
 /// Eight 32-bit values, lane `l` the 4 bytes at `base + SCALE * at[l]`, read by eight
 /// scalar loads: what `_mm256_i32gather_epi32::<SCALE>` returns for indices `at` (below
 /// 2^31) from `base`, in about half its time on CPUs whose gathers are microcoded
-/// ([`Path::Avx2Loads`]). The indices come from [`lane_indices`] (so that several reads at
+/// ([`InnerLoop::Avx2Loads`]). The indices come from [`lane_indices`] (so that several reads at
 /// fixed offsets from the same indices share one store, the offset going into `base`), and
 /// pairs of values are joined in general registers, so the vector unit does four inserts,
 /// not eight.

@@ -2,7 +2,7 @@
 //! parameters in 32-bit fixed point, as one register of 16 lanes of AVX-512, two of 8 of
 //! AVX2, or one lane at a time.
 
-use super::Path;
+use super::InnerLoop;
 
 /// Rays per Siddon packet: one AVX-512 register of i32, two AVX2 registers.
 pub(crate) const WALK_LANES: usize = 16;
@@ -42,20 +42,24 @@ pub(crate) struct WalkPacket {
 /// (AVX-512: 16 lanes at once; AVX2: twice 8) when this CPU runs it for `data`, else the
 /// scalar path; every path gives the same sums to the bit (the same integer walk, the same
 /// f32 products and sums in the same order).
-pub(crate) fn walk_packet_on(path: Path, data: &[f32], packet: &WalkPacket) -> [f32; WALK_LANES] {
+pub(crate) fn walk_packet_on(
+    path: InnerLoop,
+    data: &[f32],
+    packet: &WalkPacket,
+) -> [f32; WALK_LANES] {
     #[cfg(target_arch = "x86_64")]
     {
-        if path == Path::Avx512 && path.walks_here(data.len()) {
+        if path == InnerLoop::Avx512 && path.walks_here(data.len()) {
             // SAFETY: the CPU has AVX-512F (`walks_here`), the requirement of the
             // `#[target_feature(enable = "avx512f")]` function beyond its own arguments.
             return unsafe { avx512::walk_packet(data, packet) };
         }
-        if matches!(path, Path::Avx2 | Path::Avx2Loads) && path.walks_here(data.len()) {
+        if matches!(path, InnerLoop::Avx2 | InnerLoop::Avx2Loads) && path.walks_here(data.len()) {
             let mut out = [0.0f32; WALK_LANES];
             for half in [0, WALK_LANES / 2] {
                 // SAFETY: the CPU has AVX2 (`walks_here`).
                 let sums = unsafe {
-                    if path == Path::Avx2Loads {
+                    if path == InnerLoop::Avx2Loads {
                         avx2::walk_half::<true>(data, packet, half)
                     } else {
                         avx2::walk_half::<false>(data, packet, half)
@@ -121,7 +125,7 @@ mod avx2 {
 
     /// [`super::walk_packet_on`] for lanes `half .. half + 8` with 8 lanes of i32: the
     /// AVX-512 walk's steps with vector masks in place of mask registers. `LOADS` reads
-    /// the voxels with scalar loads instead of a gather (`Path::Avx2Loads`; the same values).
+    /// the voxels with scalar loads instead of a gather (`InnerLoop::Avx2Loads`; the same values).
     /// Each step prefetches the voxels of lanes 0 and 7 [`super::WALK_PREFETCH_STEPS`] voxels
     /// on along their main axis ([`super::prefetch_offset`]; on Zen 2 1.4 x at 256^2, 1.1 x
     /// at 512^2, chest CT; 4, 16 and 32 voxels ahead were slower).

@@ -4,7 +4,7 @@ use nalgebra::Vector3;
 
 use super::empty_space::{block_distances, empty_reach, occupied_blocks, BLOCK, BLOCK_SHIFT};
 use super::lanes::{
-    fixed_at, sum_packets_on, to_fixed, trilinear_sample, Fixed, Packet, Path, Voxels, LANES,
+    fixed_at, sum_packets_on, to_fixed, trilinear_sample, Fixed, InnerLoop, Packet, Voxels, LANES,
     MAX_GROUP,
 };
 use super::{ceil, floor, Renderer, ViewRays};
@@ -81,7 +81,7 @@ pub struct RayMarcher {
     block_distance: Vec<u8>,
     block_dims: [usize; 3],
     /// The inner loop (SIMD or scalar) that traces the packets.
-    path: Path,
+    path: InnerLoop,
     /// `padded` with its first two axes swapped (`j` fastest), made the first time a SIMD
     /// loop traces a packet whose slabs cut the `i` axis (a lateral view): see
     /// [`Self::trace_lanes`].
@@ -209,24 +209,24 @@ impl RayMarcher {
             plane_step: [step_fraction; 3],
             block_distance,
             block_dims,
-            path: Path::Scalar,
+            path: InnerLoop::Scalar,
             swapped: std::sync::OnceLock::new(),
             paired: Default::default(),
         }
-        .with_fastest_loop())
+        .with_fastest_inner_loop())
     }
 
-    fn with_fastest_loop(mut self) -> Self {
-        self.path = Path::detect(&self.voxels());
+    fn with_fastest_inner_loop(mut self) -> Self {
+        self.path = InnerLoop::detect(&self.voxels());
         self
     }
 
     /// The inner loops this CPU runs for this volume, fastest first: `avx512`, `avx2`
     /// (x86-64 CPUs that have them) and `scalar` (every CPU).
     pub fn inner_loops(&self) -> Vec<&'static str> {
-        Path::available(&self.voxels())
+        InnerLoop::available(&self.voxels())
             .into_iter()
-            .map(Path::name)
+            .map(InnerLoop::name)
             .collect()
     }
 
@@ -238,10 +238,10 @@ impl RayMarcher {
     /// The same marcher with the inner loop `name`, one of [`Self::inner_loops`] (else
     /// `None`), to compare them; they agree to float rounding.
     pub fn with_inner_loop(mut self, name: &str) -> Option<Self> {
-        self.path = *Path::available(&self.voxels())
+        self.path = *InnerLoop::available(&self.voxels())
             .iter()
             .find(|p| p.name() == name)?;
-        if self.path == Path::Scalar {
+        if self.path == InnerLoop::Scalar {
             // The scalar loop reads the volume as it is.
             self.swapped = std::sync::OnceLock::new();
         }
@@ -602,8 +602,9 @@ impl RayMarcher {
         let axis = axes.next();
         let whole = slab_centre_offset(self.plane_step[0]).fract() == 0.0;
         let flat_axis = axis.filter(|&a| whole && axes.all(|b| b == a));
-        let swap =
-            flat_axis == Some(0) && self.path != Path::Scalar && self.swapped_voxels().is_some();
+        let swap = flat_axis == Some(0)
+            && self.path != InnerLoop::Scalar
+            && self.swapped_voxels().is_some();
         let mut packet = Packet::default();
         for (l, lane) in lanes.iter().enumerate() {
             for a in 0..3 {

@@ -19,10 +19,10 @@ use std::arch::x86_64::*;
 /// 32-bit fractions (a carry out of a fraction adds its axis's stride) instead of splitting
 /// 64-bit positions and multiplying by strides each sample: the same index and weights,
 /// from a shorter chain of dependent operations (1.2 x faster on AMD's Zen 2).
-/// `LOADS` reads each gather's values with scalar loads instead ([`Path::Avx2Loads`]; the
+/// `LOADS` reads each gather's values with scalar loads instead ([`InnerLoop::Avx2Loads`]; the
 /// same values, so the same sums).
 ///
-/// [`Path::Avx2Loads`]: crate::render::lanes::Path::Avx2Loads
+/// [`InnerLoop::Avx2Loads`]: crate::render::lanes::InnerLoop::Avx2Loads
 #[target_feature(enable = "avx2,fma")]
 #[allow(
     clippy::too_many_lines,
@@ -185,7 +185,7 @@ pub(super) unsafe fn sum_packets<const FLAT: usize, const LOADS: bool>(
             // sy + sz} is at most last_base + sy + sz < len - 1, and the 4 bytes read
             // at element `b + o` (scale 2: offsets in 16-bit elements) are elements
             // `b + o` and `b + o + 1` of `data`; all offsets fit in i32
-            // (`Path::detect` checked the length); the loads' pointer to element `o`
+            // (`InnerLoop::detect` checked the length); the loads' pointer to element `o`
             // is then inside `data` too. Inactive lanes load nothing (masked gather)
             // or a voxel inside the slice (loads; their values are masked out of the
             // sum below).

@@ -2,7 +2,7 @@
 //! summed by 16-lane AVX-512 or 8-lane AVX2 gathers (with a software prefetch ahead) or one
 //! lane at a time.
 
-use super::Path;
+use super::InnerLoop;
 
 /// Rays per packet: one AVX-512 register of f32, two AVX2 registers.
 pub(crate) const LANES: usize = 16;
@@ -103,7 +103,7 @@ const TURN_STEPS: usize = 8;
 
 /// [`sum_packets_on`] for one packet.
 #[cfg(test)]
-pub(crate) fn sum_packet_on(path: Path, voxels: &Voxels, packet: &Packet) -> [f32; LANES] {
+pub(crate) fn sum_packet_on(path: InnerLoop, voxels: &Voxels, packet: &Packet) -> [f32; LANES] {
     let mut out = [[0.0f32; LANES]];
     sum_packets_on(path, voxels, std::slice::from_ref(packet), &mut out);
     out[0]
@@ -114,7 +114,7 @@ pub(crate) fn sum_packet_on(path: Path, voxels: &Voxels, packet: &Packet) -> [f3
 /// packet), by `path` when this CPU runs it for `voxels`, else by the scalar path. Each
 /// packet's sums are the same whichever packets it is traced with.
 pub(crate) fn sum_packets_on(
-    path: Path,
+    path: InnerLoop,
     voxels: &Voxels,
     packets: &[Packet],
     out: &mut [[f32; LANES]],
@@ -126,13 +126,13 @@ pub(crate) fn sum_packets_on(
     let path = if path.runs_here(voxels) {
         path
     } else {
-        Path::Scalar
+        InnerLoop::Scalar
     };
     match path {
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX-512F (`Path::detect`), the only requirement of a
+        // SAFETY: the CPU has AVX-512F (`InnerLoop::detect`), the only requirement of a
         // `#[target_feature(enable = "avx512f")]` function beyond its own arguments.
-        Path::Avx512 => unsafe {
+        InnerLoop::Avx512 => unsafe {
             let starts = LoopStart::of(voxels, packets);
             let starts = &starts[..packets.len()];
             match packets[0].flat_axis {
@@ -142,12 +142,12 @@ pub(crate) fn sum_packets_on(
             }
         },
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX2 and FMA (`Path::detect`).
-        Path::Avx2 => unsafe { sum_packets_avx2::<false>(voxels, packets, out) },
+        // SAFETY: the CPU has AVX2 and FMA (`InnerLoop::detect`).
+        InnerLoop::Avx2 => unsafe { sum_packets_avx2::<false>(voxels, packets, out) },
         #[cfg(target_arch = "x86_64")]
-        // SAFETY: as for `Path::Avx2`.
-        Path::Avx2Loads => unsafe { sum_packets_avx2::<true>(voxels, packets, out) },
-        Path::Scalar => {
+        // SAFETY: as for `InnerLoop::Avx2`.
+        InnerLoop::Avx2Loads => unsafe { sum_packets_avx2::<true>(voxels, packets, out) },
+        InnerLoop::Scalar => {
             for (packet, out) in packets.iter().zip(out) {
                 *out = sum_packet_scalar(voxels, packet);
             }

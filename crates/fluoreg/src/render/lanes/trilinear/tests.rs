@@ -61,7 +61,7 @@ fn packets_traced_together_get_their_own_sums() {
                 packet
             })
             .collect();
-        for path in Path::available(&voxels) {
+        for path in InnerLoop::available(&voxels) {
             let alone: Vec<[f32; LANES]> = packets
                 .iter()
                 .map(|p| sum_packet_on(path, &voxels, p))
@@ -107,7 +107,7 @@ fn simd_and_scalar_packets_agree() {
             sz: dims[0] * dims[1],
         };
         let plain = sum_packet_scalar(&voxels, &packet);
-        for path in Path::available(&voxels) {
+        for path in InnerLoop::available(&voxels) {
             let fast = sum_packet_on(path, &voxels, &packet);
             for l in 0..LANES {
                 let tolerance = 1e-5 * plain[l].abs().max(1.0);
@@ -185,7 +185,7 @@ fn positions_outside_the_volume_read_inside_it() {
     }
     // Every clamped read is a 7: two samples of 7 per lane on every path (and no read
     // outside the slice).
-    let paths = Path::available(&voxels);
+    let paths = InnerLoop::available(&voxels);
     for sums in paths.iter().map(|&p| sum_packet_on(p, &voxels, &packet)) {
         for (l, sum) in sums.iter().enumerate() {
             assert_eq!(*sum, 14.0, "lane {l}");
@@ -205,8 +205,8 @@ fn avx2_loads_and_gathers_give_the_same_sums() {
         sy: dims[0],
         sz: dims[0] * dims[1],
     };
-    let paths = Path::available(&voxels);
-    let avx2: Vec<Path> = paths
+    let paths = InnerLoop::available(&voxels);
+    let avx2: Vec<InnerLoop> = paths
         .into_iter()
         .filter(|p| p.name().starts_with("avx2"))
         .collect();

@@ -107,6 +107,8 @@ impl Reporter {
                     ));
                 }
             }
+            // An event added to the library after this reporter: nothing to show.
+            _ => {}
         }
     }
 
