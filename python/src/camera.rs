@@ -4,7 +4,7 @@ use numpy::{PyArray2, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
-use crate::pose::{float_array, matrix_rows, matrix_to_numpy};
+use crate::arrays::{float_array, matrix_rows, matrix_to_numpy};
 use crate::value_error;
 
 /// A pinhole X-ray camera in the world frame (mm): the source, the detector's pixels and the

@@ -9,6 +9,7 @@
 use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyValueError};
 use pyo3::prelude::*;
 
+mod arrays;
 mod camera;
 mod case;
 mod drr;

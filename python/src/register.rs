@@ -13,8 +13,8 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::arrays::{float_array, matrix_to_numpy};
 use crate::camera::{camera_of, Camera};
-use crate::pose::{float_array, matrix_to_numpy};
 use crate::volume::{image_to_numpy, Volume};
 use crate::{io_error, value_error};
 
@@ -268,7 +268,17 @@ fn options(py: Python<'_>, method: Option<&Bound<'_, PyAny>>) -> PyResult<Regist
     };
     let options = if let Ok(name) = method.extract::<String>() {
         RegistrationOptions::default().with_optimizer(name.parse().map_err(value_error)?)
-    } else if method.cast::<PyDict>().is_ok() {
+    } else if let Ok(dict) = method.cast::<PyDict>() {
+        let keys: Vec<String> = dict
+            .keys()
+            .iter()
+            .filter_map(|k| k.extract::<String>().ok())
+            .collect();
+        for warning in fluoreg::deprecated_method_keys(keys.iter().map(String::as_str)) {
+            let category = py.get_type::<pyo3::exceptions::PyDeprecationWarning>();
+            py.import("warnings")?
+                .call_method1("warn", (warning, category, 2))?;
+        }
         let text: String = py
             .import("json")?
             .call_method1("dumps", (method,))?

@@ -107,7 +107,7 @@ impl Volume {
         centre_at_isocentre: bool,
     ) -> PyResult<Self> {
         let (values, conversion) = conversion(values, mu_water, min_hu)?;
-        let array = crate::pose::float_array::<f32>(py, array)?;
+        let array = crate::arrays::float_array::<f32>(py, array)?;
         let array = array.cast::<PyArray3<f32>>().map_err(|_| {
             PyValueError::new_err(format!(
                 "invalid array: expected a 3D array [k, j, i], got {} dimension(s)",
@@ -118,7 +118,7 @@ impl Volume {
         let dims = [shape[2], shape[1], shape[0]];
         let direction = match direction {
             None => Matrix3::identity(),
-            Some(d) => crate::pose::matrix3(py, "direction", d)?,
+            Some(d) => crate::arrays::matrix3(py, "direction", d)?,
         };
         let data = array.readonly().as_slice()?.to_vec();
         let grid = Grid3::new(
@@ -149,7 +149,7 @@ impl Volume {
     fn array<'py>(slf: &Bound<'py, Self>) -> PyResult<Bound<'py, PyArray3<f32>>> {
         let v = &slf.get().data;
         let [ni, nj, nk] = v.grid.dims;
-        crate::pose::shared_view(slf.as_any(), &v.data, [nk, nj, ni])
+        crate::arrays::shared_view(slf.as_any(), &v.data, [nk, nj, ni])
     }
 
     /// `(k, j, i)` voxels, as numpy's shape.
@@ -178,7 +178,7 @@ impl Volume {
     #[getter]
     fn direction<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
         let d = &self.data.grid.direction;
-        crate::pose::matrix_to_numpy(py, 3, 3, |r, c| d[(r, c)])
+        crate::arrays::matrix_to_numpy(py, 3, 3, |r, c| d[(r, c)])
     }
 
     /// `"hu"` or `"mu"`.

@@ -129,8 +129,12 @@ def test_bad_registration_arguments_raise(case, tmp_path):
         fluoreg.register(volume, [view], [0] * 6, method="gradient-descent")
     with pytest.raises(ValueError, match="unknown field"):
         fluoreg.register(volume, [view], [0] * 6, method={"levls": 2})
-    with pytest.raises(ValueError, match="labels"):
-        fluoreg.register(volume, [view], [0] * 6, method={"labels": 4})
+    with pytest.raises(ValueError, match="mrf_labels"):
+        fluoreg.register(volume, [view], [0] * 6, method={"mrf_labels": 4})
+    # The name before 0.2.0 is still read, with a DeprecationWarning naming the new one.
+    with pytest.warns(DeprecationWarning, match="mrf_labels"):
+        with pytest.raises(ValueError, match="mrf_labels"):
+            fluoreg.register(volume, [view], [0] * 6, method={"labels": 4})
     with pytest.raises(ValueError, match="intensity model"):
         fluoreg.View("ap", carm, np.zeros((32, 32)), intensity="log")
     flat = fluoreg.View("ap", carm, np.zeros((32, 32)))

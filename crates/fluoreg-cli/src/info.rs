@@ -77,6 +77,9 @@ fn is_volume_name(path: &Path) -> bool {
 /// A case file: everything it names read and checked.
 fn case_info(path: &Path) -> Result<()> {
     let case = load_case(path)?;
+    for warning in &case.warnings {
+        tell!("warning: {}: {warning}", path.display());
+    }
     say!(
         "case file: {} (every file it names was read)",
         path.display()

@@ -52,11 +52,18 @@ pub struct MethodArgs {
     #[arg(long, default_value_t = defaults().renderer, value_parser = parse_text::<RendererChoice>)]
     pub renderer: RendererChoice,
     /// MRF labels per parameter (odd, >= 3).
-    #[arg(long, default_value_t = defaults().labels)]
-    pub labels: usize,
+    #[arg(long, default_value_t = defaults().mrf_labels)]
+    pub mrf_labels: usize,
+    /// `--mrf-labels` under its name before 0.2.0: read, with a deprecation warning, until
+    /// 0.3.0.
+    #[arg(long = "labels", hide = true, conflicts_with = "mrf_labels")]
+    pub old_labels: Option<usize>,
     /// MRF range shrink factor per iteration, in (0, 1).
-    #[arg(long, default_value_t = defaults().alpha)]
-    pub alpha: f64,
+    #[arg(long, default_value_t = defaults().mrf_alpha)]
+    pub mrf_alpha: f64,
+    /// `--mrf-alpha` under its name before 0.2.0 (see `--labels`).
+    #[arg(long = "alpha", hide = true, conflicts_with = "mrf_alpha")]
+    pub old_alpha: Option<f64>,
     /// MRF inference method: exact, expansion, trw-s, bp or icm.
     #[arg(long, default_value_t = defaults().mrf_solver, value_parser = parse_text::<MrfSolverChoice>)]
     pub mrf_solver: MrfSolverChoice,
@@ -100,15 +107,54 @@ pub fn pose_flag(flag: &str, values: &[f64]) -> anyhow::Result<[f64; 6]> {
 }
 
 impl MethodArgs {
+    /// The MRF's labels: `--mrf-labels`, or `--labels` where the old name was used.
+    pub fn labels(&self) -> usize {
+        self.old_labels.unwrap_or(self.mrf_labels)
+    }
+
+    /// The MRF's shrink factor: `--mrf-alpha`, or `--alpha` where the old name was used.
+    pub fn alpha(&self) -> f64 {
+        self.old_alpha.unwrap_or(self.mrf_alpha)
+    }
+
+    /// The library's deprecation warning for each flag used under its old name, with the
+    /// flag to use instead.
+    pub fn deprecation_warnings(&self) -> Vec<String> {
+        let used = [
+            ("labels", self.old_labels.is_some()),
+            ("alpha", self.old_alpha.is_some()),
+        ];
+        used.iter()
+            .filter(|(_, u)| *u)
+            .flat_map(|(old, _)| {
+                let new = fluoreg::RENAMED_METHOD_KEYS
+                    .iter()
+                    .find(|(o, _)| o == old)
+                    .map_or(*old, |(_, n)| *n);
+                fluoreg::deprecated_method_keys([*old])
+                    .into_iter()
+                    .map(move |w| {
+                        format!(
+                            "{w}; on the command line --{old} is --{}",
+                            new.replace('_', "-")
+                        )
+                    })
+            })
+            .collect()
+    }
+
     /// The library settings these flags describe (optimiser: the library's default, the
     /// MRF), checked: a bad value is a usage error naming its flag's field.
     pub fn options(&self) -> anyhow::Result<RegistrationOptions> {
+        for warning in self.deprecation_warnings() {
+            tell!("warning: {warning}");
+        }
         let options = RegistrationOptions {
             metric: self.metric.clone(),
             levels: self.levels,
             renderer: self.renderer,
-            labels: self.labels,
-            alpha: self.alpha,
+            mrf_labels: self.labels(),
+            mrf_alpha: self.alpha(),
             mrf_solver: self.mrf_solver,
             mrf_rule: self.mrf_rule,
             mrf_schedule: self.mrf_schedule,

@@ -99,6 +99,9 @@ fn write_pictures(
 /// Run `fluoreg register`.
 pub fn run(args: &RegisterArgs) -> Result<()> {
     let case = load_case(&args.case)?;
+    for warning in &case.warnings {
+        tell!("warning: {}: {warning}", args.case.display());
+    }
     let out = args
         .out
         .clone()

@@ -180,6 +180,20 @@ pub struct Case {
     /// Where the volume is at the user's zero translation (the isocentre placement unless
     /// `centre_at_isocentre = false`).
     pub placement: Placement,
+    /// What the file says in an old way that is still read: a deprecated `[method]` key.
+    pub warnings: Vec<String>,
+}
+
+/// The library's deprecation warning for each old `[method]` key of the case file `text`
+/// (already parsed once, so a table that does not parse here has nothing to warn of).
+pub fn method_key_warnings(text: &str) -> Vec<String> {
+    let Ok(table) = text.parse::<toml::Table>() else {
+        return Vec::new();
+    };
+    let Some(toml::Value::Table(method)) = table.get("method") else {
+        return Vec::new();
+    };
+    fluoreg::deprecated_method_keys(method.keys().map(String::as_str))
 }
 
 impl Case {
@@ -501,6 +515,7 @@ pub fn load_case(path: &Path) -> Result<Case, IoError> {
         truth: checked.truth.map(|t| placement.pose(t)),
         options: checked.options,
         placement,
+        warnings: method_key_warnings(&text),
     })
 }
 
@@ -509,6 +524,20 @@ mod tests {
     use super::*;
 
     const EXAMPLE: &str = include_str!("../../../examples/case.toml");
+
+    #[test]
+    fn old_method_keys_are_read_with_a_warning_each() {
+        let old = EXAMPLE
+            .replace("mrf_labels = 7", "labels = 7")
+            .replace("slab_voxels = 1.0", "step_fraction = 1.0");
+        assert_ne!(old, EXAMPLE, "the example names both keys");
+        let file = parse_case(Path::new("case.toml"), &old).unwrap();
+        assert_eq!(file.method, RegistrationOptions::default());
+        let warnings = method_key_warnings(&old);
+        assert_eq!(warnings.len(), 2, "{warnings:?}");
+        assert!(warnings[0].contains("`mrf_labels`") && warnings[1].contains("`slab_voxels`"));
+        assert!(method_key_warnings(EXAMPLE).is_empty());
+    }
 
     #[test]
     fn the_example_case_parses_and_a_typo_is_named() {
@@ -538,7 +567,11 @@ mod tests {
         let path = dir.path().join("case.toml");
         // The volume and images do not exist; each bad value is named first.
         for (from, to, expected) in [
-            ("labels = 7", "labels = 4", "[method]: invalid labels"),
+            (
+                "mrf_labels = 7",
+                "mrf_labels = 4",
+                "[method]: invalid mrf_labels",
+            ),
             (
                 "sdd_mm = 1020.0, primary_deg = 0.0",
                 "sdd_mm = nan, primary_deg = 0.0",

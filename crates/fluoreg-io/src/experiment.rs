@@ -113,10 +113,12 @@ pub struct Config {
     pub levels: usize,
     /// Similarity measure, text form.
     pub metric: String,
-    /// MRF labels per parameter.
-    pub labels: usize,
-    /// MRF shrink factor.
-    pub alpha: f64,
+    /// MRF labels per parameter; stored as `labels` before 0.2.0.
+    #[serde(alias = "labels")]
+    pub mrf_labels: usize,
+    /// MRF shrink factor; stored as `alpha` before 0.2.0.
+    #[serde(alias = "alpha")]
+    pub mrf_alpha: f64,
     /// MRF inference.
     pub mrf_solver: MrfSolverChoice,
     /// MRF update rule.
@@ -437,6 +439,36 @@ pub fn read_experiment_runs(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every experiment folder stored in docs/experiments was written before 0.2.0 (MRF
+    /// settings as `labels` and `alpha`): each still reads, its runs with it, and what a
+    /// resumed run would write back names them `mrf_labels` and `mrf_alpha`.
+    #[test]
+    fn experiment_folders_stored_before_the_renames_still_read() {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/experiments");
+        let mut folders = 0;
+        for entry in std::fs::read_dir(&root).unwrap() {
+            let dir = entry.unwrap().path();
+            if !dir.join(MANIFEST).is_file() {
+                continue;
+            }
+            let text = std::fs::read_to_string(dir.join(MANIFEST)).unwrap();
+            let manifest = read_manifest(&dir).unwrap();
+            if text.contains("\"labels\"") {
+                folders += 1;
+            }
+            read_experiment_runs(&dir.join(RUNS), &manifest).unwrap();
+            let written = serde_json::to_string(&manifest).unwrap();
+            assert!(written.contains("\"mrf_labels\"") && !written.contains("\"labels\""));
+            let again: Manifest = serde_json::from_str(&written).unwrap();
+            assert_eq!(again, manifest, "{}", dir.display());
+        }
+        assert!(
+            folders > 10,
+            "{folders} old folders found in {}",
+            root.display()
+        );
+    }
 
     #[test]
     fn a_partial_last_line_is_not_a_run_but_a_bad_middle_line_is_an_error() {

@@ -32,6 +32,7 @@
 //! experiment tools live in [`eval`]).
 //!
 //! - **Registration**: [`register()`], [`check_inputs`], [`check_view_names`], [`View`],
+//!   [`deprecated_method_keys`] (with [`RENAMED_METHOD_KEYS`]),
 //!   [`IntensityModel`], [`RegistrationOptions`] and its closed choices ([`OptimizerChoice`],
 //!   [`MetricChoice`], [`RendererChoice`], [`MrfSolverChoice`], [`MrfUpdateRule`],
 //!   [`MrfSchedule`]), [`Progress`] with [`IterationRecord`], and the result
@@ -45,7 +46,7 @@
 //!   [`rotation_from_angles_deg`], [`angles_deg_from_rotation`], [`centred_on_origin`].
 //! - **Rendering**: [`render`], [`render_batch`], [`render_batch_into`],
 //!   [`render_spans_into`], the [`Renderer`] trait with [`RayMarcher`] and [`Siddon`],
-//!   [`ViewRays`], [`RowSpan`], [`DrrValue`], [`DEFAULT_STEP_FRACTION`].
+//!   [`ViewRays`], [`RowSpan`], [`DrrValue`], [`DEFAULT_SLAB_VOXELS`].
 //! - **Masks and regions**: [`Shutter`], [`shutter_mask`], [`find_exclusions`] with
 //!   [`Exclusions`], [`RegionOfInterest`].
 //! - **Realistic X-rays**: [`XraySimulator`], [`XraySettings`], [`SimulatedXray`],
@@ -116,13 +117,13 @@ pub use optim::{IterationRecord, Objective, Termination};
 pub use phantom::{head_phantom, PhantomOptions};
 pub use pyramid::downsample_volume;
 pub use register::{
-    check_inputs, check_view_names, register, IntensityModel, LevelSummary, OptimizerChoice,
-    PixelSample, Progress, RegistrationObjective, RegistrationOptions, RegistrationResult,
-    SearchGuard, SearchReport, View,
+    check_inputs, check_view_names, deprecated_method_keys, register, IntensityModel, LevelSummary,
+    OptimizerChoice, PixelSample, Progress, RegistrationObjective, RegistrationOptions,
+    RegistrationResult, SearchGuard, SearchReport, View, RENAMED_METHOD_KEYS,
 };
 pub use render::{
     render, render_batch, render_batch_into, render_spans_into, DrrValue, RayMarcher, Renderer,
-    RendererChoice, RowSpan, Siddon, ViewRays, DEFAULT_STEP_FRACTION,
+    RendererChoice, RowSpan, Siddon, ViewRays, DEFAULT_SLAB_VOXELS,
 };
 pub use roi::RegionOfInterest;
 pub use simulate::{DisplayLut, SimulatedXray, XraySettings, XraySimulator};

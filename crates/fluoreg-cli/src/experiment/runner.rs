@@ -99,8 +99,8 @@ fn methods_of(
         .map(|method| {
             let mut options = base.clone().with_optimizer(method.optimizer);
             if let Some(GridPoint { labels, alpha }) = method.grid {
-                options.labels = labels;
-                options.alpha = alpha;
+                options.mrf_labels = labels;
+                options.mrf_alpha = alpha;
                 options
                     .validate()
                     .map_err(|e| usage(format!("--grid-*: {e}")))?;

@@ -172,13 +172,23 @@ fn bad_arguments_give_clear_errors_and_non_zero_exits() {
     assert_eq!(o.status.code(), Some(2), "usage error");
     assert!(stderr(&o).contains("odd PATCH"), "{}", stderr(&o));
 
-    let o = fluoreg(&["demo", "--labels", "4"]);
+    let o = fluoreg(&["demo", "--mrf-labels", "4"]);
     assert_eq!(o.status.code(), Some(2), "usage error");
     assert!(
-        stderr(&o).contains("labels") && stderr(&o).contains("odd"),
+        stderr(&o).contains("mrf_labels") && stderr(&o).contains("odd"),
         "{}",
         stderr(&o)
     );
+    // The flag's name before 0.2.0 is still read, with a warning naming the new one.
+    let o = fluoreg(&["demo", "--labels", "4"]);
+    assert_eq!(o.status.code(), Some(2), "usage error");
+    assert!(
+        stderr(&o).contains("deprecated") && stderr(&o).contains("--mrf-labels"),
+        "{}",
+        stderr(&o)
+    );
+    let o = fluoreg(&["demo", "--labels", "5", "--mrf-labels", "5"]);
+    assert_eq!(o.status.code(), Some(2), "old and new name together");
 
     let o = fluoreg(&["demo", "--noise", "2"]);
     assert_eq!(o.status.code(), Some(2), "usage error");
@@ -200,7 +210,7 @@ fn a_bad_method_value_reads_the_same_from_the_command_line_and_a_case_file() {
     // The volume does not exist: the method is refused before any file is read.
     for (flag, value, toml_line) in [
         ("--mrf-solver", "trws", "mrf_solver = \"trws\""),
-        ("--labels", "4", "labels = 4"),
+        ("--mrf-labels", "4", "mrf_labels = 4"),
         ("--renderer", "raycast", "renderer = \"raycast\""),
     ] {
         let cli = fluoreg(&["demo", flag, value, "--out", dir.path().to_str().unwrap()]);

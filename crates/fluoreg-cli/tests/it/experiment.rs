@@ -24,7 +24,7 @@ fn tiny_experiment(out: &Path, extra: &[&str]) -> Vec<String> {
         "6.4",
         "--levels",
         "1",
-        "--labels",
+        "--mrf-labels",
         "3",
         "--threads",
         "1",

@@ -197,7 +197,9 @@ fn sizes_past_the_limits_are_refused_before_any_work() {
     ]);
     assert_eq!(code, Some(2), "{e}");
     assert!(e.contains("voxels") && !d.join("x").exists(), "{e}");
-    let c = case(d, |t| t.replace("levels = 1", "levels = 1\nlabels = 10001"));
+    let c = case(d, |t| {
+        t.replace("levels = 1", "levels = 1\nmrf_labels = 10001")
+    });
     let (code, e) = run(&["info", s(&c)]);
     assert_eq!(code, Some(1), "{e}");
     assert!(e.contains("labels") && e.contains("31"), "{e}");

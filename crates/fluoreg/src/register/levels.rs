@@ -23,8 +23,8 @@ pub struct Level<'a> {
     pub views: Vec<View>,
     /// Smallest voxel size at this level, mm.
     pub voxel_mm: f64,
-    /// The trilinear renderer's slab thickness, voxels (the options' `step_fraction`).
-    pub step_fraction: f64,
+    /// The trilinear renderer's slab thickness, voxels (the options' `slab_voxels`).
+    pub slab_voxels: f64,
     /// When this level's optimiser run stops.
     pub stop: StopRule,
     /// The scale a restarting optimiser starts from: the ranges on the coarsest level, the
@@ -83,7 +83,7 @@ pub fn build_levels<'a>(
             volume,
             views,
             voxel_mm,
-            step_fraction: options.step_fraction,
+            slab_voxels: options.slab_voxels,
             stop: StopRule {
                 tolerance: options.level_tolerance(index),
                 max_iterations: options.max_iterations(),

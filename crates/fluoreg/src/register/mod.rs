@@ -16,7 +16,9 @@ mod sample;
 pub use intensity::IntensityModel;
 pub use levels::{build_levels, Level};
 pub use objective::{GuardCounts, RegistrationObjective, SearchGuard};
-pub use options::{OptimizerChoice, RegistrationOptions};
+pub use options::{
+    deprecated_method_keys, OptimizerChoice, RegistrationOptions, RENAMED_METHOD_KEYS,
+};
 pub use sample::{support_radius, PixelSample};
 
 use std::time::Instant;
@@ -232,7 +234,7 @@ pub fn register(
         };
         let renderer = options
             .renderer
-            .build(&level.volume, Some(level.step_fraction))?;
+            .build(&level.volume, Some(level.slab_voxels))?;
         run.level(&context, renderer, optimizer.as_mut(), progress)?;
     }
     run.finish(initial, options, &metric.name(), started)

@@ -67,6 +67,33 @@ pub const STAGED_FINE_LABELS: usize = 3;
 /// fewer DRRs than Powell from the MRF's coarse result (docs/mrf-schedule.md).
 pub const STAGED_FINISH: OptimizerChoice = OptimizerChoice::Simplex;
 
+/// The `[method]` keys renamed in 0.2.0, `(old, new)`: the old names are read (serde
+/// aliases) until 0.3.0, and [`deprecated_method_keys`] names each one a caller used.
+pub const RENAMED_METHOD_KEYS: [(&str, &str); 3] = [
+    ("labels", "mrf_labels"),
+    ("alpha", "mrf_alpha"),
+    ("step_fraction", "slab_voxels"),
+];
+
+/// A deprecation warning for each old method key among `keys` (a case file's `[method]`
+/// keys, Python's method dict, the CLI's flag names without `--` and with `_` for `-`),
+/// naming the new key: the one wording of every front end.
+pub fn deprecated_method_keys<'a>(keys: impl IntoIterator<Item = &'a str>) -> Vec<String> {
+    keys.into_iter()
+        .filter_map(|key| {
+            RENAMED_METHOD_KEYS
+                .iter()
+                .find(|(old, _)| *old == key)
+                .map(|(old, new)| {
+                    format!(
+                        "method setting `{old}` is deprecated: it is `{new}` since fluoreg 0.2.0 \
+                         (the old name is read until 0.3.0)"
+                    )
+                })
+        })
+        .collect()
+}
+
 /// Registration settings (the "method"). Units: mm for translations, degrees for rotations.
 ///
 /// The defaults are the MRF with the paper's labels (7 labels, alpha 0.66, exact inference,
@@ -86,10 +113,14 @@ pub struct RegistrationOptions {
     pub metric: MetricChoice,
     /// The DRR renderer. Default trilinear ray marching.
     pub renderer: RendererChoice,
-    /// MRF labels per parameter (odd, >= 3). Default 7.
-    pub labels: usize,
-    /// MRF range shrink factor per iteration, in (0, 1). Default 0.66.
-    pub alpha: f64,
+    /// MRF labels per parameter (odd, >= 3). Default 7. Read as `labels` too, its name before
+    /// 0.2.0, until 0.3.0 ([`deprecated_method_keys`]).
+    #[serde(alias = "labels")]
+    pub mrf_labels: usize,
+    /// MRF range shrink factor per iteration, in (0, 1). Default 0.66. Read as `alpha` too
+    /// until 0.3.0.
+    #[serde(alias = "alpha")]
+    pub mrf_alpha: f64,
     /// MRF inference method. Default exact.
     pub mrf_solver: MrfSolverChoice,
     /// MRF update rule. Default the paper's.
@@ -112,8 +143,10 @@ pub struct RegistrationOptions {
     pub max_iterations_per_level: Option<usize>,
     /// The trilinear marcher's slab thickness, in voxels of the axis the slabs cut (one
     /// sample per slab, see [`crate::render::RayMarcher`]). Default
-    /// [`crate::DEFAULT_STEP_FRACTION`] (one voxel).
-    pub step_fraction: f64,
+    /// [`crate::DEFAULT_SLAB_VOXELS`] (one voxel). Read as `slab_voxels` too, its name
+    /// before 0.2.0, until 0.3.0.
+    #[serde(alias = "step_fraction")]
+    pub slab_voxels: f64,
     /// Rays per view and level on which the cost is computed: a fixed, stratified sample of
     /// about this many detector pixels, each with the pixels its measure reads around it
     /// (none for NCC, MI and SSD; the Sobel support for gradient measures; the window for
@@ -142,8 +175,8 @@ impl Default for RegistrationOptions {
             levels: 3,
             metric: MetricChoice::LocalNcc { patch: 11 },
             renderer: RendererChoice::Trilinear,
-            labels: 7,
-            alpha: 0.66,
+            mrf_labels: 7,
+            mrf_alpha: 0.66,
             mrf_solver: MrfSolverChoice::Exact,
             mrf_rule: MrfUpdateRule::Paper,
             mrf_schedule: MrfSchedule::Staged,
@@ -153,7 +186,7 @@ impl Default for RegistrationOptions {
             tolerance: [0.1, 0.1, 0.1, 0.06, 0.06, 0.06],
             coarse_tolerance_factor: 4.0,
             max_iterations_per_level: None,
-            step_fraction: crate::render::march::DEFAULT_STEP_FRACTION,
+            slab_voxels: crate::render::march::DEFAULT_SLAB_VOXELS,
             sample_rays: None,
             search_bound: [100.0, 100.0, 100.0, 60.0, 60.0, 60.0],
             min_coverage: 0.5,
@@ -273,11 +306,11 @@ impl RegistrationOptions {
         }
         // From a hundred samples per voxel to one per ten voxels: beyond, the marcher either
         // takes hours or skips whole structures.
-        if !(self.step_fraction.is_finite() && (0.01..=10.0).contains(&self.step_fraction)) {
+        if !(self.slab_voxels.is_finite() && (0.01..=10.0).contains(&self.slab_voxels)) {
             return Err(Error::invalid(
-                "step_fraction",
-                "a fraction of the voxel from 0.01 to 10",
-                self.step_fraction,
+                "slab_voxels",
+                "a slab from 0.01 to 10 voxels thick",
+                self.slab_voxels,
             ));
         }
         if self.sample_rays.is_some_and(|n| n < MIN_SAMPLE_RAYS) {
@@ -314,8 +347,8 @@ impl RegistrationOptions {
     /// The MRF's settings (labels, alpha, ranges, solver, rule).
     pub fn mrf_options(&self) -> MrfOptions {
         MrfOptions {
-            labels: self.labels,
-            alpha: self.alpha,
+            labels: self.mrf_labels,
+            alpha: self.mrf_alpha,
             initial_ranges: self.ranges.to_vec(),
             solver: self.mrf_solver,
             rule: self.mrf_rule,
@@ -442,6 +475,29 @@ mod tests {
     }
 
     #[test]
+    fn old_method_keys_are_read_and_named_as_deprecated() {
+        let old: RegistrationOptions =
+            toml::from_str("labels = 5\nalpha = 0.5\nstep_fraction = 2.0").unwrap();
+        let new: RegistrationOptions =
+            toml::from_str("mrf_labels = 5\nmrf_alpha = 0.5\nslab_voxels = 2.0").unwrap();
+        assert_eq!(old, new);
+        assert_eq!(
+            (new.mrf_labels, new.mrf_alpha, new.slab_voxels),
+            (5, 0.5, 2.0)
+        );
+        let warnings = deprecated_method_keys(["levels", "labels", "step_fraction", "mrf_alpha"]);
+        assert_eq!(warnings.len(), 2, "{warnings:?}");
+        assert!(warnings[0].contains("`labels`") && warnings[0].contains("`mrf_labels`"));
+        assert!(warnings[1].contains("`slab_voxels`"), "{warnings:?}");
+        // What is written uses the new names only.
+        let text = serde_json::to_string(&new).unwrap();
+        assert!(
+            text.contains("\"mrf_labels\"") && !text.contains("\"labels\""),
+            "{text}"
+        );
+    }
+
+    #[test]
     fn bad_values_name_their_field_in_the_same_words_as_the_parser() {
         let e = toml::from_str::<RegistrationOptions>("mrf_solver = \"trws\"")
             .unwrap_err()
@@ -451,11 +507,11 @@ mod tests {
         let e = toml::from_str::<RegistrationOptions>("labelz = 3").unwrap_err();
         assert!(e.to_string().contains("labelz"), "{e}");
         let mut o = RegistrationOptions {
-            labels: 4,
+            mrf_labels: 4,
             ..RegistrationOptions::default()
         };
-        assert!(o.validate().unwrap_err().to_string().contains("labels"));
-        o.labels = 7;
+        assert!(o.validate().unwrap_err().to_string().contains("mrf_labels"));
+        o.mrf_labels = 7;
         o.metric = MetricChoice::LocalNcc { patch: 4 };
         let e = o.validate().unwrap_err().to_string();
         assert!(e.contains("odd PATCH"), "{e}");
@@ -475,17 +531,17 @@ mod tests {
             ),
             (
                 RegistrationOptions {
-                    step_fraction: 1e-30,
+                    slab_voxels: 1e-30,
                     ..d()
                 },
-                "step_fraction",
+                "slab_voxels",
             ),
             (
                 RegistrationOptions {
-                    step_fraction: 1e30,
+                    slab_voxels: 1e30,
                     ..d()
                 },
-                "step_fraction",
+                "slab_voxels",
             ),
             (
                 RegistrationOptions {
@@ -503,10 +559,10 @@ mod tests {
             ),
             (
                 RegistrationOptions {
-                    labels: 10_001,
+                    mrf_labels: 10_001,
                     ..d()
                 },
-                "labels",
+                "mrf_labels",
             ),
         ] {
             let e = o.validate().unwrap_err().to_string();

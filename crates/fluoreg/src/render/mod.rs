@@ -20,7 +20,7 @@ use crate::geometry::Camera;
 use crate::grid::Grid3;
 use crate::volume::{Image2, Volume};
 
-pub use march::{RayMarcher, DEFAULT_STEP_FRACTION};
+pub use march::{RayMarcher, DEFAULT_SLAB_VOXELS};
 pub use siddon::Siddon;
 
 crate::closed_choice! {

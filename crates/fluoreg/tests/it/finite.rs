@@ -113,7 +113,7 @@ proptest! {
             .with_optimizer(optimizer)
             .with_levels(1)
             .with_metric(MetricChoice::all_defaults()[metric].clone());
-        options.labels = 3;
+        options.mrf_labels = 3;
         options.max_iterations_per_level = Some(3);
         let start = Pose::new(start, volume.grid.centre_in_ct());
         // A refusal is allowed (the spec: a finite result or a clear error).

@@ -214,11 +214,19 @@ impl MrfOptions {
     /// Fails with the field named when a setting is out of range.
     pub fn validate(&self) -> Result<()> {
         if self.labels < 3 || self.labels.is_multiple_of(2) {
-            return Err(Error::invalid("labels", "an odd count >= 3", self.labels));
+            return Err(Error::invalid(
+                "mrf_labels",
+                "an odd count >= 3",
+                self.labels,
+            ));
         }
-        crate::limits::Limits::current().labels("labels", self.labels)?;
+        crate::limits::Limits::current().labels("mrf_labels", self.labels)?;
         if !(self.alpha > 0.0 && self.alpha < 1.0) {
-            return Err(Error::invalid("alpha", "a factor in (0, 1)", self.alpha));
+            return Err(Error::invalid(
+                "mrf_alpha",
+                "a factor in (0, 1)",
+                self.alpha,
+            ));
         }
         if let Some(r) = self
             .initial_ranges

@@ -22,12 +22,12 @@ use copies::{pair_copy, pair_planes};
 /// reprojecting rays through pixel images", IEEE TMI 1982).
 ///
 /// For a ray `source + t d`, the axis `a` with the largest `|d_a|` (index space) cuts the
-/// volume box `[-0.5, n - 0.5]` into slabs `step_fraction` voxels thick, tiled from its face
-/// (slab `c` is `[-0.5 + c s, -0.5 + (c + 1) s]` for `s = step_fraction`; slabs of one voxel
+/// volume box `[-0.5, n - 0.5]` into slabs `slab_voxels` voxels thick, tiled from its face
+/// (slab `c` is `[-0.5 + c s, -0.5 + (c + 1) s]` for `s = slab_voxels`; slabs of one voxel
 /// are centred on the planes of voxel centres, slabs of two on the midway planes between
 /// voxels `2 c` and `2 c + 1`). The ray's integral is the midpoint rule over the slabs:
 /// `sum_c mu(p_c) * len_c`, `p_c` where the ray meets plane `c`, `len_c` the ray's length in
-/// slab `c` within the box (the same for every slab, `step_fraction * |d| / |d_a|` mm, but
+/// slab `c` within the box (the same for every slab, `slab_voxels * |d| / |d_a|` mm, but
 /// at the ray's two ends). With the default one-voxel slabs every sample lies on a plane of
 /// voxel centres, where trilinear interpolation is bilinear: half the voxel reads. With
 /// two-voxel slabs a sample lies midway between its slab's two planes, where trilinear
@@ -100,7 +100,7 @@ pub struct RayMarcher {
 /// (6.35e-3) and 1.5 x faster, but on a ball's chords seen obliquely they are off by up to
 /// 1.4 % against 0.04 % (the two planes are read where the ray crosses their midway plane,
 /// not where it crosses each), so they stay a choice, not the default.
-pub const DEFAULT_STEP_FRACTION: f64 = 1.0;
+pub const DEFAULT_SLAB_VOXELS: f64 = 1.0;
 
 /// The largest 16-bit value.
 const Q_MAX: f64 = 65535.0;
@@ -155,17 +155,17 @@ struct Slabs {
 }
 
 impl RayMarcher {
-    /// A marcher over `volume` (mu in 1/mm) whose slabs are `step_fraction` voxels thick
-    /// (by default [`DEFAULT_STEP_FRACTION`], one voxel). Fails on non-finite voxels or a
-    /// fraction that is not > 0.
-    pub fn new(volume: &Volume<f32>, step_fraction: Option<f64>) -> Result<Self> {
+    /// A marcher over `volume` (mu in 1/mm) whose slabs are `slab_voxels` voxels thick
+    /// (by default [`DEFAULT_SLAB_VOXELS`], one voxel). Fails on non-finite voxels or a
+    /// thickness that is not > 0.
+    pub fn new(volume: &Volume<f32>, slab_voxels: Option<f64>) -> Result<Self> {
         volume.check_finite()?;
-        let step_fraction = step_fraction.unwrap_or(DEFAULT_STEP_FRACTION);
-        if !(step_fraction.is_finite() && step_fraction > 0.0) {
+        let slab_voxels = slab_voxels.unwrap_or(DEFAULT_SLAB_VOXELS);
+        if !(slab_voxels.is_finite() && slab_voxels > 0.0) {
             return Err(Error::invalid(
-                "step_fraction",
+                "slab_voxels",
                 "a finite slab thickness > 0 voxels",
-                step_fraction,
+                slab_voxels,
             ));
         }
         let (lo, hi) = volume
@@ -206,7 +206,7 @@ impl RayMarcher {
             q_zero,
             content_lo,
             content_hi,
-            plane_step: [step_fraction; 3],
+            plane_step: [slab_voxels; 3],
             block_distance,
             block_dims,
             path: InnerLoop::Scalar,
@@ -249,7 +249,7 @@ impl RayMarcher {
     }
 
     /// The slab thickness, voxels of the axis the slabs cut.
-    pub fn step_fraction(&self) -> f64 {
+    pub fn slab_voxels(&self) -> f64 {
         self.plane_step[0]
     }
 
