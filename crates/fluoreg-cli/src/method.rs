@@ -146,9 +146,13 @@ impl MethodArgs {
     /// The library settings these flags describe (optimiser: the library's default, the
     /// MRF), checked: a bad value is a usage error naming its flag's field.
     pub fn options(&self) -> anyhow::Result<RegistrationOptions> {
-        for warning in self.deprecation_warnings() {
-            tell!("warning: {warning}");
-        }
+        // Said once per process, however often the settings are read.
+        static WARNED: std::sync::Once = std::sync::Once::new();
+        WARNED.call_once(|| {
+            for warning in self.deprecation_warnings() {
+                tell!("warning: {warning}");
+            }
+        });
         let options = RegistrationOptions {
             metric: self.metric.clone(),
             levels: self.levels,

@@ -407,6 +407,13 @@ impl CArm {
     /// The reference C-arm of docs/reference-geometry.md (source 850 mm from the isocentre,
     /// detector 1020 mm from the source) at the AP position, with a `width` x `height` detector
     /// of square `pixel_mm` pixels.
+    ///
+    /// ```
+    /// let camera = fluoreg::CArm::reference(256, 256, 1.5).camera()?;
+    /// // The source 850 mm anterior of the isocentre (world = patient LPS).
+    /// assert!((camera.source_in_world() - nalgebra::Point3::new(0.0, -850.0, 0.0)).norm() < 1e-9);
+    /// # Ok::<(), fluoreg::Error>(())
+    /// ```
     pub fn reference(width: usize, height: usize, pixel_mm: f64) -> Self {
         Self::new(REFERENCE_SID_MM, REFERENCE_SDD_MM, width, height, pixel_mm)
     }

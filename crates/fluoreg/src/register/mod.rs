@@ -191,6 +191,31 @@ pub struct SearchReport {
 
 /// Register `volume` (mu in 1/mm, in its CT frame) to the views, starting from `initial`
 /// (whose rotation centre is kept). `progress` is called on the calling thread.
+///
+/// ```
+/// use fluoreg::eval::{default_target_points, score};
+/// use fluoreg::{head_phantom, register, render, CArm, DrrValue, PhantomOptions, Pose};
+/// use fluoreg::{RayMarcher, RegistrationOptions, View};
+///
+/// // A small phantom, and AP and lateral targets rendered 5 mm / 3 degrees from the start.
+/// let volume = head_phantom(&PhantomOptions { seed: 0, dims: [32; 3], voxel_mm: 6.0 })?;
+/// let centre = volume.grid.centre_in_ct();
+/// let truth = Pose::new([4.0, -3.0, 2.0, 2.0, 0.0, -3.0], centre);
+/// let renderer = RayMarcher::new(&volume, None)?;
+/// let mut views = Vec::new();
+/// for (name, primary_deg) in [("ap", 0.0), ("lateral", 90.0)] {
+///     let camera = CArm::reference(48, 48, 5.0).with_angles(primary_deg, 0.0).camera()?;
+///     let target = render(&renderer, &camera, &truth.world_from_ct(), DrrValue::LineIntegral);
+///     views.push(View::new(name, camera, target));
+/// }
+/// let start = Pose::new([0.0; 6], centre);
+/// let options = RegistrationOptions::default().with_levels(2);
+/// let result = register(&volume, &views, &start, &options, &mut |_| {})?;
+/// let points = default_target_points(&volume.grid);
+/// let found = score(&truth, &result.pose, views.iter().map(|v| &v.camera), &points);
+/// assert!(found.tre_mm < 1.0, "TRE {} mm", found.tre_mm);
+/// # Ok::<(), fluoreg::Error>(())
+/// ```
 pub fn register(
     volume: &Volume<f32>,
     views: &[View],

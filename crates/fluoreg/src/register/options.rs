@@ -78,6 +78,12 @@ pub const RENAMED_METHOD_KEYS: [(&str, &str); 3] = [
 /// A deprecation warning for each old method key among `keys` (a case file's `[method]`
 /// keys, Python's method dict, the CLI's flag names without `--` and with `_` for `-`),
 /// naming the new key: the one wording of every front end.
+///
+/// ```
+/// let warnings = fluoreg::deprecated_method_keys(["levels", "labels"]);
+/// assert_eq!(warnings.len(), 1);
+/// assert!(warnings[0].contains("`mrf_labels`"));
+/// ```
 pub fn deprecated_method_keys<'a>(keys: impl IntoIterator<Item = &'a str>) -> Vec<String> {
     keys.into_iter()
         .filter_map(|key| {

@@ -244,6 +244,22 @@ const TILE_COLUMNS: usize = 16;
 
 /// One DRR of the volume held by `renderer`, placed by `world_from_ct`, seen by `camera`.
 /// Rows are rendered in parallel.
+///
+/// ```
+/// use fluoreg::{render, CArm, DrrValue, Grid3, Pose, RendererChoice, Volume};
+///
+/// // 100 mm of water (mu 0.02 / mm) on the central ray: a line integral of 2.
+/// let grid = Grid3::centred([50, 50, 50], nalgebra::Vector3::repeat(2.0))?;
+/// let water = Volume::new(grid, vec![0.02f32; 50 * 50 * 50])?;
+/// let camera = CArm::reference(33, 33, 2.0).camera()?;
+/// let pose = Pose::new([0.0; 6], water.grid.centre_in_ct()).world_from_ct();
+/// for choice in [RendererChoice::Siddon, RendererChoice::Trilinear] {
+///     let renderer = choice.build(&water, None)?;
+///     let drr = render(renderer.as_ref(), &camera, &pose, DrrValue::LineIntegral);
+///     assert!((drr.get(16, 16) - 2.0).abs() < 1e-3, "{choice}: {}", drr.get(16, 16));
+/// }
+/// # Ok::<(), fluoreg::Error>(())
+/// ```
 pub fn render(
     renderer: &dyn Renderer,
     camera: &Camera,
