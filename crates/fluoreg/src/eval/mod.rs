@@ -1,4 +1,7 @@
-//! Evaluation: target registration error, projection error, seeded random poses and noise.
+//! Evaluation: target registration error, projection error, seeded random poses and noise;
+//! [`score()`] (the one scoring of the demo, `register`, experiments and tests), [`setup`] (a
+//! volume with AP and lateral views, seeded cases) and [`experiment`] (the experiment
+//! protocols and their summaries). A public namespace of the crate, beside its root.
 
 pub mod experiment;
 pub mod score;

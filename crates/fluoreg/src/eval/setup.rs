@@ -1,5 +1,6 @@
-//! Study protocols on the built-in phantom: seeded two-view cases that every optimiser and
-//! setting sees identically.
+//! Study set-ups on the built-in phantom or any volume: seeded two-view cases that every
+//! optimiser and setting sees identically (the experiments' protocols are
+//! [`super::experiment::Protocol`]).
 
 use rand::Rng;
 
