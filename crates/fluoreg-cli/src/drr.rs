@@ -281,8 +281,17 @@ fn output_plan(args: &DrrArgs) -> Result<OutputPlan> {
     })
 }
 
+/// What a DRR's pixels are, as a target's intensity model: line integrals, or with
+/// `--intensity-i0` the transmitted intensity (linear in the beam that arrives: `raw`).
+fn intensity_model(value: DrrValue) -> fluoreg::IntensityModel {
+    match value {
+        DrrValue::LineIntegral => fluoreg::IntensityModel::LineIntegral,
+        _ => fluoreg::IntensityModel::Raw,
+    }
+}
+
 /// Write the DRR in the format its extension names, and the preview if asked for.
-fn write_drr(args: &DrrArgs, plan: &OutputPlan, drr: &Image2<f32>) -> Result<()> {
+fn write_drr(args: &DrrArgs, plan: &OutputPlan, drr: &Image2<f32>, value: DrrValue) -> Result<()> {
     let camera = &plan.camera;
     match plan.ext.as_str() {
         "mha" => fluoreg_io::write_mha_image(&args.out, drr, camera.pixel_spacing_mm())?,
@@ -301,7 +310,7 @@ fn write_drr(args: &DrrArgs, plan: &OutputPlan, drr: &Image2<f32>) -> Result<()>
             plan.positioner.as_ref().expect("made for .dcm"),
             args.dicom_modality,
             plan.shutter.as_ref(),
-            fluoreg::IntensityModel::LineIntegral,
+            intensity_model(value),
         )?,
         _ => fluoreg_io::write_tiff_f32(&args.out, drr)?,
     }
@@ -341,7 +350,7 @@ pub fn run(args: &DrrArgs) -> Result<()> {
             drr.data[i]
         );
     }
-    write_drr(args, &plan, &drr)?;
+    write_drr(args, &plan, &drr, value)?;
     let (lo, hi) = value_range(&drr);
     say!(
         "wrote {} ({} x {} px of {} mm, values {lo:.4} .. {hi:.4}, rendered in {ms:.1} ms)",

@@ -141,6 +141,24 @@ fn oblique_dicom_views_register_back_to_the_truth() {
     assert!(tre < 0.5, "final mTRE {tre} mm");
 }
 
+/// A DRR of transmitted intensity (`--intensity-i0`) written as DICOM states what it holds:
+/// PixelIntensityRelationship LIN +1 (detector counts), read back as `raw`, while a line
+/// integral's file says LOG and reads back as `line-integral`.
+#[test]
+fn a_dicom_drr_states_its_intensity_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let ct = phantom_ct(dir.path());
+    for (extra, model) in [
+        (&["--intensity-i0", "1000"][..], "intensity model: raw"),
+        (&[][..], "intensity model: line-integral"),
+    ] {
+        let out = dir.path().join("x.dcm");
+        dicom_drr(&ct, &out, "850,1020,0,0", "32", "6", extra);
+        let info = ok(&["info", out.to_str().unwrap()]);
+        assert!(info.contains(model), "{extra:?}: {info}");
+    }
+}
+
 #[test]
 fn case_new_names_each_missing_tag_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
