@@ -99,10 +99,15 @@ fn phantom() -> Result<(Volume<f32>, Isometry3<f64>)> {
         dims: [256; 3],
         voxel_mm: 1.0,
     })?;
-    let placement = Placement::isocentre(&mu.grid)
-        .pose([0.0; 6])
-        .world_from_ct();
+    let placement = isocentre_placement(&mu);
     Ok((mu, placement))
+}
+
+/// `mu` placed with its grid centre on the isocentre (the reference geometry).
+fn isocentre_placement(mu: &Volume<f32>) -> Isometry3<f64> {
+    Placement::isocentre(&mu.grid)
+        .pose([0.0; 6])
+        .world_from_ct()
 }
 
 fn data_dir() -> Result<PathBuf> {
@@ -148,9 +153,7 @@ fn relative_rms(a: &Image2<f32>, reference: &Image2<f32>) -> f64 {
 fn load(path: &Path) -> Result<(Volume<f32>, Isometry3<f64>)> {
     let hu = fluoreg_io::read_volume(path, None)?;
     let mu = HuToMu::plastimatch().apply(&hu);
-    let placement = Placement::isocentre(&mu.grid)
-        .pose([0.0; 6])
-        .world_from_ct();
+    let placement = isocentre_placement(&mu);
     Ok((mu, placement))
 }
 

@@ -284,6 +284,7 @@ fn report<'a>(
 
 /// Run the demo.
 pub fn run(args: &DemoArgs) -> Result<()> {
+    args.method.warn_deprecated();
     if !(args.noise.is_finite() && (0.0..=1.0).contains(&args.noise)) {
         return Err(usage(format!(
             "--noise: expected a fraction in [0, 1], got {}",

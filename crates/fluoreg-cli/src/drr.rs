@@ -228,15 +228,6 @@ fn shutter(args: &DrrArgs, ext: &str) -> Result<Option<fluoreg::Shutter>> {
     }
 }
 
-/// The smallest and largest pixel values.
-fn value_range(drr: &Image2<f32>) -> (f32, f32) {
-    drr.data
-        .iter()
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
-            (a.min(v), b.max(v))
-        })
-}
-
 /// Everything `drr` writes besides the image: made and checked before the volume is read.
 struct OutputPlan {
     ext: String,
@@ -301,7 +292,7 @@ fn write_drr(args: &DrrArgs, plan: &OutputPlan, drr: &Image2<f32>, value: DrrVal
             &fluoreg_io::DetectorPlacement::of(camera),
         )?,
         "png" => {
-            let (lo, hi) = value_range(drr);
+            let (lo, hi) = crate::info::range(&drr.data);
             fluoreg_io::write_png16(&args.out, drr, lo, hi)?
         }
         "dcm" => fluoreg_io::write_xray_dicom(
@@ -351,7 +342,7 @@ pub fn run(args: &DrrArgs) -> Result<()> {
         );
     }
     write_drr(args, &plan, &drr, value)?;
-    let (lo, hi) = value_range(&drr);
+    let (lo, hi) = crate::info::range(&drr.data);
     say!(
         "wrote {} ({} x {} px of {} mm, values {lo:.4} .. {hi:.4}, rendered in {ms:.1} ms)",
         args.out.display(),

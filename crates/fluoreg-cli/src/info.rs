@@ -23,7 +23,8 @@ pub struct InfoArgs {
     pub overlay: Option<PathBuf>,
 }
 
-fn range(data: &[f32]) -> (f32, f32) {
+/// The smallest and largest of `data` (the CLI's one min-max of pixel or voxel values).
+pub(crate) fn range(data: &[f32]) -> (f32, f32) {
     data.iter()
         .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
             (a.min(v), b.max(v))

@@ -124,35 +124,28 @@ impl MethodArgs {
             ("labels", self.old_labels.is_some()),
             ("alpha", self.old_alpha.is_some()),
         ];
-        used.iter()
-            .filter(|(_, u)| *u)
-            .flat_map(|(old, _)| {
-                let new = fluoreg::RENAMED_METHOD_KEYS
-                    .iter()
-                    .find(|(o, _)| o == old)
-                    .map_or(*old, |(_, n)| *n);
+        fluoreg::RENAMED_METHOD_KEYS
+            .iter()
+            .filter(|(old, _)| used.contains(&(*old, true)))
+            .flat_map(|(old, new)| {
+                let flag = new.replace('_', "-");
                 fluoreg::deprecated_method_keys([*old])
                     .into_iter()
-                    .map(move |w| {
-                        format!(
-                            "{w}; on the command line --{old} is --{}",
-                            new.replace('_', "-")
-                        )
-                    })
+                    .map(move |w| format!("{w}; on the command line --{old} is --{flag}"))
             })
             .collect()
+    }
+
+    /// Print [`Self::deprecation_warnings`], once, where a command starts.
+    pub fn warn_deprecated(&self) {
+        for warning in self.deprecation_warnings() {
+            tell!("warning: {warning}");
+        }
     }
 
     /// The library settings these flags describe (optimiser: the library's default, the
     /// MRF), checked: a bad value is a usage error naming its flag's field.
     pub fn options(&self) -> anyhow::Result<RegistrationOptions> {
-        // Said once per process, however often the settings are read.
-        static WARNED: std::sync::Once = std::sync::Once::new();
-        WARNED.call_once(|| {
-            for warning in self.deprecation_warnings() {
-                tell!("warning: {warning}");
-            }
-        });
         let options = RegistrationOptions {
             metric: self.metric.clone(),
             levels: self.levels,

@@ -185,7 +185,10 @@ pub struct Case {
 }
 
 /// The library's deprecation warning for each old `[method]` key of the case file `text`
-/// (already parsed once, so a table that does not parse here has nothing to warn of).
+/// (already parsed once, so a table that does not parse here has nothing to warn of). It
+/// parses the small text a second time as a plain table, since serde's aliases do not say
+/// which name was used, and parsing the case from the text (not from a table) is what keeps
+/// line and column in its errors.
 pub fn method_key_warnings(text: &str) -> Vec<String> {
     let Ok(table) = text.parse::<toml::Table>() else {
         return Vec::new();

@@ -386,6 +386,7 @@ impl Study<'_> {
 
 /// Run a protocol subcommand.
 pub(super) fn run_protocol(protocol: Protocol, args: &ExperimentArgs) -> Result<()> {
+    args.method.warn_deprecated();
     check_args(args)?;
     let config = config_from(protocol, args);
     let plan = plan_from(&config).map_err(|e| usage(e.to_string()))?;
