@@ -557,6 +557,28 @@ impl Findings {
     }
 }
 
+/// The global search's ambiguity test: a rival answer `distance_mm` away (mean corner
+/// displacement, further than the search's distinct distance) whose finest-level cost lies
+/// within `margin` of the chosen one's, as the relative gap `gap = (c2 - c1) / (worst - c1)`,
+/// makes an `ok` verdict `doubtful`, with the reason said (a near-symmetric anatomy, or views
+/// that cannot tell the two apart). A `failed` verdict stays failed.
+pub fn flag_ambiguity(confidence: &mut Confidence, gap: f64, distance_mm: f64, margin: f64) {
+    if gap >= margin {
+        return;
+    }
+    if confidence.verdict == Verdict::Ok {
+        confidence.verdict = Verdict::Doubtful;
+    }
+    confidence.reasons.push(format!(
+        "ambiguous: another pose {distance_mm:.0} mm away explains the images almost as well \
+         (cost gap {:.2} % of the cost range, below {:.0} %); the anatomy may be nearly \
+         symmetric or the views unable to tell the two apart: add or change a view, or narrow \
+         the search region",
+        100.0 * gap,
+        100.0 * margin
+    ));
+}
+
 /// The worst-constrained translation of a covariance: its unit direction (the largest
 /// component positive, a sign that reads well) and its standard deviation, mm.
 fn worst_translation(cov: &Matrix6<f64>) -> (Vector3<f64>, f64) {
@@ -621,7 +643,9 @@ pub fn assess(evidence: &Evidence, thresholds: &ConfidenceThresholds) -> Confide
     if evidence.at_bound {
         findings.flag(
             Verdict::Failed,
-            "the search stopped at its bound (search_bound), not at a minimum of the cost".into(),
+            "the search stopped at its bound (search_bound, or the global search's region), \
+             not at a minimum of the cost"
+                .into(),
         );
     }
     Confidence {

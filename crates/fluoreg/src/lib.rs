@@ -39,6 +39,10 @@
 //!   [`RegistrationResult`] with [`LevelSummary`], [`Termination`], [`SearchReport`],
 //!   [`Confidence`] and [`Verdict`]. The cost itself: [`RegistrationObjective`] (an
 //!   [`Objective`]), [`SearchGuard`], [`PixelSample`], [`Metric`] and [`PreparedMetric`].
+//! - **Registration without a start**: [`register_global`] over a [`SearchRegion`] (with its
+//!   [`Orientation`] and [`region_angles`]), the baseline [`register_multistart`],
+//!   [`check_global_inputs`], and what they report: [`GlobalReport`], [`CandidateReport`],
+//!   [`GlobalMethod`], [`pose_distance_mm`].
 //! - **Volumes and images**: [`Volume`], [`Grid3`], [`Image2`], [`Mask`], [`VolumeValues`],
 //!   [`HuToMu`], [`hu_to_mu`], [`downsample_volume`], the built-in [`head_phantom`].
 //! - **Geometry**: [`CArm`] (and the reference C-arm, [`CArm::reference`]), [`Camera`],
@@ -64,6 +68,7 @@ mod confidence;
 mod error;
 pub mod eval;
 mod geometry;
+mod global;
 mod grid;
 mod limits;
 mod metric;
@@ -106,6 +111,10 @@ pub use geometry::{
     angles_deg_from_rotation, centred_on_origin, rotation_from_angles_deg, CArm, Camera,
     PatientOrientation, Placement, Pose, PoseParams, Positioner, REFERENCE_SDD_MM,
     REFERENCE_SID_MM,
+};
+pub use global::{
+    check_global_inputs, pose_distance_mm, region_angles, register_global, register_multistart,
+    CandidateReport, GlobalMethod, GlobalReport, Orientation, RegionAngles, SearchRegion,
 };
 pub use grid::Grid3;
 pub use limits::{

@@ -41,7 +41,7 @@ impl Level<'_> {
 }
 
 /// The view one level coarser.
-fn downsampled_view(finer: &View) -> Result<View> {
+pub(crate) fn downsampled_view(finer: &View) -> Result<View> {
     Ok(View {
         name: finer.name.clone(),
         camera: finer.camera.downsampled()?,

@@ -14,6 +14,7 @@ mod options;
 mod sample;
 
 pub use intensity::IntensityModel;
+pub(crate) use levels::downsampled_view;
 pub use levels::{build_levels, Level};
 pub use objective::{GuardCounts, RegistrationObjective, SearchGuard};
 pub use options::{
@@ -30,6 +31,7 @@ use assessment::{render_evidence, AssessedView};
 use crate::confidence::{assess, Confidence, ConfidenceThresholds, Evidence};
 use crate::error::{Error, Result};
 use crate::geometry::{Camera, Pose, PoseParams};
+use crate::global::{GlobalReport, SearchRegion};
 use crate::metric::{Mask, Metric};
 use crate::optim::{IterationRecord, LevelOptimizer, LevelPlan, Objective, Termination};
 use crate::render::Renderer;
@@ -126,6 +128,12 @@ pub enum Progress<'a> {
     },
     /// An optimiser iteration ended.
     Iteration(&'a IterationRecord),
+    /// A global search moved on to another stage (`stage` says which, in words); its local
+    /// refinements report nothing else.
+    Global {
+        /// What it does now, e.g. `refining candidate 2 of 6 on 64 x 64 px`.
+        stage: String,
+    },
 }
 
 /// Per-level figures.
@@ -174,7 +182,14 @@ pub struct RegistrationResult {
     /// What the search guard did ([`RegistrationOptions::search_bound`],
     /// [`RegistrationOptions::min_coverage`]).
     pub search: SearchReport,
+    /// What the global search did (`None` for a registration from a given start).
+    pub global: Option<GlobalReport>,
 }
+
+/// A found pose this close to the global search's region boundary (degrees of tilt or roll,
+/// mm of translation) lies at the bound: the search was stopped by the region. About 1 % of
+/// the default region lies this close to its edge.
+pub const REGION_EDGE: f64 = 0.25;
 
 /// What the search guard did over a registration.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
@@ -223,8 +238,22 @@ pub fn register(
     options: &RegistrationOptions,
     progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<RegistrationResult> {
-    let started = Instant::now();
     check_inputs(volume, views, initial, options)?;
+    register_checked(volume, views, initial, options, None, progress)
+}
+
+/// [`register`] on inputs already checked, the search kept inside `region` when one is given
+/// (the global search's refinements: the region replaces the bound about the start, and a
+/// found pose at the region's edge is reported `at_bound`).
+pub(crate) fn register_checked(
+    volume: &Volume<f32>,
+    views: &[View],
+    initial: &Pose,
+    options: &RegistrationOptions,
+    region: Option<&SearchRegion>,
+    progress: &mut dyn FnMut(Progress<'_>),
+) -> Result<RegistrationResult> {
+    let started = Instant::now();
     let smallest_side = views
         .iter()
         .map(|v| v.camera.width().min(v.camera.height()))
@@ -256,13 +285,14 @@ pub fn register(
             start: &initial.params,
             line_integral: &line_integral,
             options,
+            region,
         };
         let renderer = options
             .renderer
             .build(&level.volume, Some(level.slab_voxels))?;
         run.level(&context, renderer, optimizer.as_mut(), progress)?;
     }
-    run.finish(initial, options, &metric.name(), started)
+    run.finish(initial, options, region, &metric.name(), started)
 }
 
 /// Every check [`register`] makes of its inputs before it renders anything, for callers that
@@ -301,6 +331,8 @@ struct LevelContext<'a> {
     /// radiographs, which no DRR explains up to noise).
     line_integral: &'a [bool],
     options: &'a RegistrationOptions,
+    /// The global search's region, in place of the bound about the start.
+    region: Option<&'a SearchRegion>,
 }
 
 /// A registration in progress: where it is, and what it has counted and recorded.
@@ -373,7 +405,11 @@ fn level_objective<R: Renderer>(
             RegistrationObjective::sampled(renderer, views, samples, metric, centre, value)?
         }
     };
-    Ok(objective.guarded(context.start, context.options.search_guard()))
+    let guarded = objective.guarded(context.start, context.options.search_guard());
+    Ok(match context.region {
+        Some(region) => guarded.within_region(region),
+        None => guarded,
+    })
 }
 
 impl Run {
@@ -465,6 +501,7 @@ impl Run {
         self,
         initial: &Pose,
         options: &RegistrationOptions,
+        region: Option<&SearchRegion>,
         metric_name: &str,
         started: Instant,
     ) -> Result<RegistrationResult> {
@@ -488,11 +525,16 @@ impl Run {
         let search = SearchReport {
             poses_outside_bound: self.guard.outside_bound,
             drrs_without_ct: self.guard.without_ct,
-            at_bound: params
-                .iter()
-                .zip(&initial.params)
-                .zip(&options.search_bound)
-                .any(|((p, s), b)| (p - s).abs() >= 0.98 * b),
+            at_bound: match region {
+                Some(region) => {
+                    region.margin(&Pose::new(params, initial.centre_in_ct)) < REGION_EDGE
+                }
+                None => params
+                    .iter()
+                    .zip(&initial.params)
+                    .zip(&options.search_bound)
+                    .any(|((p, s), b)| (p - s).abs() >= 0.98 * b),
+            },
         };
         let mut evidence = self.evidence.expect("the finest level ran");
         evidence.at_bound = search.at_bound;
@@ -507,12 +549,13 @@ impl Run {
             levels: self.levels,
             confidence,
             search,
+            global: None,
         })
     }
 }
 
 /// Every view's image must match its detector, be finite, and survive the pyramid.
-fn check_views(views: &[View], levels: usize) -> Result<()> {
+pub(crate) fn check_views(views: &[View], levels: usize) -> Result<()> {
     if views.is_empty() {
         return Err(Error::invalid("views", "at least one view", 0));
     }

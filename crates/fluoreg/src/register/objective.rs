@@ -9,6 +9,7 @@ use super::{PixelSample, View};
 use crate::error::Result;
 use crate::geometry::Camera;
 use crate::geometry::{Pose, PoseParams};
+use crate::global::SearchRegion;
 use crate::metric::{Metric, PreparedMetric};
 use crate::optim::Objective;
 use crate::render::{render_batch_into, render_spans_into, DrrValue, Renderer, RowSpan};
@@ -71,6 +72,8 @@ struct Guard {
     /// Per view: the attenuation above which a pixel shows the CT, and the fewest pixels
     /// that must.
     coverage: Vec<(f32, usize)>,
+    /// The global search's region, which replaces the bound about the start.
+    region: Option<SearchRegion>,
     outside_bound: AtomicUsize,
     without_ct: AtomicUsize,
 }
@@ -176,9 +179,20 @@ impl<R: Renderer> RegistrationObjective<R> {
             start: start.to_vec(),
             bound: guard.bound,
             coverage,
+            region: None,
             outside_bound: AtomicUsize::new(0),
             without_ct: AtomicUsize::new(0),
         });
+        self
+    }
+
+    /// The guarded objective with the global search's region in place of the bound about the
+    /// start: a pose outside `region` (for these views' cameras) costs every view's worst
+    /// value. Without a guard, nothing changes.
+    pub(crate) fn within_region(mut self, region: &SearchRegion) -> Self {
+        if let Some(g) = &mut self.guard {
+            g.region = Some(region.clone());
+        }
         self
     }
 
@@ -229,13 +243,28 @@ impl<R: Renderer> RegistrationObjective<R> {
 
     /// Whether `point` lies inside the guard's bound (always without a guard).
     fn within_bound(&self, point: &[f64]) -> bool {
-        self.guard.as_ref().is_none_or(|g| {
-            point
+        self.guard.as_ref().is_none_or(|g| match &g.region {
+            Some(region) => {
+                let params: PoseParams = point.try_into().expect("six pose parameters");
+                region.contains(&Pose::new(params, self.centre_in_ct), self.cameras())
+            }
+            None => point
                 .iter()
                 .zip(&g.start)
                 .zip(&g.bound)
-                .all(|((p, s), b)| (p - s).abs() <= *b)
+                .all(|((p, s), b)| (p - s).abs() <= *b),
         })
+    }
+
+    /// The cost of a pose at which every view costs its measure's worst value (the weighted
+    /// mean of the views' worst values).
+    pub fn worst_cost(&self) -> f64 {
+        let total: f64 = self.views.iter().map(|v| v.weight).sum();
+        self.views
+            .iter()
+            .map(|v| v.weight * v.metric.worst())
+            .sum::<f64>()
+            / total
     }
 
     /// Poses evaluated so far (one evaluation = one pose, all views).
