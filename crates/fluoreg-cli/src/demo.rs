@@ -14,12 +14,14 @@ use fluoreg::{
 use rand::SeedableRng;
 use serde::Serialize;
 
-use crate::method::{parse_text, usage, MethodArgs};
+use crate::method::{parse_text, usage, MethodArgs, StartArgs};
 use crate::report::{
     matrix4, Conventions, Matrix4Rows, PictureFormat, RunRecord, TruthScore, ViewRecord,
     CONVENTIONS,
 };
 use crate::reporter::Reporter;
+use fluoreg::{register_global, register_multistart, SearchRegion, StartSearch};
+use fluoreg_io::case::Start;
 
 /// Which optimisers the demo runs: one of the library's, `both` (the paper's MRF-versus-simplex
 /// comparison) or `all`.
@@ -79,6 +81,10 @@ pub struct DemoArgs {
     /// The method settings.
     #[command(flatten)]
     pub method: MethodArgs,
+    /// `--start global` (or `multistart`): the unknown pose is drawn from the region and the
+    /// registration starts from nowhere; otherwise it is a small offset from the identity.
+    #[command(flatten)]
+    pub start: StartArgs,
 }
 
 /// The demo's C-arm: the reference geometry of docs/reference-geometry.md (`CArm::reference`),
@@ -117,6 +123,11 @@ struct DemoReport<'a> {
     true_world_from_ct: Matrix4Rows,
     initial_params: fluoreg::PoseParams,
     initial_world_from_ct: Matrix4Rows,
+    /// `local` (from `initial_params`), `global` or `multistart` (no start; `initial_params`
+    /// is then only where the initial error is measured from).
+    start_search: StartSearch,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    region: Option<&'a SearchRegion>,
     views: Vec<ViewRecord>,
     settings: DemoSettings<'a>,
     runs: Vec<RunRecord<'a>>,
@@ -151,11 +162,14 @@ struct Problem {
     carms: Vec<(String, CArm)>,
     views: Vec<View>,
     truth: Pose,
+    /// The identity: the initial error is measured from it.
     initial: Pose,
+    /// Where the registrations start (the identity, or a search over a region).
+    start: Start,
 }
 
 /// Make the phantom and its targets at the seed's unknown pose.
-fn make_problem(args: &DemoArgs) -> Result<Problem> {
+fn make_problem(args: &DemoArgs, region: Option<&SearchRegion>) -> Result<Problem> {
     let started = Instant::now();
     let phantom = PhantomOptions {
         seed: args.phantom_seed,
@@ -172,15 +186,23 @@ fn make_problem(args: &DemoArgs) -> Result<Problem> {
     );
     let centre = volume.grid.centre_in_ct();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
-    let truth = Pose::new(
-        random_offset(&mut rng, MAX_TRANSLATION_MM, MAX_ROTATION_DEG),
-        centre,
-    );
     let carms = demo_carms(args.views as usize);
     let cameras = carms
         .iter()
         .map(|(name, carm)| Ok((name.clone(), carm.camera()?)))
         .collect::<Result<Vec<_>, fluoreg::Error>>()?;
+    let truth = match region {
+        None => Pose::new(
+            random_offset(&mut rng, MAX_TRANSLATION_MM, MAX_ROTATION_DEG),
+            centre,
+        ),
+        Some(region) => {
+            let all: Vec<_> = cameras.iter().map(|(_, c)| c).collect();
+            region
+                .sample(&mut rng, centre, &all)
+                .context("no pose of the region puts the CT's centre inside every view")?
+        }
+    };
     let views = simulate_views(
         &renderer,
         &cameras,
@@ -210,6 +232,13 @@ fn make_problem(args: &DemoArgs) -> Result<Problem> {
         views,
         truth,
         initial: Pose::new([0.0; 6], centre),
+        start: match region {
+            None => Start::Pose(Pose::new([0.0; 6], centre)),
+            Some(region) => Start::Search(
+                args.start.search.unwrap_or(StartSearch::Global),
+                region.clone(),
+            ),
+        },
     })
 }
 
@@ -225,13 +254,16 @@ fn register_all(
     let mut runs = Vec::new();
     for &optimizer in &args.optimizer.0 {
         let reporter = Reporter::new(optimizer.name(), args.verbose);
-        let result = register(
-            &problem.volume,
-            &problem.views,
-            &problem.initial,
-            &options.clone().with_optimizer(optimizer),
-            &mut |e| reporter.event(e),
-        );
+        let options = options.clone().with_optimizer(optimizer);
+        let progress: &mut dyn FnMut(fluoreg::Progress<'_>) = &mut |e| reporter.event(e);
+        let (volume, views) = (&problem.volume, &problem.views);
+        let result = match &problem.start {
+            Start::Pose(initial) => register(volume, views, initial, &options, progress),
+            Start::Search(StartSearch::Multistart, region) => {
+                register_multistart(volume, views, region, &options, progress)
+            }
+            Start::Search(_, region) => register_global(volume, views, region, &options, progress),
+        };
         reporter.finish();
         let result = result?;
         let found = score(&problem.truth, &result.pose, cameras(), &points);
@@ -248,7 +280,7 @@ fn register_all(
 fn report<'a>(
     args: &DemoArgs,
     options: &'a RegistrationOptions,
-    problem: &Problem,
+    problem: &'a Problem,
     runs: &'a [Run],
 ) -> DemoReport<'a> {
     let (truth, initial) = (&problem.truth, &problem.initial);
@@ -264,6 +296,14 @@ fn report<'a>(
         true_world_from_ct: matrix4(&truth.world_from_ct_matrix()),
         initial_params: initial.params,
         initial_world_from_ct: matrix4(&initial.world_from_ct_matrix()),
+        start_search: match &problem.start {
+            Start::Pose(_) => StartSearch::Local,
+            Start::Search(search, _) => *search,
+        },
+        region: match &problem.start {
+            Start::Pose(_) => None,
+            Start::Search(_, region) => Some(region),
+        },
         views: problem
             .carms
             .iter()
@@ -298,7 +338,23 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         .unwrap_or_else(|| PathBuf::from("fluoreg-demo"));
     std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create the output folder {}", out.display()))?;
-    let problem = make_problem(args)?;
+    let region = match args.start.search {
+        None | Some(StartSearch::Local) if args.start.has_region_flags() => {
+            return Err(usage(
+                "--region-* flags apply to a search without a start: add --start global",
+            ))
+        }
+        None | Some(StartSearch::Local) => None,
+        Some(_) => Some(args.start.region(&SearchRegion::default())?),
+    };
+    if let Some(r) = &region {
+        tell!(
+            "start: none ({} search); the unknown pose is drawn from the region {}",
+            args.start.search.unwrap_or(StartSearch::Global),
+            crate::register_cmd::describe_region(r)
+        );
+    }
+    let problem = make_problem(args, region.as_ref())?;
     let runs = register_all(args, &options, &problem)?;
     let mut written = write_pictures(&out, args.pictures, &problem, &runs)?;
     written.extend(write_slicer_files(&out, &problem, &runs)?);

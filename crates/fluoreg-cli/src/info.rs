@@ -104,9 +104,17 @@ fn case_info(path: &Path) -> Result<()> {
             if v.mask.is_some() { ", masked" } else { "" }
         );
     }
+    let start = match &case.start {
+        fluoreg_io::case::Start::Pose(pose) => {
+            format!("{:?} (case convention)", case.user_params(pose))
+        }
+        fluoreg_io::case::Start::Search(search, region) => format!(
+            "{search} search, no start pose; region {}",
+            crate::register_cmd::describe_region(region)
+        ),
+    };
     say!(
-        "start: {:?} (case convention); method: {} with {} levels, metric {}",
-        case.user_params(&case.start),
+        "start: {start}; method: {} with {} levels, metric {}",
         case.options.optimizer.name(),
         case.options.levels,
         case.options.metric

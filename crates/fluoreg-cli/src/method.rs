@@ -170,3 +170,85 @@ impl MethodArgs {
         Ok(options)
     }
 }
+
+/// The region a search without a start explores, as flags (the case file's
+/// `[start.region]`, `fluoreg::SearchRegion`); each flag left out keeps the base region's
+/// value.
+#[derive(Args, Debug, Clone, Default)]
+pub struct RegionArgs {
+    /// Region: head-first, feet-first or either [default: either].
+    #[arg(long, value_parser = parse_text::<fluoreg::Orientation>)]
+    pub region_orientation: Option<fluoreg::Orientation>,
+    /// Region: largest angle of the CT's superior axis from the table's axis, degrees
+    /// [default: 45].
+    #[arg(long)]
+    pub region_tilt_deg: Option<f64>,
+    /// Region: roll about the superior axis, FROM,TO degrees (0 supine, 180 prone)
+    /// [default: -180,180].
+    #[arg(
+        long,
+        value_delimiter = ',',
+        num_args = 2,
+        allow_negative_numbers = true
+    )]
+    pub region_roll_deg: Option<Vec<f64>>,
+    /// Region: half-widths X,Y,Z of the box of CT-centre positions about the isocentre, mm
+    /// [default: 100,100,100].
+    #[arg(long, value_delimiter = ',', num_args = 3)]
+    pub region_translation_mm: Option<Vec<f64>>,
+}
+
+impl RegionArgs {
+    /// Whether any region flag was given.
+    pub fn any(&self) -> bool {
+        self.region_orientation.is_some()
+            || self.region_tilt_deg.is_some()
+            || self.region_roll_deg.is_some()
+            || self.region_translation_mm.is_some()
+    }
+
+    /// `base` with the region flags given applied, checked.
+    pub fn region(&self, base: &fluoreg::SearchRegion) -> anyhow::Result<fluoreg::SearchRegion> {
+        let mut region = base.clone();
+        if let Some(o) = self.region_orientation {
+            region.orientation = o;
+        }
+        if let Some(t) = self.region_tilt_deg {
+            region.tilt_deg = t;
+        }
+        if let Some(r) = &self.region_roll_deg {
+            region.roll_deg = [r[0], r[1]];
+        }
+        if let Some(t) = &self.region_translation_mm {
+            region.translation_mm = [t[0], t[1], t[2]];
+        }
+        region
+            .validate()
+            .map_err(|e| usage(format!("--region-*: {e}")))?;
+        Ok(region)
+    }
+}
+
+/// Where a registration starts, and the region a search without a start explores.
+#[derive(Args, Debug, Clone)]
+pub struct StartArgs {
+    /// `global` (no start pose: the global search over the region), `multistart` (the
+    /// brute-force baseline over the region) or `local` (from the start pose).
+    #[arg(long = "start", value_parser = parse_text::<fluoreg::StartSearch>)]
+    pub search: Option<fluoreg::StartSearch>,
+    /// The region.
+    #[command(flatten)]
+    pub region: RegionArgs,
+}
+
+impl StartArgs {
+    /// Whether any region flag was given.
+    pub fn has_region_flags(&self) -> bool {
+        self.region.any()
+    }
+
+    /// `base` with the region flags given applied, checked.
+    pub fn region(&self, base: &fluoreg::SearchRegion) -> anyhow::Result<fluoreg::SearchRegion> {
+        self.region.region(base)
+    }
+}

@@ -6,16 +6,19 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 use fluoreg::eval::{default_target_points, score};
-use fluoreg::{register, PoseParams, RayMarcher, RegistrationOptions, RegistrationResult};
+use fluoreg::{
+    register, register_global, register_multistart, PoseParams, RayMarcher, RegistrationOptions,
+    RegistrationResult, SearchRegion, StartSearch,
+};
 use serde::Serialize;
 
-use crate::method::parse_text;
+use crate::method::{parse_text, usage, StartArgs};
 use crate::report::{
     matrix4, Conventions, Matrix4Rows, PictureFormat, PoseRecord, RunRecord, TruthScore,
     ViewRecord, CONVENTIONS,
 };
 use crate::reporter::Reporter;
-use fluoreg_io::case::{load_case, Case};
+use fluoreg_io::case::{load_case, Case, Start};
 
 /// Arguments of `fluoreg register`.
 #[derive(Args, Debug)]
@@ -33,6 +36,10 @@ pub struct RegisterArgs {
     /// line per level.
     #[arg(long)]
     pub verbose: bool,
+    /// Where to start (overrides the case's `[start]`) and the region of a search without a
+    /// start.
+    #[command(flatten)]
+    pub start: StartArgs,
 }
 
 /// `register`'s `result.json`.
@@ -45,8 +52,15 @@ struct RegisterReport<'a> {
     rotation_centre_in_ct_mm: [f64; 3],
     isocentre_placement_mm: [f64; 3],
     method: &'a RegistrationOptions,
-    initial_params_user: PoseParams,
-    initial_world_from_ct: Matrix4Rows,
+    /// `local` (from the start pose), `global` or `multistart`.
+    start_search: StartSearch,
+    /// The region of a search without a start.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    region: Option<&'a SearchRegion>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    initial_params_user: Option<PoseParams>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    initial_world_from_ct: Option<Matrix4Rows>,
     result: RunRecord<'a>,
     truth: Option<PoseRecord>,
     views: Vec<ViewRecord>,
@@ -81,16 +95,14 @@ fn write_pictures(
 ) -> Result<Vec<PathBuf>> {
     let renderer = RayMarcher::new(&case.volume, None)?;
     let mut written = Vec::new();
+    let mut poses = Vec::new();
+    if let Some(start) = case.start.pose() {
+        poses.push(("initial", *start, [255, 70, 70]));
+    }
+    poses.push(("found", result.pose, [60, 230, 60]));
     for view in &case.views {
         written.extend(crate::report::write_view_pictures(
-            out,
-            &renderer,
-            view,
-            &[
-                ("initial", case.start, [255, 70, 70]),
-                ("found", result.pose, [60, 230, 60]),
-            ],
-            format,
+            out, &renderer, view, &poses, format,
         )?);
     }
     Ok(written)
@@ -109,21 +121,38 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     std::fs::create_dir_all(&out)
         .with_context(|| format!("cannot create the output folder {}", out.display()))?;
     describe(&case);
+    let mut case = case;
+    case.start = chosen_start(&case.start, &args.start)?;
+    if let Start::Search(search, region) = &case.start {
+        tell!(
+            "start: {search} search, no start pose; region {}",
+            describe_region(region)
+        );
+    }
     let reporter = Reporter::new(case.options.optimizer.name(), args.verbose);
-    let result = register(
-        &case.volume,
-        &case.views,
-        &case.start,
-        &case.options,
-        &mut |e| reporter.event(e),
-    );
+    let progress: &mut dyn FnMut(fluoreg::Progress<'_>) = &mut |e| reporter.event(e);
+    let result = match &case.start {
+        Start::Pose(start) => register(&case.volume, &case.views, start, &case.options, progress),
+        Start::Search(StartSearch::Multistart, region) => {
+            register_multistart(&case.volume, &case.views, region, &case.options, progress)
+        }
+        Start::Search(_, region) => {
+            register_global(&case.volume, &case.views, region, &case.options, progress)
+        }
+    };
     reporter.finish();
     let result = result?;
     let points = default_target_points(&case.volume.grid);
     let cameras = || case.views.iter().map(|v| &v.camera);
     let truth_score = case.truth.map(|truth| {
+        // Without a start pose, the initial error is the identity's (user zero).
+        let initial = case
+            .start
+            .pose()
+            .copied()
+            .unwrap_or_else(|| case.placement.pose([0.0; 6]));
         TruthScore::new(
-            &score(&truth, &case.start, cameras(), &points),
+            &score(&truth, &initial, cameras(), &points),
             &score(&truth, &result.pose, cameras(), &points),
         )
     });
@@ -137,11 +166,22 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         command: "register",
         case: case.path.display().to_string(),
         conventions: CONVENTIONS,
-        rotation_centre_in_ct_mm: case.start.centre_in_ct.coords.into(),
+        rotation_centre_in_ct_mm: case.placement.centre_in_ct.coords.into(),
         isocentre_placement_mm: case.placement.translation_mm,
         method: &case.options,
-        initial_params_user: case.user_params(&case.start),
-        initial_world_from_ct: matrix4(&case.start.world_from_ct_matrix()),
+        start_search: match &case.start {
+            Start::Pose(_) => StartSearch::Local,
+            Start::Search(search, _) => *search,
+        },
+        region: match &case.start {
+            Start::Pose(_) => None,
+            Start::Search(_, region) => Some(region),
+        },
+        initial_params_user: case.start.pose().map(|s| case.user_params(s)),
+        initial_world_from_ct: case
+            .start
+            .pose()
+            .map(|s| matrix4(&s.world_from_ct_matrix())),
         result: RunRecord::new(
             case.options.optimizer,
             &result,
@@ -162,6 +202,39 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     crate::report::report_stale_outputs(&out, &written);
     print_summary(&case, &result, truth_score.as_ref(), &out);
     Ok(())
+}
+
+/// The case's start with the command line's `--start` and `--region-*` applied: `--start
+/// global` or `multistart` searches the case's region (or the default one) and reads no
+/// pose; `--start local` needs the case's start pose.
+fn chosen_start(case_start: &Start, flags: &StartArgs) -> Result<Start> {
+    let case_region = match case_start {
+        Start::Search(_, region) => region.clone(),
+        Start::Pose(_) => SearchRegion::default(),
+    };
+    let search = flags.search.unwrap_or(match case_start {
+        Start::Pose(_) => StartSearch::Local,
+        Start::Search(search, _) => *search,
+    });
+    match (search, case_start) {
+        (StartSearch::Local, Start::Pose(_)) if flags.has_region_flags() => Err(usage(
+            "--region-* flags apply to a search without a start: add --start global",
+        )),
+        (StartSearch::Local, Start::Pose(pose)) => Ok(Start::Pose(*pose)),
+        (StartSearch::Local, Start::Search(..)) => Err(usage(
+            "--start local needs a start pose, and the case's [start] has none (search = \"global\")",
+        )),
+        (search, _) => Ok(Start::Search(search, flags.region(&case_region)?)),
+    }
+}
+
+/// A region in one line.
+pub fn describe_region(r: &SearchRegion) -> String {
+    format!(
+        "{}, superior axis within {} degrees of the table's, roll {} to {} degrees, CT centre \
+         within {:?} mm of the isocentre",
+        r.orientation, r.tilt_deg, r.roll_deg[0], r.roll_deg[1], r.translation_mm
+    )
 }
 
 /// The found pose (case convention), cost, counts and, with a truth, the TRE.

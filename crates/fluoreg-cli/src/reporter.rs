@@ -107,6 +107,15 @@ impl Reporter {
                     ));
                 }
             }
+            Progress::Global { stage } => {
+                self.line(&format!(
+                    "{} global search: {stage} ({:.1} s)",
+                    self.name,
+                    self.started.elapsed().as_secs_f64()
+                ));
+                self.bar
+                    .set_message(format!("{} global search: {stage}", self.name));
+            }
             // An event added to the library after this reporter: nothing to show.
             _ => {}
         }

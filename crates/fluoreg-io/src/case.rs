@@ -28,9 +28,9 @@ pub struct CaseFile {
     /// One or more X-ray views.
     #[serde(rename = "view")]
     pub views: Vec<ViewSpec>,
-    /// Where registration starts.
+    /// Where registration starts: a pose, or `search = "global"` and a region.
     #[serde(default)]
-    pub start: PoseSpec,
+    pub start: StartSpec,
     /// The true pose, when known (a phantom, a round trip): TRE and PE are then reported.
     pub truth: Option<PoseSpec>,
     /// The method and its settings: the library's settings, every field optional.
@@ -140,7 +140,74 @@ pub struct CArmSpec {
     pub principal_point_px: Option<[f64; 2]>,
 }
 
-/// `[start]` or `[truth]`: `[tx, ty, tz]` mm and `[rx, ry, rz]` degrees (`R = Rx Ry Rz` about
+/// `[start]`: a pose (the [`PoseSpec`] keys, the default), or `search = "global"` (or
+/// `"multistart"`, the baseline) with an optional `[start.region]` ([`fluoreg::SearchRegion`]:
+/// `orientation`, `tilt_deg`, `roll_deg`, `translation_mm`) and no pose.
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct StartSpec {
+    /// Translation, mm (a pose start only).
+    pub translation_mm: Option<[f64; 3]>,
+    /// Rotation, degrees (a pose start only).
+    pub rotation_deg: Option<[f64; 3]>,
+    /// `"local"` (from the pose; the default), `"global"` or `"multistart"` (no pose).
+    #[serde(default)]
+    pub search: fluoreg::StartSearch,
+    /// The poses a global search explores (default: [`fluoreg::SearchRegion::default`]).
+    pub region: Option<fluoreg::SearchRegion>,
+}
+
+/// Where a loaded case starts.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Start {
+    /// From this pose (library parameters, placement included).
+    Pose(Pose),
+    /// Without a pose: a search of this kind (`global` or `multistart`) over the region.
+    Search(fluoreg::StartSearch, fluoreg::SearchRegion),
+}
+
+impl Start {
+    /// The start pose, when there is one.
+    pub fn pose(&self) -> Option<&Pose> {
+        match self {
+            Start::Pose(p) => Some(p),
+            Start::Search(..) => None,
+        }
+    }
+}
+
+/// What `[start]` says before the volume is read.
+enum CheckedStart {
+    Pose(PoseParams),
+    Search(fluoreg::StartSearch, fluoreg::SearchRegion),
+}
+
+/// The checks of `[start]`: a finite pose, or a search with a valid region and no pose.
+fn check_start(spec: &StartSpec) -> Result<CheckedStart, String> {
+    if spec.search == fluoreg::StartSearch::Local {
+        if spec.region.is_some() {
+            return Err(
+                "region: a search region needs search = \"global\" (or \"multistart\"); a pose start searches about the pose".into(),
+            );
+        }
+        let pose = PoseSpec {
+            translation_mm: spec.translation_mm.unwrap_or_default(),
+            rotation_deg: spec.rotation_deg.unwrap_or_default(),
+        };
+        return user_pose(&pose).map(CheckedStart::Pose);
+    }
+    if spec.translation_mm.is_some() || spec.rotation_deg.is_some() {
+        return Err(format!(
+            "search = \"{}\" takes no pose: remove translation_mm and rotation_deg (the region, [start.region], says where to search)",
+            spec.search
+        ));
+    }
+    let region = spec.region.clone().unwrap_or_default();
+    region.validate().map_err(|e| e.to_string())?;
+    Ok(CheckedStart::Search(spec.search, region))
+}
+
+/// `[truth]` (and a pose `[start]`): `[tx, ty, tz]` mm and `[rx, ry, rz]` degrees (`R = Rx Ry Rz` about
 /// the grid centre). With `centre_at_isocentre` the translation is where the grid centre goes,
 /// relative to the isocentre; otherwise it is added to the CT file's own coordinates.
 #[derive(Debug, Deserialize, Default)]
@@ -171,8 +238,9 @@ pub struct Case {
     pub volume: Volume<f32>,
     /// The views, images loaded.
     pub views: Vec<View>,
-    /// The start pose (library parameters, placement included).
-    pub start: Pose,
+    /// Where registration starts: a pose (library parameters, placement included) or a
+    /// search over a region.
+    pub start: Start,
     /// The true pose, if given.
     pub truth: Option<Pose>,
     /// The registration settings.
@@ -210,7 +278,7 @@ impl Case {
 struct Checked {
     options: RegistrationOptions,
     conversion: HuToMu,
-    start: PoseParams,
+    start: CheckedStart,
     truth: Option<PoseParams>,
 }
 
@@ -296,7 +364,7 @@ fn check_values(path: &Path, file: &CaseFile) -> Result<Checked, IoError> {
     let names: Vec<String> = (0..file.views.len()).map(|k| view_name(file, k)).collect();
     fluoreg::check_view_names(names.iter().map(String::as_str))
         .map_err(|e| bad(path, "[[view]] name", e))?;
-    let start = user_pose(&file.start).map_err(|e| bad(path, "[start]", e))?;
+    let start = check_start(&file.start).map_err(|e| bad(path, "[start]", e))?;
     let truth = match &file.truth {
         Some(t) => Some(user_pose(t).map_err(|e| bad(path, "[truth]", e))?),
         None => None,
@@ -506,10 +574,20 @@ pub fn load_case(path: &Path) -> Result<Case, IoError> {
         .enumerate()
         .map(|(k, spec)| load_view(path, k, spec))
         .collect::<Result<Vec<_>, _>>()?;
-    let start = placement.pose(checked.start);
     // What `register` would refuse is refused here, so that `info` says so too.
-    fluoreg::check_inputs(&volume, &views, &start, &checked.options)
-        .map_err(|e| bad(path, "case", e))?;
+    let start = match checked.start {
+        CheckedStart::Pose(params) => {
+            let start = placement.pose(params);
+            fluoreg::check_inputs(&volume, &views, &start, &checked.options)
+                .map_err(|e| bad(path, "case", e))?;
+            Start::Pose(start)
+        }
+        CheckedStart::Search(search, region) => {
+            fluoreg::check_global_inputs(&volume, &views, &region, &checked.options)
+                .map_err(|e| bad(path, "case", e))?;
+            Start::Search(search, region)
+        }
+    };
     Ok(Case {
         path: path.to_path_buf(),
         volume,

@@ -32,22 +32,27 @@ pub struct Method {
     pub optimizer: OptimizerChoice,
     /// The MRF's grid point, if any.
     pub grid: Option<GridPoint>,
+    /// The global protocol's baseline: the multi-start search with this optimiser (not the
+    /// global search).
+    pub multistart: bool,
 }
 
 impl Method {
-    fn key(&self) -> (OptimizerChoice, usize, u64) {
+    fn key(&self) -> (bool, OptimizerChoice, usize, u64) {
         match self.grid {
             // alpha > 0, so its bits order as its value.
-            Some(g) => (self.optimizer, g.labels, g.alpha.to_bits()),
-            None => (self.optimizer, 0, 0),
+            Some(g) => (self.multistart, self.optimizer, g.labels, g.alpha.to_bits()),
+            None => (self.multistart, self.optimizer, 0, 0),
         }
     }
 
-    /// `mrf`, `simplex`, ... or `mrf L=5 alpha=0.6` for a grid point.
+    /// `mrf`, `simplex`, ..., `mrf L=5 alpha=0.6` for a grid point, `multistart cmaes` for the
+    /// global protocol's baseline.
     pub fn name(&self) -> String {
-        match self.grid {
-            Some(g) => format!("{} L={} alpha={}", self.optimizer, g.labels, g.alpha),
-            None => self.optimizer.to_string(),
+        match (self.grid, self.multistart) {
+            (Some(g), _) => format!("{} L={} alpha={}", self.optimizer, g.labels, g.alpha),
+            (None, true) => format!("multistart {}", self.optimizer),
+            (None, false) => self.optimizer.to_string(),
         }
     }
 }
@@ -149,6 +154,12 @@ pub struct Config {
     /// The grid's shrink factors.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub grid_alphas: Vec<f64>,
+    /// The global protocol's region, views and outside fraction.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub global: Option<fluoreg::eval::experiment::GlobalPlan>,
+    /// The global protocol's baselines: the multi-start search with each of these optimisers.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub multistart: Vec<OptimizerChoice>,
 }
 
 fn default_search_bound() -> [f64; 6] {
@@ -214,6 +225,12 @@ pub struct RunRecord {
     /// How sure the result is (absent in records written before it existed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub confidence: Option<fluoreg::Confidence>,
+    /// The global protocol's baseline (the multi-start search) made this run.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub multistart: bool,
+    /// The global protocol: whether the truth lies in the searched region.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub truth_in_region: Option<bool>,
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -233,16 +250,29 @@ impl Config {
                 methods.push(Method {
                     optimizer,
                     grid: None,
+                    multistart: false,
                 });
                 continue;
             }
             for &labels in &self.grid_labels {
                 for &alpha in &self.grid_alphas {
                     let grid = Some(GridPoint { labels, alpha });
-                    methods.push(Method { optimizer, grid });
+                    methods.push(Method {
+                        optimizer,
+                        grid,
+                        multistart: false,
+                    });
                 }
             }
         }
+        let mut baselines = self.multistart.clone();
+        baselines.sort();
+        baselines.dedup();
+        methods.extend(baselines.into_iter().map(|optimizer| Method {
+            optimizer,
+            grid: None,
+            multistart: true,
+        }));
         methods
     }
 }
@@ -253,6 +283,7 @@ impl RunRecord {
         Method {
             optimizer: self.optimizer,
             grid: self.grid,
+            multistart: self.multistart,
         }
     }
 
@@ -287,6 +318,7 @@ pub fn plan_from(config: &Config) -> Result<CasePlan, fluoreg::Error> {
         noise_fraction: config.noise,
         capture_max_mm: config.capture_max_mm,
         bin_mm: config.bin_mm,
+        global: config.global.clone(),
     };
     plan.validate()?;
     Ok(plan)

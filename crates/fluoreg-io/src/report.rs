@@ -119,6 +119,9 @@ pub struct RunRecord<'a> {
     score: Option<TruthScore>,
     confidence: &'a fluoreg::Confidence,
     search: &'a fluoreg::SearchReport,
+    /// The global search's candidates, choice, DRRs and time (a search without a start).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    global: Option<&'a fluoreg::GlobalReport>,
     levels: &'a [LevelSummary],
     history: &'a [IterationRecord],
 }
@@ -144,6 +147,7 @@ impl<'a> RunRecord<'a> {
             score,
             confidence: &result.confidence,
             search: &result.search,
+            global: result.global.as_ref(),
             levels: &result.levels,
             history: &result.history,
         }

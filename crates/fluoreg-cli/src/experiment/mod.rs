@@ -34,6 +34,10 @@ pub enum ExperimentCommand {
     /// AP + lateral targets, starts spread over initial mTRE bins from 0 to 40 mm; reports
     /// the capture range (95 % success per bin).
     CaptureRange(Box<ExperimentArgs>),
+    /// No start: truths drawn over a search region (any roll, head- or feet-first,
+    /// translations within 100 mm by default), registered by the global search and by the
+    /// multi-start baseline (--multistart); success per roll bin and orientation.
+    Global(Box<ExperimentArgs>),
     /// Join the runs of several shard folders into one summary and one set of plots.
     Merge(MergeArgs),
 }
@@ -137,6 +141,20 @@ pub struct ExperimentArgs {
     /// The method settings.
     #[command(flatten)]
     pub method: MethodArgs,
+    /// Global protocol: views, 1 (AP) or 2 (AP and lateral) [default: 2].
+    #[arg(long)]
+    pub views: Option<usize>,
+    /// Global protocol: the fraction of runs whose truth is drawn just outside the region
+    /// (they must not come back `ok`).
+    #[arg(long, default_value_t = 0.0)]
+    pub outside_region: f64,
+    /// Global protocol: the multi-start baselines, one per optimiser (comma-separated;
+    /// `none` for no baseline).
+    #[arg(long, value_delimiter = ',', default_value = "cmaes")]
+    pub multistart: Vec<String>,
+    /// Global protocol: the region the truths are drawn from and searched.
+    #[command(flatten)]
+    pub region: crate::method::RegionArgs,
 }
 
 fluoreg::closed_choice! {
@@ -179,6 +197,7 @@ pub fn run(command: &ExperimentCommand) -> Result<()> {
         ExperimentCommand::TwoView(args) => runner::run_protocol(Protocol::TwoView, args),
         ExperimentCommand::OneView(args) => runner::run_protocol(Protocol::OneView, args),
         ExperimentCommand::CaptureRange(args) => runner::run_protocol(Protocol::CaptureRange, args),
+        ExperimentCommand::Global(args) => runner::run_protocol(Protocol::Global, args),
         ExperimentCommand::Merge(args) => store::merge(args),
     }
 }
@@ -202,6 +221,20 @@ fn check_values(args: &ExperimentArgs) -> Result<()> {
     }
     if args.targets == Targets::Realistic {
         args.xray.settings()?;
+    }
+    for m in args.multistart.iter().filter(|m| m.as_str() != "none") {
+        m.parse::<OptimizerChoice>()
+            .map_err(|e| anyhow::anyhow!("--multistart: {e} (or none)"))?;
+    }
+    args.region.region(&fluoreg::SearchRegion::default())?;
+    if args.views.is_some_and(|v| !(1..=2).contains(&v)) {
+        bail!("--views: expected 1 (AP) or 2 (AP and lateral)");
+    }
+    if !(args.outside_region.is_finite() && (0.0..=1.0).contains(&args.outside_region)) {
+        bail!(
+            "--outside-region: expected a fraction in [0, 1], got {}",
+            args.outside_region
+        );
     }
     if !(args.noise.is_finite() && (0.0..=1.0).contains(&args.noise)) {
         bail!("--noise: expected a fraction in [0, 1], got {}", args.noise);

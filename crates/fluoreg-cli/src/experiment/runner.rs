@@ -15,7 +15,10 @@ use fluoreg::downsample_volume;
 use fluoreg::eval::experiment::{experiment_case, experiment_points, CasePlan, Protocol};
 use fluoreg::eval::score;
 use fluoreg::eval::setup::TwoViewSetup;
-use fluoreg::{head_phantom, register, HuToMu, PhantomOptions, RegistrationOptions};
+use fluoreg::{
+    head_phantom, register, register_global, register_multistart, HuToMu, PhantomOptions,
+    RegistrationOptions,
+};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
@@ -332,15 +335,19 @@ impl Study<'_> {
                 .find(|(m, _)| m == method)
                 .expect("listed")
                 .1;
-            let result = self.render_pool.install(|| {
-                register(
-                    &self.setup.volume,
-                    &case.views,
-                    &case.start,
-                    options,
-                    &mut |_| {},
-                )
+            let global = self.plan.global.as_ref();
+            let volume = &self.setup.volume;
+            let result = self.render_pool.install(|| match global {
+                None => register(volume, &case.views, &case.start, options, &mut |_| {}),
+                Some(g) if method.multistart => {
+                    register_multistart(volume, &case.views, &g.region, options, &mut |_| {})
+                }
+                Some(g) => register_global(volume, &case.views, &g.region, options, &mut |_| {}),
             })?;
+            let truth_in_region = global.map(|g| {
+                g.region
+                    .contains(&case.truth, case.views.iter().map(|v| &v.camera))
+            });
             let found = score(&case.truth, &result.pose, cameras(), &self.points);
             let record = RunRecord {
                 run: k,
@@ -359,6 +366,8 @@ impl Study<'_> {
                 drr_count: result.drr_count,
                 wall_s: result.wall_s,
                 confidence: Some(result.confidence.clone()),
+                multistart: method.multistart,
+                truth_in_region,
             };
             self.append(&record)?;
             self.progress.one_done(format!(

@@ -62,6 +62,23 @@ pub(super) fn config_from(protocol: Protocol, args: &ExperimentArgs) -> Config {
         xray: (args.targets == Targets::Realistic).then(|| args.xray.unchecked()),
         grid_labels: args.grid_labels.clone(),
         grid_alphas: args.grid_alphas.clone(),
+        global: (protocol == Protocol::Global).then(|| fluoreg::eval::experiment::GlobalPlan {
+            region: args
+                .region
+                .region(&fluoreg::SearchRegion::default())
+                .unwrap_or_default(),
+            views: args.views.unwrap_or(2),
+            outside_fraction: args.outside_region,
+        }),
+        multistart: if protocol == Protocol::Global {
+            args.multistart
+                .iter()
+                .filter(|m| m.as_str() != "none")
+                .filter_map(|m| m.parse().ok())
+                .collect()
+        } else {
+            Vec::new()
+        },
     }
 }
 

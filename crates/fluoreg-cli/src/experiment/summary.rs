@@ -46,8 +46,9 @@ pub(super) fn report(out: &Path, config: &Config, records: &[RunRecord]) -> Resu
         .iter()
         .map(|(m, rs)| (*m, DetectorCounts::of(rs, config.success_mm)))
         .collect();
-    let confidence_table =
-        confidence_table(config, &detector) + &calibration_table(config, &by_method);
+    let confidence_table = confidence_table(config, &detector)
+        + &calibration_table(config, &by_method)
+        + &global_table(config, &by_method);
     say_raw!("{heading}{table}{confidence_table}");
     fluoreg_io::atomic_write(&out.join("summary.md"), |w| {
         w.write_all(heading.as_bytes())?;
@@ -451,4 +452,78 @@ fn volume_name(config: &Config) -> String {
         || config.volume.clone(),
         |n| n.to_string_lossy().into_owned(),
     )
+}
+
+/// The global protocol's table: per method, success over the truths in the region, per bin of
+/// 45 degrees of roll about the long axis and per orientation; median and 95th-percentile
+/// time; and how many truths outside the region came back `ok` (none should).
+fn global_table(config: &Config, by_method: &BTreeMap<Method, Vec<&RunRecord>>) -> String {
+    if config.global.is_none() {
+        return String::new();
+    }
+    let mut t = format!(
+        "\nGlobal search (success = final mTRE < {} mm over the truths in the region; roll bins \
+         of 45 degrees from -180; time per registration):\n\n| method | in region | success | \
+         head-first | feet-first | per roll bin | median s | p95 s | median DRRs | outside: \
+         returned ok |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n",
+        config.success_mm
+    );
+    for (m, runs) in by_method {
+        let inside: Vec<&&RunRecord> = runs
+            .iter()
+            .filter(|r| r.truth_in_region != Some(false))
+            .collect();
+        let ok = |r: &&&RunRecord| r.final_tre_mm < config.success_mm;
+        let angles = |r: &RunRecord| {
+            let p = r.offset;
+            fluoreg::region_angles(&fluoreg::rotation_from_angles_deg([p[3], p[4], p[5]]))
+        };
+        let rate = |sel: &dyn Fn(&RunRecord) -> bool| {
+            let n = inside.iter().filter(|r| sel(r)).count();
+            let s = inside.iter().filter(|r| sel(r) && ok(r)).count();
+            format!("{s}/{n}")
+        };
+        let bins: Vec<String> = (0..8)
+            .map(|b| {
+                rate(&|r: &RunRecord| {
+                    let roll = angles(r).roll_deg;
+                    (((roll + 180.0) / 45.0).floor() as usize).min(7) == b
+                })
+            })
+            .collect();
+        let mut times: Vec<f64> = runs.iter().map(|r| r.wall_s).collect();
+        times.sort_by(f64::total_cmp);
+        let p95 = times
+            .get(((0.95 * times.len() as f64).ceil() as usize).saturating_sub(1))
+            .copied()
+            .unwrap_or(f64::NAN);
+        let drrs: Vec<f64> = runs.iter().map(|r| r.drr_count as f64).collect();
+        let outside: Vec<&&RunRecord> = runs
+            .iter()
+            .filter(|r| r.truth_in_region == Some(false))
+            .collect();
+        let outside_ok = outside
+            .iter()
+            .filter(|r| {
+                r.confidence
+                    .as_ref()
+                    .is_some_and(|c| c.verdict == fluoreg::Verdict::Ok)
+            })
+            .count();
+        t.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {:.1} | {:.1} | {:.0} | {} of {} |\n",
+            m.name(),
+            inside.len(),
+            rate(&|_| true),
+            rate(&|r| !angles(r).feet_first),
+            rate(&|r| angles(r).feet_first),
+            bins.join(" "),
+            fluoreg::eval::experiment::median(&times),
+            p95,
+            fluoreg::eval::experiment::median(&drrs),
+            outside_ok,
+            outside.len()
+        ));
+    }
+    t
 }

@@ -14,6 +14,7 @@ use crate::error::{Error, Result};
 use crate::eval::setup::{TwoViewCase, TwoViewSetup};
 use crate::eval::{mean_tre, random_offset, random_unit};
 use crate::geometry::{angles_deg_from_rotation, Pose, PoseParams};
+use crate::global::SearchRegion;
 
 crate::closed_choice! {
     /// An evaluation protocol (a closed choice).
@@ -29,6 +30,10 @@ crate::closed_choice! {
         /// maximum (van de Kraats et al., IEEE TMI 24(9), 2005): the capture range is read
         /// from the success rate per bin.
         CaptureRange = "capture-range",
+        /// No start: true poses drawn uniformly over a search region (rotations uniform over
+        /// its rotations, head-first and feet-first equally likely, translations uniform over
+        /// its box), some outside it when asked; registered by the global search.
+        Global = "global",
     }
 }
 
@@ -40,6 +45,7 @@ impl Protocol {
         match self {
             Protocol::TwoView | Protocol::CaptureRange => (30.0, 18.0),
             Protocol::OneView => (15.0, 14.0),
+            Protocol::Global => (0.0, 0.0),
         }
     }
 
@@ -47,7 +53,7 @@ impl Protocol {
     pub fn view_count(self) -> usize {
         match self {
             Protocol::OneView => 1,
-            Protocol::TwoView | Protocol::CaptureRange => 2,
+            Protocol::TwoView | Protocol::CaptureRange | Protocol::Global => 2,
         }
     }
 }
@@ -69,6 +75,22 @@ pub struct CasePlan {
     pub capture_max_mm: f64,
     /// Width of the initial-mTRE bins, mm (capture range and the success-per-bin plot).
     pub bin_mm: f64,
+    /// The global protocol's region, views (1: AP only; 2: AP and lateral) and the fraction
+    /// of truths drawn just outside the region.
+    pub global: Option<GlobalPlan>,
+}
+
+/// What the global protocol's cases are drawn from.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GlobalPlan {
+    /// The region the truths are drawn from (and the search explores).
+    pub region: SearchRegion,
+    /// Views: 1 (AP) or 2 (AP and lateral).
+    pub views: usize,
+    /// Fraction of the runs whose truth lies just outside the region
+    /// ([`SearchRegion::sample_outside`]).
+    pub outside_fraction: f64,
 }
 
 impl CasePlan {
@@ -84,6 +106,11 @@ impl CasePlan {
             noise_fraction: 0.2,
             capture_max_mm: 40.0,
             bin_mm: 2.0,
+            global: (protocol == Protocol::Global).then(|| GlobalPlan {
+                region: SearchRegion::default(),
+                views: 2,
+                outside_fraction: 0.0,
+            }),
         }
     }
 
@@ -107,6 +134,23 @@ impl CasePlan {
                         "a finite value >= 0"
                     },
                     value,
+                ));
+            }
+        }
+        if let Some(g) = &self.global {
+            g.region.validate()?;
+            if !(1..=2).contains(&g.views) {
+                return Err(Error::invalid(
+                    "views",
+                    "1 (AP) or 2 (AP and lateral)",
+                    g.views,
+                ));
+            }
+            if !(g.outside_fraction.is_finite() && (0.0..=1.0).contains(&g.outside_fraction)) {
+                return Err(Error::invalid(
+                    "outside_region",
+                    "a fraction from 0 to 1",
+                    g.outside_fraction,
                 ));
             }
         }
@@ -141,10 +185,14 @@ pub fn experiment_case(
     let mut rng = ChaCha8Rng::seed_from_u64(plan.seed);
     rng.set_stream(run as u64);
     let centre = setup.volume.grid.centre_in_ct();
+    if let (Protocol::Global, Some(global)) = (plan.protocol, &plan.global) {
+        return global_case(setup, plan, global, &mut rng, centre);
+    }
     let offset = match plan.protocol {
         Protocol::TwoView | Protocol::OneView => {
             random_offset(&mut rng, plan.max_translation_mm, plan.max_rotation_deg)
         }
+        Protocol::Global => [0.0; 6],
         Protocol::CaptureRange => {
             let bins = bin_count(plan.capture_max_mm, plan.bin_mm);
             let bin = run % bins;
@@ -157,6 +205,32 @@ pub fn experiment_case(
     let truth = Pose::new(offset, centre);
     let cameras = &setup.cameras[..plan.protocol.view_count().min(setup.cameras.len())];
     let views = setup.targets(cameras, &truth, plan.noise_fraction, &mut rng);
+    TwoViewCase {
+        truth,
+        start: Pose::new([0.0; 6], centre),
+        views,
+    }
+}
+
+/// A global case: the truth drawn over the region (or just outside it, for the plan's
+/// fraction of the runs), the identity as the start the initial error is measured from.
+fn global_case(
+    setup: &TwoViewSetup,
+    plan: &CasePlan,
+    global: &GlobalPlan,
+    rng: &mut ChaCha8Rng,
+    centre: Point3<f64>,
+) -> TwoViewCase {
+    let cameras = &setup.cameras[..global.views.min(setup.cameras.len())];
+    let all: Vec<_> = cameras.iter().map(|(_, c)| c).collect();
+    let outside = rng.gen::<f64>() < global.outside_fraction;
+    let drawn = if outside {
+        global.region.sample_outside(rng, centre, &all)
+    } else {
+        global.region.sample(rng, centre, &all)
+    };
+    let truth = drawn.unwrap_or_else(|| Pose::new([0.0; 6], centre));
+    let views = setup.targets(cameras, &truth, plan.noise_fraction, rng);
     TwoViewCase {
         truth,
         start: Pose::new([0.0; 6], centre),

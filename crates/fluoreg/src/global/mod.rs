@@ -57,6 +57,22 @@ crate::closed_choice! {
     }
 }
 
+crate::closed_choice! {
+    /// Where a registration starts (a closed choice): the case file's `[start] search`, the
+    /// command line's `--start`.
+    #[derive(Default)]
+    #[non_exhaustive]
+    pub enum StartSearch as "start search" {
+        /// From the given start pose, by the local pipeline ([`crate::register()`]). The default.
+        #[default]
+        Local = "local",
+        /// No start pose: the global search over the region ([`register_global`]).
+        Global = "global",
+        /// No start pose: the multi-start baseline over the region ([`register_multistart`]).
+        Multistart = "multistart",
+    }
+}
+
 /// Rotation grid spacing of stage 1, degrees: any rotation of the region is within about
 /// 17 degrees of a grid rotation, inside the local pipeline's reach (25 degrees).
 pub const GRID_STEP_DEG: f64 = 20.0;
