@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use fluoreg::{HuToMu, Pose, RegistrationOptions, VolumeValues};
+use fluoreg_io::case::Start;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
@@ -18,7 +19,7 @@ pub struct Case {
     path: PathBuf,
     volume: Py<Volume>,
     views: Vec<fluoreg::View>,
-    start: Pose,
+    start: Start,
     truth: Option<Pose>,
     options: RegistrationOptions,
     placement: fluoreg::Placement,
@@ -47,10 +48,21 @@ impl Case {
             .collect()
     }
 
-    /// The start `[tx, ty, tz, rx, ry, rz]` in the case's placement (the file's `[start]`).
+    /// The start `[tx, ty, tz, rx, ry, rz]` in the case's placement (the file's `[start]`),
+    /// or the search's name (`"global"`, `"multistart"`) when the case has no start pose.
     #[getter]
-    fn start(&self) -> [f64; 6] {
-        self.placement.user_params(&self.start)
+    fn start(&self, py: Python<'_>) -> PyResult<Py<PyAny>> {
+        match &self.start {
+            Start::Pose(pose) => Ok(self
+                .placement
+                .user_params(pose)
+                .into_pyobject(py)?
+                .into_any()
+                .unbind()),
+            Start::Search(search, _) => {
+                Ok(search.name().into_pyobject(py)?.into_any().unbind())
+            }
+        }
     }
 
     /// The truth in the case's placement, or `None`.
@@ -126,7 +138,7 @@ pub fn register_case(
         mu,
         case.placement,
         &case.views,
-        case.start,
+        &case.start,
         case.truth,
         &case.options,
         progress,

@@ -5,7 +5,8 @@ use std::sync::Arc;
 
 use fluoreg::eval::{default_target_points, score};
 use fluoreg::{Image2, Placement, Pose, RegistrationOptions};
-use fluoreg::{IntensityModel, Progress};
+use fluoreg::{IntensityModel, Progress, StartSearch};
+use fluoreg_io::case::Start;
 use fluoreg_io::report::{RunRecord, TruthScore};
 use nalgebra::Matrix4;
 use numpy::{PyArray2, PyArrayMethods, PyUntypedArrayMethods};
@@ -321,6 +322,12 @@ fn event_dict<'py>(py: Python<'py>, e: &Progress<'_>) -> PyResult<Bound<'py, PyD
             d.set_item("event", "iteration")?;
             Ok(d)
         }
+        Progress::Global { stage } => {
+            let d = PyDict::new(py);
+            d.set_item("event", "global")?;
+            d.set_item("stage", stage)?;
+            Ok(d)
+        }
         // An event added to the library after this binding: named, without its fields.
         _ => {
             let d = PyDict::new(py);
@@ -340,7 +347,7 @@ pub(crate) fn run(
     mu: Arc<fluoreg::Volume<f32>>,
     placement: Placement,
     views: &[fluoreg::View],
-    start: Pose,
+    start: &Start,
     truth: Option<Pose>,
     options: &RegistrationOptions,
     progress: Option<&Bound<'_, PyAny>>,
@@ -348,7 +355,7 @@ pub(crate) fn run(
     let callback = progress.map(|p| p.clone().unbind());
     let mut failure: Option<PyErr> = None;
     let outcome = py.detach(|| {
-        fluoreg::register(&mu, views, &start, options, &mut |e| {
+        let progress = &mut |e: Progress<'_>| {
             let Some(cb) = &callback else { return };
             if failure.is_some() {
                 return;
@@ -358,7 +365,16 @@ pub(crate) fn run(
                     failure = Some(err);
                 }
             });
-        })
+        };
+        match start {
+            Start::Pose(start) => fluoreg::register(&mu, views, start, options, progress),
+            Start::Search(StartSearch::Multistart, region) => {
+                fluoreg::register_multistart(&mu, views, region, options, progress)
+            }
+            Start::Search(_, region) => {
+                fluoreg::register_global(&mu, views, region, options, progress)
+            }
+        }
     });
     if let Some(err) = failure {
         return Err(err);
@@ -366,9 +382,14 @@ pub(crate) fn run(
     let result = outcome.map_err(value_error)?;
     let points = default_target_points(&mu.grid);
     let cameras = || views.iter().map(|v| &v.camera);
+    // Without a start pose the initial error is measured from the placement's zero.
+    let initial = start
+        .pose()
+        .copied()
+        .unwrap_or_else(|| placement.pose([0.0; 6]));
     let truth_score = truth.map(|t| {
         TruthScore::new(
-            &score(&t, &start, cameras(), &points),
+            &score(&t, &initial, cameras(), &points),
             &score(&t, &result.pose, cameras(), &points),
         )
     });
@@ -384,7 +405,8 @@ pub(crate) fn run(
 }
 
 /// Register `volume` to `views` (a list of `View`) from `start` (six parameters or a 4x4
-/// `world_from_ct`). `method`: `None` (the defaults), an optimiser's name or a dict of the
+/// `world_from_ct`), or from no start: `start="global"` (the global search over the default
+/// region, `fluoreg::SearchRegion`) or `"multistart"` (the baseline). `method`: `None` (the defaults), an optimiser's name or a dict of the
 /// case file's `[method]` keys. `truth` (a pose) adds the TRE and projection error to the
 /// result. `progress(event)` is called with a dict per level and per iteration; an exception
 /// it raises stops the reports and is raised when the registration returns.
@@ -401,7 +423,17 @@ pub fn register(
 ) -> PyResult<Result> {
     let v = volume.get();
     let options = options(py, method)?;
-    let start = crate::pose::pose(py, v, start)?;
+    let start = match start.extract::<String>() {
+        Ok(text) => match text.parse::<StartSearch>().map_err(value_error)? {
+            StartSearch::Local => {
+                return Err(PyValueError::new_err(
+                    "start='local' needs a pose: give six parameters or a 4x4 world_from_ct",
+                ))
+            }
+            search => Start::Search(search, fluoreg::SearchRegion::default()),
+        },
+        Err(_) => Start::Pose(crate::pose::pose(py, v, start)?),
+    };
     let truth = truth.map(|t| crate::pose::pose(py, v, t)).transpose()?;
     let views: Vec<fluoreg::View> = views.iter().map(|view| view.get().view.clone()).collect();
     let mu = py.detach(|| v.mu());
@@ -410,7 +442,7 @@ pub fn register(
         mu,
         crate::pose::placement(v),
         &views,
-        start,
+        &start,
         truth,
         &options,
         progress,

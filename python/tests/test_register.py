@@ -150,3 +150,28 @@ def test_bad_registration_arguments_raise(case, tmp_path):
     bad.write_text((case / "case.toml").read_text().replace('values = "mu"', 'values = "kelvin"'))
     with pytest.raises(OSError, match="case.toml"):
         fluoreg.load_case(bad)
+
+
+def test_start_global_needs_no_start_pose_and_equals_the_command_line(case, cli):
+    """The case's truth (3 mm, 4 degrees from zero) found with no start; the same answer as
+    `fluoreg register --start global`."""
+    loaded = fluoreg.load_case(case / "case.toml")
+    volume = fluoreg.read_volume(case / "phantom.nrrd", values="mu")
+    views = []
+    for name, primary in CARMS.items():
+        image, _ = fluoreg.read_image(case / f"{name}.tif")
+        views.append(fluoreg.View(name, fluoreg.CArm(850, 1020, 96, 96, 2.0, primary_deg=primary), image))
+    events = []
+    result = fluoreg.register(volume, views, "global", method=loaded.method, truth=TRUTH,
+                              progress=events.append)
+    assert result.tre_mm < 1.0, f"TRE {result.tre_mm} mm"
+    assert any(e["event"] == "global" for e in events)
+    record = result.to_dict()
+    assert record["global"]["candidates"][0]["distance_mm"] == 0.0
+    cli("register", case / "case.toml", "--start", "global", "--out", case / "global")
+    cli_result = json.loads((case / "global" / "result.json").read_text())
+    assert cli_result["start_search"] == "global" and "initial_params_user" not in cli_result
+    np.testing.assert_allclose(result.world_from_ct, cli_result["result"]["found_world_from_ct"],
+                               atol=1e-9)
+    with pytest.raises(ValueError, match="start"):
+        fluoreg.register(volume, views, "local")

@@ -36,14 +36,10 @@ pub struct CaseNewArgs {
     #[arg(long, default_value_t = 0)]
     pub frame: u32,
     /// The start pose tx,ty,tz (mm),rx,ry,rz (degrees) in the case convention (the CT's grid
-    /// centre on the isocentre at zero).
-    #[arg(
-        long,
-        value_delimiter = ',',
-        allow_hyphen_values = true,
-        default_value = "0,0,0,0,0,0"
-    )]
-    pub start: Vec<f64>,
+    /// centre on the isocentre at zero), or `global` (no start pose: the case's `[start]` says
+    /// `search = "global"` over the default region; edit `[start.region]` to narrow it).
+    #[arg(long, allow_hyphen_values = true, default_value = "0,0,0,0,0,0")]
+    pub start: String,
     /// DistanceSourceToPatient (source to isocentre), mm, for every X-ray (replaces the file's).
     #[arg(long)]
     pub source_to_patient_mm: Option<f64>,
@@ -287,6 +283,7 @@ fn case_text(
     case_dir: &Path,
     views: &[NewView],
     masks: &[Option<PathBuf>],
+    start: CaseStart,
 ) -> String {
     let mut t = String::new();
     t.push_str(
@@ -353,18 +350,61 @@ fn case_text(
             p.source_to_isocentre_mm, p.source_to_detector_mm, p.primary_deg, p.secondary_deg
         ));
     }
-    let s = &args.start;
-    t.push_str(&format!(
-        "\n[start]\ntranslation_mm = [{:?}, {:?}, {:?}]\nrotation_deg = [{:?}, {:?}, {:?}]\n",
-        s[0], s[1], s[2], s[3], s[4], s[5]
-    ));
+    t.push_str(&start_text(start));
     t.push_str("\n# [method]: the defaults (fluoreg register --help); add keys to change them.\n");
     t
 }
 
+/// The case file's `[start]` table for `case new --start`.
+fn start_text(start: CaseStart) -> String {
+    match start {
+        CaseStart::Pose(s) => format!(
+            "\n[start]\ntranslation_mm = [{:?}, {:?}, {:?}]\nrotation_deg = [{:?}, {:?}, {:?}]\n",
+            s[0], s[1], s[2], s[3], s[4], s[5]
+        ),
+        CaseStart::Search(search) => {
+            let r = fluoreg::SearchRegion::default();
+            format!(
+                "\n[start]\nsearch = \"{search}\"  # no start pose: a search over the region\n\
+                 \n[start.region]  # the default region; narrow it where you know more\n\
+                 orientation = \"{}\"\ntilt_deg = {:?}\nroll_deg = {:?}\ntranslation_mm = {:?}\n",
+                r.orientation, r.tilt_deg, r.roll_deg, r.translation_mm
+            )
+        }
+    }
+}
+
+/// `case new --start`: a pose, or a search without one.
+#[derive(Clone, Copy)]
+enum CaseStart {
+    Pose([f64; 6]),
+    Search(fluoreg::StartSearch),
+}
+
+/// `--start global` (or `multistart`), or six comma-separated numbers.
+fn parse_start(text: &str) -> Result<CaseStart> {
+    match text.trim().parse::<fluoreg::StartSearch>() {
+        Ok(fluoreg::StartSearch::Local) | Err(_) => {
+            let values = text
+                .split(',')
+                .map(|v| v.trim().parse::<f64>())
+                .collect::<Result<Vec<f64>, _>>()
+                .map_err(|_| {
+                    usage(format!(
+                        "--start {text}: expected six numbers tx,ty,tz,rx,ry,rz or global"
+                    ))
+                })?;
+            Ok(CaseStart::Pose(crate::method::pose_flag(
+                "--start", &values,
+            )?))
+        }
+        Ok(search) => Ok(CaseStart::Search(search)),
+    }
+}
+
 /// Run `fluoreg case new`.
 fn new_case(args: &CaseNewArgs) -> Result<()> {
-    let start = crate::method::pose_flag("--start", &args.start)?;
+    let start = parse_start(&args.start)?;
     if args.out.extension().is_none_or(|e| e != "toml") {
         return Err(usage(format!(
             "--out {}: expected a .toml file name",
@@ -405,16 +445,32 @@ fn new_case(args: &CaseNewArgs) -> Result<()> {
         }
         views.push(v);
     }
-    let pose = Placement::new(&mu.grid, true).pose(start);
     let library_views: Vec<View> = views.iter().map(|v| v.view.clone()).collect();
-    fluoreg::check_inputs(&mu, &library_views, &pose, &RegistrationOptions::default())
-        .context("the case would not register")?;
-    write_case(args, &case_dir, &views)
+    let options = RegistrationOptions::default();
+    match start {
+        CaseStart::Pose(start) => {
+            let pose = Placement::new(&mu.grid, true).pose(start);
+            fluoreg::check_inputs(&mu, &library_views, &pose, &options)
+        }
+        CaseStart::Search(_) => fluoreg::check_global_inputs(
+            &mu,
+            &library_views,
+            &fluoreg::SearchRegion::default(),
+            &options,
+        ),
+    }
+    .context("the case would not register")?;
+    write_case(args, &case_dir, &views, start)
 }
 
 /// Write the masks, then the case file, each atomically; on a failure, remove what was
 /// written.
-fn write_case(args: &CaseNewArgs, case_dir: &Path, views: &[NewView]) -> Result<()> {
+fn write_case(
+    args: &CaseNewArgs,
+    case_dir: &Path,
+    views: &[NewView],
+    start: CaseStart,
+) -> Result<()> {
     let stem = args
         .out
         .file_stem()
@@ -437,7 +493,7 @@ fn write_case(args: &CaseNewArgs, case_dir: &Path, views: &[NewView]) -> Result<
             };
             masks.push(path);
         }
-        let text = case_text(args, case_dir, views, &masks);
+        let text = case_text(args, case_dir, views, &masks, start);
         fluoreg_io::atomic_write(&args.out, |w| std::io::Write::write_all(w, text.as_bytes()))?;
         Ok(())
     })();

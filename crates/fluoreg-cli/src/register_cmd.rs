@@ -129,19 +129,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
             describe_region(region)
         );
     }
-    let reporter = Reporter::new(case.options.optimizer.name(), args.verbose);
-    let progress: &mut dyn FnMut(fluoreg::Progress<'_>) = &mut |e| reporter.event(e);
-    let result = match &case.start {
-        Start::Pose(start) => register(&case.volume, &case.views, start, &case.options, progress),
-        Start::Search(StartSearch::Multistart, region) => {
-            register_multistart(&case.volume, &case.views, region, &case.options, progress)
-        }
-        Start::Search(_, region) => {
-            register_global(&case.volume, &case.views, region, &case.options, progress)
-        }
-    };
-    reporter.finish();
-    let result = result?;
+    let result = registration(&case, args.verbose)?;
     let points = default_target_points(&case.volume.grid);
     let cameras = || case.views.iter().map(|v| &v.camera);
     let truth_score = case.truth.map(|truth| {
@@ -202,6 +190,22 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     crate::report::report_stale_outputs(&out, &written);
     print_summary(&case, &result, truth_score.as_ref(), &out);
     Ok(())
+}
+
+/// The case's registration from its start (a pose or a search), with progress.
+fn registration(case: &Case, verbose: bool) -> Result<RegistrationResult> {
+    let reporter = Reporter::new(case.options.optimizer.name(), verbose);
+    let progress: &mut dyn FnMut(fluoreg::Progress<'_>) = &mut |e| reporter.event(e);
+    let (volume, views, options) = (&case.volume, &case.views, &case.options);
+    let result = match &case.start {
+        Start::Pose(start) => register(volume, views, start, options, progress),
+        Start::Search(StartSearch::Multistart, region) => {
+            register_multistart(volume, views, region, options, progress)
+        }
+        Start::Search(_, region) => register_global(volume, views, region, options, progress),
+    };
+    reporter.finish();
+    Ok(result?)
 }
 
 /// The case's start with the command line's `--start` and `--region-*` applied: `--start

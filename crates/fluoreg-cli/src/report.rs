@@ -165,12 +165,14 @@ pub fn say_confidence(label: &str, c: &fluoreg::Confidence) {
 pub fn say_search(label: &str, s: &fluoreg::SearchReport) {
     if s.at_bound {
         tell!(
-            "warning: {label}the result lies at the search bound (--search-bound): the search              was stopped by the bound, not by the images; check the start and the views"
+            "warning: {label}the result lies at the search bound (--search-bound): the search \
+             was stopped by the bound, not by the images; check the start and the views"
         );
     }
     if s.poses_outside_bound > 0 || s.drrs_without_ct > 0 {
         say!(
-            "{label}search guard: {} pose(s) beyond the search bound and {} DRR(s) showing too              little of the CT were charged the worst cost",
+            "{label}search guard: {} pose(s) beyond the search bound and {} DRR(s) showing too \
+             little of the CT were charged the worst cost",
             s.poses_outside_bound,
             s.drrs_without_ct
         );

@@ -643,6 +643,48 @@ mod tests {
     }
 
     #[test]
+    fn a_global_start_takes_a_region_and_no_pose() {
+        let pose = "translation_mm = [0.0, 0.0, 0.0]\nrotation_deg = [0.0, 0.0, 0.0]\n";
+        assert!(EXAMPLE.contains(pose));
+        let global = EXAMPLE.replace(
+            pose,
+            "search = \"global\"\n[start.region]\norientation = \"feet-first\"\nroll_deg = [-90.0, 90.0]\n",
+        );
+        let file = parse_case(Path::new("case.toml"), &global).unwrap();
+        match check_start(&file.start) {
+            Ok(CheckedStart::Search(fluoreg::StartSearch::Global, region)) => {
+                assert_eq!(region.orientation, fluoreg::Orientation::FeetFirst);
+                assert_eq!(region.roll_deg, [-90.0, 90.0]);
+                assert_eq!(region.tilt_deg, 45.0, "a default kept");
+            }
+            _ => panic!("a global start"),
+        }
+        for (text, expected) in [
+            (
+                EXAMPLE.replace(pose, &format!("{pose}search = \"global\"\n")),
+                "takes no pose",
+            ),
+            (
+                EXAMPLE.replace(pose, "[start.region]\ntilt_deg = 30.0\n"),
+                "needs search",
+            ),
+            (
+                EXAMPLE.replace(
+                    pose,
+                    "search = \"global\"\n[start.region]\ntilt_deg = 120.0\n",
+                ),
+                "tilt_deg",
+            ),
+        ] {
+            let file = parse_case(Path::new("case.toml"), &text).unwrap();
+            let e = check_start(&file.start).err().expect("refused");
+            assert!(e.contains(expected), "{expected}: {e}");
+        }
+        let typo = EXAMPLE.replace(pose, "search = \"globl\"\n");
+        assert!(parse_case(Path::new("case.toml"), &typo).is_err());
+    }
+
+    #[test]
     fn values_are_checked_before_any_file_is_read() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("case.toml");

@@ -523,6 +523,8 @@ mod tests {
             drr_count: 20,
             wall_s: 1.5,
             confidence: None,
+            multistart: false,
+            truth_in_region: None,
         };
         let line = serde_json::to_string(&record).unwrap() + "\n";
         std::fs::write(&path, format!("{line}{line}{}", &line[..20])).unwrap();

@@ -308,3 +308,37 @@ fn the_default_mrf_is_staged_on_a_deeper_pyramid_and_reaches_the_truth() {
         );
     }
 }
+
+#[test]
+fn demo_start_global_draws_the_truth_from_the_region_and_finds_it_from_no_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let o = fluoreg(&[
+        "demo",
+        "--start",
+        "global",
+        "--region-orientation",
+        "feet-first",
+        "--optimizer",
+        "simplex",
+        "--seed",
+        "7",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("global search"), "progress: {}", stderr(&o));
+    let report = crate::common::read_json(&out.join("result.json"));
+    assert_eq!(report["start_search"], "global");
+    assert_eq!(report["region"]["orientation"], "feet-first");
+    let run = &report["runs"][0];
+    assert!(run["final_tre_mm"].as_f64().unwrap() < 2.0, "{run}");
+    assert!(run["initial_tre_mm"].as_f64().unwrap() > 50.0, "a feet-first truth");
+    let global = &run["global"];
+    assert_eq!(global["candidates"][0]["distance_mm"], 0.0);
+    assert!(global["rotations_scored"].as_u64().unwrap() > 100);
+    // Region flags without a search without a start are refused.
+    let o = fluoreg(&["demo", "--region-tilt-deg", "30"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--start global"), "{}", stderr(&o));
+}
