@@ -327,13 +327,20 @@ fn demo_start_global_draws_the_truth_from_the_region_and_finds_it_from_no_start(
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("global search"), "progress: {}", stderr(&o));
+    assert!(
+        stderr(&o).contains("global search"),
+        "progress: {}",
+        stderr(&o)
+    );
     let report = crate::common::read_json(&out.join("result.json"));
     assert_eq!(report["start_search"], "global");
     assert_eq!(report["region"]["orientation"], "feet-first");
     let run = &report["runs"][0];
     assert!(run["final_tre_mm"].as_f64().unwrap() < 2.0, "{run}");
-    assert!(run["initial_tre_mm"].as_f64().unwrap() > 50.0, "a feet-first truth");
+    assert!(
+        run["initial_tre_mm"].as_f64().unwrap() > 50.0,
+        "a feet-first truth"
+    );
     let global = &run["global"];
     assert_eq!(global["candidates"][0]["distance_mm"], 0.0);
     assert!(global["rotations_scored"].as_u64().unwrap() > 100);

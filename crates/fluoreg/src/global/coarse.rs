@@ -26,7 +26,8 @@ use crate::volume::{Image2, Volume};
 pub struct Scored {
     /// The pose (about the grid centre).
     pub pose: Pose,
-    /// `1 - NCC` at the best shifts, weighted mean over views (0 best, 2 worst).
+    /// `1 - NCC` at the best shifts, weighted mean over views (0 best, 2 worst); the global
+    /// search then replaces it by the method's measure at the pose.
     pub cost: f64,
 }
 

@@ -179,7 +179,7 @@ pub fn register_global(
     let m_ct = attenuation_centroid(&coarse_volume);
     let anatomy = anatomy_in_world(&targets);
     let mut scored = score_rotations(&renderer, &targets, &rotations, &m_ct, &anatomy, centre);
-    scored.sort_by(|a, b| a.cost.total_cmp(&b.cost));
+    rank_by_the_measure(renderer, &coarse_views, options, &mut scored)?;
     let cameras: Vec<_> = views.iter().map(|v| &v.camera).collect();
     let mut starts: Vec<Pose> = Vec::new();
     for s in &scored {
@@ -196,7 +196,8 @@ pub fn register_global(
             starts.push(pose);
         }
     }
-    let stage1_drrs = rotations.len() * views.len();
+    // Each rotation is rendered twice: for its shifts, and at its pose for the measure.
+    let stage1_drrs = 2 * rotations.len() * views.len();
     search_from(
         volume,
         views,
@@ -212,6 +213,40 @@ pub fn register_global(
         },
         progress,
     )
+}
+
+/// Stage 1's ranking: every scored pose (its translation from the images) costed by the
+/// method's own measure on the coarse views, best first. The shifts' global NCC finds the
+/// translation well but ranks rotations poorly when the CT's outline fills the image (a head
+/// seen whole: every rotation's outline correlates at 0.99); a local measure sees the inside.
+fn rank_by_the_measure(
+    renderer: Box<dyn crate::Renderer>,
+    coarse_views: &[View],
+    options: &RegistrationOptions,
+    scored: &mut [coarse::Scored],
+) -> Result<()> {
+    let targets: Vec<View> = coarse_views
+        .iter()
+        .map(View::as_registration_target)
+        .collect();
+    let metric = options.metric.build();
+    let centre = scored
+        .first()
+        .map_or_else(Point3::origin, |s| s.pose.centre_in_ct);
+    let objective = RegistrationObjective::new(
+        renderer,
+        &targets,
+        metric.as_ref(),
+        centre,
+        options.drr_value,
+    )?;
+    let points: Vec<Vec<f64>> = scored.iter().map(|s| s.pose.params.to_vec()).collect();
+    use crate::optim::Objective;
+    for (s, cost) in scored.iter_mut().zip(objective.cost_batch(&points)) {
+        s.cost = cost;
+    }
+    scored.sort_by(|a, b| a.cost.total_cmp(&b.cost));
+    Ok(())
 }
 
 /// The brute-force baseline: the local pipeline (with `options`, its initial ranges widened
