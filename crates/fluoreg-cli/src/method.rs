@@ -185,16 +185,11 @@ pub struct RegionArgs {
     pub region_tilt_deg: Option<f64>,
     /// Region: roll about the superior axis, FROM,TO degrees (0 supine, 180 prone)
     /// [default: -180,180].
-    #[arg(
-        long,
-        value_delimiter = ',',
-        num_args = 2,
-        allow_negative_numbers = true
-    )]
+    #[arg(long, value_delimiter = ',', num_args = 1, allow_hyphen_values = true)]
     pub region_roll_deg: Option<Vec<f64>>,
     /// Region: half-widths X,Y,Z of the box of CT-centre positions about the isocentre, mm
     /// [default: 100,100,100].
-    #[arg(long, value_delimiter = ',', num_args = 3)]
+    #[arg(long, value_delimiter = ',', num_args = 1)]
     pub region_translation_mm: Option<Vec<f64>>,
 }
 
@@ -217,10 +212,20 @@ impl RegionArgs {
             region.tilt_deg = t;
         }
         if let Some(r) = &self.region_roll_deg {
-            region.roll_deg = [r[0], r[1]];
+            let [from, to] = r[..] else {
+                return Err(usage(
+                    "--region-roll-deg: expected FROM,TO (two angles, degrees)",
+                ));
+            };
+            region.roll_deg = [from, to];
         }
         if let Some(t) = &self.region_translation_mm {
-            region.translation_mm = [t[0], t[1], t[2]];
+            let [x, y, z] = t[..] else {
+                return Err(usage(
+                    "--region-translation-mm: expected X,Y,Z (three half-widths, mm)",
+                ));
+            };
+            region.translation_mm = [x, y, z];
         }
         region
             .validate()

@@ -231,6 +231,10 @@ pub struct RunRecord {
     /// The global protocol: whether the truth lies in the searched region.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub truth_in_region: Option<bool>,
+    /// The global protocol: the rival finalist's relative cost gap and its distance from the
+    /// chosen pose, mm (`fluoreg::GlobalReport::rival_gap`; absent without a rival).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rival: Option<(f64, f64)>,
 }
 
 fn mean(v: &[f64]) -> f64 {
@@ -525,6 +529,7 @@ mod tests {
             confidence: None,
             multistart: false,
             truth_in_region: None,
+            rival: None,
         };
         let line = serde_json::to_string(&record).unwrap() + "\n";
         std::fs::write(&path, format!("{line}{line}{}", &line[..20])).unwrap();

@@ -368,6 +368,10 @@ impl Study<'_> {
                 confidence: Some(result.confidence.clone()),
                 multistart: method.multistart,
                 truth_in_region,
+                rival: result.global.as_ref().and_then(|g| {
+                    let gap = g.rival_gap?;
+                    Some((gap, g.candidates.get(1)?.distance_mm))
+                }),
             };
             self.append(&record)?;
             self.progress.one_done(format!(

@@ -447,3 +447,73 @@ fn the_slurm_array_script_runs_shards_that_merge_into_the_whole_experiment() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(!out.join("shard-4").exists());
 }
+
+#[test]
+fn the_global_protocol_draws_truths_over_the_region_and_runs_the_baseline_on_the_same_cases() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("global");
+    let o = fluoreg(&[
+        "experiment",
+        "global",
+        "--runs",
+        "2",
+        "--seed",
+        "3",
+        "--phantom-dims",
+        "32",
+        "--phantom-voxel-mm",
+        "6",
+        "--detector-px",
+        "48",
+        "--pixel-mm",
+        "5",
+        "--levels",
+        "2",
+        "--optimizers",
+        "simplex",
+        "--multistart",
+        "simplex",
+        "--outside-region",
+        "0.5",
+        "--region-roll-deg",
+        "-90,90",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(out.join("runs.jsonl")).unwrap();
+    let runs: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(
+        runs.len(),
+        4,
+        "two cases, the global search and the baseline each"
+    );
+    for pair in [(0, 1)] {
+        let (a, b) = (&runs[pair.0], &runs[pair.1]);
+        assert_eq!(a["offset"], b["offset"], "one case for both methods");
+    }
+    assert!(runs.iter().any(|r| r["multistart"] == true));
+    assert!(runs.iter().all(|r| r["truth_in_region"].is_boolean()));
+    let manifest = read_json(&out.join("experiment.json"));
+    assert_eq!(manifest["config"]["global"]["region"]["roll_deg"][0], -90.0);
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(
+        summary.contains("Global search") && summary.contains("multistart simplex"),
+        "{summary}"
+    );
+    // A bad baseline name is refused before anything is written.
+    let bad = dir.path().join("bad");
+    let o = fluoreg(&[
+        "experiment",
+        "global",
+        "--multistart",
+        "lbfgs",
+        "--out",
+        bad.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(!bad.exists());
+}
