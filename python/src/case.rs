@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use fluoreg::{HuToMu, Pose, RegistrationOptions, VolumeValues};
-use fluoreg_io::case::Start;
+use fluoreg::Start;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
@@ -59,9 +59,12 @@ impl Case {
                 .into_pyobject(py)?
                 .into_any()
                 .unbind()),
-            Start::Search(search, _) => {
-                Ok(search.name().into_pyobject(py)?.into_any().unbind())
-            }
+            search => Ok(search
+                .search()
+                .name()
+                .into_pyobject(py)?
+                .into_any()
+                .unbind()),
         }
     }
 

@@ -5,8 +5,7 @@ use std::sync::Arc;
 
 use fluoreg::eval::{default_target_points, score};
 use fluoreg::{Image2, Placement, Pose, RegistrationOptions};
-use fluoreg::{IntensityModel, Progress, StartSearch};
-use fluoreg_io::case::Start;
+use fluoreg::{IntensityModel, Progress, Start, StartSearch};
 use fluoreg_io::report::{RunRecord, TruthScore};
 use nalgebra::Matrix4;
 use numpy::{PyArray2, PyArrayMethods, PyUntypedArrayMethods};
@@ -366,15 +365,7 @@ pub(crate) fn run(
                 }
             });
         };
-        match start {
-            Start::Pose(start) => fluoreg::register(&mu, views, start, options, progress),
-            Start::Search(StartSearch::Multistart, region) => {
-                fluoreg::register_multistart(&mu, views, region, options, progress)
-            }
-            Start::Search(_, region) => {
-                fluoreg::register_global(&mu, views, region, options, progress)
-            }
-        }
+        fluoreg::register_from(&mu, views, start, options, progress)
     });
     if let Some(err) = failure {
         return Err(err);
@@ -430,7 +421,8 @@ pub fn register(
                     "start='local' needs a pose: give six parameters or a 4x4 world_from_ct",
                 ))
             }
-            search => Start::Search(search, fluoreg::SearchRegion::default()),
+            search => Start::search_over(search, fluoreg::SearchRegion::default())
+                .expect("a search without a start"),
         },
         Err(_) => Start::Pose(crate::pose::pose(py, v, start)?),
     };

@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use fluoreg::eval::{default_target_points, random_offset, score, simulate_views};
 use fluoreg::{
-    head_phantom, register, CArm, DrrValue, OptimizerChoice, PhantomOptions, Pose, RayMarcher,
+    head_phantom, CArm, DrrValue, OptimizerChoice, PhantomOptions, Pose, RayMarcher,
     RegistrationOptions, RegistrationResult, View,
 };
 use rand::SeedableRng;
@@ -20,8 +20,7 @@ use crate::report::{
     CONVENTIONS,
 };
 use crate::reporter::Reporter;
-use fluoreg::{register_global, register_multistart, SearchRegion, StartSearch};
-use fluoreg_io::case::Start;
+use fluoreg::{SearchRegion, Start, StartSearch};
 
 /// Which optimisers the demo runs: one of the library's, `both` (the paper's MRF-versus-simplex
 /// comparison) or `all`.
@@ -234,10 +233,11 @@ fn make_problem(args: &DemoArgs, region: Option<&SearchRegion>) -> Result<Proble
         initial: Pose::new([0.0; 6], centre),
         start: match region {
             None => Start::Pose(Pose::new([0.0; 6], centre)),
-            Some(region) => Start::Search(
+            Some(region) => Start::search_over(
                 args.start.search.unwrap_or(StartSearch::Global),
                 region.clone(),
-            ),
+            )
+            .expect("a search without a start"),
         },
     })
 }
@@ -257,13 +257,7 @@ fn register_all(
         let options = options.clone().with_optimizer(optimizer);
         let progress: &mut dyn FnMut(fluoreg::Progress<'_>) = &mut |e| reporter.event(e);
         let (volume, views) = (&problem.volume, &problem.views);
-        let result = match &problem.start {
-            Start::Pose(initial) => register(volume, views, initial, &options, progress),
-            Start::Search(StartSearch::Multistart, region) => {
-                register_multistart(volume, views, region, &options, progress)
-            }
-            Start::Search(_, region) => register_global(volume, views, region, &options, progress),
-        };
+        let result = fluoreg::register_from(volume, views, &problem.start, &options, progress);
         reporter.finish();
         let result = result?;
         let found = score(&problem.truth, &result.pose, cameras(), &points);
@@ -296,14 +290,8 @@ fn report<'a>(
         true_world_from_ct: matrix4(&truth.world_from_ct_matrix()),
         initial_params: initial.params,
         initial_world_from_ct: matrix4(&initial.world_from_ct_matrix()),
-        start_search: match &problem.start {
-            Start::Pose(_) => StartSearch::Local,
-            Start::Search(search, _) => *search,
-        },
-        region: match &problem.start {
-            Start::Pose(_) => None,
-            Start::Search(_, region) => Some(region),
-        },
+        start_search: problem.start.search(),
+        region: problem.start.region(),
         views: problem
             .carms
             .iter()

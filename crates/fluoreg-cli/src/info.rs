@@ -104,13 +104,12 @@ fn case_info(path: &Path) -> Result<()> {
             if v.mask.is_some() { ", masked" } else { "" }
         );
     }
-    let start = match &case.start {
-        fluoreg_io::case::Start::Pose(pose) => {
-            format!("{:?} (case convention)", case.user_params(pose))
-        }
-        fluoreg_io::case::Start::Search(search, region) => format!(
-            "{search} search, no start pose; region {}",
-            crate::register_cmd::describe_region(region)
+    let start = match (case.start.pose(), case.start.region()) {
+        (Some(pose), _) => format!("{:?} (case convention)", case.user_params(pose)),
+        (None, region) => format!(
+            "{} search, no start pose; region {}",
+            case.start.search(),
+            region.map_or_else(String::new, crate::register_cmd::describe_region)
         ),
     };
     say!(

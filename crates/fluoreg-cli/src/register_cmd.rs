@@ -7,8 +7,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use fluoreg::eval::{default_target_points, score};
 use fluoreg::{
-    register, register_global, register_multistart, PoseParams, RayMarcher, RegistrationOptions,
-    RegistrationResult, SearchRegion, StartSearch,
+    PoseParams, RayMarcher, RegistrationOptions, RegistrationResult, SearchRegion, StartSearch,
 };
 use serde::Serialize;
 
@@ -123,9 +122,10 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     describe(&case);
     let mut case = case;
     case.start = chosen_start(&case.start, &args.start)?;
-    if let Start::Search(search, region) = &case.start {
+    if let Some(region) = case.start.region() {
         tell!(
-            "start: {search} search, no start pose; region {}",
+            "start: {} search, no start pose; region {}",
+            case.start.search(),
             describe_region(region)
         );
     }
@@ -157,14 +157,8 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         rotation_centre_in_ct_mm: case.placement.centre_in_ct.coords.into(),
         isocentre_placement_mm: case.placement.translation_mm,
         method: &case.options,
-        start_search: match &case.start {
-            Start::Pose(_) => StartSearch::Local,
-            Start::Search(search, _) => *search,
-        },
-        region: match &case.start {
-            Start::Pose(_) => None,
-            Start::Search(_, region) => Some(region),
-        },
+        start_search: case.start.search(),
+        region: case.start.region(),
         initial_params_user: case.start.pose().map(|s| case.user_params(s)),
         initial_world_from_ct: case
             .start
@@ -195,15 +189,13 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
 /// The case's registration from its start (a pose or a search), with progress.
 fn registration(case: &Case, verbose: bool) -> Result<RegistrationResult> {
     let reporter = Reporter::new(case.options.optimizer.name(), verbose);
-    let progress: &mut dyn FnMut(fluoreg::Progress<'_>) = &mut |e| reporter.event(e);
-    let (volume, views, options) = (&case.volume, &case.views, &case.options);
-    let result = match &case.start {
-        Start::Pose(start) => register(volume, views, start, options, progress),
-        Start::Search(StartSearch::Multistart, region) => {
-            register_multistart(volume, views, region, options, progress)
-        }
-        Start::Search(_, region) => register_global(volume, views, region, options, progress),
-    };
+    let result = fluoreg::register_from(
+        &case.volume,
+        &case.views,
+        &case.start,
+        &case.options,
+        &mut |e| reporter.event(e),
+    );
     reporter.finish();
     Ok(result?)
 }
@@ -212,23 +204,18 @@ fn registration(case: &Case, verbose: bool) -> Result<RegistrationResult> {
 /// global` or `multistart` searches the case's region (or the default one) and reads no
 /// pose; `--start local` needs the case's start pose.
 fn chosen_start(case_start: &Start, flags: &StartArgs) -> Result<Start> {
-    let case_region = match case_start {
-        Start::Search(_, region) => region.clone(),
-        Start::Pose(_) => SearchRegion::default(),
-    };
-    let search = flags.search.unwrap_or(match case_start {
-        Start::Pose(_) => StartSearch::Local,
-        Start::Search(search, _) => *search,
-    });
-    match (search, case_start) {
-        (StartSearch::Local, Start::Pose(_)) if flags.has_region_flags() => Err(usage(
+    let case_region = case_start.region().cloned().unwrap_or_default();
+    let search = flags.search.unwrap_or(case_start.search());
+    match (search, case_start.pose()) {
+        (StartSearch::Local, Some(_)) if flags.has_region_flags() => Err(usage(
             "--region-* flags apply to a search without a start: add --start global",
         )),
-        (StartSearch::Local, Start::Pose(pose)) => Ok(Start::Pose(*pose)),
-        (StartSearch::Local, Start::Search(..)) => Err(usage(
+        (StartSearch::Local, Some(pose)) => Ok(Start::Pose(*pose)),
+        (StartSearch::Local, None) => Err(usage(
             "--start local needs a start pose, and the case's [start] has none (search = \"global\")",
         )),
-        (search, _) => Ok(Start::Search(search, flags.region(&case_region)?)),
+        (search, _) => Ok(Start::search_over(search, flags.region(&case_region)?)
+            .expect("a search without a start")),
     }
 }
 

@@ -157,29 +157,12 @@ pub struct StartSpec {
     pub region: Option<fluoreg::SearchRegion>,
 }
 
-/// Where a loaded case starts.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Start {
-    /// From this pose (library parameters, placement included).
-    Pose(Pose),
-    /// Without a pose: a search of this kind (`global` or `multistart`) over the region.
-    Search(fluoreg::StartSearch, fluoreg::SearchRegion),
-}
-
-impl Start {
-    /// The start pose, when there is one.
-    pub fn pose(&self) -> Option<&Pose> {
-        match self {
-            Start::Pose(p) => Some(p),
-            Start::Search(..) => None,
-        }
-    }
-}
+pub use fluoreg::Start;
 
 /// What `[start]` says before the volume is read.
 enum CheckedStart {
     Pose(PoseParams),
-    Search(fluoreg::StartSearch, fluoreg::SearchRegion),
+    Search(Start),
 }
 
 /// The checks of `[start]`: a finite pose, or a search with a valid region and no pose.
@@ -204,7 +187,9 @@ fn check_start(spec: &StartSpec) -> Result<CheckedStart, String> {
     }
     let region = spec.region.clone().unwrap_or_default();
     region.validate().map_err(|e| e.to_string())?;
-    Ok(CheckedStart::Search(spec.search, region))
+    Ok(CheckedStart::Search(
+        Start::search_over(spec.search, region).expect("not local"),
+    ))
 }
 
 /// `[truth]` (and a pose `[start]`): `[tx, ty, tz]` mm and `[rx, ry, rz]` degrees (`R = Rx Ry Rz` about
@@ -582,10 +567,11 @@ pub fn load_case(path: &Path) -> Result<Case, IoError> {
                 .map_err(|e| bad(path, "case", e))?;
             Start::Pose(start)
         }
-        CheckedStart::Search(search, region) => {
-            fluoreg::check_global_inputs(&volume, &views, &region, &checked.options)
+        CheckedStart::Search(start) => {
+            let region = start.region().expect("a search");
+            fluoreg::check_global_inputs(&volume, &views, region, &checked.options)
                 .map_err(|e| bad(path, "case", e))?;
-            Start::Search(search, region)
+            start
         }
     };
     Ok(Case {
@@ -652,7 +638,7 @@ mod tests {
         );
         let file = parse_case(Path::new("case.toml"), &global).unwrap();
         match check_start(&file.start) {
-            Ok(CheckedStart::Search(fluoreg::StartSearch::Global, region)) => {
+            Ok(CheckedStart::Search(Start::Global(region))) => {
                 assert_eq!(region.orientation, fluoreg::Orientation::FeetFirst);
                 assert_eq!(region.roll_deg, [-90.0, 90.0]);
                 assert_eq!(region.tilt_deg, 45.0, "a default kept");

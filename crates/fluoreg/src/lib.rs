@@ -42,7 +42,8 @@
 //! - **Registration without a start**: [`register_global`] over a [`SearchRegion`] (with its
 //!   [`Orientation`] and [`region_angles`]), the baseline [`register_multistart`],
 //!   [`check_global_inputs`], and what they report: [`GlobalReport`], [`CandidateReport`],
-//!   [`GlobalMethod`], [`pose_distance_mm`]; [`StartSearch`] names the three ways to start.
+//!   [`GlobalMethod`], [`pose_distance_mm`]; [`Start`] and [`register_from`] (the one dispatch of every front end) with
+//!   [`StartSearch`] naming the three ways to start.
 //! - **Volumes and images**: [`Volume`], [`Grid3`], [`Image2`], [`Mask`], [`VolumeValues`],
 //!   [`HuToMu`], [`hu_to_mu`], [`downsample_volume`], the built-in [`head_phantom`].
 //! - **Geometry**: [`CArm`] (and the reference C-arm, [`CArm::reference`]), [`Camera`],
@@ -113,9 +114,9 @@ pub use geometry::{
     REFERENCE_SID_MM,
 };
 pub use global::{
-    check_global_inputs, pose_distance_mm, region_angles, register_global, register_multistart,
-    CandidateReport, GlobalMethod, GlobalReport, Orientation, RegionAngles, SearchRegion,
-    StartSearch,
+    check_global_inputs, pose_distance_mm, region_angles, register_from, register_global,
+    register_multistart, CandidateReport, GlobalMethod, GlobalReport, Orientation, RegionAngles,
+    SearchRegion, Start, StartSearch,
 };
 pub use grid::Grid3;
 pub use limits::{

@@ -15,10 +15,7 @@ use fluoreg::downsample_volume;
 use fluoreg::eval::experiment::{experiment_case, experiment_points, CasePlan, Protocol};
 use fluoreg::eval::score;
 use fluoreg::eval::setup::TwoViewSetup;
-use fluoreg::{
-    head_phantom, register, register_global, register_multistart, HuToMu, PhantomOptions,
-    RegistrationOptions,
-};
+use fluoreg::{head_phantom, register_from, HuToMu, PhantomOptions, RegistrationOptions, Start};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 
@@ -337,13 +334,14 @@ impl Study<'_> {
                 .1;
             let global = self.plan.global.as_ref();
             let volume = &self.setup.volume;
-            let result = self.render_pool.install(|| match global {
-                None => register(volume, &case.views, &case.start, options, &mut |_| {}),
-                Some(g) if method.multistart => {
-                    register_multistart(volume, &case.views, &g.region, options, &mut |_| {})
-                }
-                Some(g) => register_global(volume, &case.views, &g.region, options, &mut |_| {}),
-            })?;
+            let start = match global {
+                None => Start::Pose(case.start),
+                Some(g) if method.multistart => Start::Multistart(g.region.clone()),
+                Some(g) => Start::Global(g.region.clone()),
+            };
+            let result = self
+                .render_pool
+                .install(|| register_from(volume, &case.views, &start, options, &mut |_| {}))?;
             let truth_in_region = global.map(|g| {
                 g.region
                     .contains(&case.truth, case.views.iter().map(|v| &v.camera))

@@ -491,9 +491,13 @@ fn the_global_protocol_draws_truths_over_the_region_and_runs_the_baseline_on_the
         4,
         "two cases, the global search and the baseline each"
     );
-    for pair in [(0, 1)] {
-        let (a, b) = (&runs[pair.0], &runs[pair.1]);
-        assert_eq!(a["offset"], b["offset"], "one case for both methods");
+    for run in 0..2 {
+        let of_run: Vec<_> = runs.iter().filter(|r| r["run"] == run).collect();
+        assert_eq!(of_run.len(), 2);
+        assert_eq!(
+            of_run[0]["offset"], of_run[1]["offset"],
+            "one case for both methods"
+        );
     }
     assert!(runs.iter().any(|r| r["multistart"] == true));
     assert!(runs.iter().all(|r| r["truth_in_region"].is_boolean()));

@@ -73,6 +73,70 @@ crate::closed_choice! {
     }
 }
 
+/// Where a registration starts: a pose, or a search over a region without one.
+#[derive(Clone, Debug, PartialEq)]
+#[non_exhaustive]
+pub enum Start {
+    /// From this pose, by the local pipeline ([`crate::register()`]).
+    Pose(Pose),
+    /// No start pose: the global search over the region ([`register_global`]).
+    Global(SearchRegion),
+    /// No start pose: the multi-start baseline over the region ([`register_multistart`]).
+    Multistart(SearchRegion),
+}
+
+impl Start {
+    /// The start pose, when there is one.
+    pub fn pose(&self) -> Option<&Pose> {
+        match self {
+            Start::Pose(p) => Some(p),
+            Start::Global(_) | Start::Multistart(_) => None,
+        }
+    }
+
+    /// The searched region, when there is no start pose.
+    pub fn region(&self) -> Option<&SearchRegion> {
+        match self {
+            Start::Pose(_) => None,
+            Start::Global(r) | Start::Multistart(r) => Some(r),
+        }
+    }
+
+    /// Its kind, by name.
+    pub fn search(&self) -> StartSearch {
+        match self {
+            Start::Pose(_) => StartSearch::Local,
+            Start::Global(_) => StartSearch::Global,
+            Start::Multistart(_) => StartSearch::Multistart,
+        }
+    }
+
+    /// A search of kind `search` over `region` (`local` needs a pose: `None`).
+    pub fn search_over(search: StartSearch, region: SearchRegion) -> Option<Start> {
+        match search {
+            StartSearch::Global => Some(Start::Global(region)),
+            StartSearch::Multistart => Some(Start::Multistart(region)),
+            StartSearch::Local => None,
+        }
+    }
+}
+
+/// Register from `start`: [`crate::register()`] from a pose, [`register_global`] or
+/// [`register_multistart`] over a region. The one dispatch of every front end.
+pub fn register_from(
+    volume: &Volume<f32>,
+    views: &[View],
+    start: &Start,
+    options: &RegistrationOptions,
+    progress: &mut dyn FnMut(Progress<'_>),
+) -> Result<RegistrationResult> {
+    match start {
+        Start::Pose(pose) => crate::register::register(volume, views, pose, options, progress),
+        Start::Global(region) => register_global(volume, views, region, options, progress),
+        Start::Multistart(region) => register_multistart(volume, views, region, options, progress),
+    }
+}
+
 /// Rotation grid spacing of stage 1, degrees: any rotation of the region is within about
 /// 17 degrees of a grid rotation, inside the local pipeline's reach (25 degrees).
 pub const GRID_STEP_DEG: f64 = 20.0;
