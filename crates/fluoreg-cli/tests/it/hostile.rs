@@ -395,3 +395,63 @@ fn outputs_of_an_earlier_run_in_the_folder_are_listed() {
     );
     assert!(!e.contains("drr_side_found.png"), "{e}");
 }
+
+#[test]
+fn a_case_without_a_start_pose_is_shown_by_info_registered_and_refused_with_a_pose() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let pose = "translation_mm = [0.0, 0.0, 0.0]\nrotation_deg = [0.0, 0.0, 0.0]\n";
+    let global = case(d, |t| {
+        assert!(t.contains(pose));
+        t.replace(
+            pose,
+            "search = \"global\"\n[start.region]\ntilt_deg = 30.0\nroll_deg = [-90.0, 90.0]\n",
+        )
+    });
+    let o = fluoreg(&["info", s(&global)]);
+    let text = String::from_utf8_lossy(&o.stdout).to_string() + &stderr(&o);
+    assert!(o.status.success(), "{text}");
+    assert!(
+        text.contains("global search, no start pose") && text.contains("30 degrees"),
+        "{text}"
+    );
+    let out = d.join("out");
+    let (code, e) = run(&["register", s(&global), "--out", s(&out)]);
+    assert_eq!(code, Some(0), "{e}");
+    let report = crate::common::read_json(&out.join("result.json"));
+    assert_eq!(report["start_search"], "global");
+    assert_eq!(report["region"]["tilt_deg"], 30.0);
+    assert!(
+        report.get("initial_params_user").is_none(),
+        "no start pose is read"
+    );
+    assert!(!report["result"]["global"]["candidates"]
+        .as_array()
+        .unwrap()
+        .is_empty());
+    assert!(
+        !out.join("ap_initial_drr.png").exists(),
+        "no start, no start picture"
+    );
+    // The case has no pose to start from locally; region flags need a search.
+    let (code, e) = run(&["register", s(&global), "--start", "local", "--out", s(&out)]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(e.contains("needs a start pose"), "{e}");
+    let posed = case(d, |t| t);
+    let (code, e) = run(&[
+        "register",
+        s(&posed),
+        "--region-tilt-deg",
+        "20",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(code, Some(2), "{e}");
+    // A pose beside search = "global" is refused, naming the table.
+    let both = case(d, |t| {
+        t.replace(pose, &format!("{pose}search = \"global\"\n"))
+    });
+    let (code, e) = run(&["info", s(&both)]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(e.contains("[start]") && e.contains("takes no pose"), "{e}");
+}
