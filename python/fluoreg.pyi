@@ -10,7 +10,7 @@ Bad values raise ``ValueError`` (the message names the field), unusable files ``
 """
 
 from os import PathLike
-from typing import Any, Callable, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Literal, Optional, Sequence, Tuple, Union
 
 import numpy as np
 import numpy.typing as npt
@@ -205,7 +205,7 @@ class Case:
     @property
     def views(self) -> list[View]: ...
     @property
-    def start(self) -> list[float]: ...
+    def start(self) -> Union[list[float], str]: ...
     @property
     def truth(self) -> Optional[list[float]]: ...
     @property
@@ -243,12 +243,14 @@ def time_drr(volume: Volume, camera: Union[Camera, CArm], pose: _Pose, renderer:
 def register(
     volume: Volume,
     views: Sequence[View],
-    start: _Pose,
+    start: Union[_Pose, Literal["global", "multistart"]],
     method: Union[None, str, dict] = None,
     truth: Optional[_Pose] = None,
     progress: Optional[Callable[[dict], Any]] = None,
 ) -> Result:
-    """Register; ``method`` None (defaults), an optimiser's name or the case file's [method] keys."""
+    """Register from ``start`` (a pose, or "global": no start pose, the global search over the
+    default region; "multistart": the baseline); ``method`` None (defaults), an optimiser's name
+    or the case file's [method] keys."""
 
 def load_case(path: _Path) -> Case: ...
 def register_case(case: Union[_Path, Case], progress: Optional[Callable[[dict], Any]] = None) -> Result: ...
