@@ -2,8 +2,8 @@
 
 use std::path::PathBuf;
 
-use fluoreg::{HuToMu, Pose, RegistrationOptions, VolumeValues};
 use fluoreg::Start;
+use fluoreg::{HuToMu, Pose, RegistrationOptions, VolumeValues};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
