@@ -357,6 +357,11 @@ fn confidence_table(config: &Config, detector: &[(Method, DetectorCounts)]) -> S
 
 /// Per method and parameter, on successes: the RMS observed error against the RMS predicted
 /// standard deviation.
+///
+/// A rotation error is the difference of the two rotations' canonical angles (each
+/// re-expressed by `angles_deg_from_rotation`, `ry` in [-90, 90]), wrapped to (-180, 180]: the
+/// same rotation written as `rx + 180, 180 - ry, rz + 180` (as a search from another
+/// orientation may write it) is no error.
 fn calibration_table(config: &Config, by_method: &BTreeMap<Method, Vec<&RunRecord>>) -> String {
     let mut rows = String::new();
     for (m, rs) in by_method {
@@ -373,7 +378,7 @@ fn calibration_table(config: &Config, by_method: &BTreeMap<Method, Vec<&RunRecor
         };
         let cells: Vec<String> = (0..6)
             .map(|i| {
-                let observed = rms(&|r, _| r.found[i] - r.offset[i]);
+                let observed = rms(&|r, _| parameter_error(r, i));
                 let predicted = rms(&|_, c| c.sd[i]);
                 format!(
                     "{observed:.3} / {predicted:.3} ({:.1})",
@@ -526,4 +531,22 @@ fn global_table(config: &Config, by_method: &BTreeMap<Method, Vec<&RunRecord>>) 
         ));
     }
     t
+}
+
+/// The error of parameter `i` of a run (found minus true; rotations as the calibration
+/// table's documentation says).
+fn parameter_error(r: &RunRecord, i: usize) -> f64 {
+    if i < 3 {
+        return r.found[i] - r.offset[i];
+    }
+    let canonical = |p: &[f64; 6]| {
+        fluoreg::angles_deg_from_rotation(&fluoreg::rotation_from_angles_deg([p[3], p[4], p[5]]))
+    };
+    let d = canonical(&r.found)[i - 3] - canonical(&r.offset)[i - 3];
+    let w = d.rem_euclid(360.0);
+    if w > 180.0 {
+        w - 360.0
+    } else {
+        w
+    }
 }
