@@ -215,20 +215,42 @@ impl SearchRegion {
     /// A pose uniform over the region's rotations (Haar measure restricted to the region)
     /// and translations (uniform over the box, redrawn until the grid centre projects inside
     /// every camera), about `centre_in_ct`. `None` when 10 000 draws found none.
+    ///
+    /// The rotation is drawn in the region's own terms, which is exact and works for any
+    /// narrow region: the Haar measure is the uniform superior-axis direction on the sphere
+    /// (uniform `cos(tilt)` over the cap, uniform azimuth) times a uniform roll about it
+    /// (the rotations taking `+z` to `d` are `A(d) Rz(roll)`), and each allowed orientation
+    /// is equally likely.
     pub fn sample(
         &self,
         rng: &mut impl Rng,
         centre_in_ct: Point3<f64>,
         cameras: &[&Camera],
     ) -> Option<Pose> {
-        self.sample_where(rng, centre_in_ct, cameras, |pose| {
-            self.contains(pose, cameras.iter().copied())
-        })
+        let flips = self.orientation.flips();
+        let cos_max = self.tilt_deg.to_radians().cos();
+        let [from, to] = self.roll_deg;
+        let h = self.translation_mm;
+        for _ in 0..10_000 {
+            let feet = flips[rng.gen_range(0..flips.len())];
+            let cos_tilt = rng.gen_range(cos_max..=1.0);
+            let sin_tilt = (1.0 - cos_tilt * cos_tilt).max(0.0).sqrt();
+            let azimuth = rng.gen_range(0.0..std::f64::consts::TAU);
+            let d = Vector3::new(sin_tilt * azimuth.cos(), sin_tilt * azimuth.sin(), cos_tilt);
+            let r = rotation_of(&d, feet, rng.gen_range(from..=to));
+            let world: [f64; 3] = std::array::from_fn(|i| rng.gen_range(-h[i]..=h[i]));
+            let world = Point3::from(world);
+            if cameras.iter().all(|c| projects_inside(c, &world)) {
+                return Some(pose_of(&r, &world, centre_in_ct));
+            }
+        }
+        None
     }
 
-    /// A pose just outside the region: drawn like [`SearchRegion::sample`] over the region
-    /// widened by 20 degrees of tilt and half the translations, kept when it is not in the
-    /// region (its grid centre still projecting inside every detector).
+    /// A pose just outside the region: drawn uniformly (rotations over SO(3), translations
+    /// over the box) within 20 degrees of tilt and half the translations more than the
+    /// region, kept when it is not in the region (its grid centre still projecting inside
+    /// every detector).
     pub fn sample_outside(
         &self,
         rng: &mut impl Rng,
