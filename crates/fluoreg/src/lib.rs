@@ -41,7 +41,7 @@
 //!   [`Objective`]), [`SearchGuard`], [`PixelSample`], [`Metric`] and [`PreparedMetric`].
 //! - **Registration without a start**: [`register_global`] over a [`SearchRegion`] (with its
 //!   [`Orientation`] and [`region_angles`]), the baseline [`register_multistart`],
-//!   [`check_global_inputs`], and what they report: [`GlobalReport`], [`CandidateReport`],
+//!   [`check_global_inputs`], [`REGION_EDGE`], and what they report: [`GlobalReport`], [`CandidateReport`],
 //!   [`GlobalMethod`], [`pose_distance_mm`]; [`Start`] and [`register_from`] (the one dispatch of every front end) with
 //!   [`StartSearch`] naming the three ways to start.
 //! - **Volumes and images**: [`Volume`], [`Grid3`], [`Image2`], [`Mask`], [`VolumeValues`],
@@ -130,7 +130,7 @@ pub use pyramid::downsample_volume;
 pub use register::{
     check_inputs, check_view_names, deprecated_method_keys, register, IntensityModel, LevelSummary,
     OptimizerChoice, PixelSample, Progress, RegistrationObjective, RegistrationOptions,
-    RegistrationResult, SearchGuard, SearchReport, View, RENAMED_METHOD_KEYS,
+    RegistrationResult, SearchGuard, SearchReport, View, REGION_EDGE, RENAMED_METHOD_KEYS,
 };
 pub use render::{
     render, render_batch, render_batch_into, render_spans_into, DrrValue, RayMarcher, Renderer,

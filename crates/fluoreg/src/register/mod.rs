@@ -187,8 +187,9 @@ pub struct RegistrationResult {
 }
 
 /// A found pose this close to the global search's region boundary (degrees of tilt or roll,
-/// mm of translation) lies at the bound: the search was stopped by the region. About 1 % of
-/// the default region lies this close to its edge.
+/// mm of translation) lies at the bound: the search was stopped by the region. About 2 % of
+/// the default region lies this close to its edge (1 % by tilt, 0.75 % by translation), the
+/// price of calling every stop at the edge `failed`.
 pub const REGION_EDGE: f64 = 0.25;
 
 /// What the search guard did over a registration.
