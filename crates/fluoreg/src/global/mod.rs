@@ -34,6 +34,7 @@ use crate::error::{Error, Result};
 use crate::eval::mean_tre;
 use crate::geometry::{rotation_from_angles_deg, Pose, PoseParams};
 use crate::grid::Grid3;
+use crate::optim::Objective;
 use crate::pyramid::downsample_volume;
 use crate::register::{
     check_views, downsampled_view, register_checked, Progress, RegistrationObjective,
@@ -305,7 +306,6 @@ fn rank_by_the_measure(
         options.drr_value,
     )?;
     let points: Vec<Vec<f64>> = scored.iter().map(|s| s.pose.params.to_vec()).collect();
-    use crate::optim::Objective;
     for (s, cost) in scored.iter_mut().zip(objective.cost_batch(&points)) {
         s.cost = cost;
     }
@@ -578,7 +578,6 @@ fn finest_costs(
         .iter()
         .map(|&i| refined[i].result.pose.params.to_vec())
         .collect();
-    use crate::optim::Objective;
     Ok((objective.cost_batch(&points), objective.worst_cost()))
 }
 
