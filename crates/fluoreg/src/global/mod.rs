@@ -188,9 +188,11 @@ pub struct GlobalReport {
     pub candidates: Vec<CandidateReport>,
     /// Index of the chosen candidate in `candidates`.
     pub chosen: usize,
-    /// DRRs and wall time of stages 1 and 2 (stage 3 is the result's own `levels`).
+    /// DRRs of the search besides the chosen finalist's own registration (its `levels`):
+    /// stages 1 and 2, the other finalist's registration and assessment, and the two
+    /// finalists' costs. The result's `drr_count` includes them.
     pub search_drr_count: usize,
-    /// Seconds of stages 1 and 2.
+    /// Seconds of stages 1 and 2 (the result's `wall_s` is the whole search's).
     pub search_wall_s: f64,
     /// The rival's relative cost gap `(c2 - c1) / (worst - c1)` (`None`: no rival further
     /// than [`DISTINCT_MM`]).
@@ -529,6 +531,14 @@ fn choose(
     order.extend(finalists.iter().copied().filter(|&i| i != chosen));
     order.extend((0..refined.len()).filter(|i| !finalists.contains(i)));
     candidates = order.iter().map(|&i| candidates[i].clone()).collect();
+    // The other finalist's full-size registration and assessment, and the two costs on one
+    // objective, are the search's work too.
+    let other_finalists: usize = finalists
+        .iter()
+        .filter(|&&i| i != chosen)
+        .map(|&i| refined[i].result.drr_count + refined[i].result.confidence.drr_count)
+        .sum();
+    let search_drrs = search_drrs + other_finalists + finalists.len() * views.len();
     let mut result = refined.swap_remove(chosen).result;
     if let Some(gap) = rival_gap {
         let rival = &candidates[1];
@@ -758,6 +768,10 @@ mod tests {
             assert!(region.contains(&result.pose, &cameras));
             let report = result.global.as_ref().unwrap();
             assert_eq!(report.candidates[report.chosen].distance_mm, 0.0);
+            // Every DRR is counted once: the chosen finalist's levels and the search's.
+            let levels: usize = result.levels.iter().map(|l| l.drr_count).sum();
+            assert_eq!(result.drr_count, levels + report.search_drr_count);
+            assert!(report.search_drr_count > 2 * report.rotations_scored);
             // Noise-free targets can leave the local verdict doubtful (each view's step is
             // many of its tiny standard deviations); never failed, never ambiguous.
             let reasons = &result.confidence.reasons;
