@@ -152,7 +152,7 @@ pub const CANDIDATE_SEPARATION_DEG: f64 = 25.0;
 /// Two poses further apart than this (mean displacement of the CT's box corners, mm) are
 /// different answers: the second finalist is the best candidate this far from the first, and
 /// an ambiguity needs a rival this far away.
-pub const DISTINCT_MM: f64 = 5.0;
+pub const DISTINCT_MM: f64 = 10.0;
 /// A rival whose finest-level cost lies within this fraction of the cost range (from the
 /// chosen cost to the measure's worst) of the chosen one makes the answer ambiguous
 /// (docs/confidence.md gives the calibration).
