@@ -245,24 +245,15 @@ pub fn register_global(
     });
     let m_ct = attenuation_centroid(&coarse_volume);
     let anatomy = anatomy_in_world(&targets);
-    let mut scored = score_rotations(&renderer, &targets, &rotations, &m_ct, &anatomy, centre);
-    rank_by_the_measure(renderer, &coarse_views, options, &mut scored)?;
+    let by_shape = score_rotations(&renderer, &targets, &rotations, &m_ct, &anatomy, centre);
+    drop(renderer);
+    let (small_views, small_volume) = at_most(volume, views, REFINE_SIDE)?;
+    let small_renderer = options
+        .renderer
+        .build(&small_volume, Some(options.slab_voxels))?;
+    let by_measure = ranked_by_the_measure(small_renderer, &small_views, options, &by_shape)?;
     let cameras: Vec<_> = views.iter().map(|v| &v.camera).collect();
-    let mut starts: Vec<Pose> = Vec::new();
-    for s in &scored {
-        if starts.len() == CANDIDATES {
-            break;
-        }
-        let Some(pose) = into_region(region, &s.pose, &cameras) else {
-            continue;
-        };
-        if starts
-            .iter()
-            .all(|p| rotation_between_deg(p, &pose) >= CANDIDATE_SEPARATION_DEG)
-        {
-            starts.push(pose);
-        }
-    }
+    let starts = candidates(region, &cameras, &by_measure, &by_shape);
     // Each rotation is rendered twice: for its shifts, and at its pose for the measure.
     let stage1_drrs = 2 * rotations.len() * views.len();
     search_from(
@@ -282,20 +273,18 @@ pub fn register_global(
     )
 }
 
-/// Stage 1's ranking: every scored pose (its translation from the images) costed by the
-/// method's own measure on the coarse views, best first. The shifts' global NCC finds the
-/// translation well but ranks rotations poorly when the CT's outline fills the image (a head
-/// seen whole: every rotation's outline correlates at 0.99); a local measure sees the inside.
-fn rank_by_the_measure(
+/// Stage 1's second cue: every pose of `scored` (its translation from the images) costed by
+/// the method's own measure on the views of stage 2's size, best first. The shifts' global
+/// NCC ranks rotations by the CT's outline, which every rotation of a head matches closely
+/// (0.99); the local measure at 64 px sees the inside, but on processed radiographs it can
+/// miss what the outline catches: the candidates take from both rankings ([`candidates`]).
+fn ranked_by_the_measure(
     renderer: Box<dyn crate::Renderer>,
-    coarse_views: &[View],
+    views: &[View],
     options: &RegistrationOptions,
-    scored: &mut [coarse::Scored],
-) -> Result<()> {
-    let targets: Vec<View> = coarse_views
-        .iter()
-        .map(View::as_registration_target)
-        .collect();
+    scored: &[coarse::Scored],
+) -> Result<Vec<coarse::Scored>> {
+    let targets: Vec<View> = views.iter().map(View::as_registration_target).collect();
     let metric = options.metric.build();
     let centre = scored
         .first()
@@ -308,11 +297,47 @@ fn rank_by_the_measure(
         options.drr_value,
     )?;
     let points: Vec<Vec<f64>> = scored.iter().map(|s| s.pose.params.to_vec()).collect();
-    for (s, cost) in scored.iter_mut().zip(objective.cost_batch(&points)) {
-        s.cost = cost;
+    let mut ranked: Vec<coarse::Scored> = scored
+        .iter()
+        .zip(objective.cost_batch(&points))
+        .map(|(s, cost)| coarse::Scored { pose: s.pose, cost })
+        .collect();
+    ranked.sort_by(|a, b| a.cost.total_cmp(&b.cost));
+    Ok(ranked)
+}
+
+/// Stage 2's starts: [`CANDIDATES`] poses taken in turn from the two rankings of stage 1
+/// (the measure's first, then the outline's: each cue catches rotations the other ranks
+/// low), each moved into the region and at least [`CANDIDATE_SEPARATION_DEG`] from those
+/// already taken.
+fn candidates(
+    region: &SearchRegion,
+    cameras: &[&crate::Camera],
+    by_measure: &[coarse::Scored],
+    by_shape: &[coarse::Scored],
+) -> Vec<Pose> {
+    let mut by_shape = by_shape.to_vec();
+    by_shape.sort_by(|a, b| a.cost.total_cmp(&b.cost));
+    let mut queues = [by_measure.iter(), by_shape.iter()];
+    let mut starts: Vec<Pose> = Vec::new();
+    let mut exhausted = [false; 2];
+    let mut turn = 0;
+    while starts.len() < CANDIDATES && !exhausted.iter().all(|&e| e) {
+        let queue = &mut queues[turn % 2];
+        let next = queue.find_map(|s| {
+            into_region(region, &s.pose, cameras).filter(|pose| {
+                starts
+                    .iter()
+                    .all(|p| rotation_between_deg(p, pose) >= CANDIDATE_SEPARATION_DEG)
+            })
+        });
+        match next {
+            Some(pose) => starts.push(pose),
+            None => exhausted[turn % 2] = true,
+        }
+        turn += 1;
     }
-    scored.sort_by(|a, b| a.cost.total_cmp(&b.cost));
-    Ok(())
+    starts
 }
 
 /// The brute-force baseline: the local pipeline (with `options`, its initial ranges widened
