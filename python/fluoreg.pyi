@@ -247,9 +247,11 @@ def register(
     method: Union[None, str, dict] = None,
     truth: Optional[_Pose] = None,
     progress: Optional[Callable[[dict], Any]] = None,
+    region: Optional[dict] = None,
 ) -> Result:
-    """Register from ``start`` (a pose, or "global": no start pose, the global search over the
-    default region; "multistart": the baseline); ``method`` None (defaults), an optimiser's name
+    """Register from ``start`` (a pose, or "global": no start pose, the global search over
+    ``region``, the case file's [start.region] keys, by default the default region;
+    "multistart": the baseline); ``method`` None (defaults), an optimiser's name
     or the case file's [method] keys."""
 
 def load_case(path: _Path) -> Case: ...

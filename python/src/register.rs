@@ -5,7 +5,7 @@ use std::sync::Arc;
 
 use fluoreg::eval::{default_target_points, score};
 use fluoreg::{Image2, Placement, Pose, RegistrationOptions};
-use fluoreg::{IntensityModel, Progress, Start, StartSearch};
+use fluoreg::{IntensityModel, Progress, SearchRegion, Start, StartSearch};
 use fluoreg_io::report::{RunRecord, TruthScore};
 use nalgebra::Matrix4;
 use numpy::{PyArray2, PyArrayMethods, PyUntypedArrayMethods};
@@ -262,6 +262,27 @@ impl Result {
 
 /// The method settings from `None` (the defaults), an optimiser's name or a dict of the case
 /// file's `[method]` keys.
+/// A search region from Python: `None` (the default region) or a dict of the case file's
+/// `[start.region]` keys (`orientation`, `tilt_deg`, `roll_deg`, `translation_mm`).
+fn region(py: Python<'_>, region: Option<&Bound<'_, PyAny>>) -> PyResult<SearchRegion> {
+    let Some(region) = region else {
+        return Ok(SearchRegion::default());
+    };
+    if region.cast::<PyDict>().is_err() {
+        return Err(PyValueError::new_err(
+            "invalid region: expected None or a dict of the case file's [start.region] keys",
+        ));
+    }
+    let text: String = py
+        .import("json")?
+        .call_method1("dumps", (region,))?
+        .extract()?;
+    let region: SearchRegion = serde_json::from_str(&text)
+        .map_err(|e| PyValueError::new_err(format!("invalid region: {e}")))?;
+    region.validate().map_err(value_error)?;
+    Ok(region)
+}
+
 fn options(py: Python<'_>, method: Option<&Bound<'_, PyAny>>) -> PyResult<RegistrationOptions> {
     let Some(method) = method else {
         return Ok(RegistrationOptions::default());
@@ -396,13 +417,14 @@ pub(crate) fn run(
 }
 
 /// Register `volume` to `views` (a list of `View`) from `start` (six parameters or a 4x4
-/// `world_from_ct`), or from no start: `start="global"` (the global search over the default
-/// region, `fluoreg::SearchRegion`) or `"multistart"` (the baseline). `method`: `None` (the defaults), an optimiser's name or a dict of the
+/// `world_from_ct`), or from no start: `start="global"` (the global search over `region`, a
+/// dict of the case file's `[start.region]` keys, default `fluoreg::SearchRegion`'s) or
+/// `"multistart"` (the baseline). `method`: `None` (the defaults), an optimiser's name or a dict of the
 /// case file's `[method]` keys. `truth` (a pose) adds the TRE and projection error to the
 /// result. `progress(event)` is called with a dict per level and per iteration; an exception
 /// it raises stops the reports and is raised when the registration returns.
 #[pyfunction]
-#[pyo3(signature = (volume, views, start, method=None, truth=None, progress=None))]
+#[pyo3(signature = (volume, views, start, method=None, truth=None, progress=None, region=None))]
 pub fn register(
     py: Python<'_>,
     volume: &Bound<'_, Volume>,
@@ -411,6 +433,7 @@ pub fn register(
     method: Option<&Bound<'_, PyAny>>,
     truth: Option<&Bound<'_, PyAny>>,
     progress: Option<&Bound<'_, PyAny>>,
+    region: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Result> {
     let v = volume.get();
     let options = options(py, method)?;
@@ -421,9 +444,14 @@ pub fn register(
                     "start='local' needs a pose: give six parameters or a 4x4 world_from_ct",
                 ))
             }
-            search => Start::search_over(search, fluoreg::SearchRegion::default())
+            search => Start::search_over(search, self::region(py, region)?)
                 .expect("a search without a start"),
         },
+        Err(_) if region.is_some() => {
+            return Err(PyValueError::new_err(
+                "region applies to a search without a start: give start=\"global\"",
+            ))
+        }
         Err(_) => Start::Pose(crate::pose::pose(py, v, start)?),
     };
     let truth = truth.map(|t| crate::pose::pose(py, v, t)).transpose()?;

@@ -175,3 +175,11 @@ def test_start_global_needs_no_start_pose_and_equals_the_command_line(case, cli)
                                atol=1e-9)
     with pytest.raises(ValueError, match="start"):
         fluoreg.register(volume, views, "local")
+    # A region narrows the search; a bad one, or one beside a pose, is refused.
+    narrow = fluoreg.register(volume, views, "global", method=loaded.method,
+                              region={"orientation": "head-first", "tilt_deg": 20.0})
+    assert narrow.to_dict()["global"]["region"]["tilt_deg"] == 20.0
+    with pytest.raises(ValueError, match="tilt_deg"):
+        fluoreg.register(volume, views, "global", region={"tilt_deg": 120.0})
+    with pytest.raises(ValueError, match="region"):
+        fluoreg.register(volume, views, [0] * 6, region={"tilt_deg": 20.0})
