@@ -195,7 +195,7 @@ pub struct GlobalReport {
     /// Seconds of stages 1 and 2 (the result's `wall_s` is the whole search's).
     pub search_wall_s: f64,
     /// The rival's relative cost gap `(c2 - c1) / (worst - c1)` (`None`: no rival further
-    /// than [`DISTINCT_MM`]).
+    /// than 10 mm, the search's distinct distance).
     pub rival_gap: Option<f64>,
 }
 
