@@ -5,11 +5,12 @@
 //!
 //! 1. **Rotations on coarse DRRs** ([`coarse`]): every rotation of a grid over the region
 //!    (about 20 degrees apart), each with the translation the images themselves give
-//!    (centroids triangulated across views, then the best 2D shift of each view's DRR), scored
-//!    by `1 - NCC` on DRRs of at most 32 px a side.
-//! 2. **Candidates refined on small images**: the best rotations at least 25 degrees apart
-//!    (6 by default) are each registered by the local pipeline (the method's optimiser: the
-//!    MRF by default) on views of at most 64 px a side, kept inside the region.
+//!    (centroids triangulated across views, then the best 2D shift of each view's DRR), ranked
+//!    twice: by `1 - NCC` at the best shifts on DRRs of at most 32 px a side (the outline), and
+//!    by the method's measure at those poses on views of at most 64 px (the inside).
+//! 2. **Candidates refined on small images**: 6 rotations taken in turn from the two rankings,
+//!    at least 25 degrees apart, are each registered by the local pipeline (the method's
+//!    optimiser: the MRF by default) on views of at most 64 px a side, kept inside the region.
 //! 3. **Finalists refined at full size**: the best of them and the best one further than
 //!    [`DISTINCT_MM`] from it are registered on the full views; the lower cost at the finest
 //!    level wins. When the other costs within [`AMBIGUITY_MARGIN`] of it, the verdict says the
