@@ -19,6 +19,9 @@ use serde::Deserialize;
 
 use crate::IoError;
 
+/// Where a loaded case starts: the library's type, a pose or a search over a region.
+pub use fluoreg::Start;
+
 /// The file as written.
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -156,8 +159,6 @@ pub struct StartSpec {
     /// The poses a global search explores (default: [`fluoreg::SearchRegion::default`]).
     pub region: Option<fluoreg::SearchRegion>,
 }
-
-pub use fluoreg::Start;
 
 /// What `[start]` says before the volume is read.
 enum CheckedStart {
