@@ -425,6 +425,10 @@ pub(crate) fn run(
 /// it raises stops the reports and is raised when the registration returns.
 #[pyfunction]
 #[pyo3(signature = (volume, views, start, method=None, truth=None, progress=None, region=None))]
+#[allow(
+    clippy::too_many_arguments,
+    reason = "the Python function's parameters, each a keyword of its signature"
+)]
 pub fn register(
     py: Python<'_>,
     volume: &Bound<'_, Volume>,
