@@ -266,6 +266,7 @@ pub fn register_global(
             method: GlobalMethod::Grid,
             starts,
             ranges: None,
+            small: Some((small_views, small_volume)),
             scored: rotations.len(),
             drrs: stage1_drrs,
             started,
@@ -379,6 +380,7 @@ pub fn register_multistart(
             method: GlobalMethod::Multistart,
             starts,
             ranges: Some([2.0 * half, 2.0 * half, 2.0 * half, half, half, half]),
+            small: None,
             scored,
             drrs: 0,
             started,
@@ -393,6 +395,8 @@ struct Search {
     starts: Vec<Pose>,
     /// Stage 2's initial ranges, when not the options' own.
     ranges: Option<PoseParams>,
+    /// The views and volume of at most [`REFINE_SIDE`] px, when stage 1 made them already.
+    small: Option<(Vec<View>, Volume<f32>)>,
     scored: usize,
     drrs: usize,
     started: Instant,
@@ -411,7 +415,7 @@ fn search_from(
     views: &[View],
     region: &SearchRegion,
     options: &RegistrationOptions,
-    search: Search,
+    mut search: Search,
     progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<RegistrationResult> {
     if search.starts.is_empty() {
@@ -425,14 +429,12 @@ fn search_from(
         ranges: search.ranges.unwrap_or(options.ranges),
         ..options.clone()
     };
-    let (mut refined, stage2_drrs) = refine_on_small_views(
-        volume,
-        views,
-        region,
-        &stage2_options,
-        &search.starts,
-        progress,
-    )?;
+    let small = match search.small.take() {
+        Some(small) => small,
+        None => at_most(volume, views, REFINE_SIDE)?,
+    };
+    let (mut refined, stage2_drrs) =
+        refine_on_small_views(small, region, &stage2_options, &search.starts, progress)?;
     let drrs = search.drrs + stage2_drrs;
     let search_wall_s = search.started.elapsed().as_secs_f64();
     let grid = &volume.grid;
@@ -467,17 +469,16 @@ fn search_from(
     )
 }
 
-/// Stage 2: each start registered on views of at most [`REFINE_SIDE`] px, inside the region;
+/// Stage 2: each start registered on the views of at most [`REFINE_SIDE`] px (and the volume
+/// downsampled with them), inside the region;
 /// the refined candidates best first, and the DRRs they took.
 fn refine_on_small_views(
-    volume: &Volume<f32>,
-    views: &[View],
+    (small_views, small_volume): (Vec<View>, Volume<f32>),
     region: &SearchRegion,
     options: &RegistrationOptions,
     starts: &[Pose],
     progress: &mut dyn FnMut(Progress<'_>),
 ) -> Result<(Vec<Refined>, usize)> {
-    let (small_views, small_volume) = at_most(volume, views, REFINE_SIDE)?;
     let small_options = RegistrationOptions {
         levels: options.levels.min(max_levels(&small_views)),
         ..options.clone()
