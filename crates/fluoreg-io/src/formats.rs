@@ -109,7 +109,7 @@ pub fn read_image(path: &Path, frame: u32) -> Result<XrayImage, IoError> {
     } else if ext(".tif") || ext(".tiff") {
         read_tiff(path)?
     } else if ext(".png") {
-        read_png(path)?
+        crate::png::read_png(path)?
     } else {
         return Err(IoError::format(
             path,
@@ -137,38 +137,6 @@ pub fn read_image(path: &Path, frame: u32) -> Result<XrayImage, IoError> {
         image,
         pixel_spacing_mm: None,
     })
-}
-
-fn read_png(path: &Path) -> Result<Image2<f32>, IoError> {
-    // The header's size is checked against the limits before anything is decoded.
-    let (w, h) = image::ImageReader::open(path)
-        .map_err(|e| IoError::io(path, e))?
-        .with_guessed_format()
-        .map_err(|e| IoError::io(path, e))?
-        .into_dimensions()
-        .map_err(|e| IoError::format(path, format!("PNG: cannot read the header: {e}")))?;
-    crate::limits::image_size(path, "IHDR width x height", &[w as usize, h as usize], 4)?;
-    let decoded = image::ImageReader::open(path)
-        .map_err(|e| IoError::io(path, e))?
-        .with_guessed_format()
-        .map_err(|e| IoError::io(path, e))?
-        .decode()
-        .map_err(|e| IoError::format(path, format!("PNG: cannot decode: {e}")))?;
-    let (w, h) = (decoded.width() as usize, decoded.height() as usize);
-    let data: Vec<f32> = match decoded {
-        image::DynamicImage::ImageLuma8(b) => b.into_raw().into_iter().map(f32::from).collect(),
-        image::DynamicImage::ImageLuma16(b) => b.into_raw().into_iter().map(f32::from).collect(),
-        other => {
-            return Err(IoError::format(
-                path,
-                format!(
-                    "colour type: expected 8 or 16-bit greyscale, got {:?}",
-                    other.color()
-                ),
-            ))
-        }
-    };
-    Image2::new(w, h, data).map_err(|e| IoError::format(path, e.to_string()))
 }
 
 fn read_tiff(path: &Path) -> Result<Image2<f32>, IoError> {
@@ -236,34 +204,10 @@ pub fn write_tiff_f32(path: &Path, image: &Image2<f32>) -> Result<(), IoError> {
     })
 }
 
-/// Write a 16-bit greyscale PNG of `image` windowed linearly from `lo` (0) to `hi` (65535),
-/// atomically.
-pub fn write_png16(path: &Path, image: &Image2<f32>, lo: f32, hi: f32) -> Result<(), IoError> {
-    let scale = if hi > lo { 65535.0 / (hi - lo) } else { 0.0 };
-    let pixels: Vec<u16> = image
-        .data
-        .iter()
-        .map(|&v| ((v - lo) * scale).round().clamp(0.0, 65535.0) as u16)
-        .collect();
-    let buffer = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
-        image.width as u32,
-        image.height as u32,
-        pixels,
-    )
-    .ok_or_else(|| IoError::Encode {
-        path: path.to_path_buf(),
-        message: "image size and pixel count disagree".into(),
-    })?;
-    atomic_write(path, |w| {
-        buffer
-            .write_to(w, image::ImageFormat::Png)
-            .map_err(std::io::Error::other)
-    })
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::write_png16;
 
     #[test]
     fn tiff_float_and_png16_round_trip_and_colour_is_refused() {

@@ -39,12 +39,12 @@ pub use dicom::{
 pub use dicom_write::{write_xray_dicom, XrayModality};
 pub use fluoreg::{Checked, Limits, DEFAULT_LIMITS};
 pub use formats::{
-    read_image, read_volume, volume_format, write_png16, write_tiff_f32, VolumeFormat, XrayImage,
+    read_image, read_volume, volume_format, write_tiff_f32, VolumeFormat, XrayImage,
 };
 pub use mha::{read_mha_image, read_mha_volume, write_mha_image, write_mha_rgb, write_mha_volume};
 pub use nifti::{read_nifti, write_nifti};
 pub use nrrd::read_nrrd;
-pub use png::{write_png_gray, write_png_rgb, write_preview_png};
+pub use png::{write_png16, write_png_gray, write_png_rgb, write_preview_png};
 pub use viewer::{
     itk_transform_text, write_itk_transform, write_nrrd_detector_image, write_nrrd_detector_rgb,
     write_nrrd_volume, DetectorPlacement,

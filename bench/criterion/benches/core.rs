@@ -1,6 +1,6 @@
 //! Criterion benchmarks: one DRR of the phantom, every similarity measure, one MRF iteration.
 //!
-//! Run with `cargo bench -p fluoreg`; results are in `BENCHMARKS.md`.
+//! Run with `cargo bench --manifest-path bench/criterion/Cargo.toml` (its own workspace); results are in `BENCHMARKS.md`.
 
 #![allow(
     missing_docs,
