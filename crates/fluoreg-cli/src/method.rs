@@ -89,6 +89,11 @@ pub struct MethodArgs {
     /// start, else the view costs the measure's worst value (0: no rule).
     #[arg(long, default_value_t = defaults().min_coverage)]
     pub min_coverage: f64,
+    /// The trilinear renderer's slab thickness, voxels: one sample per slab of this many
+    /// voxels along each ray (2: about 1.5 times faster DRRs, a coarser model of the line
+    /// integral); the case file's `slab_voxels`.
+    #[arg(long, default_value_t = defaults().slab_voxels)]
+    pub slab_voxels: f64,
 }
 
 /// A pose flag's six numbers `tx,ty,tz,rx,ry,rz` (mm, degrees), checked: six, all finite (a
@@ -164,6 +169,7 @@ impl MethodArgs {
                     .map_err(|_| usage("--search-bound: expected 6 numbers"))?,
             },
             min_coverage: self.min_coverage,
+            slab_voxels: self.slab_voxels,
             ..RegistrationOptions::default()
         };
         options.validate().map_err(|e| usage(e.to_string()))?;

@@ -156,9 +156,17 @@ pub fn downsample_mask(mask: &Image2<bool>) -> Image2<bool> {
 /// The grid doubles its spacing and keeps its direction; voxel 0's centre moves to the old
 /// index (0.5, 0.5, 0.5). Fails when an axis would fall below 2 voxels.
 pub fn downsample_volume(volume: &Volume<f32>) -> Result<Volume<f32>> {
+    downsample_volume_axes(volume, [true; 3])
+}
+
+/// The volume halved along the axes `halve` names only (Gaussian blur of sigma 1 voxel along
+/// each of them, then the mean of each 2-voxel block along them; the other axes are kept as
+/// they are). With every axis named it is [`downsample_volume`], to the bit.
+pub fn downsample_volume_axes(volume: &Volume<f32>, halve: [bool; 3]) -> Result<Volume<f32>> {
     let g = &volume.grid;
     let [nx, ny, nz] = g.dims;
-    let dims = [nx / 2, ny / 2, nz / 2];
+    let factor = halve.map(|h| if h { 2 } else { 1 });
+    let dims = [nx / factor[0], ny / factor[1], nz / factor[2]];
     if dims.iter().any(|&d| d < 2) {
         return Err(Error::invalid(
             "pyramid levels",
@@ -169,12 +177,20 @@ pub fn downsample_volume(volume: &Volume<f32>) -> Result<Volume<f32>> {
     let kernel = gaussian_kernel(1.0);
     // Volume-sized buffers are reserved fallibly: memory that is not there is an error.
     let mut data = crate::limits::try_copy(&volume.data, "a pyramid level's volume")?;
-    // Blur along each axis in turn.
-    for axis in 0..3 {
+    // Blur along each halved axis in turn.
+    for axis in (0..3).filter(|&a| halve[a]) {
         let src = crate::limits::try_copy(&data, "a pyramid level's volume")?;
         blur_volume_axis(&src, g.dims, axis, &kernel, &mut data);
     }
     let at = |i: usize, j: usize, k: usize| data[i + nx * (j + ny * k)];
+    // The block's corners in the isotropic order (k slowest), so that halving every axis
+    // adds the same values in the same order as before.
+    let corners: Vec<(usize, usize, usize)> = (0..factor[2])
+        .flat_map(|dk| {
+            (0..factor[1]).flat_map(move |dj| (0..factor[0]).map(move |di| (di, dj, dk)))
+        })
+        .collect();
+    let weight = 1.0 / corners.len() as f32;
     let mut out =
         crate::limits::try_vec(dims.iter().product(), 0.0f32, "a pyramid level's volume")?;
     out.par_chunks_mut(dims[0] * dims[1])
@@ -182,26 +198,21 @@ pub fn downsample_volume(volume: &Volume<f32>) -> Result<Volume<f32>> {
         .for_each(|(k, slice)| {
             for j in 0..dims[1] {
                 for i in 0..dims[0] {
-                    let (a, b, c) = (2 * i, 2 * j, 2 * k);
+                    let (a, b, c) = (factor[0] * i, factor[1] * j, factor[2] * k);
                     let mut s = 0.0;
-                    for (di, dj, dk) in [
-                        (0, 0, 0),
-                        (1, 0, 0),
-                        (0, 1, 0),
-                        (1, 1, 0),
-                        (0, 0, 1),
-                        (1, 0, 1),
-                        (0, 1, 1),
-                        (1, 1, 1),
-                    ] {
+                    for &(di, dj, dk) in &corners {
                         s += at(a + di, b + dj, c + dk);
                     }
-                    slice[j * dims[0] + i] = s * 0.125;
+                    slice[j * dims[0] + i] = s * weight;
                 }
             }
         });
-    let origin = g.origin_mm + g.ct_from_index_linear() * Vector3::repeat(0.5);
-    let grid = Grid3::new(dims, g.spacing_mm * 2.0, origin, g.direction)?;
+    let shift = Vector3::from(halve.map(|h| if h { 0.5 } else { 0.0 }));
+    let origin = g.origin_mm + g.ct_from_index_linear() * shift;
+    let spacing = g
+        .spacing_mm
+        .component_mul(&Vector3::from(factor.map(|f| f as f64)));
+    let grid = Grid3::new(dims, spacing, origin, g.direction)?;
     Volume::new(grid, out)
 }
 
@@ -278,5 +289,22 @@ mod tests {
         mask.data[5] = false; // (1, 1)
         let m = downsample_mask(&mask);
         assert_eq!(m.data, vec![false, true, true, true]);
+    }
+
+    #[test]
+    fn halving_some_axes_leaves_the_others_and_places_the_grid() {
+        let g = Grid3::centred([6, 8, 4], Vector3::new(1.0, 0.5, 2.0)).unwrap();
+        // A ramp along i, constant along j and k: halving j and k keeps every value.
+        let data: Vec<f32> = (0..g.len()).map(|n| (n % 6) as f32).collect();
+        let v = Volume::new(g.clone(), data).unwrap();
+        let d = downsample_volume_axes(&v, [false, true, true]).unwrap();
+        assert_eq!(d.grid.dims, [6, 4, 2]);
+        assert_eq!(d.grid.spacing_mm, Vector3::new(1.0, 1.0, 4.0));
+        for (n, x) in d.data.iter().enumerate() {
+            assert!((x - (n % 6) as f32).abs() < 1e-5, "voxel {n}: {x}");
+        }
+        // Coarse voxel 0 lies on fine voxel 0's i and between fine voxels 0 and 1 along j, k.
+        let expected = g.point_from_index(&Vector3::new(0.0, 0.5, 0.5));
+        assert!((d.grid.point_from_index(&Vector3::zeros()) - expected).norm() < 1e-12);
     }
 }

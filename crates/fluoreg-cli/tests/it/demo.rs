@@ -212,6 +212,7 @@ fn a_bad_method_value_reads_the_same_from_the_command_line_and_a_case_file() {
         ("--mrf-solver", "trws", "mrf_solver = \"trws\""),
         ("--mrf-labels", "4", "mrf_labels = 4"),
         ("--renderer", "raycast", "renderer = \"raycast\""),
+        ("--slab-voxels", "20", "slab_voxels = 20.0"),
     ] {
         let cli = fluoreg(&["demo", flag, value, "--out", dir.path().to_str().unwrap()]);
         assert_eq!(cli.status.code(), Some(2), "{}", stderr(&cli));

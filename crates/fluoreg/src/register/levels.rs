@@ -1,23 +1,29 @@
 //! The pyramid levels of a registration, built once.
 //!
 //! One index convention everywhere: **level 0 is the finest** (the input itself); level `l` is
-//! `2^l` times coarser (volume, images, masks and cameras downsampled `l` times). Levels are
+//! `2^l` times coarser (volume, images, masks and cameras downsampled `l` times; each level's
+//! volume then halved along any axis still much finer than its detector's pixels). Levels are
 //! *run* from the coarsest (`levels - 1`) down to 0; [`build_levels`] returns them in that
 //! run order, each carrying its own index.
 
 use std::borrow::Cow;
 
+use nalgebra::Point3;
+
 use super::{RegistrationOptions, View};
 use crate::error::Result;
 use crate::optim::StopRule;
-use crate::pyramid::{downsample_image, downsample_mask, downsample_volume};
+use crate::pyramid::{
+    downsample_image, downsample_mask, downsample_volume, downsample_volume_axes,
+};
 use crate::volume::Volume;
 
 /// One pyramid level: everything its optimiser run needs.
 pub struct Level<'a> {
     /// 0 = finest (full resolution).
     pub index: usize,
-    /// The volume at this level (the input itself at level 0).
+    /// The volume at this level: the pyramid's (the input itself at level 0), matched to the
+    /// level's detector ([`matched_to_detector`]).
     pub volume: Cow<'a, Volume<f32>>,
     /// Every view at this level: camera, target and mask downsampled together.
     pub views: Vec<View>,
@@ -52,12 +58,52 @@ pub(crate) fn downsampled_view(finer: &View) -> Result<View> {
     })
 }
 
+/// A level's voxels may be this many times the finest view's pixel footprint at the volume's
+/// centre before an axis is halved (see [`matched_to_detector`]).
+pub(crate) const MATCHED_VOXEL_FOOTPRINTS: f64 = 1.5;
+
+/// The smallest pixel footprint of `views` at `centre_in_world`, mm: the distance from each
+/// source over its focal length in pixels (the larger of the two axes').
+fn finest_footprint_mm(views: &[View], centre_in_world: &Point3<f64>) -> f64 {
+    views
+        .iter()
+        .map(|v| {
+            let k = v.camera.intrinsics();
+            let focal = k[(0, 0)].abs().max(k[(1, 1)].abs());
+            (v.camera.source_in_world() - centre_in_world).norm() / focal
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The level's volume with each axis halved (blurred and decimated) while its halved voxels
+/// stay within [`MATCHED_VOXEL_FOOTPRINTS`] pixel footprints: rays cross fewer, larger voxels
+/// where the detector's pixels could not resolve finer ones, and the DRR loses no detail the
+/// detector samples. A volume already as coarse as the detector is returned as it is.
+fn matched_to_detector<'a>(
+    mut volume: Cow<'a, Volume<f32>>,
+    views: &[View],
+    centre_in_world: &Point3<f64>,
+) -> Result<Cow<'a, Volume<f32>>> {
+    let footprint = finest_footprint_mm(views, centre_in_world);
+    loop {
+        let g = &volume.grid;
+        let halve: [bool; 3] = std::array::from_fn(|a| {
+            g.dims[a] >= 4 && 2.0 * g.spacing_mm[a] <= MATCHED_VOXEL_FOOTPRINTS * footprint
+        });
+        if !halve.contains(&true) {
+            return Ok(volume);
+        }
+        volume = Cow::Owned(downsample_volume_axes(&volume, halve)?);
+    }
+}
+
 /// Every level of a registration, in run order (coarsest first, level 0 last).
 pub fn build_levels<'a>(
     volume: &'a Volume<f32>,
     views: &[View],
     options: &RegistrationOptions,
     depth: usize,
+    centre_in_world: &Point3<f64>,
 ) -> Result<Vec<Level<'a>>> {
     let mut volumes: Vec<Cow<'a, Volume<f32>>> = vec![Cow::Borrowed(volume)];
     let mut view_sets: Vec<Vec<View>> = vec![views.to_vec()];
@@ -72,6 +118,7 @@ pub fn build_levels<'a>(
     let coarsest = depth - 1;
     let mut levels = Vec::with_capacity(depth);
     for (index, (volume, views)) in volumes.into_iter().zip(view_sets).enumerate().rev() {
+        let volume = matched_to_detector(volume, &views, centre_in_world)?;
         let voxel_mm = volume.grid.min_spacing_mm();
         let restart_scale = if index == coarsest {
             options.ranges.to_vec()
@@ -92,4 +139,37 @@ pub fn build_levels<'a>(
         });
     }
     Ok(levels)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::CArm;
+    use crate::grid::Grid3;
+    use crate::volume::Image2;
+    use nalgebra::Vector3;
+
+    fn view(pixel_mm: f64) -> View {
+        let camera = CArm::reference(32, 32, pixel_mm).camera().unwrap();
+        View::new("ap", camera, Image2::filled(32, 32, 1.0f32))
+    }
+
+    #[test]
+    fn a_volume_finer_than_the_detector_is_halved_until_it_matches_and_a_coarse_one_kept() {
+        let grid = Grid3::centred([32, 32, 16], Vector3::new(1.0, 1.0, 3.0)).unwrap();
+        let volume = Volume::new(grid.clone(), vec![0.01f32; grid.len()]).unwrap();
+        let centre = Point3::origin();
+        // 4 mm pixels, 850 / 1020 of that at the isocentre: a footprint of 3.33 mm, so voxels
+        // may grow to 5 mm: 1 -> 2 -> 4 mm across, the 3 mm axis kept (6 mm would not fit).
+        let footprint = finest_footprint_mm(&[view(4.0)], &centre);
+        let expected = 4.0 * crate::REFERENCE_SID_MM / crate::REFERENCE_SDD_MM;
+        assert!((footprint - expected).abs() < 1e-9, "{footprint}");
+        let matched = matched_to_detector(Cow::Borrowed(&volume), &[view(4.0)], &centre).unwrap();
+        assert_eq!(matched.grid.dims, [8, 8, 16]);
+        assert_eq!(matched.grid.spacing_mm, Vector3::new(4.0, 4.0, 3.0));
+        // The finest of several views decides: a 1 mm-pixel view keeps the volume as it is.
+        let kept =
+            matched_to_detector(Cow::Borrowed(&volume), &[view(4.0), view(1.0)], &centre).unwrap();
+        assert!(matches!(kept, Cow::Borrowed(_)));
+    }
 }

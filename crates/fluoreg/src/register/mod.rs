@@ -268,7 +268,8 @@ pub(crate) fn register_checked(
     let targets: Vec<View> = views.iter().map(View::as_registration_target).collect();
     // A processed view's own exclusions may leave nothing: refused as an empty mask is.
     check_views(&targets, options.levels)?;
-    let levels = build_levels(volume, &targets, options, depth)?;
+    let centre_in_world = initial.world_from_ct() * volume.grid.centre_in_ct();
+    let levels = build_levels(volume, &targets, options, depth, &centre_in_world)?;
     let metric = options.metric.build();
     let mut optimizer = options.level_optimizer();
     let mut run = Run::from(initial);
