@@ -94,6 +94,10 @@ pub struct MethodArgs {
     /// integral); the case file's `slab_voxels`.
     #[arg(long, default_value_t = defaults().slab_voxels)]
     pub slab_voxels: f64,
+    /// The slab thickness on the levels above the finest (2: two-voxel slabs on the coarse
+    /// levels only); the case file's `coarse_slab_voxels` [default: --slab-voxels].
+    #[arg(long, value_name = "VOXELS")]
+    pub coarse_slab_voxels: Option<f64>,
 }
 
 /// A pose flag's six numbers `tx,ty,tz,rx,ry,rz` (mm, degrees), checked: six, all finite (a
@@ -170,6 +174,7 @@ impl MethodArgs {
             },
             min_coverage: self.min_coverage,
             slab_voxels: self.slab_voxels,
+            coarse_slab_voxels: self.coarse_slab_voxels,
             ..RegistrationOptions::default()
         };
         options.validate().map_err(|e| usage(e.to_string()))?;

@@ -130,7 +130,7 @@ pub fn build_levels<'a>(
             volume,
             views,
             voxel_mm,
-            slab_voxels: options.slab_voxels,
+            slab_voxels: options.level_slab_voxels(index),
             stop: StopRule {
                 tolerance: options.level_tolerance(index),
                 max_iterations: options.max_iterations(),

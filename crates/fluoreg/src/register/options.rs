@@ -153,6 +153,11 @@ pub struct RegistrationOptions {
     /// before 0.2.0, until 0.3.0.
     #[serde(alias = "step_fraction")]
     pub slab_voxels: f64,
+    /// The slab thickness on the levels above the finest (and in the global search's
+    /// rotation scoring), voxels; `None` (the default): `slab_voxels` on every level. `Some(2.0)` is
+    /// "two-voxel slabs on the coarse levels only".
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub coarse_slab_voxels: Option<f64>,
     /// Rays per view and level on which the cost is computed: a fixed, stratified sample of
     /// about this many detector pixels, each with the pixels its measure reads around it
     /// (none for NCC, MI and SSD; the Sobel support for gradient measures; the window for
@@ -193,6 +198,7 @@ impl Default for RegistrationOptions {
             coarse_tolerance_factor: 4.0,
             max_iterations_per_level: None,
             slab_voxels: crate::render::march::DEFAULT_SLAB_VOXELS,
+            coarse_slab_voxels: None,
             sample_rays: None,
             search_bound: [100.0, 100.0, 100.0, 60.0, 60.0, 60.0],
             min_coverage: 0.5,
@@ -312,12 +318,18 @@ impl RegistrationOptions {
         }
         // From a hundred samples per voxel to one per ten voxels: beyond, the marcher either
         // takes hours or skips whole structures.
-        if !(self.slab_voxels.is_finite() && (0.01..=10.0).contains(&self.slab_voxels)) {
-            return Err(Error::invalid(
-                "slab_voxels",
-                "a slab from 0.01 to 10 voxels thick",
-                self.slab_voxels,
-            ));
+        let slabs = [
+            ("slab_voxels", Some(self.slab_voxels)),
+            ("coarse_slab_voxels", self.coarse_slab_voxels),
+        ];
+        for (name, slab) in slabs {
+            if let Some(slab) = slab.filter(|s| !(s.is_finite() && (0.01..=10.0).contains(s))) {
+                return Err(Error::invalid(
+                    name,
+                    "a slab from 0.01 to 10 voxels thick",
+                    slab,
+                ));
+            }
         }
         if self.sample_rays.is_some_and(|n| n < MIN_SAMPLE_RAYS) {
             return Err(Error::invalid(
@@ -390,6 +402,15 @@ impl RegistrationOptions {
     pub fn level_tolerance(&self, level: usize) -> Vec<f64> {
         let f = self.coarse_tolerance_factor.powi(level as i32);
         self.tolerance.iter().map(|t| t * f).collect()
+    }
+
+    /// The marcher's slab thickness at level `l` (0 = finest): `slab_voxels` at the finest,
+    /// `coarse_slab_voxels` (when set) above it.
+    pub fn level_slab_voxels(&self, level: usize) -> f64 {
+        match self.coarse_slab_voxels {
+            Some(coarse) if level > 0 => coarse,
+            _ => self.slab_voxels,
+        }
     }
 
     /// The optimiser, ready for its first (coarsest) level. Every choice is matched here, so
@@ -551,6 +572,13 @@ mod tests {
             ),
             (
                 RegistrationOptions {
+                    coarse_slab_voxels: Some(f64::NAN),
+                    ..d()
+                },
+                "coarse_slab_voxels",
+            ),
+            (
+                RegistrationOptions {
                     coarse_tolerance_factor: 1e300,
                     ..d()
                 },
@@ -580,5 +608,19 @@ mod tests {
         }
         .validate()
         .is_ok());
+    }
+
+    #[test]
+    fn coarse_slabs_apply_above_the_finest_level_only() {
+        let toml_text = "slab_voxels = 1.0\ncoarse_slab_voxels = 2.0";
+        let o: RegistrationOptions = toml::from_str(toml_text).unwrap();
+        o.validate().unwrap();
+        let slabs: Vec<f64> = (0..4).map(|l| o.level_slab_voxels(l)).collect();
+        assert_eq!(slabs, vec![1.0, 2.0, 2.0, 2.0]);
+        let d = RegistrationOptions::default();
+        assert!((0..4).all(|l| d.level_slab_voxels(l) == d.slab_voxels));
+        // Unset, it is not written into result.json's method block.
+        let json = serde_json::to_value(&d).unwrap();
+        assert!(json.get("coarse_slab_voxels").is_none(), "{json}");
     }
 }
