@@ -94,10 +94,10 @@ pub struct MethodArgs {
     /// integral); the case file's `slab_voxels`.
     #[arg(long, default_value_t = defaults().slab_voxels)]
     pub slab_voxels: f64,
-    /// The slab thickness on the levels above the finest (2: two-voxel slabs on the coarse
-    /// levels only); the case file's `coarse_slab_voxels` [default: --slab-voxels].
-    #[arg(long, value_name = "VOXELS")]
-    pub coarse_slab_voxels: Option<f64>,
+    /// The slab thickness on the levels above the finest, voxels (the same as --slab-voxels:
+    /// one thickness everywhere); the case file's `coarse_slab_voxels`.
+    #[arg(long, default_value_t = defaults().coarse_slab_voxels)]
+    pub coarse_slab_voxels: f64,
 }
 
 /// A pose flag's six numbers `tx,ty,tz,rx,ry,rz` (mm, degrees), checked: six, all finite (a

@@ -58,8 +58,9 @@ pub(crate) fn read_png(path: &Path) -> Result<Image2<f32>, IoError> {
     let mut reader = decoder.read_info().map_err(header)?;
     let info = reader.info();
     let (w, h) = (info.width as usize, info.height as usize);
-    let (colour, depth) = (info.color_type, info.bit_depth);
     crate::limits::image_size(path, "IHDR width x height", &[w, h], 4)?;
+    // What the decoder gives after expansion: a transparency chunk would add an alpha channel.
+    let (colour, depth) = reader.output_color_type();
     if colour != ColorType::Grayscale {
         return Err(IoError::format(
             path,

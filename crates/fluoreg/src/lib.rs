@@ -33,7 +33,7 @@
 //!
 //! - **Registration**: [`register()`], [`check_inputs`], [`check_view_names`], [`View`],
 //!   [`deprecated_method_keys`] (with [`RENAMED_METHOD_KEYS`]),
-//!   [`IntensityModel`], [`RegistrationOptions`] and its closed choices ([`OptimizerChoice`],
+//!   [`IntensityModel`], [`RegistrationOptions`] (with [`DEFAULT_COARSE_SLAB_VOXELS`]) and its closed choices ([`OptimizerChoice`],
 //!   [`MetricChoice`], [`RendererChoice`], [`MrfSolverChoice`], [`MrfUpdateRule`],
 //!   [`MrfSchedule`]), [`Progress`] with [`IterationRecord`], and the result
 //!   [`RegistrationResult`] with [`LevelSummary`], [`Termination`], [`SearchReport`],
@@ -130,7 +130,8 @@ pub use pyramid::downsample_volume;
 pub use register::{
     check_inputs, check_view_names, deprecated_method_keys, register, IntensityModel, LevelSummary,
     OptimizerChoice, PixelSample, Progress, RegistrationObjective, RegistrationOptions,
-    RegistrationResult, SearchGuard, SearchReport, View, REGION_EDGE, RENAMED_METHOD_KEYS,
+    RegistrationResult, SearchGuard, SearchReport, View, DEFAULT_COARSE_SLAB_VOXELS, REGION_EDGE,
+    RENAMED_METHOD_KEYS,
 };
 pub use render::{
     render, render_batch, render_batch_into, render_spans_into, DrrValue, RayMarcher, Renderer,

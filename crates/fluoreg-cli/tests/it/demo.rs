@@ -243,11 +243,11 @@ fn a_bad_method_value_reads_the_same_from_the_command_line_and_a_case_file() {
 /// of these numbers is in BENCHMARKS.md, "The paper's demo pose").
 const PAPER_DEMO_SEED_1: [f64; 6] = [
     -1.0653735059875395,
-    -4.252981818093048,
+    -4.232171471050659,
     0.8740690806234321,
-    1.3942913492726585,
-    -0.31523527973874355,
-    -2.2682421111939814,
+    1.3909728380360253,
+    -0.3136436219770713,
+    -2.3013818310913643,
 ];
 
 /// The `result.json` of `fluoreg demo --optimizer OPTIMIZER --seed SEED`, which must succeed.

@@ -234,7 +234,7 @@ pub fn register_global(
         .collect();
     let renderer = options
         .renderer
-        .build(&coarse_volume, Some(options.level_slab_voxels(1)))?;
+        .build(&coarse_volume, Some(options.slab_voxels))?;
     let rotations = rotation_grid(region, GRID_STEP_DEG);
     progress(Progress::Global {
         stage: format!(
@@ -251,7 +251,7 @@ pub fn register_global(
     let (small_views, small_volume) = at_most(volume, views, REFINE_SIDE)?;
     let small_renderer = options
         .renderer
-        .build(&small_volume, Some(options.level_slab_voxels(1)))?;
+        .build(&small_volume, Some(options.slab_voxels))?;
     let by_measure = ranked_by_the_measure(small_renderer, &small_views, options, &by_shape)?;
     let cameras: Vec<_> = views.iter().map(|v| &v.camera).collect();
     let starts = candidates(region, &cameras, &by_measure, &by_shape);

@@ -58,9 +58,11 @@ pub(crate) fn downsampled_view(finer: &View) -> Result<View> {
     })
 }
 
-/// A level's voxels may be this many times the finest view's pixel footprint at the volume's
-/// centre before an axis is halved (see [`matched_to_detector`]).
-pub(crate) const MATCHED_VOXEL_FOOTPRINTS: f64 = 1.5;
+/// An axis is halved while its doubled spacing stays below this many pixel footprints: that
+/// is, while halving brings the spacing nearer the footprint by ratio (`2s / p < p / s`), so
+/// that a level's voxels end between `1/sqrt(2)` and `sqrt(2)` footprints, or finer when the
+/// CT is.
+pub(crate) const MATCHED_VOXEL_FOOTPRINTS: f64 = std::f64::consts::SQRT_2;
 
 /// The smallest pixel footprint of `views` at `centre_in_world`, mm: the distance from each
 /// source over its focal length in pixels (the larger of the two axes').
@@ -75,10 +77,11 @@ fn finest_footprint_mm(views: &[View], centre_in_world: &Point3<f64>) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
-/// The level's volume with each axis halved (blurred and decimated) while its halved voxels
-/// stay within [`MATCHED_VOXEL_FOOTPRINTS`] pixel footprints: rays cross fewer, larger voxels
-/// where the detector's pixels could not resolve finer ones, and the DRR loses no detail the
-/// detector samples. A volume already as coarse as the detector is returned as it is.
+/// The level's volume with each axis halved (blurred and decimated) while that brings its
+/// spacing nearer the finest view's pixel footprint ([`MATCHED_VOXEL_FOOTPRINTS`]): rays cross
+/// fewer, larger voxels where the detector's pixels could not resolve finer ones (a 0.7 mm CT
+/// under 1.25 mm footprints is traced at 1.4 mm). A volume already as coarse as the detector
+/// is returned as it is.
 fn matched_to_detector<'a>(
     mut volume: Cow<'a, Volume<f32>>,
     views: &[View],
@@ -88,7 +91,7 @@ fn matched_to_detector<'a>(
     loop {
         let g = &volume.grid;
         let halve: [bool; 3] = std::array::from_fn(|a| {
-            g.dims[a] >= 4 && 2.0 * g.spacing_mm[a] <= MATCHED_VOXEL_FOOTPRINTS * footprint
+            g.dims[a] >= 4 && 2.0 * g.spacing_mm[a] < MATCHED_VOXEL_FOOTPRINTS * footprint
         });
         if !halve.contains(&true) {
             return Ok(volume);
@@ -159,8 +162,9 @@ mod tests {
         let grid = Grid3::centred([32, 32, 16], Vector3::new(1.0, 1.0, 3.0)).unwrap();
         let volume = Volume::new(grid.clone(), vec![0.01f32; grid.len()]).unwrap();
         let centre = Point3::origin();
-        // 4 mm pixels, 850 / 1020 of that at the isocentre: a footprint of 3.33 mm, so voxels
-        // may grow to 5 mm: 1 -> 2 -> 4 mm across, the 3 mm axis kept (6 mm would not fit).
+        // 4 mm pixels, 850 / 1020 of that at the isocentre: a footprint of 3.33 mm. Across,
+        // 1 -> 2 -> 4 mm (nearer 3.33 each time; 8 would not be); the 3 mm axis is kept (6 mm
+        // would be further from 3.33 than 3 mm is).
         let footprint = finest_footprint_mm(&[view(4.0)], &centre);
         let expected = 4.0 * crate::REFERENCE_SID_MM / crate::REFERENCE_SDD_MM;
         assert!((footprint - expected).abs() < 1e-9, "{footprint}");

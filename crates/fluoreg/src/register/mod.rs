@@ -18,7 +18,8 @@ pub(crate) use levels::downsampled_view;
 pub use levels::{build_levels, Level};
 pub use objective::{GuardCounts, RegistrationObjective, SearchGuard};
 pub use options::{
-    deprecated_method_keys, OptimizerChoice, RegistrationOptions, RENAMED_METHOD_KEYS,
+    deprecated_method_keys, OptimizerChoice, RegistrationOptions, DEFAULT_COARSE_SLAB_VOXELS,
+    RENAMED_METHOD_KEYS,
 };
 pub use sample::{support_radius, PixelSample};
 

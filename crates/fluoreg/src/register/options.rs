@@ -153,11 +153,12 @@ pub struct RegistrationOptions {
     /// before 0.2.0, until 0.3.0.
     #[serde(alias = "step_fraction")]
     pub slab_voxels: f64,
-    /// The slab thickness on the levels above the finest (and in the global search's
-    /// rotation scoring), voxels; `None` (the default): `slab_voxels` on every level. `Some(2.0)` is
-    /// "two-voxel slabs on the coarse levels only".
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub coarse_slab_voxels: Option<f64>,
+    /// The slab thickness on the levels above the finest of every registration (the global
+    /// search's refinements included; its rotation scoring uses `slab_voxels`), voxels. Default [`DEFAULT_COARSE_SLAB_VOXELS`] (two voxels): measured
+    /// 10-25 % faster with the same successes and mean and 90th-percentile TRE within 0.02 mm
+    /// (BENCHMARKS.md, "Two-voxel slabs on the coarse levels"); `slab_voxels` is the finest
+    /// level's. The same value as `slab_voxels` gives one thickness everywhere.
+    pub coarse_slab_voxels: f64,
     /// Rays per view and level on which the cost is computed: a fixed, stratified sample of
     /// about this many detector pixels, each with the pixels its measure reads around it
     /// (none for NCC, MI and SSD; the Sobel support for gradient measures; the window for
@@ -179,6 +180,10 @@ pub struct RegistrationOptions {
     pub drr_value: DrrValue,
 }
 
+/// The default slab thickness above the finest level, voxels (see
+/// [`RegistrationOptions::coarse_slab_voxels`]).
+pub const DEFAULT_COARSE_SLAB_VOXELS: f64 = 2.0;
+
 impl Default for RegistrationOptions {
     fn default() -> Self {
         Self {
@@ -198,7 +203,7 @@ impl Default for RegistrationOptions {
             coarse_tolerance_factor: 4.0,
             max_iterations_per_level: None,
             slab_voxels: crate::render::march::DEFAULT_SLAB_VOXELS,
-            coarse_slab_voxels: None,
+            coarse_slab_voxels: DEFAULT_COARSE_SLAB_VOXELS,
             sample_rays: None,
             search_bound: [100.0, 100.0, 100.0, 60.0, 60.0, 60.0],
             min_coverage: 0.5,
@@ -319,11 +324,11 @@ impl RegistrationOptions {
         // From a hundred samples per voxel to one per ten voxels: beyond, the marcher either
         // takes hours or skips whole structures.
         let slabs = [
-            ("slab_voxels", Some(self.slab_voxels)),
+            ("slab_voxels", self.slab_voxels),
             ("coarse_slab_voxels", self.coarse_slab_voxels),
         ];
         for (name, slab) in slabs {
-            if let Some(slab) = slab.filter(|s| !(s.is_finite() && (0.01..=10.0).contains(s))) {
+            if !(slab.is_finite() && (0.01..=10.0).contains(&slab)) {
                 return Err(Error::invalid(
                     name,
                     "a slab from 0.01 to 10 voxels thick",
@@ -405,11 +410,12 @@ impl RegistrationOptions {
     }
 
     /// The marcher's slab thickness at level `l` (0 = finest): `slab_voxels` at the finest,
-    /// `coarse_slab_voxels` (when set) above it.
+    /// `coarse_slab_voxels` above it.
     pub fn level_slab_voxels(&self, level: usize) -> f64 {
-        match self.coarse_slab_voxels {
-            Some(coarse) if level > 0 => coarse,
-            _ => self.slab_voxels,
+        if level > 0 {
+            self.coarse_slab_voxels
+        } else {
+            self.slab_voxels
         }
     }
 
@@ -572,7 +578,7 @@ mod tests {
             ),
             (
                 RegistrationOptions {
-                    coarse_slab_voxels: Some(f64::NAN),
+                    coarse_slab_voxels: f64::NAN,
                     ..d()
                 },
                 "coarse_slab_voxels",
@@ -617,10 +623,9 @@ mod tests {
         o.validate().unwrap();
         let slabs: Vec<f64> = (0..4).map(|l| o.level_slab_voxels(l)).collect();
         assert_eq!(slabs, vec![1.0, 2.0, 2.0, 2.0]);
+        // The default: one-voxel slabs at the finest level, two-voxel ones above it.
         let d = RegistrationOptions::default();
-        assert!((0..4).all(|l| d.level_slab_voxels(l) == d.slab_voxels));
-        // Unset, it is not written into result.json's method block.
-        let json = serde_json::to_value(&d).unwrap();
-        assert!(json.get("coarse_slab_voxels").is_none(), "{json}");
+        let slabs: Vec<f64> = (0..3).map(|l| d.level_slab_voxels(l)).collect();
+        assert_eq!(slabs, vec![1.0, 2.0, 2.0]);
     }
 }

@@ -88,6 +88,49 @@ fn ball_chords_central_and_oblique_within_one_percent() {
     assert_eq!(drr.get(0, 1), 0.0);
 }
 
+/// Two-voxel slabs are a coarser model: the midpoint rule over slabs of two voxels. Inside
+/// the ball mu is constant and every slab's midpoint sample is exact; only the slab where the
+/// ray crosses the surface errs, by at most half of that slab's share of the path (its sample
+/// either in or out of a step, or on a ramp the rule integrates exactly). So a chord's error is
+/// at most `mu * l` for its two crossings, `l` the slab's length along the ray: 2 voxels over
+/// the ray's direction cosine on its main axis. On the central AP ray that is 2 mm of a 50 mm
+/// chord, 4 %, where one-voxel slabs stay within 1 % (the test above).
+#[test]
+fn two_voxel_slab_chords_err_by_at_most_one_slab_length_of_mu() {
+    let r = 25.0;
+    let vol = ball(64, r);
+    let marcher = RayMarcher::new(&vol, Some(2.0)).unwrap();
+    let mut worst_share = 0.0f64;
+    for (primary, secondary) in [(0.0, 0.0), (35.0, 20.0), (-60.0, -45.0)] {
+        let cam = CArm::reference(81, 81, 1.0)
+            .with_angles(primary, secondary)
+            .camera()
+            .unwrap();
+        let drr = render(
+            &marcher,
+            &cam,
+            &Isometry3::identity(),
+            DrrValue::LineIntegral,
+        );
+        for (u, v) in [(40, 40), (55, 40), (40, 62), (52, 52), (25, 30), (60, 47)] {
+            let (o, d) = cam.ray_through_pixel(u as f64, v as f64);
+            let dist = (Point3::origin() - o).cross(&d).norm() / d.norm();
+            assert!(dist < 0.8 * r, "test ray too close to the surface");
+            let expected = MU as f64 * 2.0 * (r * r - dist * dist).sqrt();
+            let cosine = d.normalize().abs().max();
+            let bound = MU as f64 * 2.0 / cosine;
+            let error = (drr.get(u, v) as f64 - expected).abs();
+            assert!(
+                error <= bound,
+                "view ({primary}, {secondary}) pixel ({u}, {v}): error {error} over {bound}"
+            );
+            worst_share = worst_share.max(error / bound);
+        }
+    }
+    // The bound is the model's, not a loose catch-all: some chord uses a good part of it.
+    assert!(worst_share > 0.1, "{worst_share}");
+}
+
 #[test]
 fn box_chords_are_exact_for_oblique_rays_poses_and_directions() {
     let vol = uniform_box([40, 30, 20], Matrix3::identity());
