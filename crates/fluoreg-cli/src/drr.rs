@@ -125,20 +125,6 @@ pub fn read_projection(path: &Path) -> Result<Matrix3x4<f64>> {
     Ok(Matrix3x4::from_fn(|r, c| numbers[4 * r + c]))
 }
 
-/// Whether two output names are one file (compared after resolving the folder, since the
-/// files may not exist yet).
-fn same_path(a: &Path, b: &Path) -> bool {
-    let resolved = |p: &Path| {
-        let dir = p.parent().filter(|d| !d.as_os_str().is_empty());
-        let dir = dir.map_or_else(|| std::path::PathBuf::from("."), Path::to_path_buf);
-        (
-            dir.canonicalize().unwrap_or(dir),
-            p.file_name().map(|n| n.to_owned()),
-        )
-    };
-    resolved(a) == resolved(b)
-}
-
 fn camera(args: &DrrArgs) -> Result<Camera> {
     let (w, h) = match args.detector_px[..] {
         [w] => (w, w),
@@ -244,12 +230,27 @@ fn output_plan(args: &DrrArgs) -> Result<OutputPlan> {
     if args
         .preview
         .as_ref()
-        .is_some_and(|p| same_path(p, &args.out))
+        .is_some_and(|p| fluoreg_io::same_file(p, &args.out))
     {
         return Err(usage(format!(
             "--preview {}: expected another file than --out",
             args.out.display()
         )));
+    }
+    // An output onto the CT would replace the input it is made from.
+    for (flag, out) in [
+        ("--out", Some(&args.out)),
+        ("--preview", args.preview.as_ref()),
+    ] {
+        if out.is_some_and(|o| fluoreg_io::same_file(o, &args.volume)) {
+            return Err(usage(format!(
+                "{flag} {}: expected another file than --volume (it would replace the CT)",
+                args.volume.display()
+            )));
+        }
+    }
+    if let Some(p) = &args.preview {
+        crate::method::png_name("--preview", p)?;
     }
     fluoreg::check_spacing("--pixel-mm", args.pixel_mm).map_err(|e| usage(e.to_string()))?;
     let camera = camera(args)?;

@@ -348,6 +348,19 @@ fn image_info(path: &Path, name: &str, overlay: Option<&Path>) -> Result<()> {
 /// Run `fluoreg info`.
 pub fn run(args: &InfoArgs) -> Result<()> {
     let path = &args.file;
+    if let Some(o) = &args.overlay {
+        crate::method::png_name("--overlay", o)?;
+    }
+    if args
+        .overlay
+        .as_ref()
+        .is_some_and(|o| fluoreg_io::same_file(o, path))
+    {
+        return Err(crate::method::usage(format!(
+            "--overlay {}: expected another file than the one described (it would replace it)",
+            path.display()
+        )));
+    }
     let name = path.to_string_lossy().to_ascii_lowercase();
     if name.ends_with(".toml") {
         return case_info(path);

@@ -43,7 +43,7 @@ mod simulate;
 
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
 /// Intensity-based 2D/3D registration of CT volumes to X-ray images.
 #[derive(Parser, Debug)]
@@ -52,8 +52,9 @@ struct Cli {
     #[command(subcommand)]
     command: Command,
     /// Change a size limit for big data (repeatable): voxels (default 2^30), pixels (2^28,
-    /// per image or detector), bytes (8 GiB of stored or decompressed data) or labels (31 MRF
-    /// labels per parameter); e.g. `--limit voxels=4e9`
+    /// per image or detector), bytes (8 GiB of stored or decompressed data), labels (31 MRF
+    /// labels per parameter) or runs (10^6 registrations of one experiment); e.g. `--limit
+    /// voxels=4e9`
     #[arg(long = "limit", global = true, value_name = "NAME=VALUE")]
     limits: Vec<String>,
 }
@@ -108,8 +109,24 @@ enum Command {
     Bench(bench::BenchCommand),
 }
 
+/// `command` and every subcommand under it reading a value that starts with `-` and a digit
+/// as a number (`--kvp -80` is a value the range check then refuses, not an unknown flag
+/// `-8`).
+fn with_negative_numbers(command: clap::Command) -> clap::Command {
+    let names: Vec<String> = command
+        .get_subcommands()
+        .map(|s| s.get_name().to_string())
+        .collect();
+    names
+        .iter()
+        .fold(command.allow_negative_numbers(true), |c, name| {
+            c.mut_subcommand(name, with_negative_numbers)
+        })
+}
+
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let matches = with_negative_numbers(Cli::command()).get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     let result = limits_from(&cli.limits).and_then(|limits| {
         fluoreg::Limits::set_current(limits);
         run(cli.command)

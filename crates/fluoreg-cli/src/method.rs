@@ -19,6 +19,22 @@ impl std::fmt::Display for UsageError {
 impl std::error::Error for UsageError {}
 
 /// Refuse a bad command-line value with exit code 2.
+/// A picture flag's file name, which must end in `.png` (the only format it is written in): a
+/// usage error naming `flag` otherwise, so that no file gets bytes its name does not say.
+pub fn png_name(flag: &str, path: &std::path::Path) -> anyhow::Result<()> {
+    let png = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("png"));
+    if png {
+        Ok(())
+    } else {
+        Err(usage(format!(
+            "{flag} {}: expected a .png name (the picture is written as PNG)",
+            path.display()
+        )))
+    }
+}
+
 pub fn usage(message: impl Into<String>) -> anyhow::Error {
     UsageError(message.into()).into()
 }
@@ -89,9 +105,9 @@ pub struct MethodArgs {
     /// start, else the view costs the measure's worst value (0: no rule).
     #[arg(long, default_value_t = defaults().min_coverage)]
     pub min_coverage: f64,
-    /// The trilinear renderer's slab thickness, voxels: one sample per slab of this many
-    /// voxels along each ray (2: about 1.5 times faster DRRs, a coarser model of the line
-    /// integral); the case file's `slab_voxels`.
+    /// The trilinear renderer's slab thickness at the finest level, voxels: one sample per
+    /// slab of this many voxels along each ray (2: about 1.5 times faster DRRs, a coarser model
+    /// of the line integral); the case file's `slab_voxels`.
     #[arg(long, default_value_t = defaults().slab_voxels)]
     pub slab_voxels: f64,
     /// The slab thickness on the levels above the finest, voxels (the same as --slab-voxels:

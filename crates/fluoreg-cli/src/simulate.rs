@@ -284,6 +284,9 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     if views.is_empty() {
         return Err(usage("--views: expected at least one"));
     }
+    // The names name the files: two views of one name would write one over the other.
+    fluoreg::check_view_names(views.iter().map(|v| v.name.as_str()))
+        .map_err(|e| usage(format!("--views: {e}")))?;
     fluoreg::check_spacing("--pixel-mm", args.pixel_mm)?;
     fluoreg::Limits::current().image("--detector-px", &[args.detector_px; 2], 4)?;
     let volume = simulated_volume(args)?;

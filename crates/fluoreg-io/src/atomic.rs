@@ -80,6 +80,29 @@ pub fn atomic_write(
     result
 }
 
+/// Whether `a` and `b` name the same file: the same device and inode when both exist (a hard
+/// link, a symbolic link or `dir/../x` are the same file), else the same canonical folder and
+/// file name (an output that does not exist yet). For refusing an output that would replace
+/// one of the command's inputs, before anything is read.
+pub fn same_file(a: &Path, b: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt as _;
+        if let (Ok(ma), Ok(mb)) = (std::fs::metadata(a), std::fs::metadata(b)) {
+            return (ma.dev(), ma.ino()) == (mb.dev(), mb.ino());
+        }
+    }
+    let resolved = |p: &Path| {
+        let dir = p.parent().filter(|d| !d.as_os_str().is_empty());
+        let dir = dir.map_or_else(|| std::path::PathBuf::from("."), Path::to_path_buf);
+        (
+            dir.canonicalize().unwrap_or(dir),
+            p.file_name().map(|n| n.to_owned()),
+        )
+    };
+    resolved(a) == resolved(b)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -32,7 +32,7 @@ pub mod report;
 mod viewer;
 pub mod xray_header;
 
-pub use atomic::atomic_write;
+pub use atomic::{atomic_write, same_file};
 pub use dicom::{
     has_dicom_marker, read_dicom_image, read_dicom_series, DicomImage, DicomSeriesInfo,
 };

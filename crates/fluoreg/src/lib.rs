@@ -88,8 +88,8 @@ mod xray_mask;
 /// names and builds them.
 pub mod metrics {
     pub use crate::metric::{
-        GradientDifference, GradientNcc, LocalNcc, MultiscaleNcc, MutualInformation, Ncc,
-        PatternIntensity, Ssd,
+        bins_for_pixels, GradientDifference, GradientNcc, LocalNcc, MultiscaleNcc,
+        MutualInformation, Ncc, PatternIntensity, Ssd,
     };
 }
 

@@ -29,6 +29,9 @@ pub struct Limits {
     /// MRF labels per parameter. Default 31: the exact solver enumerates up to `labels^6`
     /// labelings (8.9e8 at 31) and an iteration renders `15 labels^2` DRRs (14,415 at 31).
     pub max_labels: u64,
+    /// Registrations of one experiment (`--runs` times the optimisers). Default 10^6: a month
+    /// of a two-core machine, and a work list that fits in memory many times over.
+    pub max_runs: u64,
 }
 
 impl Default for Limits {
@@ -43,6 +46,7 @@ pub const DEFAULT_LIMITS: Limits = Limits {
     max_pixels: 1 << 28,
     max_bytes: 8 << 30,
     max_labels: 31,
+    max_runs: 1_000_000,
 };
 
 static CURRENT: RwLock<Limits> = RwLock::new(DEFAULT_LIMITS);
@@ -57,11 +61,12 @@ pub struct Checked {
 }
 
 /// The names [`Limits::set`] accepts, with what each bounds.
-pub const LIMIT_NAMES: [(&str, &str); 4] = [
+pub const LIMIT_NAMES: [(&str, &str); 5] = [
     ("voxels", "voxels of a volume"),
     ("pixels", "pixels of an image or detector"),
     ("bytes", "bytes of stored or decompressed data"),
     ("labels", "MRF labels per parameter"),
+    ("runs", "registrations of one experiment"),
 ];
 
 impl Limits {
@@ -90,6 +95,7 @@ impl Limits {
             "pixels" => self.max_pixels = value,
             "bytes" => self.max_bytes = value,
             "labels" => self.max_labels = value,
+            "runs" => self.max_runs = value,
             _ => {
                 let names: Vec<&str> = LIMIT_NAMES.iter().map(|(n, _)| *n).collect();
                 return Err(Error::invalid(

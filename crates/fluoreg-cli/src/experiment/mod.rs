@@ -267,6 +267,12 @@ fn check_values(args: &ExperimentArgs) -> Result<()> {
         fluoreg::check_spacing(name, mm)?;
     }
     let limits = fluoreg::Limits::current();
+    if args.runs as u64 > limits.max_runs {
+        return Err(crate::method::usage(format!(
+            "--runs: expected at most {} (the `runs` limit; `--limit runs=N` raises it), got {}",
+            limits.max_runs, args.runs
+        )));
+    }
     limits.volume("--phantom-dims", &[args.phantom_dims; 3], 4)?;
     limits.image("--detector-px", &[args.detector_px; 2], 4)?;
     if args.sdd_mm <= args.sid_mm {

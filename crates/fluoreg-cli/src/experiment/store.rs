@@ -84,6 +84,18 @@ pub(super) fn config_from(protocol: Protocol, args: &ExperimentArgs) -> Config {
 
 /// `fluoreg experiment merge`: the shards' runs joined, checked to agree, summarised.
 pub(super) fn merge(args: &MergeArgs) -> Result<()> {
+    // Merging into a shard's own folder would replace that shard's runs with the merge.
+    if let Some(shard) = args
+        .shards
+        .iter()
+        .find(|s| fluoreg_io::same_file(s, &args.out))
+    {
+        return Err(crate::method::usage(format!(
+            "--out {}: expected a folder that is none of the shards (it would replace {})",
+            args.out.display(),
+            shard.display()
+        )));
+    }
     let mut config: Option<Config> = None;
     let mut records: BTreeMap<(usize, Method), RunRecord> = BTreeMap::new();
     for dir in &args.shards {

@@ -455,3 +455,117 @@ fn a_case_without_a_start_pose_is_shown_by_info_registered_and_refused_with_a_po
     assert_eq!(code, Some(1), "{e}");
     assert!(e.contains("[start]") && e.contains("takes no pose"), "{e}");
 }
+
+#[test]
+fn an_output_onto_an_input_is_refused_and_the_input_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let vol = volume(d);
+    let before = std::fs::read(&vol).unwrap();
+    std::fs::create_dir(d.join("sub")).unwrap();
+    std::fs::hard_link(&vol, d.join("link.mha")).unwrap();
+    let around = d.join("sub").join("..").join("v.mha");
+    for (flag, onto) in [
+        ("--out", vol.clone()),
+        ("--out", around),
+        ("--out", d.join("link.mha")),
+        ("--preview", vol.clone()),
+    ] {
+        let other = d.join("drr.tif");
+        let mut args = vec!["drr", "--volume", s(&vol), "--values", "mu"];
+        if flag == "--out" {
+            args.extend(["--out", s(&onto)]);
+        } else {
+            args.extend(["--out", s(&other), "--preview", s(&onto)]);
+        }
+        let (code, e) = run(&args);
+        assert_eq!(code, Some(2), "{flag} {}: {e}", onto.display());
+        assert!(e.contains(flag) && e.contains("--volume"), "{e}");
+        assert_eq!(std::fs::read(&vol).unwrap(), before, "the CT is kept");
+        assert!(!other.exists());
+    }
+    // info's overlay onto the X-ray it describes.
+    let xray = d.join("x.dcm");
+    let (code, e) = run(&[
+        "drr",
+        "--volume",
+        s(&vol),
+        "--values",
+        "mu",
+        "--detector-px",
+        "32",
+        "--pixel-mm",
+        "4",
+        "--out",
+        s(&xray),
+    ]);
+    assert_eq!(code, Some(0), "{e}");
+    let written = std::fs::read(&xray).unwrap();
+    let (code, e) = run(&["info", s(&xray), "--overlay", s(&xray)]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(e.contains("--overlay"), "{e}");
+    assert_eq!(std::fs::read(&xray).unwrap(), written);
+    // A picture name whose extension says another format than the PNG it would get.
+    let (code, e) = run(&["info", s(&xray), "--overlay", s(&d.join("o.jpg"))]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(e.contains(".png") && !d.join("o.jpg").exists(), "{e}");
+    let (code, e) = run(&[
+        "drr",
+        "--volume",
+        s(&vol),
+        "--values",
+        "mu",
+        "--out",
+        s(&d.join("p.tif")),
+        "--preview",
+        s(&d.join("p.jpg")),
+    ]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(e.contains("--preview") && !d.join("p.tif").exists(), "{e}");
+    // A merge into one of its shards.
+    let (sh1, sh2) = (d.join("sh1"), d.join("sh2"));
+    std::fs::create_dir(&sh1).unwrap();
+    std::fs::create_dir(&sh2).unwrap();
+    std::fs::write(sh1.join("runs.jsonl"), "kept\n").unwrap();
+    let (code, e) = run(&["experiment", "merge", s(&sh1), s(&sh2), "--out", s(&sh1)]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(e.contains("none of the shards"), "{e}");
+    assert_eq!(
+        std::fs::read_to_string(sh1.join("runs.jsonl")).unwrap(),
+        "kept\n"
+    );
+}
+
+#[test]
+fn an_experiment_of_more_runs_than_the_limit_is_refused_before_it_writes() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exp");
+    let (code, e) = run(&[
+        "experiment",
+        "two-view",
+        "--runs",
+        "99999999999999",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(e.contains("--runs") && e.contains("--limit runs="), "{e}");
+    assert!(!out.exists(), "nothing written");
+    // The limit is a named one: raised, the same count passes this check (and is refused by
+    // the next, --phantom-dims 4, so that nothing runs).
+    let (code, e) = run(&[
+        "--limit",
+        "runs=1e15",
+        "experiment",
+        "two-view",
+        "--runs",
+        "99999999999999",
+        "--phantom-dims",
+        "4",
+        "--out",
+        s(&out),
+    ]);
+    assert_ne!(code, Some(0), "{e}");
+    assert!(!e.contains("--runs"), "{e}");
+    assert!(!out.exists(), "nothing written");
+}

@@ -86,8 +86,12 @@ fn bad_simulator_settings_are_usage_errors_and_write_nothing() {
     let out = dir.path().join("sim");
     for (flag, value, field) in [
         ("--kvp", "300", "kvp"),
+        // A negative number is a value (refused by its range), not an unknown flag `-8`.
+        ("--kvp", "-80", "kvp"),
         ("--scatter-to-primary", "11", "scatter_to_primary"),
         ("--display-lut", "rainbow", "display-lut"),
+        // Two views of one name would write one over the other.
+        ("--views", "ap:0:0,ap:90:0", "a name no other view has"),
     ] {
         let o = fluoreg(&["simulate", "--out", out.to_str().unwrap(), flag, value]);
         assert_eq!(o.status.code(), Some(2), "{flag}: {}", stderr(&o));

@@ -128,6 +128,17 @@ impl Camera {
                 rows(p),
             ));
         }
+        // A projection matrix is homogeneous (any non-zero multiple is the same camera):
+        // divided first by the largest entry of its third row's direction part (a norm that
+        // cannot overflow), so that a matrix written as 1e200 times another is judged as that
+        // one, not overflowed into "singular".
+        let row3 = p.fixed_view::<1, 3>(2, 0).amax();
+        let given = p;
+        let p = &if row3 > 0.0 && row3.is_finite() {
+            p / row3
+        } else {
+            *p
+        };
         let mut m: Matrix3<f64> = p.fixed_view::<3, 3>(0, 0).into_owned();
         let mut p4: Vector3<f64> = p.column(3).into_owned();
         let det = m.determinant();
@@ -135,7 +146,7 @@ impl Camera {
             return Err(Error::invalid(
                 "projection matrix",
                 "a non-singular left 3x3 block (a finite pinhole camera)",
-                rows(p),
+                rows(given),
             ));
         }
         // The origin's depth has the sign of P[2][3] (row 3 of P is K22 (r3, t_z), K22 > 0).
@@ -649,6 +660,24 @@ mod tests {
         assert!(e.to_string().contains("non-singular"), "{e}");
         let e = CArm::new(900.0, 800.0, 10, 10, 1.0).camera().unwrap_err();
         assert!(e.to_string().contains("sdd_mm"), "{e}");
+    }
+
+    #[test]
+    fn a_projection_matrix_is_the_same_camera_at_any_scale() {
+        let cam = reference_ap();
+        let p = cam.projection_matrix();
+        let x = Point3::new(23.0, 11.0, -40.0);
+        let want = cam.project(&x).unwrap();
+        // 1e200 times P overflowed the singularity test's cube of its norm; -1e-200 times
+        // underflowed it.
+        for scale in [1e200, -1e-200, 3.0] {
+            let back = Camera::from_projection_matrix(&(p * scale), 256, 256, [1.0, 1.0]).unwrap();
+            assert!(
+                (back.project(&x).unwrap() - want).norm() < 1e-6,
+                "scale {scale}"
+            );
+            assert!((back.source_in_world() - cam.source_in_world()).norm() < 1e-6);
+        }
     }
 
     #[test]

@@ -111,7 +111,17 @@ impl PatientOrientation {
             }
             Ok(v.normalize())
         };
-        Ok((parse("row", &self.row)?, parse("column", &self.column)?))
+        let (row, column) = (parse("row", &self.row)?, parse("column", &self.column)?);
+        // Rows and columns of an image run across each other: letters naming (nearly) one
+        // axis for both, as `L\L` or `L\R`, name no image plane.
+        if row.dot(&column).abs() > std::f64::consts::FRAC_1_SQRT_2 + 1e-9 {
+            return Err(Error::invalid(
+                "PatientOrientation",
+                "row and column letters naming directions at least 45 degrees apart",
+                format!("{}\\{}", self.row, self.column),
+            ));
+        }
+        Ok((row, column))
     }
 
     /// The letters of two exact directions (the dominant components, largest first).
@@ -411,14 +421,26 @@ mod tests {
         let (u, v) = p.axes().unwrap();
         let (a, b) = p.default_axes();
         assert!((u - b).norm() < 1e-12 && (v + a).norm() < 1e-12);
-        // Letters along the beam name no image direction.
+        // Letters along the beam name no image direction (both along it: one axis for rows
+        // and columns, refused as the letters are read, and by the camera too).
+        assert!(PatientOrientation::new("A", "P").is_err());
         let along = Positioner {
-            orientation: Some(PatientOrientation::new("A", "P").unwrap()),
+            orientation: Some(PatientOrientation {
+                row: "A".into(),
+                column: "P".into(),
+            }),
             ..positioner(0.0, 0.0)
         };
         assert!(along.camera().is_err());
         assert!(PatientOrientation::new("LX", "F").is_err());
         assert!(PatientOrientation::new("LR", "F").is_err());
+        // Rows and columns along one axis name no image plane; 45 degrees apart still do.
+        for (r, c) in [("L", "L"), ("L", "R"), ("FFL", "F")] {
+            let e = PatientOrientation::new(r, c).unwrap_err().to_string();
+            assert!(e.contains("45 degrees"), "{r}\\{c}: {e}");
+        }
+        assert!(PatientOrientation::new("LA", "L").is_ok());
+        assert!(PatientOrientation::new("FL", "F").is_ok());
     }
 
     #[test]

@@ -28,6 +28,12 @@ pub enum Binning {
 ///
 /// Degenerate cases: a constant image or an empty mask carries no information: `-MI = 0` and
 /// `2 - NMI = 1`.
+///
+/// The bins are capped by the pixels: an image of `n` used pixels gets at most
+/// `max(4, floor(4 sqrt(n)))` bins per axis ([`bins_for_pixels`]), so that the joint histogram
+/// has at most 16 cells per pixel (`mi:4096` on a 24 x 24 pyramid level would fill and scan
+/// 16.8 M cells per evaluation for 576 pixels). The default 64 bins are not capped down to
+/// 16 x 16 pixels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct MutualInformation {
     /// Bins per image axis (>= 4).
@@ -47,6 +53,13 @@ impl Default for MutualInformation {
             normalized: false,
         }
     }
+}
+
+/// The bins per axis an image of `pixels` used pixels gets when `bins` are asked for: at most
+/// `max(4, floor(4 sqrt(pixels)))` (see [`MutualInformation`]).
+pub fn bins_for_pixels(bins: usize, pixels: usize) -> usize {
+    let cap = ((4.0 * (pixels as f64).sqrt()).floor() as usize).max(4);
+    bins.min(cap)
 }
 
 /// Bins a histogram is padded with on each side, so that a Parzen window never falls off.
@@ -125,9 +138,14 @@ impl Metric for MutualInformation {
             return Err(Error::invalid("bins", "a bin count in 4..=4096", self.bins));
         }
         let valid = validity(fixed, mask)?;
-        let fixed_bins = bin_all(&fixed.data, &valid, self.bins, self.binning);
+        let used = valid.iter().filter(|&&v| v).count();
+        let options = MutualInformation {
+            bins: bins_for_pixels(self.bins, used),
+            ..*self
+        };
+        let fixed_bins = bin_all(&fixed.data, &valid, options.bins, options.binning);
         Ok(Box::new(PreparedMi {
-            options: *self,
+            options,
             valid,
             fixed_bins,
         }))
@@ -315,5 +333,25 @@ mod tests {
                 prop_assert!((a - b).abs() < 1e-9, "{:?}: {} vs {}", binning, a, b);
             }
         }
+    }
+
+    #[test]
+    fn bins_are_capped_by_the_pixels_and_left_alone_where_the_cap_does_not_bind() {
+        assert_eq!(bins_for_pixels(4096, 24 * 24), 96);
+        assert_eq!(bins_for_pixels(64, 16 * 16), 64);
+        assert_eq!(bins_for_pixels(64, 15 * 15), 60);
+        assert_eq!(bins_for_pixels(8, 0), 4);
+        // On a 24 x 24 image, 4096 bins score exactly as the 96 they are capped to.
+        let f = Image2::new(24, 24, (0..576).map(|i| ((i * 37) % 101) as f32).collect()).unwrap();
+        let m: Vec<f32> = f.data.iter().map(|v| (v * 0.5 + 3.0).sqrt()).collect();
+        let asked = MutualInformation {
+            bins: 4096,
+            ..MutualInformation::default()
+        };
+        let capped = MutualInformation { bins: 96, ..asked };
+        let a = asked.prepare(&f, None).unwrap().cost(&m);
+        let b = capped.prepare(&f, None).unwrap().cost(&m);
+        assert_eq!(a.to_bits(), b.to_bits(), "{a} vs {b}");
+        assert!(a < -1.0, "a monotone remap shares much information: {a}");
     }
 }

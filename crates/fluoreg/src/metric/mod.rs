@@ -39,7 +39,7 @@ pub use choice::MetricChoice;
 pub use grad_diff::GradientDifference;
 pub use grad_ncc::GradientNcc;
 pub use local_ncc::LocalNcc;
-pub use mi::{Binning, MutualInformation};
+pub use mi::{bins_for_pixels, Binning, MutualInformation};
 pub use multiscale_ncc::MultiscaleNcc;
 pub use ncc::Ncc;
 pub use pattern_intensity::PatternIntensity;

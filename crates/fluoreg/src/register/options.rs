@@ -298,6 +298,15 @@ impl RegistrationOptions {
                     b,
                 ));
             }
+            // A bound within the stop tolerance leaves the search no room to move: every
+            // step would be charged the worst cost and the run would stop where it began.
+            if b < self.tolerance[i] {
+                return Err(Error::invalid(
+                    format!("search_bound[{i}]"),
+                    format!("at least the stop tolerance, {} {unit}", self.tolerance[i]),
+                    b,
+                ));
+            }
         }
         Ok(())
     }
@@ -582,6 +591,13 @@ mod tests {
                     ..d()
                 },
                 "coarse_slab_voxels",
+            ),
+            (
+                RegistrationOptions {
+                    search_bound: [100.0, 100.0, 1e-9, 60.0, 60.0, 60.0],
+                    ..d()
+                },
+                "search_bound[2]",
             ),
             (
                 RegistrationOptions {
