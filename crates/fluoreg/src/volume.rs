@@ -62,6 +62,19 @@ impl Volume<f32> {
             }
         }
     }
+
+    /// Whether some voxel attenuates (`mu > 0`): a volume of air alone (as HU all at or below
+    /// the conversion's `min_hu`) projects to blank DRRs that nothing can be registered to.
+    pub fn check_attenuates(&self) -> Result<()> {
+        if self.data.iter().any(|&v| v > 0.0) {
+            return Ok(());
+        }
+        Err(Error::invalid(
+            "volume",
+            "some voxel that attenuates (mu > 0; for HU, some voxel above min_hu)",
+            "no voxel above 0",
+        ))
+    }
 }
 
 /// A 2D image, row-major: pixel `(u, v)` = column `u`, row `v` at `data[v * width + u]`.

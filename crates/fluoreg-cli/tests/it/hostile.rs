@@ -569,3 +569,24 @@ fn an_experiment_of_more_runs_than_the_limit_is_refused_before_it_writes() {
     assert!(!e.contains("--runs"), "{e}");
     assert!(!out.exists(), "nothing written");
 }
+
+#[test]
+fn a_ct_that_is_all_air_after_min_hu_is_refused_by_info_and_register() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // The volume read as HU with every voxel below min_hu: nothing attenuates.
+    let c = case(d, |t| {
+        t.replace("values = \"mu\"\n", "values = \"hu\"\nmin_hu = 1e9\n")
+    });
+    for command in ["info", "register"] {
+        let out = d.join(format!("out-{command}"));
+        let (code, e) =
+            run(&[command, s(&c), "--out", s(&out)][..if command == "info" { 2 } else { 4 }]);
+        assert_eq!(code, Some(1), "{command}: {e}");
+        assert!(
+            e.contains("min_hu") && e.contains("attenuates"),
+            "{command}: {e}"
+        );
+        assert!(!out.join("result.json").exists(), "{command}: no result");
+    }
+}

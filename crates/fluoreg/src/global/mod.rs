@@ -211,7 +211,8 @@ pub fn check_global_inputs(
     options.validate()?;
     region.validate()?;
     check_views(views, options.levels)?;
-    volume.check_finite()
+    volume.check_finite()?;
+    volume.check_attenuates()
 }
 
 /// Register without a start pose: the three stages of the module documentation over

@@ -312,6 +312,7 @@ pub fn check_inputs(
     options.validate()?;
     check_views(views, options.levels)?;
     volume.check_finite()?;
+    volume.check_attenuates()?;
     if let Some(i) = initial.params.iter().position(|v| !v.is_finite()) {
         return Err(Error::invalid(
             format!("initial pose parameter {i}"),
