@@ -36,38 +36,65 @@ fn uniform_box(dims: [usize; 3], direction: Matrix3<f64>) -> Volume<f32> {
     Volume::new(g.clone(), vec![MU; g.len()]).unwrap()
 }
 
+/// A ball chord of a test: the view, the pixel, the marcher's line integral, the exact one and
+/// the ray's direction cosine on its main axis.
+struct Chord {
+    view: (f64, f64),
+    pixel: (usize, usize),
+    got: f64,
+    expected: f64,
+    cosine: f64,
+}
+
+/// The chords of a 25 mm ball (1 mm voxels) through six pixels of a straight (AP) and two
+/// tilted views, the tilted ones crossing the voxel grid diagonally, traced by `marcher`.
+/// Magnification 1020 / 850 = 1.2: pixel offset k (1 mm pixels) is k / 1.2 mm at the
+/// isocentre; the ray passes the ball's centre at about that distance. Rays stay within 0.8 r
+/// of the centre: grazing rays within a voxel or two of the surface see the voxelised surface
+/// itself and differ by a few percent.
+fn ball_chords(marcher: &RayMarcher, r: f64) -> Vec<Chord> {
+    let mut chords = Vec::new();
+    for view in [(0.0, 0.0), (35.0, 20.0), (-60.0, -45.0)] {
+        let cam = CArm::reference(81, 81, 1.0)
+            .with_angles(view.0, view.1)
+            .camera()
+            .unwrap();
+        let drr = render(
+            marcher,
+            &cam,
+            &Isometry3::identity(),
+            DrrValue::LineIntegral,
+        );
+        for pixel in [(40, 40), (55, 40), (40, 62), (52, 52), (25, 30), (60, 47)] {
+            let (o, d) = cam.ray_through_pixel(pixel.0 as f64, pixel.1 as f64);
+            let dist = (Point3::origin() - o).cross(&d).norm() / d.norm();
+            assert!(dist < 0.8 * r, "test ray too close to the surface");
+            chords.push(Chord {
+                view,
+                pixel,
+                got: drr.get(pixel.0, pixel.1) as f64,
+                expected: MU as f64 * 2.0 * (r * r - dist * dist).sqrt(),
+                cosine: d.normalize().abs().max(),
+            });
+        }
+    }
+    chords
+}
+
 #[test]
 fn ball_chords_central_and_oblique_within_one_percent() {
     let r = 25.0;
     let vol = ball(64, r);
     let marcher = RayMarcher::new(&vol, None).unwrap();
-    // Magnification 1020 / 850 = 1.2: pixel offset k (1 mm pixels) is k / 1.2 mm at the
-    // isocentre; the ray passes the ball's centre at about that distance.
-    // Straight (AP) and tilted views: the tilted one crosses the voxel grid diagonally.
-    // Rays stay within 0.8 r of the centre: grazing rays within a voxel or two of the
-    // surface see the voxelised surface itself and differ by a few percent.
-    for (primary, secondary) in [(0.0, 0.0), (35.0, 20.0), (-60.0, -45.0)] {
-        let cam = CArm::reference(81, 81, 1.0)
-            .with_angles(primary, secondary)
-            .camera()
-            .unwrap();
-        let drr = render(
-            &marcher,
-            &cam,
-            &Isometry3::identity(),
-            DrrValue::LineIntegral,
+    for c in ball_chords(&marcher, r) {
+        assert!(
+            (c.got - c.expected).abs() <= 0.01 * c.expected,
+            "view {:?} pixel {:?}: {} vs {}",
+            c.view,
+            c.pixel,
+            c.got,
+            c.expected
         );
-        for (u, v) in [(40, 40), (55, 40), (40, 62), (52, 52), (25, 30), (60, 47)] {
-            let (o, d) = cam.ray_through_pixel(u as f64, v as f64);
-            let dist = (Point3::origin() - o).cross(&d).norm() / d.norm();
-            assert!(dist < 0.8 * r, "test ray too close to the surface");
-            let expected = MU as f64 * 2.0 * (r * r - dist * dist).sqrt();
-            let got = drr.get(u, v) as f64;
-            assert!(
-                (got - expected).abs() <= 0.01 * expected,
-                "view ({primary}, {secondary}) pixel ({u}, {v}): {got} vs {expected}"
-            );
-        }
     }
     let cam = CArm::reference(81, 81, 1.0).camera().unwrap();
     let drr = render(
@@ -101,31 +128,16 @@ fn two_voxel_slab_chords_err_by_at_most_one_slab_length_of_mu() {
     let vol = ball(64, r);
     let marcher = RayMarcher::new(&vol, Some(2.0)).unwrap();
     let mut worst_share = 0.0f64;
-    for (primary, secondary) in [(0.0, 0.0), (35.0, 20.0), (-60.0, -45.0)] {
-        let cam = CArm::reference(81, 81, 1.0)
-            .with_angles(primary, secondary)
-            .camera()
-            .unwrap();
-        let drr = render(
-            &marcher,
-            &cam,
-            &Isometry3::identity(),
-            DrrValue::LineIntegral,
+    for c in ball_chords(&marcher, r) {
+        let bound = MU as f64 * 2.0 / c.cosine;
+        let error = (c.got - c.expected).abs();
+        assert!(
+            error <= bound,
+            "view {:?} pixel {:?}: error {error} over {bound}",
+            c.view,
+            c.pixel
         );
-        for (u, v) in [(40, 40), (55, 40), (40, 62), (52, 52), (25, 30), (60, 47)] {
-            let (o, d) = cam.ray_through_pixel(u as f64, v as f64);
-            let dist = (Point3::origin() - o).cross(&d).norm() / d.norm();
-            assert!(dist < 0.8 * r, "test ray too close to the surface");
-            let expected = MU as f64 * 2.0 * (r * r - dist * dist).sqrt();
-            let cosine = d.normalize().abs().max();
-            let bound = MU as f64 * 2.0 / cosine;
-            let error = (drr.get(u, v) as f64 - expected).abs();
-            assert!(
-                error <= bound,
-                "view ({primary}, {secondary}) pixel ({u}, {v}): error {error} over {bound}"
-            );
-            worst_share = worst_share.max(error / bound);
-        }
+        worst_share = worst_share.max(error / bound);
     }
     // The bound is the model's, not a loose catch-all: some chord uses a good part of it.
     assert!(worst_share > 0.1, "{worst_share}");
