@@ -80,6 +80,7 @@ mod register;
 mod render;
 mod roi;
 mod simulate;
+mod track;
 mod viz;
 mod volume;
 mod xray_mask;
@@ -139,6 +140,9 @@ pub use render::{
 };
 pub use roi::RegionOfInterest;
 pub use simulate::{DisplayLut, SimulatedXray, XraySettings, XraySimulator};
+pub use track::{
+    BreathingMotion, FrameStatus, Prediction, SequenceMotion, TrackOptions, TrackedFrame, Tracker,
+};
 pub use viz::{edge_overlay, quantile_window, window_to_u8};
 pub use volume::{hu_to_mu, HuToMu, Image2, Volume, VolumeValues};
 pub use xray_mask::{find_exclusions, shutter_mask, Exclusions, Shutter};

@@ -100,6 +100,16 @@ fn matched_to_detector<'a>(
     }
 }
 
+/// The volume a registration's finest level traces for `views`: `volume` matched to their
+/// detector ([`matched_to_detector`]) at `centre_in_world`.
+pub(crate) fn matched_volume<'a>(
+    volume: &'a Volume<f32>,
+    views: &[View],
+    centre_in_world: &Point3<f64>,
+) -> Result<Cow<'a, Volume<f32>>> {
+    matched_to_detector(Cow::Borrowed(volume), views, centre_in_world)
+}
+
 /// Every level of a registration, in run order (coarsest first, level 0 last).
 pub fn build_levels<'a>(
     volume: &'a Volume<f32>,

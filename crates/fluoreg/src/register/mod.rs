@@ -14,8 +14,8 @@ mod options;
 mod sample;
 
 pub use intensity::IntensityModel;
-pub(crate) use levels::downsampled_view;
 pub use levels::{build_levels, Level};
+pub(crate) use levels::{downsampled_view, matched_volume};
 pub use objective::{GuardCounts, RegistrationObjective, SearchGuard};
 pub use options::{
     deprecated_method_keys, OptimizerChoice, RegistrationOptions, DEFAULT_COARSE_SLAB_VOXELS,
