@@ -40,6 +40,8 @@ mod register_cmd;
 mod report;
 mod reporter;
 mod simulate;
+mod simulate_sequence;
+mod track;
 
 use std::process::ExitCode;
 
@@ -94,6 +96,9 @@ enum Command {
     /// Simulate realistic radiographs of a CT (polychromatic beam, scatter, quantum noise,
     /// blur, the vendor's processing, collimation, a marker) and a case file with the truth.
     Simulate(Box<simulate::SimulateArgs>),
+    /// Follow a fluoroscopy sequence: the first frame registered, every later one tracked
+    /// from the one before (a line per frame in track.jsonl, with its verdict and latency).
+    Track(track::TrackArgs),
     /// Show what a volume, image, DICOM folder or case file holds (a case file: check it all;
     /// a DICOM X-ray: its geometry tags, found and missing, and its mask).
     Info(info::InfoArgs),
@@ -150,6 +155,7 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Register(args) => register_cmd::run(&args),
         Command::Drr(args) => drr::run(&args),
         Command::Simulate(args) => simulate::run(&args),
+        Command::Track(args) => track::run(&args),
         Command::Info(args) => info::run(&args),
         Command::Case(command) => case_cmd::run(&command),
         Command::Experiment(command) => experiment::run(&command),

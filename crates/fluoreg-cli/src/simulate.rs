@@ -141,23 +141,87 @@ pub struct SimulateArgs {
     /// model (PixelIntensityRelationship) and its collimation as a shutter.
     #[arg(long)]
     pub dicom: bool,
+    /// A known motion: writes a sequence per view (OUT/VIEW/frame_NNNN.png, a float .tif
+    /// for line integrals) with each frame's true pose in OUT/truth.jsonl, instead of single
+    /// images. Parts, comma-separated, each added to `--pose` (world mm):
+    /// `breathing:PP_MM:PERIOD_S[:IRREGULARITY]` (along the world's z, the CT's superior axis
+    /// at rotation 0; cycle lengths and depths vary by up to IRREGULARITY, a fraction, seeded
+    /// by --seed), `drift:VX:VY:VZ` (mm/s), `jump:T_S:DX:DY:DZ` (a sudden shift at T_S
+    /// seconds). E.g. `breathing:15:4:0.25,drift:1.5:0:0`.
+    #[arg(long, allow_hyphen_values = true)]
+    pub motion: Option<String>,
+    /// Frames of a `--motion` sequence.
+    #[arg(long, default_value_t = 45)]
+    pub frames: usize,
+    /// Frame rate of a `--motion` sequence, frames per second.
+    #[arg(long, default_value_t = 15.0)]
+    pub fps: f64,
+    /// Write DRRs (line integrals, trilinear) with uniform noise of this fraction of each
+    /// DRR's range instead of simulated radiographs (the simulator's flags then do nothing).
+    #[arg(long)]
+    pub drr_noise: Option<f64>,
     /// The simulator.
     #[command(flatten)]
     pub xray: XrayArgs,
 }
 
+/// `--motion`'s text as the library's motion (seeded by `seed`).
+pub fn parse_motion(text: &str, seed: u64) -> Result<fluoreg::SequenceMotion> {
+    let mut motion = fluoreg::SequenceMotion {
+        seed,
+        ..fluoreg::SequenceMotion::default()
+    };
+    for part in text.split(',').filter(|p| !p.trim().is_empty()) {
+        let fields: Vec<&str> = part.trim().split(':').collect();
+        let numbers: Vec<f64> = fields[1..]
+            .iter()
+            .map(|f| f.trim().parse::<f64>())
+            .collect::<std::result::Result<_, _>>()
+            .map_err(|_| {
+                usage(format!(
+                    "--motion {part:?}: expected numbers after the kind"
+                ))
+            })?;
+        match (fields[0], numbers.as_slice()) {
+            ("breathing", &[pp, period]) | ("breathing", &[pp, period, _]) => {
+                motion.breathing = Some(fluoreg::BreathingMotion {
+                    peak_to_peak_mm: pp,
+                    period_s: period,
+                    irregularity: numbers.get(2).copied().unwrap_or(0.0),
+                    direction: [0.0, 0.0, 1.0],
+                });
+            }
+            ("drift", &[x, y, z]) => motion.drift_mm_per_s = [x, y, z],
+            ("jump", &[t, x, y, z]) => motion.jumps.push((t, [x, y, z])),
+            _ => {
+                return Err(usage(format!(
+                    "--motion {part:?}: expected breathing:PP_MM:PERIOD_S[:IRREGULARITY], \
+                     drift:VX:VY:VZ or jump:T_S:DX:DY:DZ"
+                )))
+            }
+        }
+    }
+    motion
+        .validate()
+        .map_err(|e| usage(format!("--motion: {e}")))?;
+    Ok(motion)
+}
+
 /// One view of `--views`: its name and the C-arm's angles, degrees.
-struct ViewAngles {
-    name: String,
-    primary_deg: f64,
-    secondary_deg: f64,
+pub struct ViewAngles {
+    pub name: String,
+    pub primary_deg: f64,
+    pub secondary_deg: f64,
 }
 
 /// A view written: its angles and the files of its image and mask.
-struct WrittenView {
-    angles: ViewAngles,
-    image: PathBuf,
-    mask: PathBuf,
+pub struct WrittenView {
+    /// The view's name and angles.
+    pub angles: ViewAngles,
+    /// Its image, or its sequence's folder.
+    pub image: PathBuf,
+    /// The mask of what its pixels show to exclude (a sequence's: its first frame's).
+    pub mask: Option<PathBuf>,
 }
 
 /// One `NAME:PRIMARY:SECONDARY`.
@@ -184,7 +248,7 @@ fn parse_view(text: &str) -> Result<ViewAngles> {
 
 /// The CT to simulate: `--volume` (HU, converted with `--mu-water`), else the built-in
 /// phantom, which is also written into the output folder for the case file to name.
-fn simulated_volume(args: &SimulateArgs) -> Result<fluoreg::Volume<f32>> {
+pub fn simulated_volume(args: &SimulateArgs) -> Result<fluoreg::Volume<f32>> {
     let volume = match &args.volume {
         None => fluoreg::head_phantom(&fluoreg::PhantomOptions {
             seed: 0,
@@ -267,7 +331,7 @@ fn simulate_view(
     Ok(WrittenView {
         angles,
         image,
-        mask,
+        mask: Some(mask),
     })
 }
 
@@ -289,6 +353,32 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         .map_err(|e| usage(format!("--views: {e}")))?;
     fluoreg::check_spacing("--pixel-mm", args.pixel_mm)?;
     fluoreg::Limits::current().image("--detector-px", &[args.detector_px; 2], 4)?;
+    if let Some(noise) = args.drr_noise {
+        if !(noise.is_finite() && (0.0..=1.0).contains(&noise)) {
+            return Err(usage(format!(
+                "--drr-noise: expected a fraction in [0, 1], got {noise}"
+            )));
+        }
+    }
+    if let Some(text) = &args.motion {
+        let motion = parse_motion(text, args.seed)?;
+        if args.frames == 0 || args.frames > 100_000 {
+            return Err(usage(format!(
+                "--frames: expected 1 to 100000, got {}",
+                args.frames
+            )));
+        }
+        if !(args.fps.is_finite() && args.fps > 0.0 && args.fps <= 1000.0) {
+            return Err(usage(format!(
+                "--fps: expected (0, 1000] frames per second, got {}",
+                args.fps
+            )));
+        }
+        let volume = simulated_volume(args)?;
+        return crate::simulate_sequence::run(
+            args, &settings, &volume, &views, &motion, truth, start,
+        );
+    }
     let volume = simulated_volume(args)?;
     let simulator = XraySimulator::new(&volume, args.mu_water, &settings)?;
     let pose = Placement::new(&volume.grid, true).pose(truth);
@@ -308,7 +398,15 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         })
         .collect::<Result<Vec<_>>>()?;
     let case = args.out.join("case.toml");
-    let text = case_text(args, &settings, &written, truth, start);
+    let text = case_text(
+        args,
+        &settings,
+        &written,
+        truth,
+        start,
+        settings.output,
+        None,
+    );
     fluoreg_io::atomic_write(&case, |w| std::io::Write::write_all(w, text.as_bytes()))?;
     say!(
         "wrote {}; register it with `fluoreg register {}`",
@@ -344,7 +442,7 @@ fn collimation_shutter(field: &Image2<bool>) -> Option<fluoreg::Shutter> {
 
 /// Write one image: 16-bit PNG of the values themselves (processed: 0..65535; raw: counts,
 /// refused above 65535), a float TIFF for line integrals.
-fn write_image(
+pub fn write_image(
     dir: &Path,
     name: &str,
     image: &Image2<f32>,
@@ -367,14 +465,17 @@ fn write_image(
     Ok(path)
 }
 
-/// The case file: the views (C-arm geometry, image, mask, intensity model), the truth, the
-/// start and the simulator's settings as a comment.
-fn case_text(
+/// The case file: the views (C-arm geometry, image or sequence, mask, intensity model), the
+/// truth, the start and the simulator's settings as a comment; with `sequence` (the frame
+/// rate) the views are sequences, timed and with their truth in `[sequence]`.
+pub fn case_text(
     args: &SimulateArgs,
     settings: &XraySettings,
     views: &[WrittenView],
     truth: [f64; 6],
     start: [f64; 6],
+    intensity: IntensityModel,
+    sequence: Option<f64>,
 ) -> String {
     let file = |p: &Path| {
         serde_json::to_string(
@@ -386,10 +487,18 @@ fn case_text(
     let mut t = String::from(
         "# Written by `fluoreg simulate`: realistic radiographs of the CT at [truth].\n",
     );
-    t.push_str(&format!(
-        "# simulator: {}\n\n[volume]\n",
-        serde_json::to_string(settings).unwrap_or_default()
-    ));
+    if args.drr_noise.is_none() {
+        t.push_str(&format!(
+            "# simulator: {}\n",
+            serde_json::to_string(settings).unwrap_or_default()
+        ));
+    } else {
+        t.push_str(&format!(
+            "# DRRs (trilinear line integrals) with uniform noise of {} of their range\n",
+            args.drr_noise.unwrap_or_default()
+        ));
+    }
+    t.push_str("\n[volume]\n");
     match &args.volume {
         Some(p) => {
             let abs = std::fs::canonicalize(p).unwrap_or_else(|_| p.clone());
@@ -403,16 +512,24 @@ fn case_text(
             "path = \"phantom.nii\"          # the built-in phantom, mu in 1/mm\nvalues = \"mu\"\n",
         ),
     }
+    let key = if sequence.is_some() {
+        "sequence"
+    } else {
+        "image"
+    };
     for view in views {
-        let (name, image, mask) = (&view.angles.name, &view.image, &view.mask);
+        let (name, image) = (&view.angles.name, &view.image);
         let (primary, secondary) = (view.angles.primary_deg, view.angles.secondary_deg);
+        let mask = view
+            .mask
+            .as_ref()
+            .map_or_else(String::new, |m| format!("mask = {}\n", file(m)));
         t.push_str(&format!(
-            "\n[[view]]\nname = {}\nimage = {}\nmask = {}\nintensity = \"{}\"\npixel_spacing_mm = [{:?}, {:?}]\n\
+            "\n[[view]]\nname = {}\n{key} = {}\n{mask}intensity = \"{}\"\npixel_spacing_mm = [{:?}, {:?}]\n\
              carm = {{ sid_mm = {:?}, sdd_mm = {:?}, primary_deg = {:?}, secondary_deg = {:?} }}\n",
             serde_json::to_string(name).expect("a string serialises"),
             file(image),
-            file(mask),
-            settings.output,
+            intensity,
             args.pixel_mm,
             args.pixel_mm,
             args.sid_mm,
@@ -425,6 +542,12 @@ fn case_text(
         t.push_str(&format!(
             "\n[{section}]\ntranslation_mm = [{:?}, {:?}, {:?}]\nrotation_deg = [{:?}, {:?}, {:?}]\n",
             p[0], p[1], p[2], p[3], p[4], p[5]
+        ));
+    }
+    if let Some(fps) = sequence {
+        t.push_str(&format!(
+            "\n# Frame k of every view is taken at k / fps s; truth.jsonl holds each frame's pose.\n\
+             [sequence]\nfps = {fps:?}\ntruth = \"truth.jsonl\"\n"
         ));
     }
     t

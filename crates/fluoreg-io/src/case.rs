@@ -17,6 +17,7 @@ use fluoreg::{
 use nalgebra::Matrix3x4;
 use serde::Deserialize;
 
+use crate::sequence::ImageSequence;
 use crate::IoError;
 
 /// Where a loaded case starts: the library's type, a pose or a search over a region.
@@ -39,6 +40,20 @@ pub struct CaseFile {
     /// The method and its settings: the library's settings, every field optional.
     #[serde(default)]
     pub method: RegistrationOptions,
+    /// The sequences' timing and truth (views given as `sequence`).
+    pub sequence: Option<SequenceSpec>,
+}
+
+/// `[sequence]`: how the views' sequences are timed and, when known, their true poses.
+#[derive(Debug, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct SequenceSpec {
+    /// Frames per second (frame `k` taken at `k / fps` seconds).
+    pub fps: Option<f64>,
+    /// The true pose of every frame: JSON lines `{"frame": k, "time_s": t, "translation_mm":
+    /// [...], "rotation_deg": [...]}` (the user's parameters, as `[truth]`), one per frame in
+    /// order.
+    pub truth: Option<PathBuf>,
 }
 
 /// `[volume]`.
@@ -76,9 +91,13 @@ pub struct VolumeSpec {
 pub struct ViewSpec {
     /// A name for outputs (default `view1`, `view2`, ...).
     pub name: Option<String>,
-    /// The X-ray: PNG, TIFF, DICOM or MetaImage.
-    pub image: PathBuf,
-    /// Frame of a multi-frame DICOM (0-based).
+    /// The X-ray: PNG, TIFF, DICOM or MetaImage (or give `sequence`).
+    pub image: Option<PathBuf>,
+    /// A fluoroscopy sequence instead of one image: a folder of frames (natural order of the
+    /// names), a multi-frame DICOM or a multi-page TIFF (`fluoreg_io::sequence`). `register`
+    /// and `info` use its frame `frame`; `fluoreg track` follows it.
+    pub sequence: Option<PathBuf>,
+    /// Frame of a multi-frame DICOM or of the sequence (0-based).
     #[serde(default)]
     pub frame: u32,
     /// Pixels to use: non-zero in this image (same size as `image`).
@@ -236,6 +255,37 @@ pub struct Case {
     pub placement: Placement,
     /// What the file says in an old way that is still read: a deprecated `[method]` key.
     pub warnings: Vec<String>,
+    /// The views' sequences, when the views are given as `sequence`.
+    pub sequence: Option<CaseSequence>,
+}
+
+/// A case's sequences: one per view, of one length (frame `k` of each view taken together).
+#[derive(Debug)]
+pub struct CaseSequence {
+    /// One per view, in the views' order.
+    pub views: Vec<ImageSequence>,
+    /// Frames per second, when `[sequence] fps` gives it.
+    pub fps: Option<f64>,
+    /// Each frame's true pose (library parameters, placement included) and time, when
+    /// `[sequence] truth` gives them.
+    pub truth: Option<Vec<(f64, Pose)>>,
+}
+
+impl CaseSequence {
+    /// Frames per view.
+    pub fn frames(&self) -> usize {
+        self.views.first().map_or(0, ImageSequence::len)
+    }
+
+    /// Frame `k`'s time, seconds: `k / fps`, else the truth's, else `k` (one frame a second,
+    /// said where it matters).
+    pub fn time_s(&self, k: usize) -> f64 {
+        match (&self.fps, &self.truth) {
+            (Some(fps), _) => k as f64 / fps,
+            (None, Some(truth)) if k < truth.len() => truth[k].0,
+            _ => k as f64,
+        }
+    }
 }
 
 /// The library's deprecation warning for each old `[method]` key of the case file `text`
@@ -299,6 +349,9 @@ fn user_pose(spec: &PoseSpec) -> Result<PoseParams, String> {
 
 /// The checks of one view that need no file: one geometry, finite numbers, a weight > 0.
 fn check_view_spec(spec: &ViewSpec) -> Result<(), String> {
+    if spec.image.is_some() == spec.sequence.is_some() {
+        return Err("expected exactly one of `image` and `sequence`".into());
+    }
     match (&spec.carm, &spec.projection_matrix, &spec.positioner) {
         (Some(c), None, None) => finite(
             "carm",
@@ -434,12 +487,32 @@ fn load_mask(path: &Path, width: usize, height: usize) -> Result<Image2<bool>, I
 }
 
 /// Read view `k` (0-based) and check what depends on its image.
-fn load_view(case: &Path, k: usize, spec: &ViewSpec) -> Result<View, IoError> {
+fn load_view(
+    case: &Path,
+    k: usize,
+    spec: &ViewSpec,
+) -> Result<(View, Option<ImageSequence>), IoError> {
     let section = format!("[[view]] {}", k + 1);
     let resolve = |p: &Path| resolve(case, p);
-    let image_path = resolve(&spec.image);
-    let xray = crate::read_image(&image_path, spec.frame)
-        .map_err(|e| named(case, &format!("{section} image"), e))?;
+    let (xray, image_path, sequence) = match (&spec.image, &spec.sequence) {
+        (Some(image), _) => {
+            let path = resolve(image);
+            let xray = crate::read_image(&path, spec.frame)
+                .map_err(|e| named(case, &format!("{section} image"), e))?;
+            (xray, path, None)
+        }
+        (None, Some(sequence)) => {
+            let context = format!("{section} sequence");
+            let seq =
+                ImageSequence::open(&resolve(sequence)).map_err(|e| named(case, &context, e))?;
+            let xray = seq
+                .frame(spec.frame as usize)
+                .map_err(|e| named(case, &context, e))?;
+            let path = seq.frame_path(spec.frame as usize);
+            (xray, path, Some(seq))
+        }
+        (None, None) => unreachable!("checked: an image or a sequence"),
+    };
     let (w, h) = (xray.image.width, xray.image.height);
     if let Some([dw, dh]) = spec.detector_px {
         if (dw, dh) != (w, h) {
@@ -478,7 +551,129 @@ fn load_view(case: &Path, k: usize, spec: &ViewSpec) -> Result<View, IoError> {
             .map_err(|e| named(case, &format!("{section} mask"), e))?;
         view = view.with_mask(mask);
     }
-    Ok(view)
+    Ok((view, sequence))
+}
+
+/// The views' sequences with `[sequence]`: every view a sequence or none, one length, a
+/// positive frame rate, and a truth line per frame.
+fn load_sequences(
+    case: &Path,
+    file: &CaseFile,
+    sequences: Vec<Option<ImageSequence>>,
+    placement: &Placement,
+) -> Result<Option<CaseSequence>, IoError> {
+    let given = sequences.iter().filter(|s| s.is_some()).count();
+    if given == 0 {
+        if file.sequence.is_some() {
+            return Err(bad(
+                case,
+                "[sequence]",
+                "the views are single images: give each [[view]] a `sequence` (or remove [sequence])",
+            ));
+        }
+        return Ok(None);
+    }
+    if given < sequences.len() {
+        return Err(bad(
+            case,
+            "[[view]] sequence",
+            "expected a sequence in every view (frames are taken together, frame k of each view)",
+        ));
+    }
+    let views: Vec<ImageSequence> = sequences.into_iter().flatten().collect();
+    let counts: Vec<usize> = views.iter().map(ImageSequence::len).collect();
+    if counts.iter().any(|&c| c != counts[0]) {
+        let listed: Vec<String> = (0..counts.len())
+            .map(|k| format!("{} has {}", view_name(file, k), counts[k]))
+            .collect();
+        return Err(bad(
+            case,
+            "[[view]] sequence",
+            format!(
+                "the views' sequences differ in length ({}): frame k of every view is taken \
+                 together, so each view needs one frame per acquisition",
+                listed.join(", ")
+            ),
+        ));
+    }
+    let spec = file.sequence.as_ref();
+    let fps = spec.and_then(|s| s.fps);
+    if let Some(fps) = fps {
+        if !(fps.is_finite() && fps > 0.0 && fps <= 1000.0) {
+            return Err(bad(
+                case,
+                "[sequence] fps",
+                format!("expected frames per second in (0, 1000], got {fps}"),
+            ));
+        }
+    }
+    let truth = match spec.and_then(|s| s.truth.as_ref()) {
+        None => None,
+        Some(p) => {
+            let path = resolve(case, p);
+            let truth = read_truth_lines(&path, counts[0], placement)
+                .map_err(|e| named(case, "[sequence] truth", e))?;
+            Some(truth)
+        }
+    };
+    Ok(Some(CaseSequence { views, fps, truth }))
+}
+
+/// One line of a sequence's truth file.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TruthLine {
+    frame: usize,
+    time_s: f64,
+    translation_mm: [f64; 3],
+    rotation_deg: [f64; 3],
+}
+
+/// A truth file: one line per frame, frames 0.. in order, finite values.
+fn read_truth_lines(
+    path: &Path,
+    frames: usize,
+    placement: &Placement,
+) -> Result<Vec<(f64, Pose)>, IoError> {
+    let text = crate::limits::read_text(path)?;
+    let mut out = Vec::new();
+    for (n, line) in text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+    {
+        let at = |m: String| IoError::format(path, format!("line {}: {m}", n + 1));
+        let t: TruthLine = serde_json::from_str(line).map_err(|e| at(e.to_string()))?;
+        if t.frame != out.len() {
+            return Err(at(format!(
+                "frame: expected {}, got {}",
+                out.len(),
+                t.frame
+            )));
+        }
+        let pose = PoseSpec {
+            translation_mm: t.translation_mm,
+            rotation_deg: t.rotation_deg,
+        };
+        let params = user_pose(&pose).map_err(at)?;
+        if !t.time_s.is_finite() {
+            return Err(at(format!(
+                "time_s: expected a finite time, got {}",
+                t.time_s
+            )));
+        }
+        out.push((t.time_s, placement.pose(params)));
+    }
+    if out.len() != frames {
+        return Err(IoError::format(
+            path,
+            format!(
+                "frames: expected a line for each of the {frames} frames, got {}",
+                out.len()
+            ),
+        ));
+    }
+    Ok(out)
 }
 
 /// The `[volume]`'s region of interest, its label map read (at most one of the box and the
@@ -560,6 +755,8 @@ pub fn load_case(path: &Path) -> Result<Case, IoError> {
         .enumerate()
         .map(|(k, spec)| load_view(path, k, spec))
         .collect::<Result<Vec<_>, _>>()?;
+    let (views, sequences): (Vec<View>, Vec<Option<ImageSequence>>) = views.into_iter().unzip();
+    let sequence = load_sequences(path, &file, sequences, &placement)?;
     // What `register` would refuse is refused here, so that `info` says so too.
     let start = match checked.start {
         CheckedStart::Pose(params) => {
@@ -584,6 +781,7 @@ pub fn load_case(path: &Path) -> Result<Case, IoError> {
         options: checked.options,
         placement,
         warnings: method_key_warnings(&text),
+        sequence,
     })
 }
 

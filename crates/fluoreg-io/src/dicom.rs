@@ -99,7 +99,10 @@ pub(crate) fn int(
 }
 
 /// Stored pixel values of one frame, as `f32`, with no rescale and no window applied.
-fn raw_frame(obj: &DefaultDicomObject, frame: u32, path: &Path) -> Result<Vec<f32>, IoError> {
+fn decoded_pixels<'a>(
+    obj: &'a DefaultDicomObject,
+    path: &Path,
+) -> Result<dicom_pixeldata::DecodedPixelData<'a>, IoError> {
     check_native_pixel_length(obj, path)?;
     let decoded = obj
         .decode_pixel_data()
@@ -113,6 +116,15 @@ fn raw_frame(obj: &DefaultDicomObject, frame: u32, path: &Path) -> Result<Vec<f3
             ),
         ));
     }
+    Ok(decoded)
+}
+
+/// One frame's stored values, no LUT applied.
+fn frame_values(
+    decoded: &dicom_pixeldata::DecodedPixelData<'_>,
+    frame: u32,
+    path: &Path,
+) -> Result<Vec<f32>, IoError> {
     let options = ConvertOptions::new()
         .with_modality_lut(ModalityLutOption::None)
         .with_voi_lut(VoiLutOption::Identity);
@@ -507,7 +519,7 @@ fn assemble(
     crate::limits::reserve(folder, &mut data, size.count, "the series' voxels")?;
     for s in slices {
         let (slope, intercept) = rescale(&s.object, &s.path)?;
-        let raw = raw_frame(&s.object, 0, &s.path)?;
+        let raw = frame_values(&decoded_pixels(&s.object, &s.path)?, 0, &s.path)?;
         if raw.len() != plane {
             return Err(IoError::format(
                 &s.path,
@@ -603,6 +615,34 @@ fn detector_spacing(object: &DefaultDicomObject, path: &Path) -> Option<[f64; 2]
 /// that for every file larger values mean more attenuation. Errors name the file and the
 /// attribute: no pixel data, colour images, a frame past the last, non-finite values.
 pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> {
+    let (mut images, info) = read_dicom_frames(path, frame..frame + 1)?;
+    Ok(DicomImage {
+        image: images.remove(0),
+        ..info
+    })
+}
+
+/// Every frame of a multi-frame (cine) DICOM image, decoded once, as
+/// [`read_dicom_image`] reads one; the record's `image` is the first frame.
+pub fn read_dicom_cine(path: &Path) -> Result<(Vec<Image2<f32>>, DicomImage), IoError> {
+    let (_, info) = read_dicom_frames(path, 0..1)?;
+    let (images, info) = read_dicom_frames(path, 0..info.frames)?;
+    let first = images[0].clone();
+    Ok((
+        images,
+        DicomImage {
+            image: first,
+            ..info
+        },
+    ))
+}
+
+/// The frames `which` of a greyscale DICOM image (the pixel data decoded once), and the
+/// file's record with an empty image.
+fn read_dicom_frames(
+    path: &Path,
+    which: std::ops::Range<u32>,
+) -> Result<(Vec<Image2<f32>>, DicomImage), IoError> {
     crate::limits::regular_file(path)?;
     let object = open_checked(path)?
         .map_err(|e| IoError::format(path, format!("not a readable DICOM file: {e}")))?;
@@ -616,7 +656,7 @@ pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> 
     }
     let rows = int(&object, tags::ROWS, "Rows", path)?;
     let columns = int(&object, tags::COLUMNS, "Columns", path)?;
-    let frames = frame_count(&object, path, frame, rows, columns)?;
+    let frames = frame_count(&object, path, which.end.saturating_sub(1), rows, columns)?;
     let photometric = text(&object, tags::PHOTOMETRIC_INTERPRETATION).unwrap_or_default();
     if photometric != "MONOCHROME1" && photometric != "MONOCHROME2" {
         return Err(IoError::format(
@@ -636,42 +676,51 @@ pub fn read_dicom_image(path: &Path, frame: u32) -> Result<DicomImage, IoError> 
         ));
     }
     let (slope, intercept) = rescale(&object, path)?;
-    let raw = raw_frame(&object, frame, path)?;
-    if raw.len() != rows * columns {
-        return Err(IoError::format(
-            path,
-            format!(
-                "PixelData: expected {} pixels (Rows x Columns), got {}",
-                rows * columns,
-                raw.len()
-            ),
-        ));
-    }
+    let decoded = decoded_pixels(&object, path)?;
     let top = ((1u64 << bits_stored.min(32)) - 1) as f64;
-    let data: Vec<f32> = raw
-        .iter()
-        .map(|&v| {
-            let v = if photometric == "MONOCHROME1" {
-                top - v as f64
-            } else {
-                v as f64
-            };
-            (slope * v + intercept) as f32
-        })
-        .collect();
-    if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-        return Err(IoError::format(
-            path,
-            format!("PixelData: non-finite value at pixel {i}"),
-        ));
+    let mut images = Vec::with_capacity(which.len());
+    for frame in which {
+        let raw = frame_values(&decoded, frame, path)?;
+        if raw.len() != rows * columns {
+            return Err(IoError::format(
+                path,
+                format!(
+                    "PixelData: expected {} pixels (Rows x Columns), got {}",
+                    rows * columns,
+                    raw.len()
+                ),
+            ));
+        }
+        let data: Vec<f32> = raw
+            .iter()
+            .map(|&v| {
+                let v = if photometric == "MONOCHROME1" {
+                    top - v as f64
+                } else {
+                    v as f64
+                };
+                (slope * v + intercept) as f32
+            })
+            .collect();
+        if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+            return Err(IoError::format(
+                path,
+                format!("PixelData: non-finite value at pixel {i} of frame {frame}"),
+            ));
+        }
+        images.push(
+            Image2::new(columns, rows, data).map_err(|e| IoError::format(path, e.to_string()))?,
+        );
     }
     let spacing = detector_spacing(&object, path);
-    Ok(DicomImage {
-        image: Image2::new(columns, rows, data)
-            .map_err(|e| IoError::format(path, e.to_string()))?,
-        pixel_spacing_mm: spacing,
-        modality: text(&object, tags::MODALITY).unwrap_or_default(),
-        photometric,
-        frames,
-    })
+    Ok((
+        images,
+        DicomImage {
+            image: Image2::filled(0, 0, 0.0),
+            pixel_spacing_mm: spacing,
+            modality: text(&object, tags::MODALITY).unwrap_or_default(),
+            photometric,
+            frames,
+        },
+    ))
 }

@@ -140,10 +140,58 @@ pub fn read_image(path: &Path, frame: u32) -> Result<XrayImage, IoError> {
 }
 
 fn read_tiff(path: &Path) -> Result<Image2<f32>, IoError> {
-    use tiff::decoder::{Decoder, DecodingResult};
+    use tiff::decoder::Decoder;
     let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
     let mut decoder = Decoder::new(std::io::BufReader::new(file))
         .map_err(|e| IoError::format(path, format!("TIFF: cannot read: {e}")))?;
+    tiff_page(&mut decoder, path)
+}
+
+/// Every page of a TIFF held in `bytes` (read from `path`), their pixels together within the
+/// byte limit.
+pub(crate) fn tiff_pages_of(path: &Path, bytes: &[u8]) -> Result<Vec<Image2<f32>>, IoError> {
+    use tiff::decoder::Decoder;
+    let mut decoder = Decoder::new(std::io::Cursor::new(bytes))
+        .map_err(|e| IoError::format(path, format!("TIFF: cannot read: {e}")))?;
+    let mut pages = Vec::new();
+    let mut pixels = 0usize;
+    loop {
+        let page = tiff_page(&mut decoder, path)?;
+        pixels += page.data.len();
+        crate::limits::image_size(path, "pixels of every page", &[pixels, 1], 4)?;
+        pages.push(page);
+        if !decoder.more_images() {
+            return Ok(pages);
+        }
+        decoder
+            .next_image()
+            .map_err(|e| IoError::format(path, format!("TIFF page {}: {e}", pages.len())))?;
+    }
+}
+
+/// Write greyscale float pages into one TIFF, atomically.
+pub fn write_tiff_pages(path: &Path, pages: &[Image2<f32>]) -> Result<(), IoError> {
+    atomic_write(path, |out| {
+        let mut encoder = tiff::encoder::TiffEncoder::new(out).map_err(std::io::Error::other)?;
+        for page in pages {
+            encoder
+                .write_image::<tiff::encoder::colortype::Gray32Float>(
+                    page.width as u32,
+                    page.height as u32,
+                    &page.data,
+                )
+                .map_err(std::io::Error::other)?;
+        }
+        Ok(())
+    })
+}
+
+/// The decoder's current page as a greyscale image.
+fn tiff_page<R: std::io::Read + std::io::Seek>(
+    decoder: &mut tiff::decoder::Decoder<R>,
+    path: &Path,
+) -> Result<Image2<f32>, IoError> {
+    use tiff::decoder::DecodingResult;
     let colour = decoder
         .colortype()
         .map_err(|e| IoError::format(path, format!("TIFF: {e}")))?;

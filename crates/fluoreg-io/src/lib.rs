@@ -29,22 +29,25 @@ mod nifti;
 mod nrrd;
 mod png;
 pub mod report;
+pub mod sequence;
 mod viewer;
 pub mod xray_header;
 
 pub use atomic::{atomic_write, same_file};
 pub use dicom::{
-    has_dicom_marker, read_dicom_image, read_dicom_series, DicomImage, DicomSeriesInfo,
+    has_dicom_marker, read_dicom_cine, read_dicom_image, read_dicom_series, DicomImage,
+    DicomSeriesInfo,
 };
 pub use dicom_write::{write_xray_dicom, XrayModality};
 pub use fluoreg::{Checked, Limits, DEFAULT_LIMITS};
 pub use formats::{
-    read_image, read_volume, volume_format, write_tiff_f32, VolumeFormat, XrayImage,
+    read_image, read_volume, volume_format, write_tiff_f32, write_tiff_pages, VolumeFormat,
+    XrayImage,
 };
 pub use mha::{read_mha_image, read_mha_volume, write_mha_image, write_mha_rgb, write_mha_volume};
 pub use nifti::{read_nifti, write_nifti};
 pub use nrrd::read_nrrd;
-pub use png::{write_png16, write_png_gray, write_png_rgb, write_preview_png};
+pub use png::{write_apng_rgb, write_png16, write_png_gray, write_png_rgb, write_preview_png};
 pub use viewer::{
     itk_transform_text, write_itk_transform, write_nrrd_detector_image, write_nrrd_detector_rgb,
     write_nrrd_volume, DetectorPlacement,

@@ -108,6 +108,49 @@ pub fn write_png_rgb(path: &Path, image: &Image2<[u8; 3]>) -> Result<(), IoError
     )
 }
 
+/// Write RGB frames of one size as an animated PNG (APNG; a viewer without APNG shows the
+/// first frame), each shown `delay_ms` milliseconds, looping, atomically.
+pub fn write_apng_rgb(
+    path: &Path,
+    frames: &[Image2<[u8; 3]>],
+    delay_ms: u16,
+) -> Result<(), IoError> {
+    let Some(first) = frames.first() else {
+        return Err(IoError::Encode {
+            path: path.to_path_buf(),
+            message: "an animation needs at least one frame".into(),
+        });
+    };
+    if frames
+        .iter()
+        .any(|f| (f.width, f.height) != (first.width, first.height))
+    {
+        return Err(IoError::Encode {
+            path: path.to_path_buf(),
+            message: "animation frames of different sizes".into(),
+        });
+    }
+    let (w, h) = (
+        u32::try_from(first.width).map_err(|_| too_large(path))?,
+        u32::try_from(first.height).map_err(|_| too_large(path))?,
+    );
+    let count = u32::try_from(frames.len()).map_err(|_| too_large(path))?;
+    atomic_write(path, |out| {
+        let other = std::io::Error::other;
+        let mut encoder = png::Encoder::new(out, w, h);
+        encoder.set_color(ColorType::Rgb);
+        encoder.set_depth(BitDepth::Eight);
+        encoder.set_animated(count, 0).map_err(other)?;
+        encoder.set_frame_delay(delay_ms, 1000).map_err(other)?;
+        let mut writer = encoder.write_header().map_err(other)?;
+        for frame in frames {
+            let bytes: Vec<u8> = frame.data.iter().flatten().copied().collect();
+            writer.write_image_data(&bytes).map_err(other)?;
+        }
+        writer.finish().map_err(other)
+    })
+}
+
 /// Write a float image (a DRR, an X-ray) as an 8-bit PNG preview, windowed to its 1st..99th
 /// percentile so that a few extreme pixels do not wash it out. For viewing, not for analysis.
 pub fn write_preview_png(path: &Path, image: &Image2<f32>) -> Result<(), IoError> {

@@ -21,6 +21,7 @@ pub use options::{
     deprecated_method_keys, OptimizerChoice, RegistrationOptions, DEFAULT_COARSE_SLAB_VOXELS,
     RENAMED_METHOD_KEYS,
 };
+pub(crate) use sample::row_spans;
 pub use sample::{support_radius, PixelSample};
 
 use std::time::Instant;

@@ -158,7 +158,7 @@ fn dilate(set: &[bool], width: usize, height: usize, r: usize) -> Vec<bool> {
 }
 
 /// The runs of `true` pixels, row by row.
-fn row_spans(set: &[bool], width: usize) -> Vec<RowSpan> {
+pub(crate) fn row_spans(set: &[bool], width: usize) -> Vec<RowSpan> {
     let mut spans = Vec::new();
     for (v, row) in set.chunks(width).enumerate() {
         let mut u = 0;

@@ -2,52 +2,58 @@
 //!
 //! The first frame is registered as a single image is ([`register_from`]: a pose or the global
 //! search). Every later frame starts from a motion prediction (constant velocity over the last
-//! two tracked frames) and is refined by a bounded Gauss-Newton search on a fixed stratified
-//! sample of each view's pixels ([`PixelSample::stratified`], traced at full resolution
-//! through the volume matched to the detector):
+//! two tracked frames) and is refined by a bounded Gauss-Newton search of a normalised
+//! cross-correlation in least-squares form:
 //!
-//! - per view `k`, the target `y` is fitted by `a_k d_k(p) + b_k` over the used sample pixels
-//!   (`d_k` the DRR, the fit that normalised cross-correlation measures), and the step `dp`
-//!   solves the Levenberg-Marquardt normal equations
-//!   `(H + lambda diag H) dp = sum_k w_k a_k J_k^T r_k / var(y_k)` with
-//!   `H = sum_k w_k a_k^2 J_k^T J_k / var(y_k)` (`J_k` the DRR's derivatives, `r_k` the fit's
-//!   residual, both centred; Levenberg 1944, Marquardt 1963);
-//! - the derivatives are the previous frame's (central differences of its assessment's 15
-//!   DRRs, taken `step` away), so an iteration renders one DRR per view: the trial pose, kept
-//!   when it lowers the cost `C = sum_k w_k (1 - NCC_k) / sum_k w_k` (`lambda` / 10), refused
-//!   otherwise (`lambda` x 10);
+//! - a line-integral or raw view is compared on a fixed stratified sample of its pixels
+//!   ([`PixelSample::stratified`], `rays_per_view` of them) at full resolution, through the
+//!   volume matched to the detector, by one global NCC (`fit.rs`);
+//! - a processed radiograph, whose tone curve and unsharp masking only a local measure sees
+//!   through, is compared over every pixel of the first pyramid level of at most 128 px a
+//!   side, by local NCC over the registration's windows (`dense.rs`);
+//! - the step `dp` solves the Levenberg-Marquardt equations `(H + lambda diag H) dp = g`, `H`
+//!   and `g` the sum over views of `w_k Jr^T Jr` and `w_k Jr^T r` (`r` the normalised
+//!   residual, `Jr` its Jacobian; Levenberg 1944, Marquardt 1963);
+//! - the DRR's derivatives are the previous frame's (central differences of its assessment's
+//!   15 DRRs, taken `step` away), so an iteration renders one DRR per view: the trial pose,
+//!   kept when it lowers the cost `C = sum_k w_k (1 - NCC_k) / sum_k w_k` (`lambda` / 10),
+//!   refused otherwise (`lambda` x 10);
 //! - it stops after a step below `tolerance` in every parameter (taken unchecked: the linear
 //!   model holds there), or after `max_iterations`;
 //! - the verdict is the registration's ([`crate::confidence`]): the 15 poses of the
-//!   assessment's stencil are rendered on the sample at the found pose and judged by the same
-//!   tests; their central differences are the next frame's derivatives.
+//!   assessment's stencil are rendered at the found pose and judged by the same tests, on the
+//!   pixels the tracker compares; their central differences are the next frame's derivatives.
 //!
-//! So a frame costs at most `max_iterations + 15` DRRs of `rays_per_view` rays per view,
-//! which each [`TrackedFrame`] states. One tracking test joins the registration's: a frame
-//! whose cost rises above `lost_ratio` times the median of the last good frames' costs has
-//! lost the anatomy (a jump further than the local search reaches): it is `failed`, the track
-//! is lost, and the next frame is re-acquired: by the local pipeline from the last good pose,
-//! then, when that fails too, by the global search over the options' region.
+//! So a frame costs at most `max_iterations + 16` DRRs per view, which each [`TrackedFrame`]
+//! states. One tracking test joins the registration's: a frame whose cost rises above
+//! `lost_ratio` times the median of the last good frames' costs has lost the anatomy (a jump
+//! further than the local search reaches): it is `failed`, the track is lost, and the next
+//! frame is re-acquired: by the local pipeline from the last good pose, then, when that fails
+//! too, by the global search over the options' region.
 
+mod dense;
+mod fit;
 mod motion;
+mod view;
 
 pub use motion::{BreathingMotion, SequenceMotion};
+
+use view::{Fit, Target, TrackView};
 
 use std::collections::VecDeque;
 use std::time::Instant;
 
 use nalgebra::{Matrix6, Point3, Vector6};
 
-use crate::confidence::{assess, stencil, ConfidenceThresholds, Evidence, ViewEvidence};
+use crate::confidence::{assess, stencil, ConfidenceThresholds, Evidence};
 use crate::error::{Error, Result};
-use crate::geometry::{Camera, Pose, PoseParams};
+use crate::geometry::{Pose, PoseParams};
 use crate::global::{register_from, SearchRegion, Start};
-use crate::metric::Mask;
+
 use crate::register::{
-    check_views, matched_volume, IntensityModel, PixelSample, Progress, RegistrationOptions,
-    RegistrationResult, View,
+    check_views, matched_volume, Progress, RegistrationOptions, RegistrationResult, View,
 };
-use crate::render::{render_spans_into, DrrValue, RayMarcher, RowSpan};
+use crate::render::{DrrValue, RayMarcher};
 use crate::volume::{Image2, Volume};
 use crate::{Confidence, Verdict};
 
@@ -183,39 +189,6 @@ pub struct TrackedFrame {
     pub registration: Option<RegistrationResult>,
 }
 
-/// One view as the tracker keeps it: geometry, the user's mask, weight, intensity model, and
-/// the fixed pixel sample.
-struct TrackedView {
-    camera: Camera,
-    mask: Option<Mask>,
-    weight: f64,
-    intensity: IntensityModel,
-    /// The sample's pixels (row-major indices) and its row spans.
-    pixels: Vec<usize>,
-    spans: Vec<RowSpan>,
-}
-
-/// One view's target as a frame gives it: values at the sample's used pixels.
-struct FrameTarget {
-    /// The registration target (full image), for the assessment.
-    image: Image2<f32>,
-    /// The used sample pixels, as positions into the sample (`TrackedView::pixels`).
-    used: Vec<usize>,
-    /// The same as a mask of the detector, for the assessment.
-    mask: Mask,
-    /// `y` at the used pixels, and their mean and variance.
-    values: Vec<f64>,
-    mean: f64,
-    var: f64,
-}
-
-/// One view's fit at one pose: `y ~ a d + b`, the centred residual, and the cost `1 - NCC`.
-struct ViewFit {
-    a: f64,
-    residual: Vec<f64>,
-    cost: f64,
-}
-
 /// Where a frame's search ended and what it cost.
 struct Search {
     pose: Pose,
@@ -246,7 +219,9 @@ pub struct Tracker {
     volume: Volume<f32>,
     renderer: RayMarcher,
     template: Vec<View>,
-    views: Vec<TrackedView>,
+    views: Vec<TrackView>,
+    /// The cameras of the full detectors, for pictures.
+    cameras: Vec<crate::geometry::Camera>,
     centre_in_ct: Point3<f64>,
     options: TrackOptions,
     state: Option<TrackState>,
@@ -270,26 +245,14 @@ impl Tracker {
         let renderer = RayMarcher::new(&matched, Some(options.registration.slab_voxels))?;
         let tracked = views
             .iter()
-            .map(|v| {
-                let (w, h) = (v.camera.width(), v.camera.height());
-                let sample =
-                    PixelSample::stratified(w, h, options.rays_per_view, 0, v.mask.as_ref());
-                let pixels = (0..w * h).filter(|&n| sample.mask.data[n]).collect();
-                TrackedView {
-                    camera: v.camera.clone(),
-                    mask: v.mask.clone(),
-                    weight: v.weight,
-                    intensity: v.intensity,
-                    pixels,
-                    spans: sample.spans,
-                }
-            })
-            .collect();
+            .map(|v| TrackView::new(v, &volume, &options.registration, options.rays_per_view))
+            .collect::<Result<Vec<_>>>()?;
         Ok(Self {
             volume,
             renderer,
             template: views.to_vec(),
             views: tracked,
+            cameras: views.iter().map(|v| v.camera.clone()).collect(),
             centre_in_ct,
             options,
             state: None,
@@ -300,6 +263,24 @@ impl Tracker {
     /// The rotation centre of every pose, CT mm.
     pub fn centre_in_ct(&self) -> Point3<f64> {
         self.centre_in_ct
+    }
+
+    /// View `k`'s whole DRR (line integrals) at `pose`, by the tracker's renderer (the volume
+    /// matched to the detector), for pictures of a track. Fails for a view it does not have.
+    pub fn drr(&self, k: usize, pose: &Pose) -> Result<Image2<f32>> {
+        let camera = self.cameras.get(k).ok_or_else(|| {
+            Error::invalid(
+                "view",
+                format!("one of the {} views", self.cameras.len()),
+                k,
+            )
+        })?;
+        Ok(crate::render::render(
+            &self.renderer,
+            camera,
+            &pose.world_from_ct(),
+            DrrValue::LineIntegral,
+        ))
     }
 
     /// Whether the track is lost (the last frame failed): the next frame is re-acquired.
@@ -380,8 +361,8 @@ impl Tracker {
                 got: images.len(),
             });
         }
-        for (k, (image, view)) in images.iter().zip(&self.views).enumerate() {
-            let (w, h) = (view.camera.width(), view.camera.height());
+        for (k, (image, camera)) in images.iter().zip(&self.cameras).enumerate() {
+            let (w, h) = (camera.width(), camera.height());
             if (image.width, image.height) != (w, h) {
                 return Err(Error::invalid(
                     format!("frame image of view {k}"),
@@ -470,53 +451,18 @@ impl Tracker {
         })
     }
 
-    /// Each view's target at the sample: the registration target (raw images logged), the
-    /// used pixels (the user's mask, and for processed images their exclusions).
-    fn targets(&self, images: &[Image2<f32>]) -> Result<Vec<FrameTarget>> {
+    /// Each view's target.
+    fn targets(&self, images: &[Image2<f32>]) -> Result<Vec<Target>> {
         self.views
             .iter()
             .zip(images)
             .enumerate()
-            .map(|(k, (view, image))| {
-                let target = view
-                    .intensity
-                    .registration_target(image, view.mask.as_ref());
-                let mask = view.intensity.registration_mask(image, view.mask.as_ref());
-                let used: Vec<usize> = (0..view.pixels.len())
-                    .filter(|&i| mask.as_ref().is_none_or(|m| m.data[view.pixels[i]]))
-                    .collect();
-                if used.len() < 16 {
-                    return Err(Error::invalid(
-                        format!("frame image of view {k}"),
-                        "at least 16 usable pixels in the tracker's sample",
-                        used.len(),
-                    ));
-                }
-                let values: Vec<f64> = used
-                    .iter()
-                    .map(|&i| f64::from(target.data[view.pixels[i]]))
-                    .collect();
-                let n = values.len() as f64;
-                let mean = values.iter().sum::<f64>() / n;
-                let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
-                let mut used_mask = vec![false; image.data.len()];
-                for &i in &used {
-                    used_mask[view.pixels[i]] = true;
-                }
-                Ok(FrameTarget {
-                    mask: Image2::new(image.width, image.height, used_mask)?,
-                    image: target,
-                    used,
-                    values,
-                    mean,
-                    var,
-                })
-            })
+            .map(|(k, (view, image))| view.target(k, image))
             .collect()
     }
 
-    /// Render every view's sample at each pose of `points`: `[view][pose]`, full detector
-    /// images, zero outside the sample.
+    /// Render every view at each pose of `points`: `[view][pose]`, images of the size each
+    /// view is compared at (a sample's zero outside it).
     fn render(&self, points: &[Vec<f64>]) -> Vec<Vec<Vec<f32>>> {
         let poses: Vec<_> = points
             .iter()
@@ -527,76 +473,25 @@ impl Tracker {
             .collect();
         self.views
             .iter()
-            .map(|view| {
-                let pixels = view.camera.width() * view.camera.height();
-                let mut buffer = vec![0.0f32; poses.len() * pixels];
-                render_spans_into(
-                    &self.renderer,
-                    &view.camera,
-                    &poses,
-                    DrrValue::LineIntegral,
-                    &view.spans,
-                    &mut buffer,
-                );
-                buffer.chunks(pixels).map(<[f32]>::to_vec).collect()
-            })
+            .map(|view| view.render(&self.renderer, &poses))
             .collect()
     }
 
-    /// View `k`'s fit of its target by its DRR `drr`.
-    fn fit(&self, k: usize, target: &FrameTarget, drr: &[f32]) -> ViewFit {
-        let pixels = &self.views[k].pixels;
-        let d: Vec<f64> = target
-            .used
-            .iter()
-            .map(|&i| f64::from(drr[pixels[i]]))
-            .collect();
-        let n = d.len() as f64;
-        let md = d.iter().sum::<f64>() / n;
-        let var_d = d.iter().map(|x| (x - md).powi(2)).sum::<f64>() / n;
-        if var_d <= 1e-20 || target.var <= 0.0 {
-            return ViewFit {
-                a: 0.0,
-                residual: target.values.iter().map(|y| y - target.mean).collect(),
-                cost: 1.0,
-            };
-        }
-        let cov = target
-            .values
-            .iter()
-            .zip(&d)
-            .map(|(y, x)| (y - target.mean) * (x - md))
-            .sum::<f64>()
-            / n;
-        let a = cov / var_d;
-        let residual = target
-            .values
-            .iter()
-            .zip(&d)
-            .map(|(y, x)| (y - target.mean) - a * (x - md))
-            .collect();
-        ViewFit {
-            a,
-            residual,
-            cost: 1.0 - cov / (var_d * target.var).sqrt(),
-        }
-    }
-
     /// Every view's fit at one pose's DRRs (`drrs[view]`) and the weighted cost.
-    fn fits(&self, targets: &[FrameTarget], drrs: &[&[f32]]) -> (Vec<ViewFit>, f64) {
-        let fits: Vec<ViewFit> = (0..self.views.len())
-            .map(|k| self.fit(k, &targets[k], drrs[k]))
+    fn fits(&self, targets: &[Target], drrs: &[&[f32]]) -> (Vec<Fit>, f64) {
+        let fits: Vec<Fit> = (0..self.views.len())
+            .map(|k| self.views[k].fit(&targets[k], drrs[k]))
             .collect();
-        let cost = self.combine(fits.iter().map(|f| f.cost));
+        let cost = self.combine(fits.iter().map(Fit::cost));
         (fits, cost)
     }
 
     /// The weighted mean of per-view values.
     fn combine(&self, values: impl Iterator<Item = f64>) -> f64 {
-        let total: f64 = self.views.iter().map(|v| v.weight).sum();
+        let total: f64 = self.views.iter().map(TrackView::weight).sum();
         values
             .zip(&self.views)
-            .map(|(c, v)| v.weight * c)
+            .map(|(c, v)| v.weight() * c)
             .sum::<f64>()
             / total
     }
@@ -605,29 +500,15 @@ impl Tracker {
     /// documentation), or `None` when the equations are singular.
     fn step(
         &self,
-        targets: &[FrameTarget],
-        fits: &[ViewFit],
+        targets: &[Target],
+        fits: &[Fit],
         jacobian: &[Vec<[f64; 6]>],
         lambda: f64,
     ) -> Option<Vector6<f64>> {
         let mut h = Matrix6::zeros();
         let mut g = Vector6::zeros();
-        for (k, ((target, fit), view)) in targets.iter().zip(fits).zip(&self.views).enumerate() {
-            if fit.a == 0.0 {
-                continue;
-            }
-            let rows: Vec<Vector6<f64>> = target
-                .used
-                .iter()
-                .map(|&i| Vector6::from(jacobian[k][i]))
-                .collect();
-            let mean = rows.iter().sum::<Vector6<f64>>() / rows.len() as f64;
-            let scale = view.weight / (target.var * target.used.len() as f64);
-            for (row, r) in rows.iter().zip(&fit.residual) {
-                let j = (row - mean) * fit.a;
-                h += j * j.transpose() * scale;
-                g += j * (*r * scale);
-            }
+        for (k, view) in self.views.iter().enumerate() {
+            view.add_normal_equations(&targets[k], &fits[k], &jacobian[k], &mut h, &mut g);
         }
         let damped = h + Matrix6::from_diagonal(&h.diagonal()) * lambda;
         damped.cholesky().map(|c| c.solve(&g))
@@ -635,11 +516,7 @@ impl Tracker {
 
     /// The assessment at `pose` on the sample: the cost there, the derivatives (central
     /// differences of the stencil) and the confidence.
-    fn assess_at(
-        &self,
-        targets: &[FrameTarget],
-        pose: &Pose,
-    ) -> (f64, Vec<Vec<[f64; 6]>>, Confidence) {
+    fn assess_at(&self, targets: &[Target], pose: &Pose) -> (f64, Vec<Vec<[f64; 6]>>, Confidence) {
         let started = Instant::now();
         let h = self.options.step;
         let points = stencil(&pose.params, &h);
@@ -654,16 +531,7 @@ impl Tracker {
             .views
             .iter()
             .zip(&drrs)
-            .map(|(view, d)| {
-                view.pixels
-                    .iter()
-                    .map(|&n| {
-                        std::array::from_fn(|i| {
-                            (f64::from(d[1 + 2 * i][n]) - f64::from(d[2 + 2 * i][n])) / (2.0 * h[i])
-                        })
-                    })
-                    .collect()
-            })
+            .map(|(view, d)| view.derivatives(d, &h))
             .collect();
         let render_s = started.elapsed().as_secs_f64();
         let evidence = Evidence {
@@ -672,12 +540,7 @@ impl Tracker {
                 .iter()
                 .zip(targets)
                 .zip(drrs)
-                .map(|((view, target), drrs)| ViewEvidence {
-                    target: target.image.clone(),
-                    used: Some(target.mask.clone()),
-                    line_integral: view.intensity == IntensityModel::LineIntegral,
-                    drrs,
-                })
+                .map(|((view, target), drrs)| view.evidence(target, drrs))
                 .collect(),
             costs: costs.clone(),
             step: h,
@@ -772,12 +635,7 @@ impl Tracker {
 
     /// The Levenberg-Marquardt search from `predicted` with the derivatives `jacobian` (see
     /// the module documentation).
-    fn search(
-        &self,
-        targets: &[FrameTarget],
-        jacobian: &[Vec<[f64; 6]>],
-        predicted: Pose,
-    ) -> Search {
+    fn search(&self, targets: &[Target], jacobian: &[Vec<[f64; 6]>], predicted: Pose) -> Search {
         let mut pose = predicted;
         let drrs = self.render(&[pose.params.to_vec()]);
         let at: Vec<&[f32]> = drrs.iter().map(|v| v[0].as_slice()).collect();

@@ -204,3 +204,48 @@ fn frames_that_do_not_fit_the_views_are_refused_and_update_needs_a_start() {
         .unwrap_err();
     assert!(err.to_string().contains("96 x 96"), "{err}");
 }
+
+#[test]
+fn realistic_radiographs_are_followed_by_the_dense_local_measure() {
+    // The 128^3 phantom of 1.5 mm, 128 px views of 3 mm: fine enough for a registration
+    // within 1 mm of realistic radiographs.
+    let setup = TwoViewSetup::new(128, 1.5, 128, 3.0)
+        .unwrap()
+        .realistic(0.02, &crate::simulate::XraySettings::default())
+        .unwrap();
+    let base = Pose::new(
+        [1.0, 2.0, -1.0, 1.0, 0.0, -1.0],
+        setup.volume.grid.centre_in_ct(),
+    );
+    let motion = SequenceMotion {
+        drift_mm_per_s: [2.0, 0.0, 4.0],
+        ..SequenceMotion::default()
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+    let (truth, views) = {
+        let t = base;
+        (t, setup.views_at(&t, 0.0, &mut rng))
+    };
+    let mut tracker = Tracker::new(setup.volume.clone(), &views, options()).unwrap();
+    let images: Vec<Image2<f32>> = views.iter().map(|v| v.image.clone()).collect();
+    let start = Start::Pose(truth.offset(&[2.0, -2.0, 1.0, 0.0, 1.0, 0.0]));
+    tracker.start(&images, 0.0, &start, &mut |_| {}).unwrap();
+    let mut errors = Vec::new();
+    for k in 1..12 {
+        let t = f64::from(k) / 10.0;
+        let s = motion.translation_mm(t);
+        let truth = base.offset(&[s[0], s[1], s[2], 0.0, 0.0, 0.0]);
+        let images: Vec<Image2<f32>> = setup
+            .views_at(&truth, 0.0, &mut rng)
+            .into_iter()
+            .map(|v| v.image)
+            .collect();
+        let found = tracker.update(&images, t).unwrap();
+        assert_eq!(found.status, FrameStatus::Tracked);
+        errors.push(tre(&setup, &truth, &found.pose));
+    }
+    errors.sort_by(f64::total_cmp);
+    // The realistic target: median within 1 mm, none lost on a slow drift.
+    assert!(errors[errors.len() / 2] < 1.0, "{errors:?}");
+    assert!(errors.iter().all(|e| *e < 2.0), "{errors:?}");
+}
