@@ -121,6 +121,26 @@ fn case_info(path: &Path) -> Result<()> {
     if let Some(t) = &case.truth {
         say!("truth: {:?}", case.user_params(t));
     }
+    if let Some(seq) = &case.sequence {
+        say!(
+            "sequence: {} frames per view ({}), {}, {}; `fluoreg track` follows it",
+            seq.frames(),
+            seq.views
+                .iter()
+                .map(|v| v.path.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+            seq.fps.map_or_else(
+                || "no frame rate (frame k at k s)".into(),
+                |f| format!("{f} frames per second")
+            ),
+            if seq.truth.is_some() {
+                "a true pose per frame"
+            } else {
+                "no truth"
+            }
+        );
+    }
     say!("case OK");
     Ok(())
 }

@@ -43,9 +43,10 @@ pub struct TrackArgs {
     #[arg(long)]
     pub realtime: bool,
     /// Follow folders that a live acquisition writes: a frame is tracked once every view's
-    /// folder holds it complete (renamed into place, or of the same size at two looks 5 ms
-    /// apart), until --until-frames, the end marker or the idle time-out; a JSON line per frame
-    /// on stdout. Latency runs from when the frame was seen complete.
+    /// folder holds it complete (not empty, and written over 50 ms ago or of one size at two
+    /// looks 2 ms apart; names ending .part or .tmp and hidden names are never frames), until
+    /// --until-frames, the end marker or the idle time-out; a JSON line per frame on stdout.
+    /// Latency runs from when the frame was seen complete.
     #[arg(long)]
     pub follow: bool,
     /// Stop after this many frames (the first included).
@@ -111,8 +112,6 @@ struct Feed<'a> {
     args: &'a TrackArgs,
     /// With --realtime: when frame 1 is due, and the frame interval.
     clock: Option<(Instant, Duration)>,
-    /// --follow: the sizes of the next frame's files at the last look.
-    sizes: Vec<Option<u64>>,
     last_frame_at: Instant,
 }
 
@@ -164,36 +163,56 @@ impl Feed<'_> {
     }
 
     /// --follow: wait until every view's folder holds frame `k` complete; `None` at the end
-    /// marker or the idle time-out.
+    /// marker (with frame `k` missing) or the idle time-out.
     fn wait_for(&mut self, k: usize) -> Result<Option<Instant>> {
         loop {
-            let mut complete = true;
-            for (v, seq) in self.sequence.views.iter_mut().enumerate() {
-                if seq.refresh()? <= k {
-                    complete = false;
-                    self.sizes[v] = None;
-                    continue;
+            let mut present = true;
+            for seq in self.sequence.views.iter_mut() {
+                present &= seq.refresh()? > k;
+            }
+            if present {
+                let paths: Vec<PathBuf> = self
+                    .sequence
+                    .views
+                    .iter()
+                    .map(|s| s.frame_path(k))
+                    .collect();
+                if paths.iter().all(|p| is_complete(p)) {
+                    self.last_frame_at = Instant::now();
+                    return Ok(Some(Instant::now()));
                 }
-                let size = std::fs::metadata(seq.frame_path(k)).map(|m| m.len()).ok();
-                if size.is_none() || size == Some(0) || self.sizes[v] != size {
-                    complete = false;
+            } else {
+                let marker = self.sequence.views[0].path.join(&self.args.end_marker);
+                if marker.exists()
+                    || self.last_frame_at.elapsed().as_secs_f64() > self.args.idle_timeout_s
+                {
+                    return Ok(None);
                 }
-                self.sizes[v] = size;
             }
-            if complete {
-                self.sizes.iter_mut().for_each(|s| *s = None);
-                self.last_frame_at = Instant::now();
-                return Ok(Some(Instant::now()));
-            }
-            let marker = self.sequence.views[0].path.join(&self.args.end_marker);
-            if marker.exists()
-                || self.last_frame_at.elapsed().as_secs_f64() > self.args.idle_timeout_s
-            {
-                return Ok(None);
-            }
-            std::thread::sleep(Duration::from_millis(5));
+            std::thread::sleep(Duration::from_millis(2));
         }
     }
+}
+
+/// A frame file is complete when it is not empty and either was last written over 50 ms ago
+/// or keeps its size over 2 ms (a writer that renames its file into place is always done).
+fn is_complete(path: &Path) -> bool {
+    let Ok(first) = std::fs::metadata(path) else {
+        return false;
+    };
+    if first.len() == 0 {
+        return false;
+    }
+    let settled = first
+        .modified()
+        .ok()
+        .and_then(|t| t.elapsed().ok())
+        .is_some_and(|age| age > Duration::from_millis(50));
+    if settled {
+        return true;
+    }
+    std::thread::sleep(Duration::from_millis(2));
+    std::fs::metadata(path).is_ok_and(|m| m.len() == first.len())
 }
 
 /// Run `fluoreg track`.
@@ -235,13 +254,11 @@ pub fn run(args: &TrackArgs) -> Result<()> {
     reporter.finish();
     log.record(&first, started, 0.0, args.follow)?;
     let interval = sequence.fps.map(|f| Duration::from_secs_f64(1.0 / f));
-    let views = case.views.len();
     let mut feed = Feed {
         args,
         clock: args
             .realtime
             .then(|| (Instant::now(), interval.expect("checked"))),
-        sizes: vec![None; views],
         last_frame_at: Instant::now(),
         sequence: &mut sequence,
     };

@@ -52,7 +52,7 @@ pub struct SequenceSpec {
     pub fps: Option<f64>,
     /// The true pose of every frame: JSON lines `{"frame": k, "time_s": t, "translation_mm":
     /// [...], "rotation_deg": [...]}` (the user's parameters, as `[truth]`), one per frame in
-    /// order.
+    /// order (more lines than frames are allowed, for a sequence still being acquired).
     pub truth: Option<PathBuf>,
 }
 
@@ -664,7 +664,8 @@ fn read_truth_lines(
         }
         out.push((t.time_s, placement.pose(params)));
     }
-    if out.len() != frames {
+    // More lines than frames are allowed: a sequence still being acquired (`track --follow`).
+    if out.len() < frames {
         return Err(IoError::format(
             path,
             format!(

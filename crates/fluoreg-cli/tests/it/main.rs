@@ -9,3 +9,4 @@ mod experiment;
 mod hostile;
 mod realistic;
 mod register;
+mod track;

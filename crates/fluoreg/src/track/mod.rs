@@ -50,9 +50,7 @@ use crate::error::{Error, Result};
 use crate::geometry::{Pose, PoseParams};
 use crate::global::{register_from, SearchRegion, Start};
 
-use crate::register::{
-    check_views, matched_volume, Progress, RegistrationOptions, RegistrationResult, View,
-};
+use crate::register::{check_views, Progress, RegistrationOptions, RegistrationResult, View};
 use crate::render::{DrrValue, RayMarcher};
 use crate::volume::{Image2, Volume};
 use crate::{Confidence, Verdict};
@@ -231,18 +229,19 @@ pub struct Tracker {
 impl Tracker {
     /// A tracker of `volume` (attenuation, 1/mm) seen by `views` (their cameras, masks,
     /// weights and intensity models; their images are not used, a frame brings its own),
-    /// with poses about the volume's grid centre. Builds the renderer once, of the volume
-    /// matched to the finest detector at the isocentre.
+    /// with poses about the volume's grid centre. Builds the renderers once: of the CT as it
+    /// is for sampled views, of the CT matched to its level for a processed view.
     pub fn new(volume: Volume<f32>, views: &[View], options: TrackOptions) -> Result<Self> {
         options.validate()?;
         let centre_in_ct = volume.grid.centre_in_ct();
         check_views(views, options.registration.levels)?;
         volume.check_finite()?;
         volume.check_attenuates()?;
-        // The volume is matched to the detectors at the isocentre, where a tracked CT lies.
-        let centre_in_world = nalgebra::Point3::origin();
-        let matched = matched_volume(&volume, views, &centre_in_world)?;
-        let renderer = RayMarcher::new(&matched, Some(options.registration.slab_voxels))?;
+        // The sampled views trace the CT as it is, not matched to the detector as a
+        // registration's levels are: a sample's few thousand rays cost little at any voxel
+        // size, and the blur of a matched volume biased the poses by up to 1.3 mm (96 px of 3
+        // mm: 0.5 mm median, against 0.02 mm with the CT's own voxels).
+        let renderer = RayMarcher::new(&volume, Some(options.registration.slab_voxels))?;
         let tracked = views
             .iter()
             .map(|v| TrackView::new(v, &volume, &options.registration, options.rays_per_view))
