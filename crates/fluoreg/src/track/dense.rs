@@ -14,7 +14,8 @@
 //! `y^_w - d^_w(p)` has the Jacobian `-(I - d^ d^^T) J~ / |d~|` (`J~`, `d~` the DRR's
 //! derivatives and values centred over the window), whose normal-equation terms
 //! `(J~^T J~ - J~^T d~ d~^T J~ / |d~|^2) / |d~|^2` and `(J~^T y~ / |y~| - J~^T d~ NCC / |d~|) /
-//! |d~|` come from window sums of 43 products, each one summed-area table.
+//! |d~|` come from window sums, each product one summed-area table: 33 of them once per frame
+//! (those of the derivatives and the target), 9 at each pose.
 
 use nalgebra::{Matrix6, Vector6};
 
@@ -84,6 +85,21 @@ pub(super) struct DenseFit {
     sum_dd: Vec<f64>,
     sum_yd: Vec<f64>,
     pub cost: f64,
+}
+
+/// A frame's derivatives made ready for the normal equations ([`DenseView::prepare`]).
+pub(super) struct DensePrepared {
+    /// The derivatives, zero outside the used pixels.
+    masked: Vec<[f64; 6]>,
+    /// Per window (as `DenseTarget::windows`).
+    terms: Vec<WindowTerms>,
+}
+
+/// One window's pose-independent normal-equation terms.
+struct WindowTerms {
+    mean_j: Vector6<f64>,
+    jj: Matrix6<f64>,
+    jy: Vector6<f64>,
 }
 
 /// Summed-area table with a leading row and column of zeros.
@@ -247,34 +263,63 @@ impl DenseView {
             .collect()
     }
 
+    /// What the normal equations need of a frame's derivatives that does not change with
+    /// the pose: per window the derivatives' mean, `J~^T J~` and `J~^T y~`, and the masked
+    /// derivatives (for `J~^T d~` at each pose). 33 summed-area tables, once per frame.
+    pub fn prepare(&self, target: &DenseTarget, jacobian: &[[f64; 6]]) -> DensePrepared {
+        let (w, h) = (target.image.width, target.image.height);
+        let masked: Vec<[f64; 6]> = jacobian
+            .iter()
+            .zip(&target.weight)
+            .map(|(j, m)| j.map(|v| v * m))
+            .collect();
+        let sj: Vec<Vec<f64>> = (0..6)
+            .map(|i| summed_area(w, h, |n| masked[n][i]))
+            .collect();
+        let sjy: Vec<Vec<f64>> = (0..6)
+            .map(|i| summed_area(w, h, |n| masked[n][i] * target.y[n]))
+            .collect();
+        let mut sjj = vec![Vec::new(); 36];
+        for a in 0..6 {
+            for b in a..6 {
+                sjj[a * 6 + b] = summed_area(w, h, |n| masked[n][a] * masked[n][b]);
+            }
+        }
+        let terms = target
+            .windows
+            .iter()
+            .map(|win| {
+                let n = win.n;
+                let mean_j = Vector6::from_fn(|i, _| win.sum(&sj[i]) / n);
+                WindowTerms {
+                    jy: Vector6::from_fn(|i, _| win.sum(&sjy[i]) - n * mean_j[i] * win.mean_y),
+                    jj: Matrix6::from_fn(|a, b| {
+                        let (a, b) = (a.min(b), a.max(b));
+                        win.sum(&sjj[a * 6 + b]) - n * mean_j[a] * mean_j[b]
+                    }),
+                    mean_j,
+                }
+            })
+            .collect();
+        DensePrepared { masked, terms }
+    }
+
     /// Add this view's Gauss-Newton terms (module documentation) to `hess` and `grad`,
     /// each window weighted `w / windows`.
     pub fn add_normal_equations(
         &self,
         target: &DenseTarget,
         fit: &DenseFit,
-        jacobian: &[[f64; 6]],
+        prepared: &DensePrepared,
         hess: &mut Matrix6<f64>,
         grad: &mut Vector6<f64>,
     ) {
         let (w, h) = (target.image.width, target.image.height);
-        let m = &target.weight;
-        let j = |n: usize, i: usize| m[n] * jacobian[n][i];
-        let sj: Vec<Vec<f64>> = (0..6).map(|i| summed_area(w, h, |n| j(n, i))).collect();
         let sjd: Vec<Vec<f64>> = (0..6)
-            .map(|i| summed_area(w, h, |n| j(n, i) * fit.drr[n]))
+            .map(|i| summed_area(w, h, |n| prepared.masked[n][i] * fit.drr[n]))
             .collect();
-        let sjy: Vec<Vec<f64>> = (0..6)
-            .map(|i| summed_area(w, h, |n| j(n, i) * target.y[n]))
-            .collect();
-        let mut sjj = vec![Vec::new(); 36];
-        for a in 0..6 {
-            for b in a..6 {
-                sjj[a * 6 + b] = summed_area(w, h, |n| j(n, a) * j(n, b) / m[n].max(1.0));
-            }
-        }
         let scale = self.weight / target.windows.len() as f64;
-        for win in &target.windows {
+        for (win, terms) in target.windows.iter().zip(&prepared.terms) {
             let n = win.n;
             let md = win.sum(&fit.sum_d) / n;
             let var_d = win.sum(&fit.sum_dd) - n * md * md;
@@ -283,15 +328,9 @@ impl DenseView {
             }
             let norm_d = var_d.sqrt();
             let ncc = (win.sum(&fit.sum_yd) - n * win.mean_y * md) / (win.norm_y * norm_d);
-            let mean_j = Vector6::from_fn(|i, _| win.sum(&sj[i]) / n);
-            let jd = Vector6::from_fn(|i, _| win.sum(&sjd[i]) - n * mean_j[i] * md);
-            let jy = Vector6::from_fn(|i, _| win.sum(&sjy[i]) - n * mean_j[i] * win.mean_y);
-            let jj = Matrix6::from_fn(|a, b| {
-                let (a, b) = (a.min(b), a.max(b));
-                win.sum(&sjj[a * 6 + b]) - n * mean_j[a] * mean_j[b]
-            });
-            *hess += (jj - jd * jd.transpose() / var_d) * (scale / var_d);
-            *grad += (jy / win.norm_y - jd * (ncc / norm_d)) * (scale / norm_d);
+            let jd = Vector6::from_fn(|i, _| win.sum(&sjd[i]) - n * terms.mean_j[i] * md);
+            *hess += (terms.jj - jd * jd.transpose() / var_d) * (scale / var_d);
+            *grad += (terms.jy / win.norm_y - jd * (ncc / norm_d)) * (scale / norm_d);
         }
     }
 }

@@ -147,32 +147,33 @@ impl ViewSample {
             .collect()
     }
 
+    /// The frame's derivatives at the used pixels, centred over them: what the normal
+    /// equations need that does not change with the pose.
+    pub fn prepare(&self, target: &FrameTarget, jacobian: &[[f64; 6]]) -> Vec<Vector6<f64>> {
+        let rows: Vec<Vector6<f64>> = target
+            .positions
+            .iter()
+            .map(|&i| Vector6::from(jacobian[i]))
+            .collect();
+        let mean = rows.iter().sum::<Vector6<f64>>() / rows.len().max(1) as f64;
+        rows.into_iter().map(|r| r - mean).collect()
+    }
+
     /// Add this view's Gauss-Newton terms `w Jr^T Jr` and `w Jr^T r` (module documentation)
-    /// to `h` and `g`.
+    /// to `h` and `g`, from the centred derivatives `rows` ([`ViewSample::prepare`]).
     pub fn add_normal_equations(
         &self,
-        target: &FrameTarget,
         fit: &ViewFit,
-        jacobian: &[[f64; 6]],
+        rows: &[Vector6<f64>],
         h: &mut Matrix6<f64>,
         g: &mut Vector6<f64>,
     ) {
         if fit.normalised.is_empty() {
             return;
         }
-        let rows: Vec<Vector6<f64>> = target
-            .positions
-            .iter()
-            .map(|&i| Vector6::from(jacobian[i]))
-            .collect();
-        let mean = rows.iter().sum::<Vector6<f64>>() / rows.len() as f64;
-        let along: Vector6<f64> = rows
-            .iter()
-            .zip(&fit.normalised)
-            .map(|(r, d)| (r - mean) * *d)
-            .sum();
+        let along: Vector6<f64> = rows.iter().zip(&fit.normalised).map(|(r, d)| r * *d).sum();
         for ((row, d), r) in rows.iter().zip(&fit.normalised).zip(&fit.residual) {
-            let j = (row - mean - along * *d) / fit.norm;
+            let j = (row - along * *d) / fit.norm;
             *h += j * j.transpose() * self.weight;
             *g += j * (*r * self.weight);
         }

@@ -38,7 +38,7 @@ mod view;
 
 pub use motion::{BreathingMotion, SequenceMotion};
 
-use view::{Fit, Target, TrackView};
+use view::{Fit, Prepared, Target, TrackView};
 
 use std::collections::VecDeque;
 use std::time::Instant;
@@ -501,13 +501,13 @@ impl Tracker {
         &self,
         targets: &[Target],
         fits: &[Fit],
-        jacobian: &[Vec<[f64; 6]>],
+        prepared: &[Prepared],
         lambda: f64,
     ) -> Option<Vector6<f64>> {
         let mut h = Matrix6::zeros();
         let mut g = Vector6::zeros();
         for (k, view) in self.views.iter().enumerate() {
-            view.add_normal_equations(&targets[k], &fits[k], &jacobian[k], &mut h, &mut g);
+            view.add_normal_equations(&targets[k], &fits[k], &prepared[k], &mut h, &mut g);
         }
         let damped = h + Matrix6::from_diagonal(&h.diagonal()) * lambda;
         damped.cholesky().map(|c| c.solve(&g))
@@ -635,6 +635,13 @@ impl Tracker {
     /// The Levenberg-Marquardt search from `predicted` with the derivatives `jacobian` (see
     /// the module documentation).
     fn search(&self, targets: &[Target], jacobian: &[Vec<[f64; 6]>], predicted: Pose) -> Search {
+        let prepared: Vec<Prepared> = self
+            .views
+            .iter()
+            .zip(targets)
+            .zip(jacobian)
+            .map(|((view, target), j)| view.prepare(target, j))
+            .collect();
         let mut pose = predicted;
         let drrs = self.render(&[pose.params.to_vec()]);
         let at: Vec<&[f32]> = drrs.iter().map(|v| v[0].as_slice()).collect();
@@ -648,7 +655,7 @@ impl Tracker {
         };
         while out.iterations < self.options.max_iterations {
             out.iterations += 1;
-            let Some(dp) = self.step(targets, &fits, jacobian, lambda) else {
+            let Some(dp) = self.step(targets, &fits, &prepared, lambda) else {
                 break;
             };
             let trial = pose.offset(&std::array::from_fn(|i| dp[i]));

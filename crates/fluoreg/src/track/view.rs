@@ -4,7 +4,7 @@
 
 use nalgebra::{Isometry3, Matrix6, Point3, Vector6};
 
-use super::dense::{DenseFit, DenseTarget, DenseView};
+use super::dense::{DenseFit, DensePrepared, DenseTarget, DenseView};
 use super::fit::{FrameTarget, ViewFit, ViewSample};
 use crate::confidence::ViewEvidence;
 use crate::error::Result;
@@ -27,6 +27,12 @@ pub(super) enum TrackView {
 pub(super) enum Target {
     Sample(FrameTarget),
     Dense(DenseTarget),
+}
+
+/// A frame's derivatives made ready for the normal equations of one view.
+pub(super) enum Prepared {
+    Sample(Vec<Vector6<f64>>),
+    Dense(DensePrepared),
 }
 
 /// One view's fit at one pose.
@@ -145,22 +151,31 @@ impl TrackView {
         }
     }
 
+    /// The frame's derivatives made ready for [`TrackView::add_normal_equations`].
+    pub fn prepare(&self, target: &Target, jacobian: &[[f64; 6]]) -> Prepared {
+        match (self, target) {
+            (TrackView::Sample(s), Target::Sample(t)) => Prepared::Sample(s.prepare(t, jacobian)),
+            (TrackView::Dense(d, _), Target::Dense(t)) => Prepared::Dense(d.prepare(t, jacobian)),
+            _ => unreachable!("a view's target is of its kind"),
+        }
+    }
+
     pub fn add_normal_equations(
         &self,
         target: &Target,
         fit: &Fit,
-        jacobian: &[[f64; 6]],
+        prepared: &Prepared,
         h: &mut Matrix6<f64>,
         g: &mut Vector6<f64>,
     ) {
-        match (self, target, fit) {
-            (TrackView::Sample(s), Target::Sample(t), Fit::Sample(f)) => {
-                s.add_normal_equations(t, f, jacobian, h, g);
+        match (self, target, fit, prepared) {
+            (TrackView::Sample(s), Target::Sample(_), Fit::Sample(f), Prepared::Sample(rows)) => {
+                s.add_normal_equations(f, rows, h, g);
             }
-            (TrackView::Dense(d, _), Target::Dense(t), Fit::Dense(f)) => {
-                d.add_normal_equations(t, f, jacobian, h, g);
+            (TrackView::Dense(d, _), Target::Dense(t), Fit::Dense(f), Prepared::Dense(p)) => {
+                d.add_normal_equations(t, f, p, h, g);
             }
-            _ => unreachable!("a view's target and fit are of its kind"),
+            _ => unreachable!("a view's target, fit and prepared terms are of its kind"),
         }
     }
 
