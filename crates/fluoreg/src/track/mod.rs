@@ -7,7 +7,7 @@
 //!
 //! - a line-integral or raw view is compared on a fixed stratified sample of its pixels
 //!   ([`PixelSample::stratified`], `rays_per_view` of them) at full resolution, through the
-//!   volume matched to the detector, by one global NCC (`fit.rs`);
+//!   CT at its own voxels in two-voxel slabs, by one global NCC (`fit.rs`);
 //! - a processed radiograph, whose tone curve and unsharp masking only a local measure sees
 //!   through, is compared over every pixel of the first pyramid level of at most 128 px a
 //!   side, by local NCC over the registration's windows (`dense.rs`);
@@ -86,8 +86,13 @@ crate::closed_choice! {
 /// The tracker's settings.
 #[derive(Clone, Debug)]
 pub struct TrackOptions {
-    /// Rays traced per view and pose: a stratified sample of the used pixels. Default 2048.
+    /// Rays traced per view and pose of a line-integral or raw view: a stratified sample of
+    /// the used pixels. Default 1024 (BENCHMARKS.md "Tracking": 2048 halves the phantom's
+    /// median error, 0.09 to 0.07 mm, and doubles the time).
     pub rays_per_view: usize,
+    /// The sampled views' slab thickness, voxels of the CT at its own resolution. Default
+    /// [`crate::DEFAULT_COARSE_SLAB_VOXELS`] (2), the registration's coarse levels'.
+    pub slab_voxels: f64,
     /// Gauss-Newton iterations per frame at most (one DRR per view each). Default 5.
     pub max_iterations: usize,
     /// A step below this in every parameter ends a frame's search (mm, degrees). Default the
@@ -112,7 +117,8 @@ impl Default for TrackOptions {
         let registration = RegistrationOptions::default();
         let tolerance = registration.tolerance;
         Self {
-            rays_per_view: 2048,
+            rays_per_view: 1024,
+            slab_voxels: crate::DEFAULT_COARSE_SLAB_VOXELS,
             max_iterations: 5,
             tolerance,
             step: tolerance.map(|t| 10.0 * t),
@@ -133,6 +139,13 @@ impl TrackOptions {
                 "rays_per_view",
                 "at least 64",
                 self.rays_per_view,
+            ));
+        }
+        if !(self.slab_voxels.is_finite() && (0.25..=4.0).contains(&self.slab_voxels)) {
+            return Err(Error::invalid(
+                "slab_voxels",
+                "a thickness in [0.25, 4] voxels",
+                self.slab_voxels,
             ));
         }
         if self.max_iterations == 0 {
@@ -237,11 +250,11 @@ impl Tracker {
         check_views(views, options.registration.levels)?;
         volume.check_finite()?;
         volume.check_attenuates()?;
-        // The sampled views trace the CT as it is, not matched to the detector as a
-        // registration's levels are: a sample's few thousand rays cost little at any voxel
-        // size, and the blur of a matched volume biased the poses by up to 1.3 mm (96 px of 3
-        // mm: 0.5 mm median, against 0.02 mm with the CT's own voxels).
-        let renderer = RayMarcher::new(&volume, Some(options.registration.slab_voxels))?;
+        // The sampled views trace the CT at its own voxels, not matched to the detector as a
+        // registration's levels are: the blur of a matched volume biased the poses by up to
+        // 1.3 mm (96 px of 3 mm: 0.5 mm median, against 0.02 mm); two-voxel slabs along the
+        // ray halve the cost instead (the chest CT: 60 -> 34 ms a frame, poses unchanged).
+        let renderer = RayMarcher::new(&volume, Some(options.slab_voxels))?;
         let tracked = views
             .iter()
             .map(|v| TrackView::new(v, &volume, &options.registration, options.rays_per_view))
