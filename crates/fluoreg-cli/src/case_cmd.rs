@@ -35,6 +35,11 @@ pub struct CaseNewArgs {
     /// Multi-frame X-rays: which frame (0-based), its own angles where the file has them.
     #[arg(long, default_value_t = 0)]
     pub frame: u32,
+    /// Write each X-ray as its view's `sequence` (every frame of a cine, for `fluoreg track`;
+    /// docs/tracking.md) instead of one frame: the geometry and the mask are frame --frame's,
+    /// and `[sequence] fps` comes from FrameTime (0018,1063) when every file states one.
+    #[arg(long)]
+    pub sequence: bool,
     /// The start pose tx,ty,tz (mm),rx,ry,rz (degrees) in the case convention (the CT's grid
     /// centre on the isocentre at zero), or `global` (no start pose: the case's `[start]` says
     /// `search = "global"` over the default region; edit `[start.region]` to narrow it).
@@ -317,8 +322,9 @@ fn case_text(
             t.push_str(&format!("# note: {note}\n"));
         }
         t.push_str(&format!(
-            "[[view]]\nname = {}\nimage = {}\n",
+            "[[view]]\nname = {}\n{} = {}\n",
             toml_string(&v.name),
+            if args.sequence { "sequence" } else { "image" },
             case_path(case_dir, &v.image)
         ));
         if args.frame != 0 {
@@ -352,7 +358,31 @@ fn case_text(
     }
     t.push_str(&start_text(start));
     t.push_str("\n# [method]: the defaults (fluoreg register --help); add keys to change them.\n");
+    if args.sequence {
+        t.push_str(&sequence_text(views));
+    }
     t
+}
+
+/// `[sequence]` for `case new --sequence`: the frame rate from FrameTime when every file
+/// states one, and of one value.
+fn sequence_text(views: &[NewView]) -> String {
+    let times: Vec<Option<f64>> = views
+        .iter()
+        .map(|v| v.header.frame_time_ms.value())
+        .collect();
+    let note =
+        "\n# The views are sequences (`fluoreg track`): frame k of each is taken together.\n";
+    match times.first().copied().flatten() {
+        Some(ms) if times.iter().all(|t| t.is_some_and(|t| (t - ms).abs() < 1e-6)) => format!(
+            "{note}[sequence]\nfps = {:?}   # FrameTime (0018,1063): {ms} ms\n",
+            1000.0 / ms
+        ),
+        _ => format!(
+            "{note}# The files do not all state one FrameTime (0018,1063): frame k is taken at k s\n\
+             # unless you set the rate:\n# [sequence]\n# fps = 15.0\n"
+        ),
+    }
 }
 
 /// The case file's `[start]` table for `case new --start`.

@@ -259,3 +259,34 @@ mod real_data {
         assert!(overlay.exists());
     }
 }
+
+#[test]
+fn case_new_sequence_writes_a_sequence_case_that_info_and_track_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let ct = phantom_ct(d);
+    let x = d.join("x.dcm");
+    dicom_drr(&ct, &x, "800,1200,0,0", "64", "4", &[]);
+    let case = d.join("c.toml");
+    let o = case_new(&ct, &x, &case, &["--sequence"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&case).unwrap();
+    assert!(text.contains("sequence = \"x.dcm\""), "{text}");
+    assert!(!text.contains("\nimage = "), "{text}");
+    // fluoreg's DICOM writer states no FrameTime: the rate is left for the user to set.
+    assert!(
+        text.contains("FrameTime (0018,1063)") && text.contains("# fps = "),
+        "{text}"
+    );
+    let info = ok(&["info", case.to_str().unwrap()]);
+    assert!(info.contains("sequence: 1 frames per view"), "{info}");
+    let out = d.join("track");
+    ok(&[
+        "track",
+        case.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let track = std::fs::read_to_string(out.join("track.jsonl")).unwrap();
+    assert_eq!(track.lines().count(), 1);
+}

@@ -68,6 +68,8 @@ pub struct XrayHeader {
     pub rows: usize,
     /// NumberOfFrames (1 when absent).
     pub frames: u32,
+    /// FrameTime (0018,1063): the time between a cine's frames, ms.
+    pub frame_time_ms: Found<f64>,
     /// DistanceSourceToDetector (0018,1110), mm.
     pub source_to_detector_mm: Found<f64>,
     /// DistanceSourceToPatient (0018,1111), mm.
@@ -208,6 +210,7 @@ pub fn read_xray_header(path: &Path) -> Result<XrayHeader, IoError> {
         columns,
         rows,
         frames,
+        frame_time_ms: number_in(obj, tags::FRAME_TIME, 1.0..=10_000.0, "ms"),
         source_to_detector_mm: distance(tags::DISTANCE_SOURCE_TO_DETECTOR),
         source_to_patient_mm: distance(tags::DISTANCE_SOURCE_TO_PATIENT),
         magnification: number_in(
