@@ -225,6 +225,26 @@ def read_volume(
 def read_image(path: _Path, frame: int = 0) -> Tuple[npt.NDArray[np.float32], Optional[Tuple[float, float]]]:
     """PNG, TIFF, DICOM or 2D MetaImage: (array, pixel spacing or None)."""
 
+class Tracker:
+    """A fluoroscopy sequence followed frame by frame (docs/tracking.md): `update` registers
+    the first frame from `start`, then tracks each next one from the frame before."""
+
+    def __init__(
+        self,
+        volume: Volume,
+        views: Sequence[View],
+        start: Union[_Pose, Literal["global"]],
+        method: Union[None, str, dict] = None,
+        region: Optional[dict] = None,
+        rays: int = 1024,
+        max_iterations: int = 5,
+    ) -> None: ...
+    def update(self, images: Sequence[npt.ArrayLike], time_s: Optional[float] = None) -> dict:
+        """One frame (an image per view): frame, time_s, status, lost, verdict, reasons, pose,
+        world_from_ct, predicted_pose, cost, iterations, drrs_per_view, sd, wall_ms."""
+    @property
+    def lost(self) -> bool: ...
+
 def phantom(seed: Optional[int] = None, dims: Optional[Tuple[int, int, int]] = None, voxel_mm: Optional[float] = None) -> Volume:
     """The built-in head phantom (mu, 1/mm)."""
 

@@ -15,6 +15,7 @@ mod case;
 mod drr;
 mod pose;
 mod register;
+mod track;
 mod volume;
 
 /// A library error (a bad value: the message names the field) as `ValueError`.
@@ -51,6 +52,7 @@ fn fluoreg_module(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<register::View>()?;
     m.add_class::<register::Result>()?;
     m.add_class::<case::Case>()?;
+    m.add_class::<track::Tracker>()?;
     m.add_function(wrap_pyfunction!(volume::read_volume, m)?)?;
     m.add_function(wrap_pyfunction!(volume::read_image, m)?)?;
     m.add_function(wrap_pyfunction!(volume::phantom, m)?)?;

@@ -29,7 +29,7 @@ pub struct View {
 }
 
 /// A 2D array of `width x height` as an image.
-fn image_of<T: numpy::Element + Copy>(
+pub(crate) fn image_of<T: numpy::Element + Copy>(
     py: Python<'_>,
     name: &str,
     obj: &Bound<'_, PyAny>,
@@ -283,7 +283,10 @@ fn region(py: Python<'_>, region: Option<&Bound<'_, PyAny>>) -> PyResult<SearchR
     Ok(region)
 }
 
-fn options(py: Python<'_>, method: Option<&Bound<'_, PyAny>>) -> PyResult<RegistrationOptions> {
+pub(crate) fn options(
+    py: Python<'_>,
+    method: Option<&Bound<'_, PyAny>>,
+) -> PyResult<RegistrationOptions> {
     let Some(method) = method else {
         return Ok(RegistrationOptions::default());
     };
@@ -423,6 +426,33 @@ pub(crate) fn run(
 /// case file's `[method]` keys. `truth` (a pose) adds the TRE and projection error to the
 /// result. `progress(event)` is called with a dict per level and per iteration; an exception
 /// it raises stops the reports and is raised when the registration returns.
+/// Where a registration starts: six parameters or a 4x4 `world_from_ct`, or `"global"` /
+/// `"multistart"` over `region` (a dict of the case file's `[start.region]` keys).
+pub(crate) fn start_of(
+    py: Python<'_>,
+    v: &Volume,
+    start: &Bound<'_, PyAny>,
+    region: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Start> {
+    Ok(match start.extract::<String>() {
+        Ok(text) => match text.parse::<StartSearch>().map_err(value_error)? {
+            StartSearch::Local => {
+                return Err(PyValueError::new_err(
+                    "start='local' needs a pose: give six parameters or a 4x4 world_from_ct",
+                ))
+            }
+            search => Start::search_over(search, self::region(py, region)?)
+                .expect("a search without a start"),
+        },
+        Err(_) if region.is_some() => {
+            return Err(PyValueError::new_err(
+                "region applies to a search without a start: give start=\"global\"",
+            ))
+        }
+        Err(_) => Start::Pose(crate::pose::pose(py, v, start)?),
+    })
+}
+
 #[pyfunction]
 #[pyo3(signature = (volume, views, start, method=None, truth=None, progress=None, region=None))]
 #[allow(
@@ -441,23 +471,7 @@ pub fn register(
 ) -> PyResult<Result> {
     let v = volume.get();
     let options = options(py, method)?;
-    let start = match start.extract::<String>() {
-        Ok(text) => match text.parse::<StartSearch>().map_err(value_error)? {
-            StartSearch::Local => {
-                return Err(PyValueError::new_err(
-                    "start='local' needs a pose: give six parameters or a 4x4 world_from_ct",
-                ))
-            }
-            search => Start::search_over(search, self::region(py, region)?)
-                .expect("a search without a start"),
-        },
-        Err(_) if region.is_some() => {
-            return Err(PyValueError::new_err(
-                "region applies to a search without a start: give start=\"global\"",
-            ))
-        }
-        Err(_) => Start::Pose(crate::pose::pose(py, v, start)?),
-    };
+    let start = start_of(py, v, start, region)?;
     let truth = truth.map(|t| crate::pose::pose(py, v, t)).transpose()?;
     let views: Vec<fluoreg::View> = views.iter().map(|view| view.get().view.clone()).collect();
     let mu = py.detach(|| v.mu());

@@ -295,6 +295,11 @@ impl Tracker {
         ))
     }
 
+    /// The views' cameras (the full detectors), in order: a frame's images are of their sizes.
+    pub fn cameras(&self) -> &[crate::geometry::Camera] {
+        &self.cameras
+    }
+
     /// Whether the track is lost (the last frame failed): the next frame is re-acquired.
     pub fn is_lost(&self) -> bool {
         self.state.as_ref().is_some_and(|s| s.lost)
