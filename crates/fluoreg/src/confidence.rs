@@ -557,6 +557,17 @@ impl Findings {
     }
 }
 
+impl Confidence {
+    /// Raise the verdict with `reason`, as the tests raise it: a failure overrides everything,
+    /// a doubt overrides `ok` (the tracker's own tests join the assessment's this way).
+    pub(crate) fn flag(&mut self, verdict: Verdict, reason: String) {
+        if verdict == Verdict::Failed || self.verdict == Verdict::Ok {
+            self.verdict = verdict;
+        }
+        self.reasons.push(reason);
+    }
+}
+
 /// The global search's ambiguity test: a rival answer `distance_mm` away (mean corner
 /// displacement, further than the search's distinct distance) whose finest-level cost lies
 /// within `margin` of the chosen one's, as the relative gap `gap = (c2 - c1) / (worst - c1)`,

@@ -39,7 +39,7 @@ impl Default for LocalNcc {
 
 /// Summed-area table with one row and column of zeros in front: `s[y (w+1) + x]` is the sum
 /// over pixels `[0, x) x [0, y)`.
-fn summed_area(width: usize, height: usize, value: impl Fn(usize) -> f64) -> Vec<f64> {
+pub(crate) fn summed_area(width: usize, height: usize, value: impl Fn(usize) -> f64) -> Vec<f64> {
     let w1 = width + 1;
     let mut s = vec![0.0f64; w1 * (height + 1)];
     for y in 0..height {

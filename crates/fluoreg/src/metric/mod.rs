@@ -38,6 +38,7 @@ pub mod ssd;
 pub use choice::MetricChoice;
 pub use grad_diff::GradientDifference;
 pub use grad_ncc::GradientNcc;
+pub(crate) use local_ncc::summed_area;
 pub use local_ncc::LocalNcc;
 pub use mi::{bins_for_pixels, Binning, MutualInformation};
 pub use multiscale_ncc::MultiscaleNcc;

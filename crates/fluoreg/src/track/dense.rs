@@ -21,7 +21,7 @@ use nalgebra::{Matrix6, Vector6};
 
 use crate::error::{Error, Result};
 use crate::geometry::Camera;
-use crate::metric::Mask;
+use crate::metric::{summed_area, Mask};
 use crate::pyramid::{downsample_image, downsample_mask};
 use crate::register::{IntensityModel, View};
 use crate::volume::Image2;
@@ -100,20 +100,6 @@ struct WindowTerms {
     mean_j: Vector6<f64>,
     jj: Matrix6<f64>,
     jy: Vector6<f64>,
-}
-
-/// Summed-area table with a leading row and column of zeros.
-fn summed_area(width: usize, height: usize, value: impl Fn(usize) -> f64) -> Vec<f64> {
-    let w1 = width + 1;
-    let mut s = vec![0.0f64; w1 * (height + 1)];
-    for y in 0..height {
-        let mut row = 0.0;
-        for x in 0..width {
-            row += value(y * width + x);
-            s[(y + 1) * w1 + x + 1] = s[y * w1 + x + 1] + row;
-        }
-    }
-    s
 }
 
 impl DenseView {

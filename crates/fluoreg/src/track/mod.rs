@@ -594,8 +594,7 @@ impl Tracker {
         let pose = search.pose;
         let (cost, jacobian, mut confidence) = self.assess_at(&targets, &pose);
         if !search.converged {
-            flag(
-                &mut confidence,
+            confidence.flag(
                 Verdict::Doubtful,
                 format!(
                     "the tracker's search did not converge in {} iterations",
@@ -605,8 +604,7 @@ impl Tracker {
         }
         if let Some(reference) = median(&state.good_costs) {
             if cost > self.options.lost_ratio * reference {
-                flag(
-                    &mut confidence,
+                confidence.flag(
                     Verdict::Failed,
                     format!(
                         "lost: the images fit {:.1} x worse than over the track's last good \
@@ -704,15 +702,6 @@ impl Tracker {
         out.pose = pose;
         out
     }
-}
-
-/// Raise `verdict` with `reason` on a confidence (a failure overrides everything, a doubt
-/// overrides `ok`).
-fn flag(confidence: &mut Confidence, verdict: Verdict, reason: String) {
-    if verdict == Verdict::Failed || confidence.verdict == Verdict::Ok {
-        confidence.verdict = verdict;
-    }
-    confidence.reasons.push(reason);
 }
 
 /// The median of some values (`None` when there are none).
