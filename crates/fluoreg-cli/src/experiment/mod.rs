@@ -15,6 +15,7 @@
 mod runner;
 mod store;
 mod summary;
+mod tracking;
 
 use anyhow::{bail, Result};
 use clap::{Args, Subcommand};
@@ -38,6 +39,10 @@ pub enum ExperimentCommand {
     /// translations within 100 mm by default), registered by the global search and by the
     /// multi-start baseline (--multistart); success per roll bin and orientation.
     Global(Box<ExperimentArgs>),
+    /// Seeded sequences (irregular breathing, a drift, optionally a jump) followed frame by
+    /// frame by `fluoreg track`'s tracker, the first frame and re-acquisitions registered by
+    /// each optimiser: error per frame, latency at the frame rate, losses and recoveries.
+    Tracking(Box<tracking::TrackingArgs>),
     /// Join the runs of several shard folders into one summary and one set of plots.
     Merge(MergeArgs),
 }
@@ -198,6 +203,7 @@ pub fn run(command: &ExperimentCommand) -> Result<()> {
         ExperimentCommand::OneView(args) => runner::run_protocol(Protocol::OneView, args),
         ExperimentCommand::CaptureRange(args) => runner::run_protocol(Protocol::CaptureRange, args),
         ExperimentCommand::Global(args) => runner::run_protocol(Protocol::Global, args),
+        ExperimentCommand::Tracking(args) => tracking::run(args),
         ExperimentCommand::Merge(args) => store::merge(args),
     }
 }

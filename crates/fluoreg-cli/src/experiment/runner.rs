@@ -28,7 +28,8 @@ use super::store::config_from;
 use super::{check_args, ExperimentArgs};
 use crate::method::usage;
 
-fn build_setup(args: &ExperimentArgs) -> Result<TwoViewSetup> {
+/// The experiment's volume and AP + lateral setup, with the chosen targets.
+pub(super) fn build_setup(args: &ExperimentArgs) -> Result<TwoViewSetup> {
     let volume = match &args.volume {
         None => head_phantom(&PhantomOptions {
             seed: 0,

@@ -230,3 +230,59 @@ fn follow_tracks_frames_written_after_it_started_in_order_until_the_end_marker()
     }
     assert_eq!(lines(&out.join("track.jsonl")).len(), 6);
 }
+
+#[test]
+fn the_tracking_protocol_records_every_frame_and_counts_a_jump_as_lost_then_recovered() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("exp");
+    let o = fluoreg(&[
+        "experiment",
+        "tracking",
+        "--runs",
+        "2",
+        "--frames",
+        "8",
+        "--fps",
+        "10",
+        "--jump-mm",
+        "20",
+        "--jump-at-s",
+        "0.35",
+        "--noise",
+        "0.02",
+        "--phantom-dims",
+        "64",
+        "--phantom-voxel-mm",
+        "3",
+        "--detector-px",
+        "96",
+        "--pixel-mm",
+        "3",
+        "--levels",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let frames = lines(&out.join("frames.jsonl"));
+    // 2 sequences x 2 optimisers (mrf, simplex) x 8 frames.
+    assert_eq!(frames.len(), 32);
+    for f in &frames {
+        assert!(
+            f["verdict"].is_string() && f["latency_ms"].as_f64().is_some(),
+            "{f}"
+        );
+        // The jump's frame (t = 0.4 s) is never reported tracked and ok.
+        if f["frame"] == 4 {
+            assert!(f["lost"] == true || f["status"] != "tracked", "{f}");
+            assert_ne!(f["verdict"], "ok", "{f}");
+        }
+    }
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(
+        summary.contains("| mrf |") && summary.contains("| simplex |"),
+        "{summary}"
+    );
+    assert!(summary.contains("2 of 2"), "{summary}");
+    assert!(out.join("tracking_error.svg").is_file());
+}

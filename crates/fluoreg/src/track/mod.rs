@@ -87,8 +87,8 @@ crate::closed_choice! {
 #[derive(Clone, Debug)]
 pub struct TrackOptions {
     /// Rays traced per view and pose of a line-integral or raw view: a stratified sample of
-    /// the used pixels. Default 1024 (BENCHMARKS.md "Tracking": 2048 halves the phantom's
-    /// median error, 0.09 to 0.07 mm, and doubles the time).
+    /// the used pixels. Default 1024 (BENCHMARKS.md "Tracking": 2048 lower the phantom's
+    /// median error from 0.09 to 0.07 mm and double the time).
     pub rays_per_view: usize,
     /// The sampled views' slab thickness, voxels of the CT at its own resolution. Default
     /// [`crate::DEFAULT_COARSE_SLAB_VOXELS`] (2), the registration's coarse levels'.
@@ -148,8 +148,12 @@ impl TrackOptions {
                 self.slab_voxels,
             ));
         }
-        if self.max_iterations == 0 {
-            return Err(Error::invalid("max_iterations", "at least 1", 0));
+        if !(1..=100).contains(&self.max_iterations) {
+            return Err(Error::invalid(
+                "max_iterations",
+                "1 to 100 iterations per frame",
+                self.max_iterations,
+            ));
         }
         for (name, values) in [("tolerance", &self.tolerance), ("step", &self.step)] {
             if let Some(v) = values.iter().find(|v| !(v.is_finite() && **v > 0.0)) {
@@ -277,8 +281,9 @@ impl Tracker {
         self.centre_in_ct
     }
 
-    /// View `k`'s whole DRR (line integrals) at `pose`, by the tracker's renderer (the volume
-    /// matched to the detector), for pictures of a track. Fails for a view it does not have.
+    /// View `k`'s whole DRR (line integrals) at `pose`, by the tracker's renderer of the
+    /// sampled views (the CT at its own voxels), for pictures of a track. Fails for a view it
+    /// does not have.
     pub fn drr(&self, k: usize, pose: &Pose) -> Result<Image2<f32>> {
         let camera = self.cameras.get(k).ok_or_else(|| {
             Error::invalid(
