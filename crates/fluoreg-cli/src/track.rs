@@ -149,11 +149,8 @@ impl Feed<'_> {
             }
         };
         let read = Instant::now();
-        let images = self
-            .sequence
-            .views
-            .iter()
-            .map(|s| s.frame(k).map(|x| x.image))
+        let images = (0..self.sequence.views.len())
+            .map(|v| self.sequence.frame(v, k).map(|x| x.image))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Some(Arrival {
             images,
@@ -439,7 +436,7 @@ impl TrackLog {
             let frames = (0..self.poses.len())
                 .step_by(every)
                 .map(|k| {
-                    let image = sequence.views[v].frame(k)?.image;
+                    let image = sequence.frame(v, k)?.image;
                     let drr = tracker.drr(v, &self.poses[k])?;
                     let colour = if self.records[k].lost {
                         [255, 60, 60]

@@ -269,23 +269,64 @@ pub struct CaseSequence {
     /// Each frame's true pose (library parameters, placement included) and time, when
     /// `[sequence] truth` gives them.
     pub truth: Option<Vec<(f64, Pose)>>,
+    /// Views of different lengths that state their acquisition times, paired by time: per
+    /// frame, each view's frame index and the frame's time (`None`: frame `k` of every view).
+    pub paired: Option<Vec<(f64, Vec<usize>)>>,
 }
 
 impl CaseSequence {
-    /// Frames per view.
+    /// Frames (taken together, one per view).
     pub fn frames(&self) -> usize {
-        self.views.first().map_or(0, ImageSequence::len)
+        match &self.paired {
+            Some(p) => p.len(),
+            None => self.views.first().map_or(0, ImageSequence::len),
+        }
     }
 
-    /// Frame `k`'s time, seconds: `k / fps`, else the truth's, else `k` (one frame a second,
-    /// said where it matters).
+    /// Frame `k`'s time, seconds: the paired frames' time, else `k / fps`, else the truth's,
+    /// else `k` (one frame a second, said where it matters).
     pub fn time_s(&self, k: usize) -> f64 {
-        match (&self.fps, &self.truth) {
-            (Some(fps), _) => k as f64 / fps,
-            (None, Some(truth)) if k < truth.len() => truth[k].0,
+        match (&self.paired, &self.fps, &self.truth) {
+            (Some(p), _, _) if k < p.len() => p[k].0,
+            (_, Some(fps), _) => k as f64 / fps,
+            (_, None, Some(truth)) if k < truth.len() => truth[k].0,
             _ => k as f64,
         }
     }
+
+    /// View `v`'s image of frame `k`.
+    pub fn frame(&self, v: usize, k: usize) -> Result<crate::XrayImage, IoError> {
+        let index = self
+            .paired
+            .as_ref()
+            .map_or(Some(k), |p| p.get(k).map(|f| f.1[v]));
+        let seq = &self.views[v];
+        seq.frame(index.unwrap_or(usize::MAX))
+    }
+}
+
+/// Views of different lengths paired by their acquisition times: the view with the fewest
+/// frames sets the clock, each other view gives its frame nearest in time
+/// ([`crate::sequence::pair_by_time`]); a clock frame another view has no frame near is left
+/// out. `None` when a view states no times.
+fn pair_views(views: &[ImageSequence]) -> Option<Vec<(f64, Vec<usize>)>> {
+    let times: Vec<&Vec<f64>> = views
+        .iter()
+        .map(|v| v.times_s.as_ref())
+        .collect::<Option<_>>()?;
+    let clock = (0..views.len()).min_by_key(|&v| times[v].len())?;
+    let partners: Vec<Vec<Option<usize>>> = times
+        .iter()
+        .map(|t| crate::sequence::pair_by_time(times[clock], t))
+        .collect();
+    Some(
+        (0..times[clock].len())
+            .filter_map(|k| {
+                let frames: Option<Vec<usize>> = partners.iter().map(|p| p[k]).collect();
+                frames.map(|f| (times[clock][k], f))
+            })
+            .collect(),
+    )
 }
 
 /// The library's deprecation warning for each old `[method]` key of the case file `text`
@@ -582,7 +623,12 @@ fn load_sequences(
     }
     let views: Vec<ImageSequence> = sequences.into_iter().flatten().collect();
     let counts: Vec<usize> = views.iter().map(ImageSequence::len).collect();
-    if counts.iter().any(|&c| c != counts[0]) {
+    let paired = if counts.iter().any(|&c| c != counts[0]) {
+        pair_views(&views)
+    } else {
+        None
+    };
+    if paired.is_none() && counts.iter().any(|&c| c != counts[0]) {
         let listed: Vec<String> = (0..counts.len())
             .map(|k| format!("{} has {}", view_name(file, k), counts[k]))
             .collect();
@@ -590,7 +636,8 @@ fn load_sequences(
             case,
             "[[view]] sequence",
             format!(
-                "the views' sequences differ in length ({}): frame k of every view is taken \
+                "the views' sequences differ in length ({}) and do not all state their \
+                 acquisition times (a cine DICOM's FrameTime): frame k of every view is taken \
                  together, so each view needs one frame per acquisition",
                 listed.join(", ")
             ),
@@ -611,12 +658,18 @@ fn load_sequences(
         None => None,
         Some(p) => {
             let path = resolve(case, p);
-            let truth = read_truth_lines(&path, counts[0], placement)
+            let frames = paired.as_ref().map_or(counts[0], Vec::len);
+            let truth = read_truth_lines(&path, frames, placement)
                 .map_err(|e| named(case, "[sequence] truth", e))?;
             Some(truth)
         }
     };
-    Ok(Some(CaseSequence { views, fps, truth }))
+    Ok(Some(CaseSequence {
+        views,
+        fps,
+        truth,
+        paired,
+    }))
 }
 
 /// One line of a sequence's truth file.
@@ -961,5 +1014,77 @@ mod tests {
         let (a, b) = (p(&file.views[1]), p(&example.views[1]));
         let (a, b) = (a / a[(2, 3)], b / b[(2, 3)]);
         assert!((a - b).abs().max() < 1e-6 * b.abs().max(), "{a} vs {b}");
+    }
+
+    #[test]
+    fn cines_at_their_own_rates_are_paired_by_frame_time() {
+        let dir = tempfile::tempdir().unwrap();
+        let volume = fluoreg::head_phantom(&fluoreg::PhantomOptions {
+            seed: 0,
+            dims: [16; 3],
+            voxel_mm: 8.0,
+        })
+        .unwrap();
+        crate::write_nifti(&dir.path().join("ct.nii"), &volume).unwrap();
+        // AP at 15 frames per second (6 frames), lateral at 7.5 (3): each frame's value is its
+        // index, so the pairing shows in the pixels.
+        for (name, primary, count, ms) in [
+            ("ap", 0.0, 6, 1000.0 / 15.0),
+            ("lat", 90.0, 3, 1000.0 / 7.5),
+        ] {
+            let positioner = Positioner {
+                source_to_isocentre_mm: 800.0,
+                source_to_detector_mm: 1200.0,
+                primary_deg: primary,
+                secondary_deg: 0.0,
+                width: 32,
+                height: 32,
+                pixel_spacing_mm: [4.0, 4.0],
+                orientation: None,
+            };
+            let frames: Vec<Image2<f32>> = (0..count)
+                .map(|k| {
+                    let mut image = Image2::filled(32, 32, k as f32);
+                    image.data[0] = 100.0;
+                    image
+                })
+                .collect();
+            crate::write_xray_cine(
+                &dir.path().join(format!("{name}.dcm")),
+                &frames,
+                Some(ms),
+                &positioner,
+                crate::XrayModality::Xa,
+                None,
+                fluoreg::IntensityModel::LineIntegral,
+            )
+            .unwrap();
+        }
+        let view = |name: &str, primary: f64| {
+            format!(
+                "[[view]]\nname = \"{name}\"\nsequence = \"{name}.dcm\"\n\
+                 positioner = {{ source_to_patient_mm = 800.0, source_to_detector_mm = 1200.0, primary_deg = {primary:?} }}\n"
+            )
+        };
+        let text = format!(
+            "[volume]\npath = \"ct.nii\"\nvalues = \"mu\"\n{}{}",
+            view("ap", 0.0),
+            view("lat", 90.0)
+        );
+        let path = dir.path().join("case.toml");
+        std::fs::write(&path, text).unwrap();
+        let case = load_case(&path).unwrap();
+        let seq = case.sequence.unwrap();
+        // The slower view sets the clock: 3 frames at 0, 2/15 and 4/15 s, with AP frames 0, 2, 4.
+        assert_eq!(seq.frames(), 3);
+        for (k, ap) in [(0usize, 0.0f32), (1, 2.0), (2, 4.0)] {
+            assert!((seq.time_s(k) - k as f64 / 7.5).abs() < 1e-9);
+            let a = seq.frame(0, k).unwrap().image.data[9];
+            let l = seq.frame(1, k).unwrap().image.data[9];
+            assert!(
+                (a - ap).abs() < 0.01 && (l - k as f32).abs() < 0.01,
+                "{k}: {a} {l}"
+            );
+        }
     }
 }

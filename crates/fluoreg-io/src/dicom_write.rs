@@ -242,26 +242,86 @@ pub fn write_xray_dicom(
     shutter: Option<&Shutter>,
     intensity: IntensityModel,
 ) -> Result<(), IoError> {
-    if (image.width, image.height) != (positioner.width, positioner.height) {
+    write_xray_cine(
+        path,
+        std::slice::from_ref(image),
+        None,
+        positioner,
+        modality,
+        shutter,
+        intensity,
+    )
+}
+
+/// Write `frames` as one multi-frame (cine) DICOM X-ray, as [`write_xray_dicom`] writes one
+/// image: one rescale for every frame, NumberOfFrames (0028,0008), and with `frame_time_ms`
+/// the FrameTime (0018,1063) between frames that `fluoreg_io::sequence` reads as the frames'
+/// acquisition times.
+pub fn write_xray_cine(
+    path: &Path,
+    frames: &[Image2<f32>],
+    frame_time_ms: Option<f64>,
+    positioner: &Positioner,
+    modality: XrayModality,
+    shutter: Option<&Shutter>,
+    intensity: IntensityModel,
+) -> Result<(), IoError> {
+    let Some(first) = frames.first() else {
         return Err(IoError::format(
             path,
-            format!(
-                "image size {} x {}: expected the geometry's {} x {}",
-                image.width, image.height, positioner.width, positioner.height
-            ),
+            "frames: expected at least one to write",
         ));
+    };
+    for image in frames {
+        if (image.width, image.height) != (positioner.width, positioner.height) {
+            return Err(IoError::format(
+                path,
+                format!(
+                    "image size {} x {}: expected the geometry's {} x {}",
+                    image.width, image.height, positioner.width, positioner.height
+                ),
+            ));
+        }
+        if let Some(i) = image.data.iter().position(|v| !v.is_finite()) {
+            return Err(IoError::format(
+                path,
+                format!("pixel {i}: expected finite values to write"),
+            ));
+        }
     }
-    if let Some(i) = image.data.iter().position(|v| !v.is_finite()) {
-        return Err(IoError::format(
-            path,
-            format!("pixel {i}: expected finite values to write"),
-        ));
+    if let Some(ms) = frame_time_ms {
+        if !(ms.is_finite() && ms > 0.0) {
+            return Err(IoError::format(
+                path,
+                format!("FrameTime: expected a time > 0 ms, got {ms}"),
+            ));
+        }
     }
-    let (stored, slope, intercept) = quantise(image);
+    let all = Image2 {
+        width: first.width,
+        height: first.height * frames.len(),
+        data: frames.iter().flat_map(|f| f.data.iter().copied()).collect(),
+    };
+    let (stored, slope, intercept) = quantise(&all);
     let sop_instance = new_uid();
     let mut elements = identity_elements(modality, &sop_instance);
     elements.extend(geometry_elements(positioner));
-    elements.extend(pixel_elements(image, slope, intercept, intensity));
+    elements.extend(pixel_elements(first, slope, intercept, intensity));
+    if frames.len() > 1 || frame_time_ms.is_some() {
+        elements.push(text_element(
+            tags::NUMBER_OF_FRAMES,
+            VR::IS,
+            &frames.len().to_string(),
+        ));
+    }
+    if let Some(ms) = frame_time_ms {
+        elements.push(text_element(tags::FRAME_TIME, VR::DS, &ds(ms)));
+        elements.push(DataElement::new(
+            tags::FRAME_INCREMENT_POINTER,
+            VR::AT,
+            PrimitiveValue::Tags(vec![tags::FRAME_TIME].into()),
+        ));
+    }
     if let Some(shutter) = shutter {
         elements.extend(shutter_elements(shutter));
     }

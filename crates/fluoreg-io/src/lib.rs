@@ -38,7 +38,7 @@ pub use dicom::{
     has_dicom_marker, read_dicom_cine, read_dicom_image, read_dicom_series, DicomImage,
     DicomSeriesInfo,
 };
-pub use dicom_write::{write_xray_dicom, XrayModality};
+pub use dicom_write::{write_xray_cine, write_xray_dicom, XrayModality};
 pub use fluoreg::{Checked, Limits, DEFAULT_LIMITS};
 pub use formats::{
     read_image, read_volume, volume_format, write_tiff_f32, write_tiff_pages, VolumeFormat,

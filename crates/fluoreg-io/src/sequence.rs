@@ -28,6 +28,9 @@ pub struct ImageSequence {
     /// The folder or file.
     pub path: PathBuf,
     frames: Frames,
+    /// Each frame's acquisition time, seconds from the first, when the file states it (a cine
+    /// DICOM's FrameTime (0018,1063)).
+    pub times_s: Option<Vec<f64>>,
 }
 
 /// `a` before `b` in natural order: runs of ASCII digits compare by their numbers (then by
@@ -104,6 +107,29 @@ pub fn frame_files(dir: &Path) -> Result<Vec<PathBuf>, IoError> {
     Ok(names.into_iter().map(|n| dir.join(n)).collect())
 }
 
+/// Frames of views acquired at their own rates paired by time: for each frame of `reference`
+/// (times, s), the index in `other` of the frame nearest in time, or `None` where none lies
+/// within half of `other`'s frame interval (a frame the other view did not take then).
+pub fn pair_by_time(reference: &[f64], other: &[f64]) -> Vec<Option<usize>> {
+    let interval = other
+        .windows(2)
+        .map(|w| w[1] - w[0])
+        .fold(f64::INFINITY, f64::min);
+    reference
+        .iter()
+        .map(|&t| {
+            let nearest = (0..other.len())
+                .min_by(|&a, &b| (other[a] - t).abs().total_cmp(&(other[b] - t).abs()))?;
+            let within = if interval.is_finite() {
+                0.5 * interval + 1e-9
+            } else {
+                f64::INFINITY
+            };
+            ((other[nearest] - t).abs() <= within).then_some(nearest)
+        })
+        .collect()
+}
+
 /// Every page of a greyscale TIFF.
 fn tiff_pages(path: &Path) -> Result<Vec<Image2<f32>>, IoError> {
     let bytes = crate::limits::read_file(path)?;
@@ -115,6 +141,7 @@ impl ImageSequence {
     /// a TIFF (every page). A single image is a sequence of one frame. An empty folder is
     /// refused.
     pub fn open(path: &Path) -> Result<Self, IoError> {
+        let mut times = None;
         let frames = if path.is_dir() {
             let files = frame_files(path)?;
             if files.is_empty() {
@@ -134,6 +161,11 @@ impl ImageSequence {
                 || crate::dicom::has_dicom_marker(path)
             {
                 let (images, info) = crate::read_dicom_cine(path)?;
+                let header = crate::xray_header::read_xray_header(path)?;
+                times = header
+                    .frame_time_ms
+                    .value()
+                    .map(|ms| (0..images.len()).map(|k| k as f64 * ms / 1e3).collect());
                 Frames::Decoded(images, info.pixel_spacing_mm)
             } else {
                 Frames::Files(vec![path.to_path_buf()])
@@ -142,6 +174,7 @@ impl ImageSequence {
         Ok(Self {
             path: path.to_path_buf(),
             frames,
+            times_s: times,
         })
     }
 
@@ -233,6 +266,20 @@ mod tests {
         assert!(is_frame_name("f_3.TIF") && is_frame_name("x.dcm"));
         assert!(!is_frame_name(".f_3.png.tmp-12-0") && !is_frame_name("f.png.part"));
         assert!(!is_frame_name("END") && !is_frame_name("notes.txt"));
+    }
+
+    #[test]
+    fn views_at_their_own_rates_pair_by_nearest_time() {
+        // 15 and 7.5 frames per second: every other frame of the first has a partner.
+        let fast: Vec<f64> = (0..6).map(|k| f64::from(k) / 15.0).collect();
+        let slow: Vec<f64> = (0..3).map(|k| f64::from(k) / 7.5).collect();
+        assert_eq!(pair_by_time(&slow, &fast), [Some(0), Some(2), Some(4)]);
+        let back = pair_by_time(&fast, &slow);
+        assert_eq!(back[0], Some(0));
+        assert_eq!(back[2], Some(1));
+        assert_eq!(back.iter().flatten().count(), 6, "{back:?}");
+        // A frame far from every frame of the other view has none.
+        assert_eq!(pair_by_time(&[10.0], &slow), [None]);
     }
 
     #[test]
