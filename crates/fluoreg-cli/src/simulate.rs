@@ -144,9 +144,9 @@ pub struct SimulateArgs {
     /// A known motion: writes a sequence per view (OUT/VIEW/frame_NNNN.png, a float .tif
     /// for line integrals) with each frame's true pose in OUT/truth.jsonl, instead of single
     /// images. Parts, comma-separated, each added to `--pose` (world mm):
-    /// `breathing:PP_MM:PERIOD_S[:IRREGULARITY]` (along the world's z, the CT's superior axis
-    /// at rotation 0; cycle lengths and depths vary by up to IRREGULARITY, a fraction, seeded
-    /// by --seed), `drift:VX:VY:VZ` (mm/s), `jump:T_S:DX:DY:DZ` (a sudden shift at T_S
+    /// `breathing:PP_MM:PERIOD_S[:IRREGULARITY[:DX:DY:DZ]]` (along the world direction
+    /// DX,DY,DZ, by default its z, the CT's superior axis at rotation 0; cycle lengths and
+    /// depths vary by up to IRREGULARITY, a fraction, seeded by --seed), `drift:VX:VY:VZ` (mm/s), `jump:T_S:DX:DY:DZ` (a sudden shift at T_S
     /// seconds). E.g. `breathing:15:4:0.25,drift:1.5:0:0`.
     #[arg(long, allow_hyphen_values = true)]
     pub motion: Option<String>,
@@ -183,22 +183,26 @@ pub fn parse_motion(text: &str, seed: u64) -> Result<fluoreg::SequenceMotion> {
                 ))
             })?;
         match (fields[0], numbers.as_slice()) {
-            ("breathing", &[pp, period]) | ("breathing", &[pp, period, _]) => {
+            ("breathing", &[pp, period])
+            | ("breathing", &[pp, period, _])
+            | ("breathing", &[pp, period, _, _, _, _]) => {
+                let direction = match numbers.get(3..6) {
+                    Some(&[x, y, z]) => [x, y, z],
+                    _ => [0.0, 0.0, 1.0],
+                };
                 motion.breathing = Some(fluoreg::BreathingMotion {
                     peak_to_peak_mm: pp,
                     period_s: period,
                     irregularity: numbers.get(2).copied().unwrap_or(0.0),
-                    direction: [0.0, 0.0, 1.0],
+                    direction,
                 });
             }
             ("drift", &[x, y, z]) => motion.drift_mm_per_s = [x, y, z],
             ("jump", &[t, x, y, z]) => motion.jumps.push((t, [x, y, z])),
-            _ => {
-                return Err(usage(format!(
-                    "--motion {part:?}: expected breathing:PP_MM:PERIOD_S[:IRREGULARITY], \
+            _ => return Err(usage(format!(
+                "--motion {part:?}: expected breathing:PP_MM:PERIOD_S[:IRREGULARITY[:DX:DY:DZ]], \
                      drift:VX:VY:VZ or jump:T_S:DX:DY:DZ"
-                )))
-            }
+            ))),
         }
     }
     motion
@@ -551,4 +555,40 @@ pub fn case_text(
         ));
     }
     t
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn motion_text_reads_every_part_and_refuses_the_rest() {
+        let m = parse_motion("breathing:15:4:0.25:1:0:0,drift:1.5:0:0,jump:2:20:0:0", 3).unwrap();
+        let b = m.breathing.unwrap();
+        assert_eq!(
+            (b.peak_to_peak_mm, b.period_s, b.irregularity),
+            (15.0, 4.0, 0.25)
+        );
+        assert_eq!(b.direction, [1.0, 0.0, 0.0]);
+        assert_eq!(m.drift_mm_per_s, [1.5, 0.0, 0.0]);
+        assert_eq!(m.jumps, vec![(2.0, [20.0, 0.0, 0.0])]);
+        assert_eq!(
+            parse_motion("breathing:10:3", 1)
+                .unwrap()
+                .breathing
+                .unwrap()
+                .direction,
+            [0.0, 0.0, 1.0]
+        );
+        for bad in [
+            "breathing:10",
+            "drift:1:2",
+            "wobble:1:2:3",
+            "breathing:10:0",
+            "jump:x:1:2:3",
+            "breathing:10:3:2",
+        ] {
+            assert!(parse_motion(bad, 1).is_err(), "{bad}");
+        }
+    }
 }

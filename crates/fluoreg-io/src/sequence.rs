@@ -130,6 +130,40 @@ pub fn pair_by_time(reference: &[f64], other: &[f64]) -> Vec<Option<usize>> {
         .collect()
 }
 
+/// A cine whose C-arm turns from frame to frame (PositionerPrimaryAngle or
+/// PositionerSecondaryAngle per frame, e.g. a rotational acquisition) is refused: a sequence's
+/// frames share one geometry (its case view's).
+fn refuse_moving_geometry(
+    path: &Path,
+    header: &crate::xray_header::XrayHeader,
+) -> Result<(), IoError> {
+    for (name, angles) in [
+        ("PositionerPrimaryAngle (0018,1510)", &header.primary_deg),
+        (
+            "PositionerSecondaryAngle (0018,1511)",
+            &header.secondary_deg,
+        ),
+    ] {
+        let Some(a) = angles.value() else { continue };
+        let (lo, hi) = a
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &v| {
+                (l.min(v), h.max(v))
+            });
+        if hi - lo > 0.01 {
+            return Err(IoError::format(
+                path,
+                format!(
+                    "{name}: the C-arm turns during the sequence ({lo} to {hi} degrees); a \
+                     tracked sequence's frames share one geometry: give one frame (`image` and \
+                     `frame`) per registration instead"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Every page of a greyscale TIFF.
 fn tiff_pages(path: &Path) -> Result<Vec<Image2<f32>>, IoError> {
     let bytes = crate::limits::read_file(path)?;
@@ -162,6 +196,7 @@ impl ImageSequence {
             {
                 let (images, info) = crate::read_dicom_cine(path)?;
                 let header = crate::xray_header::read_xray_header(path)?;
+                refuse_moving_geometry(path, &header)?;
                 times = header
                     .frame_time_ms
                     .value()
@@ -266,6 +301,46 @@ mod tests {
         assert!(is_frame_name("f_3.TIF") && is_frame_name("x.dcm"));
         assert!(!is_frame_name(".f_3.png.tmp-12-0") && !is_frame_name("f.png.part"));
         assert!(!is_frame_name("END") && !is_frame_name("notes.txt"));
+    }
+
+    #[test]
+    fn a_cine_whose_c_arm_turns_is_refused_and_a_static_one_read_with_its_times() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cine.dcm");
+        let positioner = fluoreg::Positioner {
+            source_to_isocentre_mm: 800.0,
+            source_to_detector_mm: 1200.0,
+            primary_deg: 10.0,
+            secondary_deg: 0.0,
+            width: 4,
+            height: 4,
+            pixel_spacing_mm: [1.0, 1.0],
+            orientation: None,
+        };
+        let frames: Vec<Image2<f32>> = (0..3).map(|k| Image2::filled(4, 4, k as f32)).collect();
+        crate::write_xray_cine(
+            &path,
+            &frames,
+            Some(50.0),
+            &positioner,
+            crate::XrayModality::Xa,
+            None,
+            fluoreg::IntensityModel::LineIntegral,
+        )
+        .unwrap();
+        let seq = ImageSequence::open(&path).unwrap();
+        assert_eq!(seq.len(), 3);
+        assert_eq!(seq.times_s.as_deref(), Some(&[0.0, 0.05, 0.1][..]));
+        let mut header = crate::xray_header::read_xray_header(&path).unwrap();
+        assert!(refuse_moving_geometry(&path, &header).is_ok());
+        header.primary_deg = crate::xray_header::Found::Value(vec![10.0, 12.0, 14.0]);
+        let e = refuse_moving_geometry(&path, &header)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("cine.dcm") && e.contains("PositionerPrimaryAngle"),
+            "{e}"
+        );
     }
 
     #[test]
