@@ -199,10 +199,12 @@ pub fn parse_motion(text: &str, seed: u64) -> Result<fluoreg::SequenceMotion> {
             }
             ("drift", &[x, y, z]) => motion.drift_mm_per_s = [x, y, z],
             ("jump", &[t, x, y, z]) => motion.jumps.push((t, [x, y, z])),
-            _ => return Err(usage(format!(
+            _ => {
+                return Err(usage(format!(
                 "--motion {part:?}: expected breathing:PP_MM:PERIOD_S[:IRREGULARITY[:DX:DY:DZ]], \
                      drift:VX:VY:VZ or jump:T_S:DX:DY:DZ"
-            ))),
+            )))
+            }
         }
     }
     motion

@@ -285,6 +285,16 @@ fn check_args(args: &TrackArgs) -> Result<()> {
     if args.end_marker.is_empty() || args.end_marker.contains(['/', '\\']) {
         return Err(usage("--end-marker: expected a file name"));
     }
+    // The tracker's flags, checked before the case is read (a bad flag is a usage error).
+    TrackOptions {
+        rays_per_view: args.rays,
+        max_iterations: args.max_iterations,
+        prediction: args.prediction,
+        lost_ratio: args.lost_ratio,
+        ..TrackOptions::default()
+    }
+    .validate()
+    .map_err(|e| usage(format!("{e} (--rays, --max-iterations, --lost-ratio)")))?;
     Ok(())
 }
 
