@@ -232,6 +232,7 @@ pub fn run(args: &TrackArgs) -> Result<()> {
             args.case.display()
         )));
     }
+    refuse_output_in_sequence(&args.out, &sequence)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create the output folder {}", args.out.display()))?;
     let options = track_options(args, &case);
@@ -270,6 +271,36 @@ pub fn run(args: &TrackArgs) -> Result<()> {
     }
     bar.finish_and_clear();
     log.finish(args, &tracker, &sequence)
+}
+
+/// `path` with links resolved as far as it exists: its deepest existing ancestor made
+/// canonical, the rest (not yet created) appended.
+fn resolved(path: &Path) -> PathBuf {
+    let path = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    for ancestor in path.ancestors() {
+        if let Ok(canonical) = std::fs::canonicalize(ancestor) {
+            let rest = path.strip_prefix(ancestor).unwrap_or(Path::new(""));
+            return canonical.join(rest);
+        }
+    }
+    path
+}
+
+/// An output folder inside a sequence's folder would add its pictures to the frames (and
+/// `--follow` would read them): refused.
+fn refuse_output_in_sequence(out: &Path, sequence: &CaseSequence) -> Result<()> {
+    let out_resolved = resolved(out);
+    for view in sequence.views.iter().filter(|v| v.is_folder()) {
+        if out_resolved.starts_with(resolved(&view.path)) {
+            return Err(usage(format!(
+                "--out {}: inside the sequence folder {}, whose files are the frames; write the \
+                 track elsewhere",
+                out.display(),
+                view.path.display()
+            )));
+        }
+    }
+    Ok(())
 }
 
 fn check_args(args: &TrackArgs) -> Result<()> {

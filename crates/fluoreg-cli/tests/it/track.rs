@@ -160,6 +160,20 @@ fn a_case_of_single_images_and_realtime_without_a_rate_are_refused() {
     ]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("rays_per_view"), "{}", stderr(&o));
+    // The track written into a sequence's folder would add frames to it: refused.
+    let inside = seq.join("ap").join("track");
+    let o = fluoreg(&[
+        "track",
+        seq.join("case.toml").to_str().unwrap(),
+        "--out",
+        inside.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("sequence folder") && !inside.exists(),
+        "{}",
+        stderr(&o)
+    );
     // A truth file that skips a frame names its file and line.
     let truth = std::fs::read_to_string(seq.join("truth.jsonl")).unwrap();
     let second = truth
