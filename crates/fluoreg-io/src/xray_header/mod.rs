@@ -199,6 +199,15 @@ pub fn read_xray_header(path: &Path) -> Result<XrayHeader, IoError> {
         .and_then(|e| e.to_int::<u32>().ok())
         .unwrap_or(1)
         .max(1);
+    // Every per-frame attribute is read into a vector of this length: a NumberOfFrames no
+    // image of this size could have (the pixel limit, as the pixel reader checks it) is
+    // refused before anything is allocated for it.
+    crate::limits::image_size(
+        path,
+        "Rows x Columns x NumberOfFrames",
+        &[columns, rows, frames as usize],
+        2,
+    )?;
     let distance = |tag| number_in(obj, tag, 10.0..=10_000.0, "mm");
     let mut problems = Vec::new();
     let (shutters, collimator) = shutters_and_collimator(obj, &mut problems);

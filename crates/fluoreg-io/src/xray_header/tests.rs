@@ -244,3 +244,31 @@ fn the_intensity_model_is_read_from_the_pixel_intensity_relationship() {
         );
     }
 }
+
+#[test]
+fn a_number_of_frames_no_image_of_its_size_could_have_is_refused_before_any_allocation() {
+    use dicom_core::{DataElement, PrimitiveValue, VR};
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("x.dcm");
+    write_xray_dicom(
+        &path,
+        &image(),
+        &positioner(0.0, 0.0, None),
+        XrayModality::Xa,
+        None,
+        fluoreg::IntensityModel::LineIntegral,
+    )
+    .unwrap();
+    let mut file = dicom_object::open_file(&path).unwrap();
+    file.put(DataElement::new(
+        tags::NUMBER_OF_FRAMES,
+        VR::IS,
+        PrimitiveValue::from("2147483647"),
+    ));
+    file.write_to_file(&path).unwrap();
+    let e = read_xray_header(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("x.dcm") && e.contains("NumberOfFrames") && e.contains("limit"),
+        "{e}"
+    );
+}
