@@ -236,13 +236,9 @@ pub fn run(args: &TrackArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create the output folder {}", args.out.display()))?;
     let options = track_options(args, &case);
-    let grid = case.volume.grid.clone();
-    let volume = std::mem::replace(
-        &mut case.volume,
-        fluoreg::Volume::new(grid.clone(), vec![0.0; grid.len()])?,
-    );
-    let mut tracker = Tracker::new(volume, &case.views, options)?;
-    let mut log = TrackLog::create(&args.out, &case, &sequence, &grid)?;
+    let mut log = TrackLog::create(&args.out, &case, &sequence)?;
+    // The tracker owns the volume from here (a CT is not copied).
+    let mut tracker = Tracker::new(case.volume, &case.views, options)?;
     let first_images: Vec<Image2<f32>> = case.views.iter().map(|v| v.image.clone()).collect();
     let reporter = Reporter::new("first frame", false);
     let started = Instant::now();
@@ -371,12 +367,7 @@ struct TrackLog {
 }
 
 impl TrackLog {
-    fn create(
-        out: &Path,
-        case: &Case,
-        sequence: &CaseSequence,
-        grid: &fluoreg::Grid3,
-    ) -> Result<Self> {
+    fn create(out: &Path, case: &Case, sequence: &CaseSequence) -> Result<Self> {
         let path = out.join("track.jsonl");
         let file = std::fs::File::create(&path)
             .with_context(|| format!("cannot write {}", path.display()))?;
@@ -389,7 +380,7 @@ impl TrackLog {
             truth: sequence.truth.clone(),
             cameras: case.views.iter().map(|v| v.camera.clone()).collect(),
             names: case.views.iter().map(|v| v.name.clone()).collect(),
-            points: default_target_points(grid),
+            points: default_target_points(&case.volume.grid),
         })
     }
 

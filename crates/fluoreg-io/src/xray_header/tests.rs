@@ -148,16 +148,21 @@ fn frame_angles_follow_the_increments_and_the_per_frame_groups() {
 fn counts_header() -> XrayHeader {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("x.dcm");
+    write_ap(&path, XrayModality::Dx, fluoreg::IntensityModel::Raw);
+    read_xray_header(&path).unwrap()
+}
+
+/// `image()` written as an AP DICOM X-ray without a shutter at `path`.
+fn write_ap(path: &std::path::Path, modality: XrayModality, model: fluoreg::IntensityModel) {
     write_xray_dicom(
-        &path,
+        path,
         &image(),
         &positioner(0.0, 0.0, None),
-        XrayModality::Dx,
+        modality,
         None,
-        fluoreg::IntensityModel::Raw,
+        model,
     )
     .unwrap();
-    read_xray_header(&path).unwrap()
 }
 
 #[test]
@@ -250,15 +255,11 @@ fn a_number_of_frames_no_image_of_its_size_could_have_is_refused_before_any_allo
     use dicom_core::{DataElement, PrimitiveValue, VR};
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("x.dcm");
-    write_xray_dicom(
+    write_ap(
         &path,
-        &image(),
-        &positioner(0.0, 0.0, None),
         XrayModality::Xa,
-        None,
         fluoreg::IntensityModel::LineIntegral,
-    )
-    .unwrap();
+    );
     let mut file = dicom_object::open_file(&path).unwrap();
     file.put(DataElement::new(
         tags::NUMBER_OF_FRAMES,

@@ -241,11 +241,7 @@ impl DenseView {
     /// `drrs[2 + 2i]` at `-h_i`).
     pub fn derivatives(drrs: &[Vec<f32>], h: &[f64; 6]) -> Vec<[f64; 6]> {
         (0..drrs[0].len())
-            .map(|n| {
-                std::array::from_fn(|i| {
-                    (f64::from(drrs[1 + 2 * i][n]) - f64::from(drrs[2 + 2 * i][n])) / (2.0 * h[i])
-                })
-            })
+            .map(|n| super::fit::central_differences(drrs, h, n))
             .collect()
     }
 

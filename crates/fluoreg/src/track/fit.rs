@@ -85,7 +85,7 @@ impl ViewSample {
             .iter()
             .map(|&i| f64::from(target.data[self.pixels[i]]))
             .collect();
-        let normalised = centred_normalised(&y);
+        let (normalised, _) = centred_normalised(&y);
         if positions.len() < 16 || normalised.is_empty() {
             return Err(Error::invalid(
                 format!("frame image of view {k}"),
@@ -112,13 +112,7 @@ impl ViewSample {
             .iter()
             .map(|&i| f64::from(drr[self.pixels[i]]))
             .collect();
-        let md = d.iter().sum::<f64>() / d.len() as f64;
-        let norm = d.iter().map(|x| (x - md).powi(2)).sum::<f64>().sqrt();
-        let normalised = if norm > 1e-12 * md.abs().max(1e-30) {
-            d.iter().map(|x| (x - md) / norm).collect()
-        } else {
-            Vec::new()
-        };
+        let (normalised, norm) = centred_normalised(&d);
         let y = &target.normalised;
         let ncc: f64 = y.iter().zip(&normalised).map(|(a, b)| a * b).sum();
         let residual = if normalised.is_empty() {
@@ -139,11 +133,7 @@ impl ViewSample {
     pub fn derivatives(&self, drrs: &[Vec<f32>], h: &[f64; 6]) -> Vec<[f64; 6]> {
         self.pixels
             .iter()
-            .map(|&p| {
-                std::array::from_fn(|i| {
-                    (f64::from(drrs[1 + 2 * i][p]) - f64::from(drrs[2 + 2 * i][p])) / (2.0 * h[i])
-                })
-            })
+            .map(|&p| central_differences(drrs, h, p))
             .collect()
     }
 
@@ -180,13 +170,21 @@ impl ViewSample {
     }
 }
 
-/// `(v - mean v) / |v - mean v|`, or empty when `v` is constant.
-fn centred_normalised(v: &[f64]) -> Vec<f64> {
+/// Pixel `p`'s derivatives by central differences of the stencil's DRRs (`drrs[1 + 2i]` at
+/// `+h_i`, `drrs[2 + 2i]` at `-h_i`).
+pub(super) fn central_differences(drrs: &[Vec<f32>], h: &[f64; 6], p: usize) -> [f64; 6] {
+    std::array::from_fn(|i| {
+        (f64::from(drrs[1 + 2 * i][p]) - f64::from(drrs[2 + 2 * i][p])) / (2.0 * h[i])
+    })
+}
+
+/// `(v - mean v) / |v - mean v|` and `|v - mean v|`; empty when `v` is constant.
+fn centred_normalised(v: &[f64]) -> (Vec<f64>, f64) {
     let mean = v.iter().sum::<f64>() / v.len().max(1) as f64;
     let norm = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>().sqrt();
     if norm > 1e-12 * mean.abs().max(1e-30) {
-        v.iter().map(|x| (x - mean) / norm).collect()
+        (v.iter().map(|x| (x - mean) / norm).collect(), norm)
     } else {
-        Vec::new()
+        (Vec::new(), norm)
     }
 }
