@@ -181,6 +181,10 @@ pub struct MergeArgs {
     /// The merged experiment's folder.
     #[arg(long)]
     pub out: PathBuf,
+    /// Merge even when runs are missing (a shard not given, or one that has not finished):
+    /// without it such a merge is refused (exit 1) and names what is missing.
+    #[arg(long)]
+    pub allow_partial: bool,
 }
 
 fn parse_shard(text: &str) -> Result<(usize, usize), String> {

@@ -83,6 +83,65 @@ pub(super) fn config_from(protocol: Protocol, args: &ExperimentArgs) -> Config {
 }
 
 /// `fluoreg experiment merge`: the shards' runs joined, checked to agree, summarised.
+/// Refuse a merge that lacks runs of the experiment (unless `--allow-partial`), naming how
+/// many and, with the shard count, which shards hold them.
+fn check_complete(
+    args: &MergeArgs,
+    config: &Config,
+    records: &BTreeMap<(usize, Method), RunRecord>,
+    shard_count: Option<usize>,
+) -> Result<()> {
+    let mut missing_runs = std::collections::BTreeSet::new();
+    let mut missing = 0usize;
+    for run in 0..config.runs {
+        for method in config.methods() {
+            if !records.contains_key(&(run, method)) {
+                missing += 1;
+                missing_runs.insert(run);
+            }
+        }
+    }
+    if missing == 0 {
+        return Ok(());
+    }
+    let shards = shard_count
+        .map(|n| {
+            let mut lacking: Vec<usize> = missing_runs.iter().map(|k| k % n + 1).collect();
+            lacking.dedup();
+            lacking.sort_unstable();
+            lacking.dedup();
+            format!(
+                "; they belong to shard(s) {} of {n}",
+                lacking
+                    .iter()
+                    .map(usize::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })
+        .unwrap_or_default();
+    let what = format!(
+        "{missing} of the experiment's {} registrations are missing (runs {}{}){shards}",
+        config.runs * config.methods().len(),
+        missing_runs
+            .iter()
+            .take(8)
+            .map(usize::to_string)
+            .collect::<Vec<_>>()
+            .join(", "),
+        if missing_runs.len() > 8 { ", ..." } else { "" }
+    );
+    if args.allow_partial {
+        tell!("warning: {what}; merged what there is (--allow-partial)");
+        Ok(())
+    } else {
+        bail!(
+            "{what}; give every shard's folder, let unfinished shards finish (or resume them), \
+             or merge what there is with --allow-partial"
+        )
+    }
+}
+
 pub(super) fn merge(args: &MergeArgs) -> Result<()> {
     // Merging into a shard's own folder would replace that shard's runs with the merge.
     if let Some(shard) = args
@@ -98,8 +157,10 @@ pub(super) fn merge(args: &MergeArgs) -> Result<()> {
     }
     let mut config: Option<Config> = None;
     let mut records: BTreeMap<(usize, Method), RunRecord> = BTreeMap::new();
+    let mut shard_count = None;
     for dir in &args.shards {
         let manifest = read_manifest(dir)?;
+        shard_count = shard_count.or(manifest.shard.map(|(_, n)| n));
         match &config {
             None => config = Some(manifest.config.clone()),
             Some(c) if *c != manifest.config => bail!(
@@ -128,6 +189,7 @@ pub(super) fn merge(args: &MergeArgs) -> Result<()> {
         }
     }
     let config = config.ok_or_else(|| anyhow!("no shard folders given"))?;
+    check_complete(args, &config, &records, shard_count)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create the output folder {}", args.out.display()))?;
     let all: Vec<RunRecord> = records.into_values().collect();

@@ -394,12 +394,53 @@ fn duplicated_and_foreign_run_lines_are_never_counted() {
     assert!(e.contains("line 13") && e.contains("run 400"), "{e}");
 }
 
+/// The three shards in `out` merge into `whole`; without shard 2 the merge is refused
+/// unless `--allow-partial`.
+fn merge_checks(dir: &Path, out: &Path, whole: &Path) {
+    let shards: Vec<String> = (1..=3)
+        .map(|i| out.join(format!("shard-{i}")).to_str().unwrap().to_string())
+        .collect();
+    let merged = dir.join("merged");
+    let mut args = vec!["experiment", "merge"];
+    args.extend(shards.iter().map(String::as_str));
+    args.extend(["--out", merged.to_str().unwrap()]);
+    let o = fluoreg(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(runs_without_times(&merged), runs_without_times(whole));
+    // A shard left out: refused, naming it, unless --allow-partial.
+    let partial = dir.join("partial");
+    let mut args = vec!["experiment", "merge", &shards[0], &shards[2]];
+    args.extend(["--out", partial.to_str().unwrap()]);
+    let o = fluoreg(&args);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("missing") && stderr(&o).contains("shard(s) 2 of 3"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!partial.exists(), "a refused merge writes nothing");
+    args.push("--allow-partial");
+    let o = fluoreg(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(runs_without_times(&partial).len(), 8);
+}
+
 #[test]
 fn the_slurm_array_script_runs_shards_that_merge_into_the_whole_experiment() {
     let dir = tempfile::tempdir().unwrap();
     let whole = whole_experiment(dir.path());
-    let script =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/cluster/experiment.sbatch");
+    // sbatch runs a copy of the script from its spool folder, in the folder it was submitted
+    // from: here a copy alone in a folder of its own, run from yet another folder.
+    let spool = dir.path().join("spool");
+    let submitted_from = dir.path().join("elsewhere");
+    std::fs::create_dir_all(&spool).unwrap();
+    std::fs::create_dir_all(&submitted_from).unwrap();
+    let script = spool.join("slurm_script");
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/cluster/experiment.sbatch"),
+        &script,
+    )
+    .unwrap();
     // The tiny experiment's flags, without the command, --out and --threads (the script's).
     let all = tiny_experiment(&whole, &[]);
     let mut flags: Vec<String> = Vec::new();
@@ -412,38 +453,44 @@ fn the_slurm_array_script_runs_shards_that_merge_into_the_whole_experiment() {
             k += 1;
         }
     }
-    let out = dir.path().join("array");
-    let task = |id: &str| {
+    let task = |id: &str, count: &str, extra: &[&str], binary: &str| {
         Command::new("bash")
             .arg(&script)
-            .arg(&out)
+            .args(extra)
+            .arg("array")
             .arg("two-view")
             .args(&flags)
+            .current_dir(&submitted_from)
             .env("SLURM_ARRAY_TASK_ID", id)
-            .env("SLURM_ARRAY_TASK_COUNT", "3")
-            .env("FLUOREG", env!("CARGO_BIN_EXE_fluoreg"))
+            .env("SLURM_ARRAY_TASK_COUNT", count)
+            .env("FLUOREG", binary)
+            .env_remove("SHARDS")
             .output()
             .unwrap()
     };
+    let bin = env!("CARGO_BIN_EXE_fluoreg");
+    let out = submitted_from.join("array");
     // The array's tasks, one after another as a loop stands in for SLURM; task 2 twice, as a
     // requeued task would run: it resumes and adds nothing.
     for id in ["1", "2", "3", "2"] {
-        let o = task(id);
+        let o = task(id, "3", &[], bin);
         assert!(o.status.success(), "task {id}: {}", stderr(&o));
     }
     assert_eq!(runs_without_times(&out.join("shard-2")).len(), 4);
-    let shards: Vec<String> = (1..=3)
-        .map(|i| out.join(format!("shard-{i}")).to_str().unwrap().to_string())
-        .collect();
-    let merged = dir.path().join("merged");
-    let mut args = vec!["experiment", "merge"];
-    args.extend(shards.iter().map(String::as_str));
-    args.extend(["--out", merged.to_str().unwrap()]);
-    let o = fluoreg(&args);
+    // Task 3 resubmitted alone (`sbatch --array=3`: SLURM's count is 1): with --shards it
+    // is shard 3 of 3 again; without, it is refused before anything runs.
+    let o = task("3", "1", &["--shards", "3"], bin);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert_eq!(runs_without_times(&merged), runs_without_times(&whole));
+    let o = task("3", "1", &[], bin);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--shards N"), "{}", stderr(&o));
+    // No binary: one message that says how to give it.
+    let o = task("1", "3", &[], "/nonexistent/fluoreg");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("set FLUOREG"), "{}", stderr(&o));
+    merge_checks(dir.path(), &out, &whole);
     // A task number outside the array is a usage error, and runs nothing.
-    let o = task("4");
+    let o = task("4", "3", &[], bin);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(!out.join("shard-4").exists());
 }
@@ -520,4 +567,28 @@ fn the_global_protocol_draws_truths_over_the_region_and_runs_the_baseline_on_the
     ]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(!bad.exists());
+}
+
+/// scripts/cluster/test-slurm.sh under a real SLURM (README, "Experiments on a cluster"):
+/// ignored unless asked for, and then it needs `FLUOREG_SLURM_TEST=1` and a running SLURM.
+#[test]
+#[ignore = "needs a running SLURM: FLUOREG_SLURM_TEST=1 cargo test --release -p fluoreg-cli -- --ignored slurm"]
+fn real_slurm_runs_the_recipe_as_the_readme_gives_it() {
+    assert_eq!(
+        std::env::var("FLUOREG_SLURM_TEST").as_deref(),
+        Ok("1"),
+        "set FLUOREG_SLURM_TEST=1 to run this test against a running SLURM"
+    );
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/cluster/test-slurm.sh");
+    let o = Command::new("bash")
+        .arg(&script)
+        .env("FLUOREG", env!("CARGO_BIN_EXE_fluoreg"))
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        stderr(&o)
+    );
 }
