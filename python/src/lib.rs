@@ -41,6 +41,34 @@ pub(crate) fn io_error(e: fluoreg_io::IoError) -> PyErr {
     }
 }
 
+/// Run `work` without the GIL under a [`fluoreg::Cancel`] token that polls Python's signals
+/// (so that Ctrl-C, `KeyboardInterrupt`, stops it within one batch of DRRs) and that `work`
+/// may cancel itself (a progress callback that raised). Returns `work`'s value, or the
+/// interrupt that stopped it.
+pub(crate) fn interruptible<T: Send>(
+    py: Python<'_>,
+    work: impl FnOnce(&fluoreg::Cancel) -> T + Send,
+) -> PyResult<T> {
+    let interrupt: std::sync::Arc<std::sync::Mutex<Option<PyErr>>> = Default::default();
+    let seen = interrupt.clone();
+    let token = fluoreg::Cancel::with_poll(move || {
+        // Signals are handled on the main thread only; elsewhere this asks nothing.
+        match Python::attach(|py| py.check_signals()) {
+            Ok(()) => false,
+            Err(e) => {
+                *seen.lock().unwrap_or_else(|p| p.into_inner()) = Some(e);
+                true
+            }
+        }
+    });
+    let value = py.detach(|| token.run(|| work(&token)));
+    let raised = interrupt.lock().unwrap_or_else(|p| p.into_inner()).take();
+    match raised {
+        Some(e) => Err(e),
+        None => Ok(value),
+    }
+}
+
 /// The `fluoreg` module.
 #[pymodule]
 #[pyo3(name = "fluoreg")]

@@ -377,7 +377,8 @@ pub(crate) fn run(
 ) -> PyResult<Result> {
     let callback = progress.map(|p| p.clone().unbind());
     let mut failure: Option<PyErr> = None;
-    let outcome = py.detach(|| {
+    // A callback that raises cancels the registration; its exception is what is raised.
+    let outcome = crate::interruptible(py, |token| {
         let progress = &mut |e: Progress<'_>| {
             let Some(cb) = &callback else { return };
             if failure.is_some() {
@@ -386,11 +387,12 @@ pub(crate) fn run(
             Python::attach(|py| {
                 if let Err(err) = event_dict(py, &e).and_then(|d| cb.call1(py, (d,))) {
                     failure = Some(err);
+                    token.cancel();
                 }
             });
         };
         fluoreg::register_from(&mu, views, start, options, progress)
-    });
+    })?;
     if let Some(err) = failure {
         return Err(err);
     }

@@ -97,15 +97,14 @@ impl Tracker {
         let start = &self.start;
         let started = self.started;
         let tracker = &mut self.tracker;
-        let frame = py
-            .detach(|| {
-                if started {
-                    tracker.update(&images, time_s)
-                } else {
-                    tracker.start(&images, time_s, start, &mut |_| {})
-                }
-            })
-            .map_err(value_error)?;
+        let frame = crate::interruptible(py, |_| {
+            if started {
+                tracker.update(&images, time_s)
+            } else {
+                tracker.start(&images, time_s, start, &mut |_| {})
+            }
+        })?
+        .map_err(value_error)?;
         self.started = true;
         self.frames += 1;
         frame_dict(py, &frame, &self.placement)

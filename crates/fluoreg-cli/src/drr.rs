@@ -294,7 +294,13 @@ fn write_drr(args: &DrrArgs, plan: &OutputPlan, drr: &Image2<f32>, value: DrrVal
         )?,
         "png" => {
             let (lo, hi) = crate::info::range(&drr.data);
-            fluoreg_io::write_png16(&args.out, drr, lo, hi)?
+            // Line integrals are windowed to their range (an affine map keeps the model);
+            // intensities keep their zero, which the log of the `raw` model needs.
+            let lo = match value {
+                DrrValue::LineIntegral => lo,
+                _ => 0.0,
+            };
+            fluoreg_io::write_png16(&args.out, drr, (lo, hi), Some(intensity_model(value)))?
         }
         "dcm" => fluoreg_io::write_xray_dicom(
             &args.out,
@@ -304,7 +310,7 @@ fn write_drr(args: &DrrArgs, plan: &OutputPlan, drr: &Image2<f32>, value: DrrVal
             plan.shutter.as_ref(),
             intensity_model(value),
         )?,
-        _ => fluoreg_io::write_tiff_f32(&args.out, drr)?,
+        _ => fluoreg_io::write_tiff_f32(&args.out, drr, Some(intensity_model(value)))?,
     }
     if let Some(p) = &args.preview {
         fluoreg_io::write_preview_png(p, drr)?;

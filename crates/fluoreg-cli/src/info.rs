@@ -87,7 +87,7 @@ fn case_info(path: &Path) -> Result<()> {
     );
     print_volume(&case.volume);
     say!("  (values above are attenuation, 1/mm, after the case's HU conversion)");
-    for v in &case.views {
+    for (v, choice) in case.views.iter().zip(&case.intensity) {
         let (lo, hi) = range(&v.image.data);
         let s = v.camera.source_in_world();
         say!(
@@ -103,6 +103,7 @@ fn case_info(path: &Path) -> Result<()> {
             v.weight,
             if v.mask.is_some() { ", masked" } else { "" }
         );
+        say!("  intensity model {}: {}", choice.model, choice.reason);
     }
     let start = match (case.start.pose(), case.start.region()) {
         (Some(pose), _) => format!("{:?} (case convention)", case.user_params(pose)),

@@ -1,7 +1,8 @@
 //! `fluoreg`: intensity-based 2D/3D registration from the command line.
 //!
 //! A thin layer over the `fluoreg` library: arguments become validated option structs,
-//! errors become messages and exit codes (0 success, 1 failure, 2 bad usage).
+//! errors become messages and exit codes (0 success, 1 failure, 2 bad usage, 130 and 143 when
+//! SIGINT or SIGTERM stopped it: `signals`).
 
 /// `println!` that never panics: a closed stdout (`fluoreg info F | head -1`) silences the
 /// report and the work goes on (the results are the files, the report is a courtesy).
@@ -39,6 +40,7 @@ mod plot;
 mod register_cmd;
 mod report;
 mod reporter;
+mod signals;
 mod simulate;
 mod simulate_sequence;
 mod track;
@@ -132,10 +134,15 @@ fn with_negative_numbers(command: clap::Command) -> clap::Command {
 fn main() -> ExitCode {
     let matches = with_negative_numbers(Cli::command()).get_matches();
     let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    let token = signals::install();
     let result = limits_from(&cli.limits).and_then(|limits| {
         fluoreg::Limits::set_current(limits);
-        run(cli.command)
+        token.run(|| run(cli.command))
     });
+    if let Some((signal, code)) = signals::received() {
+        tell!("stopped by {signal}: {}", signals::kept());
+        return ExitCode::from(code);
+    }
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -63,7 +63,79 @@ struct RegisterReport<'a> {
     result: RunRecord<'a>,
     truth: Option<PoseRecord>,
     views: Vec<ViewRecord>,
+    /// The result as an IEC 61217 couch correction (docs/couch-correction.md), when the case's
+    /// `[treatment]` gives what it needs.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    couch_correction: Option<fluoreg::CouchCorrection>,
+    /// Why there is no couch correction, when there is none.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    couch_correction_unavailable: Option<String>,
 }
+
+/// Per view, how its intensity model was chosen, and for a detected one what the found pose
+/// showed: the assessment's residual over the image's own noise (after histogram matching) is
+/// near 1 for a line integral, 10 to 30 for a processed radiograph (docs/intensity.md).
+fn intensity_reasons(case: &Case, result: &RegistrationResult) -> Vec<String> {
+    case.intensity
+        .iter()
+        .enumerate()
+        .map(|(k, choice)| {
+            let residual = result
+                .confidence
+                .residual_to_noise
+                .get(k)
+                .copied()
+                .flatten();
+            match (choice.cues, residual) {
+                (Some(_), Some(r)) if choice.model == fluoreg::IntensityModel::Processed => {
+                    let like = if r <= LINE_INTEGRAL_RESIDUAL {
+                        "it behaves like a line integral"
+                    } else {
+                        "it behaves like a processed radiograph"
+                    };
+                    format!(
+                        "{}; at the found pose the DRR explains it to {r:.1} x its noise: {like}",
+                        choice.reason
+                    )
+                }
+                _ => choice.reason.clone(),
+            }
+        })
+        .collect()
+}
+
+/// The start's and the result's errors against the case's truth, when it has one.
+fn truth_score(case: &Case, result: &RegistrationResult) -> Option<TruthScore> {
+    let points = default_target_points(&case.volume.grid);
+    let cameras = || case.views.iter().map(|v| &v.camera);
+    case.truth.map(|truth| {
+        // Without a start pose, the initial error is the identity's (user zero).
+        let initial = case
+            .start
+            .pose()
+            .copied()
+            .unwrap_or_else(|| case.placement.pose([0.0; 6]));
+        TruthScore::new(
+            &score(&truth, &initial, cameras(), &points),
+            &score(&truth, &result.pose, cameras(), &points),
+        )
+    })
+}
+
+/// For each detected view, what the found pose showed of its intensity.
+fn print_found_intensity(case: &Case, reasons: &[String]) {
+    for ((view, choice), reason) in case.views.iter().zip(&case.intensity).zip(reasons) {
+        if let Some(found) = reason.strip_prefix(choice.reason.as_str()) {
+            if !found.is_empty() {
+                tell!("view {}: {}", view.name, found.trim_start_matches("; "));
+            }
+        }
+    }
+}
+
+/// A detected view whose residual at the found pose is at most this many times its noise
+/// behaves like a line integral (the confidence assessment's `residual_failed`).
+const LINE_INTEGRAL_RESIDUAL: f64 = 4.0;
 
 /// The case's summary line.
 fn describe(case: &Case) {
@@ -83,6 +155,14 @@ fn describe(case: &Case) {
         case.options.metric,
         case.options.renderer,
     );
+    for (view, choice) in case.views.iter().zip(&case.intensity) {
+        tell!(
+            "view {}: intensity model {}: {}",
+            view.name,
+            choice.model,
+            choice.reason
+        );
+    }
 }
 
 /// Targets, DRRs and overlays of the start and of the result, per view.
@@ -130,20 +210,13 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         );
     }
     let result = registration(&case, args.verbose)?;
-    let points = default_target_points(&case.volume.grid);
-    let cameras = || case.views.iter().map(|v| &v.camera);
-    let truth_score = case.truth.map(|truth| {
-        // Without a start pose, the initial error is the identity's (user zero).
-        let initial = case
-            .start
-            .pose()
-            .copied()
-            .unwrap_or_else(|| case.placement.pose([0.0; 6]));
-        TruthScore::new(
-            &score(&truth, &initial, cameras(), &points),
-            &score(&truth, &result.pose, cameras(), &points),
-        )
-    });
+    // A signal during the registration stopped it (nothing written); one after it lets the
+    // outputs be written whole, each atomically.
+    crate::signals::check()?;
+    let truth_score = truth_score(&case, &result);
+    let reasons = intensity_reasons(&case, &result);
+    let couch = case.treatment.correction(&result.pose.world_from_ct());
+    print_found_intensity(&case, &reasons);
     let mut written = write_pictures(&out, &case, &result, args.pictures)?;
     written.push(crate::report::write_transform(
         out.join("result.tfm"),
@@ -176,14 +249,40 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         views: case
             .views
             .iter()
-            .map(|v| ViewRecord::new(v, None))
+            .zip(&reasons)
+            .map(|(v, reason)| ViewRecord::new(v, None).with_intensity_reason(reason.clone()))
             .collect(),
+        couch_correction: couch.clone().ok(),
+        couch_correction_unavailable: couch.clone().err(),
     };
     written.push(out.join("result.json"));
     fluoreg_io::write_json(&written[written.len() - 1], &report)?;
+    crate::signals::keep(format!("the results in {} are complete", out.display()));
     crate::report::report_stale_outputs(&out, &written);
     print_summary(&case, &result, truth_score.as_ref(), &out);
+    print_couch(&case, &couch);
     Ok(())
+}
+
+/// The couch correction's line, or why there is none.
+fn print_couch(case: &Case, couch: &std::result::Result<fluoreg::CouchCorrection, String>) {
+    match (couch, &case.treatment) {
+        (Ok(c), fluoreg_io::case::Treatment::Ready { position_from, .. }) => say!(
+            "couch correction (IEC 61217 table top, {} from {position_from}; move the couch by \
+             it to bring the patient to the plan): lateral {:+.2} mm, longitudinal {:+.2} mm, \
+             vertical {:+.2} mm; pitch {:+.2}, roll {:+.2}, yaw {:+.2} deg (right-hand rule \
+             about X_t, Y_t, Z_t; pitch first)",
+            c.patient_position,
+            c.lateral_mm,
+            c.longitudinal_mm,
+            c.vertical_mm,
+            c.pitch_deg,
+            c.roll_deg,
+            c.yaw_deg
+        ),
+        (Err(why), _) => say!("couch correction: none ({why})"),
+        (Ok(_), _) => {}
+    }
 }
 
 /// The case's registration from its start (a pose or a search), with progress.

@@ -9,7 +9,7 @@ use clap::Args;
 use fluoreg::find_exclusions;
 use fluoreg::IntensityModel;
 use fluoreg::{CArm, HuToMu, Image2, Placement};
-use fluoreg::{DisplayLut, XraySettings, XraySimulator};
+use fluoreg::{DisplayLut, XraySettings};
 use rand::SeedableRng;
 
 use crate::method::{parse_text, pose_flag, usage};
@@ -280,12 +280,16 @@ pub fn simulated_volume(args: &SimulateArgs) -> Result<fluoreg::Volume<f32>> {
 /// what its pixels show to exclude.
 fn simulate_view(
     args: &SimulateArgs,
-    settings: &XraySettings,
-    simulator: &XraySimulator,
+    (imager, model): (&crate::simulate_sequence::Imager, IntensityModel),
     world_from_ct: &nalgebra::Isometry3<f64>,
     angles: ViewAngles,
     rng: &mut rand_chacha::ChaCha8Rng,
 ) -> Result<WrittenView> {
+    crate::signals::check()?;
+    crate::signals::keep(format!(
+        "the views simulated before it are in {}, without a case.toml",
+        args.out.display()
+    ));
     let name = &angles.name;
     let camera = CArm::new(
         args.sid_mm,
@@ -297,23 +301,34 @@ fn simulate_view(
     .with_angles(angles.primary_deg, angles.secondary_deg)
     .camera()?;
     let started = std::time::Instant::now();
-    let x = simulator.simulate(&camera, world_from_ct, rng);
+    let (x, field) = imager.image_and_field(&camera, world_from_ct, rng);
     let simulated_s = started.elapsed().as_secs_f64();
-    let image = write_image(&args.out, name, &x.image, settings.output)?;
+    let image = write_image(&args.out, name, &x, model)?;
     if args.dicom {
         let dcm = args.out.join(format!("{name}.dcm"));
         let positioner = fluoreg::Positioner::from_camera(&camera)?;
         fluoreg_io::write_xray_dicom(
             &dcm,
-            &x.image,
+            &x,
             &positioner,
             fluoreg_io::XrayModality::Xa,
-            collimation_shutter(&x.field).as_ref(),
-            settings.output,
+            field.as_ref().and_then(collimation_shutter).as_ref(),
+            model,
         )?;
         say!("view {name}: {}", dcm.display());
     }
-    let found = find_exclusions(&x.image);
+    if field.is_none() {
+        say!(
+            "view {name}: {} ({model}, rendered in {simulated_s:.2} s)",
+            image.display()
+        );
+        return Ok(WrittenView {
+            angles,
+            image,
+            mask: None,
+        });
+    }
+    let found = find_exclusions(&x);
     let mask = args.out.join(format!("{name}_mask.png"));
     let pixels = found
         .mask
@@ -329,7 +344,7 @@ fn simulate_view(
         "view {name}: {} ({}, simulated in {simulated_s:.2} s), mask {} ({} border lines, \
          {} marker(s) found)",
         image.display(),
-        settings.output,
+        model,
         mask.display(),
         found.border_lines.iter().sum::<usize>(),
         found.markers
@@ -386,33 +401,18 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         );
     }
     let volume = simulated_volume(args)?;
-    let simulator = XraySimulator::new(&volume, args.mu_water, &settings)?;
+    let (imager, model) = crate::simulate_sequence::Imager::new(args, &settings, &volume)?;
     let pose = Placement::new(&volume.grid, true).pose(truth);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
     let written = views
         .into_iter()
         .map(|angles| {
             let world_from_ct = pose.world_from_ct();
-            simulate_view(
-                args,
-                &settings,
-                &simulator,
-                &world_from_ct,
-                angles,
-                &mut rng,
-            )
+            simulate_view(args, (&imager, model), &world_from_ct, angles, &mut rng)
         })
         .collect::<Result<Vec<_>>>()?;
     let case = args.out.join("case.toml");
-    let text = case_text(
-        args,
-        &settings,
-        &written,
-        truth,
-        start,
-        settings.output,
-        None,
-    );
+    let text = case_text(args, &settings, &written, truth, start, model, None);
     fluoreg_io::atomic_write(&case, |w| std::io::Write::write_all(w, text.as_bytes()))?;
     say!(
         "wrote {}; register it with `fluoreg register {}`",
@@ -456,7 +456,7 @@ pub fn write_image(
 ) -> Result<PathBuf> {
     if model == IntensityModel::LineIntegral {
         let path = dir.join(format!("{name}.tif"));
-        fluoreg_io::write_tiff_f32(&path, image)?;
+        fluoreg_io::write_tiff_f32(&path, image, Some(model))?;
         return Ok(path);
     }
     let max = image.data.iter().copied().fold(0.0f32, f32::max);
@@ -467,7 +467,7 @@ pub fn write_image(
         );
     }
     let path = dir.join(format!("{name}.png"));
-    fluoreg_io::write_png16(&path, image, 0.0, 65535.0)?;
+    fluoreg_io::write_png16(&path, image, (0.0, 65535.0), Some(model))?;
     Ok(path)
 }
 

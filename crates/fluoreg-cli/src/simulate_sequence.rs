@@ -12,8 +12,8 @@ use rand::SeedableRng;
 
 use crate::simulate::{case_text, write_image, SimulateArgs, ViewAngles, WrittenView};
 
-/// How the frames are made.
-enum Imager {
+/// How the images are made: simulated radiographs, or with `--drr-noise` DRRs.
+pub(crate) enum Imager {
     Radiograph(Box<XraySimulator>),
     Drr {
         renderer: Box<RayMarcher>,
@@ -22,6 +22,47 @@ enum Imager {
 }
 
 impl Imager {
+    /// The imager the flags ask for, and the model of its images.
+    pub(crate) fn new(
+        args: &SimulateArgs,
+        settings: &XraySettings,
+        volume: &Volume<f32>,
+    ) -> Result<(Imager, IntensityModel)> {
+        Ok(match args.drr_noise {
+            Some(noise) => (
+                Imager::Drr {
+                    renderer: Box::new(RayMarcher::new(volume, None)?),
+                    noise,
+                },
+                IntensityModel::LineIntegral,
+            ),
+            None => (
+                Imager::Radiograph(Box::new(XraySimulator::new(
+                    volume,
+                    args.mu_water,
+                    settings,
+                )?)),
+                settings.output,
+            ),
+        })
+    }
+
+    /// One image, and for a radiograph the collimated field (the pixels the beam reaches).
+    pub(crate) fn image_and_field(
+        &self,
+        camera: &Camera,
+        world_from_ct: &nalgebra::Isometry3<f64>,
+        rng: &mut rand_chacha::ChaCha8Rng,
+    ) -> (Image2<f32>, Option<Image2<bool>>) {
+        match self {
+            Imager::Radiograph(s) => {
+                let x = s.simulate(camera, world_from_ct, rng);
+                (x.image, Some(x.field))
+            }
+            Imager::Drr { .. } => (self.image(camera, world_from_ct, rng), None),
+        }
+    }
+
     fn image(
         &self,
         camera: &Camera,
@@ -100,6 +141,12 @@ impl Sequence<'_> {
         let mut truth_lines = String::new();
         let mut masks: Vec<Option<PathBuf>> = vec![None; views.len()];
         for k in 0..args.frames {
+            crate::signals::check()?;
+            crate::signals::keep(format!(
+                "the {k} frames simulated before it are in {}, without truth.jsonl or \
+                 case.toml",
+                args.out.display()
+            ));
             let time_s = k as f64 / args.fps;
             let params = frame_params(self.truth, self.motion, time_s);
             let world_from_ct = placement.pose(params).world_from_ct();
@@ -142,23 +189,7 @@ pub fn run(
     truth: [f64; 6],
     start: [f64; 6],
 ) -> Result<()> {
-    let (imager, model) = match args.drr_noise {
-        Some(noise) => (
-            Imager::Drr {
-                renderer: Box::new(RayMarcher::new(volume, None)?),
-                noise,
-            },
-            IntensityModel::LineIntegral,
-        ),
-        None => (
-            Imager::Radiograph(Box::new(XraySimulator::new(
-                volume,
-                args.mu_water,
-                settings,
-            )?)),
-            settings.output,
-        ),
-    };
+    let (imager, model) = Imager::new(args, settings, volume)?;
     let sequence = Sequence {
         args,
         imager: &imager,

@@ -163,6 +163,9 @@ impl Feed<'_> {
     /// marker (with frame `k` missing) or the idle time-out.
     fn wait_for(&mut self, k: usize) -> Result<Option<Instant>> {
         loop {
+            if crate::signals::received().is_some() {
+                return Ok(None);
+            }
             let mut present = true;
             for seq in self.sequence.views.iter_mut() {
                 present &= seq.refresh()? > k;
@@ -240,6 +243,10 @@ pub fn run(args: &TrackArgs) -> Result<()> {
     // The tracker owns the volume from here (a CT is not copied).
     let mut tracker = Tracker::new(case.volume, &case.views, options)?;
     let first_images: Vec<Image2<f32>> = case.views.iter().map(|v| v.image.clone()).collect();
+    crate::signals::keep(format!(
+        "{} is empty: no frame was tracked",
+        log.path.display()
+    ));
     let reporter = Reporter::new("first frame", false);
     let started = Instant::now();
     let first = tracker.start(&first_images, sequence.time_s(0), &case.start, &mut |e| {
@@ -258,15 +265,37 @@ pub fn run(args: &TrackArgs) -> Result<()> {
     };
     let bar = progress_bar(args, feed.sequence.frames());
     let mut k = 1;
+    // A signal ends the sequence here: the frames tracked so far get their table, summary
+    // and plots (what `signals` then says was kept).
     while let Some(arrival) = feed.next(k)? {
+        if crate::signals::received().is_some() {
+            break;
+        }
         let time_s = feed.sequence.time_s(k);
-        let frame = tracker.update(&arrival.images, time_s)?;
+        let frame = match tracker.update(&arrival.images, time_s) {
+            Err(fluoreg::Error::Cancelled) => break,
+            other => other?,
+        };
         log.record(&frame, arrival.arrived, arrival.read_ms, args.follow)?;
+        crate::signals::keep(format!(
+            "{} holds the {} frames tracked (whole lines)",
+            log.path.display(),
+            k + 1
+        ));
         bar.inc(1);
         k += 1;
     }
     bar.finish_and_clear();
-    log.finish(args, &tracker, &sequence)
+    let interrupted = crate::signals::received().is_some();
+    log.finish(args, &tracker, &sequence, interrupted)?;
+    if interrupted {
+        crate::signals::keep(format!(
+            "the {k} frames tracked before it are in {} (track.jsonl, track.csv, \
+             track_summary.json, the plots; no overlay)",
+            args.out.display()
+        ));
+    }
+    Ok(())
 }
 
 /// `path` with links resolved as far as it exists: its deepest existing ancestor made
@@ -438,6 +467,7 @@ impl TrackLog {
         args: &TrackArgs,
         tracker: &Tracker,
         sequence: &CaseSequence,
+        interrupted: bool,
     ) -> Result<()> {
         self.file.flush()?;
         write_csv(&args.out.join("track.csv"), &self.records)?;
@@ -448,7 +478,7 @@ impl TrackLog {
         })?;
         tell!("{}", summary.sentence());
         plot_parameters(&args.out, &self.records)?;
-        if !args.no_overlay {
+        if !args.no_overlay && !interrupted {
             self.write_overlays(&args.out, tracker, sequence)?;
         }
         tell!(

@@ -30,6 +30,8 @@ pub struct DicomSeriesInfo {
     pub slice_thickness_mm: Option<f64>,
     /// The transfer syntax UID of the first slice.
     pub transfer_syntax: String,
+    /// PatientPosition (0018,5100) of the first slice (HFS, FFP, ...), when written.
+    pub patient_position: Option<String>,
 }
 
 /// The raw attributes of one slice.
@@ -356,6 +358,13 @@ pub fn read_dicom_series(
             .transfer_syntax()
             .trim_end_matches('\0')
             .to_string(),
+        patient_position: slices[0]
+            .object
+            .element_opt(tags::PATIENT_POSITION)
+            .ok()
+            .flatten()
+            .and_then(|e| e.to_str().ok().map(|s| s.trim().to_string()))
+            .filter(|s| !s.is_empty()),
     };
     Ok((volume, info))
 }

@@ -41,8 +41,8 @@ pub use dicom::{
 pub use dicom_write::{write_xray_cine, write_xray_dicom, XrayModality};
 pub use fluoreg::{Checked, Limits, DEFAULT_LIMITS};
 pub use formats::{
-    read_image, read_volume, volume_format, write_tiff_f32, write_tiff_pages, VolumeFormat,
-    XrayImage,
+    read_image, read_volume, read_volume_and_position, volume_format, write_tiff_f32,
+    write_tiff_pages, StatedIntensity, VolumeFormat, XrayImage, INTENSITY_KEYWORD,
 };
 pub use mha::{read_mha_image, read_mha_volume, write_mha_image, write_mha_rgb, write_mha_volume};
 pub use nifti::{read_nifti, write_nifti};

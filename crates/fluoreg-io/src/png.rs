@@ -10,12 +10,14 @@ use png::{BitDepth, ColorType, Transformations};
 
 use crate::{atomic_write, IoError};
 
-/// Encode `bytes` (rows top to bottom, big-endian samples for 16 bits) as one PNG, atomically.
+/// Encode `bytes` (rows top to bottom, big-endian samples for 16 bits) as one PNG, atomically,
+/// with `text` as tEXt chunks (keyword, text) before the pixels.
 fn write_png(
     path: &Path,
     (width, height): (usize, usize),
     (colour, depth): (ColorType, BitDepth),
     bytes: &[u8],
+    text: &[(&str, String)],
 ) -> Result<(), IoError> {
     let (w, h) = (
         u32::try_from(width).map_err(|_| too_large(path))?,
@@ -25,6 +27,11 @@ fn write_png(
         let mut encoder = png::Encoder::new(out, w, h);
         encoder.set_color(colour);
         encoder.set_depth(depth);
+        for (keyword, value) in text {
+            encoder
+                .add_text_chunk((*keyword).to_string(), value.clone())
+                .map_err(std::io::Error::other)?;
+        }
         let mut writer = encoder.write_header().map_err(std::io::Error::other)?;
         writer
             .write_image_data(bytes)
@@ -40,10 +47,13 @@ fn too_large(path: &Path) -> IoError {
     }
 }
 
-/// Read an 8 or 16-bit greyscale PNG (bit depths below 8 expanded to 8) as float pixel values;
+/// Read an 8 or 16-bit greyscale PNG (bit depths below 8 expanded to 8) as float pixel values,
+/// and the intensity model its tEXt chunk [`crate::INTENSITY_KEYWORD`] states, if any;
 /// colour, grey with alpha and palette images are refused. The header's size is checked
 /// against the limits before anything is decoded.
-pub(crate) fn read_png(path: &Path) -> Result<Image2<f32>, IoError> {
+pub(crate) fn read_png(
+    path: &Path,
+) -> Result<(Image2<f32>, Option<crate::StatedIntensity>), IoError> {
     crate::limits::regular_file(path)?;
     let file = std::fs::File::open(path).map_err(|e| IoError::io(path, e))?;
     let mut decoder = png::Decoder::new(BufReader::new(file));
@@ -58,6 +68,18 @@ pub(crate) fn read_png(path: &Path) -> Result<Image2<f32>, IoError> {
     let mut reader = decoder.read_info().map_err(header)?;
     let info = reader.info();
     let (w, h) = (info.width as usize, info.height as usize);
+    let stated = info
+        .uncompressed_latin1_text
+        .iter()
+        .find(|t| t.keyword == crate::INTENSITY_KEYWORD)
+        .map(|t| {
+            crate::formats::stated_intensity(
+                path,
+                &format!("tEXt {}", crate::INTENSITY_KEYWORD),
+                &t.text,
+            )
+        })
+        .transpose()?;
     crate::limits::image_size(path, "IHDR width x height", &[w, h], 4)?;
     // What the decoder gives after expansion: a transparency chunk would add an alpha channel.
     let (colour, depth) = reader.output_color_type();
@@ -84,7 +106,8 @@ pub(crate) fn read_png(path: &Path) -> Result<Image2<f32>, IoError> {
     } else {
         bytes.into_iter().map(f32::from).collect()
     };
-    Image2::new(w, h, data).map_err(|e| IoError::format(path, e.to_string()))
+    let image = Image2::new(w, h, data).map_err(|e| IoError::format(path, e.to_string()))?;
+    Ok((image, stated))
 }
 
 /// Write an 8-bit grey image as PNG, atomically.
@@ -94,6 +117,7 @@ pub fn write_png_gray(path: &Path, image: &Image2<u8>) -> Result<(), IoError> {
         (image.width, image.height),
         (ColorType::Grayscale, BitDepth::Eight),
         &image.data,
+        &[],
     )
 }
 
@@ -105,6 +129,7 @@ pub fn write_png_rgb(path: &Path, image: &Image2<[u8; 3]>) -> Result<(), IoError
         (image.width, image.height),
         (ColorType::Rgb, BitDepth::Eight),
         &bytes,
+        &[],
     )
 }
 
@@ -159,8 +184,14 @@ pub fn write_preview_png(path: &Path, image: &Image2<f32>) -> Result<(), IoError
 }
 
 /// Write a 16-bit greyscale PNG of `image` windowed linearly from `lo` (0) to `hi` (65535),
-/// atomically.
-pub fn write_png16(path: &Path, image: &Image2<f32>, lo: f32, hi: f32) -> Result<(), IoError> {
+/// atomically, stating `intensity` in its tEXt chunk [`crate::INTENSITY_KEYWORD`] when given
+/// (the window is an increasing affine map: the model holds for the stored values too).
+pub fn write_png16(
+    path: &Path,
+    image: &Image2<f32>,
+    (lo, hi): (f32, f32),
+    intensity: Option<fluoreg::IntensityModel>,
+) -> Result<(), IoError> {
     let scale = if hi > lo { 65535.0 / (hi - lo) } else { 0.0 };
     let bytes: Vec<u8> = image
         .data
@@ -172,6 +203,10 @@ pub fn write_png16(path: &Path, image: &Image2<f32>, lo: f32, hi: f32) -> Result
         (image.width, image.height),
         (ColorType::Grayscale, BitDepth::Sixteen),
         &bytes,
+        &intensity
+            .map(|m| (crate::INTENSITY_KEYWORD, m.to_string()))
+            .into_iter()
+            .collect::<Vec<_>>(),
     )
 }
 
@@ -185,8 +220,9 @@ mod tests {
         let path = dir.path().join("g.png");
         let img = Image2::new(3, 2, vec![0u8, 50, 100, 150, 200, 250]).unwrap();
         write_png_gray(&path, &img).unwrap();
-        let back = read_png(&path).unwrap();
+        let (back, stated) = read_png(&path).unwrap();
         assert_eq!((back.width, back.height), (3, 2));
+        assert_eq!(stated, None);
         let expected: Vec<f32> = img.data.iter().map(|&b| f32::from(b)).collect();
         assert_eq!(back.data, expected);
         let rgb = Image2::new(2, 1, vec![[255u8, 0, 0], [0, 0, 255]]).unwrap();
@@ -224,7 +260,7 @@ mod tests {
             BitDepth::One,
             &[0b1010_0001],
         );
-        let back = read_png(&bits).unwrap();
+        let (back, _) = read_png(&bits).unwrap();
         assert_eq!(
             back.data,
             vec![255.0, 0.0, 255.0, 0.0, 0.0, 0.0, 0.0, 255.0]

@@ -42,6 +42,12 @@ pub struct ViewRecord {
     pixel_spacing_mm: [f64; 2],
     projection_matrix: Matrix3x4Rows,
     weight: f64,
+    /// The view's intensity model.
+    intensity: fluoreg::IntensityModel,
+    /// How the model was chosen (a case file's view: the key, the file's statement or the
+    /// detection, and for a detection what the found pose showed).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    intensity_reason: Option<String>,
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     carm: Option<CArmRecord>,
 }
@@ -56,6 +62,12 @@ struct CArmRecord {
 }
 
 impl ViewRecord {
+    /// The record with how its intensity model was chosen.
+    pub fn with_intensity_reason(mut self, reason: String) -> Self {
+        self.intensity_reason = Some(reason);
+        self
+    }
+
     /// The record of a view, with its C-arm when known.
     pub fn new(view: &View, carm: Option<&CArm>) -> Self {
         Self {
@@ -65,6 +77,8 @@ impl ViewRecord {
             pixel_spacing_mm: view.camera.pixel_spacing_mm(),
             projection_matrix: matrix3x4(&view.camera.projection_matrix()),
             weight: view.weight,
+            intensity: view.intensity,
+            intensity_reason: None,
             carm: carm.map(|c| CArmRecord {
                 sid_mm: c.sid_mm,
                 sdd_mm: c.sdd_mm,

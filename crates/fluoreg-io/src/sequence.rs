@@ -11,15 +11,16 @@ use std::path::{Path, PathBuf};
 
 use fluoreg::Image2;
 
-use crate::{IoError, XrayImage};
+use crate::{IoError, StatedIntensity, XrayImage};
 
 /// What a sequence path holds.
 #[derive(Clone, Debug)]
 enum Frames {
     /// A folder's frame files, in natural order.
     Files(Vec<PathBuf>),
-    /// A cine DICOM's or multi-page TIFF's frames, read once.
-    Decoded(Vec<Image2<f32>>, Option<[f64; 2]>),
+    /// A cine DICOM's or multi-page TIFF's frames, read once, their spacing and the file's
+    /// intensity statement.
+    Decoded(Vec<Image2<f32>>, Option<[f64; 2]>, Option<StatedIntensity>),
 }
 
 /// One view's image sequence.
@@ -164,8 +165,8 @@ fn refuse_moving_geometry(
     Ok(())
 }
 
-/// Every page of a greyscale TIFF.
-fn tiff_pages(path: &Path) -> Result<Vec<Image2<f32>>, IoError> {
+/// Every page of a greyscale TIFF, and its intensity statement.
+fn tiff_pages(path: &Path) -> Result<(Vec<Image2<f32>>, Option<StatedIntensity>), IoError> {
     let bytes = crate::limits::read_file(path)?;
     crate::formats::tiff_pages_of(path, &bytes)
 }
@@ -189,7 +190,8 @@ impl ImageSequence {
             let name = path.to_string_lossy().to_ascii_lowercase();
             crate::limits::regular_file(path)?;
             if name.ends_with(".tif") || name.ends_with(".tiff") {
-                Frames::Decoded(tiff_pages(path)?, None)
+                let (pages, stated) = tiff_pages(path)?;
+                Frames::Decoded(pages, None, stated)
             } else if name.ends_with(".dcm")
                 || name.ends_with(".dicom")
                 || crate::dicom::has_dicom_marker(path)
@@ -201,7 +203,7 @@ impl ImageSequence {
                     .frame_time_ms
                     .value()
                     .map(|ms| (0..images.len()).map(|k| k as f64 * ms / 1e3).collect());
-                Frames::Decoded(images, info.pixel_spacing_mm)
+                Frames::Decoded(images, info.pixel_spacing_mm, header.stated_intensity())
             } else {
                 Frames::Files(vec![path.to_path_buf()])
             }
@@ -218,7 +220,7 @@ impl ImageSequence {
     pub fn len(&self) -> usize {
         match &self.frames {
             Frames::Files(f) => f.len(),
-            Frames::Decoded(images, _) => images.len(),
+            Frames::Decoded(images, ..) => images.len(),
         }
     }
 
@@ -234,9 +236,10 @@ impl ImageSequence {
                 let file = files.get(k).ok_or_else(|| self.past_end(k))?;
                 crate::read_image(file, 0)
             }
-            Frames::Decoded(images, spacing) => Ok(XrayImage {
+            Frames::Decoded(images, spacing, stated) => Ok(XrayImage {
                 image: images.get(k).ok_or_else(|| self.past_end(k))?.clone(),
                 pixel_spacing_mm: *spacing,
+                stated_intensity: stated.clone(),
             }),
         }
     }
@@ -362,7 +365,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         for k in [1usize, 2, 10] {
             let image = Image2::filled(4, 3, k as f32);
-            crate::write_tiff_f32(&dir.path().join(format!("f_{k}.tif")), &image).unwrap();
+            crate::write_tiff_f32(&dir.path().join(format!("f_{k}.tif")), &image, None).unwrap();
         }
         std::fs::write(dir.path().join("END"), b"").unwrap();
         let seq = ImageSequence::open(dir.path()).unwrap();
@@ -377,6 +380,7 @@ mod tests {
         crate::formats::write_tiff_pages(
             &pages,
             &[Image2::filled(2, 2, 5.0), Image2::filled(2, 2, 6.0)],
+            None,
         )
         .unwrap();
         let seq = ImageSequence::open(&pages).unwrap();

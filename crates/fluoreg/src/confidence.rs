@@ -258,6 +258,58 @@ fn fit_view(
     })
 }
 
+/// The fraction of `target`'s variance over `idx` that the best linear map of `drr` leaves.
+fn unexplained(target: &Image2<f32>, idx: &[usize], drr: &[f32]) -> Option<f64> {
+    let values: Vec<f64> = idx.iter().map(|&i| f64::from(target.data[i])).collect();
+    let mean = values.iter().sum::<f64>() / values.len().max(1) as f64;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / values.len().max(1) as f64;
+    (var > 0.0).then_some(())?;
+    Some(residual_variance(target, idx, drr)? / var)
+}
+
+/// Why a line-integral view's residual test failed when the model, not the pose, is wrong:
+/// at the found pose another model explains the image at least twice as well as the line
+/// integral's linear map does: `raw` (its log, linear) or `processed` (without the borders,
+/// marks and clipped pixels the image shows, through the best monotone tone curve: the
+/// histogram matching of a radiograph's assessment). `None` when neither does: then the
+/// pose is the likelier cause.
+fn model_mismatch(target: &Image2<f32>, idx: &[usize], drr: &[f32]) -> Option<String> {
+    use crate::register::IntensityModel;
+    let linear = unexplained(target, idx, drr)?;
+    let used = crate::metric::Mask::new(target.width, target.height, {
+        let mut m = vec![false; target.data.len()];
+        for &i in idx {
+            m[i] = true;
+        }
+        m
+    })
+    .ok()?;
+    let log = IntensityModel::Raw.registration_target(target, Some(&used));
+    let raw = unexplained(&log, idx, drr).unwrap_or(1.0);
+    let anatomy = IntensityModel::Processed.registration_mask(target, Some(&used))?;
+    let kept: Vec<usize> = idx.iter().copied().filter(|&i| anatomy.data[i]).collect();
+    let processed = if kept.len() >= 16 {
+        let matched = rank_matched(target, &rank_order(target, &kept), drr, &kept);
+        unexplained(&matched, &kept, drr).unwrap_or(1.0)
+    } else {
+        1.0
+    };
+    let (better, name, what) = if raw <= processed {
+        (raw, "raw", "detector counts")
+    } else {
+        (processed, "processed", "a display-ready radiograph")
+    };
+    (better < 0.5 * linear).then(|| {
+        format!(
+            "it does not behave like a line integral: at the found pose a linear map of the DRR \
+             leaves {:.1} % of it unexplained, the `{name}` model {:.1} % (the model, not the \
+             pose, is wrong); if it is {what}, set intensity = \"{name}\"",
+            100.0 * linear,
+            100.0 * better
+        )
+    })
+}
+
 /// The residual variance of the least-squares fit `y = a d + b` over the used pixels
 /// (denominator `n - 2`), or `None` when `d` is constant there.
 fn residual_variance(target: &Image2<f32>, used: &[usize], drr: &[f32]) -> Option<f64> {
@@ -414,6 +466,10 @@ fn assess_view(
         fit.residual_to_noise
     );
     if line_integral && fit.residual_to_noise > thresholds.residual_failed {
+        let residual = match model_mismatch(target, &idx, &drrs[0]) {
+            Some(cause) => format!("{residual}: {cause}"),
+            None => residual,
+        };
         out.flags.push((Verdict::Failed, residual));
     } else if line_integral && fit.residual_to_noise > thresholds.residual_doubtful {
         out.flags.push((Verdict::Doubtful, residual));

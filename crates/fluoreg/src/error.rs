@@ -38,6 +38,9 @@ pub enum Error {
         /// The size and the bound it passes.
         message: String,
     },
+    /// The work was cancelled through its [`crate::Cancel`] token before it finished.
+    #[error("cancelled")]
+    Cancelled,
 }
 
 impl Error {

@@ -64,6 +64,7 @@
 //! - [`closed_choice!`]: the declaration of a closed choice with one text form per variant,
 //!   which fluoreg-io and the command line use for their own choices.
 
+mod cancel;
 mod choice;
 mod confidence;
 mod error;
@@ -105,14 +106,15 @@ pub mod mrf {
     };
 }
 
+pub use cancel::{check as check_cancelled, Cancel};
 #[doc(hidden)]
 pub use choice::one_of as __one_of;
 pub use confidence::{Confidence, Verdict};
 pub use error::{Error, Result};
 pub use geometry::{
-    angles_deg_from_rotation, centred_on_origin, rotation_from_angles_deg, CArm, Camera,
-    PatientOrientation, Placement, Pose, PoseParams, Positioner, REFERENCE_SDD_MM,
-    REFERENCE_SID_MM,
+    angles_deg_from_rotation, centred_on_origin, couch_correction, rotation_from_angles_deg, CArm,
+    Camera, CouchCorrection, PatientOrientation, PatientPosition, Placement, Pose, PoseParams,
+    Positioner, REFERENCE_SDD_MM, REFERENCE_SID_MM,
 };
 pub use global::{
     check_global_inputs, pose_distance_mm, region_angles, register_from, register_global,
@@ -129,10 +131,11 @@ pub use optim::{IterationRecord, Objective, Termination};
 pub use phantom::{head_phantom, PhantomOptions};
 pub use pyramid::downsample_volume;
 pub use register::{
-    check_inputs, check_view_names, deprecated_method_keys, register, IntensityModel, LevelSummary,
-    OptimizerChoice, PixelSample, Progress, RegistrationObjective, RegistrationOptions,
-    RegistrationResult, SearchGuard, SearchReport, View, DEFAULT_COARSE_SLAB_VOXELS, REGION_EDGE,
-    RENAMED_METHOD_KEYS,
+    check_inputs, check_view_names, choose_intensity_model, deprecated_method_keys,
+    detect_intensity_model, register, IntensityCues, IntensityDetection, IntensityModel,
+    LevelSummary, OptimizerChoice, PixelSample, Progress, RegistrationObjective,
+    RegistrationOptions, RegistrationResult, SearchGuard, SearchReport, View,
+    DEFAULT_COARSE_SLAB_VOXELS, REGION_EDGE, RENAMED_METHOD_KEYS,
 };
 pub use render::{
     render, render_batch, render_batch_into, render_spans_into, DrrValue, RayMarcher, Renderer,

@@ -177,8 +177,10 @@ pub fn downsample_volume_axes(volume: &Volume<f32>, halve: [bool; 3]) -> Result<
     let kernel = gaussian_kernel(1.0);
     // Volume-sized buffers are reserved fallibly: memory that is not there is an error.
     let mut data = crate::limits::try_copy(&volume.data, "a pyramid level's volume")?;
-    // Blur along each halved axis in turn.
+    // Blur along each halved axis in turn (a CT's pass takes a tenth of a second: each is
+    // a point where cancelled work stops).
     for axis in (0..3).filter(|&a| halve[a]) {
+        crate::cancel::check()?;
         let src = crate::limits::try_copy(&data, "a pyramid level's volume")?;
         blur_volume_axis(&src, g.dims, axis, &kernel, &mut data);
     }

@@ -274,6 +274,8 @@ struct Study<'a> {
     points: Vec<nalgebra::Point3<f64>>,
     methods: Vec<(Method, RegistrationOptions)>,
     render_pool: rayon::ThreadPool,
+    /// The command's cancellation token, handed to the pools' threads.
+    cancel: fluoreg::Cancel,
     writer: Mutex<File>,
     runs_path: PathBuf,
     progress: Progress,
@@ -320,6 +322,14 @@ impl Progress {
 impl Study<'_> {
     /// Register case `k` with each of `methods`, appending each record as it ends.
     fn case(&self, k: usize, methods: &[Method]) -> Result<Vec<RunRecord>> {
+        let cancelled = || {
+            if self.cancel.is_cancelled() {
+                Err(fluoreg::Error::Cancelled)
+            } else {
+                Ok(())
+            }
+        };
+        cancelled()?;
         let case = self
             .render_pool
             .install(|| experiment_case(&self.setup, &self.plan, &self.points, k));
@@ -340,9 +350,11 @@ impl Study<'_> {
                 Some(g) if method.multistart => Start::Multistart(g.region.clone()),
                 Some(g) => Start::Global(g.region.clone()),
             };
-            let result = self
-                .render_pool
-                .install(|| register_from(volume, &case.views, &start, options, &mut |_| {}))?;
+            cancelled()?;
+            let result = self.render_pool.install(|| {
+                self.cancel
+                    .run(|| register_from(volume, &case.views, &start, options, &mut |_| {}))
+            })?;
             let truth_in_region = global.map(|g| {
                 g.region
                     .contains(&case.truth, case.views.iter().map(|v| &v.camera))
@@ -373,6 +385,12 @@ impl Study<'_> {
                 }),
             };
             self.append(&record)?;
+            crate::signals::keep(format!(
+                "{} holds every finished run ({} of them this time); the same command resumes \
+                 from it",
+                self.runs_path.display(),
+                self.progress.finished.load(Ordering::Relaxed) + 1
+            ));
             self.progress.one_done(format!(
                 "run {k} {}: {:.2} -> {:.3} mm in {:.1} s",
                 method.name(),
@@ -499,6 +517,7 @@ fn run_cases(
         render_pool: rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()?,
+        cancel: fluoreg::Cancel::current().unwrap_or_default(),
         writer: Mutex::new(writer),
         runs_path,
         progress: Progress::new(total),

@@ -300,9 +300,11 @@ fn overflowing_values_are_errors_and_nothing_is_written() {
     let mut bytes = b"ObjectType = Image\nNDims = 2\nDimSize = 32 32\nElementType = MET_FLOAT\nElementDataFile = LOCAL\n".to_vec();
     bytes.extend((0..1024).flat_map(|i| ((3.4e38 * (i % 7) as f64 / 6.0) as f32).to_le_bytes()));
     std::fs::write(&big, bytes).unwrap();
+    // Stated as line integrals: an image stating nothing would be detected, and this one's
+    // seven plateaus left nothing for `processed` once its clipped values are dropped.
     let text = std::fs::read_to_string(&c)
         .unwrap()
-        .replace("ap.tif", "big.mha");
+        .replace("\"ap.tif\"", "\"big.mha\"\nintensity = \"line-integral\"");
     std::fs::write(&c, text).unwrap();
     let r = d.join("r");
     let (code, e) = run(&["register", s(&c), "--out", s(&r)]);

@@ -10,3 +10,4 @@ mod hostile;
 mod realistic;
 mod register;
 mod track;
+mod user_files;

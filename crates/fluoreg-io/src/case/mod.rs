@@ -47,6 +47,109 @@ pub struct CaseFile {
     pub method: RegistrationOptions,
     /// The sequences' timing and truth (views given as `sequence`).
     pub sequence: Option<SequenceSpec>,
+    /// What a radiotherapy couch correction needs (`fluoreg::couch_correction`).
+    pub treatment: Option<TreatmentSpec>,
+}
+
+/// `[treatment]`: the plan and the room, for the result as an IEC 61217 couch correction
+/// (docs/couch-correction.md).
+#[derive(Debug, Deserialize, Default, Clone)]
+#[serde(deny_unknown_fields)]
+pub struct TreatmentSpec {
+    /// The planned isocentre in the CT's own frame (LPS, mm, as the CT file places it).
+    pub isocentre_in_ct_mm: Option<[f64; 3]>,
+    /// How the patient lies: `"HFS"`, `"HFP"`, `"FFS"` or `"FFP"`; default the CT's
+    /// PatientPosition (0018,5100) when the CT is a DICOM series.
+    pub patient_position: Option<fluoreg::PatientPosition>,
+    /// Whether the world frame (the patient's LPS frame at the imaging isocentre,
+    /// docs/carm-geometry.md) is the treatment room's at the machine isocentre: the imaging
+    /// system calibrated to the treatment isocentre. Default false: no correction.
+    #[serde(default)]
+    pub world_is_room: bool,
+}
+
+/// A case's couch-correction settings, checked: what it has, and why it gets no correction
+/// when something is missing.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Treatment {
+    /// Everything a correction needs.
+    Ready {
+        /// The planned isocentre, CT frame, mm.
+        isocentre_in_ct: nalgebra::Point3<f64>,
+        /// The patient position.
+        position: fluoreg::PatientPosition,
+        /// Where the position comes from (the case key or the CT's PatientPosition).
+        position_from: String,
+    },
+    /// No correction, and why (the keys to add).
+    Unavailable(String),
+}
+
+impl Treatment {
+    /// The correction for a found `world_from_ct`, or why there is none.
+    pub fn correction(
+        &self,
+        found: &nalgebra::Isometry3<f64>,
+    ) -> Result<fluoreg::CouchCorrection, String> {
+        match self {
+            Treatment::Ready {
+                isocentre_in_ct,
+                position,
+                ..
+            } => Ok(fluoreg::couch_correction(found, isocentre_in_ct, *position)),
+            Treatment::Unavailable(why) => Err(why.clone()),
+        }
+    }
+}
+
+/// The case's `[treatment]` checked, with the CT's own PatientPosition (a DICOM series').
+fn treatment_of(
+    path: &Path,
+    spec: Option<&TreatmentSpec>,
+    ct_position: Option<&str>,
+) -> Result<Treatment, IoError> {
+    let Some(spec) = spec else {
+        return Ok(Treatment::Unavailable(
+            "the case has no [treatment] section (isocentre_in_ct_mm, patient_position, \
+             world_is_room = true)"
+                .into(),
+        ));
+    };
+    if !spec.world_is_room {
+        return Ok(Treatment::Unavailable(
+            "[treatment] world_is_room is not true: the world frame is the imaging system's, \
+             not known to be the treatment room's"
+                .into(),
+        ));
+    }
+    let Some(iso) = spec.isocentre_in_ct_mm else {
+        return Ok(Treatment::Unavailable(
+            "[treatment] isocentre_in_ct_mm is not given (the planned isocentre, CT mm)".into(),
+        ));
+    };
+    finite("isocentre_in_ct_mm", &iso).map_err(|e| bad(path, "[treatment]", e))?;
+    let (position, position_from) = match (spec.patient_position, ct_position) {
+        (Some(p), _) => (p, "the case's patient_position".to_string()),
+        (None, Some(text)) => match text.parse::<fluoreg::PatientPosition>() {
+            Ok(p) => (p, format!("the CT's PatientPosition {text}")),
+            Err(_) => {
+                return Ok(Treatment::Unavailable(format!(
+                    "the CT's PatientPosition is {text:?}, none of HFS, HFP, FFS, FFP (give \
+                     [treatment] patient_position)"
+                )))
+            }
+        },
+        (None, None) => {
+            return Ok(Treatment::Unavailable(
+                "[treatment] patient_position is not given and the CT states none".into(),
+            ))
+        }
+    };
+    Ok(Treatment::Ready {
+        isocentre_in_ct: nalgebra::Point3::from(iso),
+        position,
+        position_from,
+    })
 }
 
 /// `[sequence]`: how the views' sequences are timed and, when known, their true poses.
@@ -121,11 +224,24 @@ pub struct ViewSpec {
     /// The geometry in DICOM's terms, as an X-ray header states it (what `fluoreg case new`
     /// writes); see [`PositionerSpec`].
     pub positioner: Option<PositionerSpec>,
-    /// What the image's values are: `"line-integral"` (a DRR or a log image; the default),
-    /// `"raw"` (detector counts, bone dark: the log is taken) or `"processed"` (a
-    /// display-ready radiograph); see `fluoreg::IntensityModel`.
-    #[serde(default)]
-    pub intensity: fluoreg::IntensityModel,
+    /// What the image's values are: `"line-integral"` (a DRR or a log image), `"raw"`
+    /// (detector counts, bone dark: the log is taken) or `"processed"` (a display-ready
+    /// radiograph); see `fluoreg::IntensityModel`. Unset: what the image file states
+    /// ([`crate::StatedIntensity`]), else what `fluoreg::detect_intensity_model` finds in the
+    /// image (docs/intensity.md). This key always wins.
+    pub intensity: Option<fluoreg::IntensityModel>,
+}
+
+/// How a view's intensity model was chosen, in words (what `info` and `register` print and
+/// result.json records).
+#[derive(Clone, Debug, PartialEq)]
+pub struct IntensityChoice {
+    /// The model the view uses.
+    pub model: fluoreg::IntensityModel,
+    /// Why: the case key, the file's statement, or the detection and its cues.
+    pub reason: String,
+    /// The detection's cues, when the model was detected.
+    pub cues: Option<fluoreg::IntensityCues>,
 }
 
 /// `positioner = { ... }`: DICOM's patient-based C-arm geometry (PS3.3 C.8.7.5.1.2; see
@@ -262,6 +378,10 @@ pub struct Case {
     pub warnings: Vec<String>,
     /// The views' sequences, when the views are given as `sequence`.
     pub sequence: Option<CaseSequence>,
+    /// Per view, how its intensity model was chosen.
+    pub intensity: Vec<IntensityChoice>,
+    /// The couch correction's settings, or why the case gets none.
+    pub treatment: Treatment,
 }
 
 /// The library's deprecation warning for each old `[method]` key of the case file `text`
@@ -467,7 +587,7 @@ fn load_view(
     case: &Path,
     k: usize,
     spec: &ViewSpec,
-) -> Result<(View, Option<ImageSequence>), IoError> {
+) -> Result<(View, Option<ImageSequence>, Option<IntensityChoice>), IoError> {
     let section = format!("[[view]] {}", k + 1);
     let resolve = |p: &Path| resolve(case, p);
     let (xray, image_path, sequence) = match (&spec.image, &spec.sequence) {
@@ -519,15 +639,80 @@ fn load_view(
         .name
         .clone()
         .unwrap_or_else(|| format!("view{}", k + 1));
-    let mut view = View::new(name, camera, xray.image)
-        .with_weight(spec.weight)
-        .with_intensity(spec.intensity);
+    // The case key wins, then the file's statement; neither: detected once the start is known.
+    let chosen = match (spec.intensity, xray.stated_intensity) {
+        (Some(model), _) => Some(IntensityChoice {
+            model,
+            reason: format!("the case file says so (intensity = \"{model}\")"),
+            cues: None,
+        }),
+        (None, Some(stated)) => Some(IntensityChoice {
+            model: stated.model,
+            reason: stated.statement,
+            cues: None,
+        }),
+        (None, None) => None,
+    };
+    let mut view = View::new(name, camera, xray.image).with_weight(spec.weight);
+    if let Some(c) = &chosen {
+        view = view.with_intensity(c.model);
+    }
     if let Some(mask) = &spec.mask {
         let mask = load_mask(&resolve(mask), w, h)
             .map_err(|e| named(case, &format!("{section} mask"), e))?;
         view = view.with_mask(mask);
     }
-    Ok((view, sequence))
+    Ok((view, sequence, chosen))
+}
+
+/// The intensity model of every view whose case key and file say nothing, detected against a
+/// DRR at the start pose (for a search: the CT centred at the isocentre, unrotated).
+fn detect_intensities(
+    path: &Path,
+    volume: &Volume<f32>,
+    views: &mut [View],
+    chosen: Vec<Option<IntensityChoice>>,
+    reference: &Pose,
+) -> Result<Vec<IntensityChoice>, IoError> {
+    let world_from_ct = reference.world_from_ct();
+    views
+        .iter_mut()
+        .zip(chosen)
+        .enumerate()
+        .map(|(k, (view, chosen))| match chosen {
+            Some(c) => Ok(c),
+            None => {
+                let found = fluoreg::detect_intensity_model(volume, view, &world_from_ct)
+                    .map_err(|e| bad(path, &format!("[[view]] {} intensity", k + 1), e))?;
+                view.intensity = found.model;
+                let mut reason = format!(
+                    "no intensity key and the file states none; {}",
+                    found.reason
+                );
+                // Detected counts keep their zero-count collimation and burned-in marks,
+                // which the log makes the brightest pixels: excluded as `processed` excludes
+                // them (a stated `raw` view is left as its case gives it).
+                if found.model == fluoreg::IntensityModel::Raw {
+                    let found = fluoreg::find_exclusions(&view.image);
+                    let excluded = found.mask.data.iter().filter(|&&keep| !keep).count();
+                    if excluded > 0 {
+                        view.mask = Some(match view.mask.take() {
+                            Some(m) => m.zip_map(&found.mask, |a, b| a && b),
+                            None => found.mask,
+                        });
+                        reason.push_str(&format!(
+                            "; the {excluded} pixels of its collimated borders and marks excluded"
+                        ));
+                    }
+                }
+                Ok(IntensityChoice {
+                    model: view.intensity,
+                    reason,
+                    cues: Some(found.cues),
+                })
+            }
+        })
+        .collect()
 }
 
 /// The `[volume]`'s region of interest, its label map read (at most one of the box and the
@@ -593,8 +778,10 @@ pub fn load_case(path: &Path) -> Result<Case, IoError> {
     let file = parse_case(path, &text)?;
     let checked = check_values(path, &file)?;
     let volume_path = resolve(path, &file.volume.path);
-    let raw = crate::read_volume(&volume_path, file.volume.series_uid.as_deref())
-        .map_err(|e| named(path, "[volume] path", e))?;
+    let (raw, ct_position) =
+        crate::read_volume_and_position(&volume_path, file.volume.series_uid.as_deref())
+            .map_err(|e| named(path, "[volume] path", e))?;
+    let treatment = treatment_of(path, file.treatment.as_ref(), ct_position.as_deref())?;
     let volume = file.volume.values.to_mu(raw, &checked.conversion);
     let placement = Placement::new(&volume.grid, file.volume.centre_at_isocentre);
     let volume = match region_of_interest(path, &file.volume)? {
@@ -609,7 +796,15 @@ pub fn load_case(path: &Path) -> Result<Case, IoError> {
         .enumerate()
         .map(|(k, spec)| load_view(path, k, spec))
         .collect::<Result<Vec<_>, _>>()?;
-    let (views, sequences): (Vec<View>, Vec<Option<ImageSequence>>) = views.into_iter().unzip();
+    let mut views_only = Vec::with_capacity(views.len());
+    let mut sequences = Vec::with_capacity(views.len());
+    let mut chosen = Vec::with_capacity(views.len());
+    for (view, sequence, choice) in views {
+        views_only.push(view);
+        sequences.push(sequence);
+        chosen.push(choice);
+    }
+    let mut views = views_only;
     let sequence = load_sequences(path, &file, sequences, &placement)?;
     // What `register` would refuse is refused here, so that `info` says so too.
     let start = match checked.start {
@@ -626,6 +821,11 @@ pub fn load_case(path: &Path) -> Result<Case, IoError> {
             start
         }
     };
+    let reference = match &start {
+        Start::Pose(p) => *p,
+        _ => placement.pose([0.0; 6]),
+    };
+    let intensity = detect_intensities(path, &volume, &mut views, chosen, &reference)?;
     Ok(Case {
         path: path.to_path_buf(),
         volume,
@@ -636,6 +836,8 @@ pub fn load_case(path: &Path) -> Result<Case, IoError> {
         placement,
         warnings: method_key_warnings(&text),
         sequence,
+        intensity,
+        treatment,
     })
 }
 

@@ -272,30 +272,10 @@ impl XrayHeader {
     /// display-ready) is `processed`. PresentationIntentType is reported, not used: "FOR
     /// PROCESSING" images may be linear or logarithmic.
     pub fn intensity_model(&self) -> (fluoreg::IntensityModel, String) {
-        use fluoreg::IntensityModel;
-        let relationship = self.pixel_intensity_relationship.as_deref().map(str::trim);
-        // The sign of the pixels as read: the reader inverts MONOCHROME1.
-        let sign = self
-            .pixel_intensity_sign
-            .map(|s| if self.monochrome1 { -s } else { s });
-        match (relationship, sign) {
-            (Some("LIN"), _) if !self.monochrome1 => (
-                IntensityModel::Raw,
-                "PixelIntensityRelationship LIN: values linear in the detected intensity".into(),
-            ),
-            (Some("LOG"), Some(-1)) => (
-                IntensityModel::LineIntegral,
-                "PixelIntensityRelationship LOG: values (as read) grow with attenuation".into(),
-            ),
-            (Some(r), sign) => (
-                IntensityModel::Processed,
-                format!(
-                    "PixelIntensityRelationship {r}{}: taken as a display-ready image",
-                    sign.map(|s| format!(", sign {s:+}")).unwrap_or_default()
-                ),
-            ),
-            (None, _) => (
-                IntensityModel::Processed,
+        match self.stated_intensity() {
+            Some(s) => (s.model, s.statement),
+            None => (
+                fluoreg::IntensityModel::Processed,
                 format!(
                     "no PixelIntensityRelationship{}: taken as a display-ready image",
                     self.presentation_intent
@@ -305,6 +285,39 @@ impl XrayHeader {
                 ),
             ),
         }
+    }
+
+    /// The model PixelIntensityRelationship (0028,1040) and its sign (0028,1041) state:
+    /// `LIN` raw counts, `LOG` with sign -1 (as read) line integrals, any other value a
+    /// display-ready image; `None` when the file has no PixelIntensityRelationship.
+    pub fn stated_intensity(&self) -> Option<crate::StatedIntensity> {
+        use fluoreg::IntensityModel;
+        let relationship = self
+            .pixel_intensity_relationship
+            .as_deref()
+            .map(str::trim)?;
+        // The sign of the pixels as read: the reader inverts MONOCHROME1.
+        let sign = self
+            .pixel_intensity_sign
+            .map(|s| if self.monochrome1 { -s } else { s });
+        let (model, statement) = match (relationship, sign) {
+            ("LIN", _) if !self.monochrome1 => (
+                IntensityModel::Raw,
+                "PixelIntensityRelationship LIN: values linear in the detected intensity".into(),
+            ),
+            ("LOG", Some(-1)) => (
+                IntensityModel::LineIntegral,
+                "PixelIntensityRelationship LOG: values (as read) grow with attenuation".into(),
+            ),
+            (r, sign) => (
+                IntensityModel::Processed,
+                format!(
+                    "PixelIntensityRelationship {r}{}: taken as a display-ready image",
+                    sign.map(|s| format!(", sign {s:+}")).unwrap_or_default()
+                ),
+            ),
+        };
+        Some(crate::StatedIntensity { model, statement })
     }
 }
 

@@ -249,6 +249,7 @@ pub fn register_global(
     let anatomy = anatomy_in_world(&targets);
     let by_shape = score_rotations(&renderer, &targets, &rotations, &m_ct, &anatomy, centre);
     drop(renderer);
+    crate::cancel::check()?;
     let (small_views, small_volume) = at_most(volume, views, REFINE_SIDE)?;
     let small_renderer = options
         .renderer

@@ -7,12 +7,16 @@
 //! ended.
 
 mod assessment;
+mod detect_intensity;
 mod intensity;
 mod levels;
 mod objective;
 mod options;
 mod sample;
 
+pub use detect_intensity::{
+    choose_intensity_model, detect_intensity_model, IntensityCues, IntensityDetection,
+};
 pub use intensity::IntensityModel;
 pub use levels::{build_levels, Level};
 pub(crate) use levels::{downsampled_view, matched_volume};
@@ -276,6 +280,7 @@ pub(crate) fn register_checked(
     let mut optimizer = options.level_optimizer();
     let mut run = Run::from(initial);
     for level in &levels {
+        crate::cancel::check()?;
         progress(Progress::Level {
             level: level.index,
             levels: depth,
@@ -295,6 +300,7 @@ pub(crate) fn register_checked(
             .renderer
             .build(&level.volume, Some(level.slab_voxels))?;
         run.level(&context, renderer, optimizer.as_mut(), progress)?;
+        crate::cancel::check()?;
     }
     run.finish(initial, options, region, &metric.name(), started)
 }
@@ -447,6 +453,8 @@ impl Run {
         };
         let outcome =
             optimizer.optimise_level(&objective, &self.params, &plan, &mut on_iteration)?;
+        // A cancelled level's pose is no result: nothing more is rendered or assessed.
+        crate::cancel::check()?;
         self.params = outcome.params;
         if level.index == 0 {
             self.final_cost = objective.cost(&self.params);

@@ -48,8 +48,10 @@ struct PreparedView {
     spans: Option<Vec<RowSpan>>,
 }
 
-/// Upper bound on the pixels rendered in one batch (all poses of a chunk): 64 MiB of f32.
-const BATCH_PIXELS: usize = 16 << 20;
+/// Upper bound on the pixels rendered in one batch (all poses of a chunk): 4 MiB of f32, and
+/// about a tenth of a second of rendering on two cores, the longest a cancelled registration
+/// renders on (`crate::Cancel`; checked before each chunk).
+const BATCH_PIXELS: usize = 1 << 20;
 
 /// The rules that keep a search on the anatomy (see [`RegistrationObjective`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -383,6 +385,11 @@ impl<R: Renderer> Objective for RegistrationObjective<R> {
             let pixels = view.camera.width() * view.camera.height();
             let chunk = (BATCH_PIXELS / pixels).max(1);
             for (c, poses_chunk) in poses.chunks(chunk).enumerate() {
+                // Cancelled (`crate::Cancel`): nothing more is rendered, every pose costs the
+                // worst value, and the pipeline returns `Error::Cancelled` at its next check.
+                if crate::cancel::cancelled() {
+                    return vec![worst; points.len()];
+                }
                 // Outside a sample the pixels stay zero, so that no measure ever sees a
                 // previous pose's values.
                 self.render_view(k, poses_chunk, &mut buffer);

@@ -330,6 +330,7 @@ impl Tracker {
     /// The next frame (`images`, one per view, taken at `time_s`): tracked from the previous
     /// one, or re-acquired when the track is lost. Fails before [`Tracker::start`].
     pub fn update(&mut self, images: &[Image2<f32>], time_s: f64) -> Result<TrackedFrame> {
+        crate::cancel::check()?;
         let started = Instant::now();
         let Some(state) = &self.state else {
             return Err(Error::invalid(
