@@ -272,7 +272,9 @@ def register(
     """Register from ``start`` (a pose, or "global": no start pose, the global search over
     ``region``, the case file's [start.region] keys, by default the default region;
     "multistart": the baseline); ``method`` None (defaults), an optimiser's name
-    or the case file's [method] keys."""
+    or the case file's [method] keys. ``progress(event)`` gets a dict per level and iteration;
+    an exception it raises stops the registration and is raised, as ``KeyboardInterrupt``
+    (Ctrl-C) is, within one batch of DRRs."""
 
 def load_case(path: _Path) -> Case: ...
 def register_case(case: Union[_Path, Case], progress: Optional[Callable[[dict], Any]] = None) -> Result: ...

@@ -427,7 +427,8 @@ pub(crate) fn run(
 /// `"multistart"` (the baseline). `method`: `None` (the defaults), an optimiser's name or a dict of the
 /// case file's `[method]` keys. `truth` (a pose) adds the TRE and projection error to the
 /// result. `progress(event)` is called with a dict per level and per iteration; an exception
-/// it raises stops the reports and is raised when the registration returns.
+/// it raises stops the registration (within one batch of DRRs) and is raised. Ctrl-C
+/// (`KeyboardInterrupt`) stops it as promptly and is raised.
 /// Where a registration starts: six parameters or a 4x4 `world_from_ct`, or `"global"` /
 /// `"multistart"` over `region` (a dict of the case file's `[start.region]` keys).
 pub(crate) fn start_of(

@@ -106,9 +106,18 @@ fn decoded_pixels<'a>(
     path: &Path,
 ) -> Result<dicom_pixeldata::DecodedPixelData<'a>, IoError> {
     check_native_pixel_length(obj, path)?;
-    let decoded = obj
-        .decode_pixel_data()
-        .map_err(|e| IoError::format(path, format!("PixelData: cannot decode: {e}")))?;
+    check_encapsulated_frames(obj, path)?;
+    // A decoder that panics on data the checks above did not foresee is an error, not a
+    // crash: the file is damaged either way.
+    let decoded =
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| obj.decode_pixel_data()))
+            .map_err(|_| {
+                IoError::format(
+                    path,
+                    "PixelData: cannot decode: the decoder failed on damaged data",
+                )
+            })?
+            .map_err(|e| IoError::format(path, format!("PixelData: cannot decode: {e}")))?;
     if decoded.samples_per_pixel() != 1 {
         return Err(IoError::format(
             path,
@@ -130,14 +139,21 @@ fn frame_values(
     let options = ConvertOptions::new()
         .with_modality_lut(ModalityLutOption::None)
         .with_voi_lut(VoiLutOption::Identity);
-    decoded
-        .to_vec_frame_with_options::<f32>(frame, &options)
-        .map_err(|e| {
-            IoError::format(
-                path,
-                format!("PixelData frame {frame}: cannot convert: {e}"),
-            )
-        })
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        decoded.to_vec_frame_with_options::<f32>(frame, &options)
+    }))
+    .map_err(|_| {
+        IoError::format(
+            path,
+            format!("PixelData frame {frame}: cannot decode: the decoder failed on damaged data"),
+        )
+    })?
+    .map_err(|e| {
+        IoError::format(
+            path,
+            format!("PixelData frame {frame}: cannot convert: {e}"),
+        )
+    })
 }
 
 /// Refuses native (uncompressed) pixel data shorter than its attributes say, before the
@@ -181,6 +197,125 @@ fn check_native_pixel_length(obj: &DefaultDicomObject, path: &Path) -> Result<()
         ));
     }
     Ok(())
+}
+
+/// Compressed frames checked against the header before a decoder sees them: an RLE frame's
+/// segment header (PS3.5 G.3.1: the segment count that SamplesPerPixel x BitsAllocated / 8
+/// gives, at most 15, the first offset 64, offsets increasing and within the fragment), and a
+/// JPEG or JPEG 2000 frame's own size (its SOF or SIZ marker) against Rows x Columns, so
+/// that neither an offset that lies nor a smaller image is read as the header's.
+fn check_encapsulated_frames(obj: &DefaultDicomObject, path: &Path) -> Result<(), IoError> {
+    let syntax = obj
+        .meta()
+        .transfer_syntax()
+        .trim_end_matches('\0')
+        .to_string();
+    let Some(fragments) = obj
+        .element_opt(tags::PIXEL_DATA)
+        .ok()
+        .flatten()
+        .and_then(|e| e.value().fragments())
+    else {
+        return Ok(());
+    };
+    let attribute = |tag, default: usize| {
+        obj.element_opt(tag)
+            .ok()
+            .flatten()
+            .and_then(|e| e.to_int::<usize>().ok())
+            .unwrap_or(default)
+    };
+    let (rows, columns) = (attribute(tags::ROWS, 0), attribute(tags::COLUMNS, 0));
+    let segments =
+        attribute(tags::SAMPLES_PER_PIXEL, 1) * attribute(tags::BITS_ALLOCATED, 8).div_ceil(8);
+    for (k, fragment) in fragments.iter().enumerate() {
+        let at =
+            |what: String| IoError::format(path, format!("PixelData fragment {}: {what}", k + 1));
+        if syntax == "1.2.840.10008.1.2.5" {
+            check_rle_header(fragment, segments).map_err(at)?;
+        } else if let Some((w, h)) = compressed_size(fragment) {
+            if (w, h) != (columns, rows) {
+                return Err(at(format!(
+                    "its compressed image is {w} x {h} px, the header's Columns x Rows {columns} x {rows}"
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// An RLE frame's 64-byte header: `segments` segments, offsets from 64 up, inside the data.
+fn check_rle_header(fragment: &[u8], segments: usize) -> Result<(), String> {
+    let word = |i: usize| {
+        fragment
+            .get(4 * i..4 * i + 4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+    };
+    let count = word(0).ok_or("RLE header: expected 64 bytes, the fragment is shorter")?;
+    if fragment.len() < 64 {
+        return Err(format!(
+            "RLE header: expected 64 bytes, got {}",
+            fragment.len()
+        ));
+    }
+    if count != segments || !(1..=15).contains(&count) {
+        return Err(format!(
+            "RLE header: {count} segments, expected {segments} (SamplesPerPixel x BitsAllocated / 8, at most 15)"
+        ));
+    }
+    let mut previous = 0;
+    for i in 1..=count {
+        let offset = word(i).unwrap_or(0);
+        let first_ok = i > 1 || offset == 64;
+        if !first_ok || offset <= previous || offset >= fragment.len() {
+            return Err(format!(
+                "RLE header: segment {i} at offset {offset}, expected {} within the fragment's {} bytes",
+                if i == 1 { "64".to_string() } else { format!("above {previous}") },
+                fragment.len()
+            ));
+        }
+        previous = offset;
+    }
+    Ok(())
+}
+
+/// The width and height a JPEG (its SOF marker) or JPEG 2000 codestream (its SIZ marker)
+/// states, when the fragment starts one.
+fn compressed_size(fragment: &[u8]) -> Option<(usize, usize)> {
+    let be16 = |i: usize| {
+        fragment
+            .get(i..i + 2)
+            .map(|b| usize::from(u16::from_be_bytes([b[0], b[1]])))
+    };
+    let be32 = |i: usize| {
+        fragment
+            .get(i..i + 4)
+            .map(|b| u32::from_be_bytes([b[0], b[1], b[2], b[3]]) as usize)
+    };
+    match fragment.get(0..4)? {
+        // JPEG 2000 codestream: SOC, then SIZ: Lsiz Rsiz Xsiz Ysiz XOsiz YOsiz.
+        [0xFF, 0x4F, 0xFF, 0x51] => {
+            let (x, y, xo, yo) = (be32(8)?, be32(12)?, be32(16)?, be32(20)?);
+            Some((x.checked_sub(xo)?, y.checked_sub(yo)?))
+        }
+        [0xFF, 0xD8, ..] => {
+            // Walk the marker segments to the first SOFn (not DHT C4, JPG C8, DAC CC).
+            let mut i = 2;
+            while i + 4 <= fragment.len() {
+                if fragment[i] != 0xFF {
+                    return None;
+                }
+                let marker = fragment[i + 1];
+                let length = be16(i + 2)?;
+                if (0xC0..=0xCF).contains(&marker) && ![0xC4, 0xC8, 0xCC].contains(&marker) {
+                    return Some((be16(i + 7)?, be16(i + 5)?));
+                }
+                i += 2 + length;
+            }
+            None
+        }
+        _ => None,
+    }
 }
 
 fn rescale(obj: &DefaultDicomObject, path: &Path) -> Result<(f64, f64), IoError> {
@@ -732,4 +867,109 @@ fn read_dicom_frames(
             frames,
         },
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use dicom_core::value::PixelFragmentSequence;
+    use dicom_core::{DataElement, VR};
+
+    /// A 96 x 96 XA file written by fluoreg, its pixel data replaced by `fragment` under the
+    /// transfer syntax `syntax`: what a damaged or lying compressed file looks like.
+    fn encapsulated(dir: &Path, syntax: &str, fragment: Vec<u8>) -> PathBuf {
+        let path = dir.join("native.dcm");
+        let positioner = fluoreg::Positioner::from_camera(
+            &fluoreg::CArm::new(850.0, 1020.0, 96, 96, 2.0)
+                .camera()
+                .unwrap(),
+        )
+        .unwrap();
+        crate::write_xray_dicom(
+            &path,
+            &Image2::filled(96, 96, 100.0),
+            &positioner,
+            crate::XrayModality::Xa,
+            None,
+            fluoreg::IntensityModel::Processed,
+        )
+        .unwrap();
+        let mut obj = dicom_object::open_file(&path).unwrap();
+        obj.put(DataElement::new(
+            tags::PIXEL_DATA,
+            VR::OB,
+            dicom_core::DicomValue::from(PixelFragmentSequence::new(vec![], vec![fragment])),
+        ));
+        obj.update_meta(|m| m.transfer_syntax = syntax.to_string());
+        let out = dir.join("encapsulated.dcm");
+        obj.write_to_file(&out).unwrap();
+        out
+    }
+
+    /// An RLE header: `count`, then the offsets (the rest zero), then `data` bytes.
+    fn rle(count: u32, offsets: &[u32], data: usize) -> Vec<u8> {
+        let mut words = vec![0u32; 16];
+        words[0] = count;
+        words[1..=offsets.len()].copy_from_slice(offsets);
+        let mut bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+        bytes.resize(64 + data, 0);
+        bytes
+    }
+
+    #[test]
+    fn rle_headers_that_lie_are_refused_naming_the_segment() {
+        let dir = tempfile::tempdir().unwrap();
+        // 16-bit greyscale: 2 segments. Fifteen segments, an offset past the data, a first
+        // offset that is not 64, offsets that go back: each an error, never a panic.
+        for (fragment, expected) in [
+            (rle(15, &[64; 15], 100), "15 segments, expected 2"),
+            (
+                rle(2, &[64, 1 << 30], 100),
+                "segment 2 at offset 1073741824",
+            ),
+            (
+                rle(2, &[70, 80], 100),
+                "segment 1 at offset 70, expected 64",
+            ),
+            (
+                rle(2, &[64, 64], 100),
+                "segment 2 at offset 64, expected above 64",
+            ),
+            (vec![2, 0, 0], "expected 64 bytes"),
+        ] {
+            let path = encapsulated(dir.path(), "1.2.840.10008.1.2.5", fragment);
+            let e = read_dicom_image(&path, 0).unwrap_err().to_string();
+            assert!(
+                e.contains("encapsulated.dcm") && e.contains(expected),
+                "{e}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_smaller_compressed_image_than_the_header_says_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        // A JPEG's SOI, then an SOF0 of a 40 x 40 image, in a 96 x 96 header.
+        let mut jpeg = vec![0xFF, 0xD8, 0xFF, 0xE0, 0x00, 0x04, 0x00, 0x00];
+        jpeg.extend([
+            0xFF, 0xC0, 0x00, 0x0B, 0x08, 0x00, 40, 0x00, 40, 0x01, 0x01, 0x11, 0x00,
+        ]);
+        jpeg.extend([0xFF, 0xD9]);
+        let path = encapsulated(dir.path(), "1.2.840.10008.1.2.4.50", jpeg);
+        let e = read_dicom_image(&path, 0).unwrap_err().to_string();
+        assert!(e.contains("40 x 40 px") && e.contains("96 x 96"), "{e}");
+        // A JPEG 2000 codestream of 40 x 40: its SIZ marker says so.
+        let mut j2k = vec![0xFF, 0x4F, 0xFF, 0x51, 0x00, 0x29, 0x00, 0x00];
+        for v in [40u32, 40, 0, 0, 40, 40, 0, 0] {
+            j2k.extend(v.to_be_bytes());
+        }
+        let path = encapsulated(dir.path(), "1.2.840.10008.1.2.4.90", j2k);
+        let e = read_dicom_image(&path, 0).unwrap_err().to_string();
+        assert!(e.contains("40 x 40 px"), "{e}");
+        assert_eq!(
+            compressed_size(&[0xFF, 0xD8, 0x12]),
+            None,
+            "not a marker: no size"
+        );
+    }
 }
