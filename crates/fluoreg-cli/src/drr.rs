@@ -165,6 +165,10 @@ fn camera(args: &DrrArgs) -> Result<Camera> {
     })
 }
 
+/// A DRR whose pixels see the CT on less than this share gets a warning; `simulate` refuses
+/// such a view.
+pub(crate) const MIN_COVERAGE: f64 = 0.01;
+
 /// `--intensity-i0` as what the DRR's pixels hold.
 fn drr_value(args: &DrrArgs) -> Result<DrrValue> {
     match args.intensity_i0 {
@@ -214,6 +218,32 @@ fn shutter(args: &DrrArgs, ext: &str) -> Result<Option<fluoreg::Shutter>> {
     }
 }
 
+/// A rectangular shutter's edges (1-based pixel columns and rows, as DICOM writes them: IS
+/// values) inside the image: `1 <= left <= right <= width`, `1 <= upper <= lower <= height`.
+fn check_shutter_in_image(
+    shutter: Option<&fluoreg::Shutter>,
+    width: usize,
+    height: usize,
+) -> Result<()> {
+    if let Some(fluoreg::Shutter::Rectangle {
+        left,
+        right,
+        upper,
+        lower,
+    }) = shutter
+    {
+        let inside = |lo: f64, hi: f64, n: usize| lo >= 1.0 && hi <= n as f64;
+        if !inside(*left, *right, width) || !inside(*upper, *lower, height) {
+            return Err(usage(format!(
+                "--shutter {left},{right},{upper},{lower}: expected edges inside the {width} x \
+                 {height} px image (1-based: 1 <= LEFT <= RIGHT <= {width}, 1 <= UPPER <= LOWER \
+                 <= {height})"
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Everything `drr` writes besides the image: made and checked before the volume is read.
 struct OutputPlan {
     ext: String,
@@ -254,6 +284,7 @@ fn output_plan(args: &DrrArgs) -> Result<OutputPlan> {
     }
     fluoreg::check_spacing("--pixel-mm", args.pixel_mm).map_err(|e| usage(e.to_string()))?;
     let camera = camera(args)?;
+    check_shutter_in_image(shutter.as_ref(), camera.width(), camera.height())?;
     // A DICOM output states the geometry as a positioner: checked before any rendering.
     let positioner = if ext == "dcm" {
         Some(fluoreg::Positioner::from_camera(&camera).map_err(|e| {
@@ -328,6 +359,18 @@ pub fn run(args: &DrrArgs) -> Result<()> {
     let hu = fluoreg_io::read_volume(&args.volume, args.series_uid.as_deref())?;
     let mu = args.values.to_mu(hu, &hu_to_mu);
     let pose = Placement::new(&mu.grid, !args.ct_frame).pose(user_pose);
+    fluoreg::check_source_outside_ct(&mu.grid, &plan.camera, &pose.world_from_ct(), "--pose")
+        .map_err(|e| usage(e.to_string()))?;
+    let coverage = fluoreg::ct_coverage(&mu.grid, &plan.camera, &pose.world_from_ct());
+    if coverage < MIN_COVERAGE {
+        tell!(
+            "warning: at --pose {:?} (mm, degrees) the CT is in view of {:.1} % of the pixels: \
+             the DRR shows {} of it (check the pose's units and frame)",
+            user_pose,
+            100.0 * coverage,
+            if coverage == 0.0 { "nothing" } else { "little" }
+        );
+    }
     let renderer = args.renderer.build(&mu, None)?;
     drop(mu);
     let started = std::time::Instant::now();

@@ -254,7 +254,56 @@ fn parse_view(text: &str) -> Result<ViewAngles> {
 
 /// The CT to simulate: `--volume` (HU, converted with `--mu-water`), else the built-in
 /// phantom, which is also written into the output folder for the case file to name.
-pub fn simulated_volume(args: &SimulateArgs) -> Result<fluoreg::Volume<f32>> {
+/// The camera of a view (the flags' C-arm at its angles).
+fn view_camera(args: &SimulateArgs, angles: &ViewAngles) -> Result<fluoreg::Camera> {
+    Ok(CArm::new(
+        args.sid_mm,
+        args.sdd_mm,
+        args.detector_px,
+        args.detector_px,
+        args.pixel_mm,
+    )
+    .with_angles(angles.primary_deg, angles.secondary_deg)
+    .camera()?)
+}
+
+/// Every view at the true pose has its source outside the CT and sees the CT on at least
+/// [`crate::drr::MIN_COVERAGE`] of its pixels: a case simulated elsewhere could not register.
+/// Checked before anything is written.
+fn check_views_see_ct(
+    args: &SimulateArgs,
+    volume: &fluoreg::Volume<f32>,
+    views: &[ViewAngles],
+    truth: [f64; 6],
+) -> Result<()> {
+    let world_from_ct = Placement::new(&volume.grid, true)
+        .pose(truth)
+        .world_from_ct();
+    for view in views {
+        let camera = view_camera(args, view)?;
+        fluoreg::check_source_outside_ct(&volume.grid, &camera, &world_from_ct, "--pose")
+            .map_err(|e| usage(e.to_string()))?;
+        let coverage = fluoreg::ct_coverage(&volume.grid, &camera, &world_from_ct);
+        if coverage < crate::drr::MIN_COVERAGE {
+            return Err(usage(format!(
+                "--pose: view {} sees the CT on {:.1} % of its pixels at this pose: a case \
+                 simulated there could not register (check the pose's units, mm, and frame); \
+                 nothing written",
+                view.name,
+                100.0 * coverage
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// The CT (or the phantom) in attenuation, checked against the views at the true pose, and
+/// the output folder made (with the phantom written into it).
+pub fn simulated_volume(
+    args: &SimulateArgs,
+    views: &[ViewAngles],
+    truth: [f64; 6],
+) -> Result<fluoreg::Volume<f32>> {
     let volume = match &args.volume {
         None => fluoreg::head_phantom(&fluoreg::PhantomOptions {
             seed: 0,
@@ -266,6 +315,7 @@ pub fn simulated_volume(args: &SimulateArgs) -> Result<fluoreg::Volume<f32>> {
             HuToMu::new(args.mu_water, None)?.apply(&hu)
         }
     };
+    check_views_see_ct(args, &volume, views, truth)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create the output folder {}", args.out.display()))?;
     if args.volume.is_none() {
@@ -291,15 +341,7 @@ fn simulate_view(
         args.out.display()
     ));
     let name = &angles.name;
-    let camera = CArm::new(
-        args.sid_mm,
-        args.sdd_mm,
-        args.detector_px,
-        args.detector_px,
-        args.pixel_mm,
-    )
-    .with_angles(angles.primary_deg, angles.secondary_deg)
-    .camera()?;
+    let camera = view_camera(args, &angles)?;
     let started = std::time::Instant::now();
     let (x, field) = imager.image_and_field(&camera, world_from_ct, rng);
     let simulated_s = started.elapsed().as_secs_f64();
@@ -395,12 +437,12 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
                 args.fps
             )));
         }
-        let volume = simulated_volume(args)?;
+        let volume = simulated_volume(args, &views, truth)?;
         return crate::simulate_sequence::run(
             args, &settings, &volume, &views, &motion, truth, start,
         );
     }
-    let volume = simulated_volume(args)?;
+    let volume = simulated_volume(args, &views, truth)?;
     let (imager, model) = crate::simulate_sequence::Imager::new(args, &settings, &volume)?;
     let pose = Placement::new(&volume.grid, true).pose(truth);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);

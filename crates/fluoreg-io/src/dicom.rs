@@ -908,7 +908,7 @@ mod tests {
 
     /// An RLE header: `count`, then the offsets (the rest zero), then `data` bytes.
     fn rle(count: u32, offsets: &[u32], data: usize) -> Vec<u8> {
-        let mut words = vec![0u32; 16];
+        let mut words = [0u32; 16];
         words[0] = count;
         words[1..=offsets.len()].copy_from_slice(offsets);
         let mut bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();

@@ -206,16 +206,30 @@ fn case_new_names_each_missing_tag_and_writes_nothing() {
     let o = run(&["--frame", "3"]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("frame 3"), "{}", stderr(&o));
-    // A shutter that leaves nothing visible: refused, nothing written.
+    // A shutter that leaves nothing visible (outside the image, which `drr` refuses to write:
+    // the file is made by the library's writer, as another tool might): refused, nothing
+    // written.
     let shut = d.join("shut.dcm");
-    dicom_drr(
-        &ct,
+    let positioner = fluoreg::Positioner::from_camera(
+        &fluoreg::CArm::new(800.0, 1200.0, 64, 64, 4.0)
+            .camera()
+            .unwrap(),
+    )
+    .unwrap();
+    fluoreg_io::write_xray_dicom(
         &shut,
-        "800,1200,0,0",
-        "64",
-        "4",
-        &["--shutter", "100,120,100,120"],
-    );
+        &fluoreg::Image2::filled(64, 64, 1.0),
+        &positioner,
+        fluoreg_io::XrayModality::Xa,
+        Some(&fluoreg::Shutter::Rectangle {
+            left: 100.0,
+            right: 120.0,
+            upper: 100.0,
+            lower: 120.0,
+        }),
+        fluoreg::IntensityModel::LineIntegral,
+    )
+    .unwrap();
     let o = case_new(&ct, &shut, &case, &[]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("visible"), "{}", stderr(&o));

@@ -592,3 +592,88 @@ fn a_ct_that_is_all_air_after_min_hu_is_refused_by_info_and_register() {
         assert!(!out.join("result.json").exists(), "{command}: no result");
     }
 }
+
+/// Geometry no X-ray has or that shows nothing (issue 39's decisions): a source inside the
+/// CT is refused by `drr`, `simulate` and case files; a DRR that shows no CT is written with a
+/// warning naming the pose and the share of pixels; `simulate` refuses such a view and writes
+/// nothing; a shutter outside the image is refused.
+#[test]
+fn sources_inside_the_ct_blank_views_and_shutters_outside_the_image_are_caught() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let vol = volume(d);
+    // The AP source is 850 mm posterior of the isocentre: a CT moved there holds it.
+    let (code, e) = run(&[
+        "drr",
+        "--volume",
+        s(&vol),
+        "--values",
+        "mu",
+        "--pose",
+        "0,-850,0,0,0,0",
+        "--out",
+        s(&d.join("in.tif")),
+    ]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(e.contains("--pose") && e.contains("inside its box"), "{e}");
+    assert!(!d.join("in.tif").exists());
+    let (code, e) = run(&[
+        "drr",
+        "--volume",
+        s(&vol),
+        "--values",
+        "mu",
+        "--pose",
+        "1e6,0,0,0,0,0",
+        "--out",
+        s(&d.join("far.tif")),
+    ]);
+    assert_eq!(code, Some(0), "{e}");
+    assert!(
+        e.contains("warning") && e.contains("0.0 % of the pixels") && e.contains("1000000"),
+        "{e}"
+    );
+    for pose in ["0,-850,0,0,0,0", "5000,0,0,0,0,0"] {
+        let out = d.join(format!("sim{pose}"));
+        let (code, e) = run(&[
+            "simulate",
+            "--pose",
+            pose,
+            "--detector-px",
+            "32",
+            "--out",
+            s(&out),
+        ]);
+        assert_eq!(code, Some(2), "{pose}: {e}");
+        assert!(e.contains("--pose"), "{e}");
+        assert!(!out.exists(), "{pose}: a refused simulation writes nothing");
+    }
+    let c = case(d, |t| {
+        t.replace(
+            "translation_mm = [0.0, 0.0, 0.0]",
+            "translation_mm = [0.0, -850.0, 0.0]",
+        )
+    });
+    let (code, e) = run(&["info", s(&c)]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(
+        e.contains("case.toml") && e.contains("inside its box"),
+        "{e}"
+    );
+    let (code, e) = run(&[
+        "drr",
+        "--volume",
+        s(&vol),
+        "--values",
+        "mu",
+        "--detector-px",
+        "64",
+        "--shutter",
+        "1,65,1,64",
+        "--out",
+        s(&d.join("shutter.dcm")),
+    ]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(e.contains("--shutter") && e.contains("64 x 64 px"), "{e}");
+    assert!(!d.join("shutter.dcm").exists());
+}

@@ -8,6 +8,7 @@ pub mod placement;
 pub mod pose;
 pub mod positioner;
 pub mod ray;
+pub mod sight;
 
 pub use camera::{CArm, Camera, REFERENCE_SDD_MM, REFERENCE_SID_MM};
 pub use couch::{couch_correction, CouchCorrection, PatientPosition};
@@ -15,3 +16,4 @@ pub use placement::{centred_on_origin, Placement};
 pub use pose::{angles_deg_from_rotation, rotation_from_angles_deg, Pose, PoseParams};
 pub use positioner::{PatientOrientation, Positioner};
 pub use ray::clip_to_box;
+pub use sight::{check_source_outside_ct, ct_coverage};

@@ -542,11 +542,23 @@ impl Run {
                 Some(region) => {
                     region.margin(&Pose::new(params, initial.centre_in_ct)) < REGION_EDGE
                 }
-                None => params
-                    .iter()
-                    .zip(&initial.params)
-                    .zip(&options.search_bound)
-                    .any(|((p, s), b)| (p - s).abs() >= 0.98 * b),
+                // At the bound; or kept at the start by it: poses beyond it were asked for
+                // and the search did not get a tolerance away (a bound too tight to move in).
+                None => {
+                    let moved = |tolerance_steps: f64| {
+                        params
+                            .iter()
+                            .zip(&initial.params)
+                            .zip(&options.tolerance)
+                            .any(|((p, s), t)| (p - s).abs() > tolerance_steps * t)
+                    };
+                    params
+                        .iter()
+                        .zip(&initial.params)
+                        .zip(&options.search_bound)
+                        .any(|((p, s), b)| (p - s).abs() >= 0.98 * b)
+                        || (self.guard.outside_bound > 0 && !moved(1.0))
+                }
             },
         };
         let mut evidence = self.evidence.expect("the finest level ran");
@@ -686,6 +698,12 @@ fn check_start_in_view(volume: &Volume<f32>, views: &[View], start: &Pose) -> Re
         })
         .collect();
     for v in views {
+        crate::geometry::check_source_outside_ct(
+            g,
+            &v.camera,
+            &world_from_ct,
+            &format!("start pose (view '{}')", v.name),
+        )?;
         let (w, h) = (v.camera.width() as f64, v.camera.height() as f64);
         let projected: Vec<_> = corners.iter().filter_map(|p| v.camera.project(p)).collect();
         // With a corner behind the source the box straddles it: the CT fills the view.

@@ -230,3 +230,28 @@ fn siddon_registers_and_each_level_records_why_it_stopped() {
         .iter()
         .all(|l| l.termination == Termination::IterationLimit));
 }
+
+/// A bound as tight as the stop tolerance lets the search move a tolerance at most: the
+/// truth 3.7 mm away is out of reach, and the result says the bound held it (`at_bound`),
+/// as it does for a run that reaches the bound; a wide bound does not.
+#[test]
+fn a_run_the_bound_kept_from_moving_reports_at_bound() {
+    let (volume, views) = small_case();
+    let start = Pose::new([0.0; 6], volume.grid.centre_in_ct());
+    for optimizer in [OptimizerChoice::Simplex, OptimizerChoice::Mrf] {
+        let tight = RegistrationOptions {
+            search_bound: [0.1, 0.1, 0.1, 0.06, 0.06, 0.06],
+            ..RegistrationOptions::default()
+                .with_levels(2)
+                .with_optimizer(optimizer)
+        };
+        let result = register(&volume, &views, &start, &tight, &mut |_| {}).unwrap();
+        assert!(result.search.at_bound, "{optimizer}: {:?}", result.search);
+        assert!(result.search.poses_outside_bound > 0);
+        let wide = RegistrationOptions::default()
+            .with_levels(2)
+            .with_optimizer(optimizer);
+        let result = register(&volume, &views, &start, &wide, &mut |_| {}).unwrap();
+        assert!(!result.search.at_bound, "{optimizer}: {:?}", result.search);
+    }
+}
