@@ -46,8 +46,8 @@ pub const POLARITY_MARGIN: f64 = 0.1;
 /// What [`detect_intensity_model`] measured on one view.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct IntensityCues {
-    /// Correlation of the image with the DRR at the reference pose (both at most [`CUE_PX`]),
-    /// at the DRR's shift (up to [`CUE_SHIFT`] of the image) where its magnitude is largest.
+    /// Correlation of the image with the DRR at the reference pose (both at most 64 px a side),
+    /// at the DRR's shift (up to a quarter of the image) where its magnitude is largest.
     pub correlation: f64,
     /// The same for the image's log (as the `raw` model takes it), at the same shift.
     pub log_correlation: f64,
@@ -157,7 +157,7 @@ pub fn choose_intensity_model(cues: IntensityCues) -> IntensityDetection {
 
 /// Detect the intensity model of `view`, whose file states none, against a DRR of `volume`
 /// (attenuation, 1/mm) at `world_from_ct` (the reference pose). One DRR of at most
-/// [`CUE_PX`] pixels a side.
+/// 64 pixels a side.
 pub fn detect_intensity_model(
     volume: &Volume<f32>,
     view: &View,
