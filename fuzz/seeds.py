@@ -21,7 +21,7 @@ from pydicom.uid import ExplicitVRLittleEndian, generate_uid
 
 here = os.path.dirname(os.path.abspath(__file__))
 c = os.path.join(here, "corpus")
-for t in ["nifti", "metaimage", "nrrd", "dicom", "images", "case", "experiment"]:
+for t in ["nifti", "metaimage", "nrrd", "dicom", "dicom_compressed", "images", "case", "experiment"]:
     os.makedirs(os.path.join(c, t), exist_ok=True)
 
 
@@ -98,3 +98,11 @@ if len(sys.argv) > 1:
     manifest = json.load(open(os.path.join(ex, "experiment.json")))
     runs = open(os.path.join(ex, "runs.jsonl")).read()
     put("experiment", "two-view", (json.dumps(manifest) + "\n\n" + runs).encode())
+
+# dicom_compressed: byte 0 the transfer syntax (0 RLE), bytes 1-2 rows and columns less one,
+# then the frame. A 2 x 2 16-bit RLE frame: two segments (high bytes, low bytes), each one
+# literal run of 4 bytes.
+high = bytes([3, 0, 0, 1, 1])
+low = bytes([3, 10, 20, 30, 40])
+header = struct.pack("<16I", 2, 64, 64 + len(high), *([0] * 13))
+put("dicom_compressed", "rle_2x2", bytes([0, 1, 1]) + header + high + low)

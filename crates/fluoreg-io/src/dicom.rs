@@ -233,6 +233,7 @@ fn check_encapsulated_frames(obj: &DefaultDicomObject, path: &Path) -> Result<()
             |what: String| IoError::format(path, format!("PixelData fragment {}: {what}", k + 1));
         if syntax == "1.2.840.10008.1.2.5" {
             check_rle_header(fragment, segments).map_err(at)?;
+            check_rle_segments(fragment, segments, rows * columns).map_err(at)?;
         } else if let Some((w, h)) = compressed_size(fragment) {
             if (w, h) != (columns, rows) {
                 return Err(at(format!(
@@ -275,6 +276,46 @@ fn check_rle_header(fragment: &[u8], segments: usize) -> Result<(), String> {
             ));
         }
         previous = offset;
+    }
+    Ok(())
+}
+
+/// Each RLE segment (after a header [`check_rle_header`] passed) decodes, by PackBits
+/// (PS3.5 G.3.1: a byte `n` in 0..=127 copies the next `n + 1`, -127..=-1 repeats the next one
+/// `1 - n` times, -128 does nothing), to at least `pixels` bytes within its own bytes: a
+/// segment that ends early would leave the decoder's output short.
+fn check_rle_segments(fragment: &[u8], segments: usize, pixels: usize) -> Result<(), String> {
+    let offset = |i: usize| {
+        let b = &fragment[4 * i..4 * i + 4];
+        u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize
+    };
+    for i in 1..=segments {
+        let end = if i < segments {
+            offset(i + 1)
+        } else {
+            fragment.len()
+        };
+        let segment = &fragment[offset(i)..end];
+        let (mut at, mut produced) = (0usize, 0usize);
+        while produced < pixels && at < segment.len() {
+            let n = segment[at] as i8;
+            at += 1;
+            if n >= 0 {
+                let run = (n as usize + 1).min(segment.len() - at);
+                produced += run;
+                at += n as usize + 1;
+            } else if n != -128 {
+                if at < segment.len() {
+                    produced += (1 - isize::from(n)) as usize;
+                }
+                at += 1;
+            }
+        }
+        if produced < pixels {
+            return Err(format!(
+                "RLE segment {i} decodes to {produced} bytes, expected Rows x Columns = {pixels}"
+            ));
+        }
     }
     Ok(())
 }
@@ -947,6 +988,25 @@ mod tests {
     }
 
     #[test]
+    fn a_valid_rle_frame_passes_the_checks_and_decodes() {
+        let dir = tempfile::tempdir().unwrap();
+        // 96 x 96 px of stored value 100: each segment 72 replicate runs of 128 bytes
+        // (control -127), the high bytes 0, the low bytes 100.
+        let segment = |byte: u8| -> Vec<u8> { (0..72).flat_map(|_| [0x81, byte]).collect() };
+        let (high, low) = (segment(0), segment(100));
+        let mut fragment = rle(2, &[64, 64 + high.len() as u32], 0);
+        fragment.extend(high);
+        fragment.extend(low);
+        let path = encapsulated(dir.path(), "1.2.840.10008.1.2.5", fragment);
+        let image = read_dicom_image(&path, 0).unwrap().image;
+        assert_eq!((image.width, image.height), (96, 96));
+        assert!(
+            image.data.iter().all(|&v| v == image.data[0]),
+            "one stored value throughout"
+        );
+    }
+
+    #[test]
     fn a_smaller_compressed_image_than_the_header_says_is_refused() {
         let dir = tempfile::tempdir().unwrap();
         // A JPEG's SOI, then an SOF0 of a 40 x 40 image, in a 96 x 96 header.
@@ -971,5 +1031,38 @@ mod tests {
             None,
             "not a marker: no size"
         );
+    }
+}
+
+#[cfg(test)]
+mod properties {
+    use super::{check_rle_header, check_rle_segments, compressed_size};
+    use proptest::prelude::*;
+
+    proptest! {
+        /// The header readers take numbers from any bytes without panicking.
+        #[test]
+        fn any_bytes_give_an_answer_never_a_panic(bytes in proptest::collection::vec(any::<u8>(), 0..200), segments in 1usize..4) {
+            if check_rle_header(&bytes, segments).is_ok() {
+                let _ = check_rle_segments(&bytes, segments, 16);
+            }
+            let _ = compressed_size(&bytes);
+        }
+
+        /// Every header that follows PS3.5 G.3.1 passes: the count, 64 first, increasing
+        /// offsets inside the fragment.
+        #[test]
+        fn a_well_formed_rle_header_passes(segments in 1usize..=15, gaps in proptest::collection::vec(1u32..50, 15), tail in 1usize..50) {
+            let mut offsets = vec![64u32];
+            for g in &gaps[..segments - 1] {
+                offsets.push(offsets.last().unwrap() + g);
+            }
+            let mut words = [0u32; 16];
+            words[0] = segments as u32;
+            words[1..=segments].copy_from_slice(&offsets);
+            let mut bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+            bytes.resize(*offsets.last().unwrap() as usize + tail, 0);
+            prop_assert_eq!(check_rle_header(&bytes, segments), Ok(()));
+        }
     }
 }
