@@ -184,10 +184,11 @@ fn prepare_view(
         if e.to_string().contains("(supply ") {
             // The values are named as the case file's keys; say which flag gives each.
             e.context(
-                "a value the header lacks is given by its flag: source_to_patient_mm \
-                 --source-to-patient-mm, source_to_detector_mm --source-to-detector-mm, \
-                 primary_deg --primary-deg, secondary_deg --secondary-deg, pixel_spacing_mm \
-                 --pixel-mm",
+                "a value the header lacks (or states implausibly) is given by its flag: \
+                 source_to_patient_mm --source-to-patient-mm, source_to_detector_mm \
+                 --source-to-detector-mm, primary_deg --primary-deg, secondary_deg \
+                 --secondary-deg, pixel_spacing_mm --pixel-mm, patient_orientation \
+                 --patient-orientation",
             )
         } else {
             e
@@ -493,8 +494,8 @@ fn new_case(args: &CaseNewArgs) -> Result<()> {
     write_case(args, &case_dir, &views, start)
 }
 
-/// Write the masks, then the case file, each atomically; on a failure, remove what was
-/// written.
+/// Write the masks and the case file as one set (staged, then moved in together): on a
+/// failure the folder is left as it was.
 fn write_case(
     args: &CaseNewArgs,
     case_dir: &Path,
@@ -508,6 +509,7 @@ fn write_case(
         .unwrap_or_else(|| "case".into());
     let mut written = Vec::new();
     let mut masks = Vec::new();
+    let set = crate::outputs::begin_unlisted(case_dir, "case")?;
     let result = (|| -> Result<()> {
         for v in views {
             let path = match (&v.mask_to_write, &v.user_mask) {
@@ -527,12 +529,7 @@ fn write_case(
         fluoreg_io::atomic_write(&args.out, |w| std::io::Write::write_all(w, text.as_bytes()))?;
         Ok(())
     })();
-    if let Err(e) = result {
-        for p in &written {
-            let _ = std::fs::remove_file(p);
-        }
-        return Err(e);
-    }
+    crate::outputs::finish(set, result)?;
     for p in &written {
         say!("wrote {}", p.display());
     }

@@ -324,8 +324,6 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("fluoreg-demo"));
-    std::fs::create_dir_all(&out)
-        .with_context(|| format!("cannot create the output folder {}", out.display()))?;
     let region = match args.start.search {
         None | Some(StartSearch::Local) if args.start.has_region_flags() => {
             return Err(usage(
@@ -343,12 +341,16 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         );
     }
     let problem = make_problem(args, region.as_ref())?;
-    let runs = register_all(args, &options, &problem)?;
-    let mut written = write_pictures(&out, args.pictures, &problem, &runs)?;
-    written.extend(write_slicer_files(&out, &problem, &runs)?);
-    let report = report(args, &options, &problem, &runs);
-    written.push(out.join("result.json"));
-    fluoreg_io::write_json(&written[written.len() - 1], &report)?;
+    let set = crate::outputs::begin(&out, "demo")?;
+    let written = register_all(args, &options, &problem).and_then(|runs| {
+        let mut written = write_pictures(&out, args.pictures, &problem, &runs)?;
+        written.extend(write_slicer_files(&out, &problem, &runs)?);
+        let report = report(args, &options, &problem, &runs);
+        written.push(out.join("result.json"));
+        fluoreg_io::write_json(&written[written.len() - 1], &report)?;
+        Ok((written, runs))
+    });
+    let (written, runs) = crate::outputs::finish(set, written)?;
     crate::report::report_stale_outputs(&out, &written);
     print_table(&runs);
     say!(

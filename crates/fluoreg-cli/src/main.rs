@@ -36,6 +36,7 @@ mod drr;
 mod experiment;
 mod info;
 mod method;
+mod outputs;
 mod plot;
 mod register_cmd;
 mod report;

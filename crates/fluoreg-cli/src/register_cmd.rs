@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use fluoreg::eval::{default_target_points, score};
 use fluoreg::{
@@ -197,9 +197,16 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("fluoreg-register"));
-    std::fs::create_dir_all(&out)
-        .with_context(|| format!("cannot create the output folder {}", out.display()))?;
+    let set = crate::outputs::begin(&out, "register")?;
     describe(&case);
+    let written = crate::outputs::finish(set, register_and_write(case, args, &out))?;
+    crate::signals::keep(format!("the results in {} are complete", out.display()));
+    crate::report::report_stale_outputs(&out, &written);
+    Ok(())
+}
+
+/// The registration and its outputs (staged in the output set): the files written.
+fn register_and_write(case: Case, args: &RegisterArgs, out: &Path) -> Result<Vec<PathBuf>> {
     let mut case = case;
     case.start = chosen_start(&case.start, &args.start)?;
     if let Some(region) = case.start.region() {
@@ -217,7 +224,7 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     let reasons = intensity_reasons(&case, &result);
     let couch = case.treatment.correction(&result.pose.world_from_ct());
     print_found_intensity(&case, &reasons);
-    let mut written = write_pictures(&out, &case, &result, args.pictures)?;
+    let mut written = write_pictures(out, &case, &result, args.pictures)?;
     written.push(crate::report::write_transform(
         out.join("result.tfm"),
         &result.pose,
@@ -257,11 +264,9 @@ pub fn run(args: &RegisterArgs) -> Result<()> {
     };
     written.push(out.join("result.json"));
     fluoreg_io::write_json(&written[written.len() - 1], &report)?;
-    crate::signals::keep(format!("the results in {} are complete", out.display()));
-    crate::report::report_stale_outputs(&out, &written);
-    print_summary(&case, &result, truth_score.as_ref(), &out);
+    print_summary(&case, &result, truth_score.as_ref(), out);
     print_couch(&case, &couch);
-    Ok(())
+    Ok(written)
 }
 
 /// The couch correction's line, or why there is none.

@@ -32,6 +32,14 @@ pub fn install() -> fluoreg::Cancel {
             tell!("warning: cannot handle signal {signal}: {e}; it will end the command at once");
         }
     }
+    // A file-size limit (`ulimit -f`) would end the process with SIGXFSZ in mid-write; caught,
+    // the write fails with EFBIG instead and the command reports it like a full disk.
+    if let Err(e) = signal_hook::flag::register(
+        signal_hook::consts::SIGXFSZ,
+        Arc::new(AtomicBool::new(false)),
+    ) {
+        tell!("warning: cannot handle SIGXFSZ: {e}");
+    }
     let (i, t) = (interrupt.clone(), terminate.clone());
     *SEEN.lock().unwrap_or_else(|p| p.into_inner()) = Some(Seen {
         interrupt,

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::Args;
 use fluoreg::find_exclusions;
 use fluoreg::IntensityModel;
@@ -64,7 +64,17 @@ impl XrayArgs {
     /// The settings, checked (a bad value is a usage error naming its field).
     pub fn settings(&self) -> Result<XraySettings> {
         let s = self.unchecked();
-        s.validate().map_err(|e| usage(e.to_string()))?;
+        s.validate().map_err(|e| match &e {
+            // The library names the setting; the user typed its flag.
+            fluoreg::Error::InvalidValue { field, .. } => {
+                let flag = match field.as_str() {
+                    "blur_sigma_px" => "detector-blur-px".to_string(),
+                    other => other.replace('_', "-"),
+                };
+                usage(format!("--{flag}: {e}"))
+            }
+            _ => usage(e.to_string()),
+        })?;
         Ok(s)
     }
 
@@ -297,8 +307,7 @@ fn check_views_see_ct(
     Ok(())
 }
 
-/// The CT (or the phantom) in attenuation, checked against the views at the true pose, and
-/// the output folder made (with the phantom written into it).
+/// The CT (or the phantom) in attenuation, checked against the views at the true pose.
 pub fn simulated_volume(
     args: &SimulateArgs,
     views: &[ViewAngles],
@@ -316,14 +325,17 @@ pub fn simulated_volume(
         }
     };
     check_views_see_ct(args, &volume, views, truth)?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create the output folder {}", args.out.display()))?;
+    Ok(volume)
+}
+
+/// The built-in phantom into the output folder, when it is the CT (a case needs its file).
+fn write_phantom(args: &SimulateArgs, volume: &fluoreg::Volume<f32>) -> Result<()> {
     if args.volume.is_none() {
         let path = args.out.join("phantom.nii");
-        fluoreg_io::write_nifti(&path, &volume)?;
+        fluoreg_io::write_nifti(&path, volume)?;
         say!("wrote the built-in phantom as {}", path.display());
     }
-    Ok(volume)
+    Ok(())
 }
 
 /// Simulate one view and write its image (and DICOM file, with `--dicom`) and the mask of
@@ -336,10 +348,6 @@ fn simulate_view(
     rng: &mut rand_chacha::ChaCha8Rng,
 ) -> Result<WrittenView> {
     crate::signals::check()?;
-    crate::signals::keep(format!(
-        "the views simulated before it are in {}, without a case.toml",
-        args.out.display()
-    ));
     let name = &angles.name;
     let camera = view_camera(args, &angles)?;
     let started = std::time::Instant::now();
@@ -438,12 +446,28 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
             )));
         }
         let volume = simulated_volume(args, &views, truth)?;
-        return crate::simulate_sequence::run(
-            args, &settings, &volume, &views, &motion, truth, start,
-        );
+        let set = crate::outputs::begin(&args.out, "simulate")?;
+        let written = write_phantom(args, &volume).and_then(|()| {
+            crate::simulate_sequence::run(args, &settings, &volume, &views, &motion, truth, start)
+        });
+        return crate::outputs::finish(set, written);
     }
     let volume = simulated_volume(args, &views, truth)?;
-    let (imager, model) = crate::simulate_sequence::Imager::new(args, &settings, &volume)?;
+    let set = crate::outputs::begin(&args.out, "simulate")?;
+    let written = write_phantom(args, &volume)
+        .and_then(|()| simulate_views(args, &settings, &volume, views, (truth, start)));
+    crate::outputs::finish(set, written)
+}
+
+/// The single-image views and their case file (staged in the output set).
+fn simulate_views(
+    args: &SimulateArgs,
+    settings: &XraySettings,
+    volume: &fluoreg::Volume<f32>,
+    views: Vec<ViewAngles>,
+    (truth, start): ([f64; 6], [f64; 6]),
+) -> Result<()> {
+    let (imager, model) = crate::simulate_sequence::Imager::new(args, settings, volume)?;
     let pose = Placement::new(&volume.grid, true).pose(truth);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
     let written = views
@@ -454,7 +478,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         })
         .collect::<Result<Vec<_>>>()?;
     let case = args.out.join("case.toml");
-    let text = case_text(args, &settings, &written, truth, start, model, None);
+    let text = case_text(args, settings, &written, truth, start, model, None);
     fluoreg_io::atomic_write(&case, |w| std::io::Write::write_all(w, text.as_bytes()))?;
     say!(
         "wrote {}; register it with `fluoreg register {}`",

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use fluoreg::{
     find_exclusions, CArm, Camera, DrrValue, Image2, IntensityModel, Placement, RayMarcher,
     SequenceMotion, Volume, XraySettings, XraySimulator,
@@ -124,11 +124,8 @@ impl Sequence<'_> {
                 .camera()
             })
             .collect::<fluoreg::Result<Vec<_>>>()?;
+        // The view folders are made in the output set's staging folder as frames are written.
         let dirs: Vec<PathBuf> = views.iter().map(|v| args.out.join(&v.name)).collect();
-        for dir in &dirs {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("cannot create the sequence folder {}", dir.display()))?;
-        }
         let placement = self.placement;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(args.seed);
         let digits = args.frames.to_string().len().max(4);
@@ -142,11 +139,6 @@ impl Sequence<'_> {
         let mut masks: Vec<Option<PathBuf>> = vec![None; views.len()];
         for k in 0..args.frames {
             crate::signals::check()?;
-            crate::signals::keep(format!(
-                "the {k} frames simulated before it are in {}, without truth.jsonl or \
-                 case.toml",
-                args.out.display()
-            ));
             let time_s = k as f64 / args.fps;
             let params = frame_params(self.truth, self.motion, time_s);
             let world_from_ct = placement.pose(params).world_from_ct();

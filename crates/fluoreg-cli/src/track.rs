@@ -222,7 +222,7 @@ pub fn run(args: &TrackArgs) -> Result<()> {
     for w in &case.warnings {
         tell!("warning: {w}");
     }
-    let Some(mut sequence) = case.sequence.take() else {
+    let Some(sequence) = case.sequence.take() else {
         bail!(
             "{}: its views are single images; give each [[view]] a `sequence` (a folder of \
              frames, a multi-frame DICOM or a multi-page TIFF) to track it",
@@ -236,17 +236,39 @@ pub fn run(args: &TrackArgs) -> Result<()> {
         )));
     }
     refuse_output_in_sequence(&args.out, &sequence)?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create the output folder {}", args.out.display()))?;
+    let set = crate::outputs::begin(&args.out, "track")?;
+    let tracked = track_into(args, case, sequence, &set);
+    let frames = crate::outputs::finish(set, tracked)?;
+    if crate::signals::received().is_some() {
+        crate::signals::keep(format!(
+            "the {frames} frames tracked before it are in {} (track.jsonl, track.csv, \
+             track_summary.json, the plots; no overlay)",
+            args.out.display()
+        ));
+    }
+    Ok(())
+}
+
+/// Track the sequence, its outputs staged in `set`: the frames tracked.
+fn track_into(
+    args: &TrackArgs,
+    case: Case,
+    mut sequence: CaseSequence,
+    set: &fluoreg_io::OutputSet,
+) -> Result<usize> {
     let options = track_options(args, &case);
-    let mut log = TrackLog::create(&args.out, &case, &sequence)?;
+    let mut log = TrackLog::create(&args.out, set, &case, &sequence)?;
+    tell!(
+        "track.jsonl grows in {} as frames are tracked; the outputs move into {} at the end",
+        log.file_path
+            .parent()
+            .map_or(Path::new("."), |p| p)
+            .display(),
+        args.out.display()
+    );
     // The tracker owns the volume from here (a CT is not copied).
     let mut tracker = Tracker::new(case.volume, &case.views, options)?;
     let first_images: Vec<Image2<f32>> = case.views.iter().map(|v| v.image.clone()).collect();
-    crate::signals::keep(format!(
-        "{} is empty: no frame was tracked",
-        log.path.display()
-    ));
     let reporter = Reporter::new("first frame", false);
     let started = Instant::now();
     let first = tracker.start(&first_images, sequence.time_s(0), &case.start, &mut |e| {
@@ -277,25 +299,13 @@ pub fn run(args: &TrackArgs) -> Result<()> {
             other => other?,
         };
         log.record(&frame, arrival.arrived, arrival.read_ms, args.follow)?;
-        crate::signals::keep(format!(
-            "{} holds the {} frames tracked (whole lines)",
-            log.path.display(),
-            k + 1
-        ));
         bar.inc(1);
         k += 1;
     }
     bar.finish_and_clear();
     let interrupted = crate::signals::received().is_some();
     log.finish(args, &tracker, &sequence, interrupted)?;
-    if interrupted {
-        crate::signals::keep(format!(
-            "the {k} frames tracked before it are in {} (track.jsonl, track.csv, \
-             track_summary.json, the plots; no overlay)",
-            args.out.display()
-        ));
-    }
-    Ok(())
+    Ok(k)
 }
 
 /// `path` with links resolved as far as it exists: its deepest existing ancestor made
@@ -385,7 +395,10 @@ fn progress_bar(args: &TrackArgs, frames: usize) -> indicatif::ProgressBar {
 /// track.jsonl as it is written, and what the summary needs.
 struct TrackLog {
     file: std::io::BufWriter<std::fs::File>,
+    /// Its place in the output folder.
     path: PathBuf,
+    /// Where it is written: the output set's staging folder.
+    file_path: PathBuf,
     records: Vec<FrameRecord>,
     poses: Vec<Pose>,
     placement: fluoreg::Placement,
@@ -396,13 +409,20 @@ struct TrackLog {
 }
 
 impl TrackLog {
-    fn create(out: &Path, case: &Case, sequence: &CaseSequence) -> Result<Self> {
+    fn create(
+        out: &Path,
+        set: &fluoreg_io::OutputSet,
+        case: &Case,
+        sequence: &CaseSequence,
+    ) -> Result<Self> {
         let path = out.join("track.jsonl");
-        let file = std::fs::File::create(&path)
+        let file_path = set.staged_path(&path)?;
+        let file = std::fs::File::create(&file_path)
             .with_context(|| format!("cannot write {}", path.display()))?;
         Ok(Self {
             file: std::io::BufWriter::new(file),
             path,
+            file_path,
             records: Vec::new(),
             poses: Vec::new(),
             placement: case.placement,

@@ -50,27 +50,46 @@ fn sweep_stale_temporaries(path: &Path) {
         let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
             continue;
         };
-        if pid != std::process::id() && !proc.join(pid.to_string()).exists() {
+        if pid != std::process::id() && process_alive(pid) == Some(false) {
             let _ = std::fs::remove_file(entry.path());
         }
     }
 }
 
+/// Whether the process `pid` still runs, where `/proc` tells (Linux): a zombie (killed, not
+/// yet reaped by its parent) does not. `None` without `/proc`.
+pub(crate) fn process_alive(pid: u32) -> Option<bool> {
+    if !Path::new("/proc/self").exists() {
+        return None;
+    }
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return Some(false);
+    };
+    // The state follows the command name, which is in parentheses and may hold spaces.
+    let state = stat
+        .rsplit_once(')')
+        .and_then(|(_, rest)| rest.trim_start().chars().next());
+    Some(!matches!(state, Some('Z' | 'X')))
+}
+
 /// Write `path` through `fill`, atomically: readers see the old file or the whole new one,
 /// never a part. On any failure the temporary file is removed and `path` is left untouched;
-/// temporary files that killed processes left beside `path` are removed afterwards.
+/// temporary files that killed processes left beside `path` are removed afterwards. Under the
+/// folder of an open [`OutputSet`](crate::OutputSet) the file is written into the set's
+/// staging folder instead, and moved into place with the rest of the set.
 pub fn atomic_write(
     path: &Path,
     fill: impl FnOnce(&mut BufWriter<File>) -> std::io::Result<()>,
 ) -> Result<(), IoError> {
-    let tmp = temp_path(path);
+    let target = crate::output_set::staged(path)?.unwrap_or_else(|| path.to_path_buf());
+    let tmp = temp_path(&target);
     let result = (|| {
         let file = File::create(&tmp)?;
         let mut w = BufWriter::new(file);
         fill(&mut w)?;
         let file = w.into_inner().map_err(|e| e.into_error())?;
         file.sync_all()?;
-        std::fs::rename(&tmp, path)
+        std::fs::rename(&tmp, &target)
     })();
     let result = result.map_err(|e| {
         let _ = std::fs::remove_file(&tmp);

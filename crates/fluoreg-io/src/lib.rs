@@ -27,6 +27,7 @@ mod limits;
 mod mha;
 mod nifti;
 mod nrrd;
+mod output_set;
 mod png;
 pub mod report;
 pub mod sequence;
@@ -47,6 +48,7 @@ pub use formats::{
 pub use mha::{read_mha_image, read_mha_volume, write_mha_image, write_mha_rgb, write_mha_volume};
 pub use nifti::{read_nifti, write_nifti};
 pub use nrrd::read_nrrd;
+pub use output_set::{manifest_name, Committed, ManifestFile, OutputSet, OutputsManifest};
 pub use png::{write_apng_rgb, write_png16, write_png_gray, write_png_rgb, write_preview_png};
 pub use viewer::{
     itk_transform_text, write_itk_transform, write_nrrd_detector_image, write_nrrd_detector_rgb,
@@ -95,6 +97,15 @@ pub enum IoError {
         context: String,
         /// What went wrong with the named file.
         error: Box<IoError>,
+    },
+    /// A set of outputs could not be written or moved into its folder (the message says what
+    /// the folder holds now).
+    #[error("{}: {message}", path.display())]
+    Outputs {
+        /// The output folder.
+        path: PathBuf,
+        /// What went wrong, and which files were replaced.
+        message: String,
     },
     /// The data could not be encoded in the file's format.
     #[error("{}: {message}", path.display())]

@@ -4,7 +4,7 @@
 use std::collections::BTreeMap;
 use std::io::Write;
 
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{anyhow, bail, Result};
 use fluoreg::eval::experiment::Protocol;
 use fluoreg_io::experiment::{
     read_experiment_runs, read_manifest, write_manifest, Config, Manifest, Method, RunRecord,
@@ -190,9 +190,13 @@ pub(super) fn merge(args: &MergeArgs) -> Result<()> {
     }
     let config = config.ok_or_else(|| anyhow!("no shard folders given"))?;
     check_complete(args, &config, &records, shard_count)?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create the output folder {}", args.out.display()))?;
-    let all: Vec<RunRecord> = records.into_values().collect();
+    let set = crate::outputs::begin(&args.out, "merge")?;
+    let merged = write_merged(args, &config, records.into_values().collect());
+    crate::outputs::finish(set, merged)
+}
+
+/// The merged experiment folder's files (staged in the output set).
+fn write_merged(args: &MergeArgs, config: &Config, all: Vec<RunRecord>) -> Result<()> {
     write_manifest(
         &args.out,
         &Manifest {
@@ -207,5 +211,5 @@ pub(super) fn merge(args: &MergeArgs) -> Result<()> {
         text.push('\n');
     }
     fluoreg_io::atomic_write(&args.out.join(RUNS), |w| w.write_all(text.as_bytes()))?;
-    super::summary::report(&args.out, &config, &all)
+    super::summary::report(&args.out, config, &all)
 }

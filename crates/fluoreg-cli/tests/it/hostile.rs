@@ -374,28 +374,176 @@ fn a_closed_stdout_ends_the_report_not_the_process() {
     assert_eq!(o.status.code(), Some(0), "{e}");
 }
 
-#[test]
-fn outputs_of_an_earlier_run_in_the_folder_are_listed() {
-    let dir = tempfile::tempdir().unwrap();
-    let d = dir.path();
+/// The files under `dir` (recursively), each with its bytes, sorted by path.
+fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).unwrap().flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                out.push((path.clone(), std::fs::read(&path).unwrap()));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The names in `dir`, sorted.
+fn names(dir: &Path) -> Vec<String> {
+    let mut out: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    out.sort();
+    out
+}
+
+/// A short registration of a fresh case in `d` into `d/r`: the case, the folder, its stderr.
+fn registered_once(d: &Path) -> (PathBuf, PathBuf, String) {
     let out = d.join("r");
     let c = case(d, |t| {
         t.replace("levels = 1", "levels = 1\nmax_iterations_per_level = 2")
     });
     let (code, e) = run(&["register", s(&c), "--out", s(&out)]);
     assert_eq!(code, Some(0), "{e}");
-    assert!(!e.contains("earlier run"), "{e}");
+    (c, out, e)
+}
+
+/// No staging folder is left in `d`.
+fn assert_no_staging(d: &Path) {
+    let left = names(d);
+    assert!(!left.iter().any(|n| n.contains("staging")), "{left:?}");
+}
+
+#[test]
+fn a_rerun_replaces_the_previous_runs_set_and_leaves_other_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (c, out, e) = registered_once(d);
+    assert!(!e.contains("earlier run") && !e.contains("removed"), "{e}");
+    let manifest = crate::common::read_json(&out.join("fluoreg-outputs-register.json"));
+    let listed: Vec<&str> = manifest["files"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["name"].as_str().unwrap())
+        .collect();
+    assert!(listed.contains(&"result.json") && listed.contains(&"drr_lateral_found.png"));
+    // A file of the user's, and one an older fluoreg left (no manifest lists either).
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    std::fs::write(out.join("drr_old_found.png"), "old").unwrap();
     let renamed = std::fs::read_to_string(&c)
         .unwrap()
         .replace("\"lateral\"", "\"side\"");
     std::fs::write(&c, renamed).unwrap();
     let (code, e) = run(&["register", s(&c), "--out", s(&out)]);
     assert_eq!(code, Some(0), "{e}");
+    // The previous run's pictures of the renamed view are removed, and named.
     assert!(
-        e.contains("earlier run") && e.contains("drr_lateral_found.png"),
+        e.contains("removed") && e.contains("drr_lateral_found.png"),
         "{e}"
     );
-    assert!(!e.contains("drr_side_found.png"), "{e}");
+    assert!(!out.join("drr_lateral_found.png").exists());
+    assert!(out.join("drr_side_found.png").exists());
+    // Files no manifest lists are kept; an old output among them is pointed out.
+    assert_eq!(
+        std::fs::read_to_string(out.join("notes.txt")).unwrap(),
+        "mine"
+    );
+    assert!(
+        e.contains("earlier run") && e.contains("drr_old_found.png"),
+        "{e}"
+    );
+    // Nothing is left beside the folder.
+    assert_no_staging(d);
+}
+
+#[test]
+fn a_rerun_that_fails_leaves_the_previous_runs_files_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let (c, out, _) = registered_once(d);
+    let before = snapshot(&out);
+    // The rerun writes NRRD pictures, larger than a file-size limit of 2 KiB lets through:
+    // its writes fail part-way, as on a full disk (`ulimit -f`: the write fails with EFBIG).
+    let o = Command::new("sh")
+        .arg("-c")
+        .arg("ulimit -f 2; exec \"$0\" \"$@\"")
+        .arg(env!("CARGO_BIN_EXE_fluoreg"))
+        .args(["register", s(&c), "--out", s(&out), "--pictures", "nrrd"])
+        .output()
+        .expect("sh runs");
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(
+        e.contains("File too large") && e.contains("nothing in") && e.contains("left whole"),
+        "{e}"
+    );
+    assert_eq!(
+        snapshot(&out),
+        before,
+        "the previous run's files are as they were"
+    );
+    assert_no_staging(d);
+}
+
+#[test]
+fn a_killed_run_leaves_the_folder_whole_and_the_next_run_sweeps_its_staging() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let out = d.join("sim");
+    let simulate = |extra: &[&str]| {
+        let mut args = vec!["simulate", "--detector-px", "64", "--out", s(&out)];
+        args.extend(extra);
+        let (code, e) = run(&args);
+        assert_eq!(code, Some(0), "{e}");
+    };
+    simulate(&[]);
+    let before = snapshot(&out);
+    // A sequence into the same folder, killed (SIGKILL: no handler runs) while it works.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fluoreg"))
+        .args([
+            "simulate",
+            "--detector-px",
+            "64",
+            "--motion",
+            "breathing:10:4",
+            "--frames",
+            "100000",
+            "--out",
+            s(&out),
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Until its staging folder holds frames: killed mid-write.
+    let started = std::time::Instant::now();
+    while !names(d).iter().any(|n| n.contains("staging")) && started.elapsed().as_secs() < 60 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        names(d).iter().any(|n| n.contains("staging")),
+        "{:?}",
+        names(d)
+    );
+    assert_eq!(
+        snapshot(&out),
+        before,
+        "the folder holds the previous run, whole"
+    );
+    // The next run into the folder removes what the killed one staged.
+    simulate(&["--seed", "2"]);
+    assert_no_staging(d);
+    assert!(!out.join("ap").exists(), "no frames of the killed sequence");
 }
 
 #[test]
@@ -676,4 +824,244 @@ fn sources_inside_the_ct_blank_views_and_shutters_outside_the_image_are_caught()
     assert_eq!(code, Some(2), "{e}");
     assert!(e.contains("--shutter") && e.contains("64 x 64 px"), "{e}");
     assert!(!d.join("shutter.dcm").exists());
+}
+
+/// A 96 x 96 XA radiograph of `vol` written by `fluoreg drr`, then changed by `edit` (its
+/// dataset) and saved as `dir/NAME`: what a damaged or lying file looks like.
+fn damaged_dicom(
+    dir: &Path,
+    vol: &Path,
+    name: &str,
+    edit: impl FnOnce(&mut dicom_object::DefaultDicomObject),
+) -> PathBuf {
+    let written = dir.join("written.dcm");
+    let (code, e) = run(&[
+        "drr",
+        "--volume",
+        s(vol),
+        "--values",
+        "mu",
+        "--detector-px",
+        "96",
+        "--pixel-mm",
+        "1",
+        "--out",
+        s(&written),
+    ]);
+    assert_eq!(code, Some(0), "{e}");
+    let mut obj = dicom_object::open_file(&written).unwrap();
+    edit(&mut obj);
+    let path = dir.join(name);
+    obj.write_to_file(&path).unwrap();
+    path
+}
+
+/// `fragment` as the one frame of encapsulated pixel data under the transfer syntax `syntax`.
+fn encapsulate(obj: &mut dicom_object::DefaultDicomObject, syntax: &str, fragment: Vec<u8>) {
+    use dicom_core::value::PixelFragmentSequence;
+    obj.put(dicom_core::DataElement::new(
+        dicom_dictionary_std::tags::PIXEL_DATA,
+        dicom_core::VR::OB,
+        dicom_core::DicomValue::from(PixelFragmentSequence::new(vec![], vec![fragment])),
+    ));
+    obj.update_meta(|m| m.transfer_syntax = syntax.to_string());
+}
+
+/// A text element of `obj` set to `value`.
+fn put_text(
+    obj: &mut dicom_object::DefaultDicomObject,
+    tag: dicom_core::Tag,
+    vr: dicom_core::VR,
+    value: &str,
+) {
+    obj.put(dicom_core::DataElement::new(
+        tag,
+        vr,
+        dicom_core::PrimitiveValue::from(value),
+    ));
+}
+
+/// Damaged radiographs of `vol` in `d`, each with the words its refusal must contain.
+fn damaged_radiographs(d: &Path, vol: &Path) -> Vec<(PathBuf, &'static str)> {
+    use dicom_core::VR;
+    use dicom_dictionary_std::tags;
+    // An RLE header of 15 segments for one 16-bit sample (2 expected), and one whose second
+    // offset points past the data (once a panic in the decoder).
+    let rle = |count: u32, offsets: &[u32]| {
+        let mut words = [0u32; 16];
+        words[0] = count;
+        words[1..=offsets.len()].copy_from_slice(offsets);
+        let mut bytes: Vec<u8> = words.iter().flat_map(|w| w.to_le_bytes()).collect();
+        bytes.resize(64 + 100, 0);
+        bytes
+    };
+    // A 40 x 40 JPEG's SOF0 inside a 96 x 96 header (once read scrambled).
+    let mut jpeg = vec![0xFF, 0xD8, 0xFF, 0xE0, 0x00, 0x04, 0x00, 0x00];
+    jpeg.extend([
+        0xFF, 0xC0, 0x00, 0x0B, 0x08, 0x00, 40, 0x00, 40, 0x01, 0x01, 0x11, 0x00,
+    ]);
+    jpeg.extend([0xFF, 0xD9]);
+    vec![
+        (
+            damaged_dicom(d, vol, "rle15.dcm", |o| {
+                encapsulate(o, "1.2.840.10008.1.2.5", rle(15, &[64; 15]));
+            }),
+            "15 segments",
+        ),
+        (
+            damaged_dicom(d, vol, "rle_offset.dcm", |o| {
+                encapsulate(o, "1.2.840.10008.1.2.5", rle(2, &[64, 1 << 30]));
+            }),
+            "offset",
+        ),
+        (
+            damaged_dicom(d, vol, "jpeg40.dcm", |o| {
+                encapsulate(o, "1.2.840.10008.1.2.4.50", jpeg.clone());
+            }),
+            "40 x 40 px",
+        ),
+        (
+            // 2^31 - 1 frames of 96 x 96 (once a 16 GiB allocation for the per-frame angles).
+            damaged_dicom(d, vol, "frames.dcm", |o| {
+                put_text(o, tags::NUMBER_OF_FRAMES, VR::IS, "2147483647");
+            }),
+            "NumberOfFrames",
+        ),
+        (
+            // Rows and columns along one axis.
+            damaged_dicom(d, vol, "orientation.dcm", |o| {
+                put_text(o, tags::PATIENT_ORIENTATION, VR::CS, "L\\L");
+            }),
+            "PatientOrientation",
+        ),
+    ]
+}
+
+#[test]
+fn damaged_dicom_radiographs_are_refused_by_info_and_case_new() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let vol = volume(d);
+    let probes = damaged_radiographs(d, &vol);
+    for (file, expected) in &probes {
+        let name = file.file_name().unwrap().to_str().unwrap();
+        let o = crate::common::fluoreg(&["info", s(file)]);
+        let e = stderr(&o);
+        if name == "orientation.dcm" {
+            // info describes a header whose geometry cannot be used: exit 0, the reason said.
+            let text = String::from_utf8_lossy(&o.stdout).into_owned();
+            assert_eq!(o.status.code(), Some(0), "info {name}: {e}");
+            assert!(
+                text.contains("cannot be made") && text.contains(expected),
+                "info {name}: {text}"
+            );
+        } else {
+            assert_eq!(o.status.code(), Some(1), "info {name}: {e}");
+            assert!(e.contains(name) && e.contains(expected), "info {name}: {e}");
+        }
+        let case = d.join(format!("{name}.toml"));
+        let (code, e) = run(&[
+            "case",
+            "new",
+            "--volume",
+            s(&vol),
+            "--xray",
+            s(file),
+            "--out",
+            s(&case),
+        ]);
+        assert_eq!(code, Some(1), "case new {name}: {e}");
+        assert!(
+            e.contains(name) && e.contains(expected),
+            "case new {name}: {e}"
+        );
+        assert!(!case.exists(), "case new {name} wrote {}", case.display());
+    }
+}
+
+#[test]
+fn an_implausible_patient_orientation_flag_is_a_usage_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let vol = volume(d);
+    let good = damaged_dicom(d, &vol, "good.dcm", |_| {});
+    let (code, e) = run(&[
+        "case",
+        "new",
+        "--volume",
+        s(&vol),
+        "--xray",
+        s(&good),
+        "--patient-orientation",
+        "L,L",
+        "--out",
+        s(&d.join("flag.toml")),
+    ]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(e.contains("--patient-orientation"), "{e}");
+}
+
+#[test]
+fn flags_and_case_values_of_the_first_probes_are_refused_or_read_right() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    // A negative number is a value, not a flag (once "unexpected argument '-8'").
+    let out = d.join("kvp");
+    let (code, e) = run(&["simulate", "--kvp", "-80", "--out", s(&out)]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(
+        e.contains("--kvp") && !e.contains("unexpected argument"),
+        "{e}"
+    );
+    assert!(!out.exists());
+    // Two views of one name would write one over the other.
+    let out = d.join("dup");
+    let (code, e) = run(&[
+        "simulate",
+        "--views",
+        "ap:0:0,ap:90:0",
+        "--detector-px",
+        "32",
+        "--out",
+        s(&out),
+    ]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(e.contains("--views") && e.contains("ap"), "{e}");
+    assert!(!out.exists());
+    // A DICOM of intensities (a DRR through --intensity-i0) says so: not a line integral.
+    let vol = volume(d);
+    let dcm = d.join("i0.dcm");
+    let (code, e) = run(&[
+        "drr",
+        "--volume",
+        s(&vol),
+        "--values",
+        "mu",
+        "--detector-px",
+        "32",
+        "--pixel-mm",
+        "4",
+        "--intensity-i0",
+        "1000",
+        "--out",
+        s(&dcm),
+    ]);
+    assert_eq!(code, Some(0), "{e}");
+    let obj = dicom_object::open_file(&dcm).unwrap();
+    let relationship = obj
+        .element(dicom_dictionary_std::tags::PIXEL_INTENSITY_RELATIONSHIP)
+        .unwrap()
+        .to_str()
+        .unwrap()
+        .trim()
+        .to_string();
+    assert_eq!(relationship, "LIN");
+    // Case values that could never register: a bound below the stop tolerance, a
+    // projection matrix that is only scaled (homogeneous: as good as unscaled).
+    let c = case(d, |t| {
+        t.replace("[method]", "[method]\nsearch_bound = 1e-9")
+    });
+    let (code, e) = run(&["info", s(&c)]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(e.contains("search_bound"), "{e}");
 }

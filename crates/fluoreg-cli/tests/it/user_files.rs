@@ -324,10 +324,15 @@ fn a_signal_stops_work_with_the_shells_code_and_says_what_was_kept() {
     );
     assert_eq!(code, Some(130), "{text}");
     assert!(
-        text.contains("stopped by SIGINT: nothing was written"),
+        text.contains("stopped by SIGINT: nothing in") && text.contains("was changed"),
         "{text}"
     );
-    assert!(!result.join("result.json").exists());
+    // The folder the stopped run made is removed again, with the staged files.
+    assert!(!result.exists());
+    assert!(!std::fs::read_dir(dir.path())
+        .unwrap()
+        .flatten()
+        .any(|e| e.file_name().to_string_lossy().contains("staging")));
     // An experiment stopped by SIGTERM: 143; what it kept is its finished runs, whole lines
     // that --resume continues from.
     let exp = dir.path().join("exp");

@@ -1,6 +1,6 @@
 //! The positioner of one frame: the overrides, the file's values, or what can be derived.
 
-use fluoreg::Positioner;
+use fluoreg::{PatientOrientation, Positioner};
 
 use super::{describe, Found, GeometryOverrides, XrayHeader};
 use crate::IoError;
@@ -72,21 +72,11 @@ impl XrayHeader {
         }
         let (primary, secondary) = self.angles(frame as usize, overrides, &mut notes, &mut need);
         let spacing = self.detector_spacing(overrides, &mut notes, &mut need);
+        let orientation = self.orientation(overrides, &mut notes, &mut need);
         if !missing.is_empty() {
             return Err(IoError::format(
                 &self.path,
                 format!("the geometry is incomplete: {}", missing.join("; ")),
-            ));
-        }
-        let orientation = overrides
-            .patient_orientation
-            .clone()
-            .or(self.patient_orientation.value());
-        if orientation.is_none() {
-            notes.push(format!(
-                "PatientOrientation (0020,0020) {}: the image is taken as heads-up \
-                 (L\\F at 0 / 0, turned with the C-arm)",
-                describe(&self.patient_orientation)
             ));
         }
         let positioner = Positioner {
@@ -150,6 +140,41 @@ impl XrayHeader {
             );
         }
         (primary, secondary)
+    }
+
+    /// The patient orientation: the override's, else the file's. A missing one is taken as
+    /// heads-up (noted); one the file states but that names no image plane (rows and columns
+    /// along one axis) is not guessed at.
+    fn orientation(
+        &self,
+        overrides: &GeometryOverrides,
+        notes: &mut Vec<String>,
+        need: &mut dyn FnMut(&str, &str, String),
+    ) -> Option<PatientOrientation> {
+        if let Some(o) = &overrides.patient_orientation {
+            return Some(o.clone());
+        }
+        match &self.patient_orientation {
+            Found::Implausible(_) => {
+                need(
+                    "PatientOrientation (0020,0020)",
+                    "patient_orientation",
+                    describe(&self.patient_orientation),
+                );
+                None
+            }
+            found => {
+                let value = found.value();
+                if value.is_none() {
+                    notes.push(format!(
+                        "PatientOrientation (0020,0020) {}: the image is taken as heads-up \
+                         (L\\F at 0 / 0, turned with the C-arm)",
+                        describe(found)
+                    ));
+                }
+                value
+            }
+        }
     }
 
     /// The pixel spacing at the detector.
