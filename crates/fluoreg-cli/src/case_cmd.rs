@@ -118,6 +118,7 @@ fn overrides(args: &CaseNewArgs) -> Result<GeometryOverrides> {
             return Err(usage(format!("{flag}: expected a finite number")));
         }
     }
+    check_geometry_flags(args)?;
     Ok(GeometryOverrides {
         source_to_patient_mm: args.source_to_patient_mm,
         source_to_detector_mm: args.source_to_detector_mm,
@@ -126,6 +127,50 @@ fn overrides(args: &CaseNewArgs) -> Result<GeometryOverrides> {
         pixel_spacing_mm,
         patient_orientation,
     })
+}
+
+/// The geometry flags against the ranges a positioner takes ([`fluoreg::Positioner::validate`]),
+/// so that a value the user typed is refused as a flag, not as the file's.
+fn check_geometry_flags(args: &CaseNewArgs) -> Result<()> {
+    use fluoreg::Positioner;
+    let out_of = |flag: &str, expected: String, v: f64| {
+        Err(usage(format!("{flag}: expected {expected}, got {v:?}")))
+    };
+    for (flag, v) in [
+        ("--source-to-patient-mm", args.source_to_patient_mm),
+        ("--source-to-detector-mm", args.source_to_detector_mm),
+    ] {
+        if let Some(v) = v.filter(|&v| v <= 0.0) {
+            return out_of(flag, "a distance > 0 mm".into(), v);
+        }
+    }
+    if let (Some(sod), Some(sid)) = (args.source_to_patient_mm, args.source_to_detector_mm) {
+        if sid <= sod {
+            return out_of(
+                "--source-to-detector-mm",
+                format!("more than --source-to-patient-mm ({sod} mm)"),
+                sid,
+            );
+        }
+    }
+    for (flag, v, range) in [
+        (
+            "--primary-deg",
+            args.primary_deg,
+            Positioner::PRIMARY_RANGE_DEG,
+        ),
+        (
+            "--secondary-deg",
+            args.secondary_deg,
+            Positioner::SECONDARY_RANGE_DEG,
+        ),
+    ] {
+        if let Some(v) = v.filter(|v| !range.contains(v)) {
+            let expected = format!("an angle in {}..={} degrees", range.start(), range.end());
+            return out_of(flag, expected, v);
+        }
+    }
+    Ok(())
 }
 
 /// One view as `case new` will write it.

@@ -129,8 +129,13 @@ fn camera(args: &DrrArgs) -> Result<Camera> {
     let (w, h) = match args.detector_px[..] {
         [w] => (w, w),
         [w, h] => (w, h),
-        _ => bail!("--detector-px: expected W or W,H"),
+        _ => return Err(usage("--detector-px: expected W or W,H")),
     };
+    if w == 0 || h == 0 {
+        return Err(usage(format!(
+            "--detector-px: expected at least 1 x 1 pixels, got {w} x {h}"
+        )));
+    }
     if !args.positioner.is_empty() {
         let [sod, sid, primary, secondary] = args.positioner[..] else {
             return Err(usage(

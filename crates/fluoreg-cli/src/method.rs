@@ -116,8 +116,9 @@ pub struct MethodArgs {
     pub coarse_slab_voxels: f64,
 }
 
-/// A pose flag's six numbers `tx,ty,tz,rx,ry,rz` (mm, degrees), checked: six, all finite (a
-/// usage error naming `flag` otherwise).
+/// A pose flag's six numbers `tx,ty,tz,rx,ry,rz` (mm, degrees), checked: six, all finite, the
+/// rotations within one turn ([`fluoreg::check_pose_params`]; a usage error naming `flag`
+/// otherwise).
 pub fn pose_flag(flag: &str, values: &[f64]) -> anyhow::Result<[f64; 6]> {
     let Ok(p) = <[f64; 6]>::try_from(values) else {
         return Err(usage(format!(
@@ -125,9 +126,7 @@ pub fn pose_flag(flag: &str, values: &[f64]) -> anyhow::Result<[f64; 6]> {
             values.len()
         )));
     };
-    if p.iter().any(|v| !v.is_finite()) {
-        return Err(usage(format!("{flag}: expected finite numbers")));
-    }
+    fluoreg::check_pose_params(&p).map_err(|e| usage(format!("{flag}: {e}")))?;
     Ok(p)
 }
 

@@ -422,8 +422,15 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     // The names name the files: two views of one name would write one over the other.
     fluoreg::check_view_names(views.iter().map(|v| v.name.as_str()))
         .map_err(|e| usage(format!("--views: {e}")))?;
-    fluoreg::check_spacing("--pixel-mm", args.pixel_mm)?;
-    fluoreg::Limits::current().image("--detector-px", &[args.detector_px; 2], 4)?;
+    fluoreg::check_spacing("--pixel-mm", args.pixel_mm).map_err(|e| usage(e.to_string()))?;
+    if args.detector_px == 0 {
+        return Err(usage(
+            "--detector-px: expected at least 1 pixel per side, got 0",
+        ));
+    }
+    fluoreg::Limits::current()
+        .image("--detector-px", &[args.detector_px; 2], 4)
+        .map_err(|e| usage(e.to_string()))?;
     if let Some(noise) = args.drr_noise {
         if !(noise.is_finite() && (0.0..=1.0).contains(&noise)) {
             return Err(usage(format!(

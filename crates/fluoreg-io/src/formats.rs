@@ -52,7 +52,8 @@ pub fn volume_format(path: &Path) -> Result<VolumeFormat, IoError> {
 
 /// Read a volume of any supported format, in the LPS frame, with the values as the file
 /// defines them (Hounsfield units for a CT: NIfTI scl_slope/scl_inter, DICOM
-/// RescaleSlope/Intercept applied). `series_uid` picks one series of a DICOM folder.
+/// RescaleSlope/Intercept applied). `series_uid` picks one series of a DICOM folder (an error
+/// for the other formats).
 pub fn read_volume(path: &Path, series_uid: Option<&str>) -> Result<Volume<f32>, IoError> {
     Ok(read_volume_and_position(path, series_uid)?.0)
 }
@@ -66,6 +67,16 @@ pub fn read_volume_and_position(
     let format = volume_format(path)?;
     if format != VolumeFormat::DicomSeries {
         crate::limits::regular_file(path)?;
+        if let Some(uid) = series_uid {
+            // Ignoring it would register another CT than the one the user asked for.
+            return Err(IoError::format(
+                path,
+                format!(
+                    "series UID {uid:?} (series_uid, --series-uid): expected a DICOM series \
+                     folder to pick it from, got a {format:?} file"
+                ),
+            ));
+        }
     }
     let (volume, position) = match format {
         VolumeFormat::Nifti => (crate::read_nifti(path)?, None),

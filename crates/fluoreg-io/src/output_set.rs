@@ -7,6 +7,8 @@
 //! folder instead; [`OutputSet::staged_path`] gives the staged name for a file a command
 //! streams itself. [`OutputSet::commit`] then, holding a lock on the folder:
 //!
+//! 0. checks that no folder stands where a file of the set goes, and no file where one of its
+//!    folders goes (the rename would fail part-way; refused with the folder unchanged);
 //! 1. writes the manifest `fluoreg-outputs-COMMAND.json` (each file's name and bytes) into the
 //!    staging folder;
 //! 2. removes the previous manifest of the same command from the folder (from here until step
@@ -203,6 +205,12 @@ impl OutputSet {
 
     fn open(dir: &Path, command: &str, listed: bool) -> Result<Self, IoError> {
         let created = !dir.exists();
+        if !created && !dir.is_dir() {
+            return Err(IoError::Outputs {
+                path: dir.to_path_buf(),
+                message: "expected a folder for the outputs, found a file".into(),
+            });
+        }
         std::fs::create_dir_all(dir).map_err(|e| IoError::io(dir, e))?;
         let canonical = dir.canonicalize().map_err(|e| IoError::io(dir, e))?;
         sweep_stale_staging(&canonical);
@@ -249,7 +257,10 @@ impl OutputSet {
             f.lock().map_err(|e| IoError::io(&self.dir, e))?;
             Ok(f)
         });
-        let prepared = locked.and_then(|lock| Ok((lock, self.write_manifest(&files)?)));
+        let prepared = locked.and_then(|lock| {
+            self.check_targets(&files)?;
+            Ok((lock, self.write_manifest(&files)?))
+        });
         let (_lock, staged_manifest) = match prepared {
             Ok(p) => p,
             Err(e) => {
@@ -259,6 +270,37 @@ impl OutputSet {
             }
         };
         self.move_into_place(&files, staged_manifest.as_deref())
+    }
+
+    /// Refuse, before anything is moved, a set whose file would land on a folder of that name
+    /// or under a file that stands where its folder should be: a rename would fail there
+    /// part-way through the set.
+    fn check_targets(&self, files: &[PathBuf]) -> Result<(), IoError> {
+        for relative in files {
+            let mut at = self.canonical.clone();
+            let parts: Vec<_> = relative.components().collect();
+            for (k, part) in parts.iter().enumerate() {
+                at.push(part);
+                let Ok(meta) = std::fs::symlink_metadata(&at) else {
+                    break;
+                };
+                let last = k + 1 == parts.len();
+                let problem = match (last, meta.is_dir()) {
+                    (true, true) => "a folder stands where this run writes a file",
+                    (false, false) => "a file stands where this run needs a folder",
+                    _ => continue,
+                };
+                return Err(IoError::Outputs {
+                    path: at,
+                    message: format!(
+                        "{problem}; nothing in {} was changed (move it away or choose \
+                         another output folder)",
+                        self.dir.display()
+                    ),
+                });
+            }
+        }
+        Ok(())
     }
 
     /// The manifest of `files`, written into the staging folder (none for an unlisted set).
@@ -564,16 +606,48 @@ mod tests {
     }
 
     #[test]
+    fn a_folder_in_the_way_is_refused_before_anything_moves() {
+        let root = tempfile::tempdir().unwrap();
+        let out = root.path().join("out");
+        let set = OutputSet::begin(&out, "register").unwrap();
+        write(&out.join("a.png"), "old").unwrap();
+        set.commit().unwrap();
+        std::fs::create_dir_all(out.join("b.png")).unwrap();
+        std::fs::write(out.join("c.png"), "a file where a folder goes").unwrap();
+        for name in ["b.png", "c.png/d.png"] {
+            let set = OutputSet::begin(&out, "register").unwrap();
+            write(&out.join("a.png"), "new").unwrap();
+            write(&out.join(name), "x").unwrap();
+            let e = set.commit().unwrap_err().to_string();
+            assert!(e.contains("nothing in") && e.contains("was changed"), "{e}");
+            assert_eq!(std::fs::read_to_string(out.join("a.png")).unwrap(), "old");
+            assert!(out.join("fluoreg-outputs-register.json").exists());
+            assert_eq!(
+                std::fs::read_dir(root.path()).unwrap().count(),
+                1,
+                "no staging"
+            );
+        }
+    }
+
+    #[test]
     fn a_move_that_fails_names_what_was_replaced_and_what_is_staged() {
         let root = tempfile::tempdir().unwrap();
         let out = root.path().join("out");
-        std::fs::create_dir_all(out.join("b.png")).unwrap();
-        std::fs::write(out.join("b.png/x"), "in the way").unwrap();
-        let set = OutputSet::begin(&out, "register").unwrap();
+        let mut set = OutputSet::begin(&out, "register").unwrap();
         write(&out.join("a.png"), "a").unwrap();
         write(&out.join("b.png"), "b").unwrap();
         write(&out.join("c.png"), "c").unwrap();
-        let e = set.commit().unwrap_err().to_string();
+        // A folder that appears in the way after the checks (another program's): the rename
+        // of b.png fails part-way through the set.
+        std::fs::create_dir_all(out.join("b.png")).unwrap();
+        std::fs::write(out.join("b.png/x"), "in the way").unwrap();
+        let files = set.forget();
+        let manifest = set.write_manifest(&files).unwrap();
+        let e = set
+            .move_into_place(&files, manifest.as_deref())
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("failed at b.png")
                 && e.contains("moved in: a.png")

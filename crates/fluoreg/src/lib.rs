@@ -112,9 +112,10 @@ pub use choice::one_of as __one_of;
 pub use confidence::{Confidence, Verdict};
 pub use error::{Error, Result};
 pub use geometry::{
-    angles_deg_from_rotation, centred_on_origin, check_source_outside_ct, couch_correction,
-    ct_coverage, rotation_from_angles_deg, CArm, Camera, CouchCorrection, PatientOrientation,
-    PatientPosition, Placement, Pose, PoseParams, Positioner, REFERENCE_SDD_MM, REFERENCE_SID_MM,
+    angles_deg_from_rotation, centred_on_origin, check_pose_params, check_source_outside_ct,
+    couch_correction, ct_coverage, rotation_from_angles_deg, CArm, Camera, CouchCorrection,
+    PatientOrientation, PatientPosition, Placement, Pose, PoseParams, Positioner, MAX_ROTATION_DEG,
+    REFERENCE_SDD_MM, REFERENCE_SID_MM,
 };
 pub use global::{
     check_global_inputs, pose_distance_mm, region_angles, register_from, register_global,

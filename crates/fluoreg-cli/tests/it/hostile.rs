@@ -1065,3 +1065,95 @@ fn flags_and_case_values_of_the_first_probes_are_refused_or_read_right() {
     assert_eq!(code, Some(1), "{e}");
     assert!(e.contains("search_bound"), "{e}");
 }
+
+#[test]
+fn an_empty_detector_is_a_usage_error_and_a_file_is_no_output_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let vol = volume(d);
+    let drr = d.join("d.png");
+    let (code, e) = run(&[
+        "drr",
+        "--volume",
+        s(&vol),
+        "--detector-px",
+        "0",
+        "--out",
+        s(&drr),
+    ]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(e.contains("--detector-px"), "{e}");
+    assert!(!drr.exists());
+    let out = d.join("sim");
+    let (code, e) = run(&["simulate", "--detector-px", "0", "--out", s(&out)]);
+    assert_eq!(code, Some(2), "{e}");
+    assert!(e.contains("--detector-px"), "{e}");
+    assert!(!out.exists());
+    // An output folder named like a file that exists: the file is kept, the reason given.
+    let file = d.join("notes.txt");
+    std::fs::write(&file, "mine").unwrap();
+    let (code, e) = run(&["simulate", "--detector-px", "32", "--out", s(&file)]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(
+        e.contains("notes.txt") && e.contains("expected a folder"),
+        "{e}"
+    );
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), "mine");
+    assert_no_staging(d);
+}
+
+#[test]
+fn case_new_refuses_geometry_flags_out_of_range_as_flags_and_a_uid_it_cannot_use() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let vol = volume(d);
+    let xray = damaged_dicom(d, &vol, "ap.dcm", |_| {});
+    let out = d.join("c.toml");
+    let case_new = |extra: &[&str]| {
+        let mut args = vec![
+            "case",
+            "new",
+            "--volume",
+            s(&vol),
+            "--xray",
+            s(&xray),
+            "--out",
+            s(&out),
+        ];
+        args.extend(extra);
+        run(&args)
+    };
+    for (flags, named) in [
+        (
+            &["--source-to-patient-mm", "0"][..],
+            "--source-to-patient-mm",
+        ),
+        (
+            &[
+                "--source-to-patient-mm",
+                "2000",
+                "--source-to-detector-mm",
+                "1000",
+            ][..],
+            "--source-to-detector-mm",
+        ),
+        (&["--primary-deg", "1e300"][..], "--primary-deg"),
+        (&["--secondary-deg", "-91"][..], "--secondary-deg"),
+        (&["--start", "0,0,0,0,0,1e308"][..], "one turn"),
+    ] {
+        let (code, e) = case_new(flags);
+        assert_eq!(code, Some(2), "{flags:?}: {e}");
+        assert!(e.contains(named) && e.len() < 400, "{flags:?}: {e}");
+        assert!(!out.exists(), "{flags:?}");
+    }
+    // A series UID picks a series of a DICOM folder; with a NIfTI it would be ignored.
+    let (code, e) = case_new(&["--series-uid", "1.2.3"]);
+    assert_eq!(code, Some(1), "{e}");
+    assert!(
+        e.contains("1.2.3") && e.contains("DICOM series folder"),
+        "{e}"
+    );
+    assert!(!out.exists());
+    let (code, e) = case_new(&[]);
+    assert_eq!(code, Some(0), "{e}");
+}

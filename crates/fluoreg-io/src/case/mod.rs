@@ -435,12 +435,15 @@ fn finite(name: &str, values: &[f64]) -> Result<(), String> {
     }
 }
 
-/// The user parameters of a `[start]` or `[truth]` table, checked finite.
+/// The user parameters of a `[start]` or `[truth]` table, checked finite, the rotations within
+/// one turn.
 fn user_pose(spec: &PoseSpec) -> Result<PoseParams, String> {
     finite("translation_mm", &spec.translation_mm)?;
     finite("rotation_deg", &spec.rotation_deg)?;
     let (t, r) = (spec.translation_mm, spec.rotation_deg);
-    Ok([t[0], t[1], t[2], r[0], r[1], r[2]])
+    let params = [t[0], t[1], t[2], r[0], r[1], r[2]];
+    fluoreg::check_pose_params(&params).map_err(|e| format!("rotation_deg: {e}"))?;
+    Ok(params)
 }
 
 /// The checks of one view that need no file: one geometry, finite numbers, a weight > 0.

@@ -103,6 +103,11 @@ fn values_are_checked_before_any_file_is_read() {
             "rotation_deg = [0.0, inf, 0.0]",
             "[start]",
         ),
+        (
+            "rotation_deg = [0.0, 0.0, 0.0]",
+            "rotation_deg = [0.0, 0.0, 1e308]",
+            "one turn",
+        ),
     ] {
         let text = EXAMPLE.replacen(from, to, 1);
         assert_ne!(text, EXAMPLE, "{from}");

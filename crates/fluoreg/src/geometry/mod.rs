@@ -13,7 +13,10 @@ pub mod sight;
 pub use camera::{CArm, Camera, REFERENCE_SDD_MM, REFERENCE_SID_MM};
 pub use couch::{couch_correction, CouchCorrection, PatientPosition};
 pub use placement::{centred_on_origin, Placement};
-pub use pose::{angles_deg_from_rotation, rotation_from_angles_deg, Pose, PoseParams};
+pub use pose::{
+    angles_deg_from_rotation, check_pose_params, rotation_from_angles_deg, Pose, PoseParams,
+    MAX_ROTATION_DEG,
+};
 pub use positioner::{PatientOrientation, Positioner};
 pub use ray::clip_to_box;
 pub use sight::{check_source_outside_ct, ct_coverage};

@@ -13,6 +13,30 @@ use nalgebra::{
 /// Zikic et al. (2010). Updates add in parameter space: `p_new = p + dp`.
 pub type PoseParams = [f64; 6];
 
+/// The largest rotation parameter a user pose may give, degrees: one turn. A larger angle
+/// names no pose that a smaller one does not, and far beyond it (1e308 degrees) the angle's
+/// remainder after whole turns is lost to rounding, so the pose is whatever the rounding gives.
+pub const MAX_ROTATION_DEG: f64 = 360.0;
+
+/// Check six pose parameters a user gave: all finite, each rotation within
+/// +-[`MAX_ROTATION_DEG`].
+pub fn check_pose_params(params: &PoseParams) -> Result<()> {
+    const NAMES: [&str; 6] = ["tx", "ty", "tz", "rx", "ry", "rz"];
+    for (k, &v) in params.iter().enumerate() {
+        if !v.is_finite() {
+            return Err(Error::invalid(NAMES[k], "a finite number", v));
+        }
+        if k >= 3 && v.abs() > MAX_ROTATION_DEG {
+            return Err(Error::invalid(
+                NAMES[k],
+                format!("an angle within +-{MAX_ROTATION_DEG} degrees (one turn)"),
+                v,
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// The rotation `Rx(rx) Ry(ry) Rz(rz)`, angles in degrees (right-handed, counter-clockwise
 /// when looking down the positive axis).
 pub fn rotation_from_angles_deg(angles_deg: [f64; 3]) -> Matrix3<f64> {
@@ -125,6 +149,19 @@ impl Pose {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn user_poses_within_one_turn_pass_and_others_are_refused() {
+        assert!(check_pose_params(&[1e4, -3.0, 0.0, 360.0, -360.0, 0.0]).is_ok());
+        for bad in [
+            [0.0, 0.0, 0.0, 0.0, 0.0, 360.5],
+            [0.0, 0.0, 0.0, -1e308, 0.0, 0.0],
+            [f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [0.0, f64::INFINITY, 0.0, 0.0, 0.0, 0.0],
+        ] {
+            assert!(check_pose_params(&bad).is_err(), "{bad:?}");
+        }
+    }
+
     #[test]
     fn a_rigid_matrix_gives_back_its_pose_and_others_are_refused() {
         let pose = Pose::new(

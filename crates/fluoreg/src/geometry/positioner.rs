@@ -228,8 +228,14 @@ impl Positioner {
         Ok(best)
     }
 
+    /// The range of PositionerPrimaryAngle (0018,1510), degrees (DICOM PS3.3 C.8.7.5.1.2).
+    pub const PRIMARY_RANGE_DEG: std::ops::RangeInclusive<f64> = -180.0..=180.0;
+    /// The range of PositionerSecondaryAngle (0018,1511), degrees (DICOM PS3.3 C.8.7.5.1.2).
+    pub const SECONDARY_RANGE_DEG: std::ops::RangeInclusive<f64> = -90.0..=90.0;
+
     /// Check the values: distances finite with 0 < SOD < SID, angles finite with the primary in
-    /// -180..=180 and the secondary in -90..=90 (the standard's ranges).
+    /// [`Self::PRIMARY_RANGE_DEG`] and the secondary in [`Self::SECONDARY_RANGE_DEG`] (the
+    /// standard's ranges).
     pub fn validate(&self) -> Result<()> {
         let sod = self.source_to_isocentre_mm;
         let sid = self.source_to_detector_mm;
@@ -247,14 +253,16 @@ impl Positioner {
                 sid,
             ));
         }
-        if !(self.primary_deg.is_finite() && (-180.0..=180.0).contains(&self.primary_deg)) {
+        if !(self.primary_deg.is_finite() && Self::PRIMARY_RANGE_DEG.contains(&self.primary_deg)) {
             return Err(Error::invalid(
                 "PositionerPrimaryAngle",
                 "a finite angle in -180..=180 degrees",
                 self.primary_deg,
             ));
         }
-        if !(self.secondary_deg.is_finite() && (-90.0..=90.0).contains(&self.secondary_deg)) {
+        if !(self.secondary_deg.is_finite()
+            && Self::SECONDARY_RANGE_DEG.contains(&self.secondary_deg))
+        {
             return Err(Error::invalid(
                 "PositionerSecondaryAngle",
                 "a finite angle in -90..=90 degrees",
