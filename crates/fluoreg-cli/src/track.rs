@@ -308,25 +308,12 @@ fn track_into(
     Ok(k)
 }
 
-/// `path` with links resolved as far as it exists: its deepest existing ancestor made
-/// canonical, the rest (not yet created) appended.
-fn resolved(path: &Path) -> PathBuf {
-    let path = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
-    for ancestor in path.ancestors() {
-        if let Ok(canonical) = std::fs::canonicalize(ancestor) {
-            let rest = path.strip_prefix(ancestor).unwrap_or(Path::new(""));
-            return canonical.join(rest);
-        }
-    }
-    path
-}
-
 /// An output folder inside a sequence's folder would add its pictures to the frames (and
 /// `--follow` would read them): refused.
 fn refuse_output_in_sequence(out: &Path, sequence: &CaseSequence) -> Result<()> {
-    let out_resolved = resolved(out);
+    let out_resolved = fluoreg_io::resolved_path(out);
     for view in sequence.views.iter().filter(|v| v.is_folder()) {
-        if out_resolved.starts_with(resolved(&view.path)) {
+        if out_resolved.starts_with(fluoreg_io::resolved_path(&view.path)) {
             return Err(usage(format!(
                 "--out {}: inside the sequence folder {}, whose files are the frames; write the \
                  track elsewhere",

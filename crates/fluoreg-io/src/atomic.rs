@@ -33,9 +33,14 @@ fn sweep_stale_temporaries(path: &Path) {
     } else {
         dir
     };
-    let prefix = format!(".{}.tmp-", name.to_string_lossy());
-    let proc = Path::new("/proc");
-    if !proc.join("self").exists() {
+    remove_left_by_dead_processes(dir, &format!(".{}.tmp-", name.to_string_lossy()));
+}
+
+/// Remove the entries of `dir` (files or folders) named `PREFIX` + `PID-...` whose process
+/// `PID` is gone; those of live processes (this one included) are left. Nothing is removed
+/// where `/proc` does not tell whether a process lives (not Linux).
+pub(crate) fn remove_left_by_dead_processes(dir: &Path, prefix: &str) {
+    if !Path::new("/proc/self").exists() {
         return;
     }
     let Ok(entries) = std::fs::read_dir(dir) else {
@@ -44,14 +49,18 @@ fn sweep_stale_temporaries(path: &Path) {
     for entry in entries.flatten() {
         let file_name = entry.file_name();
         let file_name = file_name.to_string_lossy();
-        let Some(rest) = file_name.strip_prefix(&prefix) else {
+        let Some(rest) = file_name.strip_prefix(prefix) else {
             continue;
         };
         let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
             continue;
         };
         if pid != std::process::id() && process_alive(pid) == Some(false) {
-            let _ = std::fs::remove_file(entry.path());
+            let path = entry.path();
+            let _ = match entry.file_type() {
+                Ok(t) if t.is_dir() => std::fs::remove_dir_all(&path),
+                _ => std::fs::remove_file(&path),
+            };
         }
     }
 }
@@ -100,8 +109,8 @@ pub fn atomic_write(
 }
 
 /// Whether `a` and `b` name the same file: the same device and inode when both exist (a hard
-/// link, a symbolic link or `dir/../x` are the same file), else the same canonical folder and
-/// file name (an output that does not exist yet). For refusing an output that would replace
+/// link, a symbolic link or `dir/../x` are the same file), else the same
+/// [`resolved_path`] (an output that does not exist yet). For refusing an output that would replace
 /// one of the command's inputs, before anything is read.
 pub fn same_file(a: &Path, b: &Path) -> bool {
     #[cfg(unix)]
@@ -111,21 +120,44 @@ pub fn same_file(a: &Path, b: &Path) -> bool {
             return (ma.dev(), ma.ino()) == (mb.dev(), mb.ino());
         }
     }
-    let resolved = |p: &Path| {
-        let dir = p.parent().filter(|d| !d.as_os_str().is_empty());
-        let dir = dir.map_or_else(|| std::path::PathBuf::from("."), Path::to_path_buf);
-        (
-            dir.canonicalize().unwrap_or(dir),
-            p.file_name().map(|n| n.to_owned()),
-        )
+    resolved_path(a) == resolved_path(b)
+}
+
+/// `path` with links resolved as far as it exists: its deepest existing ancestor made
+/// canonical, the rest (not yet created) appended. Two paths that resolve alike name one
+/// place, whether or not it exists yet.
+pub fn resolved_path(path: &Path) -> PathBuf {
+    // `Path::parent` of a bare file name is the empty path: the current folder.
+    let path = if path.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        path
     };
-    resolved(a) == resolved(b)
+    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    for ancestor in absolute.ancestors() {
+        if let Ok(canonical) = ancestor.canonicalize() {
+            let rest = absolute.strip_prefix(ancestor).unwrap_or(Path::new(""));
+            return canonical.join(rest);
+        }
+    }
+    absolute
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use std::io::Write;
+
+    #[test]
+    fn a_path_resolves_through_its_existing_part_and_keeps_the_rest() {
+        let dir = tempfile::tempdir().unwrap();
+        let real = dir.path().canonicalize().unwrap();
+        std::fs::create_dir(real.join("a")).unwrap();
+        let via_dots = dir.path().join("a/../a/new/file.png");
+        assert_eq!(resolved_path(&via_dots), real.join("a/new/file.png"));
+        let here = std::env::current_dir().unwrap().canonicalize().unwrap();
+        assert_eq!(resolved_path(Path::new("")), here);
+    }
 
     #[test]
     fn a_failed_write_leaves_neither_a_partial_file_nor_a_temporary() {

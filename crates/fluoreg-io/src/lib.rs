@@ -34,7 +34,7 @@ pub mod sequence;
 mod viewer;
 pub mod xray_header;
 
-pub use atomic::{atomic_write, same_file};
+pub use atomic::{atomic_write, resolved_path, same_file};
 pub use dicom::{
     has_dicom_marker, read_dicom_cine, read_dicom_image, read_dicom_series, DicomImage,
     DicomSeriesInfo,

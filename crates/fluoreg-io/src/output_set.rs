@@ -116,43 +116,13 @@ fn relative_from_manifest(name: &str) -> Option<PathBuf> {
 }
 
 /// Remove staging folders of `canonical` left by processes that are gone (killed while
-/// writing). Only on Linux, where `/proc` says whether a process lives.
+/// writing): beside it and inside it.
 fn sweep_stale_staging(canonical: &Path) {
-    if !Path::new("/proc/self").exists() {
-        return;
+    if let (Some(parent), Some(name)) = (canonical.parent(), canonical.file_name()) {
+        let beside = format!(".{}.staging-", name.to_string_lossy());
+        crate::atomic::remove_left_by_dead_processes(parent, &beside);
     }
-    let Some(name) = canonical.file_name() else {
-        return;
-    };
-    let beside = format!(".{}.staging-", name.to_string_lossy());
-    let places = [
-        (canonical.parent().map(Path::to_path_buf), beside),
-        (
-            Some(canonical.to_path_buf()),
-            ".fluoreg-staging-".to_string(),
-        ),
-    ];
-    for (dir, prefix) in places {
-        let Some(entries) = dir.and_then(|d| std::fs::read_dir(d).ok()) else {
-            continue;
-        };
-        for entry in entries.flatten() {
-            let file_name = entry.file_name();
-            let Some(rest) = file_name
-                .to_string_lossy()
-                .strip_prefix(&prefix)
-                .map(String::from)
-            else {
-                continue;
-            };
-            let Some(pid) = rest.split('-').next().and_then(|p| p.parse::<u32>().ok()) else {
-                continue;
-            };
-            if pid != std::process::id() && crate::atomic::process_alive(pid) == Some(false) {
-                let _ = std::fs::remove_dir_all(entry.path());
-            }
-        }
-    }
+    crate::atomic::remove_left_by_dead_processes(canonical, ".fluoreg-staging-");
 }
 
 #[cfg(unix)]
@@ -488,20 +458,8 @@ pub(crate) fn staged(path: &Path) -> Result<Option<PathBuf>, IoError> {
     let (Some(parent), Some(name)) = (path.parent(), path.file_name()) else {
         return Ok(None);
     };
-    let parent = if parent.as_os_str().is_empty() {
-        Path::new(".")
-    } else {
-        parent
-    };
-    // The parent may not exist yet (a subfolder of the set): resolve its deepest existing
-    // ancestor.
-    let absolute = std::path::absolute(parent).unwrap_or_else(|_| parent.to_path_buf());
-    let Some(resolved) = absolute.ancestors().find_map(|a| {
-        let canonical = a.canonicalize().ok()?;
-        Some(canonical.join(absolute.strip_prefix(a).ok()?))
-    }) else {
-        return Ok(None);
-    };
+    // The parent may not exist yet (a subfolder of the set).
+    let resolved = crate::resolved_path(parent);
     for (dir, staging, files) in open.iter_mut() {
         let Ok(inside) = resolved.strip_prefix(&*dir) else {
             continue;
