@@ -11,21 +11,18 @@ fn nonsense_in_a_case_file_is_refused_by_info_as_by_register() {
     let (code, e) = run(&["info", s(&good)]);
     assert_eq!(code, Some(0), "{e}");
     let zero_mask = d.join("zero.png");
-    let (code, e) = run(&[
-        "drr",
-        "--volume",
-        s(&volume(d)),
-        "--values",
-        "mu",
-        "--detector-px",
-        "32",
-        "--pixel-mm",
-        "4",
-        "--pose",
-        "0,0,5000,0,0,0",
-        "--out",
-        s(&zero_mask),
-    ]);
+    let (code, e) = drr_mu(
+        &volume(d),
+        &[
+            "--detector-px",
+            "32",
+            "--pixel-mm",
+            "4",
+            "--pose",
+            "0,0,5000,0,0,0",
+        ],
+        &zero_mask,
+    );
     assert_eq!(code, Some(0), "an all-zero DRR as a mask: {e}");
     for (edit, expected) in [
         ("name = \"lateral\"", "name = \"ap\"", "a name no other view has"),
@@ -146,31 +143,11 @@ fn sources_inside_the_ct_blank_views_and_shutters_outside_the_image_are_caught()
     let d = dir.path();
     let vol = volume(d);
     // The AP source is 850 mm posterior of the isocentre: a CT moved there holds it.
-    let (code, e) = run(&[
-        "drr",
-        "--volume",
-        s(&vol),
-        "--values",
-        "mu",
-        "--pose",
-        "0,-850,0,0,0,0",
-        "--out",
-        s(&d.join("in.tif")),
-    ]);
+    let (code, e) = drr_mu(&vol, &["--pose", "0,-850,0,0,0,0"], &d.join("in.tif"));
     assert_eq!(code, Some(2), "{e}");
     assert!(e.contains("--pose") && e.contains("inside its box"), "{e}");
     assert!(!d.join("in.tif").exists());
-    let (code, e) = run(&[
-        "drr",
-        "--volume",
-        s(&vol),
-        "--values",
-        "mu",
-        "--pose",
-        "1e6,0,0,0,0,0",
-        "--out",
-        s(&d.join("far.tif")),
-    ]);
+    let (code, e) = drr_mu(&vol, &["--pose", "1e6,0,0,0,0,0"], &d.join("far.tif"));
     assert_eq!(code, Some(0), "{e}");
     assert!(
         e.contains("warning") && e.contains("0.0 % of the pixels") && e.contains("1000000"),
@@ -203,19 +180,11 @@ fn sources_inside_the_ct_blank_views_and_shutters_outside_the_image_are_caught()
         e.contains("case.toml") && e.contains("inside its box"),
         "{e}"
     );
-    let (code, e) = run(&[
-        "drr",
-        "--volume",
-        s(&vol),
-        "--values",
-        "mu",
-        "--detector-px",
-        "64",
-        "--shutter",
-        "1,65,1,64",
-        "--out",
-        s(&d.join("shutter.dcm")),
-    ]);
+    let (code, e) = drr_mu(
+        &vol,
+        &["--detector-px", "64", "--shutter", "1,65,1,64"],
+        &d.join("shutter.dcm"),
+    );
     assert_eq!(code, Some(2), "{e}");
     assert!(e.contains("--shutter") && e.contains("64 x 64 px"), "{e}");
     assert!(!d.join("shutter.dcm").exists());

@@ -12,19 +12,7 @@ fn damaged_dicom(
     edit: impl FnOnce(&mut dicom_object::DefaultDicomObject),
 ) -> PathBuf {
     let written = dir.join("written.dcm");
-    let (code, e) = run(&[
-        "drr",
-        "--volume",
-        s(vol),
-        "--values",
-        "mu",
-        "--detector-px",
-        "96",
-        "--pixel-mm",
-        "1",
-        "--out",
-        s(&written),
-    ]);
+    let (code, e) = drr_mu(vol, &["--detector-px", "96", "--pixel-mm", "1"], &written);
     assert_eq!(code, Some(0), "{e}");
     let mut obj = dicom_object::open_file(&written).unwrap();
     edit(&mut obj);

@@ -69,21 +69,18 @@ fn flags_and_case_values_of_the_first_probes_are_refused_or_read_right() {
     // A DICOM of intensities (a DRR through --intensity-i0) says so: not a line integral.
     let vol = volume(d);
     let dcm = d.join("i0.dcm");
-    let (code, e) = run(&[
-        "drr",
-        "--volume",
-        s(&vol),
-        "--values",
-        "mu",
-        "--detector-px",
-        "32",
-        "--pixel-mm",
-        "4",
-        "--intensity-i0",
-        "1000",
-        "--out",
-        s(&dcm),
-    ]);
+    let (code, e) = drr_mu(
+        &vol,
+        &[
+            "--detector-px",
+            "32",
+            "--pixel-mm",
+            "4",
+            "--intensity-i0",
+            "1000",
+        ],
+        &dcm,
+    );
     assert_eq!(code, Some(0), "{e}");
     let obj = dicom_object::open_file(&dcm).unwrap();
     let relationship = obj

@@ -45,6 +45,14 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `fluoreg drr --volume VOL --values mu EXTRA... --out OUT`: its exit code and stderr.
+fn drr_mu(vol: &Path, extra: &[&str], out: &Path) -> (Option<i32>, String) {
+    let mut args = vec!["drr", "--volume", s(vol), "--values", "mu"];
+    args.extend(extra);
+    args.extend(["--out", s(out)]);
+    run(&args)
+}
+
 /// A 16^3 volume of attenuation values (1/mm) with a bright off-centre block, `dir/v.mha`.
 fn volume(dir: &Path) -> PathBuf {
     let path = dir.join("v.mha");
@@ -67,23 +75,20 @@ fn volume(dir: &Path) -> PathBuf {
 fn case(dir: &Path, edit: impl Fn(String) -> String) -> PathBuf {
     let vol = volume(dir);
     for (name, primary) in [("ap.tif", "0"), ("lat.tif", "90")] {
-        let (code, e) = run(&[
-            "drr",
-            "--volume",
-            s(&vol),
-            "--values",
-            "mu",
-            "--detector-px",
-            "32",
-            "--pixel-mm",
-            "4",
-            "--primary-deg",
-            primary,
-            "--pose",
-            "2,1,0,1,0,0",
-            "--out",
-            s(&dir.join(name)),
-        ]);
+        let (code, e) = drr_mu(
+            &vol,
+            &[
+                "--detector-px",
+                "32",
+                "--pixel-mm",
+                "4",
+                "--primary-deg",
+                primary,
+                "--pose",
+                "2,1,0,1,0,0",
+            ],
+            &dir.join(name),
+        );
         assert_eq!(code, Some(0), "{e}");
     }
     let text = "[volume]\npath = \"v.mha\"\nvalues = \"mu\"\n\

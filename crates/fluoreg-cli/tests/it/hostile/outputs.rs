@@ -188,19 +188,7 @@ fn an_output_onto_an_input_is_refused_and_the_input_kept() {
     }
     // info's overlay onto the X-ray it describes.
     let xray = d.join("x.dcm");
-    let (code, e) = run(&[
-        "drr",
-        "--volume",
-        s(&vol),
-        "--values",
-        "mu",
-        "--detector-px",
-        "32",
-        "--pixel-mm",
-        "4",
-        "--out",
-        s(&xray),
-    ]);
+    let (code, e) = drr_mu(&vol, &["--detector-px", "32", "--pixel-mm", "4"], &xray);
     assert_eq!(code, Some(0), "{e}");
     let written = std::fs::read(&xray).unwrap();
     let (code, e) = run(&["info", s(&xray), "--overlay", s(&xray)]);

@@ -138,15 +138,7 @@ fn overflowing_values_are_errors_and_nothing_is_written() {
     bytes.extend((0..512).flat_map(|_| 3e38f32.to_le_bytes()));
     std::fs::write(&huge, bytes).unwrap();
     let out = d.join("o.tif");
-    let (code, e) = run(&[
-        "drr",
-        "--volume",
-        s(&huge),
-        "--values",
-        "mu",
-        "--out",
-        s(&out),
-    ]);
+    let (code, e) = drr_mu(&huge, &[], &out);
     assert_eq!(code, Some(1), "{e}");
     assert!(e.contains("huge.mha") && e.contains("too large"), "{e}");
     assert!(!out.exists());
